@@ -1,0 +1,10 @@
+//! reachsynth: set-based reachability and synthesis of formally verified controllers for
+//! reach-avoid problems (after Schuermann's thesis, AROC and CORA).
+//!
+//! Layers, each depending only on those below it:
+//! * [`sets`] — interval arithmetic and the set representations of thesis sec. 2.6 and ch. 4;
+//! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets).
+
+pub mod optim;
+pub mod rng;
+pub mod sets;

@@ -1,0 +1,431 @@
+//! The JSON set format, version 1 (documented in `api/sets.md`).
+//!
+//! Every set is an object with a `"type"` tag; vectors are arrays of numbers, a generator
+//! matrix is an array of **columns** (one inner array per generator), constraint and shape
+//! matrices are arrays of **rows**. An optional `"version": 1` may be given. Unknown fields,
+//! inconsistent dimensions, non-finite numbers and sizes beyond [`Limits`] are rejected with a
+//! message that names the field.
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use super::{Ellipsoid, HPolytope, IntervalBox, PolyZonotope, SetError, SetResult, Zonotope};
+
+/// The format version this module reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Size caps for untrusted set data.
+pub struct Limits;
+
+impl Limits {
+    pub const MAX_DIM: usize = 1_000;
+    pub const MAX_GENERATORS: usize = 100_000;
+    pub const MAX_CONSTRAINTS: usize = 100_000;
+    pub const MAX_FACTORS: usize = 10_000;
+    /// Total numbers in one set.
+    pub const MAX_NUMBERS: usize = 4_000_000;
+}
+
+/// Any set of the library, as it appears in JSON.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Set {
+    Interval(IntervalBox),
+    Zonotope(Zonotope),
+    PolyZonotope(PolyZonotope),
+    HPolytope(HPolytope),
+    Ellipsoid(Ellipsoid),
+}
+
+impl Set {
+    pub fn dim(&self) -> usize {
+        match self {
+            Set::Interval(s) => s.dim(),
+            Set::Zonotope(s) => s.dim(),
+            Set::PolyZonotope(s) => s.dim(),
+            Set::HPolytope(s) => s.dim(),
+            Set::Ellipsoid(s) => s.dim(),
+        }
+    }
+
+    /// The `"type"` tag.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Set::Interval(_) => "interval",
+            Set::Zonotope(_) => "zonotope",
+            Set::PolyZonotope(_) => "polyzonotope",
+            Set::HPolytope(_) => "hpolytope",
+            Set::Ellipsoid(_) => "ellipsoid",
+        }
+    }
+
+    /// Tight box enclosure (`Unbounded` for unbounded H-polytopes, `Empty` for empty ones).
+    pub fn interval_hull(&self) -> SetResult<IntervalBox> {
+        match self {
+            Set::Interval(s) => Ok(s.clone()),
+            Set::Zonotope(s) => Ok(s.interval_hull()),
+            Set::PolyZonotope(s) => Ok(s.interval_hull()),
+            Set::HPolytope(s) => s.interval_hull(),
+            Set::Ellipsoid(s) => Ok(s.interval_hull()),
+        }
+    }
+
+    /// Parses and validates a set from JSON text.
+    pub fn from_json(text: &str) -> Result<Set, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("sets serialize")
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+enum RawSet {
+    Interval(RawInterval),
+    Zonotope(RawZonotope),
+    #[serde(rename = "polyzonotope")]
+    PolyZonotope(RawPolyZonotope),
+    #[serde(rename = "hpolytope")]
+    HPolytope(RawHPolytope),
+    Ellipsoid(RawEllipsoid),
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInterval {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    version: Option<u32>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawZonotope {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    version: Option<u32>,
+    center: Vec<f64>,
+    #[serde(default)]
+    generators: Vec<Vec<f64>>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPolyZonotope {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    version: Option<u32>,
+    center: Vec<f64>,
+    #[serde(default)]
+    generators: Vec<Vec<f64>>,
+    #[serde(default)]
+    independent: Vec<Vec<f64>>,
+    #[serde(default)]
+    exponents: Vec<Vec<u32>>,
+    #[serde(default)]
+    ids: Vec<u64>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHPolytope {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    version: Option<u32>,
+    /// Needed only when `a` has no rows (the whole space).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    dim: Option<usize>,
+    a: Vec<Vec<f64>>,
+    b: Vec<f64>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEllipsoid {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    version: Option<u32>,
+    center: Vec<f64>,
+    shape: Vec<Vec<f64>>,
+}
+
+fn err(ty: &str, msg: impl std::fmt::Display) -> SetError {
+    SetError::Invalid(format!("{ty}: {msg}"))
+}
+
+fn check_version(ty: &str, v: Option<u32>) -> SetResult<()> {
+    match v {
+        None | Some(FORMAT_VERSION) => Ok(()),
+        Some(v) => Err(err(ty, format!("version {v} is not supported (expected {FORMAT_VERSION})"))),
+    }
+}
+
+fn check_vector(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
+    if v.len() > Limits::MAX_DIM {
+        return Err(err(ty, format!("{field} has {} entries, more than the cap {}", v.len(), Limits::MAX_DIM)));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(err(ty, format!("{field}[{i}] is not finite")));
+    }
+    Ok(())
+}
+
+/// Checks that every inner array has `len` finite entries and the count is within `cap`.
+fn check_arrays(ty: &str, field: &str, arrays: &[Vec<f64>], len: usize, cap: usize) -> SetResult<()> {
+    if arrays.len() > cap {
+        return Err(err(ty, format!("{field} has {} entries, more than the cap {cap}", arrays.len())));
+    }
+    if arrays.len().saturating_mul(len) > Limits::MAX_NUMBERS {
+        return Err(err(ty, format!("{field} holds more than {} numbers", Limits::MAX_NUMBERS)));
+    }
+    for (k, a) in arrays.iter().enumerate() {
+        if a.len() != len {
+            return Err(err(ty, format!("{field}[{k}] has {} entries, expected {len}", a.len())));
+        }
+        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
+            return Err(err(ty, format!("{field}[{k}][{i}] is not finite")));
+        }
+    }
+    Ok(())
+}
+
+fn columns_to_matrix(n: usize, cols: &[Vec<f64>]) -> DMatrix<f64> {
+    DMatrix::from_fn(n, cols.len(), |i, j| cols[j][i])
+}
+
+fn rows_to_matrix(n: usize, rows: &[Vec<f64>]) -> DMatrix<f64> {
+    DMatrix::from_fn(rows.len(), n, |i, j| rows[i][j])
+}
+
+fn matrix_columns(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    m.column_iter().map(|c| c.iter().cloned().collect()).collect()
+}
+
+fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    m.row_iter().map(|r| r.iter().cloned().collect()).collect()
+}
+
+fn in_field(ty: &str, field: &str, e: SetError) -> SetError {
+    match e {
+        SetError::Invalid(msg) if msg.starts_with(ty) => SetError::Invalid(msg),
+        other => err(ty, format!("{field}: {other}")),
+    }
+}
+
+impl TryFrom<RawSet> for Set {
+    type Error = SetError;
+
+    fn try_from(raw: RawSet) -> SetResult<Set> {
+        match raw {
+            RawSet::Interval(r) => {
+                let ty = "interval";
+                check_version(ty, r.version)?;
+                check_vector(ty, "lower", &r.lower)?;
+                check_vector(ty, "upper", &r.upper)?;
+                if r.lower.len() != r.upper.len() {
+                    return Err(err(ty, format!("lower has {} entries but upper has {}", r.lower.len(), r.upper.len())));
+                }
+                IntervalBox::from_slices(&r.lower, &r.upper).map(Set::Interval).map_err(|e| in_field(ty, "lower/upper", e))
+            }
+            RawSet::Zonotope(r) => {
+                let ty = "zonotope";
+                check_version(ty, r.version)?;
+                check_vector(ty, "center", &r.center)?;
+                let n = r.center.len();
+                check_arrays(ty, "generators", &r.generators, n, Limits::MAX_GENERATORS)?;
+                Zonotope::new(DVector::from_vec(r.center), columns_to_matrix(n, &r.generators))
+                    .map(Set::Zonotope)
+                    .map_err(|e| in_field(ty, "center", e))
+            }
+            RawSet::PolyZonotope(r) => {
+                let ty = "polyzonotope";
+                check_version(ty, r.version)?;
+                check_vector(ty, "center", &r.center)?;
+                let n = r.center.len();
+                check_arrays(ty, "generators", &r.generators, n, Limits::MAX_GENERATORS)?;
+                check_arrays(ty, "independent", &r.independent, n, Limits::MAX_GENERATORS)?;
+                if r.ids.len() > Limits::MAX_FACTORS {
+                    return Err(err(ty, format!("ids has {} entries, more than the cap {}", r.ids.len(), Limits::MAX_FACTORS)));
+                }
+                if r.exponents.len() != r.generators.len() {
+                    return Err(err(
+                        ty,
+                        format!("exponents has {} entries but generators has {} (one exponent vector per generator)", r.exponents.len(), r.generators.len()),
+                    ));
+                }
+                let p = r.ids.len();
+                if r.generators.len().saturating_mul(p) > Limits::MAX_NUMBERS {
+                    return Err(err(ty, format!("exponents hold more than {} numbers", Limits::MAX_NUMBERS)));
+                }
+                for (k, e) in r.exponents.iter().enumerate() {
+                    if e.len() != p {
+                        return Err(err(ty, format!("exponents[{k}] has {} entries, expected {p} (one per id)", e.len())));
+                    }
+                }
+                let e = DMatrix::from_fn(p, r.exponents.len(), |i, j| r.exponents[j][i]);
+                PolyZonotope::new(
+                    DVector::from_vec(r.center),
+                    columns_to_matrix(n, &r.generators),
+                    columns_to_matrix(n, &r.independent),
+                    e,
+                    r.ids,
+                )
+                .map(Set::PolyZonotope)
+                .map_err(|e| in_field(ty, "exponents/ids", e))
+            }
+            RawSet::HPolytope(r) => {
+                let ty = "hpolytope";
+                check_version(ty, r.version)?;
+                let n = match (r.a.first(), r.dim) {
+                    (Some(row), Some(d)) if row.len() != d => {
+                        return Err(err(ty, format!("dim is {d} but a[0] has {} entries", row.len())));
+                    }
+                    (Some(row), _) => row.len(),
+                    (None, Some(d)) => d,
+                    (None, None) => return Err(err(ty, "a has no rows; give dim for the whole space")),
+                };
+                if n == 0 || n > Limits::MAX_DIM {
+                    return Err(err(ty, format!("dimension {n} outside 1..={}", Limits::MAX_DIM)));
+                }
+                check_arrays(ty, "a", &r.a, n, Limits::MAX_CONSTRAINTS)?;
+                if r.b.len() != r.a.len() {
+                    return Err(err(ty, format!("b has {} entries but a has {} rows", r.b.len(), r.a.len())));
+                }
+                if let Some(i) = r.b.iter().position(|x| !x.is_finite()) {
+                    return Err(err(ty, format!("b[{i}] is not finite")));
+                }
+                HPolytope::new(rows_to_matrix(n, &r.a), DVector::from_vec(r.b))
+                    .map(Set::HPolytope)
+                    .map_err(|e| in_field(ty, "a", e))
+            }
+            RawSet::Ellipsoid(r) => {
+                let ty = "ellipsoid";
+                check_version(ty, r.version)?;
+                check_vector(ty, "center", &r.center)?;
+                let n = r.center.len();
+                if r.shape.len() != n {
+                    return Err(err(ty, format!("shape has {} rows, expected {n}", r.shape.len())));
+                }
+                check_arrays(ty, "shape", &r.shape, n, Limits::MAX_DIM)?;
+                Ellipsoid::new(DVector::from_vec(r.center), rows_to_matrix(n, &r.shape))
+                    .map(Set::Ellipsoid)
+                    .map_err(|e| in_field(ty, "shape", e))
+            }
+        }
+    }
+}
+
+impl From<&Set> for RawSet {
+    fn from(s: &Set) -> RawSet {
+        match s {
+            Set::Interval(b) => RawSet::Interval(RawInterval {
+                version: None,
+                lower: b.lower().iter().cloned().collect(),
+                upper: b.upper().iter().cloned().collect(),
+            }),
+            Set::Zonotope(z) => RawSet::Zonotope(RawZonotope {
+                version: None,
+                center: z.center().iter().cloned().collect(),
+                generators: matrix_columns(z.generators()),
+            }),
+            Set::PolyZonotope(p) => RawSet::PolyZonotope(RawPolyZonotope {
+                version: None,
+                center: p.center().iter().cloned().collect(),
+                generators: matrix_columns(p.dependent_generators()),
+                independent: matrix_columns(p.independent_generators()),
+                exponents: p.exponents().column_iter().map(|c| c.iter().cloned().collect()).collect(),
+                ids: p.ids().to_vec(),
+            }),
+            Set::HPolytope(h) => RawSet::HPolytope(RawHPolytope {
+                version: None,
+                dim: (h.num_constraints() == 0).then_some(h.dim()),
+                a: matrix_rows(h.a()),
+                b: h.b().iter().cloned().collect(),
+            }),
+            Set::Ellipsoid(e) => RawSet::Ellipsoid(RawEllipsoid {
+                version: None,
+                center: e.center().iter().cloned().collect(),
+                shape: matrix_rows(e.shape()),
+            }),
+        }
+    }
+}
+
+impl Serialize for Set {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        RawSet::from(self).serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Set {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Set, D::Error> {
+        let raw = RawSet::deserialize(d)?;
+        Set::try_from(raw).map_err(serde::de::Error::custom)
+    }
+}
+
+macro_rules! set_conversions {
+    ($($variant:ident($ty:ty) $name:literal),*) => {$(
+        impl From<$ty> for Set {
+            fn from(s: $ty) -> Set { Set::$variant(s) }
+        }
+        impl Serialize for $ty {
+            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                RawSet::from(&Set::$variant(self.clone())).serialize(s)
+            }
+        }
+        impl<'de> Deserialize<'de> for $ty {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<$ty, D::Error> {
+                match Set::deserialize(d)? {
+                    Set::$variant(s) => Ok(s),
+                    other => Err(serde::de::Error::custom(format!(
+                        "expected a set of type \"{}\", got \"{}\"",
+                        $name, other.type_name()
+                    ))),
+                }
+            }
+        }
+    )*};
+}
+
+set_conversions!(
+    Interval(IntervalBox) "interval",
+    Zonotope(Zonotope) "zonotope",
+    PolyZonotope(PolyZonotope) "polyzonotope",
+    HPolytope(HPolytope) "hpolytope",
+    Ellipsoid(Ellipsoid) "ellipsoid"
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zonotope_round_trip_and_column_convention() {
+        let text = r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[0.5,0.5],[0,2]]}"#;
+        let s = Set::from_json(text).unwrap();
+        let Set::Zonotope(z) = &s else { panic!("wrong type") };
+        assert_eq!(z.num_generators(), 3);
+        assert_eq!(z.generators()[(1, 2)], 2.0);
+        let back = Set::from_json(&s.to_json()).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let cases = [
+            (r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[1]]}"#, "generators[1]"),
+            (r#"{"type":"zonotope","center":[1,2],"gens":[]}"#, "gens"),
+            (r#"{"type":"interval","lower":[0,0],"upper":[1]}"#, "upper"),
+            (r#"{"type":"interval","lower":[2],"upper":[1]}"#, "lower[0]"),
+            (r#"{"type":"hpolytope","a":[[1,0]],"b":[1,2]}"#, "b has 2"),
+            (r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,0],[0,-1]]}"#, "positive semidefinite"),
+            (r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[1,1]],"ids":[1]}"#, "exponents[0]"),
+            (r#"{"type":"polyzonotope","center":[0],"generators":[[1],[2]],"exponents":[[1,0],[0,1]],"ids":[1,1]}"#, "unique"),
+            (r#"{"type":"zonotope","version":2,"center":[0]}"#, "version"),
+            (r#"{"type":"circle","center":[0]}"#, "circle"),
+        ];
+        for (text, needle) in cases {
+            let e = Set::from_json(text).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text}: error {e:?} does not mention {needle:?}");
+        }
+    }
+}

@@ -1,0 +1,145 @@
+//! Small dense linear-algebra helpers shared by the set operations.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Relative rank tolerance: singular values below `RANK_TOL · σ_max` count as zero.
+pub const RANK_TOL: f64 = 1e-10;
+
+/// Symmetric part `(M + Mᵀ)/2`.
+pub fn symmetrize(m: &DMatrix<f64>) -> DMatrix<f64> {
+    (m + m.transpose()) * 0.5
+}
+
+/// Symmetric square root `U diag(√max(λ,0)) Uᵀ` of a symmetric PSD matrix (thesis Th. 2.3 with
+/// the missing `Uᵀ` restored; spec §1).
+pub fn sqrtm_psd(q: &DMatrix<f64>) -> DMatrix<f64> {
+    let e = symmetrize(q).symmetric_eigen();
+    let d = e.eigenvalues.map(|l| l.max(0.0).sqrt());
+    &e.eigenvectors * DMatrix::from_diagonal(&d) * e.eigenvectors.transpose()
+}
+
+/// Symmetric inverse square root of a symmetric positive definite matrix; `None` if it is
+/// singular to working precision.
+pub fn inv_sqrtm_pd(q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let e = symmetrize(q).symmetric_eigen();
+    let lmax = e.eigenvalues.iter().cloned().fold(0.0_f64, f64::max);
+    if lmax <= 0.0 || e.eigenvalues.iter().any(|&l| l <= RANK_TOL * lmax) {
+        return None;
+    }
+    let d = e.eigenvalues.map(|l| 1.0 / l.sqrt());
+    Some(&e.eigenvectors * DMatrix::from_diagonal(&d) * e.eigenvectors.transpose())
+}
+
+/// Orthonormal bases of the range of `g` (n×r) and of its orthogonal complement (n×(n−r)),
+/// from an SVD, with the numerical rank decided by [`RANK_TOL`] on the singular values.
+pub fn range_and_complement(g: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = g.nrows();
+    if g.ncols() == 0 || g.iter().all(|&v| v == 0.0) {
+        return (DMatrix::zeros(n, 0), DMatrix::identity(n, n));
+    }
+    // Pad to at least n columns so that U is a full n×n orthogonal matrix.
+    let padded = if g.ncols() < n { hcat(g, &DMatrix::zeros(n, n - g.ncols())) } else { g.clone() };
+    let svd = padded.svd(true, false);
+    let u = svd.u.expect("U requested");
+    let sv = svd.singular_values;
+    let smax = sv.iter().cloned().fold(0.0_f64, f64::max);
+    let mut idx: Vec<usize> = (0..sv.len()).collect();
+    idx.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
+    let rank = idx.iter().filter(|&&i| sv[i] > RANK_TOL * smax).count();
+    let range = DMatrix::from_fn(n, rank, |i, j| u[(i, idx[j])]);
+    let compl = DMatrix::from_fn(n, n - rank, |i, j| u[(i, idx[rank + j])]);
+    (range, compl)
+}
+
+/// Numerical rank.
+pub fn rank(g: &DMatrix<f64>) -> usize {
+    range_and_complement(g).0.ncols()
+}
+
+/// A unit vector orthogonal to the `k = n−1` columns of `v` (n×(n−1)), or `None` if they are
+/// linearly dependent. Computed from the complement of their range.
+pub fn normal_of(v: &DMatrix<f64>) -> Option<DVector<f64>> {
+    let (range, compl) = range_and_complement(v);
+    if range.ncols() + 1 != v.nrows() || compl.ncols() != 1 {
+        return None;
+    }
+    Some(compl.column(0).into_owned())
+}
+
+/// Thesis Def. 2.1: per entry the smaller of absolute and relative error, maximised.
+pub fn tol(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    assert_eq!(a.shape(), b.shape(), "tol: shapes differ");
+    a.iter()
+        .zip(b.iter())
+        .map(|(&x, &y)| {
+            let abs = (x - y).abs();
+            let m = x.abs().min(y.abs());
+            if m == 0.0 { abs } else { abs.min(abs / m) }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Column-wise 1-norms, ∞-norms and 2-norms.
+pub fn column_norms(g: &DMatrix<f64>) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let mut n1 = Vec::with_capacity(g.ncols());
+    let mut ninf = Vec::with_capacity(g.ncols());
+    let mut n2 = Vec::with_capacity(g.ncols());
+    for c in g.column_iter() {
+        n1.push(c.iter().map(|x| x.abs()).sum());
+        ninf.push(c.iter().fold(0.0_f64, |a, x| a.max(x.abs())));
+        n2.push(c.norm());
+    }
+    (n1, ninf, n2)
+}
+
+/// Row-wise `|M|·1`.
+pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
+    DVector::from_fn(m.nrows(), |i, _| m.row(i).iter().map(|x| x.abs()).sum())
+}
+
+/// Select columns by index.
+pub fn select_columns(m: &DMatrix<f64>, idx: &[usize]) -> DMatrix<f64> {
+    DMatrix::from_fn(m.nrows(), idx.len(), |i, j| m[(i, idx[j])])
+}
+
+/// Horizontal concatenation `[a, b]` (same number of rows).
+pub fn hcat(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    assert_eq!(a.nrows(), b.nrows(), "hcat: row counts differ");
+    let mut out = DMatrix::zeros(a.nrows(), a.ncols() + b.ncols());
+    out.columns_mut(0, a.ncols()).copy_from(a);
+    out.columns_mut(a.ncols(), b.ncols()).copy_from(b);
+    out
+}
+
+/// Block-diagonal `[[a, 0], [0, b]]`.
+pub fn blkdiag(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(a.nrows() + b.nrows(), a.ncols() + b.ncols());
+    out.view_mut((0, 0), a.shape()).copy_from(a);
+    out.view_mut((a.nrows(), a.ncols()), b.shape()).copy_from(b);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sqrtm_squares_back() {
+        let q = DMatrix::from_row_slice(2, 2, &[10.0, 5.0, 5.0, 7.0]);
+        let r = sqrtm_psd(&q);
+        assert!(tol(&(&r * &r), &q) < 1e-12);
+        let ri = inv_sqrtm_pd(&q).unwrap();
+        assert!(tol(&(&ri * &q * &ri), &DMatrix::identity(2, 2)) < 1e-12);
+        assert!(inv_sqrtm_pd(&DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0])).is_none());
+    }
+
+    #[test]
+    fn rank_and_normal() {
+        let g = DMatrix::from_row_slice(3, 2, &[1.0, 2.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(rank(&g), 1);
+        let v = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+        let nrm = normal_of(&v).unwrap();
+        assert!((nrm[2].abs() - 1.0).abs() < 1e-12);
+        assert!(normal_of(&g).is_none());
+    }
+}

@@ -1,0 +1,725 @@
+//! Sparse polynomial zonotopes `⟨c, G, G_I, E, id⟩` (thesis Def. 2.23; Kochdumper & Althoff
+//! 2021; spec §6.6):
+//!
+//! `{ c + Σₖ G(:,k) Πᵢ α_{id(i)}^{E(i,k)} + G_I ξ | α ∈ [−1,1]ᵖ, ξ ∈ [−1,1]^q }`.
+//!
+//! Dependent factors carry **global identifiers**, so dependencies survive across operations:
+//! two sets that share an id share that factor. Operations that introduce new factors draw
+//! fresh ids from a process-wide counter ([`fresh_ids`]); every constructor registers the ids
+//! it is given so fresh ids never collide with them. Independent factors have no identity.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::{DMatrix, DVector};
+
+use super::linalg::{blkdiag, hcat, select_columns};
+use super::{ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite};
+use crate::rng::SplitMix64;
+
+/// Largest exponent accepted from untrusted data.
+pub const MAX_EXPONENT: u32 = 64;
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+/// `k` identifiers never handed out before (in this process) and larger than every id any
+/// constructed polynomial zonotope has used.
+pub fn fresh_ids(k: usize) -> Vec<u64> {
+    let first = NEXT_ID.fetch_add(k as u64, Ordering::Relaxed);
+    (first..first + k as u64).collect()
+}
+
+fn register_ids(ids: &[u64]) {
+    if let Some(&m) = ids.iter().max() {
+        NEXT_ID.fetch_max(m.saturating_add(1), Ordering::Relaxed);
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolyZonotope {
+    center: DVector<f64>,
+    dependent: DMatrix<f64>,
+    independent: DMatrix<f64>,
+    exponents: DMatrix<u32>,
+    ids: Vec<u64>,
+}
+
+impl PolyZonotope {
+    /// Checked constructor. `dependent` is n×h, `independent` n×q, `exponents` p×h with
+    /// `p = ids.len()`, ids unique, exponents ≤ [`MAX_EXPONENT`], numbers finite.
+    pub fn new(
+        center: DVector<f64>,
+        dependent: DMatrix<f64>,
+        independent: DMatrix<f64>,
+        exponents: DMatrix<u32>,
+        ids: Vec<u64>,
+    ) -> SetResult<Self> {
+        let n = center.len();
+        if n == 0 {
+            return Err(SetError::Invalid("a polynomial zonotope needs dimension ≥ 1".into()));
+        }
+        check_dim("polyzonotope generators (rows)", n, dependent.nrows())?;
+        check_dim("polyzonotope independent (rows)", n, independent.nrows())?;
+        check_dim("polyzonotope exponents (columns)", dependent.ncols(), exponents.ncols())?;
+        check_dim("polyzonotope exponents (rows) vs ids", ids.len(), exponents.nrows())?;
+        check_finite("center", center.iter())?;
+        check_finite("generators", dependent.iter())?;
+        check_finite("independent", independent.iter())?;
+        if let Some(e) = exponents.iter().find(|&&e| e > MAX_EXPONENT) {
+            return Err(SetError::Invalid(format!("exponent {e} exceeds the cap {MAX_EXPONENT}")));
+        }
+        let mut sorted = ids.clone();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            return Err(SetError::Invalid("factor ids must be unique".into()));
+        }
+        register_ids(&ids);
+        Ok(PolyZonotope {
+            center,
+            dependent,
+            independent,
+            exponents,
+            ids,
+        })
+    }
+
+    fn from_parts(
+        center: DVector<f64>,
+        dependent: DMatrix<f64>,
+        independent: DMatrix<f64>,
+        exponents: DMatrix<u32>,
+        ids: Vec<u64>,
+    ) -> Self {
+        debug_assert_eq!(dependent.ncols(), exponents.ncols());
+        debug_assert_eq!(ids.len(), exponents.nrows());
+        PolyZonotope {
+            center,
+            dependent,
+            independent,
+            exponents,
+            ids,
+        }
+    }
+
+    /// The zonotope `⟨c, G⟩` as a PZ: one fresh dependent factor per generator (identity `E`).
+    pub fn from_zonotope(z: &Zonotope) -> PolyZonotope {
+        let m = z.num_generators();
+        PolyZonotope::from_parts(
+            z.center().clone(),
+            z.generators().clone(),
+            DMatrix::zeros(z.dim(), 0),
+            DMatrix::identity(m, m),
+            fresh_ids(m),
+        )
+    }
+
+    /// `⟨c, G⟩` with its generators as *independent* generators (no dependencies).
+    pub fn from_zonotope_independent(z: &Zonotope) -> PolyZonotope {
+        PolyZonotope::from_parts(
+            z.center().clone(),
+            DMatrix::zeros(z.dim(), 0),
+            z.generators().clone(),
+            DMatrix::zeros(0, 0),
+            Vec::new(),
+        )
+    }
+
+    pub fn center(&self) -> &DVector<f64> {
+        &self.center
+    }
+    pub fn dependent_generators(&self) -> &DMatrix<f64> {
+        &self.dependent
+    }
+    pub fn independent_generators(&self) -> &DMatrix<f64> {
+        &self.independent
+    }
+    pub fn exponents(&self) -> &DMatrix<u32> {
+        &self.exponents
+    }
+    pub fn ids(&self) -> &[u64] {
+        &self.ids
+    }
+    pub fn dim(&self) -> usize {
+        self.center.len()
+    }
+    pub fn num_dependent(&self) -> usize {
+        self.dependent.ncols()
+    }
+    pub fn num_independent(&self) -> usize {
+        self.independent.ncols()
+    }
+    pub fn num_factors(&self) -> usize {
+        self.ids.len()
+    }
+    /// `(h + q) / n`.
+    pub fn order(&self) -> f64 {
+        (self.num_dependent() + self.num_independent()) as f64 / self.dim() as f64
+    }
+    /// Largest total degree of a monomial.
+    pub fn degree(&self) -> u32 {
+        self.exponents.column_iter().map(|c| c.iter().sum::<u32>()).max().unwrap_or(0)
+    }
+
+    /// `A·PZ = ⟨Ac, AG, AG_I, E, id⟩` ([61, Prop. 8]).
+    pub fn linear_map(&self, a: &DMatrix<f64>) -> SetResult<PolyZonotope> {
+        check_dim("linear_map", self.dim(), a.ncols())?;
+        check_finite("matrix", a.iter())?;
+        Ok(PolyZonotope::from_parts(
+            a * &self.center,
+            a * &self.dependent,
+            a * &self.independent,
+            self.exponents.clone(),
+            self.ids.clone(),
+        ))
+    }
+
+    pub fn translate(&self, v: &DVector<f64>) -> SetResult<PolyZonotope> {
+        check_dim("translate", self.dim(), v.len())?;
+        let mut out = self.clone();
+        out.center += v;
+        Ok(out)
+    }
+
+    /// Copy of `self` whose ids that also occur in `avoid` are replaced by fresh ones.
+    fn relabel_against(&self, avoid: &[u64]) -> PolyZonotope {
+        let mut out = self.clone();
+        let clash: Vec<usize> = (0..out.ids.len()).filter(|&i| avoid.contains(&out.ids[i])).collect();
+        let new = fresh_ids(clash.len());
+        for (k, &i) in clash.iter().enumerate() {
+            out.ids[i] = new[k];
+        }
+        out
+    }
+
+    /// Minkowski sum `A ⊕ B = {a + b}` with independent operands ([61, Prop. 9]): factor ids of
+    /// `other` that clash with `self`'s are renamed, exponents are block-diagonal.
+    pub fn minkowski_sum(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
+        check_dim("minkowski_sum", self.dim(), other.dim())?;
+        let b = other.relabel_against(&self.ids);
+        let ids = [self.ids.clone(), b.ids].concat();
+        Ok(PolyZonotope::from_parts(
+            &self.center + &b.center,
+            hcat(&self.dependent, &b.dependent),
+            hcat(&self.independent, &b.independent),
+            blkdiag_u32(&self.exponents, &b.exponents),
+            ids,
+        ))
+    }
+
+    /// `PZ ⊕ Z`: the zonotope's generators become independent generators.
+    pub fn minkowski_sum_zonotope(&self, z: &Zonotope) -> SetResult<PolyZonotope> {
+        check_dim("minkowski_sum_zonotope", self.dim(), z.dim())?;
+        let mut out = self.clone();
+        out.center += z.center();
+        out.independent = hcat(&self.independent, z.generators());
+        Ok(out)
+    }
+
+    /// Exact sum `A ⊕ₑ B = {a(α) + b(α)}`: shared ids denote the same factor
+    /// (CORA `exactPlus`); `⊆ A ⊕ B`.
+    pub fn exact_sum(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
+        check_dim("exact_sum", self.dim(), other.dim())?;
+        let (ids, ea, eb) = merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
+        Ok(PolyZonotope::from_parts(
+            &self.center + &other.center,
+            hcat(&self.dependent, &other.dependent),
+            hcat(&self.independent, &other.independent),
+            hcat_u32(&ea, &eb),
+            ids,
+        )
+        .compact())
+    }
+
+    /// Cartesian product with independent operands (clashing ids of `other` renamed).
+    pub fn cartesian_product(&self, other: &PolyZonotope) -> PolyZonotope {
+        let b = other.relabel_against(&self.ids);
+        let ids = [self.ids.clone(), b.ids].concat();
+        PolyZonotope::from_parts(
+            vcat_vec(&self.center, &b.center),
+            blkdiag(&self.dependent, &b.dependent),
+            blkdiag(&self.independent, &b.independent),
+            blkdiag_u32(&self.exponents, &b.exponents),
+            ids,
+        )
+    }
+
+    /// Cartesian product keeping shared ids as the same factor: `{[a(α); b(α)]}` (needed for
+    /// extended states whose parts depend on the same initial-set factors).
+    pub fn cartesian_product_dependent(&self, other: &PolyZonotope) -> PolyZonotope {
+        let (ids, ea, eb) = merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
+        let (n1, n2) = (self.dim(), other.dim());
+        let (h1, h2) = (self.num_dependent(), other.num_dependent());
+        let mut g = DMatrix::zeros(n1 + n2, h1 + h2);
+        g.view_mut((0, 0), (n1, h1)).copy_from(&self.dependent);
+        g.view_mut((n1, h1), (n2, h2)).copy_from(&other.dependent);
+        PolyZonotope::from_parts(
+            vcat_vec(&self.center, &other.center),
+            g,
+            blkdiag(&self.independent, &other.independent),
+            hcat_u32(&ea, &eb),
+            ids,
+        )
+        .compact()
+    }
+
+    /// Quadratic map `{x | xᵢ = sᵀQ⁽ⁱ⁾s, s ∈ PZ}` (thesis Def. 2.14, [61, Prop. 12]). Exact when
+    /// there are no independent generators; otherwise the terms involving independent factors are
+    /// enclosed by zonotope maps and added as independent generators (spec §6.6 item 7).
+    pub fn quad_map(&self, q: &[DMatrix<f64>]) -> SetResult<PolyZonotope> {
+        for qi in q {
+            check_dim("quad_map (rows)", self.dim(), qi.nrows())?;
+            check_dim("quad_map (columns)", self.dim(), qi.ncols())?;
+        }
+        self.quad_map_impl(None, q)
+    }
+
+    /// Mixed quadratic map `{x | xᵢ = aᵀQ⁽ⁱ⁾b, a ∈ self, b ∈ other}`; shared ids are the
+    /// same factor (dependencies kept), independent parts enclosed as in [`Self::quad_map`].
+    pub fn quad_map_mixed(&self, other: &PolyZonotope, q: &[DMatrix<f64>]) -> SetResult<PolyZonotope> {
+        for qi in q {
+            check_dim("quad_map_mixed (rows)", self.dim(), qi.nrows())?;
+            check_dim("quad_map_mixed (columns)", other.dim(), qi.ncols())?;
+        }
+        self.quad_map_impl(Some(other), q)
+    }
+
+    fn quad_map_impl(&self, other: Option<&PolyZonotope>, q: &[DMatrix<f64>]) -> SetResult<PolyZonotope> {
+        if q.is_empty() {
+            return Err(SetError::Invalid("quad_map needs at least one matrix".into()));
+        }
+        for qi in q {
+            check_finite("quad_map matrix", qi.iter())?;
+        }
+        let b = other.unwrap_or(self);
+        let (ids, ea, eb) = if other.is_some() {
+            merge_exponents(&self.ids, &self.exponents, &b.ids, &b.exponents)
+        } else {
+            (self.ids.clone(), self.exponents.clone(), self.exponents.clone())
+        };
+        let p = ids.len();
+        let ga = hcat(&DMatrix::from_column_slice(self.dim(), 1, self.center.as_slice()), &self.dependent);
+        let gb = hcat(&DMatrix::from_column_slice(b.dim(), 1, b.center.as_slice()), &b.dependent);
+        let hat_a = hcat_u32(&DMatrix::zeros(p, 1), &ea);
+        let hat_b = hcat_u32(&DMatrix::zeros(p, 1), &eb);
+        let (ma, mb) = (ga.ncols(), gb.ncols());
+        let pairs: Vec<(usize, usize)> = if other.is_none() {
+            (0..ma).flat_map(|j| (j..ma).map(move |k| (j, k))).collect()
+        } else {
+            (0..ma).flat_map(|j| (0..mb).map(move |k| (j, k))).collect()
+        };
+        let mut g = DMatrix::zeros(q.len(), pairs.len());
+        for (i, qi) in q.iter().enumerate() {
+            if qi.iter().all(|&v| v == 0.0) {
+                continue;
+            }
+            let m = ga.transpose() * (qi * &gb);
+            for (col, &(j, k)) in pairs.iter().enumerate() {
+                g[(i, col)] = if other.is_none() && j != k { m[(j, k)] + m[(k, j)] } else { m[(j, k)] };
+            }
+        }
+        let e = DMatrix::from_fn(p, pairs.len(), |r, col| {
+            let (j, k) = pairs[col];
+            hat_a[(r, j)] + hat_b[(r, k)]
+        });
+        let mut out = PolyZonotope::from_parts(DVector::zeros(q.len()), g, DMatrix::zeros(q.len(), 0), e, ids);
+        // Terms with independent factors: enclosures.
+        let za_dep = self.dependent_part_zonotope();
+        let zb_dep = b.dependent_part_zonotope();
+        let za_ind = self.independent_part_zonotope();
+        let zb_ind = b.independent_part_zonotope();
+        let mut extra: Vec<Zonotope> = Vec::new();
+        if other.is_none() {
+            if self.num_independent() > 0 {
+                let sym: Vec<DMatrix<f64>> = q.iter().map(|qi| qi + qi.transpose()).collect();
+                extra.push(za_dep.quad_map_mixed(&za_ind, &sym)?);
+                extra.push(za_ind.quad_map(q)?);
+            }
+        } else {
+            if b.num_independent() > 0 {
+                extra.push(za_dep.quad_map_mixed(&zb_ind, q)?);
+            }
+            if self.num_independent() > 0 {
+                extra.push(za_ind.quad_map_mixed(&zb_dep, q)?);
+                if b.num_independent() > 0 {
+                    extra.push(za_ind.quad_map_mixed(&zb_ind, q)?);
+                }
+            }
+        }
+        for z in extra {
+            out = out.minkowski_sum_zonotope(&z)?;
+        }
+        Ok(out.compact())
+    }
+
+    /// Zonotope enclosure of the dependent part `{c + Σ G α^E}` (Prop. 4.4 without G_I).
+    fn dependent_part_zonotope(&self) -> Zonotope {
+        let mut d = self.clone();
+        d.independent = DMatrix::zeros(self.dim(), 0);
+        d.to_zonotope()
+    }
+
+    fn independent_part_zonotope(&self) -> Zonotope {
+        Zonotope::from_parts_unchecked(DVector::zeros(self.dim()), self.independent.clone())
+    }
+
+    /// Merges generators with equal exponent vectors, moves constant monomials into the centre,
+    /// drops zero generators and unused factors (CORA `compact`).
+    pub fn compact(&self) -> PolyZonotope {
+        let n = self.dim();
+        let mut center = self.center.clone();
+        let mut index: HashMap<Vec<u32>, usize> = HashMap::new();
+        let mut cols: Vec<DVector<f64>> = Vec::new();
+        let mut exps: Vec<Vec<u32>> = Vec::new();
+        for k in 0..self.num_dependent() {
+            let e: Vec<u32> = self.exponents.column(k).iter().cloned().collect();
+            let g = self.dependent.column(k);
+            if e.iter().all(|&x| x == 0) {
+                center += g;
+                continue;
+            }
+            match index.get(&e) {
+                Some(&j) => cols[j] += g,
+                None => {
+                    index.insert(e.clone(), cols.len());
+                    cols.push(g.into_owned());
+                    exps.push(e);
+                }
+            }
+        }
+        let keep: Vec<usize> = (0..cols.len()).filter(|&j| cols[j].iter().any(|&v| v != 0.0)).collect();
+        let used_rows: Vec<usize> =
+            (0..self.ids.len()).filter(|&r| keep.iter().any(|&j| exps[j][r] != 0)).collect();
+        let dependent = DMatrix::from_fn(n, keep.len(), |i, j| cols[keep[j]][i]);
+        let exponents = DMatrix::from_fn(used_rows.len(), keep.len(), |r, j| exps[keep[j]][used_rows[r]]);
+        let ids = used_rows.iter().map(|&r| self.ids[r]).collect();
+        let ind_keep: Vec<usize> = (0..self.num_independent())
+            .filter(|&j| self.independent.column(j).iter().any(|&v| v != 0.0))
+            .collect();
+        PolyZonotope::from_parts(center, dependent, select_columns(&self.independent, &ind_keep), exponents, ids)
+    }
+
+    /// Zonotope enclosure (thesis Prop. 4.4): monomials with only even exponents range over
+    /// `[0, 1]`, the others over `[−1, 1]`:
+    /// `⟨c + ½ΣG(:,I_even), [G(:,I_odd), ½G(:,I_even), G_I]⟩`. Runs [`Self::compact`] first.
+    pub fn to_zonotope(&self) -> Zonotope {
+        let pz = self.compact();
+        let mut center = pz.center.clone();
+        let mut cols: Vec<DVector<f64>> = Vec::new();
+        for k in 0..pz.num_dependent() {
+            let g = pz.dependent.column(k);
+            if pz.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+                center += g * 0.5;
+                cols.push(g * 0.5);
+            } else {
+                cols.push(g.into_owned());
+            }
+        }
+        let mut g = DMatrix::from_fn(pz.dim(), cols.len(), |i, j| cols[j][i]);
+        g = hcat(&g, &pz.independent);
+        Zonotope::from_parts_unchecked(center, g)
+    }
+
+    /// Box enclosure through the zonotope enclosure (CORA's default `interval`).
+    pub fn interval_hull(&self) -> super::IntervalBox {
+        self.to_zonotope().interval_hull()
+    }
+
+    /// Upper bound of the support function via the zonotope enclosure (thesis sec. 2.6.6:
+    /// the exact value is NP-hard).
+    pub fn support_function_upper(&self, l: &DVector<f64>) -> SetResult<f64> {
+        self.to_zonotope().support_function(l)
+    }
+
+    /// Order reduction ([61, Prop. 16], CORA `reduce`, spec §8.4): keeps the `n·o − n` longest
+    /// generators (even-exponent dependent generators counted at half length), encloses the rest
+    /// by a zonotope reduced to a parallelotope with `method`, adds it as independent generators.
+    pub fn reduce(&self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
+        if order == 0 {
+            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
+        }
+        let pz = self.compact();
+        let n = pz.dim();
+        let (h, q) = (pz.num_dependent(), pz.num_independent());
+        if h + q <= n * order {
+            return Ok(pz);
+        }
+        let keep_count = n * (order - 1);
+        let mut len: Vec<(f64, usize)> = Vec::with_capacity(h + q);
+        for k in 0..h {
+            let even = pz.exponents.column(k).iter().all(|&e| e % 2 == 0);
+            let g = pz.dependent.column(k);
+            len.push((if even { 0.25 } else { 1.0 } * g.norm_squared(), k));
+        }
+        for k in 0..q {
+            len.push((pz.independent.column(k).norm_squared(), h + k));
+        }
+        // Longest first; ties: lower index kept.
+        len.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let kept: Vec<usize> = len[..keep_count].iter().map(|x| x.1).collect();
+        let (mut kd, mut ki, mut rd, mut ri) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for idx in 0..h + q {
+            let keep = kept.contains(&idx);
+            match (idx < h, keep) {
+                (true, true) => kd.push(idx),
+                (true, false) => rd.push(idx),
+                (false, true) => ki.push(idx - h),
+                (false, false) => ri.push(idx - h),
+            }
+        }
+        let removed = PolyZonotope::from_parts(
+            DVector::zeros(n),
+            select_columns(&pz.dependent, &rd),
+            select_columns(&pz.independent, &ri),
+            select_columns_u32(&pz.exponents, &rd),
+            pz.ids.clone(),
+        );
+        let boxed = removed.to_zonotope().reduce_to_parallelotope(method)?;
+        let out = PolyZonotope::from_parts(
+            &pz.center + boxed.center(),
+            select_columns(&pz.dependent, &kd),
+            hcat(&select_columns(&pz.independent, &ki), boxed.generators()),
+            select_columns_u32(&pz.exponents, &kd),
+            pz.ids.clone(),
+        );
+        Ok(out.compact())
+    }
+
+    /// Makes the independent generators dependent: they are enclosed by a parallelotope
+    /// (`method`) whose n generators get fresh factor ids (CORA `restructure`, simplified; the
+    /// thesis does not use it, spec §8.5). Dependent generators are kept unchanged.
+    pub fn restructure(&self, method: ReductionMethod) -> SetResult<PolyZonotope> {
+        let pz = self.compact();
+        if pz.num_independent() == 0 {
+            return Ok(pz);
+        }
+        let z = Zonotope::from_parts_unchecked(DVector::zeros(pz.dim()), pz.independent.clone())
+            .reduce_to_parallelotope(method)?;
+        let k = z.num_generators();
+        let new_ids = fresh_ids(k);
+        let p = pz.ids.len();
+        let mut e = DMatrix::zeros(p + k, pz.num_dependent() + k);
+        e.view_mut((0, 0), (p, pz.num_dependent())).copy_from(&pz.exponents);
+        for j in 0..k {
+            e[(p + j, pz.num_dependent() + j)] = 1;
+        }
+        Ok(PolyZonotope::from_parts(
+            pz.center.clone(),
+            hcat(&pz.dependent, z.generators()),
+            DMatrix::zeros(pz.dim(), 0),
+            e,
+            [pz.ids.clone(), new_ids].concat(),
+        ))
+    }
+
+    /// Substitutes values for some dependent factors (by id), keeping the others symbolic:
+    /// the operation an online controller uses to resolve a stored law at the measured
+    /// factors (thesis subset property, Prop. A.2 with constant substitutes).
+    pub fn resolve(&self, values: &[(u64, f64)]) -> SetResult<PolyZonotope> {
+        for &(id, v) in values {
+            if !self.ids.contains(&id) {
+                return Err(SetError::Invalid(format!("factor id {id} is not a factor of this set")));
+            }
+            if !(v.is_finite() && v.abs() <= 1.0) {
+                return Err(SetError::Invalid(format!("factor {id} value {v} outside [-1, 1]")));
+            }
+        }
+        let mut g = self.dependent.clone();
+        let mut e = self.exponents.clone();
+        for &(id, v) in values {
+            let r = self.ids.iter().position(|&x| x == id).expect("checked above");
+            for k in 0..g.ncols() {
+                let p = e[(r, k)];
+                if p > 0 {
+                    let f = v.powi(p as i32);
+                    g.column_mut(k).scale_mut(f);
+                    e[(r, k)] = 0;
+                }
+            }
+        }
+        Ok(PolyZonotope::from_parts(self.center.clone(), g, self.independent.clone(), e, self.ids.clone()).compact())
+    }
+
+    /// The point for dependent factors `alpha` (in `ids` order) and independent factors `xi`.
+    pub fn evaluate(&self, alpha: &[f64], xi: &[f64]) -> SetResult<DVector<f64>> {
+        check_dim("evaluate (dependent factors)", self.num_factors(), alpha.len())?;
+        check_dim("evaluate (independent factors)", self.num_independent(), xi.len())?;
+        let mut x = self.center.clone();
+        for k in 0..self.num_dependent() {
+            let mono: f64 = (0..self.num_factors()).map(|r| alpha[r].powi(self.exponents[(r, k)] as i32)).product();
+            x.axpy(mono, &self.dependent.column(k), 1.0);
+        }
+        x += &self.independent * DVector::from_column_slice(xi);
+        Ok(x)
+    }
+
+    /// Points at uniformly random factors.
+    pub fn sample(&self, rng: &mut SplitMix64, count: usize) -> Vec<DVector<f64>> {
+        (0..count)
+            .map(|_| {
+                let a: Vec<f64> = (0..self.num_factors()).map(|_| rng.unit()).collect();
+                let x: Vec<f64> = (0..self.num_independent()).map(|_| rng.unit()).collect();
+                self.evaluate(&a, &x).expect("sizes match")
+            })
+            .collect()
+    }
+
+    /// Points at random corners of the factor box (`±1` for every factor).
+    pub fn sample_corners(&self, rng: &mut SplitMix64, count: usize) -> Vec<DVector<f64>> {
+        (0..count)
+            .map(|_| {
+                let a: Vec<f64> = (0..self.num_factors()).map(|_| rng.sign()).collect();
+                let x: Vec<f64> = (0..self.num_independent()).map(|_| rng.sign()).collect();
+                self.evaluate(&a, &x).expect("sizes match")
+            })
+            .collect()
+    }
+}
+
+/// Merged id list and both exponent matrices expressed over it (CORA `mergeExpMatrix`):
+/// `ids = ids_a ++ (ids_b \ ids_a)`.
+pub(crate) fn merge_exponents(
+    ids_a: &[u64],
+    ea: &DMatrix<u32>,
+    ids_b: &[u64],
+    eb: &DMatrix<u32>,
+) -> (Vec<u64>, DMatrix<u32>, DMatrix<u32>) {
+    let mut ids = ids_a.to_vec();
+    for id in ids_b {
+        if !ids.contains(id) {
+            ids.push(*id);
+        }
+    }
+    let pos: HashMap<u64, usize> = ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    let p = ids.len();
+    let mut a = DMatrix::zeros(p, ea.ncols());
+    a.view_mut((0, 0), (ea.nrows(), ea.ncols())).copy_from(ea);
+    let mut b = DMatrix::zeros(p, eb.ncols());
+    for (r, id) in ids_b.iter().enumerate() {
+        let t = pos[id];
+        for k in 0..eb.ncols() {
+            b[(t, k)] = eb[(r, k)];
+        }
+    }
+    (ids, a, b)
+}
+
+fn hcat_u32(a: &DMatrix<u32>, b: &DMatrix<u32>) -> DMatrix<u32> {
+    let rows = a.nrows().max(b.nrows());
+    let mut out = DMatrix::zeros(rows, a.ncols() + b.ncols());
+    out.view_mut((0, 0), a.shape()).copy_from(a);
+    out.view_mut((0, a.ncols()), b.shape()).copy_from(b);
+    out
+}
+
+fn blkdiag_u32(a: &DMatrix<u32>, b: &DMatrix<u32>) -> DMatrix<u32> {
+    let mut out = DMatrix::zeros(a.nrows() + b.nrows(), a.ncols() + b.ncols());
+    out.view_mut((0, 0), a.shape()).copy_from(a);
+    out.view_mut((a.nrows(), a.ncols()), b.shape()).copy_from(b);
+    out
+}
+
+fn select_columns_u32(m: &DMatrix<u32>, idx: &[usize]) -> DMatrix<u32> {
+    DMatrix::from_fn(m.nrows(), idx.len(), |i, j| m[(i, idx[j])])
+}
+
+fn vcat_vec(a: &DVector<f64>, b: &DVector<f64>) -> DVector<f64> {
+    DVector::from_iterator(a.len() + b.len(), a.iter().chain(b.iter()).cloned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ex52() -> PolyZonotope {
+        // Thesis Example 5.2: c = (1, −1), G = [[0, 2], [2, 1]], E = [[1, 2], [1, 4]].
+        PolyZonotope::new(
+            DVector::from_column_slice(&[1.0, -1.0]),
+            DMatrix::from_row_slice(2, 2, &[0.0, 2.0, 2.0, 1.0]),
+            DMatrix::zeros(2, 0),
+            DMatrix::from_row_slice(2, 2, &[1, 2, 1, 4]),
+            vec![1001, 1002],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn prop_4_4_on_example_5_2() {
+        let z = ex52().to_zonotope();
+        assert_eq!(z.center().as_slice(), &[2.0, -0.5]);
+        assert_eq!(z.generators(), &DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 2.0, 0.5]));
+    }
+
+    #[test]
+    fn example_2_6_subset_substitution() {
+        // X0 = {β}, R = {[1 + 2β₁β₂, 2 + β₂²]}; resolving β₂ = 0.5 gives [1 + β₁, 2.25].
+        let r = PolyZonotope::new(
+            DVector::from_column_slice(&[1.0, 2.0]),
+            DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 1.0]),
+            DMatrix::zeros(2, 0),
+            DMatrix::from_row_slice(2, 2, &[1, 0, 1, 2]),
+            vec![2001, 2002],
+        )
+        .unwrap();
+        let s = r.resolve(&[(2002, 0.5)]).unwrap();
+        assert_eq!(s.center().as_slice(), &[1.0, 2.25]);
+        assert_eq!(s.ids(), &[2001]);
+        assert_eq!(s.dependent_generators().as_slice(), &[1.0, 0.0]);
+        let p = r.evaluate(&[0.5, -1.0], &[]).unwrap();
+        assert_eq!(p.as_slice(), &[0.0, 3.0]);
+    }
+
+    #[test]
+    fn exact_sum_of_a_set_with_itself_doubles() {
+        let a = ex52();
+        let s = a.exact_sum(&a).unwrap();
+        assert_eq!(s.num_dependent(), 2);
+        assert_eq!(s.dependent_generators(), &(a.dependent_generators() * 2.0));
+        // Minkowski sum keeps the factors apart.
+        let m = a.minkowski_sum(&a).unwrap();
+        assert_eq!(m.num_factors(), 4);
+    }
+
+    #[test]
+    fn quad_map_is_exact_without_independent_part() {
+        // s = α: s² = α² exactly (range [0, 1]), not [−1, 1].
+        let z = Zonotope::from_columns(&[0.0], &[&[1.0]]).unwrap();
+        let pz = PolyZonotope::from_zonotope(&z);
+        let q = pz.quad_map(&[DMatrix::from_element(1, 1, 1.0)]).unwrap();
+        assert_eq!(q.num_dependent(), 1);
+        assert_eq!(q.exponents()[(0, 0)], 2);
+        let h = q.interval_hull();
+        assert_eq!((h.lower()[0], h.upper()[0]), (0.0, 1.0));
+    }
+
+    #[test]
+    fn compact_merges_and_moves_constants() {
+        let pz = PolyZonotope::new(
+            DVector::from_column_slice(&[0.0]),
+            DMatrix::from_row_slice(1, 3, &[1.0, 2.0, 5.0]),
+            DMatrix::zeros(1, 0),
+            DMatrix::from_row_slice(2, 3, &[1, 1, 0, 0, 0, 0]),
+            vec![3001, 3002],
+        )
+        .unwrap()
+        .compact();
+        assert_eq!(pz.center()[0], 5.0);
+        assert_eq!(pz.num_dependent(), 1);
+        assert_eq!(pz.dependent_generators()[(0, 0)], 3.0);
+        assert_eq!(pz.ids(), &[3001]);
+    }
+
+    #[test]
+    fn fresh_ids_never_clash_with_registered_ones() {
+        let _ = PolyZonotope::new(DVector::zeros(1), DMatrix::zeros(1, 0), DMatrix::zeros(1, 0), DMatrix::zeros(0, 0), vec![]).unwrap();
+        let big = PolyZonotope::new(
+            DVector::zeros(1),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::zeros(1, 0),
+            DMatrix::from_element(1, 1, 1u32),
+            vec![u32::MAX as u64 * 4],
+        )
+        .unwrap();
+        let f = fresh_ids(3);
+        assert!(f.iter().all(|&id| id > big.ids()[0]));
+    }
+}

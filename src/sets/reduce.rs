@@ -1,0 +1,130 @@
+//! Zonotope order reduction `Z↓o ⊇ Z` (thesis sec. 2.8; spec §8).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::linalg::{abs_row_sums, column_norms, hcat, select_columns, symmetrize};
+use super::{SetError, SetResult, Zonotope};
+
+/// Reduction technique. All three box the generators they remove; they differ in which
+/// generators are removed and in the frame of the box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReductionMethod {
+    /// Girard (HSCC 2005; thesis Example 2.7): remove the generators with the smallest
+    /// `‖g‖₁ − ‖g‖∞`, replace them by their axis-aligned box.
+    #[default]
+    Girard,
+    /// Like Girard, but the removed generators are boxed in the frame of their principal
+    /// components (CORA `priv_reducePCA`).
+    Pca,
+    /// Combastel (2003): remove the generators with the smallest 2-norm, axis-aligned box.
+    Combastel,
+}
+
+impl Zonotope {
+    /// Reduces to at most `n·order` generators (plus at most `n` box generators replace the
+    /// removed ones: exactly `n·order` in total when the box is full). `order ≥ 1`.
+    /// Tie-break: among equal metrics the lower index is removed first (as CORA's `mink`).
+    pub fn reduce(&self, method: ReductionMethod, order: usize) -> SetResult<Zonotope> {
+        if order == 0 {
+            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
+        }
+        let z = self.delete_zero_generators();
+        let (n, m) = (z.dim(), z.num_generators());
+        if m <= n * order {
+            return Ok(z);
+        }
+        let keep_count = n * (order - 1);
+        let g = z.generators();
+        let (n1, ninf, n2) = column_norms(g);
+        let metric: Vec<f64> = match method {
+            ReductionMethod::Girard | ReductionMethod::Pca => {
+                n1.iter().zip(&ninf).map(|(a, b)| a - b).collect()
+            }
+            ReductionMethod::Combastel => n2,
+        };
+        let mut idx: Vec<usize> = (0..m).collect();
+        idx.sort_by(|&a, &b| metric[a].total_cmp(&metric[b]).then(a.cmp(&b)));
+        let removed_count = m - keep_count;
+        let mut removed = idx[..removed_count].to_vec();
+        let mut kept = idx[removed_count..].to_vec();
+        removed.sort_unstable();
+        kept.sort_unstable();
+        let g_red = select_columns(g, &removed);
+        let g_box = match method {
+            ReductionMethod::Girard | ReductionMethod::Combastel => axis_box(&g_red),
+            ReductionMethod::Pca => pca_box(&g_red),
+        };
+        let g_kept = select_columns(g, &kept);
+        Ok(Zonotope::new(z.center().clone(), hcat(&g_kept, &g_box))?.delete_zero_generators())
+    }
+
+    /// Parallelotope enclosure `Z↓1` (n generators): the axis-aligned box for Girard and
+    /// Combastel, the principal-axes box for PCA.
+    pub fn reduce_to_parallelotope(&self, method: ReductionMethod) -> SetResult<Zonotope> {
+        let z = self.delete_zero_generators();
+        let g_box = match method {
+            ReductionMethod::Girard | ReductionMethod::Combastel => axis_box(z.generators()),
+            ReductionMethod::Pca => pca_box(z.generators()),
+        };
+        Ok(Zonotope::new(z.center().clone(), g_box)?.delete_zero_generators())
+    }
+}
+
+/// `diag(|G|1)`.
+fn axis_box(g: &DMatrix<f64>) -> DMatrix<f64> {
+    DMatrix::from_diagonal(&abs_row_sums(g))
+}
+
+/// `U diag(|UᵀG|1)` with `U` the principal axes of `[G, −G]` (eigenvectors of `GGᵀ`).
+fn pca_box(g: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = g.nrows();
+    if g.ncols() == 0 {
+        return DMatrix::zeros(n, 0);
+    }
+    let e = symmetrize(&(g * g.transpose())).symmetric_eigen();
+    let u = e.eigenvectors;
+    let r: DVector<f64> = abs_row_sums(&(u.transpose() * g));
+    u * DMatrix::from_diagonal(&r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn girard_matches_thesis_example_2_7() {
+        // spec §8.2: c = (−1, 1), G = [[−6,−2,2,0,3,−1],[3,4,0,−2,0,−2]], order 2.
+        let z = Zonotope::from_rows(
+            &[-1.0, 1.0],
+            2,
+            6,
+            &[-6.0, -2.0, 2.0, 0.0, 3.0, -1.0, 3.0, 4.0, 0.0, -2.0, 0.0, -2.0],
+        )
+        .unwrap();
+        let r = z.reduce(ReductionMethod::Girard, 2).unwrap();
+        let expected = DMatrix::from_row_slice(2, 4, &[-6.0, -2.0, 6.0, 0.0, 3.0, 4.0, 0.0, 4.0]);
+        assert_eq!(r.generators(), &expected);
+        assert_eq!(r.center().as_slice(), &[-1.0, 1.0]);
+    }
+
+    #[test]
+    fn no_reduction_below_the_order() {
+        let z = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 0.0], &[0.0, 1.0], &[1.0, 1.0]]).unwrap();
+        assert_eq!(z.reduce(ReductionMethod::Pca, 2).unwrap(), z);
+        assert!(z.reduce(ReductionMethod::Girard, 0).is_err());
+    }
+
+    #[test]
+    fn pca_parallelotope_of_a_rotated_box_is_tight() {
+        // A rotated rectangle is its own PCA parallelotope; Girard gives the larger axis box.
+        let (c, s) = (0.6_f64, 0.8_f64);
+        let z = Zonotope::from_columns(&[0.0, 0.0], &[&[3.0 * c, 3.0 * s], &[-s, c]]).unwrap();
+        let p = z.reduce_to_parallelotope(ReductionMethod::Pca).unwrap();
+        let vol = |z: &Zonotope| z.generators().determinant().abs();
+        assert!((vol(&p) - vol(&z)).abs() < 1e-9);
+        let b = z.reduce_to_parallelotope(ReductionMethod::Girard).unwrap();
+        assert!(vol(&b) > vol(&z) + 1.0);
+    }
+}
