@@ -308,11 +308,12 @@ pub fn sphere_template(n: usize, m: usize, seed: u64) -> SetResult<DMatrix<f64>>
 
 impl Ellipsoid {
     /// Enclosing zonotope with `m ≥ n` generators (thesis Th. 4.3): `⟨c, √Q S/√ř⟩` with a
-    /// seeded template S and `ř ≤ ⌊⟨0,S⟩⌋²`; `⟨c, √Q⟩` for `m = n`.
+    /// seeded template S and `ř ≤ ⌊⟨0,S⟩⌋²`; `⟨c, √Q⟩` for `m = n` and in 1-D (where it is
+    /// exact and no second direction exists).
     pub fn to_zonotope_outer(&self, m: usize, method: MinNormBound, seed: u64) -> SetResult<Zonotope> {
         let n = self.dim();
         let root = sqrtm_psd(self.shape());
-        if m == n {
+        if m == n || n == 1 {
             return Zonotope::new(self.center().clone(), root);
         }
         let s = sphere_template(n, m, seed)?;
@@ -321,11 +322,11 @@ impl Ellipsoid {
     }
 
     /// Inscribed zonotope with `m ≥ n` generators (thesis Th. 4.4): `⟨c, √Q S/√r̂⟩` with
-    /// `r̂ ≥ ⌈⟨0,S⟩⌉²`; `⟨c, √Q/√n⟩` for `m = n`.
+    /// `r̂ ≥ ⌈⟨0,S⟩⌉²`; `⟨c, √Q/√n⟩` for `m = n` and in 1-D (exact there).
     pub fn to_zonotope_inner(&self, m: usize, method: MaxNormBound, seed: u64) -> SetResult<Zonotope> {
         let n = self.dim();
         let root = sqrtm_psd(self.shape());
-        if m == n {
+        if m == n || n == 1 {
             return Zonotope::new(self.center().clone(), root / (n as f64).sqrt());
         }
         let s = sphere_template(n, m, seed)?;

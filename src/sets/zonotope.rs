@@ -359,10 +359,11 @@ impl Zonotope {
             }
             merged.push(acc);
         }
-        let mut g = DMatrix::from_columns(&merged);
-        if g.ncols() == 0 {
-            g = DMatrix::zeros(z.dim(), 0);
-        }
+        let g = if merged.is_empty() {
+            DMatrix::zeros(z.dim(), 0)
+        } else {
+            DMatrix::from_columns(&merged)
+        };
         let rows: Vec<usize> = (0..z.dim()).filter(|&i| slack[i] > 0.0).collect();
         let boxg = DMatrix::from_fn(z.dim(), rows.len(), |i, j| if i == rows[j] { slack[i] } else { 0.0 });
         Zonotope::from_parts_unchecked(z.center, hcat(&g, &boxg))
