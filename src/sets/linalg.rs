@@ -30,20 +30,24 @@ pub fn inv_sqrtm_pd(q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     Some(&e.eigenvectors * DMatrix::from_diagonal(&d) * e.eigenvectors.transpose())
 }
 
-/// Orthonormal bases of the range of `g` (n×r) and of its orthogonal complement (n×(n−r)),
-/// from an SVD, with the numerical rank decided by [`RANK_TOL`] on the singular values.
+/// Orthonormal bases of the range of `g` (n×r) and of its orthogonal complement (n×(n−r)).
+///
+/// The basis `U` is the eigenbasis of `GGᵀ`; the singular values are then recomputed as
+/// `σᵢ = ‖uᵢᵀG‖₂`, which is accurate to `ε·σ_max` (the eigenvalues themselves only resolve
+/// `σ` to `√ε·σ_max`), and the rank is decided by [`RANK_TOL`] on them. (nalgebra 0.35's SVD
+/// was observed to return a factorisation with 10% reconstruction error on a rank-deficient
+/// 4×4 matrix, so it is not used here.)
 pub fn range_and_complement(g: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = g.nrows();
     if g.ncols() == 0 || g.iter().all(|&v| v == 0.0) {
         return (DMatrix::zeros(n, 0), DMatrix::identity(n, n));
     }
-    // Pad to at least n columns so that U is a full n×n orthogonal matrix.
-    let padded = if g.ncols() < n { hcat(g, &DMatrix::zeros(n, n - g.ncols())) } else { g.clone() };
-    let svd = padded.svd(true, false);
-    let u = svd.u.expect("U requested");
-    let sv = svd.singular_values;
+    let e = symmetrize(&(g * g.transpose())).symmetric_eigen();
+    let u = e.eigenvectors;
+    let ug = u.transpose() * g;
+    let sv: Vec<f64> = (0..n).map(|i| ug.row(i).norm()).collect();
     let smax = sv.iter().cloned().fold(0.0_f64, f64::max);
-    let mut idx: Vec<usize> = (0..sv.len()).collect();
+    let mut idx: Vec<usize> = (0..n).collect();
     idx.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
     let rank = idx.iter().filter(|&&i| sv[i] > RANK_TOL * smax).count();
     let range = DMatrix::from_fn(n, rank, |i, j| u[(i, idx[j])]);
@@ -131,6 +135,21 @@ mod tests {
         let ri = inv_sqrtm_pd(&q).unwrap();
         assert!(tol(&(&ri * &q * &ri), &DMatrix::identity(2, 2)) < 1e-12);
         assert!(inv_sqrtm_pd(&DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0])).is_none());
+    }
+
+    #[test]
+    fn range_of_a_rank_deficient_matrix_is_accurate() {
+        // Two parallel columns: rank 3 in R⁴ (the case where nalgebra's SVD failed).
+        let g = DMatrix::from_row_slice(4, 4, &[
+            1.159042186717707, -1.7385632800765605, 1.7969293338438503, 0.7026218740379018,
+            0.49440679093386164, -0.7416101864007925, 0.9525408236963306, -1.066357797374598,
+            -1.5077583949638425, 2.261637592445764, -0.7657907752308577, 1.4142567219078894,
+            1.601644151493495, -2.402466227240242, -0.9893980545639538, -1.5090340474334103,
+        ]);
+        let (range, compl) = range_and_complement(&g);
+        assert_eq!((range.ncols(), compl.ncols()), (3, 1));
+        assert!((compl.transpose() * &g).amax() < 1e-14);
+        assert!((range.transpose() * &compl).amax() < 1e-14);
     }
 
     #[test]
