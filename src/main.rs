@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use reachsynth::sets::Set;
 
 #[derive(Parser)]
-#[command(name = "reachsynth", version, about = "Verified controller synthesis for reach-avoid problems")]
+#[command(
+    name = "reachsynth",
+    version,
+    about = "Verified controller synthesis for reach-avoid problems"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -17,9 +21,7 @@ struct Cli {
 enum Command {
     /// Validate a set in the JSON set format (api/sets.md) and print its type, dimension and
     /// box enclosure as JSON. Reads stdin when FILE is `-`.
-    Set {
-        file: PathBuf,
-    },
+    Set { file: PathBuf },
 }
 
 fn read_input(path: &PathBuf) -> std::io::Result<String> {

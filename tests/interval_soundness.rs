@@ -8,7 +8,13 @@ use reachsynth::sets::Interval;
 fn interval_and_point(range: f64) -> impl Strategy<Value = (Interval, f64)> {
     (-range..range, 0.0..range, 0.0..1.0f64).prop_map(|(lo, w, t)| {
         let iv = Interval::new(lo, lo + w).unwrap();
-        let x = if t < 0.1 { iv.lo() } else if t > 0.9 { iv.hi() } else { iv.lo() + (iv.hi() - iv.lo()) * t };
+        let x = if t < 0.1 {
+            iv.lo()
+        } else if t > 0.9 {
+            iv.hi()
+        } else {
+            iv.lo() + (iv.hi() - iv.lo()) * t
+        };
         (iv, x.clamp(iv.lo(), iv.hi()))
     })
 }

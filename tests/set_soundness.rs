@@ -68,7 +68,8 @@ fn support_dominates(z: &Zonotope, p: &DVector<f64>, k: usize) -> bool {
     if k == 0 {
         return false;
     }
-    dirs.iter().all(|l| l.dot(p) <= z.support_function(l).unwrap() + 1e-9 * scale_of(p) * l.norm())
+    dirs.iter()
+        .all(|l| l.dot(p) <= z.support_function(l).unwrap() + 1e-9 * scale_of(p) * l.norm())
 }
 
 proptest! {
@@ -213,7 +214,10 @@ fn random_pz(rng: &mut SplitMix64, n: usize) -> PolyZonotope {
 fn factors(pz: &PolyZonotope, rng: &mut SplitMix64) -> (Vec<f64>, Vec<f64>) {
     let corner = rng.uniform() < 0.5;
     let f = |rng: &mut SplitMix64| if corner { rng.sign() } else { rng.unit() };
-    ((0..pz.num_factors()).map(|_| f(rng)).collect(), (0..pz.num_independent()).map(|_| f(rng)).collect())
+    (
+        (0..pz.num_factors()).map(|_| f(rng)).collect(),
+        (0..pz.num_independent()).map(|_| f(rng)).collect(),
+    )
 }
 
 /// Value of the dependent factor with `id` in a (ids, values) assignment.
@@ -342,7 +346,11 @@ proptest! {
         let n = 1 + rng.below(3);
         let extra = rng.below(4);
         let z = random_full_zonotope(&mut rng, n, extra);
-        for method in [MaxNormBound::Auto, MaxNormBound::Exact, MaxNormBound::Spectral] {
+        let mut methods = vec![MaxNormBound::Auto, MaxNormBound::Exact, MaxNormBound::Spectral];
+        if cfg!(feature = "sdp") {
+            methods.push(MaxNormBound::Sdp);
+        }
+        for method in methods {
             let outer = z.to_ellipsoid_outer(method).unwrap();
             for x in z.sample_vertices(&mut rng, 16) {
                 prop_assert!(outer.contains_point(&x).unwrap(), "outer ellipsoid ({method:?}) misses vertex {x}");
@@ -371,7 +379,11 @@ proptest! {
         }
         let inner = e.to_zonotope_inner(m, MaxNormBound::Auto, seed).unwrap();
         let inner_sp = e.to_zonotope_inner(m, MaxNormBound::Spectral, seed).unwrap();
-        for x in inner.sample_vertices(&mut rng, 16).iter().chain(inner_sp.sample_vertices(&mut rng, 16).iter()) {
+        let second = if cfg!(feature = "sdp") { e.to_zonotope_inner(m, MaxNormBound::Sdp, seed).unwrap() } else { inner_sp.clone() };
+        let mut vertices = inner.sample_vertices(&mut rng, 16);
+        vertices.extend(inner_sp.sample_vertices(&mut rng, 16));
+        vertices.extend(second.sample_vertices(&mut rng, 16));
+        for x in vertices.iter() {
             prop_assert!(e.contains_point(x).unwrap(), "inner zonotope vertex {x} outside");
         }
     }
@@ -458,7 +470,10 @@ fn hpolytope_support_function_matches_zonotope() {
         let h = HPolytope::from_zonotope(&z).unwrap();
         for _ in 0..5 {
             let l = DVector::from_fn(n, |_, _| rng.normal());
-            let (a, b) = (h.support_function(&l).unwrap(), z.support_function(&l).unwrap());
+            let (a, b) = (
+                h.support_function(&l).unwrap(),
+                z.support_function(&l).unwrap(),
+            );
             assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
         }
     }

@@ -154,13 +154,12 @@ impl ConicProblem {
 
     fn push_rows(&mut self, cone: Cone, rows: Vec<(SparseRow, f64)>) {
         let mergeable = matches!(cone, Cone::Zero | Cone::Nonnegative);
-        if mergeable {
-            if let Some(last) = self.blocks.last_mut() {
-                if last.cone == cone {
-                    last.rows.extend(rows);
-                    return;
-                }
-            }
+        if let Some(last) = self.blocks.last_mut()
+            && mergeable
+            && last.cone == cone
+        {
+            last.rows.extend(rows);
+            return;
         }
         self.blocks.push(Block { cone, rows });
     }
@@ -232,7 +231,9 @@ impl ConicProblem {
                     vals.push(v);
                 }
                 if !rhs.is_finite() {
-                    return Err(OptimError::InvalidProblem(format!("row {r} has a non-finite bound")));
+                    return Err(OptimError::InvalidProblem(format!(
+                        "row {r} has a non-finite bound"
+                    )));
                 }
                 b.push(*rhs);
             }
@@ -311,7 +312,11 @@ pub fn svec_index(i: usize, j: usize) -> usize {
 
 /// svec scaling of entry (i, j): 1 on the diagonal, √2 off it.
 pub fn svec_scale(i: usize, j: usize) -> f64 {
-    if i == j { 1.0 } else { std::f64::consts::SQRT_2 }
+    if i == j {
+        1.0
+    } else {
+        std::f64::consts::SQRT_2
+    }
 }
 
 #[cfg(test)]

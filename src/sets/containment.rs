@@ -75,7 +75,10 @@ impl Zonotope {
         let mut lp = ConicProblem::new(m + 1);
         lp.add_cost(m, 1.0);
         for i in 0..gr.nrows() {
-            let row: Vec<(usize, f64)> = (0..m).filter(|&j| gr[(i, j)] != 0.0).map(|j| (j, gr[(i, j)])).collect();
+            let row: Vec<(usize, f64)> = (0..m)
+                .filter(|&j| gr[(i, j)] != 0.0)
+                .map(|j| (j, gr[(i, j)]))
+                .collect();
             lp.add_eq(row, dr[i]);
         }
         for j in 0..m {
@@ -114,7 +117,11 @@ impl Zonotope {
         let (n, m, q) = (x.dim(), x.num_generators(), y.num_generators());
         if q == 0 {
             let same = (x.center() - y.center()).amax() <= 1e-12 * (1.0 + y.center().amax());
-            return Ok(if m == 0 && same { Containment::Contained } else { Containment::NotContained });
+            return Ok(if m == 0 && same {
+                Containment::Contained
+            } else {
+                Containment::NotContained
+            });
         }
         // Variables: Γ (q×m, column-major: Γ_ij at i + q j), β (q), T (q×m), t (q), s.
         let (g0, b0, t0, tt0) = (0, q * m, q * m + q, 2 * q * m + q);
@@ -124,14 +131,19 @@ impl Zonotope {
         let yg = y.generators();
         for col in 0..m {
             for r in 0..n {
-                let row: Vec<(usize, f64)> =
-                    (0..q).filter(|&i| yg[(r, i)] != 0.0).map(|i| (g0 + i + q * col, yg[(r, i)])).collect();
+                let row: Vec<(usize, f64)> = (0..q)
+                    .filter(|&i| yg[(r, i)] != 0.0)
+                    .map(|i| (g0 + i + q * col, yg[(r, i)]))
+                    .collect();
                 lp.add_eq(row, x.generators()[(r, col)]);
             }
         }
         let shift = y.center() - x.center();
         for r in 0..n {
-            let row: Vec<(usize, f64)> = (0..q).filter(|&i| yg[(r, i)] != 0.0).map(|i| (b0 + i, yg[(r, i)])).collect();
+            let row: Vec<(usize, f64)> = (0..q)
+                .filter(|&i| yg[(r, i)] != 0.0)
+                .map(|i| (b0 + i, yg[(r, i)]))
+                .collect();
             lp.add_eq(row, shift[r]);
         }
         for i in 0..q {
@@ -160,7 +172,9 @@ impl Zonotope {
         let (hi, ho) = (self.interval_hull(), outer.interval_hull());
         let scale = 1.0 + ho.upper().amax().max(ho.lower().amax());
         for i in 0..self.dim() {
-            if hi.upper()[i] > ho.upper()[i] + 1e-9 * scale || hi.lower()[i] < ho.lower()[i] - 1e-9 * scale {
+            if hi.upper()[i] > ho.upper()[i] + 1e-9 * scale
+                || hi.lower()[i] < ho.lower()[i] - 1e-9 * scale
+            {
                 return Ok(true);
             }
         }
@@ -185,7 +199,8 @@ impl Zonotope {
             Err(e) => return Err(e),
         }
         let inner = self.delete_aligned_generators(0.0);
-        if inner.num_generators() > 14 || (1usize << inner.num_generators()) > MAX_EXACT_VERTEX_LPS {
+        if inner.num_generators() > 14 || (1usize << inner.num_generators()) > MAX_EXACT_VERTEX_LPS
+        {
             return Err(SetError::TooLarge {
                 op: "exact zonotope containment",
                 detail: "outer facets and inner vertices both exceed their caps".into(),
@@ -203,8 +218,8 @@ impl Zonotope {
     /// sets): uses the relative geometric tolerance of point containment.
     fn is_subset_of_hpolytope_geometric(&self, h: &HPolytope) -> SetResult<bool> {
         let rho = self.support_function_rows(h.a())?;
-        let scale = 1.0 + self.center().amax() + self.interval_hull().radius().amax()
-            + h.b().amax();
+        let scale =
+            1.0 + self.center().amax() + self.interval_hull().radius().amax() + h.b().amax();
         Ok((0..h.num_constraints()).all(|i| rho[i] <= h.b()[i] + 1e-9 * scale))
     }
 }
@@ -234,10 +249,14 @@ impl Ellipsoid {
     /// sufficient and necessary via the SDP-free scalar search over `λ_max`.
     pub fn is_subset_of_ellipsoid(&self, other: &Ellipsoid) -> SetResult<bool> {
         check_dim("is_subset_of_ellipsoid", self.dim(), other.dim())?;
-        let chol = other.shape().clone().cholesky().ok_or_else(|| SetError::Degenerate {
-            op: "is_subset_of_ellipsoid",
-            detail: "the outer ellipsoid must be non-degenerate".into(),
-        })?;
+        let chol = other
+            .shape()
+            .clone()
+            .cholesky()
+            .ok_or_else(|| SetError::Degenerate {
+                op: "is_subset_of_ellipsoid",
+                detail: "the outer ellipsoid must be non-degenerate".into(),
+            })?;
         let linv = chol.l().try_inverse().ok_or_else(|| SetError::Degenerate {
             op: "is_subset_of_ellipsoid",
             detail: "singular outer shape".into(),
@@ -261,13 +280,20 @@ fn max_norm_over_ellipsoid(q: &DVector<f64>, s: &DMatrix<f64>) -> f64 {
         return q.norm();
     }
     let norm_u = |mu: f64| -> f64 {
-        lam.iter().zip(w.iter()).map(|(l, wi)| l * wi * wi / ((mu - l) * (mu - l))).sum::<f64>().sqrt()
+        lam.iter()
+            .zip(w.iter())
+            .map(|(l, wi)| l * wi * wi / ((mu - l) * (mu - l)))
+            .sum::<f64>()
+            .sqrt()
     };
     let value = |mu: f64| -> f64 {
-        lam.iter().zip(w.iter()).map(|(l, wi)| {
-            let u = l.sqrt() * wi / (mu - l);
-            (wi + l.sqrt() * u).powi(2)
-        }).sum::<f64>()
+        lam.iter()
+            .zip(w.iter())
+            .map(|(l, wi)| {
+                let u = l.sqrt() * wi / (mu - l);
+                (wi + l.sqrt() * u).powi(2)
+            })
+            .sum::<f64>()
     };
     // Bisection on μ > λ_max for ‖u(μ)‖ = 1 (monotone decreasing in μ).
     let mut lo = lmax * (1.0 + 1e-15) + 1e-300;
@@ -279,19 +305,31 @@ fn max_norm_over_ellipsoid(q: &DVector<f64>, s: &DMatrix<f64>) -> f64 {
     if norm_u(lo) > 1.0 {
         for _ in 0..200 {
             let mid = 0.5 * (lo + hi);
-            if norm_u(mid) > 1.0 { lo = mid } else { hi = mid }
+            if norm_u(mid) > 1.0 {
+                lo = mid
+            } else {
+                hi = mid
+            }
         }
         best = best.max(value(hi));
     }
     // Hard case (w ⟂ top eigenspace): the maximiser adds a component along the top eigenvector.
-    let top: Vec<usize> = (0..lam.len()).filter(|&i| lam[i] >= lmax * (1.0 - 1e-12)).collect();
+    let top: Vec<usize> = (0..lam.len())
+        .filter(|&i| lam[i] >= lmax * (1.0 - 1e-12))
+        .collect();
     let others_u2: f64 = (0..lam.len())
         .filter(|i| !top.contains(i))
         .map(|i| lam[i] * w[i] * w[i] / ((lmax - lam[i]) * (lmax - lam[i])))
         .sum();
     if others_u2 <= 1.0 {
         let rest: f64 = (0..lam.len())
-            .map(|i| if top.contains(&i) { w[i] * w[i] } else { (w[i] + lam[i].sqrt() * lam[i].sqrt() * w[i] / (lmax - lam[i])).powi(2) })
+            .map(|i| {
+                if top.contains(&i) {
+                    w[i] * w[i]
+                } else {
+                    (w[i] + lam[i].sqrt() * lam[i].sqrt() * w[i] / (lmax - lam[i])).powi(2)
+                }
+            })
             .sum();
         let tw: f64 = top.iter().map(|&i| w[i] * w[i]).sum::<f64>().sqrt();
         let extra = (1.0 - others_u2).max(0.0).sqrt() * lmax.sqrt();
@@ -329,26 +367,64 @@ mod tests {
     #[test]
     fn t5_zonotope_in_polytope_is_boundary_tight() {
         let z = t3();
-        let h = HPolytope::from_rows(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0], &[7.0, 5.0, 3.0, 3.0]).unwrap();
+        let h = HPolytope::from_rows(
+            4,
+            2,
+            &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0],
+            &[7.0, 5.0, 3.0, 3.0],
+        )
+        .unwrap();
         assert!(z.is_subset_of_hpolytope(&h).unwrap());
-        let tight = HPolytope::from_rows(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0], &[7.0 - 1e-9, 5.0, 3.0, 3.0]).unwrap();
+        let tight = HPolytope::from_rows(
+            4,
+            2,
+            &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0],
+            &[7.0 - 1e-9, 5.0, 3.0, 3.0],
+        )
+        .unwrap();
         assert!(!z.is_subset_of_hpolytope(&tight).unwrap());
     }
 
     #[test]
     fn point_containment_by_lp() {
         let z = t3();
-        assert!(z.contains_point(&DVector::from_column_slice(&[7.0, 1.0])).unwrap()); // vertex β = (1,−1,1)
-        assert!(!z.contains_point(&DVector::from_column_slice(&[7.0, 1.1])).unwrap());
-        assert!(!z.contains_point(&DVector::from_column_slice(&[7.0, 3.0])).unwrap());
-        assert!((z.factor_norm_of(&DVector::from_column_slice(&[1.0, 0.0])).unwrap()).abs() < 1e-8);
+        assert!(
+            z.contains_point(&DVector::from_column_slice(&[7.0, 1.0]))
+                .unwrap()
+        ); // vertex β = (1,−1,1)
+        assert!(
+            !z.contains_point(&DVector::from_column_slice(&[7.0, 1.1]))
+                .unwrap()
+        );
+        assert!(
+            !z.contains_point(&DVector::from_column_slice(&[7.0, 3.0]))
+                .unwrap()
+        );
+        assert!(
+            (z.factor_norm_of(&DVector::from_column_slice(&[1.0, 0.0]))
+                .unwrap())
+            .abs()
+                < 1e-8
+        );
         // Flat zonotope: segment from (0,0) to (2,2).
         let seg = Zonotope::from_columns(&[1.0, 1.0], &[&[1.0, 1.0]]).unwrap();
-        assert!(seg.contains_point(&DVector::from_column_slice(&[0.5, 0.5])).unwrap());
-        assert!(!seg.contains_point(&DVector::from_column_slice(&[0.5, 0.6])).unwrap());
+        assert!(
+            seg.contains_point(&DVector::from_column_slice(&[0.5, 0.5]))
+                .unwrap()
+        );
+        assert!(
+            !seg.contains_point(&DVector::from_column_slice(&[0.5, 0.6]))
+                .unwrap()
+        );
         let pt = Zonotope::point(DVector::from_column_slice(&[1.0, 2.0])).unwrap();
-        assert!(pt.contains_point(&DVector::from_column_slice(&[1.0, 2.0])).unwrap());
-        assert!(!pt.contains_point(&DVector::from_column_slice(&[1.0, 2.001])).unwrap());
+        assert!(
+            pt.contains_point(&DVector::from_column_slice(&[1.0, 2.0]))
+                .unwrap()
+        );
+        assert!(
+            !pt.contains_point(&DVector::from_column_slice(&[1.0, 2.001]))
+                .unwrap()
+        );
     }
 
     #[test]
@@ -356,11 +432,17 @@ mod tests {
         // spec §10.1: X = ⟨0, [[1,1],[0,0]]⟩ (segment x₁ ∈ [−2, 2]) is not in Y = ⟨0, I₂⟩.
         let y = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 0.0], &[0.0, 1.0]]).unwrap();
         let x = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 0.0], &[1.0, 0.0]]).unwrap();
-        assert_eq!(x.is_subset_of_zonotope_lp(&y).unwrap(), Containment::NotContained);
+        assert_eq!(
+            x.is_subset_of_zonotope_lp(&y).unwrap(),
+            Containment::NotContained
+        );
         assert!(!x.is_subset_of_zonotope_exact(&y).unwrap());
         // Half of it is inside.
         let half = Zonotope::from_columns(&[0.0, 0.0], &[&[0.5, 0.0], &[0.5, 0.0]]).unwrap();
-        assert_eq!(half.is_subset_of_zonotope_lp(&y).unwrap(), Containment::Contained);
+        assert_eq!(
+            half.is_subset_of_zonotope_lp(&y).unwrap(),
+            Containment::Contained
+        );
         assert!(half.is_subset_of_zonotope_exact(&y).unwrap());
     }
 
@@ -371,16 +453,25 @@ mod tests {
         let on = Zonotope::point(DVector::from_column_slice(&[0.5, 0.5])).unwrap();
         let off = Zonotope::point(DVector::from_column_slice(&[0.5, 0.4])).unwrap();
         assert!(on.is_subset_of_zonotope_exact(&seg).unwrap());
-        assert_eq!(on.is_subset_of_zonotope_lp(&seg).unwrap(), Containment::Contained);
+        assert_eq!(
+            on.is_subset_of_zonotope_lp(&seg).unwrap(),
+            Containment::Contained
+        );
         assert!(!off.is_subset_of_zonotope_exact(&seg).unwrap());
-        assert_eq!(off.is_subset_of_zonotope_lp(&seg).unwrap(), Containment::NotContained);
+        assert_eq!(
+            off.is_subset_of_zonotope_lp(&seg).unwrap(),
+            Containment::NotContained
+        );
         let sub = Zonotope::from_columns(&[0.25, 0.25], &[&[0.5, 0.5]]).unwrap();
         assert!(sub.is_subset_of_zonotope_exact(&seg).unwrap());
         // 1-D.
         let a = Zonotope::from_columns(&[0.0], &[&[1.0], &[2.0]]).unwrap();
         let b = Zonotope::from_columns(&[0.5], &[&[2.5]]).unwrap();
         assert!(b.is_subset_of_zonotope_exact(&a).unwrap());
-        assert_eq!(b.is_subset_of_zonotope_lp(&a).unwrap(), Containment::Contained);
+        assert_eq!(
+            b.is_subset_of_zonotope_lp(&a).unwrap(),
+            Containment::Contained
+        );
         let c = Zonotope::from_columns(&[0.6], &[&[2.5]]).unwrap();
         assert!(!c.is_subset_of_zonotope_exact(&a).unwrap());
     }
@@ -393,9 +484,17 @@ mod tests {
         let out = Ellipsoid::ball(DVector::from_column_slice(&[1.0, 0.0]), 1.1).unwrap();
         assert!(!out.is_subset_of_ellipsoid(&big).unwrap());
         // Degenerate inner: segment of half-length 2 along x at the centre touches the boundary.
-        let seg = Ellipsoid::new(DVector::zeros(2), DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0])).unwrap();
+        let seg = Ellipsoid::new(
+            DVector::zeros(2),
+            DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0]),
+        )
+        .unwrap();
         assert!(seg.is_subset_of_ellipsoid(&big).unwrap());
-        let seg2 = Ellipsoid::new(DVector::from_column_slice(&[0.0, 0.1]), DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0])).unwrap();
+        let seg2 = Ellipsoid::new(
+            DVector::from_column_slice(&[0.0, 0.1]),
+            DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0]),
+        )
+        .unwrap();
         assert!(!seg2.is_subset_of_ellipsoid(&big).unwrap());
     }
 }

@@ -159,7 +159,10 @@ pub fn min_norm_sq_lp(g: &DMatrix<f64>) -> SetResult<f64> {
         let mut p = ConicProblem::new(m + 1);
         p.add_cost(m, -1.0);
         for r in 0..n {
-            let mut row: Vec<(usize, f64)> = (0..m).filter(|&j| g[(r, j)] != 0.0).map(|j| (j, g[(r, j)])).collect();
+            let mut row: Vec<(usize, f64)> = (0..m)
+                .filter(|&j| g[(r, j)] != 0.0)
+                .map(|j| (j, g[(r, j)]))
+                .collect();
             if r == i {
                 row.push((m, -1.0));
             }
@@ -171,7 +174,7 @@ pub fn min_norm_sq_lp(g: &DMatrix<f64>) -> SetResult<f64> {
         let sol = p.solve(&ConicSettings::default())?;
         nu_hat = nu_hat.min(sol.x[m]);
     }
-    if !(nu_hat > 0.0) {
+    if nu_hat.is_nan() || nu_hat <= 0.0 {
         return Err(SetError::Degenerate {
             op: "min-norm LP (Lemma 4.2)",
             detail: "the generators do not span the space".into(),
@@ -211,7 +214,9 @@ pub fn min_norm_sq_bound(g: &DMatrix<f64>, method: MinNormBound) -> SetResult<f6
 
 fn facet_pairs(m: usize, n: usize) -> u128 {
     let k = n.saturating_sub(1).min(m);
-    (0..k).fold(1u128, |acc, i| acc.saturating_mul((m - i) as u128) / (i + 1) as u128)
+    (0..k).fold(1u128, |acc, i| {
+        acc.saturating_mul((m - i) as u128) / (i + 1) as u128
+    })
 }
 
 /// Works in the range of G (rank r): returns `(U, G_r = UᵀG)` with orthonormal `U` (n×r).
@@ -235,7 +240,10 @@ impl Zonotope {
         let (u, gr) = reduce_to_range(self);
         let r = gr.nrows();
         if r == 0 {
-            return Ellipsoid::new(self.center().clone(), DMatrix::zeros(self.dim(), self.dim()));
+            return Ellipsoid::new(
+                self.center().clone(),
+                DMatrix::zeros(self.dim(), self.dim()),
+            );
         }
         let ebar = symmetrize(&(&gr * gr.transpose()));
         let scale = if gr.ncols() == r {
@@ -257,7 +265,10 @@ impl Zonotope {
         let (u, gr) = reduce_to_range(self);
         let r = gr.nrows();
         if r == 0 {
-            return Ellipsoid::new(self.center().clone(), DMatrix::zeros(self.dim(), self.dim()));
+            return Ellipsoid::new(
+                self.center().clone(),
+                DMatrix::zeros(self.dim(), self.dim()),
+            );
         }
         let ebar = symmetrize(&(&gr * gr.transpose()));
         let scale = if gr.ncols() == r {
@@ -278,7 +289,9 @@ impl Zonotope {
 /// rejected (thesis sec. 4.1.2, [83]); resampled until they span Rⁿ.
 pub fn sphere_template(n: usize, m: usize, seed: u64) -> SetResult<DMatrix<f64>> {
     if m < n {
-        return Err(SetError::Invalid(format!("a template in R^{n} needs at least {n} generators, got {m}")));
+        return Err(SetError::Invalid(format!(
+            "a template in R^{n} needs at least {n} generators, got {m}"
+        )));
     }
     let mut rng = SplitMix64::new(seed);
     for _attempt in 0..100 {
@@ -287,12 +300,15 @@ pub fn sphere_template(n: usize, m: usize, seed: u64) -> SetResult<DMatrix<f64>>
         while cols.len() < m && tries < 100 * m {
             tries += 1;
             let mut v = super::sampling::unit_direction(&mut rng, n);
-            if let Some(k) = (0..n).find(|&k| v[k] != 0.0) {
-                if v[k] < 0.0 {
-                    v = -v;
-                }
+            if let Some(k) = (0..n).find(|&k| v[k] != 0.0)
+                && v[k] < 0.0
+            {
+                v = -v;
             }
-            if cols.iter().all(|c: &DVector<f64>| c.dot(&v).abs() < 1.0 - 1e-6) {
+            if cols
+                .iter()
+                .all(|c: &DVector<f64>| c.dot(&v).abs() < 1.0 - 1e-6)
+            {
                 cols.push(v);
             }
         }
@@ -303,14 +319,21 @@ pub fn sphere_template(n: usize, m: usize, seed: u64) -> SetResult<DMatrix<f64>>
             }
         }
     }
-    Err(SetError::Invalid("could not sample a spanning template".into()))
+    Err(SetError::Invalid(
+        "could not sample a spanning template".into(),
+    ))
 }
 
 impl Ellipsoid {
     /// Enclosing zonotope with `m ≥ n` generators (thesis Th. 4.3): `⟨c, √Q S/√ř⟩` with a
     /// seeded template S and `ř ≤ ⌊⟨0,S⟩⌋²`; `⟨c, √Q⟩` for `m = n` and in 1-D (where it is
     /// exact and no second direction exists).
-    pub fn to_zonotope_outer(&self, m: usize, method: MinNormBound, seed: u64) -> SetResult<Zonotope> {
+    pub fn to_zonotope_outer(
+        &self,
+        m: usize,
+        method: MinNormBound,
+        seed: u64,
+    ) -> SetResult<Zonotope> {
         let n = self.dim();
         let root = sqrtm_psd(self.shape());
         if m == n || n == 1 {
@@ -323,7 +346,12 @@ impl Ellipsoid {
 
     /// Inscribed zonotope with `m ≥ n` generators (thesis Th. 4.4): `⟨c, √Q S/√r̂⟩` with
     /// `r̂ ≥ ⌈⟨0,S⟩⌉²`; `⟨c, √Q/√n⟩` for `m = n` and in 1-D (exact there).
-    pub fn to_zonotope_inner(&self, m: usize, method: MaxNormBound, seed: u64) -> SetResult<Zonotope> {
+    pub fn to_zonotope_inner(
+        &self,
+        m: usize,
+        method: MaxNormBound,
+        seed: u64,
+    ) -> SetResult<Zonotope> {
         let n = self.dim();
         let root = sqrtm_psd(self.shape());
         if m == n || n == 1 {
@@ -357,7 +385,10 @@ impl HPolytope {
         for i in 0..self.num_constraints() {
             let a = self.a().row(i);
             let mut rows = Vec::with_capacity(n + 1);
-            rows.push(((0..n).map(|j| (d0 + j, a[j])).collect::<Vec<_>>(), self.b()[i]));
+            rows.push((
+                (0..n).map(|j| (d0 + j, a[j])).collect::<Vec<_>>(),
+                self.b()[i],
+            ));
             for k in 0..n {
                 rows.push(((0..n).map(|j| (bvar(k, j), -a[j])).collect(), 0.0));
             }
@@ -383,7 +414,11 @@ impl HPolytope {
         }
         p.add_psd(k, rows)?;
         for i in 0..n {
-            p.add_exp_cone([(vec![(t0 + i, -1.0)], 0.0), (vec![], 1.0), (vec![(lvar(i, i), -1.0)], 0.0)]);
+            p.add_exp_cone([
+                (vec![(t0 + i, -1.0)], 0.0),
+                (vec![], 1.0),
+                (vec![(lvar(i, i), -1.0)], 0.0),
+            ]);
         }
         let sol = p.solve(&ConicSettings::default()).map_err(|e| match e {
             crate::optim::OptimError::Unbounded { .. } => SetError::Unbounded,
@@ -396,7 +431,7 @@ impl HPolytope {
     }
 
     /// Enclosing parallelotope (thesis Prop. 4.3, with the centre and radius of the box in the
-    /// normalised frame un-swapped, spec §9.5): normalise by the MVIE `⟨d, BBᵀ⟩` (feature `sdp`;
+    /// normalised frame un-swapped, spec §9.5): normalise by the MVIE `⟨d, LLᵀ⟩` (feature `sdp`;
     /// without it the frame is the identity and the result is the bounding box), bound the
     /// normalised polytope by 2n LPs, map back. The polytope must be bounded and non-empty.
     pub fn to_parallelotope(&self) -> SetResult<Zonotope> {
@@ -407,7 +442,12 @@ impl HPolytope {
             if super::linalg::rank(&b) < n {
                 (DMatrix::identity(n, n), DVector::zeros(n))
             } else {
-                (b, d)
+                // Frame L = U diag(μ) from B = U diag(μ) Uᵀ (LLᵀ = B² = Q). The thesis writes
+                // Q^{1/2} (= B, symmetric); any factor is valid for Prop. 4.3, but only the
+                // eigenvector factor aligns the normalised polytope with the box axes (for a
+                // rotated rectangle: exact with L, twice the area with B).
+                let e = b.symmetric_eigen();
+                (&e.eigenvectors * DMatrix::from_diagonal(&e.eigenvalues), d)
             }
         };
         #[cfg(not(feature = "sdp"))]
@@ -417,7 +457,10 @@ impl HPolytope {
         let hull = normalised.interval_hull()?; // padded outward by its own tolerance
         let c_tilde = hull.center();
         let r_tilde = hull.radius();
-        Zonotope::new(&frame * c_tilde + shift, frame * DMatrix::from_diagonal(&r_tilde))
+        Zonotope::new(
+            &frame * c_tilde + shift,
+            frame * DMatrix::from_diagonal(&r_tilde),
+        )
     }
 }
 
@@ -480,20 +523,26 @@ mod tests {
 
     #[test]
     fn h_to_parallelotope_box_fallback_or_mvie() {
-        // The square |x|, |y| ≤ 1 rotated by 45°: every method must enclose it.
+        // The rectangle |u| ≤ 2, |v| ≤ 0.5 in the frame rotated by 45°. Its MVIE has the same
+        // axes, so Prop. 4.3 recovers the rectangle exactly (area 4); without the `sdp`
+        // feature the frame is the identity and the result is the bounding box (area 12.5).
         let s = std::f64::consts::FRAC_1_SQRT_2;
-        let h = HPolytope::from_rows(4, 2, &[s, s, -s, -s, s, -s, -s, s], &[1.0, 1.0, 1.0, 1.0]).unwrap();
+        let h = HPolytope::from_rows(4, 2, &[s, s, -s, -s, -s, s, s, -s], &[2.0, 2.0, 0.5, 0.5])
+            .unwrap();
         let p = h.to_parallelotope().unwrap();
         assert_eq!(p.num_generators(), 2);
-        let v = [[2f64.sqrt(), 0.0], [0.0, 2f64.sqrt()], [-(2f64.sqrt()), 0.0], [0.0, -(2f64.sqrt())]];
-        for v in v {
-            assert!(p.contains_point(&DVector::from_column_slice(&v)).unwrap());
+        for (u, v) in [(2.0, 0.5), (2.0, -0.5), (-2.0, 0.5), (-2.0, -0.5)] {
+            let x = DVector::from_column_slice(&[s * (u - v), s * (u + v)]);
+            assert!(p.contains_point(&x).unwrap(), "vertex {x} missed");
         }
         let area = p.generators().determinant().abs() * 4.0;
         if cfg!(feature = "sdp") {
-            assert!((area - 4.0).abs() < 1e-4, "MVIE frame recovers the square, area {area}");
+            assert!(
+                (area - 4.0).abs() < 1e-4,
+                "MVIE frame recovers the rectangle, area {area}"
+            );
         } else {
-            assert!((area - 8.0).abs() < 1e-6, "box fallback, area {area}");
+            assert!((area - 12.5).abs() < 1e-6, "box fallback, area {area}");
         }
     }
 }

@@ -32,7 +32,9 @@ impl Ellipsoid {
         let scale = shape.amax().max(f64::MIN_POSITIVE);
         let asym = (&shape - shape.transpose()).amax();
         if asym > SHAPE_TOL * scale {
-            return Err(SetError::Invalid(format!("shape matrix is not symmetric (asymmetry {asym:e})")));
+            return Err(SetError::Invalid(format!(
+                "shape matrix is not symmetric (asymmetry {asym:e})"
+            )));
         }
         let q = symmetrize(&shape);
         let e = q.clone().symmetric_eigen();
@@ -71,7 +73,10 @@ impl Ellipsoid {
     pub fn linear_map(&self, a: &DMatrix<f64>) -> SetResult<Ellipsoid> {
         check_dim("linear_map", self.dim(), a.ncols())?;
         check_finite("matrix", a.iter())?;
-        Ellipsoid::new(a * &self.center, symmetrize(&(a * &self.shape * a.transpose())))
+        Ellipsoid::new(
+            a * &self.center,
+            symmetrize(&(a * &self.shape * a.transpose())),
+        )
     }
 
     pub fn translate(&self, v: &DVector<f64>) -> SetResult<Ellipsoid> {
@@ -93,7 +98,11 @@ impl Ellipsoid {
         check_dim("support_vector", self.dim(), l.len())?;
         let ql = &self.shape * l;
         let s = l.dot(&ql).max(0.0).sqrt();
-        Ok(if s > 0.0 { &self.center + ql / s } else { self.center.clone() })
+        Ok(if s > 0.0 {
+            &self.center + ql / s
+        } else {
+            self.center.clone()
+        })
     }
 
     /// `x ∈ E`: in the eigenbasis of `Q`, `Σ yᵢ²/λᵢ ≤ 1 + tol` over the non-degenerate
@@ -124,18 +133,30 @@ impl Ellipsoid {
     /// Outer approximation of `E₁ ⊕ E₂`: `⟨q₁+q₂, Q₁/α + Q₂/(1−α)⟩` for `α ∈ (0,1)`
     /// ([28, Th. 4.2], thesis ch. 6). `None` picks the trace-minimal
     /// `α = √tr Q₁ / (√tr Q₁ + √tr Q₂)`.
-    pub fn minkowski_sum_outer(&self, other: &Ellipsoid, alpha: Option<f64>) -> SetResult<Ellipsoid> {
+    pub fn minkowski_sum_outer(
+        &self,
+        other: &Ellipsoid,
+        alpha: Option<f64>,
+    ) -> SetResult<Ellipsoid> {
         check_dim("minkowski_sum_outer", self.dim(), other.dim())?;
-        let (t1, t2) = (self.shape.trace().max(0.0).sqrt(), other.shape.trace().max(0.0).sqrt());
+        let (t1, t2) = (
+            self.shape.trace().max(0.0).sqrt(),
+            other.shape.trace().max(0.0).sqrt(),
+        );
         if t1 == 0.0 || t2 == 0.0 {
             // One operand is a point: the sum is exact.
             return Ellipsoid::new(&self.center + &other.center, &self.shape + &other.shape);
         }
         let a = alpha.unwrap_or(t1 / (t1 + t2));
         if !(a > 0.0 && a < 1.0) {
-            return Err(SetError::Invalid(format!("alpha must be in (0, 1), got {a}")));
+            return Err(SetError::Invalid(format!(
+                "alpha must be in (0, 1), got {a}"
+            )));
         }
-        Ellipsoid::new(&self.center + &other.center, &self.shape / a + &other.shape / (1.0 - a))
+        Ellipsoid::new(
+            &self.center + &other.center,
+            &self.shape / a + &other.shape / (1.0 - a),
+        )
     }
 
     /// `⟨q₁+q₂, Q₁+Q₂⟩`: what the thesis adds in ch. 6 (seed lines 13305–13345). **Not** an
@@ -153,29 +174,60 @@ mod tests {
     #[test]
     fn example_2_3_semi_axes() {
         // Q = [[10,5],[5,7]]: semi-axes √((17 ± √109)/2) ≈ 3.704, 1.811.
-        let e = Ellipsoid::new(DVector::zeros(2), DMatrix::from_row_slice(2, 2, &[10.0, 5.0, 5.0, 7.0])).unwrap();
+        let e = Ellipsoid::new(
+            DVector::zeros(2),
+            DMatrix::from_row_slice(2, 2, &[10.0, 5.0, 5.0, 7.0]),
+        )
+        .unwrap();
         let eig = e.shape().clone().symmetric_eigen();
         let mut ax: Vec<f64> = eig.eigenvalues.iter().map(|l| l.sqrt()).collect();
         ax.sort_by(f64::total_cmp);
         assert!((ax[1] - ((17.0 + 109f64.sqrt()) / 2.0).sqrt()).abs() < 1e-12);
         assert!((ax[0] - 1.811).abs() < 1e-3);
         // ρ along e₁ = √10.
-        let s = e.support_function(&DVector::from_column_slice(&[1.0, 0.0])).unwrap();
+        let s = e
+            .support_function(&DVector::from_column_slice(&[1.0, 0.0]))
+            .unwrap();
         assert!((s - 10f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]
     fn degenerate_ellipsoid_containment() {
-        let e = Ellipsoid::new(DVector::zeros(2), DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0])).unwrap();
-        assert!(e.contains_point(&DVector::from_column_slice(&[2.0, 0.0])).unwrap());
-        assert!(!e.contains_point(&DVector::from_column_slice(&[2.01, 0.0])).unwrap());
-        assert!(!e.contains_point(&DVector::from_column_slice(&[0.0, 1e-3])).unwrap());
+        let e = Ellipsoid::new(
+            DVector::zeros(2),
+            DMatrix::from_row_slice(2, 2, &[4.0, 0.0, 0.0, 0.0]),
+        )
+        .unwrap();
+        assert!(
+            e.contains_point(&DVector::from_column_slice(&[2.0, 0.0]))
+                .unwrap()
+        );
+        assert!(
+            !e.contains_point(&DVector::from_column_slice(&[2.01, 0.0]))
+                .unwrap()
+        );
+        assert!(
+            !e.contains_point(&DVector::from_column_slice(&[0.0, 1e-3]))
+                .unwrap()
+        );
     }
 
     #[test]
     fn checked_constructor() {
-        assert!(Ellipsoid::new(DVector::zeros(2), DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 0.0, 1.0])).is_err());
-        assert!(Ellipsoid::new(DVector::zeros(2), DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0])).is_err());
+        assert!(
+            Ellipsoid::new(
+                DVector::zeros(2),
+                DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 0.0, 1.0])
+            )
+            .is_err()
+        );
+        assert!(
+            Ellipsoid::new(
+                DVector::zeros(2),
+                DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0])
+            )
+            .is_err()
+        );
         assert!(Ellipsoid::new(DVector::zeros(2), DMatrix::identity(3, 3)).is_err());
     }
 

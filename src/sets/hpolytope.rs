@@ -23,7 +23,9 @@ impl HPolytope {
     /// Zero rows are allowed (`0 ≤ bᵢ` or an empty set).
     pub fn new(a: DMatrix<f64>, b: DVector<f64>) -> SetResult<Self> {
         if a.ncols() == 0 {
-            return Err(SetError::Invalid("an H-polytope needs dimension ≥ 1".into()));
+            return Err(SetError::Invalid(
+                "an H-polytope needs dimension ≥ 1".into(),
+            ));
         }
         check_dim("hpolytope b", a.nrows(), b.len())?;
         check_finite("a", a.iter())?;
@@ -33,9 +35,14 @@ impl HPolytope {
 
     pub fn from_rows(rows: usize, cols: usize, a_row_major: &[f64], b: &[f64]) -> SetResult<Self> {
         if a_row_major.len() != rows * cols {
-            return Err(SetError::Invalid("constraint data has the wrong length".into()));
+            return Err(SetError::Invalid(
+                "constraint data has the wrong length".into(),
+            ));
         }
-        HPolytope::new(DMatrix::from_row_slice(rows, cols, a_row_major), DVector::from_column_slice(b))
+        HPolytope::new(
+            DMatrix::from_row_slice(rows, cols, a_row_major),
+            DVector::from_column_slice(b),
+        )
     }
 
     pub fn a(&self) -> &DMatrix<f64> {
@@ -102,7 +109,10 @@ impl HPolytope {
         let mut a_rows: Vec<DVector<f64>> = Vec::new();
         for v in rows {
             let v = &v / v.norm();
-            if a_rows.iter().any(|w| (w - &v).amax() < 1e-12 || (w + &v).amax() < 1e-12) {
+            if a_rows
+                .iter()
+                .any(|w| (w - &v).amax() < 1e-12 || (w + &v).amax() < 1e-12)
+            {
                 continue;
             }
             a_rows.push(-&v);
@@ -137,7 +147,13 @@ impl HPolytope {
                 let row = self.a.row(i);
                 let nr = row.norm();
                 let v = row.dot(&x.transpose()) - self.b[i];
-                if nr > 0.0 { v / nr } else if v > 0.0 { f64::INFINITY } else { 0.0 }
+                if nr > 0.0 {
+                    v / nr
+                } else if v > 0.0 {
+                    f64::INFINITY
+                } else {
+                    0.0
+                }
             })
             .fold(f64::NEG_INFINITY, f64::max))
     }
@@ -236,10 +252,13 @@ impl HPolytope {
     pub fn linear_map_invertible(&self, m: &DMatrix<f64>) -> SetResult<HPolytope> {
         check_dim("linear_map_invertible", self.dim(), m.ncols())?;
         check_dim("linear_map_invertible", m.nrows(), m.ncols())?;
-        let inv = m.clone().try_inverse().ok_or_else(|| SetError::Degenerate {
-            op: "linear_map_invertible",
-            detail: "the matrix is singular".into(),
-        })?;
+        let inv = m
+            .clone()
+            .try_inverse()
+            .ok_or_else(|| SetError::Degenerate {
+                op: "linear_map_invertible",
+                detail: "the matrix is singular".into(),
+            })?;
         HPolytope::new(&self.a * inv, self.b.clone())
     }
 }
@@ -279,16 +298,26 @@ mod tests {
     #[test]
     fn support_function_of_triangle() {
         // x ≥ 0, y ≥ 0, x + y ≤ 1.
-        let p = HPolytope::from_rows(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 1.0], &[0.0, 0.0, 1.0]).unwrap();
-        let s = p.support_function(&DVector::from_column_slice(&[2.0, 1.0])).unwrap();
+        let p = HPolytope::from_rows(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 1.0], &[0.0, 0.0, 1.0])
+            .unwrap();
+        let s = p
+            .support_function(&DVector::from_column_slice(&[2.0, 1.0]))
+            .unwrap();
         assert!((s - 2.0).abs() < 1e-8);
         let h = p.interval_hull().unwrap();
         assert!((h.upper()[0] - 1.0).abs() < 1e-7 && h.lower()[1] <= 0.0);
         let half = HPolytope::from_rows(1, 2, &[1.0, 0.0], &[0.0]).unwrap();
-        assert_eq!(half.support_function(&DVector::from_column_slice(&[0.0, 1.0])).unwrap(), f64::INFINITY);
+        assert_eq!(
+            half.support_function(&DVector::from_column_slice(&[0.0, 1.0]))
+                .unwrap(),
+            f64::INFINITY
+        );
         let empty = HPolytope::from_rows(2, 1, &[1.0, -1.0], &[-1.0, -1.0]).unwrap();
         assert!(empty.is_empty().unwrap());
-        assert_eq!(empty.support_function(&DVector::from_column_slice(&[1.0])), Err(SetError::Empty));
+        assert_eq!(
+            empty.support_function(&DVector::from_column_slice(&[1.0])),
+            Err(SetError::Empty)
+        );
     }
 
     #[test]
@@ -299,7 +328,10 @@ mod tests {
         for v in z.vertex_candidates().unwrap() {
             assert!(h.contains_point(&v).unwrap());
         }
-        assert!(!h.contains_point(&DVector::from_column_slice(&[5.0, 3.1])).unwrap());
+        assert!(
+            !h.contains_point(&DVector::from_column_slice(&[5.0, 3.1]))
+                .unwrap()
+        );
     }
 
     #[test]
@@ -308,9 +340,18 @@ mod tests {
         let z = Zonotope::from_columns(&[1.0, 0.0, 0.0], &[&[1.0, 1.0, 0.0]]).unwrap();
         let h = HPolytope::from_zonotope(&z).unwrap();
         assert_eq!(h.num_constraints(), 6);
-        assert!(h.contains_point(&DVector::from_column_slice(&[2.0, 1.0, 0.0])).unwrap());
-        assert!(!h.contains_point(&DVector::from_column_slice(&[2.0, 1.0, 1e-6])).unwrap());
-        assert!(!h.contains_point(&DVector::from_column_slice(&[2.1, 1.1, 0.0])).unwrap());
+        assert!(
+            h.contains_point(&DVector::from_column_slice(&[2.0, 1.0, 0.0]))
+                .unwrap()
+        );
+        assert!(
+            !h.contains_point(&DVector::from_column_slice(&[2.0, 1.0, 1e-6]))
+                .unwrap()
+        );
+        assert!(
+            !h.contains_point(&DVector::from_column_slice(&[2.1, 1.1, 0.0]))
+                .unwrap()
+        );
     }
 
     #[test]

@@ -130,21 +130,30 @@ impl Interval {
     /// The degenerate interval `[x, x]`. Panics only on NaN/infinite `x`, which is a programming
     /// error; use [`Interval::new`] for untrusted data.
     pub fn point(x: f64) -> Self {
-        assert!(x.is_finite(), "Interval::point needs a finite value, got {x}");
+        assert!(
+            x.is_finite(),
+            "Interval::point needs a finite value, got {x}"
+        );
         Interval { lo: x, hi: x }
     }
 
     /// `[m - r, m + r]` rounded outward, for `r ≥ 0`.
     pub fn from_mid_rad(m: f64, r: f64) -> Result<Self, IntervalError> {
-        if !(r >= 0.0) {
-            return Err(IntervalError::Inverted { lo: m + r, hi: m - r });
+        if r.is_nan() || r < 0.0 {
+            return Err(IntervalError::Inverted {
+                lo: m + r,
+                hi: m - r,
+            });
         }
         Interval::new(down(m - r), up(m + r))
     }
 
     /// Bounds from a known-correct pair; used internally after outward rounding.
     fn raw(lo: f64, hi: f64) -> Self {
-        debug_assert!(!(lo > hi), "raw interval [{lo}, {hi}] inverted");
+        debug_assert!(
+            lo.is_nan() || hi.is_nan() || lo <= hi,
+            "raw interval [{lo}, {hi}] inverted"
+        );
         let lo = if lo.is_nan() { f64::NEG_INFINITY } else { lo };
         let hi = if hi.is_nan() { f64::INFINITY } else { hi };
         Interval { lo, hi }
@@ -268,7 +277,10 @@ impl Interval {
             return Interval::ONE / self.powi(-n);
         }
         let n = n as u32;
-        let (lo_a, hi_a) = (pow_bounds_nonneg(self.lo.abs(), n), pow_bounds_nonneg(self.hi.abs(), n));
+        let (lo_a, hi_a) = (
+            pow_bounds_nonneg(self.lo.abs(), n),
+            pow_bounds_nonneg(self.hi.abs(), n),
+        );
         if n % 2 == 1 {
             // Odd: monotone increasing.
             let lo = if self.lo >= 0.0 { lo_a.0 } else { -lo_a.1 };
@@ -292,7 +304,11 @@ impl Interval {
         if y == y.trunc() && y.abs() <= i32::MAX as f64 {
             return Ok(self.powi(y as i32));
         }
-        let domain_ok = if y > 0.0 { self.lo >= 0.0 } else { self.lo > 0.0 };
+        let domain_ok = if y > 0.0 {
+            self.lo >= 0.0
+        } else {
+            self.lo > 0.0
+        };
         if !domain_ok {
             return Err(self.domain_error("powf"));
         }
@@ -473,7 +489,10 @@ impl Mul for Interval {
         let hi = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let r = Interval::rounded(lo, hi);
         // Exact zero products stay exact.
-        Interval::raw(if lo == 0.0 { 0.0 } else { r.lo }, if hi == 0.0 { 0.0 } else { r.hi })
+        Interval::raw(
+            if lo == 0.0 { 0.0 } else { r.lo },
+            if hi == 0.0 { 0.0 } else { r.hi },
+        )
     }
 }
 
@@ -486,7 +505,12 @@ impl Div for Interval {
             return Interval::ENTIRE;
         }
         let q = |a: f64, b: f64| if a == 0.0 { 0.0 } else { a / b };
-        let p = [q(self.lo, rhs.lo), q(self.lo, rhs.hi), q(self.hi, rhs.lo), q(self.hi, rhs.hi)];
+        let p = [
+            q(self.lo, rhs.lo),
+            q(self.lo, rhs.hi),
+            q(self.hi, rhs.lo),
+            q(self.hi, rhs.hi),
+        ];
         let lo = p.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         Interval::rounded(lo, hi)
@@ -590,7 +614,9 @@ impl IntervalMatrix {
             return None;
         }
         Some(IntervalMatrix::from_fn(n, m, |i, j| {
-            (0..k).fold(Interval::ZERO, |acc, l| acc + self.get(i, l) * rhs.get(l, j))
+            (0..k).fold(Interval::ZERO, |acc, l| {
+                acc + self.get(i, l) * rhs.get(l, j)
+            })
         }))
     }
 
@@ -613,7 +639,9 @@ impl IntervalMatrix {
             return None;
         }
         let (n, m) = self.shape();
-        Some(IntervalMatrix::from_fn(n, m, |i, j| self.get(i, j) + rhs.get(i, j)))
+        Some(IntervalMatrix::from_fn(n, m, |i, j| {
+            self.get(i, j) + rhs.get(i, j)
+        }))
     }
 
     /// Entry-wise magnitude `max |M_ij|`.
@@ -635,7 +663,9 @@ impl IntervalMatrix {
 pub fn enclose_mat_vec(m: &DMatrix<f64>, x: &DVector<f64>) -> Vec<Interval> {
     (0..m.nrows())
         .map(|i| {
-            (0..m.ncols()).fold(Interval::ZERO, |acc, j| acc + Interval::point(m[(i, j)]) * x[j])
+            (0..m.ncols()).fold(Interval::ZERO, |acc, j| {
+                acc + Interval::point(m[(i, j)]) * x[j]
+            })
         })
         .collect()
 }

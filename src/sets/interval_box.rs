@@ -20,7 +20,9 @@ impl IntervalBox {
     pub fn new(lower: DVector<f64>, upper: DVector<f64>) -> SetResult<Self> {
         check_dim("interval box", lower.len(), upper.len())?;
         if lower.is_empty() {
-            return Err(SetError::Invalid("an interval box needs dimension ≥ 1".into()));
+            return Err(SetError::Invalid(
+                "an interval box needs dimension ≥ 1".into(),
+            ));
         }
         check_finite("lower", lower.iter())?;
         check_finite("upper", upper.iter())?;
@@ -34,7 +36,10 @@ impl IntervalBox {
     }
 
     pub fn from_slices(lower: &[f64], upper: &[f64]) -> SetResult<Self> {
-        IntervalBox::new(DVector::from_column_slice(lower), DVector::from_column_slice(upper))
+        IntervalBox::new(
+            DVector::from_column_slice(lower),
+            DVector::from_column_slice(upper),
+        )
     }
 
     /// `[c − r, c + r]`.
@@ -154,7 +159,13 @@ impl IntervalBox {
     pub fn support_function(&self, l: &DVector<f64>) -> SetResult<f64> {
         check_dim("support_function", self.dim(), l.len())?;
         Ok((0..self.dim())
-            .map(|k| if l[k] >= 0.0 { l[k] * self.upper[k] } else { l[k] * self.lower[k] })
+            .map(|k| {
+                if l[k] >= 0.0 {
+                    l[k] * self.upper[k]
+                } else {
+                    l[k] * self.lower[k]
+                }
+            })
             .sum())
     }
 
@@ -162,7 +173,9 @@ impl IntervalBox {
     pub fn to_zonotope(&self) -> Zonotope {
         let r = self.radius();
         let cols: Vec<usize> = (0..self.dim()).filter(|&i| r[i] > 0.0).collect();
-        let g = DMatrix::from_fn(self.dim(), cols.len(), |i, j| if i == cols[j] { r[i] } else { 0.0 });
+        let g = DMatrix::from_fn(self.dim(), cols.len(), |i, j| {
+            if i == cols[j] { r[i] } else { 0.0 }
+        });
         Zonotope::new(self.center(), g).expect("box data are finite")
     }
 

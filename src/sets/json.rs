@@ -154,13 +154,23 @@ fn err(ty: &str, msg: impl std::fmt::Display) -> SetError {
 fn check_version(ty: &str, v: Option<u32>) -> SetResult<()> {
     match v {
         None | Some(FORMAT_VERSION) => Ok(()),
-        Some(v) => Err(err(ty, format!("version {v} is not supported (expected {FORMAT_VERSION})"))),
+        Some(v) => Err(err(
+            ty,
+            format!("version {v} is not supported (expected {FORMAT_VERSION})"),
+        )),
     }
 }
 
 fn check_vector(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
     if v.len() > Limits::MAX_DIM {
-        return Err(err(ty, format!("{field} has {} entries, more than the cap {}", v.len(), Limits::MAX_DIM)));
+        return Err(err(
+            ty,
+            format!(
+                "{field} has {} entries, more than the cap {}",
+                v.len(),
+                Limits::MAX_DIM
+            ),
+        ));
     }
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         return Err(err(ty, format!("{field}[{i}] is not finite")));
@@ -169,16 +179,34 @@ fn check_vector(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
 }
 
 /// Checks that every inner array has `len` finite entries and the count is within `cap`.
-fn check_arrays(ty: &str, field: &str, arrays: &[Vec<f64>], len: usize, cap: usize) -> SetResult<()> {
+fn check_arrays(
+    ty: &str,
+    field: &str,
+    arrays: &[Vec<f64>],
+    len: usize,
+    cap: usize,
+) -> SetResult<()> {
     if arrays.len() > cap {
-        return Err(err(ty, format!("{field} has {} entries, more than the cap {cap}", arrays.len())));
+        return Err(err(
+            ty,
+            format!(
+                "{field} has {} entries, more than the cap {cap}",
+                arrays.len()
+            ),
+        ));
     }
     if arrays.len().saturating_mul(len) > Limits::MAX_NUMBERS {
-        return Err(err(ty, format!("{field} holds more than {} numbers", Limits::MAX_NUMBERS)));
+        return Err(err(
+            ty,
+            format!("{field} holds more than {} numbers", Limits::MAX_NUMBERS),
+        ));
     }
     for (k, a) in arrays.iter().enumerate() {
         if a.len() != len {
-            return Err(err(ty, format!("{field}[{k}] has {} entries, expected {len}", a.len())));
+            return Err(err(
+                ty,
+                format!("{field}[{k}] has {} entries, expected {len}", a.len()),
+            ));
         }
         if let Some(i) = a.iter().position(|x| !x.is_finite()) {
             return Err(err(ty, format!("{field}[{k}][{i}] is not finite")));
@@ -196,7 +224,9 @@ fn rows_to_matrix(n: usize, rows: &[Vec<f64>]) -> DMatrix<f64> {
 }
 
 fn matrix_columns(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    m.column_iter().map(|c| c.iter().cloned().collect()).collect()
+    m.column_iter()
+        .map(|c| c.iter().cloned().collect())
+        .collect()
 }
 
 fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -221,9 +251,18 @@ impl TryFrom<RawSet> for Set {
                 check_vector(ty, "lower", &r.lower)?;
                 check_vector(ty, "upper", &r.upper)?;
                 if r.lower.len() != r.upper.len() {
-                    return Err(err(ty, format!("lower has {} entries but upper has {}", r.lower.len(), r.upper.len())));
+                    return Err(err(
+                        ty,
+                        format!(
+                            "lower has {} entries but upper has {}",
+                            r.lower.len(),
+                            r.upper.len()
+                        ),
+                    ));
                 }
-                IntervalBox::from_slices(&r.lower, &r.upper).map(Set::Interval).map_err(|e| in_field(ty, "lower/upper", e))
+                IntervalBox::from_slices(&r.lower, &r.upper)
+                    .map(Set::Interval)
+                    .map_err(|e| in_field(ty, "lower/upper", e))
             }
             RawSet::Zonotope(r) => {
                 let ty = "zonotope";
@@ -231,9 +270,12 @@ impl TryFrom<RawSet> for Set {
                 check_vector(ty, "center", &r.center)?;
                 let n = r.center.len();
                 check_arrays(ty, "generators", &r.generators, n, Limits::MAX_GENERATORS)?;
-                Zonotope::new(DVector::from_vec(r.center), columns_to_matrix(n, &r.generators))
-                    .map(Set::Zonotope)
-                    .map_err(|e| in_field(ty, "center", e))
+                Zonotope::new(
+                    DVector::from_vec(r.center),
+                    columns_to_matrix(n, &r.generators),
+                )
+                .map(Set::Zonotope)
+                .map_err(|e| in_field(ty, "center", e))
             }
             RawSet::PolyZonotope(r) => {
                 let ty = "polyzonotope";
@@ -243,21 +285,41 @@ impl TryFrom<RawSet> for Set {
                 check_arrays(ty, "generators", &r.generators, n, Limits::MAX_GENERATORS)?;
                 check_arrays(ty, "independent", &r.independent, n, Limits::MAX_GENERATORS)?;
                 if r.ids.len() > Limits::MAX_FACTORS {
-                    return Err(err(ty, format!("ids has {} entries, more than the cap {}", r.ids.len(), Limits::MAX_FACTORS)));
+                    return Err(err(
+                        ty,
+                        format!(
+                            "ids has {} entries, more than the cap {}",
+                            r.ids.len(),
+                            Limits::MAX_FACTORS
+                        ),
+                    ));
                 }
                 if r.exponents.len() != r.generators.len() {
                     return Err(err(
                         ty,
-                        format!("exponents has {} entries but generators has {} (one exponent vector per generator)", r.exponents.len(), r.generators.len()),
+                        format!(
+                            "exponents has {} entries but generators has {} (one exponent vector per generator)",
+                            r.exponents.len(),
+                            r.generators.len()
+                        ),
                     ));
                 }
                 let p = r.ids.len();
                 if r.generators.len().saturating_mul(p) > Limits::MAX_NUMBERS {
-                    return Err(err(ty, format!("exponents hold more than {} numbers", Limits::MAX_NUMBERS)));
+                    return Err(err(
+                        ty,
+                        format!("exponents hold more than {} numbers", Limits::MAX_NUMBERS),
+                    ));
                 }
                 for (k, e) in r.exponents.iter().enumerate() {
                     if e.len() != p {
-                        return Err(err(ty, format!("exponents[{k}] has {} entries, expected {p} (one per id)", e.len())));
+                        return Err(err(
+                            ty,
+                            format!(
+                                "exponents[{k}] has {} entries, expected {p} (one per id)",
+                                e.len()
+                            ),
+                        ));
                     }
                 }
                 let e = DMatrix::from_fn(p, r.exponents.len(), |i, j| r.exponents[j][i]);
@@ -276,18 +338,29 @@ impl TryFrom<RawSet> for Set {
                 check_version(ty, r.version)?;
                 let n = match (r.a.first(), r.dim) {
                     (Some(row), Some(d)) if row.len() != d => {
-                        return Err(err(ty, format!("dim is {d} but a[0] has {} entries", row.len())));
+                        return Err(err(
+                            ty,
+                            format!("dim is {d} but a[0] has {} entries", row.len()),
+                        ));
                     }
                     (Some(row), _) => row.len(),
                     (None, Some(d)) => d,
-                    (None, None) => return Err(err(ty, "a has no rows; give dim for the whole space")),
+                    (None, None) => {
+                        return Err(err(ty, "a has no rows; give dim for the whole space"));
+                    }
                 };
                 if n == 0 || n > Limits::MAX_DIM {
-                    return Err(err(ty, format!("dimension {n} outside 1..={}", Limits::MAX_DIM)));
+                    return Err(err(
+                        ty,
+                        format!("dimension {n} outside 1..={}", Limits::MAX_DIM),
+                    ));
                 }
                 check_arrays(ty, "a", &r.a, n, Limits::MAX_CONSTRAINTS)?;
                 if r.b.len() != r.a.len() {
-                    return Err(err(ty, format!("b has {} entries but a has {} rows", r.b.len(), r.a.len())));
+                    return Err(err(
+                        ty,
+                        format!("b has {} entries but a has {} rows", r.b.len(), r.a.len()),
+                    ));
                 }
                 if let Some(i) = r.b.iter().position(|x| !x.is_finite()) {
                     return Err(err(ty, format!("b[{i}] is not finite")));
@@ -302,7 +375,10 @@ impl TryFrom<RawSet> for Set {
                 check_vector(ty, "center", &r.center)?;
                 let n = r.center.len();
                 if r.shape.len() != n {
-                    return Err(err(ty, format!("shape has {} rows, expected {n}", r.shape.len())));
+                    return Err(err(
+                        ty,
+                        format!("shape has {} rows, expected {n}", r.shape.len()),
+                    ));
                 }
                 check_arrays(ty, "shape", &r.shape, n, Limits::MAX_DIM)?;
                 Ellipsoid::new(DVector::from_vec(r.center), rows_to_matrix(n, &r.shape))
@@ -331,7 +407,11 @@ impl From<&Set> for RawSet {
                 center: p.center().iter().cloned().collect(),
                 generators: matrix_columns(p.dependent_generators()),
                 independent: matrix_columns(p.independent_generators()),
-                exponents: p.exponents().column_iter().map(|c| c.iter().cloned().collect()).collect(),
+                exponents: p
+                    .exponents()
+                    .column_iter()
+                    .map(|c| c.iter().cloned().collect())
+                    .collect(),
                 ids: p.ids().to_vec(),
             }),
             Set::HPolytope(h) => RawSet::HPolytope(RawHPolytope {
@@ -402,7 +482,9 @@ mod tests {
     fn zonotope_round_trip_and_column_convention() {
         let text = r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[0.5,0.5],[0,2]]}"#;
         let s = Set::from_json(text).unwrap();
-        let Set::Zonotope(z) = &s else { panic!("wrong type") };
+        let Set::Zonotope(z) = &s else {
+            panic!("wrong type")
+        };
         assert_eq!(z.num_generators(), 3);
         assert_eq!(z.generators()[(1, 2)], 2.0);
         let back = Set::from_json(&s.to_json()).unwrap();
@@ -412,20 +494,35 @@ mod tests {
     #[test]
     fn errors_name_the_field() {
         let cases = [
-            (r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[1]]}"#, "generators[1]"),
+            (
+                r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[1]]}"#,
+                "generators[1]",
+            ),
             (r#"{"type":"zonotope","center":[1,2],"gens":[]}"#, "gens"),
             (r#"{"type":"interval","lower":[0,0],"upper":[1]}"#, "upper"),
             (r#"{"type":"interval","lower":[2],"upper":[1]}"#, "lower[0]"),
             (r#"{"type":"hpolytope","a":[[1,0]],"b":[1,2]}"#, "b has 2"),
-            (r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,0],[0,-1]]}"#, "positive semidefinite"),
-            (r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[1,1]],"ids":[1]}"#, "exponents[0]"),
-            (r#"{"type":"polyzonotope","center":[0],"generators":[[1],[2]],"exponents":[[1,0],[0,1]],"ids":[1,1]}"#, "unique"),
+            (
+                r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,0],[0,-1]]}"#,
+                "positive semidefinite",
+            ),
+            (
+                r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[1,1]],"ids":[1]}"#,
+                "exponents[0]",
+            ),
+            (
+                r#"{"type":"polyzonotope","center":[0],"generators":[[1],[2]],"exponents":[[1,0],[0,1]],"ids":[1,1]}"#,
+                "unique",
+            ),
             (r#"{"type":"zonotope","version":2,"center":[0]}"#, "version"),
             (r#"{"type":"circle","center":[0]}"#, "circle"),
         ];
         for (text, needle) in cases {
             let e = Set::from_json(text).unwrap_err().to_string();
-            assert!(e.contains(needle), "{text}: error {e:?} does not mention {needle:?}");
+            assert!(
+                e.contains(needle),
+                "{text}: error {e:?} does not mention {needle:?}"
+            );
         }
     }
 }

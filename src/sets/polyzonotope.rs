@@ -56,17 +56,29 @@ impl PolyZonotope {
     ) -> SetResult<Self> {
         let n = center.len();
         if n == 0 {
-            return Err(SetError::Invalid("a polynomial zonotope needs dimension ≥ 1".into()));
+            return Err(SetError::Invalid(
+                "a polynomial zonotope needs dimension ≥ 1".into(),
+            ));
         }
         check_dim("polyzonotope generators (rows)", n, dependent.nrows())?;
         check_dim("polyzonotope independent (rows)", n, independent.nrows())?;
-        check_dim("polyzonotope exponents (columns)", dependent.ncols(), exponents.ncols())?;
-        check_dim("polyzonotope exponents (rows) vs ids", ids.len(), exponents.nrows())?;
+        check_dim(
+            "polyzonotope exponents (columns)",
+            dependent.ncols(),
+            exponents.ncols(),
+        )?;
+        check_dim(
+            "polyzonotope exponents (rows) vs ids",
+            ids.len(),
+            exponents.nrows(),
+        )?;
         check_finite("center", center.iter())?;
         check_finite("generators", dependent.iter())?;
         check_finite("independent", independent.iter())?;
         if let Some(e) = exponents.iter().find(|&&e| e > MAX_EXPONENT) {
-            return Err(SetError::Invalid(format!("exponent {e} exceeds the cap {MAX_EXPONENT}")));
+            return Err(SetError::Invalid(format!(
+                "exponent {e} exceeds the cap {MAX_EXPONENT}"
+            )));
         }
         let mut sorted = ids.clone();
         sorted.sort_unstable();
@@ -157,7 +169,11 @@ impl PolyZonotope {
     }
     /// Largest total degree of a monomial.
     pub fn degree(&self) -> u32 {
-        self.exponents.column_iter().map(|c| c.iter().sum::<u32>()).max().unwrap_or(0)
+        self.exponents
+            .column_iter()
+            .map(|c| c.iter().sum::<u32>())
+            .max()
+            .unwrap_or(0)
     }
 
     /// `A·PZ = ⟨Ac, AG, AG_I, E, id⟩` ([61, Prop. 8]).
@@ -183,7 +199,9 @@ impl PolyZonotope {
     /// Copy of `self` whose ids that also occur in `avoid` are replaced by fresh ones.
     fn relabel_against(&self, avoid: &[u64]) -> PolyZonotope {
         let mut out = self.clone();
-        let clash: Vec<usize> = (0..out.ids.len()).filter(|&i| avoid.contains(&out.ids[i])).collect();
+        let clash: Vec<usize> = (0..out.ids.len())
+            .filter(|&i| avoid.contains(&out.ids[i]))
+            .collect();
         let new = fresh_ids(clash.len());
         for (k, &i) in clash.iter().enumerate() {
             out.ids[i] = new[k];
@@ -219,7 +237,8 @@ impl PolyZonotope {
     /// (CORA `exactPlus`); `⊆ A ⊕ B`.
     pub fn exact_sum(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
         check_dim("exact_sum", self.dim(), other.dim())?;
-        let (ids, ea, eb) = merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
+        let (ids, ea, eb) =
+            merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
         Ok(PolyZonotope::from_parts(
             &self.center + &other.center,
             hcat(&self.dependent, &other.dependent),
@@ -246,7 +265,8 @@ impl PolyZonotope {
     /// Cartesian product keeping shared ids as the same factor: `{[a(α); b(α)]}` (needed for
     /// extended states whose parts depend on the same initial-set factors).
     pub fn cartesian_product_dependent(&self, other: &PolyZonotope) -> PolyZonotope {
-        let (ids, ea, eb) = merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
+        let (ids, ea, eb) =
+            merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
         let (n1, n2) = (self.dim(), other.dim());
         let (h1, h2) = (self.num_dependent(), other.num_dependent());
         let mut g = DMatrix::zeros(n1 + n2, h1 + h2);
@@ -275,7 +295,11 @@ impl PolyZonotope {
 
     /// Mixed quadratic map `{x | xᵢ = aᵀQ⁽ⁱ⁾b, a ∈ self, b ∈ other}`; shared ids are the
     /// same factor (dependencies kept), independent parts enclosed as in [`Self::quad_map`].
-    pub fn quad_map_mixed(&self, other: &PolyZonotope, q: &[DMatrix<f64>]) -> SetResult<PolyZonotope> {
+    pub fn quad_map_mixed(
+        &self,
+        other: &PolyZonotope,
+        q: &[DMatrix<f64>],
+    ) -> SetResult<PolyZonotope> {
         for qi in q {
             check_dim("quad_map_mixed (rows)", self.dim(), qi.nrows())?;
             check_dim("quad_map_mixed (columns)", other.dim(), qi.ncols())?;
@@ -283,9 +307,15 @@ impl PolyZonotope {
         self.quad_map_impl(Some(other), q)
     }
 
-    fn quad_map_impl(&self, other: Option<&PolyZonotope>, q: &[DMatrix<f64>]) -> SetResult<PolyZonotope> {
+    fn quad_map_impl(
+        &self,
+        other: Option<&PolyZonotope>,
+        q: &[DMatrix<f64>],
+    ) -> SetResult<PolyZonotope> {
         if q.is_empty() {
-            return Err(SetError::Invalid("quad_map needs at least one matrix".into()));
+            return Err(SetError::Invalid(
+                "quad_map needs at least one matrix".into(),
+            ));
         }
         for qi in q {
             check_finite("quad_map matrix", qi.iter())?;
@@ -294,11 +324,21 @@ impl PolyZonotope {
         let (ids, ea, eb) = if other.is_some() {
             merge_exponents(&self.ids, &self.exponents, &b.ids, &b.exponents)
         } else {
-            (self.ids.clone(), self.exponents.clone(), self.exponents.clone())
+            (
+                self.ids.clone(),
+                self.exponents.clone(),
+                self.exponents.clone(),
+            )
         };
         let p = ids.len();
-        let ga = hcat(&DMatrix::from_column_slice(self.dim(), 1, self.center.as_slice()), &self.dependent);
-        let gb = hcat(&DMatrix::from_column_slice(b.dim(), 1, b.center.as_slice()), &b.dependent);
+        let ga = hcat(
+            &DMatrix::from_column_slice(self.dim(), 1, self.center.as_slice()),
+            &self.dependent,
+        );
+        let gb = hcat(
+            &DMatrix::from_column_slice(b.dim(), 1, b.center.as_slice()),
+            &b.dependent,
+        );
         let hat_a = hcat_u32(&DMatrix::zeros(p, 1), &ea);
         let hat_b = hcat_u32(&DMatrix::zeros(p, 1), &eb);
         let (ma, mb) = (ga.ncols(), gb.ncols());
@@ -314,14 +354,24 @@ impl PolyZonotope {
             }
             let m = ga.transpose() * (qi * &gb);
             for (col, &(j, k)) in pairs.iter().enumerate() {
-                g[(i, col)] = if other.is_none() && j != k { m[(j, k)] + m[(k, j)] } else { m[(j, k)] };
+                g[(i, col)] = if other.is_none() && j != k {
+                    m[(j, k)] + m[(k, j)]
+                } else {
+                    m[(j, k)]
+                };
             }
         }
         let e = DMatrix::from_fn(p, pairs.len(), |r, col| {
             let (j, k) = pairs[col];
             hat_a[(r, j)] + hat_b[(r, k)]
         });
-        let mut out = PolyZonotope::from_parts(DVector::zeros(q.len()), g, DMatrix::zeros(q.len(), 0), e, ids);
+        let mut out = PolyZonotope::from_parts(
+            DVector::zeros(q.len()),
+            g,
+            DMatrix::zeros(q.len(), 0),
+            e,
+            ids,
+        );
         // Terms with independent factors: enclosures.
         let za_dep = self.dependent_part_zonotope();
         let zb_dep = b.dependent_part_zonotope();
@@ -386,16 +436,27 @@ impl PolyZonotope {
                 }
             }
         }
-        let keep: Vec<usize> = (0..cols.len()).filter(|&j| cols[j].iter().any(|&v| v != 0.0)).collect();
-        let used_rows: Vec<usize> =
-            (0..self.ids.len()).filter(|&r| keep.iter().any(|&j| exps[j][r] != 0)).collect();
+        let keep: Vec<usize> = (0..cols.len())
+            .filter(|&j| cols[j].iter().any(|&v| v != 0.0))
+            .collect();
+        let used_rows: Vec<usize> = (0..self.ids.len())
+            .filter(|&r| keep.iter().any(|&j| exps[j][r] != 0))
+            .collect();
         let dependent = DMatrix::from_fn(n, keep.len(), |i, j| cols[keep[j]][i]);
-        let exponents = DMatrix::from_fn(used_rows.len(), keep.len(), |r, j| exps[keep[j]][used_rows[r]]);
+        let exponents = DMatrix::from_fn(used_rows.len(), keep.len(), |r, j| {
+            exps[keep[j]][used_rows[r]]
+        });
         let ids = used_rows.iter().map(|&r| self.ids[r]).collect();
         let ind_keep: Vec<usize> = (0..self.num_independent())
             .filter(|&j| self.independent.column(j).iter().any(|&v| v != 0.0))
             .collect();
-        PolyZonotope::from_parts(center, dependent, select_columns(&self.independent, &ind_keep), exponents, ids)
+        PolyZonotope::from_parts(
+            center,
+            dependent,
+            select_columns(&self.independent, &ind_keep),
+            exponents,
+            ids,
+        )
     }
 
     /// Zonotope enclosure (thesis Prop. 4.4): monomials with only even exponents range over
@@ -498,7 +559,8 @@ impl PolyZonotope {
         let new_ids = fresh_ids(k);
         let p = pz.ids.len();
         let mut e = DMatrix::zeros(p + k, pz.num_dependent() + k);
-        e.view_mut((0, 0), (p, pz.num_dependent())).copy_from(&pz.exponents);
+        e.view_mut((0, 0), (p, pz.num_dependent()))
+            .copy_from(&pz.exponents);
         for j in 0..k {
             e[(p + j, pz.num_dependent() + j)] = 1;
         }
@@ -517,16 +579,24 @@ impl PolyZonotope {
     pub fn resolve(&self, values: &[(u64, f64)]) -> SetResult<PolyZonotope> {
         for &(id, v) in values {
             if !self.ids.contains(&id) {
-                return Err(SetError::Invalid(format!("factor id {id} is not a factor of this set")));
+                return Err(SetError::Invalid(format!(
+                    "factor id {id} is not a factor of this set"
+                )));
             }
             if !(v.is_finite() && v.abs() <= 1.0) {
-                return Err(SetError::Invalid(format!("factor {id} value {v} outside [-1, 1]")));
+                return Err(SetError::Invalid(format!(
+                    "factor {id} value {v} outside [-1, 1]"
+                )));
             }
         }
         let mut g = self.dependent.clone();
         let mut e = self.exponents.clone();
         for &(id, v) in values {
-            let r = self.ids.iter().position(|&x| x == id).expect("checked above");
+            let r = self
+                .ids
+                .iter()
+                .position(|&x| x == id)
+                .expect("checked above");
             for k in 0..g.ncols() {
                 let p = e[(r, k)];
                 if p > 0 {
@@ -536,16 +606,33 @@ impl PolyZonotope {
                 }
             }
         }
-        Ok(PolyZonotope::from_parts(self.center.clone(), g, self.independent.clone(), e, self.ids.clone()).compact())
+        Ok(PolyZonotope::from_parts(
+            self.center.clone(),
+            g,
+            self.independent.clone(),
+            e,
+            self.ids.clone(),
+        )
+        .compact())
     }
 
     /// The point for dependent factors `alpha` (in `ids` order) and independent factors `xi`.
     pub fn evaluate(&self, alpha: &[f64], xi: &[f64]) -> SetResult<DVector<f64>> {
-        check_dim("evaluate (dependent factors)", self.num_factors(), alpha.len())?;
-        check_dim("evaluate (independent factors)", self.num_independent(), xi.len())?;
+        check_dim(
+            "evaluate (dependent factors)",
+            self.num_factors(),
+            alpha.len(),
+        )?;
+        check_dim(
+            "evaluate (independent factors)",
+            self.num_independent(),
+            xi.len(),
+        )?;
         let mut x = self.center.clone();
         for k in 0..self.num_dependent() {
-            let mono: f64 = (0..self.num_factors()).map(|r| alpha[r].powi(self.exponents[(r, k)] as i32)).product();
+            let mono: f64 = (0..self.num_factors())
+                .map(|r| alpha[r].powi(self.exponents[(r, k)] as i32))
+                .product();
             x.axpy(mono, &self.dependent.column(k), 1.0);
         }
         x += &self.independent * DVector::from_column_slice(xi);
@@ -646,7 +733,10 @@ mod tests {
     fn prop_4_4_on_example_5_2() {
         let z = ex52().to_zonotope();
         assert_eq!(z.center().as_slice(), &[2.0, -0.5]);
-        assert_eq!(z.generators(), &DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 2.0, 0.5]));
+        assert_eq!(
+            z.generators(),
+            &DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 2.0, 0.5])
+        );
     }
 
     #[test]
@@ -710,7 +800,14 @@ mod tests {
 
     #[test]
     fn fresh_ids_never_clash_with_registered_ones() {
-        let _ = PolyZonotope::new(DVector::zeros(1), DMatrix::zeros(1, 0), DMatrix::zeros(1, 0), DMatrix::zeros(0, 0), vec![]).unwrap();
+        let _ = PolyZonotope::new(
+            DVector::zeros(1),
+            DMatrix::zeros(1, 0),
+            DMatrix::zeros(1, 0),
+            DMatrix::zeros(0, 0),
+            vec![],
+        )
+        .unwrap();
         let big = PolyZonotope::new(
             DVector::zeros(1),
             DMatrix::from_element(1, 1, 1.0),

@@ -100,7 +100,9 @@ mod tests {
             &[-1.0, 1.0],
             2,
             6,
-            &[-6.0, -2.0, 2.0, 0.0, 3.0, -1.0, 3.0, 4.0, 0.0, -2.0, 0.0, -2.0],
+            &[
+                -6.0, -2.0, 2.0, 0.0, 3.0, -1.0, 3.0, 4.0, 0.0, -2.0, 0.0, -2.0,
+            ],
         )
         .unwrap();
         let r = z.reduce(ReductionMethod::Girard, 2).unwrap();
@@ -111,7 +113,8 @@ mod tests {
 
     #[test]
     fn no_reduction_below_the_order() {
-        let z = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 0.0], &[0.0, 1.0], &[1.0, 1.0]]).unwrap();
+        let z =
+            Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 0.0], &[0.0, 1.0], &[1.0, 1.0]]).unwrap();
         assert_eq!(z.reduce(ReductionMethod::Pca, 2).unwrap(), z);
         assert!(z.reduce(ReductionMethod::Girard, 0).is_err());
     }

@@ -33,7 +33,11 @@ impl IntervalBox {
     /// Uniform points in the box.
     pub fn sample(&self, rng: &mut SplitMix64, count: usize) -> Vec<DVector<f64>> {
         (0..count)
-            .map(|_| DVector::from_fn(self.dim(), |i, _| rng.uniform_in(self.lower()[i], self.upper()[i])))
+            .map(|_| {
+                DVector::from_fn(self.dim(), |i, _| {
+                    rng.uniform_in(self.lower()[i], self.upper()[i])
+                })
+            })
             .collect()
     }
 }

@@ -23,7 +23,11 @@ impl Zonotope {
         if center.is_empty() {
             return Err(SetError::Invalid("a zonotope needs dimension ≥ 1".into()));
         }
-        check_dim("zonotope generators (rows)", center.len(), generators.nrows())?;
+        check_dim(
+            "zonotope generators (rows)",
+            center.len(),
+            generators.nrows(),
+        )?;
         check_finite("center", center.iter())?;
         check_finite("generators", generators.iter())?;
         Ok(Zonotope { center, generators })
@@ -43,9 +47,16 @@ impl Zonotope {
     }
 
     /// From a centre and a generator matrix given row by row (as written in the thesis).
-    pub fn from_rows(center: &[f64], rows: usize, cols: usize, g_row_major: &[f64]) -> SetResult<Self> {
+    pub fn from_rows(
+        center: &[f64],
+        rows: usize,
+        cols: usize,
+        g_row_major: &[f64],
+    ) -> SetResult<Self> {
         if g_row_major.len() != rows * cols {
-            return Err(SetError::Invalid("generator data has the wrong length".into()));
+            return Err(SetError::Invalid(
+                "generator data has the wrong length".into(),
+            ));
         }
         Zonotope::new(
             DVector::from_column_slice(center),
@@ -128,10 +139,14 @@ impl Zonotope {
         let gb = &b.generators;
         let plus = (ga + gb) * 0.5;
         let minus = (ga - gb) * 0.5;
-        let diff = DMatrix::from_column_slice(a.dim(), 1, ((&a.center - &b.center) * 0.5).as_slice());
+        let diff =
+            DMatrix::from_column_slice(a.dim(), 1, ((&a.center - &b.center) * 0.5).as_slice());
         let rest = a.generators.columns(k, a.num_generators() - k).into_owned();
         let g = hcat(&hcat(&hcat(&plus, &diff), &minus), &rest);
-        Ok(Zonotope::from_parts_unchecked((&a.center + &b.center) * 0.5, g).delete_zero_generators())
+        Ok(
+            Zonotope::from_parts_unchecked((&a.center + &b.center) * 0.5, g)
+                .delete_zero_generators(),
+        )
     }
 
     /// Outer approximation of the quadratic map `{x | xᵢ = zᵀQ⁽ⁱ⁾z, z ∈ Z}` (thesis Def. 2.14,
@@ -150,7 +165,9 @@ impl Zonotope {
 
     fn quad_map_impl(&self, other: Option<&Zonotope>, q: &[DMatrix<f64>]) -> SetResult<Zonotope> {
         if q.is_empty() {
-            return Err(SetError::Invalid("quad_map needs at least one matrix".into()));
+            return Err(SetError::Invalid(
+                "quad_map needs at least one matrix".into(),
+            ));
         }
         let rhs = other.unwrap_or(self);
         for qi in q {
@@ -158,8 +175,14 @@ impl Zonotope {
             check_dim("quad_map (columns)", rhs.dim(), qi.ncols())?;
             check_finite("quad_map matrix", qi.iter())?;
         }
-        let zl = hcat(&DMatrix::from_column_slice(self.dim(), 1, self.center.as_slice()), &self.generators);
-        let zr = hcat(&DMatrix::from_column_slice(rhs.dim(), 1, rhs.center.as_slice()), &rhs.generators);
+        let zl = hcat(
+            &DMatrix::from_column_slice(self.dim(), 1, self.center.as_slice()),
+            &self.generators,
+        );
+        let zr = hcat(
+            &DMatrix::from_column_slice(rhs.dim(), 1, rhs.center.as_slice()),
+            &rhs.generators,
+        );
         let (ml, mr) = (zl.ncols(), zr.ncols());
         let num_gens = if other.is_none() {
             (ml - 1) + (ml - 1) * ml / 2
@@ -236,7 +259,9 @@ impl Zonotope {
         let g = &mc * &self.generators;
         let spread = &mr * (self.center.abs() + abs_row_sums(&self.generators));
         let rows: Vec<usize> = (0..spread.len()).filter(|&i| spread[i] > 0.0).collect();
-        let boxg = DMatrix::from_fn(spread.len(), rows.len(), |i, j| if i == rows[j] { spread[i] } else { 0.0 });
+        let boxg = DMatrix::from_fn(spread.len(), rows.len(), |i, j| {
+            if i == rows[j] { spread[i] } else { 0.0 }
+        });
         Zonotope::new(center, hcat(&g, &boxg))
     }
 
@@ -255,7 +280,15 @@ impl Zonotope {
     /// A maximiser of `lᵀx` over Z: `c + G sign(Gᵀl)`.
     pub fn support_vector(&self, l: &DVector<f64>) -> SetResult<DVector<f64>> {
         check_dim("support_vector", self.dim(), l.len())?;
-        let s = (self.generators.transpose() * l).map(|v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 });
+        let s = (self.generators.transpose() * l).map(|v| {
+            if v > 0.0 {
+                1.0
+            } else if v < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        });
         Ok(&self.center + &self.generators * s)
     }
 
@@ -268,13 +301,20 @@ impl Zonotope {
     /// Projection onto the given coordinates.
     pub fn project(&self, dims: &[usize]) -> SetResult<Zonotope> {
         if dims.is_empty() {
-            return Err(SetError::Invalid("project needs at least one dimension".into()));
+            return Err(SetError::Invalid(
+                "project needs at least one dimension".into(),
+            ));
         }
         if let Some(&d) = dims.iter().find(|&&d| d >= self.dim()) {
-            return Err(SetError::Invalid(format!("dimension {d} out of range 0..{}", self.dim())));
+            return Err(SetError::Invalid(format!(
+                "dimension {d} out of range 0..{}",
+                self.dim()
+            )));
         }
         let c = DVector::from_iterator(dims.len(), dims.iter().map(|&d| self.center[d]));
-        let g = DMatrix::from_fn(dims.len(), self.num_generators(), |i, j| self.generators[(dims[i], j)]);
+        let g = DMatrix::from_fn(dims.len(), self.num_generators(), |i, j| {
+            self.generators[(dims[i], j)]
+        });
         Ok(Zonotope::from_parts_unchecked(c, g))
     }
 
@@ -289,15 +329,26 @@ impl Zonotope {
             .column_iter()
             .map(|g| {
                 let (x, y) = (g[0], g[1]);
-                if y < 0.0 || (y == 0.0 && x < 0.0) { [-x, -y] } else { [x, y] }
+                if y < 0.0 || (y == 0.0 && x < 0.0) {
+                    [-x, -y]
+                } else {
+                    [x, y]
+                }
             })
             .collect();
         gens.sort_by(|a, b| a[1].atan2(a[0]).total_cmp(&b[1].atan2(b[0])));
         // Lowest point: c − Σ g (all oriented upwards); walk the edges 2g in angle order.
-        let sum = gens.iter().fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]]);
+        let sum = gens
+            .iter()
+            .fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]]);
         let mut p = [c[0] - sum[0], c[1] - sum[1]];
         let mut out = vec![p];
-        for g in gens.iter().chain(gens.iter()).take(2 * gens.len()).enumerate() {
+        for g in gens
+            .iter()
+            .chain(gens.iter())
+            .take(2 * gens.len())
+            .enumerate()
+        {
             let (k, g) = g;
             let s = if k < gens.len() { 2.0 } else { -2.0 };
             p = [p[0] + s * g[0], p[1] + s * g[1]];
@@ -365,7 +416,9 @@ impl Zonotope {
             DMatrix::from_columns(&merged)
         };
         let rows: Vec<usize> = (0..z.dim()).filter(|&i| slack[i] > 0.0).collect();
-        let boxg = DMatrix::from_fn(z.dim(), rows.len(), |i, j| if i == rows[j] { slack[i] } else { 0.0 });
+        let boxg = DMatrix::from_fn(z.dim(), rows.len(), |i, j| {
+            if i == rows[j] { slack[i] } else { 0.0 }
+        });
         Zonotope::from_parts_unchecked(z.center, hcat(&g, &boxg))
     }
 
@@ -390,7 +443,10 @@ impl Zonotope {
     pub fn split_longest(&self) -> SetResult<(Zonotope, Zonotope)> {
         let j = (0..self.num_generators())
             .max_by(|&a, &b| {
-                self.generators.column(a).norm().total_cmp(&self.generators.column(b).norm())
+                self.generators
+                    .column(a)
+                    .norm()
+                    .total_cmp(&self.generators.column(b).norm())
             })
             .ok_or_else(|| SetError::Invalid("a point cannot be split".into()))?;
         self.split(j)
@@ -430,7 +486,10 @@ fn dedup_collinear(pts: &mut Vec<[f64; 2]>) {
         pts.dedup_by(|a, b| a == b);
         return;
     }
-    let scale = pts.iter().fold(0.0_f64, |s, p| s.max(p[0].abs()).max(p[1].abs())).max(1.0);
+    let scale = pts
+        .iter()
+        .fold(0.0_f64, |s, p| s.max(p[0].abs()).max(p[1].abs()))
+        .max(1.0);
     let mut changed = true;
     while changed && pts.len() > 2 {
         changed = false;
@@ -487,7 +546,10 @@ mod tests {
             })
             .sum::<f64>()
             * 0.5;
-        let expected = 4.0 * ((1.0f64 * 0.0 - 3.0 * 2.0).abs() + (1.0f64 * 1.0 - 1.0 * 2.0).abs() + (3.0f64 * 1.0 - 1.0 * 0.0).abs());
+        let expected = 4.0
+            * ((1.0f64 * 0.0 - 3.0 * 2.0).abs()
+                + (1.0f64 * 1.0 - 1.0 * 2.0).abs()
+                + (3.0f64 * 1.0 - 1.0 * 0.0).abs());
         assert!((area - expected).abs() < 1e-12, "area {area} vs {expected}");
     }
 
@@ -515,10 +577,17 @@ mod tests {
 
     #[test]
     fn delete_aligned_merges_parallel_generators() {
-        let z = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 1.0], &[-2.0, -2.0], &[1.0, 0.0]]).unwrap();
+        let z = Zonotope::from_columns(&[0.0, 0.0], &[&[1.0, 1.0], &[-2.0, -2.0], &[1.0, 0.0]])
+            .unwrap();
         let r = z.delete_aligned_generators(1e-12);
         assert_eq!(r.num_generators(), 2);
-        assert!((r.support_function(&DVector::from_column_slice(&[1.0, 1.0])).unwrap() - 7.0).abs() < 1e-12);
+        assert!(
+            (r.support_function(&DVector::from_column_slice(&[1.0, 1.0]))
+                .unwrap()
+                - 7.0)
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -526,7 +595,10 @@ mod tests {
         let z = ex24();
         let (a, b) = z.split(1).unwrap();
         let l = DVector::from_column_slice(&[1.0, 0.0]);
-        let s = a.support_function(&l).unwrap().max(b.support_function(&l).unwrap());
+        let s = a
+            .support_function(&l)
+            .unwrap()
+            .max(b.support_function(&l).unwrap());
         assert_eq!(s, z.support_function(&l).unwrap());
     }
 
@@ -534,7 +606,11 @@ mod tests {
     fn interval_matrix_map_of_hand_example() {
         // [0.9, 1.1] · ⟨2, [1]⟩ ⊆ ⟨2, [1]⟩ ⊕ ⟨0, 0.1·3⟩ → [0.7, 3.3].
         let z = Zonotope::from_columns(&[2.0], &[&[1.0]]).unwrap();
-        let m = IntervalMatrix::from_mid_rad(&DMatrix::from_element(1, 1, 1.0), &DMatrix::from_element(1, 1, 0.1)).unwrap();
+        let m = IntervalMatrix::from_mid_rad(
+            &DMatrix::from_element(1, 1, 1.0),
+            &DMatrix::from_element(1, 1, 0.1),
+        )
+        .unwrap();
         let r = z.interval_matrix_map(&m).unwrap().interval_hull();
         assert!((r.lower()[0] - 0.7).abs() < 1e-12 && (r.upper()[0] - 3.3).abs() < 1e-12);
     }
