@@ -5,6 +5,8 @@
 //! * [`sets`] — interval arithmetic and the set representations of thesis sec. 2.6 and ch. 4;
 //! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets).
 
+#![doc = include_str!("../README.md")]
+
 pub mod optim;
 pub mod rng;
 pub mod sets;
