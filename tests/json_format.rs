@@ -26,7 +26,11 @@ fn json_blocks(markdown: &str) -> Vec<String> {
 fn every_example_in_api_sets_md_parses_and_round_trips() {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/sets.md")).unwrap();
     let blocks = json_blocks(&doc);
-    assert!(blocks.len() >= 6, "expected an example per type, found {}", blocks.len());
+    assert!(
+        blocks.len() >= 6,
+        "expected an example per type, found {}",
+        blocks.len()
+    );
     let mut types = std::collections::BTreeSet::new();
     for b in blocks {
         let s = Set::from_json(&b).unwrap_or_else(|e| panic!("example does not parse: {e}\n{b}"));
@@ -48,7 +52,11 @@ fn random_sets_round_trip_exactly() {
         let b = IntervalBox::new(lo.clone(), lo.map(|x| x + 1.0)).unwrap();
         let l = DMatrix::from_fn(n, n, |_, _| rng.normal());
         let e = Ellipsoid::new(v(&mut rng), &l * l.transpose()).unwrap();
-        let h = HPolytope::new(DMatrix::from_fn(m + 1, n, |_, _| rng.normal()), DVector::from_fn(m + 1, |_, _| rng.normal())).unwrap();
+        let h = HPolytope::new(
+            DMatrix::from_fn(m + 1, n, |_, _| rng.normal()),
+            DVector::from_fn(m + 1, |_, _| rng.normal()),
+        )
+        .unwrap();
         let p = 1 + rng.below(3);
         let pz = PolyZonotope::new(
             v(&mut rng),
@@ -58,7 +66,13 @@ fn random_sets_round_trip_exactly() {
             reachsynth::sets::polyzonotope::fresh_ids(p),
         )
         .unwrap();
-        for s in [Set::from(z), Set::from(b), Set::from(e), Set::from(h), Set::from(pz)] {
+        for s in [
+            Set::from(z),
+            Set::from(b),
+            Set::from(e),
+            Set::from(h),
+            Set::from(pz),
+        ] {
             let text = s.to_json();
             assert_eq!(Set::from_json(&text).unwrap(), s, "{text}");
         }
@@ -69,8 +83,13 @@ fn random_sets_round_trip_exactly() {
 fn typed_deserialisation_checks_the_type() {
     let z: Zonotope = serde_json::from_str(r#"{"type":"zonotope","center":[0]}"#).unwrap();
     assert_eq!(z.num_generators(), 0);
-    let e = serde_json::from_str::<Zonotope>(r#"{"type":"interval","lower":[0],"upper":[1]}"#).unwrap_err();
-    assert!(e.to_string().contains("expected a set of type \"zonotope\""), "{e}");
+    let e = serde_json::from_str::<Zonotope>(r#"{"type":"interval","lower":[0],"upper":[1]}"#)
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("expected a set of type \"zonotope\""),
+        "{e}"
+    );
 }
 
 #[test]
@@ -79,24 +98,57 @@ fn malformed_input_is_rejected_with_the_field_named() {
         (r#"{"center":[0]}"#, "type"),
         (r#"{"type":"zonotope"}"#, "center"),
         (r#"{"type":"zonotope","center":[]}"#, "dimension"),
-        (r#"{"type":"zonotope","center":[0,0],"generators":[[1,2,3]]}"#, "generators[0]"),
-        (r#"{"type":"zonotope","center":[0],"generators":[[1e999]]}"#, "number out of range"),
+        (
+            r#"{"type":"zonotope","center":[0,0],"generators":[[1,2,3]]}"#,
+            "generators[0]",
+        ),
+        (
+            r#"{"type":"zonotope","center":[0],"generators":[[1e999]]}"#,
+            "number out of range",
+        ),
         (r#"{"type":"zonotope","center":["a"]}"#, "invalid type"),
         (r#"{"type":"zonotope","center":[0],"extra":1}"#, "extra"),
-        (r#"{"type":"interval","lower":[0,1],"upper":[1,0]}"#, "lower[1]"),
+        (
+            r#"{"type":"interval","lower":[0,1],"upper":[1,0]}"#,
+            "lower[1]",
+        ),
         (r#"{"type":"hpolytope","a":[],"b":[]}"#, "dim"),
         (r#"{"type":"hpolytope","a":[[1,0],[1]],"b":[0,0]}"#, "a[1]"),
-        (r#"{"type":"hpolytope","dim":3,"a":[[1,0]],"b":[0]}"#, "dim is 3"),
-        (r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,0]]}"#, "shape has 1 rows"),
-        (r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,2],[0,1]]}"#, "symmetric"),
-        (r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"ids":[1]}"#, "exponents has 0"),
-        (r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[65]],"ids":[1]}"#, "exponent 65"),
-        (r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[-1]],"ids":[1]}"#, "invalid value"),
-        (r#"{"type":"polyzonotope","center":[0,0],"independent":[[1]]}"#, "independent[0]"),
+        (
+            r#"{"type":"hpolytope","dim":3,"a":[[1,0]],"b":[0]}"#,
+            "dim is 3",
+        ),
+        (
+            r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,0]]}"#,
+            "shape has 1 rows",
+        ),
+        (
+            r#"{"type":"ellipsoid","center":[0,0],"shape":[[1,2],[0,1]]}"#,
+            "symmetric",
+        ),
+        (
+            r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"ids":[1]}"#,
+            "exponents has 0",
+        ),
+        (
+            r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[65]],"ids":[1]}"#,
+            "exponent 65",
+        ),
+        (
+            r#"{"type":"polyzonotope","center":[0],"generators":[[1]],"exponents":[[-1]],"ids":[1]}"#,
+            "invalid value",
+        ),
+        (
+            r#"{"type":"polyzonotope","center":[0,0],"independent":[[1]]}"#,
+            "independent[0]",
+        ),
     ];
     for (text, needle) in cases {
         let e = Set::from_json(text).unwrap_err().to_string();
-        assert!(e.contains(needle), "{text}: error {e:?} does not mention {needle:?}");
+        assert!(
+            e.contains(needle),
+            "{text}: error {e:?} does not mention {needle:?}"
+        );
     }
 }
 
@@ -108,5 +160,10 @@ fn oversized_input_is_rejected() {
     assert!(e.contains("cap"), "{e}");
     let ids: Vec<u64> = (0..10_001).collect();
     let text = serde_json::json!({"type": "polyzonotope", "center": [0.0], "ids": ids}).to_string();
-    assert!(Set::from_json(&text).unwrap_err().to_string().contains("ids"));
+    assert!(
+        Set::from_json(&text)
+            .unwrap_err()
+            .to_string()
+            .contains("ids")
+    );
 }

@@ -323,6 +323,9 @@ impl Zonotope {
     pub fn polygon(&self, dims: (usize, usize)) -> SetResult<Vec<[f64; 2]>> {
         let z = self.project(&[dims.0, dims.1])?.delete_zero_generators();
         let c = [z.center[0], z.center[1]];
+        if z.num_generators() == 0 {
+            return Ok(vec![c]);
+        }
         // Orient every generator into the upper half-plane, sort by angle.
         let mut gens: Vec<[f64; 2]> = z
             .generators
