@@ -48,6 +48,12 @@ impl Zonotope {
     /// `1e-9·scale`) the answer is `false`.
     pub fn contains_point(&self, p: &DVector<f64>) -> SetResult<bool> {
         check_dim("contains_point", self.dim(), p.len())?;
+        // Quick exit through the box hull (a necessary condition).
+        let scale =
+            1.0 + self.center().amax() + self.generators().amax() * self.num_generators() as f64;
+        if !self.interval_hull().contains_point_tol(p, 1e-9 * scale) {
+            return Ok(false);
+        }
         Ok(self.factor_norm_of(p)? <= 1.0 + LP_TOL)
     }
 
@@ -64,11 +70,6 @@ impl Zonotope {
         let m = z.num_generators();
         if m == 0 {
             return Ok(0.0);
-        }
-        // Quick exits from the box hull.
-        let r = z.interval_hull();
-        if !r.contains_point_tol(p, 1e-9 * scale) {
-            return Ok(f64::INFINITY.min(2.0 + (d.abs() - r.radius()).amax()));
         }
         let gr = range.transpose() * z.generators();
         let dr = range.transpose() * &d;

@@ -127,7 +127,7 @@ impl Ellipsoid {
     /// Tight box `q ± √diag(Q)`.
     pub fn interval_hull(&self) -> IntervalBox {
         let r = DVector::from_fn(self.dim(), |i, _| self.shape[(i, i)].max(0.0).sqrt());
-        IntervalBox::new(&self.center - &r, &self.center + &r).expect("finite ellipsoid")
+        IntervalBox::enclosing(&self.center - &r, &self.center + &r)
     }
 
     /// Outer approximation of `E₁ ⊕ E₂`: `⟨q₁+q₂, Q₁/α + Q₂/(1−α)⟩` for `α ∈ (0,1)`

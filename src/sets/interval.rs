@@ -127,14 +127,24 @@ impl Interval {
         Ok(Interval { lo, hi })
     }
 
-    /// The degenerate interval `[x, x]`. Panics only on NaN/infinite `x`, which is a programming
-    /// error; use [`Interval::new`] for untrusted data.
+    /// The degenerate interval `[x, x]`. Total, never panics: NaN gives the entire line,
+    /// `±∞` the unbounded interval `[MAX, ∞]` / `[−∞, MIN]` (the representable enclosures).
     pub fn point(x: f64) -> Self {
-        assert!(
-            x.is_finite(),
-            "Interval::point needs a finite value, got {x}"
-        );
-        Interval { lo: x, hi: x }
+        if x.is_nan() {
+            Interval::ENTIRE
+        } else if x == f64::INFINITY {
+            Interval {
+                lo: f64::MAX,
+                hi: x,
+            }
+        } else if x == f64::NEG_INFINITY {
+            Interval {
+                lo: x,
+                hi: f64::MIN,
+            }
+        } else {
+            Interval { lo: x, hi: x }
+        }
     }
 
     /// `[m - r, m + r]` rounded outward, for `r ≥ 0`.

@@ -63,6 +63,36 @@ impl IntervalBox {
         IntervalBox::new(p.clone(), p.clone())
     }
 
+    /// Box from computed bounds that may have overflowed: non-finite lower bounds become
+    /// `f64::MIN`, upper bounds `f64::MAX` (reachable only for sets with entries near the f64
+    /// range, which the JSON format rejects, see `Limits::MAX_ABS`).
+    pub(crate) fn enclosing(mut lower: DVector<f64>, mut upper: DVector<f64>) -> Self {
+        for x in lower.iter_mut() {
+            if !x.is_finite() {
+                *x = if *x == f64::INFINITY {
+                    f64::MAX
+                } else {
+                    f64::MIN
+                };
+            }
+        }
+        for x in upper.iter_mut() {
+            if !x.is_finite() {
+                *x = if *x == f64::NEG_INFINITY {
+                    f64::MIN
+                } else {
+                    f64::MAX
+                };
+            }
+        }
+        for i in 0..lower.len() {
+            if lower[i] > upper[i] {
+                std::mem::swap(&mut lower[i], &mut upper[i]);
+            }
+        }
+        IntervalBox { lower, upper }
+    }
+
     pub fn dim(&self) -> usize {
         self.lower.len()
     }
@@ -72,11 +102,13 @@ impl IntervalBox {
     pub fn upper(&self) -> &DVector<f64> {
         &self.upper
     }
+    /// `(x̲ + x̄)/2`, computed without overflow.
     pub fn center(&self) -> DVector<f64> {
-        (&self.lower + &self.upper) * 0.5
+        self.lower.zip_map(&self.upper, |l, u| 0.5 * l + 0.5 * u)
     }
+    /// `(x̄ − x̲)/2`, computed without overflow.
     pub fn radius(&self) -> DVector<f64> {
-        (&self.upper - &self.lower) * 0.5
+        self.lower.zip_map(&self.upper, |l, u| 0.5 * u - 0.5 * l)
     }
     pub fn width(&self) -> DVector<f64> {
         &self.upper - &self.lower

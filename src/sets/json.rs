@@ -24,6 +24,8 @@ impl Limits {
     pub const MAX_FACTORS: usize = 10_000;
     /// Total numbers in one set.
     pub const MAX_NUMBERS: usize = 4_000_000;
+    /// Largest magnitude of a number, so that sums and products of set data cannot overflow.
+    pub const MAX_ABS: f64 = 1e150;
 }
 
 /// Any set of the library, as it appears in JSON.
@@ -172,8 +174,14 @@ fn check_vector(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
             ),
         ));
     }
-    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(err(ty, format!("{field}[{i}] is not finite")));
+    if let Some(i) = v
+        .iter()
+        .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
+    {
+        return Err(err(
+            ty,
+            format!("{field}[{i}] is not finite or exceeds the magnitude cap 1e150"),
+        ));
     }
     Ok(())
 }
@@ -208,8 +216,14 @@ fn check_arrays(
                 format!("{field}[{k}] has {} entries, expected {len}", a.len()),
             ));
         }
-        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
-            return Err(err(ty, format!("{field}[{k}][{i}] is not finite")));
+        if let Some(i) = a
+            .iter()
+            .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
+        {
+            return Err(err(
+                ty,
+                format!("{field}[{k}][{i}] is not finite or exceeds the magnitude cap 1e150"),
+            ));
         }
     }
     Ok(())
@@ -362,8 +376,14 @@ impl TryFrom<RawSet> for Set {
                         format!("b has {} entries but a has {} rows", r.b.len(), r.a.len()),
                     ));
                 }
-                if let Some(i) = r.b.iter().position(|x| !x.is_finite()) {
-                    return Err(err(ty, format!("b[{i}] is not finite")));
+                if let Some(i) =
+                    r.b.iter()
+                        .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
+                {
+                    return Err(err(
+                        ty,
+                        format!("b[{i}] is not finite or exceeds the magnitude cap 1e150"),
+                    ));
                 }
                 HPolytope::new(rows_to_matrix(n, &r.a), DVector::from_vec(r.b))
                     .map(Set::HPolytope)

@@ -108,10 +108,10 @@ impl Zonotope {
     /// `⟨c, G⟩ ⊕ ⟨d, M⟩ = ⟨c + d, [G, M]⟩` (thesis sec. 2.6.5).
     pub fn minkowski_sum(&self, other: &Zonotope) -> SetResult<Zonotope> {
         check_dim("minkowski_sum", self.dim(), other.dim())?;
-        Ok(Zonotope::from_parts_unchecked(
+        Zonotope::new(
             &self.center + &other.center,
             hcat(&self.generators, &other.generators),
-        ))
+        )
     }
 
     /// `Z₁ × Z₂ = ⟨[c₁; c₂], blkdiag(G₁, G₂)⟩`.
@@ -144,7 +144,7 @@ impl Zonotope {
         let rest = a.generators.columns(k, a.num_generators() - k).into_owned();
         let g = hcat(&hcat(&hcat(&plus, &diff), &minus), &rest);
         Ok(
-            Zonotope::from_parts_unchecked((&a.center + &b.center) * 0.5, g)
+            Zonotope::new(a.center.zip_map(&b.center, |x, y| 0.5 * x + 0.5 * y), g)?
                 .delete_zero_generators(),
         )
     }
@@ -268,7 +268,7 @@ impl Zonotope {
     /// Tight box `[c − |G|1, c + |G|1]`.
     pub fn interval_hull(&self) -> IntervalBox {
         let r = abs_row_sums(&self.generators);
-        IntervalBox::new(&self.center - &r, &self.center + &r).expect("finite zonotope")
+        IntervalBox::enclosing(&self.center - &r, &self.center + &r)
     }
 
     /// `ρ_Z(l) = lᵀc + ‖Gᵀl‖₁` (thesis (2.30)).
