@@ -170,10 +170,16 @@ fn oversized_input_is_rejected() {
 
 #[test]
 fn huge_magnitudes_are_rejected_and_never_panic() {
-    let e = Set::from_json(r#"{"type":"zonotope","center":[1e200],"generators":[[1]]}"#).unwrap_err();
-    assert!(e.to_string().contains("center[0]") && e.to_string().contains("magnitude"), "{e}");
+    let e =
+        Set::from_json(r#"{"type":"zonotope","center":[1e200],"generators":[[1]]}"#).unwrap_err();
+    assert!(
+        e.to_string().contains("center[0]") && e.to_string().contains("magnitude"),
+        "{e}"
+    );
     // Near the cap, the box hull and conversions stay finite.
-    let s = Set::from_json(r#"{"type":"zonotope","center":[1e150],"generators":[[1e150],[1e150]]}"#).unwrap();
+    let s =
+        Set::from_json(r#"{"type":"zonotope","center":[1e150],"generators":[[1e150],[1e150]]}"#)
+            .unwrap();
     let h = s.interval_hull().unwrap();
     assert!(h.upper()[0].is_finite() && h.upper()[0] >= 2.99e150);
 }

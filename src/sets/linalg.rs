@@ -96,14 +96,24 @@ pub fn column_norms(g: &DMatrix<f64>) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     (n1, ninf, n2)
 }
 
-/// Row-wise `|M|·1`.
+/// Row-wise `|M|·1` (accumulated column by column, in storage order).
 pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
-    DVector::from_fn(m.nrows(), |i, _| m.row(i).iter().map(|x| x.abs()).sum())
+    let mut out = DVector::zeros(m.nrows());
+    for c in m.column_iter() {
+        for (o, x) in out.iter_mut().zip(c.iter()) {
+            *o += x.abs();
+        }
+    }
+    out
 }
 
 /// Select columns by index.
 pub fn select_columns(m: &DMatrix<f64>, idx: &[usize]) -> DMatrix<f64> {
-    DMatrix::from_fn(m.nrows(), idx.len(), |i, j| m[(i, idx[j])])
+    let mut out = DMatrix::zeros(m.nrows(), idx.len());
+    for (j, &k) in idx.iter().enumerate() {
+        out.column_mut(j).copy_from(&m.column(k));
+    }
+    out
 }
 
 /// Horizontal concatenation `[a, b]` (same number of rows).

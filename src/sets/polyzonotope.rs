@@ -516,10 +516,12 @@ impl PolyZonotope {
         }
         // Longest first; ties: lower index kept.
         len.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let kept: Vec<usize> = len[..keep_count].iter().map(|x| x.1).collect();
+        let mut kept = vec![false; h + q];
+        for x in &len[..keep_count] {
+            kept[x.1] = true;
+        }
         let (mut kd, mut ki, mut rd, mut ri) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for idx in 0..h + q {
-            let keep = kept.contains(&idx);
+        for (idx, &keep) in kept.iter().enumerate() {
             match (idx < h, keep) {
                 (true, true) => kd.push(idx),
                 (true, false) => rd.push(idx),
