@@ -83,19 +83,6 @@ pub fn tol(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Column-wise 1-norms, ∞-norms and 2-norms.
-pub fn column_norms(g: &DMatrix<f64>) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let mut n1 = Vec::with_capacity(g.ncols());
-    let mut ninf = Vec::with_capacity(g.ncols());
-    let mut n2 = Vec::with_capacity(g.ncols());
-    for c in g.column_iter() {
-        n1.push(c.iter().map(|x| x.abs()).sum());
-        ninf.push(c.iter().fold(0.0_f64, |a, x| a.max(x.abs())));
-        n2.push(c.norm());
-    }
-    (n1, ninf, n2)
-}
-
 /// Row-wise `|M|·1` (accumulated column by column, in storage order).
 pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
     let mut out = DVector::zeros(m.nrows());

@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::linalg::{abs_row_sums, column_norms, hcat, select_columns, symmetrize};
+use super::linalg::{abs_row_sums, select_columns, symmetrize};
 use super::{SetError, SetResult, Zonotope};
 
 /// Reduction technique. All three box the generators they remove; they differ in which
@@ -30,34 +30,64 @@ impl Zonotope {
         if order == 0 {
             return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
         }
-        let z = self.delete_zero_generators();
-        let (n, m) = (z.dim(), z.num_generators());
+        let n = self.dim();
+        let g = self.generators();
+        let col = |k: usize| &g.as_slice()[k * n..(k + 1) * n];
+        let nonzero: Vec<usize> = (0..self.num_generators())
+            .filter(|&k| col(k).iter().any(|&v| v != 0.0))
+            .collect();
+        let m = nonzero.len();
         if m <= n * order {
-            return Ok(z);
+            return Ok(self.delete_zero_generators());
         }
         let keep_count = n * (order - 1);
-        let g = z.generators();
-        let (n1, ninf, n2) = column_norms(g);
-        let metric: Vec<f64> = match method {
-            ReductionMethod::Girard | ReductionMethod::Pca => {
-                n1.iter().zip(&ninf).map(|(a, b)| a - b).collect()
-            }
-            ReductionMethod::Combastel => n2,
-        };
-        let mut idx: Vec<usize> = (0..m).collect();
-        idx.sort_by(|&a, &b| metric[a].total_cmp(&metric[b]).then(a.cmp(&b)));
+        let metric: Vec<f64> = nonzero
+            .iter()
+            .map(|&k| match method {
+                ReductionMethod::Girard | ReductionMethod::Pca => {
+                    let c = col(k);
+                    c.iter().map(|x| x.abs()).sum::<f64>()
+                        - c.iter().fold(0.0_f64, |mx, x| mx.max(x.abs()))
+                }
+                ReductionMethod::Combastel => col(k).iter().map(|x| x * x).sum(),
+            })
+            .collect();
+        let mut order_idx: Vec<usize> = (0..m).collect();
+        order_idx.sort_by(|&a, &b| metric[a].total_cmp(&metric[b]).then(a.cmp(&b)));
         let removed_count = m - keep_count;
-        let mut removed = idx[..removed_count].to_vec();
-        let mut kept = idx[removed_count..].to_vec();
+        let mut removed: Vec<usize> = order_idx[..removed_count]
+            .iter()
+            .map(|&i| nonzero[i])
+            .collect();
+        let mut kept: Vec<usize> = order_idx[removed_count..]
+            .iter()
+            .map(|&i| nonzero[i])
+            .collect();
         removed.sort_unstable();
         kept.sort_unstable();
-        let g_red = select_columns(g, &removed);
         let g_box = match method {
-            ReductionMethod::Girard | ReductionMethod::Combastel => axis_box(&g_red),
-            ReductionMethod::Pca => pca_box(&g_red),
+            ReductionMethod::Girard | ReductionMethod::Combastel => {
+                let mut r = DVector::zeros(n);
+                for &k in &removed {
+                    for (ri, x) in r.iter_mut().zip(col(k)) {
+                        *ri += x.abs();
+                    }
+                }
+                DMatrix::from_diagonal(&r)
+            }
+            ReductionMethod::Pca => pca_box(&select_columns(g, &removed)),
         };
-        let g_kept = select_columns(g, &kept);
-        Ok(Zonotope::new(z.center().clone(), hcat(&g_kept, &g_box))?.delete_zero_generators())
+        let box_cols: Vec<usize> = (0..n)
+            .filter(|&j| g_box.column(j).iter().any(|&v| v != 0.0))
+            .collect();
+        let mut out = DMatrix::zeros(n, kept.len() + box_cols.len());
+        for (j, &k) in kept.iter().enumerate() {
+            out.column_mut(j).copy_from_slice(col(k));
+        }
+        for (j, &k) in box_cols.iter().enumerate() {
+            out.column_mut(kept.len() + j).copy_from(&g_box.column(k));
+        }
+        Zonotope::new(self.center().clone(), out)
     }
 
     /// Parallelotope enclosure `Z↓1` (n generators): the axis-aligned box for Girard and
