@@ -237,31 +237,31 @@ impl Zonotope {
     /// `⟨c, n·GGᵀ⟩` for a parallelotope. Flat zonotopes are converted in the range of G and
     /// give a degenerate ellipsoid.
     pub fn to_ellipsoid_outer(&self, method: MaxNormBound) -> SetResult<Ellipsoid> {
-        let (u, gr) = reduce_to_range(self);
-        let r = gr.nrows();
-        if r == 0 {
-            return Ellipsoid::new(
-                self.center().clone(),
-                DMatrix::zeros(self.dim(), self.dim()),
-            );
-        }
-        let ebar = symmetrize(&(&gr * gr.transpose()));
-        let scale = if gr.ncols() == r {
-            r as f64
-        } else {
-            let t = super::linalg::inv_sqrtm_pd(&ebar).ok_or_else(|| SetError::Degenerate {
-                op: "to_ellipsoid_outer",
-                detail: "GGᵀ is singular after rank reduction".into(),
-            })?;
-            max_norm_sq_bound(&(&t * &gr), method)?
-        };
-        let q = &u * (ebar * scale) * u.transpose();
-        Ellipsoid::new(self.center().clone(), symmetrize(&q))
+        self.scaled_gram_ellipsoid(
+            "to_ellipsoid_outer",
+            |r| r as f64,
+            |tg| max_norm_sq_bound(tg, method),
+        )
     }
 
     /// Inscribed ellipsoid (thesis Th. 4.2): `⟨c, ř·GGᵀ⟩` with `ř ≤ ⌊(GGᵀ)^{−1/2}⟨0,G⟩⌋²`, or
     /// `⟨c, GGᵀ⟩` for a parallelotope. For flat zonotopes the result lies in their affine hull.
     pub fn to_ellipsoid_inner(&self, method: MinNormBound) -> SetResult<Ellipsoid> {
+        self.scaled_gram_ellipsoid(
+            "to_ellipsoid_inner",
+            |_| 1.0,
+            |tg| min_norm_sq_bound(tg, method),
+        )
+    }
+
+    /// `⟨c, s·GGᵀ⟩` computed in the range of G (rank r): `s = parallelotope(r)` when G has r
+    /// generators there, else `s = norm_bound(Ē^{−1/2} G)` (Th. 4.1/4.2).
+    fn scaled_gram_ellipsoid(
+        &self,
+        op: &'static str,
+        parallelotope: impl FnOnce(usize) -> f64,
+        norm_bound: impl FnOnce(&DMatrix<f64>) -> SetResult<f64>,
+    ) -> SetResult<Ellipsoid> {
         let (u, gr) = reduce_to_range(self);
         let r = gr.nrows();
         if r == 0 {
@@ -272,13 +272,13 @@ impl Zonotope {
         }
         let ebar = symmetrize(&(&gr * gr.transpose()));
         let scale = if gr.ncols() == r {
-            1.0
+            parallelotope(r)
         } else {
             let t = super::linalg::inv_sqrtm_pd(&ebar).ok_or_else(|| SetError::Degenerate {
-                op: "to_ellipsoid_inner",
+                op,
                 detail: "GGᵀ is singular after rank reduction".into(),
             })?;
-            min_norm_sq_bound(&(&t * &gr), method)?
+            norm_bound(&(&t * &gr))?
         };
         let q = &u * (ebar * scale) * u.transpose();
         Ellipsoid::new(self.center().clone(), symmetrize(&q))

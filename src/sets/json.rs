@@ -174,16 +174,24 @@ fn check_vector(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
             ),
         ));
     }
-    if let Some(i) = v
+    check_numbers(ty, field, v)
+}
+
+/// Every number finite and within [`Limits::MAX_ABS`]; the error names `field[i]`.
+fn check_numbers(ty: &str, field: &str, v: &[f64]) -> SetResult<()> {
+    match v
         .iter()
         .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
     {
-        return Err(err(
+        Some(i) => Err(err(
             ty,
-            format!("{field}[{i}] is not finite or exceeds the magnitude cap 1e150"),
-        ));
+            format!(
+                "{field}[{i}] is not finite or exceeds the magnitude cap {:e}",
+                Limits::MAX_ABS
+            ),
+        )),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Checks that every inner array has `len` finite entries and the count is within `cap`.
@@ -216,15 +224,7 @@ fn check_arrays(
                 format!("{field}[{k}] has {} entries, expected {len}", a.len()),
             ));
         }
-        if let Some(i) = a
-            .iter()
-            .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
-        {
-            return Err(err(
-                ty,
-                format!("{field}[{k}][{i}] is not finite or exceeds the magnitude cap 1e150"),
-            ));
-        }
+        check_numbers(ty, &format!("{field}[{k}]"), a)?;
     }
     Ok(())
 }
@@ -376,15 +376,7 @@ impl TryFrom<RawSet> for Set {
                         format!("b has {} entries but a has {} rows", r.b.len(), r.a.len()),
                     ));
                 }
-                if let Some(i) =
-                    r.b.iter()
-                        .position(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
-                {
-                    return Err(err(
-                        ty,
-                        format!("b[{i}] is not finite or exceeds the magnitude cap 1e150"),
-                    ));
-                }
+                check_numbers(ty, "b", &r.b)?;
                 HPolytope::new(rows_to_matrix(n, &r.a), DVector::from_vec(r.b))
                     .map(Set::HPolytope)
                     .map_err(|e| in_field(ty, "a", e))
