@@ -7,6 +7,7 @@
 
 #![doc = include_str!("../README.md")]
 
+pub mod dynamics;
 pub mod optim;
 pub mod rng;
 pub mod sets;

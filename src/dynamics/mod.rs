@@ -1,0 +1,10 @@
+//! Dynamics `ẋ = f(x, u, w)`: models as data (the JSON model format, `api/models.md`), exact
+//! symbolic derivatives, interval enclosures, the built-in benchmark library, and accurate
+//! simulation for verification. Knows nothing about sets beyond interval arithmetic.
+
+pub mod expr;
+pub mod model;
+pub mod parse;
+pub mod tape;
+
+pub use model::{Dims, EvalError, ExprModel, LinearForm, Model, ModelError, ModelSpec, ThirdOrder};

@@ -1,0 +1,461 @@
+//! Models `ẋ = f(x, u, w)`: the [`Model`] trait the algorithms use, and [`ExprModel`], a model
+//! compiled from the JSON model format (`api/models.md`) with exact symbolic derivatives.
+
+use std::cell::RefCell;
+use std::collections::{BTreeMap, HashMap};
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::expr::{ExprPool, NodeId};
+use super::parse::{Symbol, parse_expression};
+use super::tape::{DomainError, Scalar, Tape};
+use crate::sets::{Interval, IntervalMatrix};
+
+/// Caps for models from untrusted input.
+pub struct ModelLimits;
+
+impl ModelLimits {
+    pub const MAX_STATES: usize = 100;
+    pub const MAX_INPUTS: usize = 50;
+    pub const MAX_DISTURBANCES: usize = 50;
+    pub const MAX_PARAMETERS: usize = 200;
+    pub const MAX_NAME_LEN: usize = 64;
+}
+
+/// Dimensions of a model; `z = [x; u; w]` has `states + inputs + disturbances` entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dims {
+    pub states: usize,
+    pub inputs: usize,
+    pub disturbances: usize,
+}
+
+impl Dims {
+    pub fn nz(&self) -> usize {
+        self.states + self.inputs + self.disturbances
+    }
+}
+
+/// Errors of model construction.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    #[error("{field}: {message}")]
+    Invalid { field: String, message: String },
+    #[error("dynamics[{equation}] at character {position}: {message}")]
+    Parse {
+        equation: usize,
+        position: usize,
+        message: String,
+    },
+    #[error("model too large: {0}")]
+    TooLarge(String),
+}
+
+/// Errors of model evaluation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvalError {
+    #[error("expected {expected} values for {what}, got {got}")]
+    Dimension {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error("the dynamics evaluate to a non-finite value")]
+    NonFinite,
+}
+
+/// Third-order derivatives `∂³fᵢ/∂z_j∂z_k∂z_l` of one component, stored sparsely for
+/// `j ≤ k ≤ l` (the tensor is symmetric in j, k, l).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThirdOrder<T> {
+    pub entries: Vec<(usize, usize, usize, T)>,
+}
+
+/// `f(z) = A x + B u + E w + c` for models affine in `z`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinearForm {
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub e: DMatrix<f64>,
+    pub c: DVector<f64>,
+}
+
+/// A system `ẋ = f(x, u, w)` with derivatives and interval enclosures. Implement it directly to
+/// supply a model from Rust; [`ExprModel`] implements it for models given as expressions.
+/// Vectors `z` are stacked `[x; u; w]`.
+pub trait Model: Send + Sync {
+    fn dims(&self) -> Dims;
+    /// `f(x, u, w)` into `out` (length `states`).
+    fn f(&self, x: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) -> Result<(), EvalError>;
+    /// Jacobian `∂f/∂z` (states × nz).
+    fn jacobian(&self, z: &[f64]) -> Result<DMatrix<f64>, EvalError>;
+    /// Hessian `∂²fᵢ/∂z²` (nz × nz) of every component.
+    fn hessians(&self, z: &[f64]) -> Result<Vec<DMatrix<f64>>, EvalError>;
+    /// Third-order derivatives of every component.
+    fn third_order(&self, z: &[f64]) -> Result<Vec<ThirdOrder<f64>>, EvalError>;
+    /// Enclosure of `f` over the box `z`.
+    fn f_interval(&self, z: &[Interval]) -> Result<Vec<Interval>, EvalError>;
+    /// Enclosure of the Jacobian over the box `z`.
+    fn jacobian_interval(&self, z: &[Interval]) -> Result<IntervalMatrix, EvalError>;
+    /// Enclosures of the Hessians over the box `z`.
+    fn hessians_interval(&self, z: &[Interval]) -> Result<Vec<IntervalMatrix>, EvalError>;
+    /// Enclosures of the third-order derivatives over the box `z`.
+    fn third_order_interval(&self, z: &[Interval]) -> Result<Vec<ThirdOrder<Interval>>, EvalError>;
+    /// `Some` if `f` is affine in `z`.
+    fn linear_form(&self) -> Option<LinearForm> {
+        None
+    }
+    /// `f` at a stacked `z`.
+    fn f_z(&self, z: &[f64], out: &mut [f64]) -> Result<(), EvalError> {
+        let d = self.dims();
+        check_len("z", d.nz(), z.len())?;
+        let (x, rest) = z.split_at(d.states);
+        let (u, w) = rest.split_at(d.inputs);
+        self.f(x, u, w, out)
+    }
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), EvalError> {
+    if expected == got { Ok(()) } else { Err(EvalError::Dimension { what, expected, got }) }
+}
+
+/// The JSON model format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub states: Vec<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub disturbances: Vec<String>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub parameters: BTreeMap<String, f64>,
+    pub dynamics: Vec<String>,
+}
+
+/// Sparse derivative structure: one tape per order, with the index of every output.
+#[derive(Debug, Clone)]
+struct DerivativeTape<I> {
+    tape: Tape,
+    index: Vec<I>,
+}
+
+/// A model compiled from expressions.
+#[derive(Debug, Clone)]
+pub struct ExprModel {
+    spec: ModelSpec,
+    dims: Dims,
+    names: Vec<String>,
+    f: Tape,
+    jacobian: DerivativeTape<(usize, usize)>,
+    hessian: DerivativeTape<(usize, usize, usize)>,
+    third: DerivativeTape<(usize, usize, usize, usize)>,
+    linear: Option<LinearForm>,
+    pool_size: usize,
+}
+
+thread_local! {
+    /// (z buffer, tape workspace) for allocation-free f64 evaluation.
+    static F64_WORK: RefCell<(Vec<f64>, Vec<f64>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ModelError {
+    ModelError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn check_names(field: &str, names: &[String], cap: usize, seen: &mut HashMap<String, String>) -> Result<(), ModelError> {
+    if names.len() > cap {
+        return Err(invalid(field, format!("{} names, more than the cap {cap}", names.len())));
+    }
+    for (i, n) in names.iter().enumerate() {
+        check_identifier(&format!("{field}[{i}]"), n)?;
+        if let Some(prev) = seen.insert(n.clone(), format!("{field}[{i}]")) {
+            return Err(invalid(format!("{field}[{i}]"), format!("duplicate name `{n}` (also {prev})")));
+        }
+    }
+    Ok(())
+}
+
+fn check_identifier(field: &str, n: &str) -> Result<(), ModelError> {
+    let ok_start = n.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_');
+    if !ok_start || !n.chars().all(|c| c.is_alphanumeric() || c == '_') {
+        return Err(invalid(field, format!("`{n}` is not a valid name (letters, digits, _; not starting with a digit)")));
+    }
+    if n.chars().count() > ModelLimits::MAX_NAME_LEN {
+        return Err(invalid(field, format!("name longer than {} characters", ModelLimits::MAX_NAME_LEN)));
+    }
+    if n == "pi" || super::expr::Func::from_name(n).is_some() {
+        return Err(invalid(field, format!("`{n}` is reserved")));
+    }
+    Ok(())
+}
+
+impl ExprModel {
+    /// Validates and compiles a model: names, equation count, parse, all derivatives.
+    pub fn from_spec(spec: ModelSpec) -> Result<ExprModel, ModelError> {
+        if spec.states.is_empty() {
+            return Err(invalid("states", "at least one state is needed"));
+        }
+        let mut seen = HashMap::new();
+        check_names("states", &spec.states, ModelLimits::MAX_STATES, &mut seen)?;
+        check_names("inputs", &spec.inputs, ModelLimits::MAX_INPUTS, &mut seen)?;
+        check_names("disturbances", &spec.disturbances, ModelLimits::MAX_DISTURBANCES, &mut seen)?;
+        if spec.parameters.len() > ModelLimits::MAX_PARAMETERS {
+            return Err(invalid("parameters", format!("more than {} parameters", ModelLimits::MAX_PARAMETERS)));
+        }
+        for (name, v) in &spec.parameters {
+            let field = format!("parameters.{name}");
+            check_identifier(&field, name)?;
+            if let Some(prev) = seen.insert(name.clone(), field.clone()) {
+                return Err(invalid(field, format!("duplicate name `{name}` (also {prev})")));
+            }
+            if !v.is_finite() {
+                return Err(invalid(field, "value is not finite"));
+            }
+        }
+        if spec.dynamics.len() != spec.states.len() {
+            return Err(invalid(
+                "dynamics",
+                format!("{} equations for {} states (one per state, in order)", spec.dynamics.len(), spec.states.len()),
+            ));
+        }
+        let dims = Dims {
+            states: spec.states.len(),
+            inputs: spec.inputs.len(),
+            disturbances: spec.disturbances.len(),
+        };
+        let names: Vec<String> = spec.states.iter().chain(&spec.inputs).chain(&spec.disturbances).cloned().collect();
+        let mut symbols: HashMap<String, Symbol> =
+            names.iter().enumerate().map(|(k, n)| (n.clone(), Symbol::Var(k as u32))).collect();
+        for (n, v) in &spec.parameters {
+            symbols.insert(n.clone(), Symbol::Const(*v));
+        }
+        let mut pool = ExprPool::new();
+        let mut f_nodes = Vec::with_capacity(dims.states);
+        for (i, src) in spec.dynamics.iter().enumerate() {
+            let e = parse_expression(src, &mut pool, &symbols).map_err(|e| ModelError::Parse {
+                equation: i,
+                position: e.position,
+                message: e.message,
+            })?;
+            f_nodes.push(e);
+        }
+        // Sparse derivatives: only over the variables each expression depends on.
+        let mut jac = Vec::new();
+        for (i, &fi) in f_nodes.iter().enumerate() {
+            for &k in pool.deps(fi).to_vec().iter() {
+                let d = pool.derivative(fi, k);
+                if pool.as_const(d) != Some(0.0) {
+                    jac.push(((i, k as usize), d));
+                }
+            }
+        }
+        let mut hes = Vec::new();
+        for &((i, j), dj) in &jac {
+            for &k in pool.deps(dj).to_vec().iter().filter(|&&k| k as usize >= j) {
+                let d = pool.derivative(dj, k);
+                if pool.as_const(d) != Some(0.0) {
+                    hes.push(((i, j, k as usize), d));
+                }
+            }
+        }
+        let mut thi = Vec::new();
+        for &((i, j, k), dk) in &hes {
+            for &l in pool.deps(dk).to_vec().iter().filter(|&&l| l as usize >= k) {
+                let d = pool.derivative(dk, l);
+                if pool.as_const(d) != Some(0.0) {
+                    thi.push(((i, j, k, l as usize), d));
+                }
+            }
+        }
+        pool.check_size().map_err(|e| ModelError::TooLarge(e.to_string()))?;
+        let linear = jac.iter().all(|(_, d)| pool.as_const(*d).is_some()).then(|| {
+            let nx = dims.states;
+            let mut jz = DMatrix::zeros(nx, dims.nz());
+            for &((i, k), d) in &jac {
+                jz[(i, k)] = pool.as_const(d).unwrap_or(0.0);
+            }
+            let zero_tape = Tape::compile(&pool, &f_nodes);
+            let mut c = vec![0.0; nx];
+            let ok = zero_tape.eval(&vec![0.0; dims.nz()], &mut zero_tape.workspace(), &mut c).is_ok();
+            (ok && c.iter().all(|v| v.is_finite())).then(|| LinearForm {
+                a: jz.columns(0, nx).into_owned(),
+                b: jz.columns(nx, dims.inputs).into_owned(),
+                e: jz.columns(nx + dims.inputs, dims.disturbances).into_owned(),
+                c: DVector::from_vec(c),
+            })
+        });
+        fn tape_of<I: Copy>(pool: &ExprPool, entries: &[(I, NodeId)]) -> DerivativeTape<I> {
+            let nodes: Vec<NodeId> = entries.iter().map(|e| e.1).collect();
+            DerivativeTape { tape: Tape::compile(pool, &nodes), index: entries.iter().map(|e| e.0).collect() }
+        }
+        Ok(ExprModel {
+            f: Tape::compile(&pool, &f_nodes),
+            jacobian: tape_of(&pool, &jac),
+            hessian: tape_of(&pool, &hes),
+            third: tape_of(&pool, &thi),
+            linear: linear.flatten(),
+            pool_size: pool.len(),
+            spec,
+            dims,
+            names,
+        })
+    }
+
+    /// Parses the JSON model format.
+    pub fn from_json(text: &str) -> Result<ExprModel, ModelError> {
+        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| invalid("model", e.to_string()))?;
+        ExprModel::from_spec(spec)
+    }
+
+    pub fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    /// Names of `z = [x; u; w]`.
+    pub fn variable_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Sizes of the compiled tapes: (pool nodes, f, Jacobian, Hessian, third-order instructions)
+    /// and the number of structurally non-zero derivative entries (J, H with j ≤ k, T with
+    /// j ≤ k ≤ l).
+    pub fn tape_stats(&self) -> TapeStats {
+        TapeStats {
+            pool_nodes: self.pool_size,
+            f_instructions: self.f.len(),
+            jacobian_instructions: self.jacobian.tape.len(),
+            hessian_instructions: self.hessian.tape.len(),
+            third_order_instructions: self.third.tape.len(),
+            jacobian_nonzeros: self.jacobian.index.len(),
+            hessian_nonzeros: self.hessian.index.len(),
+            third_order_nonzeros: self.third.index.len(),
+        }
+    }
+
+    fn eval_tape<T: Scalar>(&self, tape: &Tape, z: &[T]) -> Result<Vec<T>, EvalError> {
+        check_len("z", self.dims.nz(), z.len())?;
+        let mut out = vec![T::from_f64(0.0); tape.num_outputs()];
+        tape.eval(z, &mut tape.workspace(), &mut out)?;
+        Ok(out)
+    }
+}
+
+/// See [`ExprModel::tape_stats`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct TapeStats {
+    pub pool_nodes: usize,
+    pub f_instructions: usize,
+    pub jacobian_instructions: usize,
+    pub hessian_instructions: usize,
+    pub third_order_instructions: usize,
+    pub jacobian_nonzeros: usize,
+    pub hessian_nonzeros: usize,
+    pub third_order_nonzeros: usize,
+}
+
+fn all_finite(v: &[f64]) -> Result<(), EvalError> {
+    if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(EvalError::NonFinite) }
+}
+
+impl Model for ExprModel {
+    fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    /// Allocation-free after the first call on a thread (thread-local workspace).
+    fn f(&self, x: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) -> Result<(), EvalError> {
+        check_len("x", self.dims.states, x.len())?;
+        check_len("u", self.dims.inputs, u.len())?;
+        check_len("w", self.dims.disturbances, w.len())?;
+        check_len("f output", self.dims.states, out.len())?;
+        F64_WORK.with(|cell| {
+            let (z, work) = &mut *cell.borrow_mut();
+            z.clear();
+            z.extend_from_slice(x);
+            z.extend_from_slice(u);
+            z.extend_from_slice(w);
+            self.f.eval(z, work, out)
+        })?;
+        all_finite(out)
+    }
+
+    fn jacobian(&self, z: &[f64]) -> Result<DMatrix<f64>, EvalError> {
+        let v = self.eval_tape(&self.jacobian.tape, z)?;
+        all_finite(&v)?;
+        let mut j = DMatrix::zeros(self.dims.states, self.dims.nz());
+        for (&(i, k), val) in self.jacobian.index.iter().zip(v) {
+            j[(i, k)] = val;
+        }
+        Ok(j)
+    }
+
+    fn hessians(&self, z: &[f64]) -> Result<Vec<DMatrix<f64>>, EvalError> {
+        let v = self.eval_tape(&self.hessian.tape, z)?;
+        all_finite(&v)?;
+        let nz = self.dims.nz();
+        let mut h = vec![DMatrix::zeros(nz, nz); self.dims.states];
+        for (&(i, j, k), val) in self.hessian.index.iter().zip(v) {
+            h[i][(j, k)] = val;
+            h[i][(k, j)] = val;
+        }
+        Ok(h)
+    }
+
+    fn third_order(&self, z: &[f64]) -> Result<Vec<ThirdOrder<f64>>, EvalError> {
+        let v = self.eval_tape(&self.third.tape, z)?;
+        all_finite(&v)?;
+        let mut t = vec![ThirdOrder { entries: Vec::new() }; self.dims.states];
+        for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
+            t[i].entries.push((j, k, l, val));
+        }
+        Ok(t)
+    }
+
+    fn f_interval(&self, z: &[Interval]) -> Result<Vec<Interval>, EvalError> {
+        self.eval_tape(&self.f, z)
+    }
+
+    fn jacobian_interval(&self, z: &[Interval]) -> Result<IntervalMatrix, EvalError> {
+        let v = self.eval_tape(&self.jacobian.tape, z)?;
+        let mut m = vec![vec![Interval::ZERO; self.dims.nz()]; self.dims.states];
+        for (&(i, k), val) in self.jacobian.index.iter().zip(v) {
+            m[i][k] = val;
+        }
+        Ok(IntervalMatrix::from_fn(self.dims.states, self.dims.nz(), |i, k| m[i][k]))
+    }
+
+    fn hessians_interval(&self, z: &[Interval]) -> Result<Vec<IntervalMatrix>, EvalError> {
+        let v = self.eval_tape(&self.hessian.tape, z)?;
+        let nz = self.dims.nz();
+        let mut m = vec![vec![Interval::ZERO; nz * nz]; self.dims.states];
+        for (&(i, j, k), val) in self.hessian.index.iter().zip(v) {
+            m[i][j + nz * k] = val;
+            m[i][k + nz * j] = val;
+        }
+        Ok(m.iter().map(|mi| IntervalMatrix::from_fn(nz, nz, |j, k| mi[j + nz * k])).collect())
+    }
+
+    fn third_order_interval(&self, z: &[Interval]) -> Result<Vec<ThirdOrder<Interval>>, EvalError> {
+        let v = self.eval_tape(&self.third.tape, z)?;
+        let mut t = vec![ThirdOrder { entries: Vec::new() }; self.dims.states];
+        for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
+            t[i].entries.push((j, k, l, val));
+        }
+        Ok(t)
+    }
+
+    fn linear_form(&self) -> Option<LinearForm> {
+        self.linear.clone()
+    }
+}
