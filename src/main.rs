@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use reachsynth::dynamics::{BUILTINS, ExprModel, builtin_spec};
 use reachsynth::sets::Set;
 
 #[derive(Parser)]
@@ -22,6 +23,17 @@ enum Command {
     /// Validate a set in the JSON set format (api/sets.md) and print its type, dimension and
     /// box enclosure as JSON. Reads stdin when FILE is `-`.
     Set { file: PathBuf },
+    /// Print a built-in model in the JSON model format (api/models.md).
+    Model {
+        /// Built-in name (`reachsynth model --list` lists them).
+        name: Option<String>,
+        /// Size of a family (`tanks`).
+        #[arg(long)]
+        n: Option<usize>,
+        /// List the built-in models.
+        #[arg(long)]
+        list: bool,
+    },
 }
 
 fn read_input(path: &PathBuf) -> std::io::Result<String> {
@@ -44,6 +56,18 @@ fn run(cli: Cli) -> Result<String, String> {
                 "interval_hull": Set::Interval(hull),
             });
             Ok(serde_json::to_string_pretty(&info).expect("json value serializes"))
+        }
+        Command::Model { list: true, .. } => Ok(BUILTINS.join("\n")),
+        Command::Model { name: None, .. } => Err("give a model name or --list".into()),
+        Command::Model {
+            name: Some(name),
+            n,
+            ..
+        } => {
+            let spec = builtin_spec(&name, n).map_err(|e| e.to_string())?;
+            // Compile once so a printed model is known to be valid.
+            ExprModel::from_spec(spec.clone()).map_err(|e| e.to_string())?;
+            Ok(serde_json::to_string_pretty(&spec).expect("specs serialize"))
         }
     }
 }

@@ -136,6 +136,8 @@ pub struct ExprPool {
     overflow: bool,
 }
 
+// Guards like `if x == 0.0` read better than float literal patterns and say that −0 matches.
+#[allow(clippy::redundant_guards)]
 impl ExprPool {
     pub fn new() -> Self {
         Self::default()
@@ -161,7 +163,11 @@ impl ExprPool {
     /// `Err` once the pool has exceeded [`MAX_NODES`] (construction saturates instead of
     /// panicking; check after building).
     pub fn check_size(&self) -> Result<(), ExprError> {
-        if self.overflow { Err(ExprError::TooLarge(MAX_NODES)) } else { Ok(()) }
+        if self.overflow {
+            Err(ExprError::TooLarge(MAX_NODES))
+        } else {
+            Ok(())
+        }
     }
 
     fn intern(&mut self, n: Node) -> NodeId {
@@ -171,14 +177,22 @@ impl ExprPool {
         if self.nodes.len() >= MAX_NODES {
             self.overflow = true;
             // Saturate: return a zero constant so callers terminate; check_size reports it.
-            return self.index.get(&Node::Const(0f64.to_bits())).copied().unwrap_or(0);
+            return self
+                .index
+                .get(&Node::Const(0f64.to_bits()))
+                .copied()
+                .unwrap_or(0);
         }
         let id = self.nodes.len() as NodeId;
         let deps = match n {
             Node::Const(_) => Vec::new(),
             Node::Var(k) => vec![k],
-            Node::Add(a, b) | Node::Mul(a, b) | Node::Div(a, b) => merge_sorted(&self.deps[a as usize], &self.deps[b as usize]),
-            Node::Neg(a) | Node::PowI(a, _) | Node::PowF(a, _) | Node::Func(_, a) => self.deps[a as usize].clone(),
+            Node::Add(a, b) | Node::Mul(a, b) | Node::Div(a, b) => {
+                merge_sorted(&self.deps[a as usize], &self.deps[b as usize])
+            }
+            Node::Neg(a) | Node::PowI(a, _) | Node::PowF(a, _) | Node::Func(_, a) => {
+                self.deps[a as usize].clone()
+            }
         };
         self.nodes.push(n);
         self.deps.push(deps);
@@ -205,7 +219,11 @@ impl ExprPool {
     }
 
     fn fold(&mut self, v: f64, fallback: Node) -> NodeId {
-        if v.is_finite() { self.constant(v) } else { self.intern(fallback) }
+        if v.is_finite() {
+            self.constant(v)
+        } else {
+            self.intern(fallback)
+        }
     }
 
     pub fn add(&mut self, a: NodeId, b: NodeId) -> NodeId {
@@ -275,7 +293,9 @@ impl ExprPool {
             (1, _) => a,
             (_, Some(x)) => self.fold(x.powi(n), Node::PowI(a, n)),
             _ => match self.node(a) {
-                Node::PowI(b, m) if (m as i64 * n as i64).abs() <= i32::MAX as i64 => self.powi(b, m * n),
+                Node::PowI(b, m) if (m as i64 * n as i64).abs() <= i32::MAX as i64 => {
+                    self.powi(b, m * n)
+                }
                 _ => self.intern(Node::PowI(a, n)),
             },
         }
@@ -414,7 +434,10 @@ impl ExprPool {
         let r = |id: NodeId| self.render(id, names);
         match self.node(e) {
             Node::Const(b) => format!("{}", f64::from_bits(b)),
-            Node::Var(k) => names.get(k as usize).cloned().unwrap_or_else(|| format!("z{k}")),
+            Node::Var(k) => names
+                .get(k as usize)
+                .cloned()
+                .unwrap_or_else(|| format!("z{k}")),
             Node::Add(a, b) => format!("({} + {})", r(a), r(b)),
             Node::Mul(a, b) => format!("({} * {})", r(a), r(b)),
             Node::Neg(a) => format!("(-{})", r(a)),

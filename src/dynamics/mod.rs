@@ -3,8 +3,10 @@
 //! simulation for verification. Knows nothing about sets beyond interval arithmetic.
 
 pub mod expr;
+pub mod library;
 pub mod model;
 pub mod parse;
 pub mod tape;
 
+pub use library::{BUILTINS, BuiltinRef, ModelRef, builtin_spec};
 pub use model::{Dims, EvalError, ExprModel, LinearForm, Model, ModelError, ModelSpec, ThirdOrder};

@@ -21,6 +21,7 @@ impl ModelLimits {
     pub const MAX_DISTURBANCES: usize = 50;
     pub const MAX_PARAMETERS: usize = 200;
     pub const MAX_NAME_LEN: usize = 64;
+    pub const MAX_DEFINITIONS: usize = 500;
 }
 
 /// Dimensions of a model; `z = [x; u; w]` has `states + inputs + disturbances` entries.
@@ -45,6 +46,12 @@ pub enum ModelError {
     #[error("dynamics[{equation}] at character {position}: {message}")]
     Parse {
         equation: usize,
+        position: usize,
+        message: String,
+    },
+    #[error("definitions[{index}] at character {position}: {message}")]
+    Definition {
+        index: usize,
         position: usize,
         message: String,
     },
@@ -119,7 +126,15 @@ pub trait Model: Send + Sync {
 }
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), EvalError> {
-    if expected == got { Ok(()) } else { Err(EvalError::Dimension { what, expected, got }) }
+    if expected == got {
+        Ok(())
+    } else {
+        Err(EvalError::Dimension {
+            what,
+            expected,
+            got,
+        })
+    }
 }
 
 /// The JSON model format.
@@ -137,6 +152,10 @@ pub struct ModelSpec {
     pub disturbances: Vec<String>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub parameters: BTreeMap<String, f64>,
+    /// Named intermediate expressions `"name = expression"`, in order; each may use the
+    /// variables, parameters and earlier definitions.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub definitions: Vec<String>,
     pub dynamics: Vec<String>,
 }
 
@@ -173,26 +192,46 @@ fn invalid(field: impl Into<String>, message: impl Into<String>) -> ModelError {
     }
 }
 
-fn check_names(field: &str, names: &[String], cap: usize, seen: &mut HashMap<String, String>) -> Result<(), ModelError> {
+fn check_names(
+    field: &str,
+    names: &[String],
+    cap: usize,
+    seen: &mut HashMap<String, String>,
+) -> Result<(), ModelError> {
     if names.len() > cap {
-        return Err(invalid(field, format!("{} names, more than the cap {cap}", names.len())));
+        return Err(invalid(
+            field,
+            format!("{} names, more than the cap {cap}", names.len()),
+        ));
     }
     for (i, n) in names.iter().enumerate() {
         check_identifier(&format!("{field}[{i}]"), n)?;
         if let Some(prev) = seen.insert(n.clone(), format!("{field}[{i}]")) {
-            return Err(invalid(format!("{field}[{i}]"), format!("duplicate name `{n}` (also {prev})")));
+            return Err(invalid(
+                format!("{field}[{i}]"),
+                format!("duplicate name `{n}` (also {prev})"),
+            ));
         }
     }
     Ok(())
 }
 
 fn check_identifier(field: &str, n: &str) -> Result<(), ModelError> {
-    let ok_start = n.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_');
+    let ok_start = n
+        .chars()
+        .next()
+        .is_some_and(|c| c.is_alphabetic() || c == '_');
     if !ok_start || !n.chars().all(|c| c.is_alphanumeric() || c == '_') {
-        return Err(invalid(field, format!("`{n}` is not a valid name (letters, digits, _; not starting with a digit)")));
+        return Err(invalid(
+            field,
+            format!("`{n}` is not a valid name (letters, digits, _; not starting with a digit)"),
+        ));
     }
     if n.chars().count() > ModelLimits::MAX_NAME_LEN {
-        return Err(invalid(field, format!("name longer than {} characters", ModelLimits::MAX_NAME_LEN)));
+        return Err(invalid(
+            field,
+            format!("name longer than {} characters", ModelLimits::MAX_NAME_LEN),
+        ));
     }
     if n == "pi" || super::expr::Func::from_name(n).is_some() {
         return Err(invalid(field, format!("`{n}` is reserved")));
@@ -209,15 +248,26 @@ impl ExprModel {
         let mut seen = HashMap::new();
         check_names("states", &spec.states, ModelLimits::MAX_STATES, &mut seen)?;
         check_names("inputs", &spec.inputs, ModelLimits::MAX_INPUTS, &mut seen)?;
-        check_names("disturbances", &spec.disturbances, ModelLimits::MAX_DISTURBANCES, &mut seen)?;
+        check_names(
+            "disturbances",
+            &spec.disturbances,
+            ModelLimits::MAX_DISTURBANCES,
+            &mut seen,
+        )?;
         if spec.parameters.len() > ModelLimits::MAX_PARAMETERS {
-            return Err(invalid("parameters", format!("more than {} parameters", ModelLimits::MAX_PARAMETERS)));
+            return Err(invalid(
+                "parameters",
+                format!("more than {} parameters", ModelLimits::MAX_PARAMETERS),
+            ));
         }
         for (name, v) in &spec.parameters {
             let field = format!("parameters.{name}");
             check_identifier(&field, name)?;
             if let Some(prev) = seen.insert(name.clone(), field.clone()) {
-                return Err(invalid(field, format!("duplicate name `{name}` (also {prev})")));
+                return Err(invalid(
+                    field,
+                    format!("duplicate name `{name}` (also {prev})"),
+                ));
             }
             if !v.is_finite() {
                 return Err(invalid(field, "value is not finite"));
@@ -226,7 +276,11 @@ impl ExprModel {
         if spec.dynamics.len() != spec.states.len() {
             return Err(invalid(
                 "dynamics",
-                format!("{} equations for {} states (one per state, in order)", spec.dynamics.len(), spec.states.len()),
+                format!(
+                    "{} equations for {} states (one per state, in order)",
+                    spec.dynamics.len(),
+                    spec.states.len()
+                ),
             ));
         }
         let dims = Dims {
@@ -234,13 +288,50 @@ impl ExprModel {
             inputs: spec.inputs.len(),
             disturbances: spec.disturbances.len(),
         };
-        let names: Vec<String> = spec.states.iter().chain(&spec.inputs).chain(&spec.disturbances).cloned().collect();
-        let mut symbols: HashMap<String, Symbol> =
-            names.iter().enumerate().map(|(k, n)| (n.clone(), Symbol::Var(k as u32))).collect();
+        let names: Vec<String> = spec
+            .states
+            .iter()
+            .chain(&spec.inputs)
+            .chain(&spec.disturbances)
+            .cloned()
+            .collect();
+        let mut symbols: HashMap<String, Symbol> = names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| (n.clone(), Symbol::Var(k as u32)))
+            .collect();
         for (n, v) in &spec.parameters {
             symbols.insert(n.clone(), Symbol::Const(*v));
         }
         let mut pool = ExprPool::new();
+        if spec.definitions.len() > ModelLimits::MAX_DEFINITIONS {
+            return Err(invalid(
+                "definitions",
+                format!("more than {} definitions", ModelLimits::MAX_DEFINITIONS),
+            ));
+        }
+        for (i, def) in spec.definitions.iter().enumerate() {
+            let field = format!("definitions[{i}]");
+            let Some((lhs, rhs)) = def.split_once('=') else {
+                return Err(invalid(field, "expected `name = expression`"));
+            };
+            let name = lhs.trim();
+            check_identifier(&field, name)?;
+            if let Some(prev) = seen.insert(name.to_string(), field.clone()) {
+                return Err(invalid(
+                    field,
+                    format!("duplicate name `{name}` (also {prev})"),
+                ));
+            }
+            let offset = lhs.chars().count() + 1;
+            let e =
+                parse_expression(rhs, &mut pool, &symbols).map_err(|e| ModelError::Definition {
+                    index: i,
+                    position: e.position + offset,
+                    message: e.message,
+                })?;
+            symbols.insert(name.to_string(), Symbol::Expr(e));
+        }
         let mut f_nodes = Vec::with_capacity(dims.states);
         for (i, src) in spec.dynamics.iter().enumerate() {
             let e = parse_expression(src, &mut pool, &symbols).map_err(|e| ModelError::Parse {
@@ -278,26 +369,35 @@ impl ExprModel {
                 }
             }
         }
-        pool.check_size().map_err(|e| ModelError::TooLarge(e.to_string()))?;
-        let linear = jac.iter().all(|(_, d)| pool.as_const(*d).is_some()).then(|| {
-            let nx = dims.states;
-            let mut jz = DMatrix::zeros(nx, dims.nz());
-            for &((i, k), d) in &jac {
-                jz[(i, k)] = pool.as_const(d).unwrap_or(0.0);
-            }
-            let zero_tape = Tape::compile(&pool, &f_nodes);
-            let mut c = vec![0.0; nx];
-            let ok = zero_tape.eval(&vec![0.0; dims.nz()], &mut zero_tape.workspace(), &mut c).is_ok();
-            (ok && c.iter().all(|v| v.is_finite())).then(|| LinearForm {
-                a: jz.columns(0, nx).into_owned(),
-                b: jz.columns(nx, dims.inputs).into_owned(),
-                e: jz.columns(nx + dims.inputs, dims.disturbances).into_owned(),
-                c: DVector::from_vec(c),
-            })
-        });
+        pool.check_size()
+            .map_err(|e| ModelError::TooLarge(e.to_string()))?;
+        let linear = jac
+            .iter()
+            .all(|(_, d)| pool.as_const(*d).is_some())
+            .then(|| {
+                let nx = dims.states;
+                let mut jz = DMatrix::zeros(nx, dims.nz());
+                for &((i, k), d) in &jac {
+                    jz[(i, k)] = pool.as_const(d).unwrap_or(0.0);
+                }
+                let zero_tape = Tape::compile(&pool, &f_nodes);
+                let mut c = vec![0.0; nx];
+                let ok = zero_tape
+                    .eval(&vec![0.0; dims.nz()], &mut zero_tape.workspace(), &mut c)
+                    .is_ok();
+                (ok && c.iter().all(|v| v.is_finite())).then(|| LinearForm {
+                    a: jz.columns(0, nx).into_owned(),
+                    b: jz.columns(nx, dims.inputs).into_owned(),
+                    e: jz.columns(nx + dims.inputs, dims.disturbances).into_owned(),
+                    c: DVector::from_vec(c),
+                })
+            });
         fn tape_of<I: Copy>(pool: &ExprPool, entries: &[(I, NodeId)]) -> DerivativeTape<I> {
             let nodes: Vec<NodeId> = entries.iter().map(|e| e.1).collect();
-            DerivativeTape { tape: Tape::compile(pool, &nodes), index: entries.iter().map(|e| e.0).collect() }
+            DerivativeTape {
+                tape: Tape::compile(pool, &nodes),
+                index: entries.iter().map(|e| e.0).collect(),
+            }
         }
         Ok(ExprModel {
             f: Tape::compile(&pool, &f_nodes),
@@ -314,7 +414,8 @@ impl ExprModel {
 
     /// Parses the JSON model format.
     pub fn from_json(text: &str) -> Result<ExprModel, ModelError> {
-        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| invalid("model", e.to_string()))?;
+        let spec: ModelSpec =
+            serde_json::from_str(text).map_err(|e| invalid("model", e.to_string()))?;
         ExprModel::from_spec(spec)
     }
 
@@ -365,7 +466,11 @@ pub struct TapeStats {
 }
 
 fn all_finite(v: &[f64]) -> Result<(), EvalError> {
-    if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(EvalError::NonFinite) }
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(EvalError::NonFinite)
+    }
 }
 
 impl Model for ExprModel {
@@ -415,7 +520,12 @@ impl Model for ExprModel {
     fn third_order(&self, z: &[f64]) -> Result<Vec<ThirdOrder<f64>>, EvalError> {
         let v = self.eval_tape(&self.third.tape, z)?;
         all_finite(&v)?;
-        let mut t = vec![ThirdOrder { entries: Vec::new() }; self.dims.states];
+        let mut t = vec![
+            ThirdOrder {
+                entries: Vec::new()
+            };
+            self.dims.states
+        ];
         for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
             t[i].entries.push((j, k, l, val));
         }
@@ -432,7 +542,11 @@ impl Model for ExprModel {
         for (&(i, k), val) in self.jacobian.index.iter().zip(v) {
             m[i][k] = val;
         }
-        Ok(IntervalMatrix::from_fn(self.dims.states, self.dims.nz(), |i, k| m[i][k]))
+        Ok(IntervalMatrix::from_fn(
+            self.dims.states,
+            self.dims.nz(),
+            |i, k| m[i][k],
+        ))
     }
 
     fn hessians_interval(&self, z: &[Interval]) -> Result<Vec<IntervalMatrix>, EvalError> {
@@ -443,12 +557,19 @@ impl Model for ExprModel {
             m[i][j + nz * k] = val;
             m[i][k + nz * j] = val;
         }
-        Ok(m.iter().map(|mi| IntervalMatrix::from_fn(nz, nz, |j, k| mi[j + nz * k])).collect())
+        Ok(m.iter()
+            .map(|mi| IntervalMatrix::from_fn(nz, nz, |j, k| mi[j + nz * k]))
+            .collect())
     }
 
     fn third_order_interval(&self, z: &[Interval]) -> Result<Vec<ThirdOrder<Interval>>, EvalError> {
         let v = self.eval_tape(&self.third.tape, z)?;
-        let mut t = vec![ThirdOrder { entries: Vec::new() }; self.dims.states];
+        let mut t = vec![
+            ThirdOrder {
+                entries: Vec::new()
+            };
+            self.dims.states
+        ];
         for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
             t[i].entries.push((j, k, l, val));
         }

@@ -34,6 +34,8 @@ pub struct ParseError {
 pub enum Symbol {
     Var(u32),
     Const(f64),
+    /// A named intermediate expression (a model definition).
+    Expr(NodeId),
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -51,7 +53,9 @@ fn tokenize(src: &str) -> Result<Vec<(usize, Tok)>, ParseError> {
         let c = chars[i];
         if c.is_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit())) {
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit()))
+        {
             let start = i;
             while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
                 i += 1;
@@ -173,7 +177,10 @@ impl Parser<'_> {
     fn enter(&mut self) -> Result<(), ParseError> {
         self.depth += 1;
         if self.depth > MAX_DEPTH {
-            return self.err(self.here(), format!("expression nested deeper than {MAX_DEPTH}"));
+            return self.err(
+                self.here(),
+                format!("expression nested deeper than {MAX_DEPTH}"),
+            );
         }
         Ok(())
     }
@@ -259,10 +266,12 @@ impl Parser<'_> {
                 match self.symbols.get(&name) {
                     Some(Symbol::Var(k)) => Ok(self.pool.var(*k)),
                     Some(Symbol::Const(c)) => Ok(self.pool.constant(*c)),
+                    Some(Symbol::Expr(e)) => Ok(*e),
                     None if name == "pi" => Ok(self.pool.constant(std::f64::consts::PI)),
-                    None if Func::from_name(&name).is_some() => {
-                        self.err(at, format!("function `{name}` needs an argument in parentheses"))
-                    }
+                    None if Func::from_name(&name).is_some() => self.err(
+                        at,
+                        format!("function `{name}` needs an argument in parentheses"),
+                    ),
                     None => self.err(at, format!("unknown name `{name}`")),
                 }
             }
@@ -319,9 +328,13 @@ mod tests {
     use super::*;
 
     fn syms() -> HashMap<String, Symbol> {
-        [("x".to_string(), Symbol::Var(0)), ("y".to_string(), Symbol::Var(1)), ("k".to_string(), Symbol::Const(2.0))]
-            .into_iter()
-            .collect()
+        [
+            ("x".to_string(), Symbol::Var(0)),
+            ("y".to_string(), Symbol::Var(1)),
+            ("k".to_string(), Symbol::Const(2.0)),
+        ]
+        .into_iter()
+        .collect()
     }
 
     fn eval(src: &str, x: f64, y: f64) -> f64 {
@@ -372,6 +385,11 @@ mod tests {
         }
         let deep = "(".repeat(300) + "x" + &")".repeat(300);
         let mut pool = ExprPool::new();
-        assert!(parse_expression(&deep, &mut pool, &syms()).unwrap_err().message.contains("nested"));
+        assert!(
+            parse_expression(&deep, &mut pool, &syms())
+                .unwrap_err()
+                .message
+                .contains("nested")
+        );
     }
 }

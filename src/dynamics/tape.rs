@@ -150,7 +150,9 @@ impl Tape {
                     stack.push(a);
                     stack.push(b);
                 }
-                Node::Neg(a) | Node::PowI(a, _) | Node::PowF(a, _) | Node::Func(_, a) => stack.push(a),
+                Node::Neg(a) | Node::PowI(a, _) | Node::PowF(a, _) | Node::Func(_, a) => {
+                    stack.push(a)
+                }
             }
         }
         let mut slot = vec![u32::MAX; pool.len()];
@@ -179,7 +181,11 @@ impl Tape {
             instrs.push(ins);
         }
         let outputs = outputs.iter().map(|&o| slot[o as usize]).collect();
-        Tape { instrs, outputs, num_vars }
+        Tape {
+            instrs,
+            outputs,
+            num_vars,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -201,8 +207,18 @@ impl Tape {
 
     /// Evaluates all outputs at `z` into `out` (`out.len() == num_outputs()`), using `work`
     /// (resized if needed, so after the first call no allocation happens).
-    pub fn eval<T: Scalar>(&self, z: &[T], work: &mut Vec<T>, out: &mut [T]) -> Result<(), DomainError> {
-        assert!(z.len() >= self.num_vars, "tape needs {} variables, got {}", self.num_vars, z.len());
+    pub fn eval<T: Scalar>(
+        &self,
+        z: &[T],
+        work: &mut Vec<T>,
+        out: &mut [T],
+    ) -> Result<(), DomainError> {
+        assert!(
+            z.len() >= self.num_vars,
+            "tape needs {} variables, got {}",
+            self.num_vars,
+            z.len()
+        );
         assert_eq!(out.len(), self.outputs.len(), "output buffer size");
         if work.len() < self.instrs.len() {
             work.resize(self.instrs.len(), T::from_f64(0.0));
@@ -216,8 +232,12 @@ impl Tape {
                 Instr::Neg(a) => work[a as usize].neg(),
                 Instr::Div(a, b) => work[a as usize].div(work[b as usize]),
                 Instr::PowI(a, n) => work[a as usize].powi(n),
-                Instr::PowF(a, p) => work[a as usize].powf(p).ok_or(DomainError { function: "^ (real power)" })?,
-                Instr::Func(f, a) => work[a as usize].func(f).ok_or(DomainError { function: f.name() })?,
+                Instr::PowF(a, p) => work[a as usize].powf(p).ok_or(DomainError {
+                    function: "^ (real power)",
+                })?,
+                Instr::Func(f, a) => work[a as usize]
+                    .func(f)
+                    .ok_or(DomainError { function: f.name() })?,
             };
             work[i] = v;
         }
