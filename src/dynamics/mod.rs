@@ -6,7 +6,12 @@ pub mod expr;
 pub mod library;
 pub mod model;
 pub mod parse;
+pub mod simulate;
 pub mod tape;
 
 pub use library::{BUILTINS, BuiltinRef, ModelRef, builtin_spec};
 pub use model::{Dims, EvalError, ExprModel, LinearForm, Model, ModelError, ModelSpec, ThirdOrder};
+pub use simulate::{
+    InputLaw, IntegratorSettings, PiecewiseConstant, SimError, Trajectory, random_piecewise_constant, simulate,
+    uniform_grid,
+};

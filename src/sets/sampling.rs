@@ -75,3 +75,69 @@ pub fn unit_direction(rng: &mut SplitMix64, n: usize) -> DVector<f64> {
         }
     }
 }
+
+impl super::Set {
+    /// `count` points of the set; a share `extreme_share ∈ [0, 1]` of them are extreme points
+    /// (vertices of boxes/zonotopes, factor corners of polynomial zonotopes, boundary points of
+    /// ellipsoids, support points of H-polytopes in random directions), the rest interior
+    /// samples. H-polytopes must be bounded; their interior samples come from rejection
+    /// sampling in the bounding box (at most 1000 tries per point, then a support point).
+    pub fn sample(&self, rng: &mut SplitMix64, count: usize, extreme_share: f64) -> super::SetResult<Vec<DVector<f64>>> {
+        use super::Set;
+        let share = extreme_share.clamp(0.0, 1.0);
+        let n_extreme = ((count as f64) * share).round() as usize;
+        let n_inner = count - n_extreme;
+        Ok(match self {
+            Set::Interval(b) => {
+                let mut p = b.to_zonotope().sample_vertices(rng, n_extreme);
+                p.extend(b.sample(rng, n_inner));
+                p
+            }
+            Set::Zonotope(z) => {
+                let mut p = z.sample_vertices(rng, n_extreme);
+                p.extend(z.sample(rng, n_inner));
+                p
+            }
+            Set::PolyZonotope(z) => {
+                let mut p = z.sample_corners(rng, n_extreme);
+                p.extend(z.sample(rng, n_inner));
+                p
+            }
+            Set::Ellipsoid(e) => {
+                let mut p = e.sample_boundary(rng, n_extreme);
+                p.extend(e.sample(rng, n_inner));
+                p
+            }
+            Set::HPolytope(h) => {
+                let hull = h.interval_hull()?;
+                let mut p = Vec::with_capacity(count);
+                for _ in 0..n_extreme {
+                    p.push(polytope_support_point(h, rng)?);
+                }
+                for _ in 0..n_inner {
+                    let mut found = None;
+                    for _ in 0..1000 {
+                        let x = hull.sample(rng, 1).pop().expect("one sample");
+                        if h.contains_point(&x)? {
+                            found = Some(x);
+                            break;
+                        }
+                    }
+                    p.push(match found {
+                        Some(x) => x,
+                        None => polytope_support_point(h, rng)?,
+                    });
+                }
+                p
+            }
+        })
+    }
+}
+
+fn polytope_support_point(h: &super::HPolytope, rng: &mut SplitMix64) -> super::SetResult<DVector<f64>> {
+    let l = unit_direction(rng, h.dim());
+    match h.support_vector(&l)? {
+        Some((_, x)) => Ok(x),
+        None => Err(super::SetError::Unbounded),
+    }
+}
