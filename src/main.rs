@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use reachsynth::dynamics::{BUILTINS, ExprModel, builtin_spec};
+use reachsynth::dynamics::{
+    BUILTINS, ExprModel, ModelRef, Signal, SimulationRequest, builtin_spec,
+};
 use reachsynth::sets::Set;
 
 #[derive(Parser)]
@@ -34,6 +36,40 @@ enum Command {
         #[arg(long)]
         list: bool,
     },
+    /// Simulate a model (DOPRI5, restarts at input switches) and print the trajectory.
+    /// Either give a request file (`--request`, format in api/models.md) or a model (a JSON
+    /// file or a built-in name) with `--x0` and `--t-final`.
+    Simulate {
+        /// Model JSON file or built-in name.
+        model: Option<String>,
+        /// A simulation request file (JSON), `-` for stdin.
+        #[arg(long, conflicts_with = "model")]
+        request: Option<PathBuf>,
+        /// Initial state, comma-separated.
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        x0: Vec<f64>,
+        /// Constant input, comma-separated (default zero).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        input: Vec<f64>,
+        /// Constant disturbance, comma-separated (default zero).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        disturbance: Vec<f64>,
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        t0: f64,
+        #[arg(long)]
+        t_final: Option<f64>,
+        /// Output spacing (default: every integrator step).
+        #[arg(long)]
+        dt: Option<f64>,
+        #[arg(long, default_value = "csv")]
+        format: OutputFormat,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum OutputFormat {
+    Csv,
+    Json,
 }
 
 fn read_input(path: &PathBuf) -> std::io::Result<String> {
@@ -68,6 +104,52 @@ fn run(cli: Cli) -> Result<String, String> {
             // Compile once so a printed model is known to be valid.
             ExprModel::from_spec(spec.clone()).map_err(|e| e.to_string())?;
             Ok(serde_json::to_string_pretty(&spec).expect("specs serialize"))
+        }
+        Command::Simulate {
+            model,
+            request,
+            x0,
+            input,
+            disturbance,
+            t0,
+            t_final,
+            dt,
+            format,
+        } => {
+            let req = match (request, model) {
+                (Some(path), _) => {
+                    let text = read_input(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                    serde_json::from_str::<SimulationRequest>(&text)
+                        .map_err(|e| format!("{}: {e}", path.display()))?
+                }
+                (None, Some(m)) => {
+                    let model = if std::path::Path::new(&m).is_file() {
+                        let text = std::fs::read_to_string(&m).map_err(|e| format!("{m}: {e}"))?;
+                        ModelRef::Spec(
+                            serde_json::from_str(&text).map_err(|e| format!("{m}: {e}"))?,
+                        )
+                    } else {
+                        ModelRef::Name(m)
+                    };
+                    SimulationRequest {
+                        model,
+                        x0,
+                        t0,
+                        t_final: t_final.ok_or("--t-final is required")?,
+                        input: (!input.is_empty()).then_some(Signal::Constant(input)),
+                        disturbance: (!disturbance.is_empty())
+                            .then_some(Signal::Constant(disturbance)),
+                        dt,
+                        integrator: Default::default(),
+                    }
+                }
+                (None, None) => return Err("give a model or --request".into()),
+            };
+            let result = req.run().map_err(|e| e.to_string())?;
+            Ok(match format {
+                OutputFormat::Csv => result.to_csv().trim_end().to_string(),
+                OutputFormat::Json => serde_json::to_string(&result).expect("results serialize"),
+            })
         }
     }
 }

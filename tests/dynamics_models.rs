@@ -326,3 +326,163 @@ fn equilibria_and_hand_values() {
     v.f(&[1.0, 2.0], &[0.5], &[0.0], &mut o).unwrap();
     assert_eq!(o, vec![2.0, -0.5]);
 }
+
+/// Every ```json block of api/models.md is a valid model or simulation request.
+#[test]
+fn every_example_in_api_models_md_is_valid() {
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/models.md")).unwrap();
+    let mut blocks = Vec::new();
+    let mut cur: Option<String> = None;
+    for line in doc.lines() {
+        match (&mut cur, line.trim_start()) {
+            (None, l) if l.starts_with("```json") => cur = Some(String::new()),
+            (Some(_), l) if l.starts_with("```") => blocks.push(cur.take().unwrap()),
+            (Some(b), _) => {
+                b.push_str(line);
+                b.push('\n');
+            }
+            _ => {}
+        }
+    }
+    assert!(blocks.len() >= 2);
+    for b in blocks {
+        if b.contains("\"x0\"") {
+            let req: reachsynth::dynamics::SimulationRequest = serde_json::from_str(&b).unwrap();
+            let r = req.run().unwrap();
+            assert_eq!(r.t.len(), 11);
+        } else {
+            ExprModel::from_json(&b).unwrap();
+        }
+    }
+}
+
+#[test]
+fn model_errors_name_equation_and_position() {
+    let cases: &[(&str, &str)] = &[
+        (
+            r#"{"states":["x"],"dynamics":["x + y"]}"#,
+            "dynamics[0] at character 4: unknown name `y`",
+        ),
+        (
+            r#"{"states":["x","v"],"dynamics":["v","-x +"]}"#,
+            "dynamics[1] at character 4",
+        ),
+        (
+            r#"{"states":["x","x"],"dynamics":["x","x"]}"#,
+            "states[1]: duplicate name `x`",
+        ),
+        (
+            r#"{"states":["x"],"inputs":["x"],"dynamics":["x"]}"#,
+            "inputs[0]: duplicate name `x`",
+        ),
+        (
+            r#"{"states":["x"],"parameters":{"x":1},"dynamics":["x"]}"#,
+            "parameters.x: duplicate",
+        ),
+        (
+            r#"{"states":["x","y"],"dynamics":["x"]}"#,
+            "dynamics: 1 equations for 2 states",
+        ),
+        (r#"{"states":[],"dynamics":[]}"#, "states: at least one"),
+        (r#"{"states":["pi"],"dynamics":["1"]}"#, "reserved"),
+        (r#"{"states":["sin"],"dynamics":["1"]}"#, "reserved"),
+        (r#"{"states":["2x"],"dynamics":["1"]}"#, "not a valid name"),
+        (
+            r#"{"states":["x"],"dynamics":["x / 0"]}"#,
+            "division by the constant zero",
+        ),
+        (r#"{"states":["x"],"dynamics":["log(0)"]}"#, "undefined"),
+        (
+            r#"{"states":["x"],"dynamics":["x"],"extra":1}"#,
+            "unknown field `extra`",
+        ),
+        (
+            r#"{"states":["x"],"definitions":["a == x"],"dynamics":["a"]}"#,
+            "definitions[0] at character",
+        ),
+        (
+            r#"{"states":["x"],"definitions":["x = 1"],"dynamics":["x"]}"#,
+            "definitions[0]: duplicate",
+        ),
+        (
+            r#"{"states":["x"],"definitions":["nothing"],"dynamics":["x"]}"#,
+            "name = expression",
+        ),
+        (
+            r#"{"states":["x"],"dynamics":["1e400"]}"#,
+            "dynamics[0] at character 0",
+        ),
+    ];
+    for (text, needle) in cases {
+        let e = ExprModel::from_json(text).unwrap_err().to_string();
+        assert!(
+            e.contains(needle),
+            "{text}: {e:?} does not contain {needle:?}"
+        );
+    }
+    let many: Vec<String> = (0..101).map(|i| format!("x{i}")).collect();
+    let spec = serde_json::json!({"states": many, "dynamics": many});
+    assert!(
+        ExprModel::from_json(&spec.to_string())
+            .unwrap_err()
+            .to_string()
+            .contains("cap")
+    );
+    let long = "x+".repeat(6000) + "x";
+    let spec = serde_json::json!({"states": ["x"], "dynamics": [long]});
+    assert!(
+        ExprModel::from_json(&spec.to_string())
+            .unwrap_err()
+            .to_string()
+            .contains("longer")
+    );
+    // Built-in references.
+    let bad: reachsynth::dynamics::ModelRef =
+        serde_json::from_str(r#"{"builtin":"tanks","n":0}"#).unwrap();
+    assert!(bad.compile().unwrap_err().to_string().contains("1 ≤ n"));
+    let bad: reachsynth::dynamics::ModelRef =
+        serde_json::from_str(r#"{"builtin":"vanderpol","parameters":{"nu":1}}"#).unwrap();
+    assert!(
+        bad.compile()
+            .unwrap_err()
+            .to_string()
+            .contains("no parameter `nu`")
+    );
+    assert!(
+        ModelRef::Name("nope".into())
+            .compile()
+            .unwrap_err()
+            .to_string()
+            .contains("unknown built-in")
+    );
+    assert!(
+        serde_json::from_str::<reachsynth::dynamics::ModelRef>(r#"{"builtin":"vanderpol","x":1}"#)
+            .is_err()
+    );
+    let over: ModelRef =
+        serde_json::from_str(r#"{"builtin":"vanderpol","parameters":{"mu":2}}"#).unwrap();
+    let m = over.compile().unwrap();
+    let mut o = [0.0; 2];
+    m.f(&[0.5, 1.0], &[0.0], &[0.0], &mut o).unwrap();
+    assert_eq!(o[1], 2.0 * (1.0 - 0.25) - 0.5);
+}
+
+#[test]
+fn abs_kink_gives_unbounded_second_derivative_enclosure() {
+    let m = ExprModel::from_json(r#"{"states":["x"],"dynamics":["abs(x)"]}"#).unwrap();
+    let h = m.hessians(&[0.3]).unwrap();
+    assert_eq!(h[0][(0, 0)], 0.0);
+    let across = m
+        .hessians_interval(&[Interval::new(-0.1, 0.1).unwrap()])
+        .unwrap();
+    assert!(!across[0].get(0, 0).is_bounded());
+    let away = m
+        .hessians_interval(&[Interval::new(0.1, 0.2).unwrap()])
+        .unwrap();
+    assert_eq!(away[0].get(0, 0), Interval::ZERO);
+    let j = m
+        .jacobian_interval(&[Interval::new(-0.1, 0.1).unwrap()])
+        .unwrap();
+    assert_eq!(j.get(0, 0), Interval::UNIT);
+}

@@ -69,14 +69,22 @@ impl PiecewiseConstant {
     pub fn validate(&self, what: &str, dim: usize) -> Result<(), SimError> {
         let bad = |m: String| Err(SimError::Invalid(format!("{what}: {m}")));
         if self.times.is_empty() || self.times.len() != self.values.len() {
-            return bad(format!("{} times for {} values (need one time per value, ≥ 1)", self.times.len(), self.values.len()));
+            return bad(format!(
+                "{} times for {} values (need one time per value, ≥ 1)",
+                self.times.len(),
+                self.values.len()
+            ));
         }
-        if self.times.iter().any(|t| !t.is_finite()) || self.times.windows(2).any(|w| w[1] <= w[0]) {
+        if self.times.iter().any(|t| !t.is_finite()) || self.times.windows(2).any(|w| w[1] <= w[0])
+        {
             return bad("times must be finite and strictly increasing".into());
         }
         for (k, v) in self.values.iter().enumerate() {
             if v.len() != dim {
-                return bad(format!("values[{k}] has {} entries, expected {dim}", v.len()));
+                return bad(format!(
+                    "values[{k}] has {} entries, expected {dim}",
+                    v.len()
+                ));
             }
             if v.iter().any(|x| !x.is_finite()) {
                 return bad(format!("values[{k}] is not finite"));
@@ -140,12 +148,18 @@ impl Trajectory {
         if self.segments.is_empty() || t <= self.t[0] {
             return self.x[0].clone();
         }
-        let k = self.segments.partition_point(|s| s.t0 + s.h < t).min(self.segments.len() - 1);
+        let k = self
+            .segments
+            .partition_point(|s| s.t0 + s.h < t)
+            .min(self.segments.len() - 1);
         let s = &self.segments[k];
         let th = ((t - s.t0) / s.h).clamp(0.0, 1.0);
         let th1 = 1.0 - th;
         (0..s.r[0].len())
-            .map(|i| s.r[0][i] + th * (s.r[1][i] + th1 * (s.r[2][i] + th * (s.r[3][i] + th1 * s.r[4][i]))))
+            .map(|i| {
+                s.r[0][i]
+                    + th * (s.r[1][i] + th1 * (s.r[2][i] + th * (s.r[3][i] + th1 * s.r[4][i])))
+            })
             .collect()
     }
 
@@ -162,9 +176,30 @@ const A: [[f64; 6]; 7] = [
     [0.2, 0.0, 0.0, 0.0, 0.0, 0.0],
     [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
     [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
-    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
-    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
-    [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+    [
+        19372.0 / 6561.0,
+        -25360.0 / 2187.0,
+        64448.0 / 6561.0,
+        -212.0 / 729.0,
+        0.0,
+        0.0,
+    ],
+    [
+        9017.0 / 3168.0,
+        -355.0 / 33.0,
+        46732.0 / 5247.0,
+        49.0 / 176.0,
+        -5103.0 / 18656.0,
+        0.0,
+    ],
+    [
+        35.0 / 384.0,
+        0.0,
+        500.0 / 1113.0,
+        125.0 / 192.0,
+        -2187.0 / 6784.0,
+        11.0 / 84.0,
+    ],
 ];
 const E: [f64; 7] = [
     71.0 / 57600.0,
@@ -197,17 +232,27 @@ pub fn simulate(
 ) -> Result<Trajectory, SimError> {
     let d = model.dims();
     if x0.len() != d.states {
-        return Err(SimError::Invalid(format!("x0 has {} entries, the model has {} states", x0.len(), d.states)));
+        return Err(SimError::Invalid(format!(
+            "x0 has {} entries, the model has {} states",
+            x0.len(),
+            d.states
+        )));
     }
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(SimError::Invalid("x0 is not finite".into()));
     }
     if input.dim() != d.inputs {
-        return Err(SimError::Invalid(format!("input has {} entries, the model has {} inputs", input.dim(), d.inputs)));
+        return Err(SimError::Invalid(format!(
+            "input has {} entries, the model has {} inputs",
+            input.dim(),
+            d.inputs
+        )));
     }
     disturbance.validate("disturbance", d.disturbances)?;
     if !(t0.is_finite() && t_final.is_finite() && t_final >= t0) {
-        return Err(SimError::Invalid(format!("need finite t0 ≤ t_final, got [{t0}, {t_final}]")));
+        return Err(SimError::Invalid(format!(
+            "need finite t0 ≤ t_final, got [{t0}, {t_final}]"
+        )));
     }
     if !(settings.rtol > 0.0 && settings.atol > 0.0) {
         return Err(SimError::Invalid("rtol and atol must be positive".into()));
@@ -248,7 +293,9 @@ pub fn simulate(
         let t_left = t_end.next_down();
         let rhs = |tt: f64, xx: &[f64], out: &mut [f64], u: &mut [f64]| -> Result<(), SimError> {
             input.input(tt.min(t_left), xx, u);
-            model.f(xx, u, &w, out).map_err(|source| SimError::Eval { t: tt, source })
+            model
+                .f(xx, u, &w, out)
+                .map_err(|source| SimError::Eval { t: tt, source })
         };
         rhs(t, &x, &mut k[0], &mut u)?;
         if h <= 0.0 || h > t_end - t {
@@ -290,12 +337,18 @@ pub fn simulate(
                 }
                 continue;
             }
-            let factor = if err == 0.0 { 5.0 } else { (0.9 * err.powf(-0.2)).clamp(0.2, 5.0) };
+            let factor = if err == 0.0 {
+                5.0
+            } else {
+                (0.9 * err.powf(-0.2)).clamp(0.2, 5.0)
+            };
             if err <= 1.0 {
                 let ydiff: Vec<f64> = (0..n).map(|i| x_new[i] - x[i]).collect();
                 let bspl: Vec<f64> = (0..n).map(|i| hh * k[0][i] - ydiff[i]).collect();
                 let r4: Vec<f64> = (0..n).map(|i| ydiff[i] - hh * k[6][i] - bspl[i]).collect();
-                let r5: Vec<f64> = (0..n).map(|i| hh * (0..7).map(|j| D[j] * k[j][i]).sum::<f64>()).collect();
+                let r5: Vec<f64> = (0..n)
+                    .map(|i| hh * (0..7).map(|j| D[j] * k[j][i]).sum::<f64>())
+                    .collect();
                 traj.segments.push(Segment {
                     t0: t,
                     h: hh,
@@ -350,7 +403,148 @@ pub fn random_piecewise_constant(
 /// Switching instants on a uniform grid: `count` pieces of equal length on `[t0, t_final]`
 /// (the piecewise-constant inputs of the synthesis algorithms).
 pub fn uniform_grid(t0: f64, t_final: f64, count: usize) -> Vec<f64> {
-    (0..count.max(1)).map(|k| t0 + (t_final - t0) * k as f64 / count.max(1) as f64).collect()
+    (0..count.max(1))
+        .map(|k| t0 + (t_final - t0) * k as f64 / count.max(1) as f64)
+        .collect()
+}
+
+/// A signal in a simulation request: a constant vector or a piecewise-constant signal.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Signal {
+    Constant(Vec<f64>),
+    Piecewise(PiecewiseConstant),
+}
+
+impl<'de> Deserialize<'de> for Signal {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Signal, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        if v.is_array() {
+            serde_json::from_value(v)
+                .map(Signal::Constant)
+                .map_err(D::Error::custom)
+        } else {
+            serde_json::from_value(v)
+                .map(Signal::Piecewise)
+                .map_err(D::Error::custom)
+        }
+    }
+}
+
+impl Signal {
+    fn into_piecewise(self, t0: f64) -> PiecewiseConstant {
+        match self {
+            Signal::Constant(v) => PiecewiseConstant::constant(t0, v),
+            Signal::Piecewise(p) => p,
+        }
+    }
+}
+
+/// A simulation request (the `reachsynth simulate --request` file, `api/models.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationRequest {
+    pub model: super::library::ModelRef,
+    pub x0: Vec<f64>,
+    #[serde(default)]
+    pub t0: f64,
+    pub t_final: f64,
+    /// Omitted: zero (or no) inputs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<Signal>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<Signal>,
+    /// Output spacing; omitted: every integrator step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    #[serde(default)]
+    pub integrator: IntegratorSettings,
+}
+
+/// Most output samples of one request.
+pub const MAX_OUTPUT_SAMPLES: usize = 1_000_000;
+
+/// The result of a simulation request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimulationResult {
+    pub states: Vec<String>,
+    pub t: Vec<f64>,
+    pub x: Vec<Vec<f64>>,
+    pub steps: usize,
+    pub rejected_steps: usize,
+}
+
+impl SimulationRequest {
+    /// Compiles the model and simulates.
+    pub fn run(self) -> Result<SimulationResult, SimError> {
+        let model = self
+            .model
+            .compile()
+            .map_err(|e| SimError::Invalid(format!("model: {e}")))?;
+        let d = model.dims();
+        let zero = |n: usize| Signal::Constant(vec![0.0; n]);
+        let u = self
+            .input
+            .unwrap_or_else(|| zero(d.inputs))
+            .into_piecewise(self.t0);
+        let w = self
+            .disturbance
+            .unwrap_or_else(|| zero(d.disturbances))
+            .into_piecewise(self.t0);
+        u.validate("input", d.inputs)?;
+        if let Some(dt) = self.dt
+            && !(dt > 0.0 && ((self.t_final - self.t0) / dt) < MAX_OUTPUT_SAMPLES as f64)
+        {
+            return Err(SimError::Invalid(format!(
+                "dt must be positive with at most {MAX_OUTPUT_SAMPLES} samples"
+            )));
+        }
+        let tr = simulate(
+            &model,
+            &self.x0,
+            &u,
+            &w,
+            self.t0,
+            self.t_final,
+            &self.integrator,
+        )?;
+        let (t, x) = match self.dt {
+            None => (tr.t.clone(), tr.x.clone()),
+            Some(dt) => {
+                let k = ((self.t_final - self.t0) / dt).floor() as usize;
+                let mut t: Vec<f64> = (0..=k).map(|i| self.t0 + i as f64 * dt).collect();
+                if t.last().is_some_and(|&l| l < self.t_final - 1e-12 * dt) {
+                    t.push(self.t_final);
+                }
+                let x = tr.sample(&t);
+                (t, x)
+            }
+        };
+        Ok(SimulationResult {
+            states: model.spec().states.clone(),
+            t,
+            x,
+            steps: tr.t.len() - 1,
+            rejected_steps: tr.rejected_steps,
+        })
+    }
+}
+
+impl SimulationResult {
+    /// `t,<state names>` header and one row per sample.
+    pub fn to_csv(&self) -> String {
+        let mut out = format!("t,{}\n", self.states.join(","));
+        for (t, x) in self.t.iter().zip(&self.x) {
+            out.push_str(&t.to_string());
+            for v in x {
+                out.push(',');
+                out.push_str(&v.to_string());
+            }
+            out.push('\n');
+        }
+        out
+    }
 }
 
 /// Hairer's initial step heuristic (simplified: one explicit Euler probe is not taken).
@@ -359,9 +553,17 @@ fn initial_step(x: &[f64], f0: &[f64], span: f64, s: &IntegratorSettings) -> f64
     let sc = |i: usize| s.atol + s.rtol * x[i].abs();
     let d0 = ((0..x.len()).map(|i| (x[i] / sc(i)).powi(2)).sum::<f64>() / n).sqrt();
     let d1 = ((0..x.len()).map(|i| (f0[i] / sc(i)).powi(2)).sum::<f64>() / n).sqrt();
-    let h = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
+    let h = if d0 < 1e-5 || d1 < 1e-5 {
+        1e-6
+    } else {
+        0.01 * d0 / d1
+    };
     let h = h.min(span);
-    if s.max_step > 0.0 { h.min(s.max_step) } else { h }
+    if s.max_step > 0.0 {
+        h.min(s.max_step)
+    } else {
+        h
+    }
 }
 
 #[cfg(test)]
@@ -375,14 +577,28 @@ mod tests {
         let m = ExprModel::from_json(r#"{"states":["x","v"],"dynamics":["v","-x"]}"#).unwrap();
         let none = PiecewiseConstant::constant(0.0, vec![]);
         let tf = 20.0 * std::f64::consts::PI;
-        let tr = simulate(&m, &[1.0, 0.0], &none, &none, 0.0, tf, &IntegratorSettings::default()).unwrap();
+        let tr = simulate(
+            &m,
+            &[1.0, 0.0],
+            &none,
+            &none,
+            0.0,
+            tf,
+            &IntegratorSettings::default(),
+        )
+        .unwrap();
         let xf = tr.final_state();
         assert!((xf[0] - 1.0).abs() < 1e-8 && xf[1].abs() < 1e-8, "{xf:?}");
         // Dense output between steps.
         for k in 0..100 {
             let t = tf * k as f64 / 100.0 + 0.0123;
             let x = tr.at(t);
-            assert!((x[0] - t.cos()).abs() < 1e-8, "t = {t}: {} vs {}", x[0], t.cos());
+            assert!(
+                (x[0] - t.cos()).abs() < 1e-8,
+                "t = {t}: {} vs {}",
+                x[0],
+                t.cos()
+            );
         }
     }
 }

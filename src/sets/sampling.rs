@@ -82,7 +82,12 @@ impl super::Set {
     /// ellipsoids, support points of H-polytopes in random directions), the rest interior
     /// samples. H-polytopes must be bounded; their interior samples come from rejection
     /// sampling in the bounding box (at most 1000 tries per point, then a support point).
-    pub fn sample(&self, rng: &mut SplitMix64, count: usize, extreme_share: f64) -> super::SetResult<Vec<DVector<f64>>> {
+    pub fn sample(
+        &self,
+        rng: &mut SplitMix64,
+        count: usize,
+        extreme_share: f64,
+    ) -> super::SetResult<Vec<DVector<f64>>> {
         use super::Set;
         let share = extreme_share.clamp(0.0, 1.0);
         let n_extreme = ((count as f64) * share).round() as usize;
@@ -134,7 +139,10 @@ impl super::Set {
     }
 }
 
-fn polytope_support_point(h: &super::HPolytope, rng: &mut SplitMix64) -> super::SetResult<DVector<f64>> {
+fn polytope_support_point(
+    h: &super::HPolytope,
+    rng: &mut SplitMix64,
+) -> super::SetResult<DVector<f64>> {
     let l = unit_direction(rng, h.dim());
     match h.support_vector(&l)? {
         Some((_, x)) => Ok(x),
