@@ -132,6 +132,8 @@ pub struct ExprPool {
     index: HashMap<Node, NodeId>,
     /// Sorted variable indices each node depends on.
     deps: Vec<Vec<u32>>,
+    /// Length of the longest path to a leaf (bounds the recursion of `derivative`).
+    depth: Vec<u32>,
     derivative_memo: HashMap<(NodeId, u32), NodeId>,
     overflow: bool,
 }
@@ -153,6 +155,11 @@ impl ExprPool {
 
     pub fn node(&self, id: NodeId) -> Node {
         self.nodes[id as usize]
+    }
+
+    /// Longest path from `id` to a leaf.
+    pub fn depth(&self, id: NodeId) -> u32 {
+        self.depth[id as usize]
     }
 
     /// Variables node `id` depends on (sorted).
@@ -194,8 +201,18 @@ impl ExprPool {
                 self.deps[a as usize].clone()
             }
         };
+        let depth = match n {
+            Node::Const(_) | Node::Var(_) => 0,
+            Node::Add(a, b) | Node::Mul(a, b) | Node::Div(a, b) => {
+                1 + self.depth[a as usize].max(self.depth[b as usize])
+            }
+            Node::Neg(a) | Node::PowI(a, _) | Node::PowF(a, _) | Node::Func(_, a) => {
+                1 + self.depth[a as usize]
+            }
+        };
         self.nodes.push(n);
         self.deps.push(deps);
+        self.depth.push(depth);
         self.index.insert(n, id);
         id
     }

@@ -22,6 +22,8 @@ impl ModelLimits {
     pub const MAX_PARAMETERS: usize = 200;
     pub const MAX_NAME_LEN: usize = 64;
     pub const MAX_DEFINITIONS: usize = 500;
+    /// Deepest expression graph (through definitions); bounds the differentiation recursion.
+    pub const MAX_GRAPH_DEPTH: u32 = 1000;
 }
 
 /// Dimensions of a model; `z = [x; u; w]` has `states + inputs + disturbances` entries.
@@ -340,6 +342,19 @@ impl ExprModel {
                 message: e.message,
             })?;
             f_nodes.push(e);
+        }
+        if let Some((i, _)) = f_nodes
+            .iter()
+            .enumerate()
+            .find(|(_, e)| pool.depth(**e) > ModelLimits::MAX_GRAPH_DEPTH)
+        {
+            return Err(invalid(
+                format!("dynamics[{i}]"),
+                format!(
+                    "expression (with its definitions) nested deeper than {}",
+                    ModelLimits::MAX_GRAPH_DEPTH
+                ),
+            ));
         }
         // Sparse derivatives: only over the variables each expression depends on.
         let mut jac = Vec::new();

@@ -259,7 +259,10 @@ impl Parser<'_> {
                     if let Some(x) = self.pool.as_const(a)
                         && f.eval_f64(x).is_none_or(|v| !v.is_finite())
                     {
-                        return self.err(at, format!("`{name}` of the constant {x} is undefined"));
+                        return self.err(
+                            at,
+                            format!("`{name}` of the constant {x} is undefined or overflows"),
+                        );
                     }
                     return Ok(self.pool.func(f, a));
                 }
