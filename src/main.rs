@@ -35,6 +35,9 @@ enum Command {
         /// List the built-in models.
         #[arg(long)]
         list: bool,
+        /// Print the compiled derivative statistics (tape sizes, non-zeros) instead of the spec.
+        #[arg(long)]
+        stats: bool,
     },
     /// Simulate a model (DOPRI5, restarts at input switches) and print the trajectory.
     /// Either give a request file (`--request`, format in api/models.md) or a model (a JSON
@@ -98,12 +101,17 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Model {
             name: Some(name),
             n,
+            stats,
             ..
         } => {
             let spec = builtin_spec(&name, n).map_err(|e| e.to_string())?;
             // Compile once so a printed model is known to be valid.
-            ExprModel::from_spec(spec.clone()).map_err(|e| e.to_string())?;
-            Ok(serde_json::to_string_pretty(&spec).expect("specs serialize"))
+            let model = ExprModel::from_spec(spec.clone()).map_err(|e| e.to_string())?;
+            Ok(if stats {
+                serde_json::to_string_pretty(&model.tape_stats()).expect("stats serialize")
+            } else {
+                serde_json::to_string_pretty(&spec).expect("specs serialize")
+            })
         }
         Command::Simulate {
             model,

@@ -117,6 +117,20 @@ pub trait Model: Send + Sync {
     fn linear_form(&self) -> Option<LinearForm> {
         None
     }
+    /// The Jacobian split into `(∂f/∂x, ∂f/∂u, ∂f/∂w)`.
+    fn jacobians_xuw(
+        &self,
+        z: &[f64],
+    ) -> Result<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>), EvalError> {
+        let d = self.dims();
+        let j = self.jacobian(z)?;
+        Ok((
+            j.columns(0, d.states).into_owned(),
+            j.columns(d.states, d.inputs).into_owned(),
+            j.columns(d.states + d.inputs, d.disturbances).into_owned(),
+        ))
+    }
+
     /// `f` at a stacked `z`.
     fn f_z(&self, z: &[f64], out: &mut [f64]) -> Result<(), EvalError> {
         let d = self.dims();
