@@ -10,7 +10,9 @@ pub mod simulate;
 pub mod tape;
 
 pub use library::{BUILTINS, BuiltinRef, ModelRef, builtin_spec};
-pub use model::{Dims, EvalError, ExprModel, LinearForm, Model, ModelError, ModelSpec, ThirdOrder};
+pub use model::{
+    Dims, EvalError, ExprModel, JacobiansXuw, LinearForm, Model, ModelError, ModelSpec, ThirdOrder,
+};
 pub use simulate::{
     InputLaw, IntegratorSettings, PiecewiseConstant, Signal, SimError, SimulationRequest,
     SimulationResult, Trajectory, random_piecewise_constant, simulate, uniform_grid,

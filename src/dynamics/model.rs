@@ -83,6 +83,14 @@ pub struct ThirdOrder<T> {
     pub entries: Vec<(usize, usize, usize, T)>,
 }
 
+/// The Jacobian blocks `∂f/∂x`, `∂f/∂u`, `∂f/∂w`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JacobiansXuw {
+    pub x: DMatrix<f64>,
+    pub u: DMatrix<f64>,
+    pub w: DMatrix<f64>,
+}
+
 /// `f(z) = A x + B u + E w + c` for models affine in `z`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinearForm {
@@ -117,18 +125,15 @@ pub trait Model: Send + Sync {
     fn linear_form(&self) -> Option<LinearForm> {
         None
     }
-    /// The Jacobian split into `(∂f/∂x, ∂f/∂u, ∂f/∂w)`.
-    fn jacobians_xuw(
-        &self,
-        z: &[f64],
-    ) -> Result<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>), EvalError> {
+    /// The Jacobian split into `∂f/∂x`, `∂f/∂u`, `∂f/∂w`.
+    fn jacobians_xuw(&self, z: &[f64]) -> Result<JacobiansXuw, EvalError> {
         let d = self.dims();
         let j = self.jacobian(z)?;
-        Ok((
-            j.columns(0, d.states).into_owned(),
-            j.columns(d.states, d.inputs).into_owned(),
-            j.columns(d.states + d.inputs, d.disturbances).into_owned(),
-        ))
+        Ok(JacobiansXuw {
+            x: j.columns(0, d.states).into_owned(),
+            u: j.columns(d.states, d.inputs).into_owned(),
+            w: j.columns(d.states + d.inputs, d.disturbances).into_owned(),
+        })
     }
 
     /// `f` at a stacked `z`.
