@@ -9,5 +9,6 @@
 
 pub mod dynamics;
 pub mod optim;
+pub mod reach;
 pub mod rng;
 pub mod sets;

@@ -1,0 +1,35 @@
+//! Reachability analysis (thesis sec. 2.7): outer approximations of the reachable sets of linear
+//! systems ([`linear`]) and of nonlinear systems by conservative linearization ([`lin`]); the
+//! problem/result format of `reachsynth reach` (`api/reach.md`).
+
+pub mod lin;
+pub mod linear;
+pub mod problem;
+
+use crate::dynamics::{EvalError, ModelError};
+use crate::sets::SetError;
+
+pub use problem::{Algorithm, ReachOptions, ReachProblem, ReachResult, TimedSet, reach};
+
+/// Errors of a reachability run; every message says which field or which step failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReachError {
+    #[error("{0}")]
+    Invalid(String),
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    #[error("set operation: {0}")]
+    Set(#[from] SetError),
+    #[error("evaluation at t = {t}: {source}")]
+    Eval { t: f64, source: EvalError },
+    #[error(
+        "abstraction error diverged at t = {t} (step {step}) after {iterations} iterations; reduce time_step or the initial set"
+    )]
+    Diverged {
+        t: f64,
+        step: usize,
+        iterations: usize,
+    },
+    #[error("cancelled at step {0}")]
+    Cancelled(usize),
+}

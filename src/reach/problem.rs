@@ -1,0 +1,304 @@
+//! The reachability problem and result formats of `reachsynth reach` (`api/reach.md`).
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::ReachError;
+use super::lin::{InputSet, LinOptions, reach_lin};
+use super::linear::{LinearOptions, propagate};
+use crate::dynamics::{Model, ModelRef};
+use crate::sets::conversions::MinNormBound;
+use crate::sets::{IntervalBox, ReductionMethod, Set, Zonotope};
+
+/// Reachability algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// `linear` for models detected as affine, `lin` otherwise.
+    #[default]
+    Auto,
+    Linear,
+    Lin,
+    Poly,
+}
+
+fn default_taylor_terms() -> usize {
+    4
+}
+fn default_zonotope_order() -> usize {
+    50
+}
+fn default_intermediate_order() -> usize {
+    50
+}
+fn default_error_order() -> usize {
+    15
+}
+fn default_tensor_order() -> usize {
+    2
+}
+fn default_enlargement() -> f64 {
+    1.1
+}
+fn default_max_error_iterations() -> usize {
+    100
+}
+
+/// Options with their defaults (echoed in the result).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachOptions {
+    #[serde(default)]
+    pub algorithm: Algorithm,
+    /// Upper bound of the step length; the horizon is split into `ceil(horizon/time_step)`
+    /// equal steps. Default: horizon / 100.
+    #[serde(default)]
+    pub time_step: Option<f64>,
+    /// Taylor terms µ of (2.38); raised automatically until ε < 1.
+    #[serde(default = "default_taylor_terms")]
+    pub taylor_terms: usize,
+    /// Order of the stored sets.
+    #[serde(default = "default_zonotope_order")]
+    pub zonotope_order: usize,
+    /// Order of intermediate sets in polynomialization (unused by `linear` and `lin`).
+    #[serde(default = "default_intermediate_order")]
+    pub intermediate_order: usize,
+    /// Order of the sets entering the abstraction error in polynomialization.
+    #[serde(default = "default_error_order")]
+    pub error_order: usize,
+    /// 2 for `lin`, 3 for `poly` (CORA's tensorOrder).
+    #[serde(default = "default_tensor_order")]
+    pub tensor_order: usize,
+    #[serde(default)]
+    pub reduction: ReductionMethod,
+    /// Enlargement of the applied abstraction error per iteration.
+    #[serde(default = "default_enlargement")]
+    pub error_enlargement: f64,
+    #[serde(default = "default_max_error_iterations")]
+    pub max_error_iterations: usize,
+}
+
+impl Default for ReachOptions {
+    fn default() -> Self {
+        serde_json::from_str("{}").expect("defaults deserialize")
+    }
+}
+
+/// A reachability problem.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachProblem {
+    pub model: ModelRef,
+    pub initial_set: Set,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_set: Option<Set>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance_set: Option<Set>,
+    pub time_horizon: f64,
+    #[serde(default)]
+    pub options: ReachOptions,
+}
+
+/// A set with its time (a point or an interval).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimedSet {
+    pub t: Vec<f64>,
+    pub set: Set,
+    pub interval_hull: Set,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachStats {
+    pub algorithm: Algorithm,
+    pub steps: usize,
+    pub time_step: f64,
+    pub seconds: f64,
+    pub max_generators: usize,
+}
+
+/// The result of a reachability run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachResult {
+    pub time_interval_sets: Vec<TimedSet>,
+    pub time_point_sets: Vec<TimedSet>,
+    pub stats: ReachStats,
+    pub options: ReachOptions,
+}
+
+/// Most steps of one run.
+pub const MAX_STEPS: usize = 1_000_000;
+
+/// Outer zonotope of any set of the JSON format (boxes and zonotopes exactly; ellipsoids by
+/// Th. 4.3 with 2n generators; H-polytopes by Prop. 4.3; PZs by Prop. 4.4).
+pub fn outer_zonotope(field: &str, s: &Set) -> Result<Zonotope, ReachError> {
+    let wrap = |e: crate::sets::SetError| ReachError::Invalid(format!("{field}: {e}"));
+    Ok(match s {
+        Set::Interval(b) => b.to_zonotope(),
+        Set::Zonotope(z) => z.clone(),
+        Set::PolyZonotope(p) => p.to_zonotope(),
+        Set::Ellipsoid(e) => e
+            .to_zonotope_outer(2 * e.dim(), MinNormBound::Auto, 1)
+            .map_err(wrap)?,
+        Set::HPolytope(h) => h.to_parallelotope().map_err(wrap)?,
+    })
+}
+
+fn input_set(field: &str, s: &Option<Set>, dim: usize) -> Result<InputSet, ReachError> {
+    match s {
+        None => Ok(InputSet {
+            center: DVector::zeros(dim),
+            generators: DMatrix::zeros(dim, 0),
+        }),
+        Some(s) => {
+            if s.dim() != dim {
+                return Err(ReachError::Invalid(format!(
+                    "{field}: dimension {} but the model has {dim}",
+                    s.dim()
+                )));
+            }
+            Ok(InputSet::from_zonotope(&outer_zonotope(field, s)?))
+        }
+    }
+}
+
+/// Runs a reachability problem.
+pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachResult, ReachError> {
+    let start = Instant::now();
+    let model = problem.model.compile()?;
+    let d = model.dims();
+    let o = problem.options;
+    if !(problem.time_horizon > 0.0 && problem.time_horizon.is_finite()) {
+        return Err(ReachError::Invalid(format!(
+            "time_horizon must be positive, got {}",
+            problem.time_horizon
+        )));
+    }
+    let dt = o.time_step.unwrap_or(problem.time_horizon / 100.0);
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(ReachError::Invalid(format!(
+            "options.time_step must be positive, got {dt}"
+        )));
+    }
+    let steps_f = (problem.time_horizon / dt - 1e-9).ceil().max(1.0);
+    if steps_f > MAX_STEPS as f64 {
+        return Err(ReachError::Invalid(format!(
+            "time_horizon/time_step needs more than {MAX_STEPS} steps"
+        )));
+    }
+    let steps = steps_f as usize;
+    let r = problem.time_horizon / steps as f64;
+    if o.zonotope_order == 0 || o.taylor_terms == 0 {
+        return Err(ReachError::Invalid(
+            "options.zonotope_order and options.taylor_terms must be ≥ 1".into(),
+        ));
+    }
+    if problem.initial_set.dim() != d.states {
+        return Err(ReachError::Invalid(format!(
+            "initial_set: dimension {} but the model has {} states",
+            problem.initial_set.dim(),
+            d.states
+        )));
+    }
+    let x0 = outer_zonotope("initial_set", &problem.initial_set)?;
+    let u = input_set("input_set", &problem.input_set, d.inputs)?;
+    let w = input_set("disturbance_set", &problem.disturbance_set, d.disturbances)?;
+    let progress = |k: usize| {
+        if cancel() {
+            Err(ReachError::Cancelled(k))
+        } else {
+            Ok(())
+        }
+    };
+    let algorithm = match o.algorithm {
+        Algorithm::Auto if model.linear_form().is_some() => Algorithm::Linear,
+        Algorithm::Auto => Algorithm::Lin,
+        a => a,
+    };
+    let (ti, tp) = match algorithm {
+        Algorithm::Linear => {
+            let lf = model.linear_form().ok_or_else(|| {
+                ReachError::Invalid(
+                    "options.algorithm: \"linear\" needs a model that is affine in x, u, w".into(),
+                )
+            })?;
+            // V = B U ⊕ E W ⊕ {c}.
+            let center = &lf.b * &u.center + &lf.e * &w.center + &lf.c;
+            let gens =
+                crate::sets::linalg::hcat(&(&lf.b * &u.generators), &(&lf.e * &w.generators));
+            let v = Zonotope::new(center, gens)?;
+            let opts = LinearOptions {
+                time_step: r,
+                taylor_terms: o.taylor_terms,
+                zonotope_order: o.zonotope_order,
+                reduction: o.reduction,
+            };
+            let (ti, tp, _) = propagate(&lf.a, &v, &x0, steps, &opts, progress)?;
+            (ti, tp)
+        }
+        Algorithm::Lin => {
+            let opts = LinOptions {
+                time_step: r,
+                taylor_terms: o.taylor_terms,
+                zonotope_order: o.zonotope_order,
+                reduction: o.reduction,
+                enlargement: o.error_enlargement,
+                max_error_iterations: o.max_error_iterations,
+            };
+            reach_lin(&model, &x0, &u, &w, steps, &opts, progress)?
+        }
+        Algorithm::Poly => {
+            return Err(ReachError::Invalid(
+                "options.algorithm: \"poly\" (conservative polynomialization) is not implemented yet; use \"lin\"".into(),
+            ));
+        }
+        Algorithm::Auto => unreachable!("resolved above"),
+    };
+    let timed = |t: Vec<f64>, z: &Zonotope| TimedSet {
+        t,
+        interval_hull: Set::Interval(z.interval_hull()),
+        set: Set::Zonotope(z.clone()),
+    };
+    let max_generators = ti
+        .iter()
+        .chain(tp.iter())
+        .map(|z| z.num_generators())
+        .max()
+        .unwrap_or(0);
+    let mut time_point_sets = vec![timed(vec![0.0], &x0)];
+    time_point_sets.extend(
+        tp.iter()
+            .enumerate()
+            .map(|(k, z)| timed(vec![(k + 1) as f64 * r], z)),
+    );
+    Ok(ReachResult {
+        time_interval_sets: ti
+            .iter()
+            .enumerate()
+            .map(|(k, z)| timed(vec![k as f64 * r, (k + 1) as f64 * r], z))
+            .collect(),
+        time_point_sets,
+        stats: ReachStats {
+            algorithm,
+            steps,
+            time_step: r,
+            seconds: start.elapsed().as_secs_f64(),
+            max_generators,
+        },
+        options: o,
+    })
+}
+
+impl ReachResult {
+    /// Box hull of the time-interval set covering `t` (`None` outside the horizon).
+    pub fn hull_at(&self, t: f64) -> Option<IntervalBox> {
+        self.time_interval_sets
+            .iter()
+            .find(|s| s.t[0] <= t && t <= s.t[1])
+            .and_then(|s| match &s.interval_hull {
+                Set::Interval(b) => Some(b.clone()),
+                _ => None,
+            })
+    }
+}
