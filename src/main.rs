@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use reachsynth::dynamics::{
     BUILTINS, ExprModel, ModelRef, Signal, SimulationRequest, builtin_spec,
 };
+use reachsynth::reach::{ReachProblem, reach};
 use reachsynth::sets::Set;
 
 #[derive(Parser)]
@@ -66,6 +67,15 @@ enum Command {
         dt: Option<f64>,
         #[arg(long, default_value = "csv")]
         format: OutputFormat,
+    },
+    /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
+    /// print the result as JSON.
+    Reach {
+        /// Problem file (JSON), `-` for stdin.
+        problem: PathBuf,
+        /// Write the result here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -158,6 +168,25 @@ fn run(cli: Cli) -> Result<String, String> {
                 OutputFormat::Csv => result.to_csv().trim_end().to_string(),
                 OutputFormat::Json => serde_json::to_string(&result).expect("results serialize"),
             })
+        }
+        Command::Reach { problem, out } => {
+            let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
+            let p: ReachProblem =
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", problem.display()))?;
+            let result = reach(&p, &|| false).map_err(|e| e.to_string())?;
+            let json = serde_json::to_string(&result).expect("results serialize");
+            match out {
+                Some(path) => {
+                    std::fs::write(&path, json).map_err(|e| format!("{}: {e}", path.display()))?;
+                    Ok(format!(
+                        "wrote {} ({} steps, {:.3} s)",
+                        path.display(),
+                        result.stats.steps,
+                        result.stats.seconds
+                    ))
+                }
+                None => Ok(json),
+            }
         }
     }
 }

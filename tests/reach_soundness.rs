@@ -1,0 +1,230 @@
+//! Soundness of reachable sets by simulation: trajectories from vertices and interior points of
+//! the initial set under random piecewise-constant inputs and disturbances (extreme values
+//! included) must lie, at every sampled time, in the time-interval set covering that time.
+
+use reachsynth::dynamics::{
+    IntegratorSettings, Model, ModelRef, PiecewiseConstant, random_piecewise_constant, simulate,
+};
+use reachsynth::reach::{ReachProblem, ReachResult, reach};
+use reachsynth::rng::SplitMix64;
+use reachsynth::sets::{Set, Zonotope};
+
+fn load(name: &str) -> ReachProblem {
+    let path = format!("{}/examples/reach/{name}", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap())
+        .unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+fn zonotope_of(s: &Set) -> &Zonotope {
+    match s {
+        Set::Zonotope(z) => z,
+        other => panic!("expected a zonotope, got {}", other.type_name()),
+    }
+}
+
+/// Simulates `runs` trajectories and checks containment. Returns the number of samples checked.
+fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) -> usize {
+    let model = p.model.compile().unwrap();
+    let d = model.dims();
+    let mut rng = SplitMix64::new(seed);
+    let tf = p.time_horizon;
+    let x0s = p.initial_set.sample(&mut rng, runs, 0.4).unwrap();
+    let mut checked = 0;
+    for (run, x0) in x0s.iter().enumerate() {
+        let sig = |set: &Option<Set>, dim: usize, switches: usize, rng: &mut SplitMix64| match set {
+            Some(s) => random_piecewise_constant(s, 0.0, tf, switches, 0.6, rng).unwrap(),
+            None => PiecewiseConstant::constant(0.0, vec![0.0; dim]),
+        };
+        let u = sig(&p.input_set, d.inputs, 1 + run % 8, &mut rng);
+        let w = sig(&p.disturbance_set, d.disturbances, 2 + run % 12, &mut rng);
+        let tr = simulate(
+            &model,
+            x0.as_slice(),
+            &u,
+            &w,
+            0.0,
+            tf,
+            &IntegratorSettings::default(),
+        )
+        .unwrap();
+        // A uniform grid plus the switching instants (where extremes are reached).
+        let mut times: Vec<f64> = (0..=60).map(|k| tf * k as f64 / 60.0).collect();
+        times.extend(u.times.iter().chain(w.times.iter()).cloned());
+        let r_step = r.stats.time_step;
+        for (si, &t) in times.iter().enumerate() {
+            let x = nalgebra::DVector::from_vec(tr.at(t));
+            let tol = 1e-7 * (1.0 + x.amax());
+            // The time-interval sets covering t (two at a step boundary).
+            let k = ((t / r_step).floor() as usize).min(r.time_interval_sets.len() - 1);
+            let covering: Vec<_> = [k.saturating_sub(1), k]
+                .into_iter()
+                .map(|j| &r.time_interval_sets[j])
+                .filter(|s| s.t[0] <= t + 1e-12 && t <= s.t[1] + 1e-12)
+                .collect();
+            assert!(!covering.is_empty(), "no set covers t = {t}");
+            // The exact zonotope check on a few samples per run (LPs are the expensive part).
+            let exact = si % 20 == run % 20;
+            let inside_any = covering.iter().any(|s| {
+                let Set::Interval(h) = &s.interval_hull else {
+                    unreachable!()
+                };
+                h.contains_point_tol(&x, tol)
+                    && (!exact || zonotope_of(&s.set).factor_norm_of(&x).unwrap() <= 1.0 + 1e-6)
+            });
+            assert!(
+                inside_any,
+                "run {run}: x({t}) = {x} outside the reachable set"
+            );
+            checked += 1;
+        }
+        // The final state against the last time-point set, exactly.
+        let last = zonotope_of(&r.time_point_sets.last().unwrap().set);
+        let xf = nalgebra::DVector::from_column_slice(tr.final_state());
+        assert!(
+            last.factor_norm_of(&xf).unwrap() <= 1.0 + 1e-6,
+            "run {run}: final state outside R(t_f)"
+        );
+    }
+    checked
+}
+
+#[test]
+fn van_der_pol_lin_is_sound() {
+    let p = load("vanderpol_lin.json");
+    let r = reach(&p, &|| false).unwrap();
+    assert!(check_soundness(&p, &r, 500, 1) > 500 * 60);
+}
+
+#[test]
+fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
+    let p = load("tank6_cora.json");
+    let r = reach(&p, &|| false).unwrap();
+    assert_eq!(r.stats.steps, 100);
+    check_soundness(&p, &r, 500, 2);
+    // CORA's stored final time-interval hull (test_nonlinearSys_reach_01_tank); ours may be at
+    // most 0.2 % wider per dimension (measured: 0.05–0.13 %, see the closing note).
+    let cora_lo = [
+        2.2939632391424079,
+        2.1709617663808629,
+        2.0160379729752376,
+        1.8476417858302909,
+        1.6416504727689167,
+        1.2970646473070846,
+    ];
+    let cora_hi = [
+        3.8374801442502351,
+        3.6739840853646228,
+        3.4336439419532145,
+        3.1915097908185457,
+        3.0610590827137658,
+        3.2471867050256562,
+    ];
+    let Set::Interval(h) = &r.time_interval_sets.last().unwrap().interval_hull else {
+        unreachable!()
+    };
+    for i in 0..6 {
+        let ratio = (h.upper()[i] - h.lower()[i]) / (cora_hi[i] - cora_lo[i]);
+        assert!(ratio < 1.002, "dimension {i}: width ratio {ratio}");
+        assert!(
+            (h.lower()[i] - cora_lo[i]).abs() < 0.005 && (h.upper()[i] - cora_hi[i]).abs() < 0.005
+        );
+    }
+}
+
+#[test]
+fn linear_5d_system_is_sound() {
+    let p = load("linear5d.json");
+    let r = reach(&p, &|| false).unwrap();
+    assert_eq!(r.stats.algorithm, reachsynth::reach::Algorithm::Linear);
+    check_soundness(&p, &r, 500, 3);
+}
+
+#[test]
+fn car_and_cart_with_inputs_and_disturbances_are_sound() {
+    for (name, seed) in [("car_lin.json", 4), ("cart_lin.json", 5)] {
+        let p = load(name);
+        let r = reach(&p, &|| false).unwrap();
+        check_soundness(&p, &r, 500, seed);
+    }
+}
+
+/// CORA's test_nonlinearSys_reach_02_linearEqualsNonlinear: one step of the 5-D system with
+/// B = I; the final time-point hulls of "linear" and "lin" agree to 1e-8.
+#[test]
+fn linear_and_lin_agree_on_a_linear_system() {
+    let text = r#"{
+      "model": {"states": ["x1","x2","x3","x4","x5"], "inputs": ["u1","u2","u3","u4","u5"],
+                "dynamics": ["-x1 - 4*x2 + u1", "4*x1 - x2 + u2", "-3*x3 + x4 + u3", "-x3 - 3*x4 + u4", "-2*x5 + u5"]},
+      "initial_set": {"type": "zonotope", "center": [1,1,1,1,1],
+                      "generators": [[0.1,0,0,0,0],[0,0.1,0,0,0],[0,0,0.1,0,0],[0,0,0,0.1,0],[0,0,0,0,0.1]]},
+      "input_set": {"type": "zonotope", "center": [1,0,0,0.5,-0.5],
+                    "generators": [[0.1,0,0,0,0],[0,0.25,0,0,0],[0,0,0.1,0,0],[0,0,0,0.25,0],[0,0,0,0,0.25]]},
+      "time_horizon": 0.04,
+      "options": {"algorithm": "linear", "time_step": 0.04, "taylor_terms": 8, "zonotope_order": 10}
+    }"#;
+    let mut p: ReachProblem = serde_json::from_str(text).unwrap();
+    let lin_result = reach(&p, &|| false).unwrap();
+    p.options.algorithm = reachsynth::reach::Algorithm::Lin;
+    let nl = reach(&p, &|| false).unwrap();
+    let hull = |r: &ReachResult| match &r.time_point_sets.last().unwrap().interval_hull {
+        Set::Interval(h) => h.clone(),
+        _ => unreachable!(),
+    };
+    let (ha, hb) = (hull(&lin_result), hull(&nl));
+    for i in 0..5 {
+        let scale = 1.0 + ha.upper()[i].abs().max(ha.lower()[i].abs());
+        assert!(
+            (ha.lower()[i] - hb.lower()[i]).abs() <= 1e-8 * scale,
+            "dim {i}: {ha:?} vs {hb:?}"
+        );
+        assert!(
+            (ha.upper()[i] - hb.upper()[i]).abs() <= 1e-8 * scale,
+            "dim {i}: {ha:?} vs {hb:?}"
+        );
+    }
+    check_soundness(&p, &nl, 100, 6);
+}
+
+#[test]
+fn errors_name_the_field_or_step() {
+    let mut p = load("vanderpol_lin.json");
+    p.time_horizon = -1.0;
+    assert!(
+        reach(&p, &|| false)
+            .unwrap_err()
+            .to_string()
+            .contains("time_horizon")
+    );
+    let mut p = load("vanderpol_lin.json");
+    p.options.algorithm = reachsynth::reach::Algorithm::Linear;
+    assert!(
+        reach(&p, &|| false)
+            .unwrap_err()
+            .to_string()
+            .contains("affine")
+    );
+    // A huge initial set makes the abstraction error explode.
+    let mut p = load("vanderpol_lin.json");
+    p.initial_set =
+        Set::from_json(r#"{"type":"interval","lower":[-20,-20],"upper":[20,20]}"#).unwrap();
+    p.options.time_step = Some(0.5);
+    let e = reach(&p, &|| false).unwrap_err().to_string();
+    assert!(e.contains("diverged at t ="), "{e}");
+    let p = load("vanderpol_lin.json");
+    assert!(
+        reach(&p, &|| true)
+            .unwrap_err()
+            .to_string()
+            .contains("cancelled")
+    );
+    let bad = r#"{"model":"vanderpol","initial_set":{"type":"interval","lower":[0],"upper":[1]},"time_horizon":1}"#;
+    let p: ReachProblem = serde_json::from_str(bad).unwrap();
+    assert!(
+        reach(&p, &|| false)
+            .unwrap_err()
+            .to_string()
+            .contains("initial_set")
+    );
+    assert!(serde_json::from_str::<ReachProblem>(r#"{"model":"vanderpol","time_horizon":1,"initial_set":{"type":"interval","lower":[0,0],"upper":[1,1]},"options":{"steps":3}}"#).is_err());
+    let _ = ModelRef::Name("vanderpol".into());
+}
