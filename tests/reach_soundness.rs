@@ -96,6 +96,7 @@ fn van_der_pol_lin_is_sound() {
 }
 
 #[test]
+#[allow(clippy::excessive_precision)] // CORA's stored values, verbatim
 fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
     let p = load("tank6_cora.json");
     let r = reach(&p, &|| false).unwrap();
