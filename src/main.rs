@@ -68,6 +68,11 @@ enum Command {
         #[arg(long, default_value = "csv")]
         format: OutputFormat,
     },
+    /// Release benchmarks that print a table (`reachsynth bench reach`).
+    Bench {
+        #[arg(value_enum)]
+        suite: BenchSuite,
+    },
     /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
     /// print the result as JSON.
     Reach {
@@ -77,6 +82,12 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BenchSuite {
+    /// Reachability: the example problems and a tanks scaling series with "lin".
+    Reach,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -169,6 +180,9 @@ fn run(cli: Cli) -> Result<String, String> {
                 OutputFormat::Json => serde_json::to_string(&result).expect("results serialize"),
             })
         }
+        Command::Bench {
+            suite: BenchSuite::Reach,
+        } => bench_reach(),
         Command::Reach { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: ReachProblem =
@@ -189,6 +203,70 @@ fn run(cli: Cli) -> Result<String, String> {
             }
         }
     }
+}
+
+/// The reach benchmark table: case, algorithm, steps, seconds, max generators, final hull width.
+fn bench_reach() -> Result<String, String> {
+    let mut cases: Vec<(String, ReachProblem)> = [
+        (
+            "vanderpol_lin",
+            include_str!("../examples/reach/vanderpol_lin.json"),
+        ),
+        (
+            "tank6_cora",
+            include_str!("../examples/reach/tank6_cora.json"),
+        ),
+        ("linear5d", include_str!("../examples/reach/linear5d.json")),
+        ("car_lin", include_str!("../examples/reach/car_lin.json")),
+        ("cart_lin", include_str!("../examples/reach/cart_lin.json")),
+    ]
+    .iter()
+    .map(|(n, t)| {
+        (
+            n.to_string(),
+            serde_json::from_str(t).expect("example problems parse"),
+        )
+    })
+    .collect();
+    for n in [2usize, 4, 8, 16, 32] {
+        let c = vec![10.0; n];
+        let g: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..n).map(|j| if i == j { 0.2 } else { 0.0 }).collect())
+            .collect();
+        let u_eq = 0.015 * (2.0f64 * 9.81 * 10.0).sqrt();
+        let text = serde_json::json!({
+            "model": {"builtin": "tanks", "n": n},
+            "initial_set": {"type": "zonotope", "center": c, "generators": g},
+            "input_set": {"type": "interval", "lower": [u_eq - 0.005], "upper": [u_eq + 0.005]},
+            "disturbance_set": {"type": "interval", "lower": [-0.002], "upper": [0.002]},
+            "time_horizon": 120.0,
+            "options": {"algorithm": "lin", "time_step": 2.0, "zonotope_order": 20}
+        });
+        cases.push((
+            format!("tanks{n}_lin"),
+            serde_json::from_value(text).expect("tanks problem"),
+        ));
+    }
+    let mut out = String::from(
+        "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) |\n|---|---|---|---|---|---|\n",
+    );
+    for (name, p) in &cases {
+        let r = reach(p, &|| false).map_err(|e| format!("{name}: {e}"))?;
+        let width = match &r
+            .time_interval_sets
+            .last()
+            .expect("at least one step")
+            .interval_hull
+        {
+            Set::Interval(b) => b.width().max(),
+            _ => f64::NAN,
+        };
+        out.push_str(&format!(
+            "| {name} | {:?} | {} | {:.4} | {} | {:.6} |\n",
+            r.stats.algorithm, r.stats.steps, r.stats.seconds, r.stats.max_generators, width
+        ));
+    }
+    Ok(out.trim_end().to_string())
 }
 
 fn main() -> ExitCode {

@@ -229,3 +229,28 @@ fn errors_name_the_field_or_step() {
     assert!(serde_json::from_str::<ReachProblem>(r#"{"model":"vanderpol","time_horizon":1,"initial_set":{"type":"interval","lower":[0,0],"upper":[1,1]},"options":{"steps":3}}"#).is_err());
     let _ = ModelRef::Name("vanderpol".into());
 }
+
+#[test]
+fn every_example_problem_and_the_api_example_run() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/reach");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        let p: ReachProblem =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let r = reach(&p, &|| false).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(r.time_interval_sets.len(), r.stats.steps);
+        assert_eq!(r.time_point_sets.len(), r.stats.steps + 1);
+        // Results round-trip through JSON.
+        let back: ReachResult = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back.stats.steps, r.stats.steps);
+        n += 1;
+    }
+    assert!(n >= 5);
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/reach.md")).unwrap();
+    let start = doc.find("```json").unwrap() + 7;
+    let end = start + doc[start..].find("```").unwrap();
+    let p: ReachProblem = serde_json::from_str(&doc[start..end]).unwrap();
+    assert_eq!(reach(&p, &|| false).unwrap().stats.steps, 100);
+}
