@@ -486,3 +486,31 @@ fn abs_kink_gives_unbounded_second_derivative_enclosure() {
         .unwrap();
     assert_eq!(j.get(0, 0), Interval::UNIT);
 }
+
+#[test]
+fn extended_state_models_for_closed_loops() {
+    // [x; u; β] with zero derivatives for u and β; f and derivatives of the original embed.
+    let base = ModelRef::Name("vanderpol".into()).compile().unwrap();
+    let ext = ExprModel::from_spec(base.spec().extended(2).unwrap()).unwrap();
+    let d = ext.dims();
+    assert_eq!((d.states, d.inputs, d.disturbances), (5, 0, 1));
+    assert_eq!(
+        &ext.spec().states[2..],
+        &["u".to_string(), "beta1".into(), "beta2".into()]
+    );
+    let z_ext = [1.2, -0.3, 0.7, 0.1, -0.4, 0.05];
+    let z = [1.2, -0.3, 0.7, 0.05];
+    let mut f_ext = vec![0.0; 5];
+    let mut f = vec![0.0; 2];
+    ext.f_z(&z_ext, &mut f_ext).unwrap();
+    base.f_z(&z, &mut f).unwrap();
+    assert_eq!(&f_ext[..2], &f[..]);
+    assert_eq!(&f_ext[2..], &[0.0, 0.0, 0.0]);
+    let (je, jb) = (ext.jacobian(&z_ext).unwrap(), base.jacobian(&z).unwrap());
+    // ∂f/∂u of the base is ∂f/∂(state 3) of the extended model.
+    assert_eq!(je[(1, 2)], jb[(1, 2)]);
+    assert!(je.rows(2, 3).iter().all(|&v| v == 0.0));
+    let clash =
+        ExprModel::from_json(r#"{"states":["beta1"],"inputs":["u"],"dynamics":["u"]}"#).unwrap();
+    assert!(clash.spec().extended(1).is_err());
+}

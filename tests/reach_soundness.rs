@@ -254,3 +254,32 @@ fn every_example_problem_and_the_api_example_run() {
     let p: ReachProblem = serde_json::from_str(&doc[start..end]).unwrap();
     assert_eq!(reach(&p, &|| false).unwrap().stats.steps, 100);
 }
+
+#[test]
+fn extended_state_closed_loop_is_sound() {
+    // Van der Pol with u held constant per trajectory as an extra state (thesis sec. 5.2.5):
+    // the initial set is X0 × U and the reachable set keeps the dependency on u.
+    let spec = ModelRef::Name("vanderpol".into())
+        .spec()
+        .unwrap()
+        .extended(0)
+        .unwrap();
+    let problem = serde_json::json!({
+        "model": spec,
+        "initial_set": {"type": "interval", "lower": [1.3, 2.3, -0.3], "upper": [1.5, 2.5, 0.3]},
+        "disturbance_set": {"type": "interval", "lower": [-0.02], "upper": [0.02]},
+        "time_horizon": 0.5,
+        "options": {"algorithm": "lin", "time_step": 0.01, "zonotope_order": 20}
+    });
+    let p: ReachProblem = serde_json::from_value(problem).unwrap();
+    let r = reach(&p, &|| false).unwrap();
+    check_soundness(&p, &r, 200, 7);
+    // u stays in its initial interval (zero dynamics).
+    let Set::Interval(h) = &r.time_point_sets.last().unwrap().interval_hull else {
+        unreachable!()
+    };
+    assert!(
+        h.lower()[2] >= -0.3 - 1e-9 && h.upper()[2] <= 0.3 + 1e-9,
+        "{h:?}"
+    );
+}

@@ -180,6 +180,42 @@ pub struct ModelSpec {
     pub dynamics: Vec<String>,
 }
 
+impl ModelSpec {
+    /// The extended-state model of thesis sec. 5.2.5 for closed-loop reachability: the inputs
+    /// (all of them) become states with zero derivative, followed by `factors` new states
+    /// `beta1..` with zero derivative (the normalised initial-set factors, for zonotope-based
+    /// closed loops that must recover β from the extended set). Disturbances stay inputs of
+    /// the new model. State order: `[x; u; β]`.
+    pub fn extended(&self, factors: usize) -> Result<ModelSpec, ModelError> {
+        let mut out = self.clone();
+        out.name = self.name.as_ref().map(|n| format!("{n}_extended"));
+        out.states.extend(self.inputs.iter().cloned());
+        out.inputs.clear();
+        let taken: std::collections::HashSet<&String> = self
+            .states
+            .iter()
+            .chain(&self.inputs)
+            .chain(&self.disturbances)
+            .chain(self.parameters.keys())
+            .collect();
+        for k in 1..=factors {
+            let name = format!("beta{k}");
+            if taken.contains(&name) {
+                return Err(invalid(
+                    "states",
+                    format!("cannot add factor state `{name}`: the name is taken"),
+                ));
+            }
+            out.states.push(name);
+        }
+        out.dynamics.extend(std::iter::repeat_n(
+            "0".to_string(),
+            self.inputs.len() + factors,
+        ));
+        Ok(out)
+    }
+}
+
 /// Sparse derivative structure: one tape per order, with the index of every output.
 #[derive(Debug, Clone)]
 struct DerivativeTape<I> {

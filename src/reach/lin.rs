@@ -175,7 +175,9 @@ pub fn reach_lin(
             if (0..n).all(|i| bound[i] <= applied[i]) {
                 break bound;
             }
-            applied = DVector::from_fn(n, |i, _| (bound[i] * opts.enlargement).max(applied[i]));
+            // As CORA's linReach: the next guess is the enlarged current bound (not the maximum
+            // with the previous guess), so components that were over-estimated shrink again.
+            applied = &bound * opts.enlargement;
         };
         let r_err = td.particular_zero_input(&box_zonotope(&true_error)?)?;
         let back = |z: &Zonotope| -> Result<Zonotope, ReachError> {

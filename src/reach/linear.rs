@@ -12,6 +12,19 @@ use nalgebra::{DMatrix, DVector};
 use super::ReachError;
 use crate::sets::{IntervalMatrix, ReductionMethod, Zonotope};
 
+/// How the truncation error of the exponential series is bounded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Remainder {
+    /// Thesis (2.38): every entry `±(‖A‖∞ r)^{µ+1}/(µ+1)!/(1−ε)`.
+    Thesis,
+    /// Entry-wise (as CORA's `expmRemainder`): `Σ_{i>µ} (|A| r)^i / i!`, summed explicitly for
+    /// 20 more terms plus the thesis bound of the tail after them. Tighter, and exactly zero in
+    /// the rows/columns where A is zero (so e.g. constant extended states do not drift).
+    #[default]
+    Elementwise,
+}
+
 /// Most Taylor terms the automatic increase (to reach ε < 1) may use.
 pub const MAX_TAYLOR_TERMS: usize = 60;
 
@@ -26,8 +39,8 @@ pub struct TaylorData {
     pub input_sum: DMatrix<f64>,
     /// `A^k r^{k+1}/(k+1)!` for k = 0..µ (terms of the particular solution).
     pub input_terms: Vec<DMatrix<f64>>,
-    /// Entry radius φ of `I_rem`.
-    pub remainder: f64,
+    /// Entry-wise radius of `I_rem` (all entries φ for the thesis remainder).
+    pub remainder: DMatrix<f64>,
     /// Curvature correction F of the homogeneous solution.
     pub f: IntervalMatrix,
     /// Correction F̃ of the constant-input solution.
@@ -44,10 +57,11 @@ fn factorial(k: usize) -> f64 {
     (1..=k).map(|i| i as f64).product()
 }
 
-/// Interval matrix `Σᵢ [αᵢ, 0]·Mᵢ ⊕ [−ρ, ρ]` (αᵢ ≤ 0) as entry-wise bounds.
-fn correction(terms: &[(f64, DMatrix<f64>)], rho: f64, n: usize) -> IntervalMatrix {
-    let mut lo = DMatrix::from_element(n, n, -rho);
-    let mut hi = DMatrix::from_element(n, n, rho);
+/// Interval matrix `Σᵢ [αᵢ, 0]·Mᵢ ⊕ [−ρ, ρ]` (αᵢ ≤ 0, ρ entry-wise) as entry-wise bounds.
+fn correction(terms: &[(f64, DMatrix<f64>)], rho: &DMatrix<f64>, n: usize) -> IntervalMatrix {
+    let mut lo = -rho.clone();
+    let mut hi = rho.clone();
+    debug_assert_eq!(rho.shape(), (n, n));
     for (alpha, m) in terms {
         lo += m.map(|v| alpha * v.max(0.0));
         hi += m.map(|v| alpha * v.min(0.0));
@@ -59,6 +73,16 @@ impl TaylorData {
     /// Builds the Taylor data; raises µ until `ε = ‖A‖∞ r/(µ+2) < 1` (thesis seed lines
     /// 3139–3141 require it; the thesis leaves the choice to the user).
     pub fn new(a: &DMatrix<f64>, r: f64, taylor_terms: usize) -> Result<TaylorData, ReachError> {
+        Self::with_remainder(a, r, taylor_terms, Remainder::Thesis)
+    }
+
+    /// As [`TaylorData::new`] with a choice of remainder bound.
+    pub fn with_remainder(
+        a: &DMatrix<f64>,
+        r: f64,
+        taylor_terms: usize,
+        method: Remainder,
+    ) -> Result<TaylorData, ReachError> {
         let n = a.nrows();
         if !(r > 0.0 && r.is_finite()) {
             return Err(ReachError::Invalid(format!(
@@ -76,8 +100,34 @@ impl TaylorData {
                 )));
             }
         }
-        let eps = norm * r / (mu as f64 + 2.0);
-        let remainder = (norm * r).powi(mu as i32 + 1) / factorial(mu + 1) / (1.0 - eps);
+        let thesis_bound = |m: usize| {
+            let eps = norm * r / (m as f64 + 2.0);
+            (norm * r).powi(m as i32 + 1) / factorial(m + 1) / (1.0 - eps)
+        };
+        let remainder = match method {
+            Remainder::Thesis => DMatrix::from_element(n, n, thesis_bound(mu)),
+            Remainder::Elementwise => {
+                // Σ_{i=µ+1}^{µ+20} (|A|r)^i/i! + thesis tail bound after µ+20 terms.
+                let extra = 20;
+                let ar = a.abs() * r;
+                let mut term = DMatrix::identity(n, n);
+                for i in 1..=mu {
+                    term = &term * &ar / i as f64;
+                }
+                let mut sum = DMatrix::zeros(n, n);
+                for i in mu + 1..=mu + extra {
+                    term = &term * &ar / i as f64;
+                    sum += &term;
+                }
+                let m = mu + extra;
+                let tail = if norm * r / (m as f64 + 2.0) < 1.0 {
+                    thesis_bound(m)
+                } else {
+                    f64::INFINITY
+                };
+                sum.add_scalar(tail).map(|v| v * (1.0 + 1e-12))
+            }
+        };
         let mut powers = vec![DMatrix::identity(n, n)];
         for k in 1..=mu + 1 {
             powers.push(&powers[k - 1] * a);
@@ -102,9 +152,9 @@ impl TaylorData {
             exp_ar: (a * r).exp(),
             input_sum,
             input_terms,
+            f: correction(&f_terms, &remainder, n),
+            f_tilde: correction(&ft_terms, &(&remainder * r), n),
             remainder,
-            f: correction(&f_terms, remainder, n),
-            f_tilde: correction(&ft_terms, remainder * r, n),
         })
     }
 
@@ -116,27 +166,24 @@ impl TaylorData {
         for t in &self.input_terms {
             out = out.minkowski_sum(&w.linear_map(t)?)?;
         }
-        let rho = self.remainder * self.r;
-        let rem = IntervalMatrix::new(
-            DMatrix::from_element(n, n, -rho),
-            DMatrix::from_element(n, n, rho),
-        )
-        .map_err(crate::sets::SetError::from)?;
+        let rho = &self.remainder * self.r;
+        let rem = IntervalMatrix::new(-rho.clone(), rho).map_err(crate::sets::SetError::from)?;
         out = out.minkowski_sum(&w.interval_matrix_map(&rem)?)?;
         Ok(out)
     }
 
     /// `P_ṽ(r) = (Σ A^k r^{k+1}/(k+1)! + I_rem·r) ṽ` for a constant input `ṽ`, as a zonotope:
-    /// the point `T ṽ` plus the box of radius `φ r ‖ṽ‖₁` in every coordinate.
+    /// the point `T ṽ` plus the box of radius `(I_rem r)|ṽ|`.
     pub fn particular_constant(&self, v: &DVector<f64>) -> Result<Zonotope, ReachError> {
         let c = &self.input_sum * v;
-        let rad = self.remainder * self.r * v.abs().sum();
+        let rad = &self.remainder * v.abs() * self.r;
         let n = c.len();
-        let g = if rad > 0.0 {
-            DMatrix::identity(n, n) * rad
-        } else {
-            DMatrix::zeros(n, 0)
-        };
+        let cols: Vec<usize> = (0..n).filter(|&i| rad[i] > 0.0).collect();
+        let g = DMatrix::from_fn(
+            n,
+            cols.len(),
+            |i, j| if i == cols[j] { rad[i] } else { 0.0 },
+        );
         Ok(Zonotope::new(c, g)?)
     }
 }
