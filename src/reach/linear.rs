@@ -338,7 +338,16 @@ mod tests {
         let td = TaylorData::new(&a, 0.1, 4).unwrap();
         assert_eq!(td.terms, 4);
         assert!((td.exp_ar[(0, 0)] - 0.904837418).abs() < 1e-9);
-        assert!((td.remainder - 8.474576e-8).abs() < 1e-13);
+        assert!((td.remainder[(0, 0)] - 8.474576e-8).abs() < 1e-13);
+        // The entry-wise remainder is the exact tail e^{0.1} − Σ_{i≤4} 0.1^i/i! here.
+        let te = TaylorData::with_remainder(&a, 0.1, 4, Remainder::Elementwise).unwrap();
+        let tail =
+            0.1f64.exp() - (1.0 + 0.1 + 0.005 + 0.1f64.powi(3) / 6.0 + 0.1f64.powi(4) / 24.0);
+        assert!(
+            te.remainder[(0, 0)] >= tail && te.remainder[(0, 0)] < tail * (1.0 + 1e-6),
+            "{} vs {tail}",
+            te.remainder[(0, 0)]
+        );
         // F's lower bound by hand: α₂ + α₄ − φ = −1.25e-3 − 1.9686e-6 − 8.47e-8 = −1.2520533e-3
         // (the spec prints −1.252052e-3, 1.4e-9 away; its other T6 numbers match to 1e-9).
         assert!(
