@@ -339,12 +339,14 @@ mod tests {
         assert_eq!(td.terms, 4);
         assert!((td.exp_ar[(0, 0)] - 0.904837418).abs() < 1e-9);
         assert!((td.remainder[(0, 0)] - 8.474576e-8).abs() < 1e-13);
-        // The entry-wise remainder is the exact tail e^{0.1} − Σ_{i≤4} 0.1^i/i! here.
+        // The entry-wise remainder is the tail Σ_{i≥5} 0.1^i/i! of the series here, summed
+        // explicitly (e^{0.1} minus the partial sum would lose 9 digits to cancellation).
         let te = TaylorData::with_remainder(&a, 0.1, 4, Remainder::Elementwise).unwrap();
-        let tail =
-            0.1f64.exp() - (1.0 + 0.1 + 0.005 + 0.1f64.powi(3) / 6.0 + 0.1f64.powi(4) / 24.0);
+        let tail: f64 = (5..30)
+            .map(|i| 0.1f64.powi(i) / (1..=i).map(f64::from).product::<f64>())
+            .sum();
         assert!(
-            te.remainder[(0, 0)] >= tail && te.remainder[(0, 0)] < tail * (1.0 + 1e-6),
+            te.remainder[(0, 0)] >= tail && te.remainder[(0, 0)] < tail * (1.0 + 1e-9),
             "{} vs {tail}",
             te.remainder[(0, 0)]
         );
