@@ -514,6 +514,19 @@ impl ExprModel {
         }
     }
 
+    /// Groups the third-order tape outputs by component.
+    fn third_order_from<T: Clone>(&self, values: Vec<T>) -> Vec<ThirdOrder<T>> {
+        let mut t: Vec<ThirdOrder<T>> = (0..self.dims.states)
+            .map(|_| ThirdOrder {
+                entries: Vec::new(),
+            })
+            .collect();
+        for (&(i, j, k, l), val) in self.third.index.iter().zip(values) {
+            t[i].entries.push((j, k, l, val));
+        }
+        t
+    }
+
     fn eval_tape<T: Scalar>(&self, tape: &Tape, z: &[T]) -> Result<Vec<T>, EvalError> {
         check_len("z", self.dims.nz(), z.len())?;
         let mut out = vec![T::from_f64(0.0); tape.num_outputs()];
@@ -590,16 +603,7 @@ impl Model for ExprModel {
     fn third_order(&self, z: &[f64]) -> Result<Vec<ThirdOrder<f64>>, EvalError> {
         let v = self.eval_tape(&self.third.tape, z)?;
         all_finite(&v)?;
-        let mut t = vec![
-            ThirdOrder {
-                entries: Vec::new()
-            };
-            self.dims.states
-        ];
-        for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
-            t[i].entries.push((j, k, l, val));
-        }
-        Ok(t)
+        Ok(self.third_order_from(v))
     }
 
     fn f_interval(&self, z: &[Interval]) -> Result<Vec<Interval>, EvalError> {
@@ -634,16 +638,7 @@ impl Model for ExprModel {
 
     fn third_order_interval(&self, z: &[Interval]) -> Result<Vec<ThirdOrder<Interval>>, EvalError> {
         let v = self.eval_tape(&self.third.tape, z)?;
-        let mut t = vec![
-            ThirdOrder {
-                entries: Vec::new()
-            };
-            self.dims.states
-        ];
-        for (&(i, j, k, l), val) in self.third.index.iter().zip(v) {
-            t[i].entries.push((j, k, l, val));
-        }
-        Ok(t)
+        Ok(self.third_order_from(v))
     }
 
     fn linear_form(&self) -> Option<LinearForm> {
