@@ -478,3 +478,46 @@ fn hpolytope_support_function_matches_zonotope() {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// The PZ convex combination is exact at matching factors: evaluating the result at
+    /// (α, λ) and the scaled independent factors reproduces ½(1+λ)a + ½(1−λ)b.
+    #[test]
+    fn polyzonotope_enclose_is_exact_at_shared_factors(seed in any::<u64>()) {
+        let mut rng = SplitMix64::new(seed);
+        let n = 1 + rng.below(3);
+        let a = random_pz(&mut rng, n);
+        // b shares a's factors: a linear image plus a shift, with its own independent part.
+        let m = random_matrix(&mut rng, n, n, 1.0);
+        let b = a.linear_map(&m).unwrap().translate(&DVector::from_fn(n, |_, _| rng.unit())).unwrap();
+        let e = a.enclose(&b).unwrap();
+        let lambda_id = *e.ids().last().unwrap();
+        for _ in 0..10 {
+            let (al, xa) = factors(&a, &mut rng);
+            let (_, xb) = factors(&b, &mut rng);
+            let lam = rng.unit();
+            let s = 0.5 * (1.0 + lam);
+            let pa = a.evaluate(&al, &xa).unwrap();
+            let pb = b.evaluate(&al, &xb).unwrap();
+            let expected = &pa * s + &pb * (1.0 - s);
+            let alpha: Vec<f64> = e.ids().iter().map(|&id| if id == lambda_id { lam } else { value_of(a.ids(), &al, id) }).collect();
+            let xi: Vec<f64> = xa.iter().map(|x| s * x).chain(xb.iter().map(|x| (1.0 - s) * x)).collect();
+            let got = e.evaluate(&alpha, &xi).unwrap();
+            prop_assert!((got - &expected).amax() < 1e-9 * (1.0 + expected.amax()));
+            // And the zonotope enclosure contains it.
+            prop_assert!(in_zonotope(&e.to_zonotope(), &expected));
+        }
+    }
+}
+
+#[test]
+fn polyzonotope_enclose_with_itself_is_itself() {
+    let mut rng = SplitMix64::new(12);
+    let a = random_pz(&mut rng, 2);
+    let e = a.enclose(&a).unwrap();
+    // The λ terms cancel; only the independent part doubles.
+    assert_eq!(e.num_dependent(), a.compact().num_dependent());
+    assert_eq!(e.num_independent(), 2 * a.num_independent());
+}

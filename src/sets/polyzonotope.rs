@@ -459,6 +459,59 @@ impl PolyZonotope {
         )
     }
 
+    /// Convex combination with shared factors (spec §6.6 item 11, CORA `polyZonotope/enclose`):
+    /// `{½(1+λ)a(α) + ½(1−λ)b(α) | λ ∈ [−1, 1]}` with one fresh dependent factor λ (returned
+    /// last in `ids`). Contains both operands and every convex combination of points of `self`
+    /// and `other` taken at the *same* dependent factors; the independent generators of both are
+    /// kept side by side (`½(1±λ) ∈ [0, 1]` scales a symmetric set into itself).
+    pub fn enclose(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
+        check_dim("enclose", self.dim(), other.dim())?;
+        let (ids, ea, eb) =
+            merge_exponents(&self.ids, &self.exponents, &other.ids, &other.exponents);
+        let lambda = fresh_ids(1)[0];
+        let p = ids.len();
+        let n = self.dim();
+        let (ha, hb) = (self.num_dependent(), other.num_dependent());
+        // Columns: ½G_a (λ⁰), ½G_b (λ⁰), ½(c_a − c_b) (λ¹), ½G_a (λ¹), −½G_b (λ¹).
+        let cols = 2 * ha + 2 * hb + 1;
+        let mut g = DMatrix::zeros(n, cols);
+        let mut e = DMatrix::<u32>::zeros(p + 1, cols);
+        let mut col = 0;
+        for (group, (gm, em, sign, lam)) in [
+            (&self.dependent, &ea, 0.5, 0u32),
+            (&other.dependent, &eb, 0.5, 0),
+            (&self.dependent, &ea, 0.5, 1),
+            (&other.dependent, &eb, -0.5, 1),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for k in 0..gm.ncols() {
+                g.column_mut(col).copy_from(&(gm.column(k) * sign));
+                for r in 0..p {
+                    e[(r, col)] = em[(r, k)];
+                }
+                e[(p, col)] = lam;
+                col += 1;
+            }
+            if group == 1 {
+                g.column_mut(col)
+                    .copy_from(&((&self.center - &other.center) * 0.5));
+                e[(p, col)] = 1;
+                col += 1;
+            }
+        }
+        let center = self.center.zip_map(&other.center, |a, b| 0.5 * a + 0.5 * b);
+        let out = PolyZonotope::from_parts(
+            center,
+            g,
+            hcat(&self.independent, &other.independent),
+            e,
+            [ids, vec![lambda]].concat(),
+        );
+        Ok(out.compact())
+    }
+
     /// Zonotope enclosure (thesis Prop. 4.4): monomials with only even exponents range over
     /// `[0, 1]`, the others over `[−1, 1]`:
     /// `⟨c + ½ΣG(:,I_even), [G(:,I_odd), ½G(:,I_even), G_I]⟩`. Runs [`Self::compact`] first.
