@@ -49,8 +49,10 @@ fn check(p: &ReachProblem, runs: usize, seed: u64) -> Result<(), TestCaseError> 
             let j = ((t / r.stats.time_step).floor() as usize).min(r.time_interval_sets.len() - 1);
             let ok = [j.saturating_sub(1), j].iter().any(|&j| {
                 let s = &r.time_interval_sets[j];
-                let Set::Zonotope(z) = &s.set else {
-                    unreachable!()
+                let z = match &s.set {
+                    Set::Zonotope(z) => z.clone(),
+                    Set::PolyZonotope(p) => p.to_zonotope(),
+                    _ => unreachable!(),
                 };
                 s.t[0] <= t + 1e-12
                     && t <= s.t[1] + 1e-12
@@ -134,6 +136,9 @@ proptest! {
         });
         let p: ReachProblem = serde_json::from_value(problem).unwrap();
         check(&p, 60, seed)?;
+        let mut q = p.clone();
+        q.options.algorithm = reachsynth::reach::Algorithm::Poly;
+        check(&q, 30, seed ^ 2)?;
     }
 }
 

@@ -102,8 +102,8 @@ fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
     let r = reach(&p, &|| false).unwrap();
     assert_eq!(r.stats.steps, 100);
     check_soundness(&p, &r, 500, 2);
-    // CORA's stored final time-interval hull (test_nonlinearSys_reach_01_tank); ours may be at
-    // most 0.2 % wider per dimension (measured: 0.05–0.13 %, see the closing note).
+    // CORA's stored final time-interval hull (test_nonlinearSys_reach_01_tank): with the
+    // entry-wise remainder the algorithm is CORA's, and the hull agrees to CORA's own 1e-8.
     let cora_lo = [
         2.2939632391424079,
         2.1709617663808629,
@@ -125,9 +125,9 @@ fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
     };
     for i in 0..6 {
         let ratio = (h.upper()[i] - h.lower()[i]) / (cora_hi[i] - cora_lo[i]);
-        assert!(ratio < 1.002, "dimension {i}: width ratio {ratio}");
+        assert!(ratio <= 1.0 + 1e-8, "dimension {i}: width ratio {ratio}");
         assert!(
-            (h.lower()[i] - cora_lo[i]).abs() < 0.005 && (h.upper()[i] - cora_hi[i]).abs() < 0.005
+            (h.lower()[i] - cora_lo[i]).abs() < 1e-8 && (h.upper()[i] - cora_hi[i]).abs() < 1e-8
         );
     }
 }
@@ -171,17 +171,21 @@ fn linear_and_lin_agree_on_a_linear_system() {
         Set::Interval(h) => h.clone(),
         _ => unreachable!(),
     };
-    let (ha, hb) = (hull(&lin_result), hull(&nl));
-    for i in 0..5 {
-        let scale = 1.0 + ha.upper()[i].abs().max(ha.lower()[i].abs());
-        assert!(
-            (ha.lower()[i] - hb.lower()[i]).abs() <= 1e-8 * scale,
-            "dim {i}: {ha:?} vs {hb:?}"
-        );
-        assert!(
-            (ha.upper()[i] - hb.upper()[i]).abs() <= 1e-8 * scale,
-            "dim {i}: {ha:?} vs {hb:?}"
-        );
+    p.options.algorithm = reachsynth::reach::Algorithm::Poly;
+    let po = reach(&p, &|| false).unwrap();
+    let ha = hull(&lin_result);
+    for hb in [hull(&nl), hull(&po)] {
+        for i in 0..5 {
+            let scale = 1.0 + ha.upper()[i].abs().max(ha.lower()[i].abs());
+            assert!(
+                (ha.lower()[i] - hb.lower()[i]).abs() <= 1e-8 * scale,
+                "dim {i}: {ha:?} vs {hb:?}"
+            );
+            assert!(
+                (ha.upper()[i] - hb.upper()[i]).abs() <= 1e-8 * scale,
+                "dim {i}: {ha:?} vs {hb:?}"
+            );
+        }
     }
     check_soundness(&p, &nl, 100, 6);
 }
@@ -282,4 +286,48 @@ fn extended_state_closed_loop_is_sound() {
         h.lower()[2] >= -0.3 - 1e-9 && h.upper()[2] <= 0.3 + 1e-9,
         "{h:?}"
     );
+}
+
+/// Conservative polynomialization: the same soundness checks on Van der Pol, the car and the
+/// tank benchmark; sets are polynomial zonotopes (checked through their zonotope enclosures,
+/// which contain them).
+#[test]
+fn poly_is_sound() {
+    for (name, runs) in [
+        ("vanderpol_lin.json", 300),
+        ("car_lin.json", 200),
+        ("tank6_cora.json", 100),
+    ] {
+        let mut p = load(name);
+        p.options.algorithm = reachsynth::reach::Algorithm::Poly;
+        let r = reach(&p, &|| false).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let as_zono = ReachResult {
+            time_interval_sets: r
+                .time_interval_sets
+                .iter()
+                .map(|s| reachsynth::reach::TimedSet {
+                    t: s.t.clone(),
+                    set: match &s.set {
+                        Set::PolyZonotope(pz) => Set::Zonotope(pz.to_zonotope()),
+                        other => other.clone(),
+                    },
+                    interval_hull: s.interval_hull.clone(),
+                })
+                .collect(),
+            time_point_sets: r
+                .time_point_sets
+                .iter()
+                .map(|s| reachsynth::reach::TimedSet {
+                    t: s.t.clone(),
+                    set: match &s.set {
+                        Set::PolyZonotope(pz) => Set::Zonotope(pz.to_zonotope()),
+                        other => other.clone(),
+                    },
+                    interval_hull: s.interval_hull.clone(),
+                })
+                .collect(),
+            ..r
+        };
+        check_soundness(&p, &as_zono, runs, 11);
+    }
 }

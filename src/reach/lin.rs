@@ -17,6 +17,7 @@ use crate::sets::{Interval, ReductionMethod, Zonotope};
 pub struct LinOptions {
     pub time_step: f64,
     pub taylor_terms: usize,
+    pub remainder: super::linear::Remainder,
     pub zonotope_order: usize,
     pub reduction: ReductionMethod,
     /// Enlargement factor of the applied error (CORA: 1.1).
@@ -125,7 +126,7 @@ pub fn reach_lin(
         )?;
         let f_star = DVector::from_column_slice(&fx);
         let delta = set.translate(&-&x_star)?;
-        let td = TaylorData::new(&a, r, opts.taylor_terms)?;
+        let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         let step = LinearStep::new(&td, &delta, &f_star, &w_tilde)?;
         let lin_ti = step.time_interval()?;
         let lin_tp = step.time_point()?;

@@ -274,6 +274,7 @@ pub fn discretize(
 pub struct LinearOptions {
     pub time_step: f64,
     pub taylor_terms: usize,
+    pub remainder: Remainder,
     pub zonotope_order: usize,
     pub reduction: ReductionMethod,
 }
@@ -288,7 +289,7 @@ pub fn propagate(
     opts: &LinearOptions,
     mut progress: impl FnMut(usize) -> Result<(), ReachError>,
 ) -> Result<(Vec<Zonotope>, Vec<Zonotope>, usize), ReachError> {
-    let td = TaylorData::new(a, opts.time_step, opts.taylor_terms)?;
+    let td = TaylorData::with_remainder(a, opts.time_step, opts.taylor_terms, opts.remainder)?;
     let (v_const, w_tilde) = split_input(v);
     let first = LinearStep::new(&td, x0, &v_const, &w_tilde)?;
     let mut hom_ti = first.hom_ti.clone();

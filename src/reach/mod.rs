@@ -4,6 +4,7 @@
 
 pub mod lin;
 pub mod linear;
+pub mod poly;
 pub mod problem;
 
 use crate::dynamics::{EvalError, ModelError};

@@ -8,9 +8,10 @@ use serde::{Deserialize, Serialize};
 use super::ReachError;
 use super::lin::{InputSet, LinOptions, reach_lin};
 use super::linear::{LinearOptions, propagate};
+use super::poly::{PolyOptions, reach_poly};
 use crate::dynamics::{Model, ModelRef};
 use crate::sets::conversions::MinNormBound;
-use crate::sets::{IntervalBox, ReductionMethod, Set, Zonotope};
+use crate::sets::{IntervalBox, PolyZonotope, ReductionMethod, Set, Zonotope};
 
 /// Reachability algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -73,6 +74,9 @@ pub struct ReachOptions {
     pub tensor_order: usize,
     #[serde(default)]
     pub reduction: ReductionMethod,
+    /// Bound of the exponential-series truncation: "elementwise" (default) or "thesis".
+    #[serde(default)]
+    pub remainder: super::linear::Remainder,
     /// Enlargement of the applied abstraction error per iteration.
     #[serde(default = "default_enlargement")]
     pub error_enlargement: f64,
@@ -231,6 +235,7 @@ pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachR
             let opts = LinearOptions {
                 time_step: r,
                 taylor_terms: o.taylor_terms,
+                remainder: o.remainder,
                 zonotope_order: o.zonotope_order,
                 reduction: o.reduction,
             };
@@ -241,6 +246,7 @@ pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachR
             let opts = LinOptions {
                 time_step: r,
                 taylor_terms: o.taylor_terms,
+                remainder: o.remainder,
                 zonotope_order: o.zonotope_order,
                 reduction: o.reduction,
                 enlargement: o.error_enlargement,
@@ -249,34 +255,88 @@ pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachR
             reach_lin(&model, &x0, &u, &w, steps, &opts, progress)?
         }
         Algorithm::Poly => {
-            return Err(ReachError::Invalid(
-                "options.algorithm: \"poly\" (conservative polynomialization) is not implemented yet; use \"lin\"".into(),
+            let opts = PolyOptions {
+                time_step: r,
+                taylor_terms: o.taylor_terms,
+                remainder: o.remainder,
+                zonotope_order: o.zonotope_order,
+                intermediate_order: o.intermediate_order,
+                error_order: o.error_order,
+                reduction: o.reduction,
+                enlargement: o.error_enlargement,
+                max_error_iterations: o.max_error_iterations,
+            };
+            let x0_pz = match &problem.initial_set {
+                Set::PolyZonotope(p) => p.clone(),
+                _ => PolyZonotope::from_zonotope(&x0),
+            };
+            let (ti, tp) = reach_poly(&model, &x0_pz, &u, &w, steps, &opts, progress)?;
+            return Ok(finish(
+                algorithm,
+                steps,
+                r,
+                start,
+                o,
+                &Set::PolyZonotope(x0_pz),
+                ti.into_iter().map(Set::PolyZonotope).collect(),
+                tp.into_iter().map(Set::PolyZonotope).collect(),
             ));
         }
         Algorithm::Auto => unreachable!("resolved above"),
     };
-    let timed = |t: Vec<f64>, z: &Zonotope| TimedSet {
+    Ok(finish(
+        algorithm,
+        steps,
+        r,
+        start,
+        o,
+        &Set::Zonotope(x0),
+        ti.into_iter().map(Set::Zonotope).collect(),
+        tp.into_iter().map(Set::Zonotope).collect(),
+    ))
+}
+
+fn generators(s: &Set) -> usize {
+    match s {
+        Set::Zonotope(z) => z.num_generators(),
+        Set::PolyZonotope(p) => p.num_dependent() + p.num_independent(),
+        _ => 0,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    algorithm: Algorithm,
+    steps: usize,
+    r: f64,
+    start: Instant,
+    o: ReachOptions,
+    x0: &Set,
+    ti: Vec<Set>,
+    tp: Vec<Set>,
+) -> ReachResult {
+    let timed = |t: Vec<f64>, s: Set| TimedSet {
         t,
-        interval_hull: Set::Interval(z.interval_hull()),
-        set: Set::Zonotope(z.clone()),
+        interval_hull: Set::Interval(s.interval_hull().expect("zonotopes and PZs have box hulls")),
+        set: s,
     };
     let max_generators = ti
         .iter()
         .chain(tp.iter())
-        .map(|z| z.num_generators())
+        .map(generators)
         .max()
         .unwrap_or(0);
-    let mut time_point_sets = vec![timed(vec![0.0], &x0)];
+    let mut time_point_sets = vec![timed(vec![0.0], x0.clone())];
     time_point_sets.extend(
-        tp.iter()
+        tp.into_iter()
             .enumerate()
-            .map(|(k, z)| timed(vec![(k + 1) as f64 * r], z)),
+            .map(|(k, s)| timed(vec![(k + 1) as f64 * r], s)),
     );
-    Ok(ReachResult {
+    ReachResult {
         time_interval_sets: ti
-            .iter()
+            .into_iter()
             .enumerate()
-            .map(|(k, z)| timed(vec![k as f64 * r, (k + 1) as f64 * r], z))
+            .map(|(k, s)| timed(vec![k as f64 * r, (k + 1) as f64 * r], s))
             .collect(),
         time_point_sets,
         stats: ReachStats {
@@ -287,7 +347,7 @@ pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachR
             max_generators,
         },
         options: o,
-    })
+    }
 }
 
 impl ReachResult {

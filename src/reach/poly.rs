@@ -1,0 +1,241 @@
+//! Conservative polynomialization, π = 2 (thesis sec. 2.7.3, (2.43)–(2.44); spec §7.3), on
+//! polynomial zonotopes. Per step, with `z* = [x*; u*; w*]` as in [`super::lin`] and the point
+//! Hessians `H = ∇²f(z*)`:
+//!
+//! * the **static** second-order term `V_stat = ½ sq(Rδ × {0}, H)` of the start set is an exact
+//!   PZ quadratic map (dependencies on the initial factors kept) and enters as a set-valued
+//!   *constant* input, so the time-interval set gets the chord enclosure and the F̃ correction
+//!   (the thesis formulation; CORA instead adds its time-point solution to both sets);
+//! * the **dynamic** part — cross terms with the change `Δ(t) = z(t) − z(0)` over the step,
+//!   `½(δz₀ᵀHΔ + ΔᵀHδz₀ + ΔᵀHΔ)`, plus the third-order Lagrange remainder bounded with interval
+//!   third derivatives over the box of the time-interval set — is a time-varying uncertain
+//!   input, iterated with enlargement until its box is contained, exactly as in `lin`.
+//!
+//! `error_order` bounds the PZ entering the quadratic maps, `intermediate_order` the static
+//! error, `zonotope_order` the stored sets.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::ReachError;
+use super::lin::InputSet;
+use super::linear::{Remainder, TaylorData};
+use crate::dynamics::Model;
+use crate::sets::{Interval, PolyZonotope, ReductionMethod, Zonotope};
+
+/// Options of conservative polynomialization.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolyOptions {
+    pub time_step: f64,
+    pub taylor_terms: usize,
+    pub remainder: Remainder,
+    pub zonotope_order: usize,
+    pub intermediate_order: usize,
+    pub error_order: usize,
+    pub reduction: ReductionMethod,
+    pub enlargement: f64,
+    pub max_error_iterations: usize,
+}
+
+fn box_zonotope(r: &DVector<f64>) -> Result<Zonotope, ReachError> {
+    let n = r.len();
+    let cols: Vec<usize> = (0..n).filter(|&i| r[i] > 0.0).collect();
+    let g = DMatrix::from_fn(n, cols.len(), |i, j| if i == cols[j] { r[i] } else { 0.0 });
+    Ok(Zonotope::new(DVector::zeros(n), g)?)
+}
+
+/// `Z × tail` (`Z` itself when the model has no inputs or disturbances).
+fn extend(z: &Zonotope, tail: &Option<Zonotope>) -> Zonotope {
+    match tail {
+        Some(t) => z.cartesian_product(t),
+        None => z.clone(),
+    }
+}
+
+/// Reachable sets over `steps` steps: (time-interval sets, time-point sets), as zonotope
+/// enclosures of the internal PZs (the PZs themselves are returned too).
+#[allow(clippy::type_complexity)]
+pub fn reach_poly(
+    model: &dyn Model,
+    x0: &PolyZonotope,
+    u: &InputSet,
+    w: &InputSet,
+    steps: usize,
+    opts: &PolyOptions,
+    mut progress: impl FnMut(usize) -> Result<(), ReachError>,
+) -> Result<(Vec<PolyZonotope>, Vec<PolyZonotope>), ReachError> {
+    let d = model.dims();
+    let n = d.states;
+    let nzu = d.inputs + d.disturbances;
+    if x0.dim() != n || u.dim() != d.inputs || w.dim() != d.disturbances {
+        return Err(ReachError::Invalid(
+            "set dimensions do not match the model".into(),
+        ));
+    }
+    let r = opts.time_step;
+    let eval_err = |t: f64| move |source| ReachError::Eval { t, source };
+    let (ur, wr) = (u.radius(), w.radius());
+    let (uw_box, zero_uw) = if nzu > 0 {
+        let rad = DVector::from_iterator(nzu, ur.iter().chain(wr.iter()).cloned());
+        (
+            Some(box_zonotope(&rad)?),
+            Some(Zonotope::point(DVector::zeros(nzu))?),
+        )
+    } else {
+        (None, None)
+    };
+    let mut set = x0.clone();
+    let mut prev_error = DVector::zeros(n);
+    let mut ti = Vec::with_capacity(steps);
+    let mut tp = Vec::with_capacity(steps);
+    let mut fx = vec![0.0; n];
+    for k in 0..steps {
+        progress(k)?;
+        let t = k as f64 * r;
+        let c = set.to_zonotope().center().clone();
+        model
+            .f(
+                c.as_slice(),
+                u.center.as_slice(),
+                w.center.as_slice(),
+                &mut fx,
+            )
+            .map_err(eval_err(t))?;
+        let x_star = &c + DVector::from_column_slice(&fx) * (0.5 * r);
+        let z_star: Vec<f64> = x_star
+            .iter()
+            .chain(u.center.iter())
+            .chain(w.center.iter())
+            .cloned()
+            .collect();
+        let jac = model.jacobian(&z_star).map_err(eval_err(t))?;
+        let hess = model.hessians(&z_star).map_err(eval_err(t))?;
+        model.f_z(&z_star, &mut fx).map_err(eval_err(t))?;
+        let f_star = DVector::from_column_slice(&fx);
+        let a = jac.columns(0, n).into_owned();
+        let b = jac.columns(n, d.inputs).into_owned();
+        let e = jac.columns(n + d.inputs, d.disturbances).into_owned();
+        let w_tilde = Zonotope::new(
+            DVector::zeros(n),
+            crate::sets::linalg::hcat(&(&b * &u.generators), &(&e * &w.generators)),
+        )?;
+        let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
+        let delta = set.translate(&-&x_star)?;
+        let delta_red = delta.reduce(opts.reduction, opts.error_order)?;
+        // Static error ½ sq(Rδ × {0}, H) as a PZ (same factors as Rδ), plus f* as constant input.
+        let delta_ext = match &zero_uw {
+            Some(z) => {
+                delta_red.cartesian_product_dependent(&PolyZonotope::from_zonotope_independent(z))
+            }
+            None => delta_red.clone(),
+        };
+        let half: Vec<DMatrix<f64>> = hess.iter().map(|h| h * 0.5).collect();
+        let v_stat = delta_ext
+            .quad_map(&half)?
+            .reduce(opts.reduction, opts.intermediate_order)?;
+        let v_const = v_stat.translate(&f_star)?;
+        // Linear step with the set-valued constant input v_const (thesis (2.44)).
+        let v_hull = v_const.to_zonotope().interval_hull();
+        let v_mag = DVector::from_fn(n, |i, _| {
+            v_hull.lower()[i].abs().max(v_hull.upper()[i].abs())
+        });
+        let p_const = v_const
+            .linear_map(&td.input_sum)?
+            .minkowski_sum_zonotope(&box_zonotope(&(&td.remainder * v_mag * r))?)?;
+        let hom_tp = delta.linear_map(&td.exp_ar)?.exact_sum(&p_const)?;
+        let v_zono = v_const.to_zonotope();
+        let curvature = delta
+            .to_zonotope()
+            .interval_matrix_map(&td.f)?
+            .minkowski_sum(&v_zono.interval_matrix_map(&td.f_tilde)?)?;
+        let hom_ti = delta.enclose(&hom_tp)?.minkowski_sum_zonotope(&curvature)?;
+        let p_unc = td.particular_zero_input(&w_tilde)?;
+        // Set of state changes over the step (for the dynamic error): conv{0, e^{Ar}Rδ − Rδ + P} ⊕ corrections.
+        let eye = DMatrix::<f64>::identity(n, n);
+        let change_tp = delta
+            .linear_map(&(&td.exp_ar - &eye))?
+            .exact_sum(&p_const)?
+            .to_zonotope();
+        let zero = Zonotope::point(DVector::zeros(n))?;
+        let change = zero
+            .enclose(&change_tp)?
+            .minkowski_sum(&curvature)?
+            .minkowski_sum(&p_unc)?;
+        // Dynamic error loop.
+        let z_delta =
+            extend(&delta_red.to_zonotope(), &zero_uw).reduce(opts.reduction, opts.error_order)?;
+        let mut applied = &prev_error * opts.enlargement;
+        let mut iterations = 0;
+        let true_error = loop {
+            iterations += 1;
+            let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
+            let change_total = change.minkowski_sum(&r_err)?;
+            let z_change =
+                extend(&change_total, &uw_box).reduce(opts.reduction, opts.error_order)?;
+            let dyn2 = z_delta
+                .quad_map_mixed(&z_change, &half)?
+                .minkowski_sum(&z_change.quad_map_mixed(&z_delta, &half)?)?
+                .minkowski_sum(&z_change.quad_map(&half)?)?;
+            // Third-order Lagrange remainder over the box of the time-interval set.
+            let hull = delta
+                .to_zonotope()
+                .minkowski_sum(&change_total)?
+                .interval_hull();
+            let dz: Vec<Interval> = (0..n)
+                .map(|i| {
+                    Interval::new(hull.lower()[i].min(0.0), hull.upper()[i].max(0.0))
+                        .expect("finite hull")
+                })
+                .chain((0..d.inputs).map(|i| Interval::new(-ur[i], ur[i]).expect("finite")))
+                .chain((0..d.disturbances).map(|i| Interval::new(-wr[i], wr[i]).expect("finite")))
+                .collect();
+            let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
+            let third = model.third_order_interval(&z_tot).map_err(eval_err(t))?;
+            let mag: Vec<f64> = dz.iter().map(|iv| iv.mag()).collect();
+            let third_bound = DVector::from_fn(n, |i, _| {
+                let mut s = Interval::ZERO;
+                for &(j, kk, l, val) in &third[i].entries {
+                    let mult = if j == kk && kk == l {
+                        1.0
+                    } else if j == kk || kk == l {
+                        3.0
+                    } else {
+                        6.0
+                    };
+                    s = s + Interval::point(mult * val.mag()) * mag[j] * mag[kk] * mag[l];
+                }
+                (s / 6.0).hi()
+            });
+            let h2 = dyn2.interval_hull();
+            let bound = DVector::from_fn(n, |i, _| {
+                h2.lower()[i].abs().max(h2.upper()[i].abs()) + third_bound[i]
+            });
+            if bound.iter().any(|v| !v.is_finite() || *v > 1e100)
+                || iterations > opts.max_error_iterations
+            {
+                return Err(ReachError::Diverged {
+                    t,
+                    step: k,
+                    iterations,
+                });
+            }
+            if (0..n).all(|i| bound[i] <= applied[i]) {
+                break bound;
+            }
+            applied = &bound * opts.enlargement;
+        };
+        let r_err = td
+            .particular_zero_input(&box_zonotope(&true_error)?)?
+            .minkowski_sum(&p_unc)?;
+        let finish = |p: PolyZonotope| -> Result<PolyZonotope, ReachError> {
+            Ok(p.minkowski_sum_zonotope(&r_err)?
+                .translate(&x_star)?
+                .reduce(opts.reduction, opts.zonotope_order)?)
+        };
+        ti.push(finish(hom_ti)?);
+        let next = finish(hom_tp)?;
+        tp.push(next.clone());
+        set = next;
+        prev_error = true_error;
+    }
+    Ok((ti, tp))
+}
