@@ -247,6 +247,16 @@ fn bench_reach() -> Result<String, String> {
             serde_json::from_value(text).expect("tanks problem"),
         ));
     }
+    for name in ["vanderpol_lin", "tank6_cora", "car_lin"] {
+        let mut p = cases
+            .iter()
+            .find(|c| c.0 == name)
+            .expect("case exists")
+            .1
+            .clone();
+        p.options.algorithm = reachsynth::reach::Algorithm::Poly;
+        cases.push((format!("{}_poly", name.trim_end_matches("_lin")), p));
+    }
     let mut out = String::from(
         "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) |\n|---|---|---|---|---|---|\n",
     );
