@@ -521,3 +521,23 @@ fn polyzonotope_enclose_with_itself_is_itself() {
     assert_eq!(e.num_dependent(), a.compact().num_dependent());
     assert_eq!(e.num_independent(), 2 * a.num_independent());
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn polyzonotope_limit_degree_is_outer(seed in any::<u64>()) {
+        let mut rng = SplitMix64::new(seed);
+        let n = 1 + rng.below(3);
+        let a = random_pz(&mut rng, n);
+        let sq = a.quad_map(&[DMatrix::identity(n, n)]).unwrap();
+        let limited = sq.limit_degree(1);
+        prop_assert!(limited.degree() <= 1);
+        let z = limited.to_zonotope();
+        for _ in 0..10 {
+            let (al, xi) = factors(&sq, &mut rng);
+            let x = sq.evaluate(&al, &xi).unwrap();
+            prop_assert!(in_zonotope(&z, &x));
+        }
+    }
+}

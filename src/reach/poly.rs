@@ -22,6 +22,10 @@ use super::linear::{Remainder, TaylorData};
 use crate::dynamics::Model;
 use crate::sets::{Interval, PolyZonotope, ReductionMethod, Zonotope};
 
+/// Highest total degree of the start set entering the static quadratic map (its output has at
+/// most twice this degree).
+pub const MAX_STATIC_DEGREE: u32 = 6;
+
 /// Options of conservative polynomialization.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PolyOptions {
@@ -120,7 +124,11 @@ pub fn reach_poly(
         )?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         let delta = set.translate(&-&x_star)?;
-        let delta_red = delta.reduce(opts.reduction, opts.error_order)?;
+        // Bounded degree keeps the static error's quadratic map from doubling the degree every
+        // step (and the exponents from overflowing); the enclosure is an outer approximation.
+        let delta_red = delta
+            .limit_degree(MAX_STATIC_DEGREE)
+            .reduce(opts.reduction, opts.error_order)?;
         // Static error ½ sq(Rδ × {0}, H) as a PZ (same factors as Rδ), plus f* as constant input.
         let delta_ext = match &zero_uw {
             Some(z) => {

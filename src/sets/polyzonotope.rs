@@ -363,7 +363,8 @@ impl PolyZonotope {
         }
         let e = DMatrix::from_fn(p, pairs.len(), |r, col| {
             let (j, k) = pairs[col];
-            hat_a[(r, j)] + hat_b[(r, k)]
+            // Saturating: callers bound degrees (see `limit_degree`); never wrap around.
+            hat_a[(r, j)].saturating_add(hat_b[(r, k)])
         });
         let mut out = PolyZonotope::from_parts(
             DVector::zeros(q.len()),
@@ -510,6 +511,41 @@ impl PolyZonotope {
             [ids, vec![lambda]].concat(),
         );
         Ok(out.compact())
+    }
+
+    /// Encloses every monomial of total degree above `max_degree` by a zonotope (Prop. 4.4)
+    /// whose generators become independent: an outer approximation that bounds the degree
+    /// growth of repeated quadratic maps.
+    pub fn limit_degree(&self, max_degree: u32) -> PolyZonotope {
+        let degree = |k: usize| {
+            self.exponents
+                .column(k)
+                .iter()
+                .map(|&e| e as u64)
+                .sum::<u64>()
+        };
+        let (low, high): (Vec<usize>, Vec<usize>) =
+            (0..self.num_dependent()).partition(|&k| degree(k) <= max_degree as u64);
+        if high.is_empty() {
+            return self.clone();
+        }
+        let n = self.dim();
+        let removed = PolyZonotope::from_parts(
+            DVector::zeros(n),
+            select_columns(&self.dependent, &high),
+            DMatrix::zeros(n, 0),
+            select_columns_u32(&self.exponents, &high),
+            self.ids.clone(),
+        )
+        .to_zonotope();
+        PolyZonotope::from_parts(
+            &self.center + removed.center(),
+            select_columns(&self.dependent, &low),
+            hcat(&self.independent, removed.generators()),
+            select_columns_u32(&self.exponents, &low),
+            self.ids.clone(),
+        )
+        .compact()
     }
 
     /// Zonotope enclosure (thesis Prop. 4.4): monomials with only even exponents range over
