@@ -4,6 +4,8 @@ WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY src ./src
 COPY benches ./benches
+# The binary embeds the example reachability problems (`reachsynth bench reach`).
+COPY examples ./examples
 RUN cargo build --release --locked --bin reachsynth
 
 FROM debian:bookworm-slim
