@@ -1,7 +1,7 @@
 # Multi-stage build of the reachsynth binary (pure Rust, default features).
 FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
-COPY Cargo.toml Cargo.lock ./
+COPY Cargo.toml Cargo.lock README.md ./
 COPY src ./src
 COPY benches ./benches
 # The binary embeds the example reachability problems (`reachsynth bench reach`).
