@@ -57,7 +57,88 @@ impl InputSet {
     }
 }
 
-fn box_zonotope(r: &DVector<f64>) -> Result<Zonotope, ReachError> {
+/// The linearized system of one step (shared by `lin` and `poly`).
+pub(crate) struct Linearization {
+    pub x_star: DVector<f64>,
+    /// `[x*; u*; w*]`.
+    pub z_star: Vec<f64>,
+    /// `∂f/∂x` at `z*`.
+    pub a: DMatrix<f64>,
+    /// `f(z*)`.
+    pub f_star: DVector<f64>,
+    /// `⟨0, [B G_U, E G_W]⟩`: the zero-centred uncertain input of the linearized system.
+    pub w_tilde: Zonotope,
+}
+
+/// Linearizes at CORA's point: `u*, w*` the input-set centres, `x* = c + ½ r f(c, u*, w*)`
+/// (half-step prediction from the centre `c` of the current set).
+pub(crate) fn linearize(
+    model: &dyn Model,
+    c: &DVector<f64>,
+    u: &InputSet,
+    w: &InputSet,
+    r: f64,
+    t: f64,
+) -> Result<Linearization, ReachError> {
+    let d = model.dims();
+    let n = d.states;
+    let eval_err = |source| ReachError::Eval { t, source };
+    let mut fx = vec![0.0; n];
+    model
+        .f(
+            c.as_slice(),
+            u.center.as_slice(),
+            w.center.as_slice(),
+            &mut fx,
+        )
+        .map_err(eval_err)?;
+    let x_star = c + DVector::from_column_slice(&fx) * (0.5 * r);
+    let z_star: Vec<f64> = x_star
+        .iter()
+        .chain(u.center.iter())
+        .chain(w.center.iter())
+        .cloned()
+        .collect();
+    let jac = model.jacobian(&z_star).map_err(eval_err)?;
+    model.f_z(&z_star, &mut fx).map_err(eval_err)?;
+    let b = jac.columns(n, d.inputs).into_owned();
+    let e = jac.columns(n + d.inputs, d.disturbances).into_owned();
+    let w_tilde = Zonotope::new(
+        DVector::zeros(n),
+        crate::sets::linalg::hcat(&(&b * &u.generators), &(&e * &w.generators)),
+    )?;
+    Ok(Linearization {
+        x_star,
+        z_star,
+        a: jac.columns(0, n).into_owned(),
+        f_star: DVector::from_column_slice(&fx),
+        w_tilde,
+    })
+}
+
+/// `[z]`: the shifted state box widened to contain 0 (so every segment from `z*` stays
+/// inside), times the input and disturbance boxes `±ur`, `±wr`.
+pub(crate) fn shifted_box(
+    hull: &crate::sets::IntervalBox,
+    ur: &DVector<f64>,
+    wr: &DVector<f64>,
+) -> Vec<Interval> {
+    (0..hull.dim())
+        .map(|i| {
+            Interval::new(hull.lower()[i].min(0.0), hull.upper()[i].max(0.0)).expect("finite hull")
+        })
+        .chain(
+            ur.iter()
+                .map(|&r| Interval::new(-r, r).expect("finite input")),
+        )
+        .chain(
+            wr.iter()
+                .map(|&r| Interval::new(-r, r).expect("finite disturbance")),
+        )
+        .collect()
+}
+
+pub(crate) fn box_zonotope(r: &DVector<f64>) -> Result<Zonotope, ReachError> {
     let n = r.len();
     let cols: Vec<usize> = (0..n).filter(|&i| r[i] > 0.0).collect();
     let g = DMatrix::from_fn(n, cols.len(), |i, j| if i == cols[j] { r[i] } else { 0.0 });
@@ -94,37 +175,16 @@ pub fn reach_lin(
     let mut prev_error = DVector::zeros(n);
     let mut ti = Vec::with_capacity(steps);
     let mut tp = Vec::with_capacity(steps);
-    let mut fx = vec![0.0; n];
     for k in 0..steps {
         progress(k)?;
         let t = k as f64 * r;
-        // Linearization point (CORA default): half-step prediction from the centre.
-        let c = set.center().clone();
-        model
-            .f(
-                c.as_slice(),
-                u.center.as_slice(),
-                w.center.as_slice(),
-                &mut fx,
-            )
-            .map_err(eval_err(t))?;
-        let x_star = &c + DVector::from_column_slice(&fx) * (0.5 * r);
-        let z_star: Vec<f64> = x_star
-            .iter()
-            .chain(u.center.iter())
-            .chain(w.center.iter())
-            .cloned()
-            .collect();
-        let jac = model.jacobian(&z_star).map_err(eval_err(t))?;
-        model.f_z(&z_star, &mut fx).map_err(eval_err(t))?;
-        let a = jac.columns(0, n).into_owned();
-        let b = jac.columns(n, d.inputs).into_owned();
-        let e = jac.columns(n + d.inputs, d.disturbances).into_owned();
-        let w_tilde = Zonotope::new(
-            DVector::zeros(n),
-            crate::sets::linalg::hcat(&(&b * &u.generators), &(&e * &w.generators)),
-        )?;
-        let f_star = DVector::from_column_slice(&fx);
+        let Linearization {
+            x_star,
+            z_star,
+            a,
+            f_star,
+            w_tilde,
+        } = linearize(model, set.center(), u, w, r, t)?;
         let delta = set.translate(&-&x_star)?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         let step = LinearStep::new(&td, &delta, &f_star, &w_tilde)?;
@@ -137,18 +197,7 @@ pub fn reach_lin(
             iterations += 1;
             let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
             let hull = lin_ti.minkowski_sum(&r_err)?.interval_hull();
-            // [z]: the shifted box, widened to contain 0 so every segment from z* stays inside.
-            let dz: Vec<Interval> = (0..n)
-                .map(|i| {
-                    Interval::new(hull.lower()[i].min(0.0), hull.upper()[i].max(0.0))
-                        .expect("finite hull")
-                })
-                .chain((0..d.inputs).map(|i| Interval::new(-ur[i], ur[i]).expect("finite input")))
-                .chain(
-                    (0..d.disturbances)
-                        .map(|i| Interval::new(-wr[i], wr[i]).expect("finite disturbance")),
-                )
-                .collect();
+            let dz = shifted_box(&hull, &ur, &wr);
             let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
             let hess = model.hessians_interval(&z_tot).map_err(eval_err(t))?;
             let mag: Vec<f64> = dz.iter().map(|iv| iv.mag()).collect();

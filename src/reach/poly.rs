@@ -17,7 +17,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::ReachError;
-use super::lin::InputSet;
+use super::lin::{InputSet, Linearization, box_zonotope, linearize, shifted_box};
 use super::linear::{Remainder, TaylorData};
 use crate::dynamics::Model;
 use crate::sets::{Interval, PolyZonotope, ReductionMethod, Zonotope};
@@ -38,13 +38,6 @@ pub struct PolyOptions {
     pub reduction: ReductionMethod,
     pub enlargement: f64,
     pub max_error_iterations: usize,
-}
-
-fn box_zonotope(r: &DVector<f64>) -> Result<Zonotope, ReachError> {
-    let n = r.len();
-    let cols: Vec<usize> = (0..n).filter(|&i| r[i] > 0.0).collect();
-    let g = DMatrix::from_fn(n, cols.len(), |i, j| if i == cols[j] { r[i] } else { 0.0 });
-    Ok(Zonotope::new(DVector::zeros(n), g)?)
 }
 
 /// `Z × tail` (`Z` itself when the model has no inputs or disturbances).
@@ -91,37 +84,17 @@ pub fn reach_poly(
     let mut prev_error = DVector::zeros(n);
     let mut ti = Vec::with_capacity(steps);
     let mut tp = Vec::with_capacity(steps);
-    let mut fx = vec![0.0; n];
     for k in 0..steps {
         progress(k)?;
         let t = k as f64 * r;
-        let c = set.to_zonotope().center().clone();
-        model
-            .f(
-                c.as_slice(),
-                u.center.as_slice(),
-                w.center.as_slice(),
-                &mut fx,
-            )
-            .map_err(eval_err(t))?;
-        let x_star = &c + DVector::from_column_slice(&fx) * (0.5 * r);
-        let z_star: Vec<f64> = x_star
-            .iter()
-            .chain(u.center.iter())
-            .chain(w.center.iter())
-            .cloned()
-            .collect();
-        let jac = model.jacobian(&z_star).map_err(eval_err(t))?;
+        let Linearization {
+            x_star,
+            z_star,
+            a,
+            f_star,
+            w_tilde,
+        } = linearize(model, set.to_zonotope().center(), u, w, r, t)?;
         let hess = model.hessians(&z_star).map_err(eval_err(t))?;
-        model.f_z(&z_star, &mut fx).map_err(eval_err(t))?;
-        let f_star = DVector::from_column_slice(&fx);
-        let a = jac.columns(0, n).into_owned();
-        let b = jac.columns(n, d.inputs).into_owned();
-        let e = jac.columns(n + d.inputs, d.disturbances).into_owned();
-        let w_tilde = Zonotope::new(
-            DVector::zeros(n),
-            crate::sets::linalg::hcat(&(&b * &u.generators), &(&e * &w.generators)),
-        )?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         let delta = set.translate(&-&x_star)?;
         // Bounded degree keeps the static error's quadratic map from doubling the degree every
@@ -188,14 +161,7 @@ pub fn reach_poly(
                 .to_zonotope()
                 .minkowski_sum(&change_total)?
                 .interval_hull();
-            let dz: Vec<Interval> = (0..n)
-                .map(|i| {
-                    Interval::new(hull.lower()[i].min(0.0), hull.upper()[i].max(0.0))
-                        .expect("finite hull")
-                })
-                .chain((0..d.inputs).map(|i| Interval::new(-ur[i], ur[i]).expect("finite")))
-                .chain((0..d.disturbances).map(|i| Interval::new(-wr[i], wr[i]).expect("finite")))
-                .collect();
+            let dz = shifted_box(&hull, &ur, &wr);
             let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
             let third = model.third_order_interval(&z_tot).map_err(eval_err(t))?;
             let mag: Vec<f64> = dz.iter().map(|iv| iv.mag()).collect();
