@@ -15,9 +15,12 @@ fn load(name: &str) -> ReachProblem {
         .unwrap_or_else(|e| panic!("{path}: {e}"))
 }
 
-fn zonotope_of(s: &Set) -> &Zonotope {
+/// The set as a zonotope: itself, or the Prop. 4.4 enclosure of a polynomial zonotope (which
+/// contains it, so containment in it is a necessary condition).
+fn zonotope_of(s: &Set) -> Zonotope {
     match s {
-        Set::Zonotope(z) => z,
+        Set::Zonotope(z) => z.clone(),
+        Set::PolyZonotope(p) => p.to_zonotope(),
         other => panic!("expected a zonotope, got {}", other.type_name()),
     }
 }
@@ -301,33 +304,6 @@ fn poly_is_sound() {
         let mut p = load(name);
         p.options.algorithm = reachsynth::reach::Algorithm::Poly;
         let r = reach(&p, &|| false).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let as_zono = ReachResult {
-            time_interval_sets: r
-                .time_interval_sets
-                .iter()
-                .map(|s| reachsynth::reach::TimedSet {
-                    t: s.t.clone(),
-                    set: match &s.set {
-                        Set::PolyZonotope(pz) => Set::Zonotope(pz.to_zonotope()),
-                        other => other.clone(),
-                    },
-                    interval_hull: s.interval_hull.clone(),
-                })
-                .collect(),
-            time_point_sets: r
-                .time_point_sets
-                .iter()
-                .map(|s| reachsynth::reach::TimedSet {
-                    t: s.t.clone(),
-                    set: match &s.set {
-                        Set::PolyZonotope(pz) => Set::Zonotope(pz.to_zonotope()),
-                        other => other.clone(),
-                    },
-                    interval_hull: s.interval_hull.clone(),
-                })
-                .collect(),
-            ..r
-        };
-        check_soundness(&p, &as_zono, runs, 11);
+        check_soundness(&p, &r, runs, 11);
     }
 }

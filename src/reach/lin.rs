@@ -138,6 +138,26 @@ pub(crate) fn shifted_box(
         .collect()
 }
 
+/// One test of the abstraction-error loop: `Ok(true)` when the computed bound lies inside the
+/// applied error box, `Err(Diverged)` on explosion (> 1e100) or too many iterations.
+pub(crate) fn error_contained(
+    bound: &DVector<f64>,
+    applied: &DVector<f64>,
+    iterations: usize,
+    max_iterations: usize,
+    t: f64,
+    step: usize,
+) -> Result<bool, ReachError> {
+    if bound.iter().any(|v| !v.is_finite() || *v > 1e100) || iterations > max_iterations {
+        return Err(ReachError::Diverged {
+            t,
+            step,
+            iterations,
+        });
+    }
+    Ok(bound.iter().zip(applied.iter()).all(|(b, a)| b <= a))
+}
+
 pub(crate) fn box_zonotope(r: &DVector<f64>) -> Result<Zonotope, ReachError> {
     let n = r.len();
     let cols: Vec<usize> = (0..n).filter(|&i| r[i] > 0.0).collect();
@@ -213,16 +233,14 @@ pub fn reach_lin(
                 }
                 (s * 0.5).hi()
             });
-            if bound.iter().any(|v| !v.is_finite() || *v > 1e100)
-                || iterations > opts.max_error_iterations
-            {
-                return Err(ReachError::Diverged {
-                    t,
-                    step: k,
-                    iterations,
-                });
-            }
-            if (0..n).all(|i| bound[i] <= applied[i]) {
+            if error_contained(
+                &bound,
+                &applied,
+                iterations,
+                opts.max_error_iterations,
+                t,
+                k,
+            )? {
                 break bound;
             }
             // As CORA's linReach: the next guess is the enlarged current bound (not the maximum

@@ -17,7 +17,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::ReachError;
-use super::lin::{InputSet, Linearization, box_zonotope, linearize, shifted_box};
+use super::lin::{InputSet, Linearization, box_zonotope, error_contained, linearize, shifted_box};
 use super::linear::{Remainder, TaylorData};
 use crate::dynamics::Model;
 use crate::sets::{Interval, PolyZonotope, ReductionMethod, Zonotope};
@@ -183,16 +183,14 @@ pub fn reach_poly(
             let bound = DVector::from_fn(n, |i, _| {
                 h2.lower()[i].abs().max(h2.upper()[i].abs()) + third_bound[i]
             });
-            if bound.iter().any(|v| !v.is_finite() || *v > 1e100)
-                || iterations > opts.max_error_iterations
-            {
-                return Err(ReachError::Diverged {
-                    t,
-                    step: k,
-                    iterations,
-                });
-            }
-            if (0..n).all(|i| bound[i] <= applied[i]) {
+            if error_contained(
+                &bound,
+                &applied,
+                iterations,
+                opts.max_error_iterations,
+                t,
+                k,
+            )? {
                 break bound;
             }
             applied = &bound * opts.enlargement;
