@@ -219,6 +219,10 @@ fn bench_reach() -> Result<String, String> {
         ("linear5d", include_str!("../examples/reach/linear5d.json")),
         ("car_lin", include_str!("../examples/reach/car_lin.json")),
         ("cart_lin", include_str!("../examples/reach/cart_lin.json")),
+        (
+            "laub_loomis_poly",
+            include_str!("../examples/reach/laub_loomis_poly.json"),
+        ),
     ]
     .iter()
     .map(|(n, t)| {
@@ -257,6 +261,16 @@ fn bench_reach() -> Result<String, String> {
         p.options.algorithm = reachsynth::reach::Algorithm::Poly;
         cases.push((format!("{}_poly", name.trim_end_matches("_lin")), p));
     }
+    // The Laub–Loomis case with conservative linearization, for comparison.
+    let mut p = cases
+        .iter()
+        .find(|c| c.0 == "laub_loomis_poly")
+        .expect("case exists")
+        .1
+        .clone();
+    p.options.algorithm = reachsynth::reach::Algorithm::Lin;
+    p.options.tensor_order = 2;
+    cases.push(("laub_loomis_lin".into(), p));
     let mut out = String::from(
         "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) |\n|---|---|---|---|---|---|\n",
     );

@@ -307,3 +307,69 @@ fn poly_is_sound() {
         check_soundness(&p, &r, runs, 11);
     }
 }
+
+/// CORA's test_nonlinearSys_reach_04_laubLoomis_polyZonotope (7-D, quadratic dynamics, PZ
+/// initial set, timeStep 0.01, taylorTerms 20, zonotopeOrder 100, intermediateOrder 50,
+/// errorOrder 15, 20 steps): sound by simulation, and the final time-interval hull within
+/// 0.25 % of CORA's stored one in every dimension (measured 1.0000–1.0018; CORA adds the
+/// time-*point* error solution to its time-interval set, reachsynth the static error's chord
+/// over the whole interval, see api/reach.md).
+#[test]
+#[allow(clippy::excessive_precision)] // CORA's stored values, verbatim
+fn cora_laub_loomis_poly_is_sound_and_close_to_cora() {
+    let p = load("laub_loomis_poly.json");
+    let r = reach(&p, &|| false).unwrap();
+    assert_eq!(r.stats.steps, 20);
+    // 250 runs: each exact check is an LP over 700 generators.
+    check_soundness(&p, &r, 250, 21);
+    let cora_lo = [
+        1.014907148632731,
+        0.800824936891000,
+        0.926007014302413,
+        1.609688394869659,
+        0.493165360530853,
+        -0.069670995159681,
+        0.004173997644759,
+    ];
+    let cora_hi = [
+        1.699421020453211,
+        1.510058578698442,
+        1.682651563264945,
+        2.418233929718181,
+        1.102350758408782,
+        0.292485092031139,
+        0.709958453161779,
+    ];
+    let Set::Interval(h) = &r.time_interval_sets.last().unwrap().interval_hull else {
+        unreachable!()
+    };
+    for i in 0..7 {
+        let ratio = (h.upper()[i] - h.lower()[i]) / (cora_hi[i] - cora_lo[i]);
+        assert!(
+            (0.99..=1.0025).contains(&ratio),
+            "dimension {i}: width ratio {ratio}"
+        );
+        // Same location: the hulls overlap almost entirely.
+        assert!(
+            (h.lower()[i] - cora_lo[i]).abs() < 2e-3 && (h.upper()[i] - cora_hi[i]).abs() < 2e-3
+        );
+    }
+    // Polynomialization keeps dependencies: its final time-point set is no wider than the
+    // conservative linearization's with the same settings.
+    let mut pl = p.clone();
+    pl.options.algorithm = reachsynth::reach::Algorithm::Lin;
+    pl.options.tensor_order = 2;
+    let rl = reach(&pl, &|| false).unwrap();
+    let hull = |r: &ReachResult| match &r.time_point_sets.last().unwrap().interval_hull {
+        Set::Interval(h) => h.clone(),
+        _ => unreachable!(),
+    };
+    let (hp, hl) = (hull(&r), hull(&rl));
+    for i in 0..7 {
+        let (wp, wl) = (hp.upper()[i] - hp.lower()[i], hl.upper()[i] - hl.lower()[i]);
+        assert!(
+            wp <= wl * (1.0 + 1e-6),
+            "dimension {i}: poly {wp} vs lin {wl}"
+        );
+    }
+}

@@ -492,6 +492,14 @@ proptest! {
         // b shares a's factors: a linear image plus a shift, with its own independent part.
         let m = random_matrix(&mut rng, n, n, 1.0);
         let b = a.linear_map(&m).unwrap().translate(&DVector::from_fn(n, |_, _| rng.unit())).unwrap();
+        // One of the two gets extra independent generators (unpaired columns).
+        let extra_cols = 1 + rng.below(2);
+        let extra = Zonotope::new(DVector::zeros(n), random_matrix(&mut rng, n, extra_cols, 1.0)).unwrap();
+        let (a, b) = match rng.below(3) {
+            0 => (a.minkowski_sum_zonotope(&extra).unwrap(), b),
+            1 => (a, b.minkowski_sum_zonotope(&extra).unwrap()),
+            _ => (a, b),
+        };
         let e = a.enclose(&b).unwrap();
         let lambda_id = *e.ids().last().unwrap();
         for _ in 0..10 {
@@ -503,8 +511,29 @@ proptest! {
             let pb = b.evaluate(&al, &xb).unwrap();
             let expected = &pa * s + &pb * (1.0 - s);
             let alpha: Vec<f64> = e.ids().iter().map(|&id| if id == lambda_id { lam } else { value_of(a.ids(), &al, id) }).collect();
-            let xi: Vec<f64> = xa.iter().map(|x| s * x).chain(xb.iter().map(|x| (1.0 - s) * x)).collect();
-            let got = e.evaluate(&alpha, &xi).unwrap();
+            // Paired independent columns (Zonotope::enclose layout): ½(Gᵃ+Gᵇ) takes
+            // s·xa + (1−s)·xb, ½(Gᵃ−Gᵇ) takes s·xa − (1−s)·xb, the unpaired rest its own scaled value.
+            let (ka, kb) = (xa.len(), xb.len());
+            let k = ka.min(kb);
+            let (plus, minus): (Vec<f64>, Vec<f64>) = (0..k)
+                .map(|j| (s * xa[j] + (1.0 - s) * xb[j], if ka >= kb { s * xa[j] - (1.0 - s) * xb[j] } else { (1.0 - s) * xb[j] - s * xa[j] }))
+                .unzip();
+            let rest: Vec<f64> = if ka >= kb { xa[k..].iter().map(|x| s * x).collect() } else { xb[k..].iter().map(|x| (1.0 - s) * x).collect() };
+            // Zero difference columns are dropped: evaluate with all columns by hand.
+            let gi_a = a.independent_generators();
+            let gi_b = b.independent_generators();
+            let mut indep = DVector::zeros(n);
+            for j in 0..k {
+                let (long, short) = if ka >= kb { (gi_a, gi_b) } else { (gi_b, gi_a) };
+                indep += (long.column(j) + short.column(j)) * (0.5 * plus[j]) + (long.column(j) - short.column(j)) * (0.5 * minus[j]);
+            }
+            let long = if ka >= kb { gi_a } else { gi_b };
+            for (j, v) in rest.iter().enumerate() {
+                indep += long.column(k + j) * *v;
+            }
+            prop_assert!(plus.iter().chain(&minus).chain(&rest).all(|v| v.abs() <= 1.0 + 1e-12));
+            let dep = e.evaluate(&alpha, &vec![0.0; e.num_independent()]).unwrap();
+            let got = dep + indep;
             prop_assert!((got - &expected).amax() < 1e-9 * (1.0 + expected.amax()));
             // And the zonotope enclosure contains it.
             prop_assert!(in_zonotope(&e.to_zonotope(), &expected));
@@ -517,9 +546,10 @@ fn polyzonotope_enclose_with_itself_is_itself() {
     let mut rng = SplitMix64::new(12);
     let a = random_pz(&mut rng, 2);
     let e = a.enclose(&a).unwrap();
-    // The λ terms cancel; only the independent part doubles.
+    // The λ terms and the paired independent differences cancel.
     assert_eq!(e.num_dependent(), a.compact().num_dependent());
-    assert_eq!(e.num_independent(), 2 * a.num_independent());
+    assert_eq!(e.num_independent(), a.num_independent());
+    assert!((e.independent_generators() - a.independent_generators()).amax() < 1e-15);
 }
 
 proptest! {

@@ -97,9 +97,16 @@ pub fn reach_poly(
         let hess = model.hessians(&z_star).map_err(eval_err(t))?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         let delta = set.translate(&-&x_star)?;
+        // Expansion offset m: the second-order term ½δ(t)ᵀHδ(t) is split at δ₀ + m into a
+        // static part ½(δ₀+m)ᵀH(δ₀+m) and a dynamic part in Δ(t) − m. Any m is sound; the
+        // thesis takes m = 0. With m ≈ the mid-step drift ½((e^{Ar}−I)c + T f*) the change
+        // Δ(t) − m is centred, which halves the cross term δᵀH(Δ−m) for drifting sets.
+        let eye = DMatrix::<f64>::identity(n, n);
+        let offset = ((&td.exp_ar - &eye) * delta.center() + &td.input_sum * &f_star) * 0.5;
+        let delta_mid = delta.translate(&offset)?;
         // Bounded degree keeps the static error's quadratic map from doubling the degree every
         // step (and the exponents from overflowing); the enclosure is an outer approximation.
-        let delta_red = delta
+        let delta_red = delta_mid
             .limit_degree(MAX_STATIC_DEGREE)
             .reduce(opts.reduction, opts.error_order)?;
         // Static error ½ sq(Rδ × {0}, H) as a PZ (same factors as Rδ), plus f* as constant input.
@@ -131,7 +138,6 @@ pub fn reach_poly(
         let hom_ti = delta.enclose(&hom_tp)?.minkowski_sum_zonotope(&curvature)?;
         let p_unc = td.particular_zero_input(&w_tilde)?;
         // Set of state changes over the step (for the dynamic error): conv{0, e^{Ar}Rδ − Rδ + P} ⊕ corrections.
-        let eye = DMatrix::<f64>::identity(n, n);
         let change_tp = delta
             .linear_map(&(&td.exp_ar - &eye))?
             .exact_sum(&p_const)?
@@ -150,8 +156,8 @@ pub fn reach_poly(
             iterations += 1;
             let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
             let change_total = change.minkowski_sum(&r_err)?;
-            let z_change =
-                extend(&change_total, &uw_box).reduce(opts.reduction, opts.error_order)?;
+            let z_change = extend(&change_total.translate(&-&offset)?, &uw_box)
+                .reduce(opts.reduction, opts.error_order)?;
             let dyn2 = z_delta
                 .quad_map_mixed(&z_change, &half)?
                 .minkowski_sum(&z_change.quad_map_mixed(&z_delta, &half)?)?
@@ -179,10 +185,13 @@ pub fn reach_poly(
                 }
                 (s / 6.0).hi()
             });
-            let h2 = dyn2.interval_hull();
-            let bound = DVector::from_fn(n, |i, _| {
-                h2.lower()[i].abs().max(h2.upper()[i].abs()) + third_bound[i]
-            });
+            // The dynamic error stays a zonotope (CORA's VerrorDyn) for the propagation; only
+            // the acceptance test uses its box.
+            let dyn_error = dyn2
+                .reduce(opts.reduction, opts.intermediate_order)?
+                .minkowski_sum(&box_zonotope(&third_bound)?)?;
+            let h2 = dyn_error.interval_hull();
+            let bound = DVector::from_fn(n, |i, _| h2.lower()[i].abs().max(h2.upper()[i].abs()));
             if error_contained(
                 &bound,
                 &applied,
@@ -191,12 +200,16 @@ pub fn reach_poly(
                 t,
                 k,
             )? {
-                break bound;
+                break (bound, dyn_error);
             }
             applied = &bound * opts.enlargement;
         };
+        let (true_error, dyn_error) = true_error;
+        // `particular_zero_input` covers all of [0, r] only for sets containing the origin: the
+        // exact dynamic error is 0 for Δ = 0 (t = 0, u = u*), a point of the domain the
+        // enclosure covers, so the origin lies in `dyn_error`.
         let r_err = td
-            .particular_zero_input(&box_zonotope(&true_error)?)?
+            .particular_zero_input(&dyn_error)?
             .minkowski_sum(&p_unc)?;
         let finish = |p: PolyZonotope| -> Result<PolyZonotope, ReachError> {
             Ok(p.minkowski_sum_zonotope(&r_err)?

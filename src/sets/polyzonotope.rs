@@ -242,7 +242,7 @@ impl PolyZonotope {
         Ok(PolyZonotope::from_parts(
             &self.center + &other.center,
             hcat(&self.dependent, &other.dependent),
-            hcat(&self.independent, &other.independent),
+            paired_independent(&self.independent, &other.independent),
             hcat_u32(&ea, &eb),
             ids,
         )
@@ -463,8 +463,11 @@ impl PolyZonotope {
     /// Convex combination with shared factors (spec §6.6 item 11, CORA `polyZonotope/enclose`):
     /// `{½(1+λ)a(α) + ½(1−λ)b(α) | λ ∈ [−1, 1]}` with one fresh dependent factor λ (returned
     /// last in `ids`). Contains both operands and every convex combination of points of `self`
-    /// and `other` taken at the *same* dependent factors; the independent generators of both are
-    /// kept side by side (`½(1±λ) ∈ [0, 1]` scales a symmetric set into itself).
+    /// and `other` taken at the *same* dependent factors. The independent generators are paired
+    /// column by column as in [`Zonotope::enclose`]: `½(Gᵃ + Gᵇ)`, `½(Gᵃ − Gᵇ)`, then the
+    /// unpaired rest (for `μa + (1−μ)b` with values `β₁, β₂` the new values are
+    /// `μβ₁ ± (1−μ)β₂ ∈ [−1, 1]`), so a set and its linear image with columns in the same order,
+    /// like `Rδ` and `e^{Ar}Rδ ⊕ P`, are not counted twice.
     pub fn enclose(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
         check_dim("enclose", self.dim(), other.dim())?;
         let (ids, ea, eb) =
@@ -506,7 +509,7 @@ impl PolyZonotope {
         let out = PolyZonotope::from_parts(
             center,
             g,
-            hcat(&self.independent, &other.independent),
+            paired_independent(&self.independent, &other.independent),
             e,
             [ids, vec![lambda]].concat(),
         );
@@ -802,6 +805,23 @@ fn select_columns_u32(m: &DMatrix<u32>, idx: &[usize]) -> DMatrix<u32> {
 
 fn vcat_vec(a: &DVector<f64>, b: &DVector<f64>) -> DVector<f64> {
     DVector::from_iterator(a.len() + b.len(), a.iter().chain(b.iter()).cloned())
+}
+
+/// Independent generators of the enclosure of two PZs (see [`PolyZonotope::enclose`]).
+fn paired_independent(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let (long, short) = if a.ncols() >= b.ncols() {
+        (a, b)
+    } else {
+        (b, a)
+    };
+    let k = short.ncols();
+    let head = long.columns(0, k);
+    let plus = (head + short) * 0.5;
+    let minus = (head - short) * 0.5;
+    let nonzero: Vec<usize> = (0..k).filter(|&j| minus.column(j).amax() > 0.0).collect();
+    let minus = super::linalg::select_columns(&minus, &nonzero);
+    let rest = long.columns(k, long.ncols() - k).into_owned();
+    hcat(&hcat(&plus, &minus), &rest)
 }
 
 #[cfg(test)]
