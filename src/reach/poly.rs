@@ -205,19 +205,32 @@ pub fn reach_poly(
             applied = &bound * opts.enlargement;
         };
         let (true_error, dyn_error) = true_error;
-        // `particular_zero_input` covers all of [0, r] only for sets containing the origin: the
-        // exact dynamic error is 0 for Δ = 0 (t = 0, u = u*), a point of the domain the
-        // enclosure covers, so the origin lies in `dyn_error`.
-        let r_err = td
+        // Time point: for any convex D, ∫₀^r e^{A(r−s)} d(s) ds ∈ P̃(r) D. Time interval: P̃(r) D
+        // covers every t ≤ r only when 0 ∈ D (pad d with 0 on [0, r − t]); with the offset m the
+        // exact dynamic error vanishes at Δ = m, which need not lie in the change set, so the
+        // interval uses D' = ⟨c, [G, c]⟩ ⊇ D ∪ {0}.
+        let c_dyn = dyn_error.center().clone();
+        let dyn_error_ti = Zonotope::new(
+            c_dyn.clone(),
+            crate::sets::linalg::hcat(
+                dyn_error.generators(),
+                &DMatrix::from_column_slice(n, 1, c_dyn.as_slice()),
+            ),
+        )?
+        .delete_zero_generators();
+        let r_err_tp = td
             .particular_zero_input(&dyn_error)?
             .minkowski_sum(&p_unc)?;
-        let finish = |p: PolyZonotope| -> Result<PolyZonotope, ReachError> {
-            Ok(p.minkowski_sum_zonotope(&r_err)?
+        let r_err_ti = td
+            .particular_zero_input(&dyn_error_ti)?
+            .minkowski_sum(&p_unc)?;
+        let finish = |p: PolyZonotope, r_err: &Zonotope| -> Result<PolyZonotope, ReachError> {
+            Ok(p.minkowski_sum_zonotope(r_err)?
                 .translate(&x_star)?
                 .reduce(opts.reduction, opts.zonotope_order)?)
         };
-        ti.push(finish(hom_ti)?);
-        let next = finish(hom_tp)?;
+        ti.push(finish(hom_ti, &r_err_ti)?);
+        let next = finish(hom_tp, &r_err_tp)?;
         tp.push(next.clone());
         set = next;
         prev_error = true_error;
