@@ -85,7 +85,8 @@ fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) ->
         let xf = nalgebra::DVector::from_column_slice(tr.final_state());
         assert!(
             last.factor_norm_of(&xf).unwrap() <= 1.0 + 1e-6,
-            "run {run}: final state outside R(t_f)"
+            "run {run}: final state outside R(t_f): {}",
+            last.factor_norm_of(&xf).unwrap()
         );
     }
     checked
@@ -291,15 +292,17 @@ fn extended_state_closed_loop_is_sound() {
     );
 }
 
-/// Conservative polynomialization: the same soundness checks on Van der Pol, the car and the
-/// tank benchmark; sets are polynomial zonotopes (checked through their zonotope enclosures,
+/// Conservative polynomialization: the same soundness checks (500 trajectories each) on Van der
+/// Pol, the car, the cart, the tank benchmark and the 5-D linear system; sets are polynomial zonotopes (checked through their zonotope enclosures,
 /// which contain them).
 #[test]
 fn poly_is_sound() {
     for (name, runs) in [
-        ("vanderpol_lin.json", 300),
-        ("car_lin.json", 200),
-        ("tank6_cora.json", 100),
+        ("vanderpol_lin.json", 500),
+        ("car_lin.json", 500),
+        ("cart_lin.json", 500),
+        ("tank6_cora.json", 500),
+        ("linear5d.json", 500),
     ] {
         let mut p = load(name);
         p.options.algorithm = reachsynth::reach::Algorithm::Poly;
@@ -310,13 +313,11 @@ fn poly_is_sound() {
 
 /// CORA's test_nonlinearSys_reach_04_laubLoomis_polyZonotope (7-D, quadratic dynamics, PZ
 /// initial set, timeStep 0.01, taylorTerms 20, zonotopeOrder 100, intermediateOrder 50,
-/// errorOrder 15, 20 steps): sound by simulation, and the final time-interval hull within
-/// 0.25 % of CORA's stored one in every dimension (measured 1.0000–1.0018; CORA adds the
-/// time-*point* error solution to its time-interval set, reachsynth the static error's chord
-/// over the whole interval, see api/reach.md).
+/// errorOrder 15, 20 steps): sound by simulation, and the final time-interval hull no wider
+/// than CORA's stored one in any dimension (measured ratios 0.9949–1.0000) and inside it.
 #[test]
 #[allow(clippy::excessive_precision)] // CORA's stored values, verbatim
-fn cora_laub_loomis_poly_is_sound_and_close_to_cora() {
+fn cora_laub_loomis_poly_is_sound_and_as_tight_as_cora() {
     let p = load("laub_loomis_poly.json");
     let r = reach(&p, &|| false).unwrap();
     assert_eq!(r.stats.steps, 20);
@@ -346,12 +347,15 @@ fn cora_laub_loomis_poly_is_sound_and_close_to_cora() {
     for i in 0..7 {
         let ratio = (h.upper()[i] - h.lower()[i]) / (cora_hi[i] - cora_lo[i]);
         assert!(
-            (0.99..=1.0025).contains(&ratio),
+            (0.98..=1.0 + 1e-6).contains(&ratio),
             "dimension {i}: width ratio {ratio}"
         );
-        // Same location: the hulls overlap almost entirely.
+        // Same location: reachsynth's hull lies inside CORA's.
         assert!(
-            (h.lower()[i] - cora_lo[i]).abs() < 2e-3 && (h.upper()[i] - cora_hi[i]).abs() < 2e-3
+            h.lower()[i] >= cora_lo[i] - 1e-9 && h.upper()[i] <= cora_hi[i] + 1e-9,
+            "dimension {i}: [{}, {}] not inside CORA's hull",
+            h.lower()[i],
+            h.upper()[i]
         );
     }
     // Polynomialization keeps dependencies: its final time-point set is no wider than the

@@ -541,6 +541,35 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Exact sum with independent generators on both sides: at the shared dependent factors,
+    /// a(α, βa) + b(α, βb) lies in the zonotope {es(α, ·)} for every pair of independent values
+    /// (corners included), i.e. the independent parts are Minkowski-summed, never merged.
+    #[test]
+    fn polyzonotope_exact_sum_keeps_independent_parts_independent(seed in any::<u64>()) {
+        let mut rng = SplitMix64::new(seed);
+        let n = 1 + rng.below(3);
+        let a = random_pz(&mut rng, n);
+        let m = random_matrix(&mut rng, n, n, 1.0);
+        let extra_cols = 1 + rng.below(3);
+        let extra = Zonotope::new(DVector::zeros(n), random_matrix(&mut rng, n, extra_cols, 0.7)).unwrap();
+        // b shares a's factors; its independent part is a's mapped plus its own.
+        let b = a.linear_map(&m).unwrap().minkowski_sum_zonotope(&extra).unwrap();
+        let es = a.exact_sum(&b).unwrap();
+        for _ in 0..10 {
+            let (al, xa) = factors(&a, &mut rng);
+            let (_, xb) = factors(&b, &mut rng);
+            let x = a.evaluate(&al, &xa).unwrap() + b.evaluate(&al, &xb).unwrap();
+            let alpha: Vec<f64> = es.ids().iter().map(|&id| value_of(a.ids(), &al, id)).collect();
+            let dep = es.evaluate(&alpha, &vec![0.0; es.num_independent()]).unwrap();
+            let slice = Zonotope::new(dep, es.independent_generators().clone()).unwrap();
+            prop_assert!(slice.factor_norm_of(&x).unwrap() <= 1.0 + 1e-9, "exact sum lost a point");
+        }
+    }
+}
+
 #[test]
 fn polyzonotope_enclose_with_itself_is_itself() {
     let mut rng = SplitMix64::new(12);

@@ -242,7 +242,7 @@ impl PolyZonotope {
         Ok(PolyZonotope::from_parts(
             &self.center + &other.center,
             hcat(&self.dependent, &other.dependent),
-            paired_independent(&self.independent, &other.independent),
+            hcat(&self.independent, &other.independent),
             hcat_u32(&ea, &eb),
             ids,
         )
