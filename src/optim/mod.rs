@@ -1,6 +1,10 @@
 //! Solvers. `conic` is a leaf module (it knows nothing about sets); the set library uses it for
-//! its LPs and SDPs. Later layers add the NLP solver, reference trajectories and LQR here.
+//! its LPs and SDPs. `nlp` is the smooth NLP solver (Sℓ1QP on Clarabel QPs) of the synthesis
+//! algorithms; `lqr` solves CAREs with parameter derivatives of the gain; `expm` has the
+//! matrix-exponential integrals of exact discretization.
 
 pub mod conic;
+pub mod nlp;
 
 pub use conic::{ConicProblem, ConicSettings, ConicSolution, OptimError, SparseRow};
+pub use nlp::{KktResiduals, NlpError, NlpProblem, NlpSettings, NlpSolution, Triplets};
