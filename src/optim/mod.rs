@@ -4,6 +4,8 @@
 //! matrix-exponential integrals of exact discretization.
 
 pub mod conic;
+pub mod expm;
+pub mod lqr;
 pub mod nlp;
 
 pub use conic::{ConicProblem, ConicSettings, ConicSolution, OptimError, SparseRow};
