@@ -267,9 +267,9 @@ impl Family {
         for i in 0..self.pa {
             let mut da = self.a1[i].clone();
             let mut db = self.b1[i].clone();
-            for j in 0..self.pa {
-                da += &self.a2[i][j] * z[j];
-                db += &self.b2[i][j] * z[j];
+            for (j, zj) in z.iter().enumerate().take(self.pa) {
+                da += &self.a2[i][j] * *zj;
+                db += &self.b2[i][j] * *zj;
             }
             d.a[i] = da;
             d.b[i] = db;
