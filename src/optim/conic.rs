@@ -103,6 +103,8 @@ pub struct ConicProblem {
     linear_cost: Vec<f64>,
     /// Upper-triangular entries of P.
     quadratic_cost: Vec<(usize, usize, f64)>,
+    /// Constant added to the reported objective (from affine cost expressions).
+    objective_offset: f64,
     blocks: Vec<Block>,
 }
 
@@ -112,11 +114,14 @@ pub struct ConicSolution {
     pub x: Vec<f64>,
     /// Duals `z` in the dual cone, in the row order of the blocks.
     pub z: Vec<f64>,
+    /// Objective value including the constant of affine cost terms.
     pub objective: f64,
     pub iterations: u32,
     pub solve_time: f64,
     /// Clarabel returned "almost solved" (reduced accuracy).
     pub reduced_accuracy: bool,
+    /// The settings of the solve.
+    pub settings: ConicSettings,
 }
 
 impl ConicProblem {
@@ -125,6 +130,7 @@ impl ConicProblem {
             num_vars,
             linear_cost: vec![0.0; num_vars],
             quadratic_cost: Vec::new(),
+            objective_offset: 0.0,
             blocks: Vec::new(),
         }
     }
@@ -280,10 +286,11 @@ impl ConicProblem {
         let ok = |reduced| ConicSolution {
             x: sol.x.clone(),
             z: sol.z.clone(),
-            objective: sol.obj_val,
+            objective: sol.obj_val + self.objective_offset,
             iterations: sol.iterations,
             solve_time: sol.solve_time,
             reduced_accuracy: reduced,
+            settings: settings.clone(),
         };
         match sol.status {
             SolverStatus::Solved => Ok(ok(false)),
@@ -300,6 +307,172 @@ impl ConicProblem {
             SolverStatus::MaxTime => Err(OptimError::TimeLimit),
             other => Err(OptimError::Numerical(format!("{other:?}"))),
         }
+    }
+}
+
+/// An affine expression `Σ aᵢ xᵢ + c` over the variables of a [`ConicProblem`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AffineExpr {
+    pub terms: SparseRow,
+    pub constant: f64,
+}
+
+impl AffineExpr {
+    /// The variable `x_i`.
+    pub fn var(i: usize) -> AffineExpr {
+        AffineExpr {
+            terms: vec![(i, 1.0)],
+            constant: 0.0,
+        }
+    }
+    pub fn constant(c: f64) -> AffineExpr {
+        AffineExpr {
+            terms: Vec::new(),
+            constant: c,
+        }
+    }
+    /// `Σ coefᵢ x_{varᵢ} + c`.
+    pub fn linear(terms: SparseRow, constant: f64) -> AffineExpr {
+        AffineExpr { terms, constant }
+    }
+    /// Adds `coef · x_i`.
+    pub fn add_term(mut self, i: usize, coef: f64) -> AffineExpr {
+        self.terms.push((i, coef));
+        self
+    }
+    pub fn scaled(&self, s: f64) -> AffineExpr {
+        AffineExpr {
+            terms: self.terms.iter().map(|&(i, v)| (i, s * v)).collect(),
+            constant: s * self.constant,
+        }
+    }
+    pub fn plus(&self, other: &AffineExpr) -> AffineExpr {
+        let mut terms = self.terms.clone();
+        terms.extend_from_slice(&other.terms);
+        AffineExpr {
+            terms,
+            constant: self.constant + other.constant,
+        }
+    }
+    pub fn minus(&self, other: &AffineExpr) -> AffineExpr {
+        self.plus(&other.scaled(-1.0))
+    }
+    /// Value at a point.
+    pub fn value(&self, x: &[f64]) -> f64 {
+        self.terms.iter().map(|&(i, v)| v * x[i]).sum::<f64>() + self.constant
+    }
+    /// Terms with equal variables merged and zero coefficients dropped.
+    fn merged(&self) -> SparseRow {
+        let mut t = self.terms.clone();
+        t.sort_by_key(|&(i, _)| i);
+        let mut out: SparseRow = Vec::with_capacity(t.len());
+        for (i, v) in t {
+            match out.last_mut() {
+                Some(last) if last.0 == i => last.1 += v,
+                _ => out.push((i, v)),
+            }
+        }
+        out.retain(|&(_, v)| v != 0.0);
+        out
+    }
+}
+
+/// A contiguous block of variables (a vector variable).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VarBlock {
+    pub first: usize,
+    pub len: usize,
+}
+
+impl VarBlock {
+    pub fn index(&self, k: usize) -> usize {
+        assert!(k < self.len, "index {k} outside a block of {}", self.len);
+        self.first + k
+    }
+    pub fn expr(&self, k: usize) -> AffineExpr {
+        AffineExpr::var(self.index(k))
+    }
+    /// The block's values in a solution vector.
+    pub fn values<'a>(&self, x: &'a [f64]) -> &'a [f64] {
+        &x[self.first..self.first + self.len]
+    }
+}
+
+/// A matrix variable stored column by column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatrixVar {
+    pub first: usize,
+    pub rows: usize,
+    pub cols: usize,
+}
+
+impl MatrixVar {
+    pub fn index(&self, i: usize, j: usize) -> usize {
+        assert!(
+            i < self.rows && j < self.cols,
+            "entry ({i}, {j}) outside the matrix"
+        );
+        self.first + j * self.rows + i
+    }
+    pub fn expr(&self, i: usize, j: usize) -> AffineExpr {
+        AffineExpr::var(self.index(i, j))
+    }
+}
+
+impl ConicProblem {
+    pub fn add_var_block(&mut self, len: usize) -> VarBlock {
+        VarBlock {
+            first: self.add_vars(len),
+            len,
+        }
+    }
+    pub fn add_matrix_var(&mut self, rows: usize, cols: usize) -> MatrixVar {
+        MatrixVar {
+            first: self.add_vars(rows * cols),
+            rows,
+            cols,
+        }
+    }
+    /// Adds the affine expression to the (minimised) objective.
+    pub fn add_expr_cost(&mut self, e: &AffineExpr) {
+        for &(i, v) in &e.terms {
+            self.add_cost(i, v);
+        }
+        self.objective_offset += e.constant;
+    }
+    /// `e = 0`.
+    pub fn constrain_eq(&mut self, e: &AffineExpr) {
+        self.add_eq(e.merged(), -e.constant);
+    }
+    /// `e ≤ 0`.
+    pub fn constrain_le(&mut self, e: &AffineExpr) {
+        self.add_le(e.merged(), -e.constant);
+    }
+    /// `‖(v₁, …, v_k)‖₂ ≤ t`.
+    pub fn constrain_norm(&mut self, t: &AffineExpr, v: &[AffineExpr]) {
+        // Slack s = b − a x with s_0 = t, s_i = v_i.
+        let mut rows = Vec::with_capacity(v.len() + 1);
+        for e in std::iter::once(t).chain(v.iter()) {
+            let neg = e.merged().into_iter().map(|(i, c)| (i, -c)).collect();
+            rows.push((neg, e.constant));
+        }
+        self.add_soc(rows);
+    }
+    /// A new variable `s` with `−s ≤ e ≤ s`, i.e. `s ≥ |e|` (thesis (2.15)); minimising `s`
+    /// (or a positive multiple of it) makes `s = |e|`.
+    pub fn abs_epigraph(&mut self, e: &AffineExpr) -> usize {
+        let s = self.add_vars(1);
+        self.constrain_le(&e.minus(&AffineExpr::var(s)));
+        self.constrain_le(&e.scaled(-1.0).minus(&AffineExpr::var(s)));
+        s
+    }
+    /// A new variable `s` with `eᵢ ≤ s` for all i, i.e. `s ≥ maxᵢ eᵢ` (thesis (2.19)).
+    pub fn max_epigraph(&mut self, es: &[AffineExpr]) -> usize {
+        let s = self.add_vars(1);
+        for e in es {
+            self.constrain_le(&e.minus(&AffineExpr::var(s)));
+        }
+        s
     }
 }
 
@@ -375,6 +548,72 @@ mod tests {
         ]);
         let s = p.solve(&ConicSettings::default()).unwrap();
         assert!((s.objective - 2f64.sqrt()).abs() < 1e-7);
+    }
+
+    #[test]
+    fn l1_fit_by_abs_epigraphs_is_the_median() {
+        // min Σ |x − aᵢ| over x: any median; with an odd count the middle value, cost known.
+        let data = [3.0, -1.0, 7.0, 2.0, 10.0];
+        let mut p = ConicProblem::new(0);
+        let x = p.add_var_block(1);
+        for a in data {
+            let s = p.abs_epigraph(&x.expr(0).plus(&AffineExpr::constant(-a)));
+            p.add_cost(s, 1.0);
+        }
+        let sol = p.solve(&ConicSettings::default()).unwrap();
+        assert!((x.values(&sol.x)[0] - 3.0).abs() < 1e-7);
+        let cost: f64 = data.iter().map(|a| (3.0 - a).abs()).sum();
+        assert!((sol.objective - cost).abs() < 1e-7);
+        assert_eq!(sol.settings, ConicSettings::default());
+    }
+
+    #[test]
+    fn chebyshev_center_by_max_epigraph() {
+        // min over x of max |x − aᵢ| = half the range, at the midpoint.
+        let data = [1.0, 4.0, -2.0];
+        let mut p = ConicProblem::new(1);
+        let mut es = Vec::new();
+        for a in data {
+            es.push(AffineExpr::linear(vec![(0, 1.0)], -a));
+            es.push(AffineExpr::linear(vec![(0, -1.0)], a));
+        }
+        let s = p.max_epigraph(&es);
+        p.add_expr_cost(&AffineExpr::var(s).plus(&AffineExpr::constant(10.0)));
+        let sol = p.solve(&ConicSettings::default()).unwrap();
+        assert!((sol.x[0] - 1.0).abs() < 1e-7);
+        assert!((sol.objective - 13.0).abs() < 1e-7, "offset included");
+    }
+
+    #[test]
+    fn matrix_variables_and_norm_constraints() {
+        // min t s.t. ‖M − C‖_F ≤ t with M's trace fixed to 0: projection onto trace-zero matrices.
+        let c = [1.0, 2.0, 3.0, 5.0]; // column-major 2×2: [[1, 3], [2, 5]]
+        let mut p = ConicProblem::new(0);
+        let m = p.add_matrix_var(2, 2);
+        let t = p.add_var_block(1);
+        let diffs: Vec<AffineExpr> = (0..2)
+            .flat_map(|j| (0..2).map(move |i| (i, j)))
+            .map(|(i, j)| m.expr(i, j).plus(&AffineExpr::constant(-c[j * 2 + i])))
+            .collect();
+        p.constrain_norm(&t.expr(0), &diffs);
+        p.constrain_eq(&m.expr(0, 0).plus(&m.expr(1, 1)));
+        p.add_cost(t.index(0), 1.0);
+        let sol = p.solve(&ConicSettings::default()).unwrap();
+        // Distance of C to the trace-zero subspace: |tr C| / √2 = 6/√2.
+        assert!((sol.objective - 6.0 / 2f64.sqrt()).abs() < 1e-7);
+        assert!((sol.x[m.index(0, 0)] - (1.0 - 3.0)).abs() < 1e-6);
+        assert!((sol.x[m.index(1, 1)] - (5.0 - 3.0)).abs() < 1e-6);
+        assert!((sol.x[m.index(1, 0)] - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn affine_expressions_merge_terms() {
+        let e = AffineExpr::var(2)
+            .add_term(0, 1.5)
+            .plus(&AffineExpr::var(2).scaled(-1.0))
+            .plus(&AffineExpr::constant(4.0));
+        assert_eq!(e.merged(), vec![(0, 1.5)]);
+        assert!((e.value(&[2.0, 0.0, 9.0]) - 7.0).abs() < 1e-15);
     }
 
     #[test]

@@ -8,5 +8,8 @@ pub mod expm;
 pub mod lqr;
 pub mod nlp;
 
-pub use conic::{ConicProblem, ConicSettings, ConicSolution, OptimError, SparseRow};
+pub use conic::{
+    AffineExpr, ConicProblem, ConicSettings, ConicSolution, MatrixVar, OptimError, SparseRow,
+    VarBlock,
+};
 pub use nlp::{KktResiduals, NlpError, NlpProblem, NlpSettings, NlpSolution, Triplets};
