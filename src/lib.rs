@@ -12,3 +12,4 @@ pub mod optim;
 pub mod reach;
 pub mod rng;
 pub mod sets;
+pub mod synth;

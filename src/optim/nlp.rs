@@ -44,6 +44,11 @@ pub trait NlpProblem {
     fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String>;
     /// `(J_g(z), J_h(z))` as triplets.
     fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String>;
+    /// Positive definite start of the BFGS approximation, upper triangle as triplets (for
+    /// example the objective's Hessian plus a small diagonal); `None` is the identity.
+    fn bfgs_start(&self, _z: &[f64]) -> Option<Triplets> {
+        None
+    }
     /// Hessian of `σ f + λᵀg + μᵀh`, upper triangle (`i ≤ j`) as triplets; `None` selects BFGS.
     fn hessian(
         &self,
@@ -456,10 +461,22 @@ pub fn solve(
     let mut lambda = vec![0.0; mg];
     let mut mu = vec![0.0; mh];
     let use_bfgs = settings.force_bfgs || problem.hessian(&pt.z, 1.0, &lambda, &mu).is_none();
-    let mut bfgs = DMatrix::<f64>::identity(n, n);
+    let mut bfgs = match problem.bfgs_start(&pt.z) {
+        Some(t) => {
+            let b0 = dense_symmetric(n, &t).map_err(|e| ev.err(e))?;
+            if b0.clone().cholesky().is_none() {
+                return Err(NlpError::InvalidProblem(
+                    "bfgs_start is not positive definite".into(),
+                ));
+            }
+            b0
+        }
+        None => DMatrix::<f64>::identity(n, n),
+    };
     let mut radius = settings.initial_radius;
     let mut nu = settings.initial_penalty;
     let mut last_kkt = kkt(&pt, &lambda, &mu, &lo, &hi);
+    let mut best_at_point: Option<(KktResiduals, Vec<f64>, Vec<f64>)> = None;
     for iteration in 0..settings.max_iterations {
         ev.iteration = iteration;
         let b = if use_bfgs {
@@ -490,7 +507,20 @@ pub fn solve(
             break s;
         };
         // Convergence check at the current point with the new multiplier estimates.
-        let k_now = kkt(&pt, &step.lambda, &step.mu, &lo, &hi);
+        // Multiplier estimates from a QP whose trust region binds are poor; keep the best
+        // estimate seen at this point.
+        let k_new = kkt(&pt, &step.lambda, &step.mu, &lo, &hi);
+        let merit_kkt = |k: &KktResiduals| k.stationarity.max(k.complementarity);
+        let better =
+            best_at_point
+                .as_ref()
+                .is_none_or(|(k, _, _): &(KktResiduals, Vec<f64>, Vec<f64>)| {
+                    merit_kkt(&k_new) < merit_kkt(k)
+                });
+        if better {
+            best_at_point = Some((k_new, step.lambda.clone(), step.mu.clone()));
+        }
+        let (k_now, best_lambda, best_mu) = best_at_point.clone().expect("set above");
         last_kkt = k_now;
         let dnorm = step.d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let converged = k_now.stationarity <= settings.tolerance
@@ -503,8 +533,8 @@ pub fn solve(
             return Ok(NlpSolution {
                 objective: pt.f,
                 z: pt.z,
-                lambda: step.lambda,
-                mu: step.mu,
+                lambda: best_lambda,
+                mu: best_mu,
                 iterations: iteration,
                 kkt: k_now,
                 used_bfgs: use_bfgs,
@@ -532,16 +562,16 @@ pub fn solve(
         let phi_scale = 1.0 + pt.f.abs() + nu * viol;
         if pred <= 100.0 * f64::EPSILON * phi_scale
             && k_now.feasibility <= settings.tolerance
-            && k_now.stationarity <= settings.tolerance.sqrt()
-            && k_now.complementarity <= settings.tolerance.sqrt()
+            && k_now.stationarity <= 1e3 * settings.tolerance
+            && k_now.complementarity <= 1e3 * settings.tolerance
         {
             // The QP predicts no decrease above rounding: the point is as stationary as the
             // arithmetic allows (residuals reported as measured).
             return Ok(NlpSolution {
                 objective: pt.f,
                 z: pt.z,
-                lambda: step.lambda,
-                mu: step.mu,
+                lambda: best_lambda,
+                mu: best_mu,
                 iterations: iteration,
                 kkt: k_now,
                 used_bfgs: use_bfgs,
@@ -590,6 +620,7 @@ pub fn solve(
                 damped_bfgs_update(&mut bfgs, &s, &y);
             }
             pt = new_pt;
+            best_at_point = None;
             lambda = step.lambda;
             mu = step.mu;
             if rho > 0.75 && dnorm_acc >= 0.9 * radius {
@@ -604,7 +635,9 @@ pub fn solve(
         }
         let zscale = 1.0 + pt.z.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if radius < 1e-14 * zscale {
-            let k = kkt(&pt, &lambda, &mu, &lo, &hi);
+            let k = best_at_point
+                .as_ref()
+                .map_or_else(|| kkt(&pt, &lambda, &mu, &lo, &hi), |b| b.0);
             return Err(NlpError::NoProgress {
                 radius,
                 z: pt.z,
