@@ -144,10 +144,10 @@ fn random_systems_residual_stability_and_invariances() {
 
 #[test]
 fn lyapunov_solvers_agree() {
-    // n = 16 goes through the Kronecker LU, n = 17 through the sign iteration: both solve
+    // n = 10 goes through the Kronecker LU, n = 11 through the sign iteration: both solve
     // AᵀY + YA + C = 0 to a small residual.
     let mut rng = SplitMix64::new(3);
-    for n in [3, 16, 17, 30] {
+    for n in [3, 10, 11, 30] {
         let a = random(&mut rng, n, n) - DMatrix::identity(n, n) * (n as f64);
         let c = spd(&mut rng, n, 1.0);
         let y = Lyapunov::new(&a).unwrap().solve(&c).unwrap();

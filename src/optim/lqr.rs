@@ -7,7 +7,7 @@
 //! matrix sign function (scaled Newton iteration, determinant scaling), a least-squares solve
 //! for X, two Newton–Kleinman refinement steps, then validation: relative residual ≤ 1e-10,
 //! X positive definite, A + BK Hurwitz. Lyapunov equations `A_clᵀY + YA_cl + C = 0` are solved
-//! through the LU factors of the Kronecker sum for n ≤ 16 (reused for every right-hand side)
+//! through the LU factors of the Kronecker sum for n ≤ 10 (reused for every right-hand side)
 //! and by the sign-function iteration on `[[A_clᵀ, C], [0, −A_cl]]` above.
 
 use nalgebra::{DMatrix, DVector};
@@ -111,7 +111,7 @@ pub struct Lyapunov {
 }
 
 /// Largest n solved through the n²×n² Kronecker sum.
-pub const KRONECKER_MAX_N: usize = 16;
+pub const KRONECKER_MAX_N: usize = 10;
 
 impl Lyapunov {
     pub fn new(a_cl: &DMatrix<f64>) -> Result<Lyapunov, LqrError> {
