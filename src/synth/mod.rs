@@ -1,6 +1,7 @@
 //! Controller synthesis (thesis ch. 5, 6). So far: the reference trajectory (5.2) shared by
 //! GSC, PGSC, iPGSC and ROC.
 
+pub mod gsc;
 pub mod reference;
 
 pub use reference::{ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory};
