@@ -10,9 +10,15 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::dynamics::Model;
+use super::reference::{
+    ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory,
+};
+use crate::dynamics::{ExprModel, Model, ModelSpec};
 use crate::optim::conic::{AffineExpr, ConicProblem, ConicSettings, OptimError};
-use crate::sets::HPolytope;
+use crate::optim::nlp::NlpSettings;
+use crate::reach::ReachError;
+use crate::reach::lin::{InputSet, LinOptions, reach_lin};
+use crate::sets::{HPolytope, ReductionMethod, Zonotope};
 
 /// `x⁺ = c_d + A_d x + B_d u` of one substep (thesis (5.5)).
 #[derive(Debug, Clone, PartialEq)]
@@ -272,6 +278,431 @@ pub fn solve_gsc_lp(lp: &GscLp) -> Result<GscLpSolution, OptimError> {
         max_slack,
         iterations: sol.iterations,
     })
+}
+
+/// Rows `first..first+len` of a zonotope.
+fn project(z: &Zonotope, first: usize, len: usize) -> Zonotope {
+    Zonotope::from_parts_unchecked(
+        z.center().rows(first, len).into_owned(),
+        z.generators().rows(first, len).into_owned(),
+    )
+}
+
+/// Verified closed-loop sets of one feedback step (thesis sec. 5.2.5.1).
+#[derive(Debug, Clone)]
+pub struct ClosedLoopStep {
+    /// `(t0, t1, X)`: time-interval sets of `x`, times relative to the step start.
+    pub time_interval: Vec<(f64, f64, Zonotope)>,
+    /// The set of `x` at the end of the step.
+    pub end: Zonotope,
+    /// The set of inputs applied in every substep (the u-block of the extended set).
+    pub inputs: Vec<Zonotope>,
+}
+
+/// Closed-loop reachability of one feedback step on the extended state `[x; u; β]`
+/// (`ext` = [`crate::dynamics::ModelSpec::extended`] with `l` factors): the initial set
+/// `[c + Gβ; p₀[1; β]; β]`; after each substep the u-block is replaced by
+/// `c_u + G_u·(β-block)` of the next substep's parameters, which keeps the dependence on the
+/// (possibly reduced) factors (5.13). Each substep of length `tc` is split into `reach_steps`
+/// conservative-linearization steps under the disturbance set `w`.
+#[allow(clippy::too_many_arguments)]
+pub fn closed_loop_step(
+    ext: &dyn Model,
+    nx: usize,
+    nu: usize,
+    rbar: &Zonotope,
+    params: &[DMatrix<f64>],
+    w: &InputSet,
+    tc: f64,
+    reach_steps: usize,
+    opts: &LinOptions,
+) -> Result<ClosedLoopStep, ReachError> {
+    let l = rbar.num_generators();
+    let d = ext.dims();
+    if d.states != nx + nu + l || d.inputs != 0 || rbar.dim() != nx {
+        return Err(ReachError::Invalid(format!(
+            "extended model has {} states and {} inputs; expected {} and 0",
+            d.states,
+            d.inputs,
+            nx + nu + l
+        )));
+    }
+    if params.is_empty() || params.iter().any(|p| p.shape() != (nu, 1 + l)) {
+        return Err(ReachError::Invalid(format!(
+            "parameters must be {nu}×{} per substep",
+            1 + l
+        )));
+    }
+    let n_ext = nx + nu + l;
+    let u_block = |p: &DMatrix<f64>, c_beta: &DVector<f64>, g_beta: &DMatrix<f64>| {
+        let gu = p.columns(1, l);
+        (p.column(0) + gu * c_beta, gu * g_beta)
+    };
+    // Initial extended set.
+    let (cu, gu) = u_block(&params[0], &DVector::zeros(l), &DMatrix::identity(l, l));
+    let mut center = DVector::zeros(n_ext);
+    center.rows_mut(0, nx).copy_from(rbar.center());
+    center.rows_mut(nx, nu).copy_from(&cu);
+    let mut gens = DMatrix::zeros(n_ext, l);
+    gens.view_mut((0, 0), (nx, l)).copy_from(rbar.generators());
+    gens.view_mut((nx, 0), (nu, l)).copy_from(&gu);
+    gens.view_mut((nx + nu, 0), (l, l))
+        .copy_from(&DMatrix::identity(l, l));
+    let mut z = Zonotope::new(center, gens)?;
+    let step_opts = LinOptions {
+        time_step: tc / reach_steps as f64,
+        ..*opts
+    };
+    let mut out = ClosedLoopStep {
+        time_interval: Vec::new(),
+        end: rbar.clone(),
+        inputs: Vec::new(),
+    };
+    for (j, p) in params.iter().enumerate() {
+        if j > 0 {
+            // Replace the u-block: u = c_u + G_u β with β the β-block of the current set.
+            let c_beta = z.center().rows(nx + nu, l).into_owned();
+            let g_beta = z.generators().rows(nx + nu, l).into_owned();
+            let (cu, gu) = u_block(p, &c_beta, &g_beta);
+            let mut c = z.center().clone();
+            c.rows_mut(nx, nu).copy_from(&cu);
+            let mut g = z.generators().clone();
+            g.rows_mut(nx, nu).copy_from(&gu);
+            z = Zonotope::new(c, g)?;
+        }
+        out.inputs.push(project(&z, nx, nu));
+        let (ti, tp) = reach_lin(
+            ext,
+            &z,
+            &InputSet::none(),
+            w,
+            reach_steps,
+            &step_opts,
+            |_| Ok(()),
+        )?;
+        let t0 = j as f64 * tc;
+        for (k, s) in ti.iter().enumerate() {
+            out.time_interval.push((
+                t0 + k as f64 * step_opts.time_step,
+                t0 + (k + 1) as f64 * step_opts.time_step,
+                project(s, 0, nx),
+            ));
+        }
+        z = tp.last().expect("reach_steps ≥ 1").clone();
+    }
+    out.end = project(&z, 0, nx);
+    Ok(out)
+}
+
+/// `min_r (d_r − ρ_Z(C_r))`: how far the zonotope lies inside the H-polytope (negative: by how
+/// much it violates it). Exact (Prop. 4.6).
+pub fn containment_margin(z: &Zonotope, hp: &HPolytope) -> f64 {
+    let mut margin = f64::INFINITY;
+    for r in 0..hp.num_constraints() {
+        let a = hp.a().row(r);
+        let rho = (a * z.center())[0] + (a * z.generators()).abs().sum();
+        margin = margin.min(hp.b()[r] - rho);
+    }
+    margin
+}
+
+/// Options of GSC with their defaults (spec §4, §9.3).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GscOptions {
+    /// Extended horizon h in feedback steps (default: all remaining steps, ϑ = e_h: the direct
+    /// approximation of (5.1a)).
+    pub horizon: Option<usize>,
+    /// Weights ϑ of the h targets; default e_h.
+    pub weights: Option<Vec<f64>>,
+    /// ζ of (5.1a); the thesis uses 0.
+    pub zeta: f64,
+    /// Penalty on the slacks of Ũ, X̃, X̃f rows in the LP.
+    pub sigma: f64,
+    /// Adapted constraint sets X̃, X̃f used inside the LP (the thesis' user-tuned sets).
+    pub adapted_state_set: Option<HPolytope>,
+    pub adapted_final_set: Option<HPolytope>,
+    /// Reference-trajectory weights (diagonals of Q_ref, R_ref).
+    pub q_ref: Option<Vec<f64>>,
+    pub r_ref: Option<Vec<f64>>,
+    /// Conservative-linearization steps per substep in the closed-loop verification.
+    pub reach_steps_per_substep: usize,
+    pub reach: LinOptions,
+    pub lp: ConicSettings,
+    pub nlp: NlpSettings,
+}
+
+impl Default for GscOptions {
+    fn default() -> Self {
+        GscOptions {
+            horizon: None,
+            weights: None,
+            zeta: 0.0,
+            sigma: 1e3,
+            adapted_state_set: None,
+            adapted_final_set: None,
+            q_ref: None,
+            r_ref: None,
+            reach_steps_per_substep: 4,
+            reach: LinOptions {
+                time_step: 0.0,
+                taylor_terms: 4,
+                remainder: crate::reach::linear::Remainder::Elementwise,
+                zonotope_order: 50,
+                reduction: ReductionMethod::Girard,
+                enlargement: 1.1,
+                max_error_iterations: 100,
+            },
+            lp: ConicSettings::default(),
+            nlp: NlpSettings::default(),
+        }
+    }
+}
+
+/// A reach-avoid problem for GSC.
+#[derive(Debug, Clone)]
+pub struct GscProblem {
+    pub model: ModelSpec,
+    pub initial_set: Zonotope,
+    pub input_set: HPolytope,
+    pub disturbance_set: Option<Zonotope>,
+    pub target: DVector<f64>,
+    pub time_horizon: f64,
+    /// m_s, feedback steps.
+    pub steps: usize,
+    /// m_c, piecewise-constant inputs per step.
+    pub substeps: usize,
+}
+
+/// The synthesized controller with its verified closed-loop sets.
+#[derive(Debug, Clone)]
+pub struct GscResult {
+    pub reference: ReferenceTrajectory,
+    /// Per feedback step: the parallelotope `R̄(i) = ⟨c, G⟩` whose factors the law uses.
+    pub parallelotopes: Vec<Zonotope>,
+    /// Per feedback step and substep: `P^{(i,j)} = [c_u, G_u]`.
+    pub parameters: Vec<Vec<DMatrix<f64>>>,
+    /// Verified closed loop, in global time.
+    pub time_interval_sets: Vec<(f64, f64, Zonotope)>,
+    /// `R(i t_s)`, i = 1 … m_s.
+    pub step_end_sets: Vec<Zonotope>,
+    /// Applied input sets per feedback step and substep.
+    pub input_sets: Vec<Vec<Zonotope>>,
+    /// Smallest input margin over all substeps (`d_U − ρ`; negative = violated).
+    pub input_margin: f64,
+    /// LP objective and largest slack per feedback step.
+    pub lp_objectives: Vec<f64>,
+    pub lp_max_slacks: Vec<f64>,
+    /// csize of the final set (5.37).
+    pub csize: f64,
+}
+
+impl GscResult {
+    /// The online law (spec §11.3): `β = G⁻¹(x_step − c)` for the parallelotope of feedback
+    /// step `step`, then `u = P^{(step, substep)} [1; β]`. `O(n²)` per evaluation.
+    pub fn control(
+        &self,
+        step: usize,
+        substep: usize,
+        x_step: &DVector<f64>,
+    ) -> Result<DVector<f64>, String> {
+        let par = self
+            .parallelotopes
+            .get(step)
+            .ok_or_else(|| format!("feedback step {step} out of range"))?;
+        let p = self
+            .parameters
+            .get(step)
+            .and_then(|s| s.get(substep))
+            .ok_or_else(|| format!("substep {substep} out of range"))?;
+        if x_step.len() != par.dim() {
+            return Err(format!("x_step needs {} entries", par.dim()));
+        }
+        let beta = par
+            .generators()
+            .clone()
+            .lu()
+            .solve(&(x_step - par.center()))
+            .ok_or("degenerate parallelotope")?;
+        let l = beta.len();
+        Ok(p.column(0) + p.columns(1, l) * beta)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GscError {
+    #[error("invalid problem: {0}")]
+    Invalid(String),
+    #[error("reference trajectory: {0}")]
+    Reference(#[from] ReferenceError),
+    #[error("controller LP of feedback step {step}: {source}")]
+    Lp { step: usize, source: OptimError },
+    #[error("closed-loop reachability of feedback step {step}: {source}")]
+    Reach { step: usize, source: ReachError },
+}
+
+/// csize (5.37): `‖c − x_f‖₁ + Σ|G_ij|`.
+pub fn csize(z: &Zonotope, target: &DVector<f64>) -> f64 {
+    (z.center() - target).abs().sum() + z.generators().abs().sum()
+}
+
+/// Runs GSC (Alg. 1).
+pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
+    let model = ExprModel::from_spec(p.model.clone())
+        .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+    let d = model.dims();
+    let (nx, nu) = (d.states, d.inputs);
+    let bad = |s: String| Err(GscError::Invalid(s));
+    if p.initial_set.dim() != nx || p.target.len() != nx {
+        return bad(format!("initial_set and target need dimension {nx}"));
+    }
+    if p.input_set.dim() != nu {
+        return bad(format!("input_set needs dimension {nu}"));
+    }
+    if p.steps == 0 || p.substeps == 0 || p.steps * p.substeps > 10_000 {
+        return bad("steps and substeps must be ≥ 1 (at most 10000 substeps)".into());
+    }
+    if !(p.time_horizon > 0.0 && p.time_horizon.is_finite()) {
+        return bad("time_horizon must be positive".into());
+    }
+    if o.reach_steps_per_substep == 0 {
+        return bad("reach_steps_per_substep must be ≥ 1".into());
+    }
+    let w = match &p.disturbance_set {
+        Some(z) if z.dim() == d.disturbances => InputSet::from_zonotope(z),
+        Some(z) => {
+            return bad(format!(
+                "disturbance_set has dimension {} ≠ {}",
+                z.dim(),
+                d.disturbances
+            ));
+        }
+        None => InputSet {
+            center: DVector::zeros(d.disturbances),
+            generators: DMatrix::zeros(d.disturbances, 0),
+        },
+    };
+    let n_total = p.steps * p.substeps;
+    let tc = p.time_horizon / n_total as f64;
+    let ts = tc * p.substeps as f64;
+    // Reference trajectory from the centre of X(0).
+    let input_box = p
+        .input_set
+        .interval_hull()
+        .map_err(|e| GscError::Invalid(format!("input_set: {e}")))?;
+    let diag = |v: &Option<Vec<f64>>, n: usize, default: f64| -> Result<DMatrix<f64>, GscError> {
+        match v {
+            Some(v) if v.len() == n => Ok(DMatrix::from_diagonal(&DVector::from_column_slice(v))),
+            Some(_) => Err(GscError::Invalid(format!(
+                "reference weights need {n} entries"
+            ))),
+            None => Ok(DMatrix::identity(n, n) * default),
+        }
+    };
+    let reference = reference_trajectory(
+        &model,
+        &ReferenceProblem {
+            x0: p.initial_set.center().clone(),
+            target: p.target.clone(),
+            horizon: p.time_horizon,
+            intervals: n_total,
+            input_box: Some((input_box.lower().clone(), input_box.upper().clone())),
+            input_polytope: Some(p.input_set.clone()),
+            state_constraints: None,
+            checkpoints: 0,
+            q: diag(&o.q_ref, nx, 100.0)?,
+            r: diag(&o.r_ref, nu, 0.01)?,
+            initial_inputs: None,
+        },
+        &o.nlp,
+    )?;
+    // Linearized dynamics of every substep along the reference (5.5).
+    let lin: Vec<DiscreteAffine> = (0..n_total)
+        .map(|k| {
+            let xb = (&reference.states[k] + &reference.states[k + 1]) * 0.5;
+            linearize_discretize(&model, &xb, &reference.inputs[k], tc)
+        })
+        .collect::<Result<_, _>>()
+        .map_err(GscError::Invalid)?;
+    let ext = ExprModel::from_spec(
+        p.model
+            .extended(nx)
+            .map_err(|e| GscError::Invalid(format!("model: {e}")))?,
+    )
+    .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+    let mut rbar = p.initial_set.clone();
+    let mut out = GscResult {
+        reference,
+        parallelotopes: Vec::new(),
+        parameters: Vec::new(),
+        time_interval_sets: Vec::new(),
+        step_end_sets: Vec::new(),
+        input_sets: Vec::new(),
+        input_margin: f64::INFINITY,
+        lp_objectives: Vec::new(),
+        lp_max_slacks: Vec::new(),
+        csize: f64::NAN,
+    };
+    for i in 0..p.steps {
+        rbar = rbar
+            .reduce_to_parallelotope(ReductionMethod::Girard)
+            .map_err(|e| GscError::Reach {
+                step: i,
+                source: e.into(),
+            })?;
+        let h = o.horizon.unwrap_or(p.steps).min(p.steps - i).max(1);
+        let weights = match &o.weights {
+            Some(wv) if wv.len() >= h => wv[..h].to_vec(),
+            Some(_) => return bad(format!("options.weights needs at least {h} entries")),
+            None => (0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect(),
+        };
+        let targets: Vec<DVector<f64>> = (1..=h)
+            .map(|k| out.reference.states[(i + k) * p.substeps].clone())
+            .collect();
+        let lp = solve_gsc_lp(&GscLp {
+            steps: &lin[i * p.substeps..(i + h) * p.substeps],
+            substeps: p.substeps,
+            center: rbar.center(),
+            generators: rbar.generators(),
+            targets: &targets,
+            weights: &weights,
+            zeta: o.zeta,
+            input_set: &p.input_set,
+            state_set: o.adapted_state_set.as_ref(),
+            final_set: o.adapted_final_set.as_ref(),
+            sigma: o.sigma,
+            settings: &o.lp,
+        })
+        .map_err(|source| GscError::Lp { step: i, source })?;
+        let params: Vec<DMatrix<f64>> = lp.parameters[..p.substeps].to_vec();
+        let cl = closed_loop_step(
+            &ext,
+            nx,
+            nu,
+            &rbar,
+            &params,
+            &w,
+            tc,
+            o.reach_steps_per_substep,
+            &o.reach,
+        )
+        .map_err(|source| GscError::Reach { step: i, source })?;
+        let t0 = i as f64 * ts;
+        for (a, b, z) in cl.time_interval {
+            out.time_interval_sets.push((t0 + a, t0 + b, z));
+        }
+        for u in &cl.inputs {
+            out.input_margin = out.input_margin.min(containment_margin(u, &p.input_set));
+        }
+        out.input_sets.push(cl.inputs);
+        out.lp_objectives.push(lp.objective);
+        out.lp_max_slacks.push(lp.max_slack);
+        out.parallelotopes.push(rbar.clone());
+        out.parameters.push(params);
+        out.step_end_sets.push(cl.end.clone());
+        rbar = cl.end;
+    }
+    out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
+    Ok(out)
 }
 
 #[cfg(test)]

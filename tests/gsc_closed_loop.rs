@@ -1,0 +1,170 @@
+//! GSC end to end on small problems: the verified closed-loop sets contain simulated
+//! closed-loop trajectories (vertices and random initial states, extreme disturbances), and
+//! every applied input lies in U.
+
+use nalgebra::{DMatrix, DVector};
+use reachsynth::dynamics::{
+    IntegratorSettings, ModelRef, PiecewiseConstant, random_piecewise_constant, simulate,
+};
+use reachsynth::rng::SplitMix64;
+use reachsynth::sets::{HPolytope, IntervalBox, Set, Zonotope};
+use reachsynth::synth::gsc::{GscOptions, GscProblem, GscResult, gsc};
+
+fn boxed(lo: &[f64], hi: &[f64]) -> IntervalBox {
+    IntervalBox::new(
+        DVector::from_column_slice(lo),
+        DVector::from_column_slice(hi),
+    )
+    .unwrap()
+}
+
+/// Simulates the closed loop from `runs` initial states and checks containment and inputs.
+fn check_by_simulation(p: &GscProblem, r: &GscResult, runs: usize, seed: u64) {
+    let model = ModelRef::Spec(p.model.clone()).compile().unwrap();
+    let mut rng = SplitMix64::new(seed);
+    let x0s = Set::Zonotope(p.initial_set.clone())
+        .sample(&mut rng, runs, 0.4)
+        .unwrap();
+    let ts = p.time_horizon / p.steps as f64;
+    let tc = ts / p.substeps as f64;
+    let w_set = p.disturbance_set.clone().map(Set::Zonotope);
+    for (run, x0) in x0s.iter().enumerate() {
+        let mut x = x0.clone();
+        for i in 0..p.steps {
+            let t0 = i as f64 * ts;
+            let us: Vec<DVector<f64>> = (0..p.substeps)
+                .map(|j| r.control(i, j, &x).unwrap())
+                .collect();
+            for u in &us {
+                assert!(
+                    p.input_set.max_violation(u).unwrap() <= 1e-9,
+                    "run {run}: u = {u} outside U"
+                );
+            }
+            let signal = PiecewiseConstant {
+                times: (0..p.substeps).map(|j| t0 + j as f64 * tc).collect(),
+                values: us.iter().map(|u| u.iter().cloned().collect()).collect(),
+            };
+            let w = match &w_set {
+                Some(s) => {
+                    random_piecewise_constant(s, t0, t0 + ts, 1 + run % 4, 0.7, &mut rng).unwrap()
+                }
+                None => PiecewiseConstant::constant(t0, vec![0.0; model_dims_w(p)]),
+            };
+            let tr = simulate(
+                &model,
+                x.as_slice(),
+                &signal,
+                &w,
+                t0,
+                t0 + ts,
+                &IntegratorSettings::default(),
+            )
+            .unwrap();
+            for k in 0..=40 {
+                let t = t0 + ts * k as f64 / 40.0;
+                let xt = DVector::from_vec(tr.at(t));
+                // Box hull always; the exact zonotope LP on every 8th sample.
+                let exact = k % 8 == run % 8;
+                let inside = r
+                    .time_interval_sets
+                    .iter()
+                    .filter(|(a, b, _)| *a <= t + 1e-12 && t <= *b + 1e-12)
+                    .any(|(_, _, z)| {
+                        z.interval_hull().contains_point_tol(&xt, 1e-9)
+                            && (!exact || z.factor_norm_of(&xt).unwrap() <= 1.0 + 1e-7)
+                    });
+                assert!(
+                    inside,
+                    "run {run}: x({t}) = {xt} outside the closed-loop set"
+                );
+            }
+            x = DVector::from_column_slice(tr.final_state());
+            assert!(
+                r.step_end_sets[i].factor_norm_of(&x).unwrap() <= 1.0 + 1e-7,
+                "run {run}: x({}) outside R",
+                t0 + ts
+            );
+        }
+    }
+}
+
+fn model_dims_w(p: &GscProblem) -> usize {
+    p.model.disturbances.len()
+}
+
+#[test]
+fn double_integrator_with_disturbances() {
+    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: "double_integrator".into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap();
+    let p = GscProblem {
+        model,
+        initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: Some(boxed(&[-0.01, -0.01], &[0.01, 0.01]).to_zonotope()),
+        target: DVector::from_vec(vec![1.0, 0.0]),
+        time_horizon: 2.0,
+        steps: 2,
+        substeps: 4,
+    };
+    let t = std::time::Instant::now();
+    let r = gsc(&p, &GscOptions::default()).unwrap();
+    eprintln!(
+        "double integrator: csize {:.4}, input margin {:.4}, {:?}",
+        r.csize,
+        r.input_margin,
+        t.elapsed()
+    );
+    assert!(r.input_margin >= -1e-9, "input margin {}", r.input_margin);
+    assert!(r.lp_max_slacks.iter().all(|s| *s < 1e-7));
+    // The final set is pulled onto the target: much smaller than the start spread around it.
+    let z_final = r.step_end_sets.last().unwrap();
+    assert!(
+        (z_final.center() - &p.target).amax() < 0.05,
+        "{}",
+        z_final.center()
+    );
+    assert!(r.csize < 0.4, "csize {}", r.csize);
+    check_by_simulation(&p, &r, 60, 1);
+}
+
+#[test]
+fn van_der_pol_small_horizon() {
+    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: "vanderpol".into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap();
+    // Thesis Tab. 5.2 set-up, shortened to t_f = 0.5 with a smaller X(0) for CI.
+    let p = GscProblem {
+        model,
+        initial_set: Zonotope::new(
+            DVector::from_vec(vec![1.4, 2.4]),
+            DMatrix::from_row_slice(2, 2, &[0.2, 0.0, 0.0, 0.2]),
+        )
+        .unwrap(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: None,
+        target: DVector::from_vec(vec![2.6, 0.6]),
+        time_horizon: 0.5,
+        steps: 2,
+        substeps: 4,
+    };
+    let t = std::time::Instant::now();
+    let r = gsc(&p, &GscOptions::default()).unwrap();
+    eprintln!(
+        "van der Pol: csize {:.4}, input margin {:.4}, {:?}",
+        r.csize,
+        r.input_margin,
+        t.elapsed()
+    );
+    assert!(r.input_margin >= -1e-9, "input margin {}", r.input_margin);
+    check_by_simulation(&p, &r, 40, 2);
+}
