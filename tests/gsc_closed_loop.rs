@@ -168,3 +168,68 @@ fn van_der_pol_small_horizon() {
     assert!(r.input_margin >= -1e-9, "input margin {}", r.input_margin);
     check_by_simulation(&p, &r, 40, 2);
 }
+
+#[test]
+fn double_integrator_with_the_zonotope_closed_loop() {
+    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: "double_integrator".into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap();
+    let p = GscProblem {
+        model,
+        initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: Some(boxed(&[-0.01, -0.01], &[0.01, 0.01]).to_zonotope()),
+        target: DVector::from_vec(vec![1.0, 0.0]),
+        time_horizon: 2.0,
+        steps: 2,
+        substeps: 4,
+    };
+    let o = GscOptions {
+        closed_loop: reachsynth::synth::gsc::ClosedLoopMethod::Lin,
+        reach_steps_per_substep: 4,
+        ..GscOptions::default()
+    };
+    let r = gsc(&p, &o).unwrap();
+    assert!(r.input_margin >= -1e-9);
+    check_by_simulation(&p, &r, 40, 3);
+}
+
+/// Thesis Tab. 5.2 (GSC row): csize 1.22 in 15.50 s with MATLAB; W = {0} (spec A-22).
+#[test]
+fn van_der_pol_thesis_benchmark() {
+    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: "vanderpol".into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap();
+    let p = GscProblem {
+        model,
+        initial_set: Zonotope::new(
+            DVector::from_vec(vec![1.4, 2.4]),
+            DMatrix::from_row_slice(2, 2, &[0.6, 0.0, 0.0, 0.6]),
+        )
+        .unwrap(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: None,
+        target: DVector::from_vec(vec![1.93, -0.47]),
+        time_horizon: 1.0,
+        steps: 2,
+        substeps: 4,
+    };
+    let t = std::time::Instant::now();
+    let r = gsc(&p, &GscOptions::default()).unwrap();
+    eprintln!(
+        "van der Pol (thesis): csize {:.4}, {:?}",
+        r.csize,
+        t.elapsed()
+    );
+    assert!(r.csize <= 1.22, "csize {} above the thesis' 1.22", r.csize);
+    assert!(r.input_margin >= -1e-9);
+    check_by_simulation(&p, &r, 50, 4);
+}

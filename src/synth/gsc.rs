@@ -18,7 +18,8 @@ use crate::optim::conic::{AffineExpr, ConicProblem, ConicSettings, OptimError};
 use crate::optim::nlp::NlpSettings;
 use crate::reach::ReachError;
 use crate::reach::lin::{InputSet, LinOptions, reach_lin};
-use crate::sets::{HPolytope, ReductionMethod, Zonotope};
+use crate::reach::poly::{PolyOptions, reach_poly};
+use crate::sets::{HPolytope, PolyZonotope, ReductionMethod, Zonotope};
 
 /// `x⁺ = c_d + A_d x + B_d u` of one substep (thesis (5.5)).
 #[derive(Debug, Clone, PartialEq)]
@@ -394,6 +395,133 @@ pub fn closed_loop_step(
     Ok(out)
 }
 
+/// Sets the rows `nx..nx+nu` of `pz` to `c_u + G_u β`, with `β` the dependent factors `ids`
+/// (the law's normalized initial factors), dropping every other contribution to those rows.
+fn set_input_rows(
+    pz: &PolyZonotope,
+    nx: usize,
+    nu: usize,
+    cu: &DVector<f64>,
+    gu: &DMatrix<f64>,
+    ids: &[u64],
+) -> Result<PolyZonotope, ReachError> {
+    let n = pz.dim();
+    let mut center = pz.center().clone();
+    center.rows_mut(nx, nu).copy_from(cu);
+    let mut dep = pz.dependent_generators().clone();
+    dep.rows_mut(nx, nu).fill(0.0);
+    let mut ind = pz.independent_generators().clone();
+    ind.rows_mut(nx, nu).fill(0.0);
+    let mut pz_ids = pz.ids().to_vec();
+    let mut exps = pz.exponents().clone();
+    for (k, &id) in ids.iter().enumerate() {
+        let row = match pz_ids.iter().position(|&x| x == id) {
+            Some(r) => r,
+            None => {
+                // The factor no longer shapes x (reduced away); it still is the law's β_k.
+                pz_ids.push(id);
+                let rows = exps.nrows();
+                exps = exps.insert_row(rows, 0);
+                rows
+            }
+        };
+        let col = (0..exps.ncols())
+            .find(|&c| (0..exps.nrows()).all(|r| exps[(r, c)] == u32::from(r == row)));
+        let col = match col {
+            Some(c) => c,
+            None => {
+                let c = exps.ncols();
+                exps = exps.insert_column(c, 0);
+                exps[(row, c)] = 1;
+                dep = dep.insert_column(c, 0.0);
+                c
+            }
+        };
+        for r in 0..nu {
+            dep[(nx + r, col)] = gu[(r, k)];
+        }
+    }
+    debug_assert_eq!(dep.nrows(), n);
+    Ok(PolyZonotope::new(center, dep, ind, exps, pz_ids)?)
+}
+
+/// Closed-loop reachability of one feedback step with polynomial zonotopes on the extended
+/// state `[x; u]` (thesis sec. 5.2.5.2; `ext` = [`crate::dynamics::ModelSpec::extended`]
+/// with 0 factors): the initial factors β are PZ factors, so the u-block of every substep is
+/// exactly `c_u + G_u β` and the dependence of x on β survives conservative polynomialization.
+#[allow(clippy::too_many_arguments)]
+pub fn closed_loop_step_poly(
+    ext: &dyn Model,
+    nx: usize,
+    nu: usize,
+    rbar: &Zonotope,
+    params: &[DMatrix<f64>],
+    w: &InputSet,
+    tc: f64,
+    reach_steps: usize,
+    opts: &PolyOptions,
+) -> Result<ClosedLoopStep, ReachError> {
+    let l = rbar.num_generators();
+    let d = ext.dims();
+    if d.states != nx + nu || d.inputs != 0 || rbar.dim() != nx {
+        return Err(ReachError::Invalid(format!(
+            "extended model has {} states and {} inputs; expected {} and 0",
+            d.states,
+            d.inputs,
+            nx + nu
+        )));
+    }
+    if params.is_empty() || params.iter().any(|p| p.shape() != (nu, 1 + l)) {
+        return Err(ReachError::Invalid(format!(
+            "parameters must be {nu}×{} per substep",
+            1 + l
+        )));
+    }
+    // [x; u] = [c; c_u] + [G; G_u] β with one dependent factor per generator.
+    let mut center = DVector::zeros(nx + nu);
+    center.rows_mut(0, nx).copy_from(rbar.center());
+    let mut gens = DMatrix::zeros(nx + nu, l);
+    gens.view_mut((0, 0), (nx, l)).copy_from(rbar.generators());
+    let start = PolyZonotope::from_zonotope(&Zonotope::new(center, gens)?);
+    let ids = start.ids().to_vec();
+    let mut z = start;
+    let step_opts = PolyOptions {
+        time_step: tc / reach_steps as f64,
+        ..*opts
+    };
+    let mut out = ClosedLoopStep {
+        time_interval: Vec::new(),
+        end: rbar.clone(),
+        inputs: Vec::new(),
+    };
+    for (j, p) in params.iter().enumerate() {
+        let cu = p.column(0).into_owned();
+        let gu = p.columns(1, l).into_owned();
+        z = set_input_rows(&z, nx, nu, &cu, &gu, &ids)?;
+        out.inputs.push(Zonotope::new(cu, gu)?);
+        let (ti, tp) = reach_poly(
+            ext,
+            &z,
+            &InputSet::none(),
+            w,
+            reach_steps,
+            &step_opts,
+            |_| Ok(()),
+        )?;
+        let t0 = j as f64 * tc;
+        for (k, s) in ti.iter().enumerate() {
+            out.time_interval.push((
+                t0 + k as f64 * step_opts.time_step,
+                t0 + (k + 1) as f64 * step_opts.time_step,
+                project(&s.to_zonotope(), 0, nx),
+            ));
+        }
+        z = tp.last().expect("reach_steps ≥ 1").clone();
+    }
+    out.end = project(&z.to_zonotope(), 0, nx);
+    Ok(out)
+}
+
 /// `min_r (d_r − ρ_Z(C_r))`: how far the zonotope lies inside the H-polytope (negative: by how
 /// much it violates it). Exact (Prop. 4.6).
 pub fn containment_margin(z: &Zonotope, hp: &HPolytope) -> f64 {
@@ -409,8 +537,10 @@ pub fn containment_margin(z: &Zonotope, hp: &HPolytope) -> f64 {
 /// Options of GSC with their defaults (spec §4, §9.3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GscOptions {
-    /// Extended horizon h in feedback steps (default: all remaining steps, ϑ = e_h: the direct
-    /// approximation of (5.1a)).
+    /// Extended horizon h in feedback steps (default 1, AROC's `extHorizon.active = false`;
+    /// `h = m_s` with ϑ = e_h is the direct approximation of (5.1a), but plans through large
+    /// intermediate sets that the nonlinear closed loop then cannot follow: on the thesis' Van
+    /// der Pol benchmark h = 2 gives csize 2.88 against 1.52 for h = 1).
     pub horizon: Option<usize>,
     /// Weights ϑ of the h targets; default e_h.
     pub weights: Option<Vec<f64>>,
@@ -424,9 +554,14 @@ pub struct GscOptions {
     /// Reference-trajectory weights (diagonals of Q_ref, R_ref).
     pub q_ref: Option<Vec<f64>>,
     pub r_ref: Option<Vec<f64>>,
-    /// Conservative-linearization steps per substep in the closed-loop verification.
+    /// Reachability steps per substep in the closed-loop verification.
     pub reach_steps_per_substep: usize,
+    /// Closed-loop verification: polynomial zonotopes on `[x; u]` (default; sec. 5.2.5.2) or
+    /// zonotopes on `[x; u; β]` with conservative linearization (sec. 5.2.5.1), which is far
+    /// more conservative on large sets (its Lagrange remainder scales with the set's size).
+    pub closed_loop: ClosedLoopMethod,
     pub reach: LinOptions,
+    pub poly: PolyOptions,
     pub lp: ConicSettings,
     pub nlp: NlpSettings,
 }
@@ -442,12 +577,25 @@ impl Default for GscOptions {
             adapted_final_set: None,
             q_ref: None,
             r_ref: None,
-            reach_steps_per_substep: 4,
+            // AROC's default is 10; 20 halves the Van der Pol csize gap (1.52 → 1.21).
+            reach_steps_per_substep: 20,
+            closed_loop: ClosedLoopMethod::Poly,
+            poly: PolyOptions {
+                time_step: 0.0,
+                taylor_terms: 20,
+                remainder: crate::reach::linear::Remainder::Elementwise,
+                zonotope_order: 30,
+                intermediate_order: 20,
+                error_order: 10,
+                reduction: ReductionMethod::Girard,
+                enlargement: 1.1,
+                max_error_iterations: 100,
+            },
             reach: LinOptions {
                 time_step: 0.0,
-                taylor_terms: 4,
+                taylor_terms: 20,
                 remainder: crate::reach::linear::Remainder::Elementwise,
-                zonotope_order: 50,
+                zonotope_order: 30,
                 reduction: ReductionMethod::Girard,
                 enlargement: 1.1,
                 max_error_iterations: 100,
@@ -456,6 +604,13 @@ impl Default for GscOptions {
             nlp: NlpSettings::default(),
         }
     }
+}
+
+/// How the closed loop is verified.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClosedLoopMethod {
+    Lin,
+    Poly,
 }
 
 /// A reach-avoid problem for GSC.
@@ -623,9 +778,13 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         })
         .collect::<Result<_, _>>()
         .map_err(GscError::Invalid)?;
+    let factors = match o.closed_loop {
+        ClosedLoopMethod::Lin => nx,
+        ClosedLoopMethod::Poly => 0,
+    };
     let ext = ExprModel::from_spec(
         p.model
-            .extended(nx)
+            .extended(factors)
             .map_err(|e| GscError::Invalid(format!("model: {e}")))?,
     )
     .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
@@ -649,7 +808,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
                 step: i,
                 source: e.into(),
             })?;
-        let h = o.horizon.unwrap_or(p.steps).min(p.steps - i).max(1);
+        let h = o.horizon.unwrap_or(1).min(p.steps - i).max(1);
         let weights = match &o.weights {
             Some(wv) if wv.len() >= h => wv[..h].to_vec(),
             Some(_) => return bad(format!("options.weights needs at least {h} entries")),
@@ -674,17 +833,30 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         })
         .map_err(|source| GscError::Lp { step: i, source })?;
         let params: Vec<DMatrix<f64>> = lp.parameters[..p.substeps].to_vec();
-        let cl = closed_loop_step(
-            &ext,
-            nx,
-            nu,
-            &rbar,
-            &params,
-            &w,
-            tc,
-            o.reach_steps_per_substep,
-            &o.reach,
-        )
+        let cl = match o.closed_loop {
+            ClosedLoopMethod::Lin => closed_loop_step(
+                &ext,
+                nx,
+                nu,
+                &rbar,
+                &params,
+                &w,
+                tc,
+                o.reach_steps_per_substep,
+                &o.reach,
+            ),
+            ClosedLoopMethod::Poly => closed_loop_step_poly(
+                &ext,
+                nx,
+                nu,
+                &rbar,
+                &params,
+                &w,
+                tc,
+                o.reach_steps_per_substep,
+                &o.poly,
+            ),
+        }
         .map_err(|source| GscError::Reach { step: i, source })?;
         let t0 = i as f64 * ts;
         for (a, b, z) in cl.time_interval {
