@@ -233,3 +233,36 @@ fn van_der_pol_thesis_benchmark() {
     assert!(r.input_margin >= -1e-9);
     check_by_simulation(&p, &r, 50, 4);
 }
+
+/// Thesis Tab. 5.1 (GSC row): csize 0.92 in 27.5 s with MATLAB; CommonRoad-form single-track
+/// model (spec A-20), W = {0}.
+#[test]
+fn bicycle_thesis_benchmark() {
+    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: "bicycle".into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap();
+    let p = GscProblem {
+        model,
+        initial_set: Zonotope::new(
+            DVector::from_vec(vec![0.0, 0.0, 0.0, 20.0, 0.0, 0.0]),
+            DMatrix::from_diagonal(&DVector::from_vec(vec![0.2, 0.02, 0.2, 0.2, 0.2, 0.2])),
+        )
+        .unwrap(),
+        input_set: HPolytope::from_box(&boxed(&[-0.4, -9.81], &[0.4, 9.81])),
+        disturbance_set: None,
+        target: DVector::from_vec(vec![0.0, 0.0, 0.0, 20.0, 20.0, 0.0]),
+        time_horizon: 1.0,
+        steps: 1,
+        substeps: 6,
+    };
+    let t = std::time::Instant::now();
+    let r = gsc(&p, &GscOptions::default()).unwrap();
+    eprintln!("bicycle (thesis): csize {:.4}, {:?}", r.csize, t.elapsed());
+    assert!(r.csize <= 0.92, "csize {} above the thesis' 0.92", r.csize);
+    assert!(r.input_margin >= -1e-9);
+    check_by_simulation(&p, &r, 30, 5);
+}
