@@ -73,6 +73,15 @@ enum Command {
         #[arg(value_enum)]
         suite: BenchSuite,
     },
+    /// Synthesize a verified controller for a reach-avoid problem (api/problem.md) and print
+    /// the controller document (api/controller.md) as JSON.
+    Synth {
+        /// Problem file (JSON), `-` for stdin.
+        problem: PathBuf,
+        /// Write the document here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
     /// print the result as JSON.
     Reach {
@@ -183,6 +192,38 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Bench {
             suite: BenchSuite::Reach,
         } => bench_reach(),
+        Command::Synth { problem, out } => {
+            let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
+            let p: reachsynth::synth::problem::SynthesisProblem =
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", problem.display()))?;
+            let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| e.to_string())?;
+            let json = serde_json::to_string(&doc).expect("documents serialize");
+            let summary = format!(
+                "{} controller: valid {}, csize {:.4}, input margin {:.4}, {:.3} s",
+                doc.controller.kind,
+                doc.checks.valid,
+                doc.metrics.csize,
+                doc.checks.input.margin,
+                doc.metrics.seconds_total
+            );
+            // The document is always written; a controller that fails a check exits non-zero.
+            let written = match out {
+                Some(path) => {
+                    std::fs::write(&path, json).map_err(|e| format!("{}: {e}", path.display()))?;
+                    format!("wrote {} ({summary})", path.display())
+                }
+                None => json,
+            };
+            if doc.checks.valid {
+                Ok(written)
+            } else {
+                println!("{written}");
+                Err(format!(
+                    "the controller failed its checks: {}",
+                    serde_json::to_string(&doc.checks).expect("checks serialize")
+                ))
+            }
+        }
         Command::Reach { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: ReachProblem =

@@ -649,6 +649,12 @@ pub struct GscResult {
     pub lp_max_slacks: Vec<f64>,
     /// csize of the final set (5.37).
     pub csize: f64,
+    /// Wall time per phase: reference trajectory, LPs, closed-loop reachability (seconds).
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+    pub seconds_reach: f64,
+    /// Clarabel iterations per LP and NLP iterations of the reference trajectory.
+    pub lp_iterations: Vec<u32>,
 }
 
 impl GscResult {
@@ -753,6 +759,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
             None => Ok(DMatrix::identity(n, n) * default),
         }
     };
+    let clock = std::time::Instant::now();
     let reference = reference_trajectory(
         &model,
         &ReferenceProblem {
@@ -788,6 +795,8 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
             .map_err(|e| GscError::Invalid(format!("model: {e}")))?,
     )
     .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+    let seconds_reference = clock.elapsed().as_secs_f64();
+    let (mut seconds_lp, mut seconds_reach) = (0.0, 0.0);
     let mut rbar = p.initial_set.clone();
     let mut out = GscResult {
         reference,
@@ -800,6 +809,10 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         lp_objectives: Vec::new(),
         lp_max_slacks: Vec::new(),
         csize: f64::NAN,
+        seconds_reference,
+        seconds_lp: 0.0,
+        seconds_reach: 0.0,
+        lp_iterations: Vec::new(),
     };
     for i in 0..p.steps {
         rbar = rbar
@@ -817,6 +830,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         let targets: Vec<DVector<f64>> = (1..=h)
             .map(|k| out.reference.states[(i + k) * p.substeps].clone())
             .collect();
+        let clock = std::time::Instant::now();
         let lp = solve_gsc_lp(&GscLp {
             steps: &lin[i * p.substeps..(i + h) * p.substeps],
             substeps: p.substeps,
@@ -833,6 +847,8 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         })
         .map_err(|source| GscError::Lp { step: i, source })?;
         let params: Vec<DMatrix<f64>> = lp.parameters[..p.substeps].to_vec();
+        seconds_lp += clock.elapsed().as_secs_f64();
+        let clock = std::time::Instant::now();
         let cl = match o.closed_loop {
             ClosedLoopMethod::Lin => closed_loop_step(
                 &ext,
@@ -858,6 +874,8 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
             ),
         }
         .map_err(|source| GscError::Reach { step: i, source })?;
+        seconds_reach += clock.elapsed().as_secs_f64();
+        out.lp_iterations.push(lp.iterations);
         let t0 = i as f64 * ts;
         for (a, b, z) in cl.time_interval {
             out.time_interval_sets.push((t0 + a, t0 + b, z));
@@ -873,6 +891,8 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         out.step_end_sets.push(cl.end.clone());
         rbar = cl.end;
     }
+    out.seconds_lp = seconds_lp;
+    out.seconds_reach = seconds_reach;
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
     Ok(out)
 }

@@ -2,6 +2,7 @@
 //! GSC, PGSC, iPGSC and ROC.
 
 pub mod gsc;
+pub mod problem;
 pub mod reference;
 
 pub use reference::{ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory};

@@ -1,0 +1,475 @@
+//! The reach-avoid problem format and the controller document of `reachsynth synth`
+//! (`api/problem.md`, `api/controller.md`).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::gsc::{ClosedLoopMethod, GscOptions, GscProblem, GscResult, containment_margin, gsc};
+use crate::dynamics::ModelRef;
+use crate::reach::TimedSet;
+use crate::sets::{HPolytope, Set, Zonotope};
+
+/// Controller synthesis algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SynthAlgorithm {
+    Gsc,
+}
+
+fn default_one() -> usize {
+    1
+}
+fn default_sigma() -> f64 {
+    1e3
+}
+fn default_reach_steps() -> usize {
+    20
+}
+fn default_taylor() -> usize {
+    20
+}
+fn default_order() -> usize {
+    30
+}
+fn default_intermediate() -> usize {
+    20
+}
+fn default_error_order() -> usize {
+    10
+}
+fn default_closed_loop() -> String {
+    "poly".into()
+}
+
+/// Options (every default written here and echoed in the document).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynthOptions {
+    /// κ, the polynomial degree of the controller template (GSC: 1).
+    #[serde(default = "default_one")]
+    pub controller_order: usize,
+    /// h, feedback steps of the extended horizon.
+    #[serde(default = "default_one")]
+    pub horizon: usize,
+    /// ϑ, one weight per horizon step (default: 0 … 0, 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights: Option<Vec<f64>>,
+    /// ζ, weight of the input norm in (5.1a).
+    #[serde(default)]
+    pub zeta: f64,
+    /// σ, penalty on the slacks of the LP's constraint rows.
+    #[serde(default = "default_sigma")]
+    pub sigma: f64,
+    /// X̃, X̃f: the adapted constraint sets the GSC LP uses (H-polytopes or boxes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapted_state_constraints: Option<Set>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapted_final_set: Option<Set>,
+    /// Diagonals of Q_ref and R_ref (defaults 100·1 and 0.01·1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_ref: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub r_ref: Option<Vec<f64>>,
+    /// Closed-loop verification: "poly" (PZs on [x; u]) or "lin" (zonotopes on [x; u; β]).
+    #[serde(default = "default_closed_loop")]
+    pub closed_loop: String,
+    #[serde(default = "default_reach_steps")]
+    pub reach_steps_per_substep: usize,
+    #[serde(default = "default_taylor")]
+    pub taylor_terms: usize,
+    #[serde(default = "default_order")]
+    pub zonotope_order: usize,
+    #[serde(default = "default_intermediate")]
+    pub intermediate_order: usize,
+    #[serde(default = "default_error_order")]
+    pub error_order: usize,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        serde_json::from_str("{}").expect("defaults deserialize")
+    }
+}
+
+/// A reach-avoid problem (`api/problem.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynthesisProblem {
+    pub model: ModelRef,
+    pub initial_set: Set,
+    pub input_set: Set,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance_set: Option<Set>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_constraints: Option<Set>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_set: Option<Set>,
+    pub target: Vec<f64>,
+    pub time_horizon: f64,
+    pub steps: usize,
+    pub substeps: usize,
+    pub algorithm: SynthAlgorithm,
+    #[serde(default)]
+    pub options: SynthOptions,
+}
+
+/// A check on the verified sets: `margin` > 0 inside by that much, < 0 violated by that much.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    pub satisfied: bool,
+    pub margin: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checks {
+    pub input: Check,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<Check>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_set: Option<Check>,
+    /// All checks satisfied: only then is the controller valid.
+    pub valid: bool,
+}
+
+/// One feedback step of a GSC controller (spec §11.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FeedbackStep {
+    pub t: [f64; 2],
+    /// Parallelotope `⟨c, G⟩` of the measured state: `β = G⁻¹(x_step − c)`.
+    pub center: Vec<f64>,
+    /// `G⁻¹`, row by row.
+    pub inverse_generators: Vec<Vec<f64>>,
+    /// Per substep `P = [c_u, G_u]` (n_u rows of 1 + l entries): `u = P [1; β]`.
+    pub parameters: Vec<Vec<Vec<f64>>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerData {
+    pub kind: String,
+    pub steps: usize,
+    pub substeps: usize,
+    pub step_duration: f64,
+    pub substep_duration: f64,
+    pub feedback_steps: Vec<FeedbackStep>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub csize: f64,
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+    pub seconds_reach: f64,
+    pub seconds_total: f64,
+    pub lp_iterations: Vec<u32>,
+    pub reference_nlp_iterations: usize,
+}
+
+/// The controller document (`api/controller.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerDocument {
+    pub format: String,
+    pub version: u32,
+    pub reachsynth_version: String,
+    pub problem: SynthesisProblem,
+    pub controller: ControllerData,
+    pub time_interval_sets: Vec<TimedSet>,
+    pub time_point_sets: Vec<TimedSet>,
+    pub final_set: Set,
+    pub checks: Checks,
+    pub metrics: Metrics,
+}
+
+pub const CONTROLLER_FORMAT: &str = "reachsynth-controller";
+pub const CONTROLLER_FORMAT_VERSION: u32 = 1;
+
+/// Synthesis failures (problem errors name the field).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SynthError {
+    #[error("{field}: {message}")]
+    Field { field: String, message: String },
+    #[error("{0}")]
+    Failed(String),
+}
+
+fn field(field: &str, message: impl Into<String>) -> SynthError {
+    SynthError::Field {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn as_polytope(name: &str, s: &Set) -> Result<HPolytope, SynthError> {
+    match s {
+        Set::Interval(b) => Ok(HPolytope::from_box(b)),
+        Set::Zonotope(z) => HPolytope::from_zonotope(z).map_err(|e| field(name, e.to_string())),
+        Set::HPolytope(h) => Ok(h.clone()),
+        other => Err(field(
+            name,
+            format!(
+                "must be an interval, zonotope or hpolytope, got {}",
+                other.type_name()
+            ),
+        )),
+    }
+}
+
+fn as_zonotope(name: &str, s: &Set) -> Result<Zonotope, SynthError> {
+    match s {
+        Set::Interval(b) => Ok(b.to_zonotope()),
+        Set::Zonotope(z) => Ok(z.clone()),
+        other => Err(field(
+            name,
+            format!("must be an interval or zonotope, got {}", other.type_name()),
+        )),
+    }
+}
+
+fn timed(t: Vec<f64>, z: &Zonotope) -> TimedSet {
+    TimedSet {
+        t,
+        set: Set::Zonotope(z.clone()),
+        interval_hull: Set::Interval(z.interval_hull()),
+    }
+}
+
+/// Runs a synthesis problem and builds its document. Checks are evaluated on the verified sets;
+/// a controller that fails one is returned with `checks.valid = false`.
+pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError> {
+    let start = std::time::Instant::now();
+    let spec = p.model.spec().map_err(|e| field("model", e.to_string()))?;
+    let nx = spec.states.len();
+    let nu = spec.inputs.len();
+    let x0 = as_zonotope("initial_set", &p.initial_set)?;
+    if x0.dim() != nx {
+        return Err(field(
+            "initial_set",
+            format!("dimension {} ≠ {nx} states", x0.dim()),
+        ));
+    }
+    let u = as_polytope("input_set", &p.input_set)?;
+    if u.dim() != nu {
+        return Err(field(
+            "input_set",
+            format!("dimension {} ≠ {nu} inputs", u.dim()),
+        ));
+    }
+    let w = match &p.disturbance_set {
+        Some(s) => Some(as_zonotope("disturbance_set", s)?),
+        None => None,
+    };
+    let x_set = match &p.state_constraints {
+        Some(s) => Some(as_polytope("state_constraints", s)?),
+        None => None,
+    };
+    let xf_set = match &p.final_set {
+        Some(s) => Some(as_polytope("final_set", s)?),
+        None => None,
+    };
+    for (name, h) in [("state_constraints", &x_set), ("final_set", &xf_set)] {
+        if let Some(h) = h
+            && h.dim() != nx
+        {
+            return Err(field(name, format!("dimension {} ≠ {nx} states", h.dim())));
+        }
+    }
+    if p.target.len() != nx || p.target.iter().any(|v| !v.is_finite()) {
+        return Err(field("target", format!("needs {nx} finite entries")));
+    }
+    if !(p.time_horizon > 0.0 && p.time_horizon.is_finite()) {
+        return Err(field("time_horizon", "must be positive"));
+    }
+    if p.steps == 0 || p.steps > 1000 {
+        return Err(field("steps", "must be in 1..=1000"));
+    }
+    if p.substeps == 0 || p.substeps > 1000 {
+        return Err(field("substeps", "must be in 1..=1000"));
+    }
+    let o = &p.options;
+    if o.controller_order != 1 {
+        return Err(field(
+            "options.controller_order",
+            "GSC templates are affine (κ = 1)",
+        ));
+    }
+    if o.horizon == 0 {
+        return Err(field("options.horizon", "must be ≥ 1"));
+    }
+    let closed_loop = match o.closed_loop.as_str() {
+        "poly" => ClosedLoopMethod::Poly,
+        "lin" => ClosedLoopMethod::Lin,
+        other => {
+            return Err(field(
+                "options.closed_loop",
+                format!("\"poly\" or \"lin\", got \"{other}\""),
+            ));
+        }
+    };
+    if o.reach_steps_per_substep == 0 || o.reach_steps_per_substep > 10_000 {
+        return Err(field(
+            "options.reach_steps_per_substep",
+            "must be in 1..=10000",
+        ));
+    }
+    if o.taylor_terms == 0
+        || o.zonotope_order == 0
+        || o.error_order == 0
+        || o.intermediate_order == 0
+    {
+        return Err(field("options", "orders and taylor_terms must be ≥ 1"));
+    }
+    let adapted = |name: &str, s: &Option<Set>| -> Result<Option<HPolytope>, SynthError> {
+        match s {
+            Some(s) => {
+                let h = as_polytope(name, s)?;
+                if h.dim() != nx {
+                    return Err(field(name, format!("dimension {} ≠ {nx}", h.dim())));
+                }
+                Ok(Some(h))
+            }
+            None => Ok(None),
+        }
+    };
+    let mut go = GscOptions {
+        horizon: Some(o.horizon),
+        weights: o.weights.clone(),
+        zeta: o.zeta,
+        sigma: o.sigma,
+        adapted_state_set: adapted(
+            "options.adapted_state_constraints",
+            &o.adapted_state_constraints,
+        )?,
+        adapted_final_set: adapted("options.adapted_final_set", &o.adapted_final_set)?,
+        q_ref: o.q_ref.clone(),
+        r_ref: o.r_ref.clone(),
+        reach_steps_per_substep: o.reach_steps_per_substep,
+        closed_loop,
+        ..GscOptions::default()
+    };
+    go.reach.taylor_terms = o.taylor_terms;
+    go.reach.zonotope_order = o.zonotope_order;
+    go.poly.taylor_terms = o.taylor_terms;
+    go.poly.zonotope_order = o.zonotope_order;
+    go.poly.intermediate_order = o.intermediate_order;
+    go.poly.error_order = o.error_order;
+    let gp = GscProblem {
+        model: spec,
+        initial_set: x0,
+        input_set: u.clone(),
+        disturbance_set: w,
+        target: DVector::from_column_slice(&p.target),
+        time_horizon: p.time_horizon,
+        steps: p.steps,
+        substeps: p.substeps,
+    };
+    let r = gsc(&gp, &go).map_err(|e| SynthError::Failed(e.to_string()))?;
+    Ok(document(p, &r, &u, x_set.as_ref(), xf_set.as_ref(), start))
+}
+
+fn document(
+    p: &SynthesisProblem,
+    r: &GscResult,
+    u: &HPolytope,
+    x_set: Option<&HPolytope>,
+    xf_set: Option<&HPolytope>,
+    start: std::time::Instant,
+) -> ControllerDocument {
+    let ts = p.time_horizon / p.steps as f64;
+    let tc = ts / p.substeps as f64;
+    let check = |margin: f64| Check {
+        satisfied: margin >= 0.0,
+        margin,
+    };
+    let input = check(r.input_margin);
+    let state = x_set.map(|x| {
+        check(
+            r.time_interval_sets
+                .iter()
+                .map(|(_, _, z)| containment_margin(z, x))
+                .fold(f64::INFINITY, f64::min),
+        )
+    });
+    let final_z = r.step_end_sets.last().expect("steps ≥ 1");
+    let final_check = xf_set.map(|xf| check(containment_margin(final_z, xf)));
+    let valid = input.satisfied
+        && state.as_ref().is_none_or(|c| c.satisfied)
+        && final_check.as_ref().is_none_or(|c| c.satisfied);
+    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+        (0..m.nrows())
+            .map(|i| m.row(i).iter().cloned().collect())
+            .collect()
+    };
+    let feedback_steps = r
+        .parallelotopes
+        .iter()
+        .zip(&r.parameters)
+        .enumerate()
+        .map(|(i, (par, params))| FeedbackStep {
+            t: [i as f64 * ts, (i + 1) as f64 * ts],
+            center: par.center().iter().cloned().collect(),
+            inverse_generators: rows(
+                &par.generators()
+                    .clone()
+                    .try_inverse()
+                    .unwrap_or_else(|| DMatrix::from_element(par.dim(), par.dim(), f64::NAN)),
+            ),
+            parameters: params.iter().map(rows).collect(),
+        })
+        .collect();
+    let mut time_point_sets = vec![timed(vec![0.0], &r.parallelotopes[0])];
+    time_point_sets.extend(
+        r.step_end_sets
+            .iter()
+            .enumerate()
+            .map(|(i, z)| timed(vec![(i + 1) as f64 * ts], z)),
+    );
+    let mut problem = p.clone();
+    // Echo the defaults that depend on the problem.
+    if problem.options.weights.is_none() {
+        let h = problem.options.horizon;
+        problem.options.weights =
+            Some((0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect());
+    }
+    let nx = p.target.len();
+    if problem.options.q_ref.is_none() {
+        problem.options.q_ref = Some(vec![100.0; nx]);
+    }
+    if problem.options.r_ref.is_none() {
+        problem.options.r_ref = Some(vec![0.01; u.dim()]);
+    }
+    ControllerDocument {
+        format: CONTROLLER_FORMAT.into(),
+        version: CONTROLLER_FORMAT_VERSION,
+        reachsynth_version: env!("CARGO_PKG_VERSION").into(),
+        problem,
+        controller: ControllerData {
+            kind: "gsc".into(),
+            steps: p.steps,
+            substeps: p.substeps,
+            step_duration: ts,
+            substep_duration: tc,
+            feedback_steps,
+        },
+        time_interval_sets: r
+            .time_interval_sets
+            .iter()
+            .map(|(a, b, z)| timed(vec![*a, *b], z))
+            .collect(),
+        time_point_sets,
+        final_set: Set::Zonotope(final_z.clone()),
+        checks: Checks {
+            input,
+            state,
+            final_set: final_check,
+            valid,
+        },
+        metrics: Metrics {
+            csize: r.csize,
+            seconds_reference: r.seconds_reference,
+            seconds_lp: r.seconds_lp,
+            seconds_reach: r.seconds_reach,
+            seconds_total: start.elapsed().as_secs_f64(),
+            lp_iterations: r.lp_iterations.clone(),
+            reference_nlp_iterations: r.reference.nlp_iterations,
+        },
+    }
+}

@@ -1,0 +1,115 @@
+//! `reachsynth synth`: the controller document, failing checks, and field-naming errors.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn synth(input: &str) -> (i32, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        .args(["synth", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+/// A small Van der Pol problem (Tab. 5.2 set-up with a shorter horizon and smaller X(0)).
+fn problem(extra: &str) -> String {
+    format!(
+        r#"{{
+  "model": "vanderpol",
+  "initial_set": {{"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.2, 0], [0, 0.2]]}},
+  "input_set": {{"type": "interval", "lower": [-2], "upper": [2]}},
+  "target": [2.6, 0.6],
+  "time_horizon": 0.5,
+  "steps": 2,
+  "substeps": 4,
+  "algorithm": "gsc"{extra}
+}}"#
+    )
+}
+
+#[test]
+fn document_has_controller_sets_checks_and_metrics() {
+    let (code, out, err) = synth(&problem(""));
+    assert_eq!(code, 0, "{err}");
+    let doc: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(doc["format"], "reachsynth-controller");
+    assert_eq!(doc["version"], 1);
+    assert_eq!(doc["checks"]["valid"], true);
+    assert!(doc["checks"]["input"]["margin"].as_f64().unwrap() >= 0.0);
+    // Defaults are echoed.
+    assert_eq!(doc["problem"]["options"]["horizon"], 1);
+    assert_eq!(doc["problem"]["options"]["closed_loop"], "poly");
+    assert_eq!(doc["problem"]["options"]["weights"], serde_json::json!([1.0]));
+    // Controller data: 2 feedback steps of 4 substeps, P is 1 × 3.
+    let steps = doc["controller"]["feedback_steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 2);
+    let par = steps[0]["parameters"].as_array().unwrap();
+    assert_eq!(par.len(), 4);
+    assert_eq!(par[0].as_array().unwrap().len(), 1);
+    assert_eq!(par[0][0].as_array().unwrap().len(), 3);
+    // The first feedback step's parallelotope is X(0): G⁻¹ = diag(5, 5).
+    let inv = &steps[0]["inverse_generators"];
+    assert!((inv[0][0].as_f64().unwrap() - 5.0).abs() < 1e-12);
+    // Sets in the reach format; csize consistent with the final set.
+    let ti = doc["time_interval_sets"].as_array().unwrap();
+    assert_eq!(ti.len(), 2 * 4 * 20);
+    assert_eq!(ti[0]["set"]["type"], "zonotope");
+    assert_eq!(doc["time_point_sets"].as_array().unwrap().len(), 3);
+    let fin = &doc["final_set"];
+    let c: Vec<f64> = serde_json::from_value(fin["center"].clone()).unwrap();
+    let g: Vec<Vec<f64>> = serde_json::from_value(fin["generators"].clone()).unwrap();
+    let csize = (c[0] - 2.6).abs()
+        + (c[1] - 0.6).abs()
+        + g.iter().flatten().map(|v| v.abs()).sum::<f64>();
+    assert!((doc["metrics"]["csize"].as_f64().unwrap() - csize).abs() < 1e-9);
+}
+
+#[test]
+fn violated_final_set_is_reported_with_its_margin_and_a_nonzero_exit() {
+    // X_f = target ± 0.01: far smaller than any verified final set.
+    let (code, out, err) = synth(&problem(
+        r#", "final_set": {"type": "interval", "lower": [2.59, 0.59], "upper": [2.61, 0.61]}"#,
+    ));
+    assert_ne!(code, 0);
+    assert!(err.contains("failed its checks"), "{err}");
+    let doc: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(doc["checks"]["valid"], false);
+    assert_eq!(doc["checks"]["final_set"]["satisfied"], false);
+    assert!(doc["checks"]["final_set"]["margin"].as_f64().unwrap() < 0.0);
+}
+
+#[test]
+fn malformed_problems_name_the_field() {
+    for (extra, needle) in [
+        (r#", "bogus": 1"#, "bogus"),
+        (r#", "options": {"horizon": 0}"#, "options.horizon"),
+        (r#", "options": {"closed_loop": "magic"}"#, "options.closed_loop"),
+        (r#", "options": {"controller_order": 2}"#, "options.controller_order"),
+        (
+            r#", "state_constraints": {"type": "interval", "lower": [0], "upper": [1]}"#,
+            "state_constraints",
+        ),
+    ] {
+        let (code, _, err) = synth(&problem(extra));
+        assert_ne!(code, 0, "{extra}");
+        assert!(err.contains(needle), "{extra}: {err}");
+    }
+    let bad_target = problem("").replace("[2.6, 0.6]", "[2.6]");
+    let (code, _, err) = synth(&bad_target);
+    assert_ne!(code, 0);
+    assert!(err.contains("target"), "{err}");
+}
