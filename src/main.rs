@@ -82,6 +82,22 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Evaluate a controller document's law: one JSON request per stdin line,
+    /// `{"t": …, "x_step": […], "x": […]}` or an array of them; one JSON answer per line,
+    /// `{"u": […]}` or `{"error": "…"}` (arrays answered by arrays).
+    Control {
+        /// Controller document (api/controller.md).
+        controller: PathBuf,
+    },
+    /// Closed-loop random simulation of a controller document: every sample against the
+    /// verified sets, U, X and X_f. Prints a JSON summary; exits non-zero on any violation.
+    Verify {
+        controller: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
     /// print the result as JSON.
     Reach {
@@ -224,6 +240,28 @@ fn run(cli: Cli) -> Result<String, String> {
                 ))
             }
         }
+        Command::Control { controller } => {
+            let doc = load_controller(&controller)?;
+            control_loop(&doc)
+        }
+        Command::Verify {
+            controller,
+            samples,
+            seed,
+        } => {
+            if samples == 0 || samples > 1_000_000 {
+                return Err("--samples must be in 1..=1000000".into());
+            }
+            let doc = load_controller(&controller)?;
+            let report = reachsynth::synth::problem::verify(&doc, samples, seed)?;
+            let json = serde_json::to_string_pretty(&report).expect("reports serialize");
+            if report.violations.is_empty() {
+                Ok(json)
+            } else {
+                println!("{json}");
+                Err(format!("{} violation(s) found", report.violations.len()))
+            }
+        }
         Command::Reach { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: ReachProblem =
@@ -334,10 +372,85 @@ fn bench_reach() -> Result<String, String> {
     Ok(out.trim_end().to_string())
 }
 
+fn load_controller(
+    path: &PathBuf,
+) -> Result<reachsynth::synth::problem::ControllerDocument, String> {
+    let text = read_input(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let doc: reachsynth::synth::problem::ControllerDocument =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    if doc.format != reachsynth::synth::problem::CONTROLLER_FORMAT
+        || doc.version != reachsynth::synth::problem::CONTROLLER_FORMAT_VERSION
+    {
+        return Err(format!(
+            "{}: not a reachsynth controller document of version {}",
+            path.display(),
+            reachsynth::synth::problem::CONTROLLER_FORMAT_VERSION
+        ));
+    }
+    Ok(doc)
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControlRequest {
+    t: f64,
+    x_step: Vec<f64>,
+    #[serde(default)]
+    #[allow(dead_code)] // piecewise-constant laws use only x_step
+    x: Option<Vec<f64>>,
+}
+
+fn control_answer(
+    doc: &reachsynth::synth::problem::ControllerDocument,
+    v: serde_json::Value,
+) -> serde_json::Value {
+    match serde_json::from_value::<ControlRequest>(v) {
+        Ok(r) => match doc.control(r.t, &r.x_step) {
+            Ok(u) => serde_json::json!({ "u": u }),
+            Err(e) => serde_json::json!({ "error": e }),
+        },
+        Err(e) => serde_json::json!({ "error": format!("request: {e}") }),
+    }
+}
+
+/// Streams answers: one line per request line, flushed, so a simulator can drive the law.
+fn control_loop(doc: &reachsynth::synth::problem::ControllerDocument) -> Result<String, String> {
+    use std::io::{BufRead, Write};
+    let stdin = std::io::stdin();
+    let mut stdout = std::io::stdout().lock();
+    for line in stdin.lock().lines() {
+        let line = line.map_err(|e| format!("stdin: {e}"))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        if line.len() > 10_000_000 {
+            writeln!(
+                stdout,
+                "{}",
+                serde_json::json!({"error": "request longer than 10 MB"})
+            )
+            .map_err(|e| e.to_string())?;
+            continue;
+        }
+        let answer = match serde_json::from_str::<serde_json::Value>(&line) {
+            Ok(serde_json::Value::Array(items)) => serde_json::Value::Array(
+                items.into_iter().map(|v| control_answer(doc, v)).collect(),
+            ),
+            Ok(v) => control_answer(doc, v),
+            Err(e) => serde_json::json!({ "error": format!("invalid JSON: {e}") }),
+        };
+        writeln!(stdout, "{answer}").map_err(|e| e.to_string())?;
+        stdout.flush().map_err(|e| e.to_string())?;
+    }
+    Ok(String::new())
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(out) => {
-            println!("{out}");
+            if !out.is_empty() {
+                println!("{out}");
+            }
             ExitCode::SUCCESS
         }
         Err(e) => {

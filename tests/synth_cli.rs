@@ -53,7 +53,10 @@ fn document_has_controller_sets_checks_and_metrics() {
     // Defaults are echoed.
     assert_eq!(doc["problem"]["options"]["horizon"], 1);
     assert_eq!(doc["problem"]["options"]["closed_loop"], "poly");
-    assert_eq!(doc["problem"]["options"]["weights"], serde_json::json!([1.0]));
+    assert_eq!(
+        doc["problem"]["options"]["weights"],
+        serde_json::json!([1.0])
+    );
     // Controller data: 2 feedback steps of 4 substeps, P is 1 × 3.
     let steps = doc["controller"]["feedback_steps"].as_array().unwrap();
     assert_eq!(steps.len(), 2);
@@ -72,9 +75,8 @@ fn document_has_controller_sets_checks_and_metrics() {
     let fin = &doc["final_set"];
     let c: Vec<f64> = serde_json::from_value(fin["center"].clone()).unwrap();
     let g: Vec<Vec<f64>> = serde_json::from_value(fin["generators"].clone()).unwrap();
-    let csize = (c[0] - 2.6).abs()
-        + (c[1] - 0.6).abs()
-        + g.iter().flatten().map(|v| v.abs()).sum::<f64>();
+    let csize =
+        (c[0] - 2.6).abs() + (c[1] - 0.6).abs() + g.iter().flatten().map(|v| v.abs()).sum::<f64>();
     assert!((doc["metrics"]["csize"].as_f64().unwrap() - csize).abs() < 1e-9);
 }
 
@@ -97,8 +99,14 @@ fn malformed_problems_name_the_field() {
     for (extra, needle) in [
         (r#", "bogus": 1"#, "bogus"),
         (r#", "options": {"horizon": 0}"#, "options.horizon"),
-        (r#", "options": {"closed_loop": "magic"}"#, "options.closed_loop"),
-        (r#", "options": {"controller_order": 2}"#, "options.controller_order"),
+        (
+            r#", "options": {"closed_loop": "magic"}"#,
+            "options.closed_loop",
+        ),
+        (
+            r#", "options": {"controller_order": 2}"#,
+            "options.controller_order",
+        ),
         (
             r#", "state_constraints": {"type": "interval", "lower": [0], "upper": [1]}"#,
             "state_constraints",
@@ -112,4 +120,85 @@ fn malformed_problems_name_the_field() {
     let (code, _, err) = synth(&bad_target);
     assert_ne!(code, 0);
     assert!(err.contains("target"), "{err}");
+}
+
+#[test]
+fn the_documented_example_problem_parses() {
+    let md =
+        std::fs::read_to_string(format!("{}/api/problem.md", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let start = md.find("```json").unwrap() + 7;
+    let end = start + md[start..].find("```").unwrap();
+    let p: reachsynth::synth::problem::SynthesisProblem =
+        serde_json::from_str(&md[start..end]).unwrap();
+    assert_eq!(p.steps, 2);
+    for name in ["vanderpol_gsc.json", "bicycle_gsc.json"] {
+        let path = format!("{}/examples/problems/{name}", env!("CARGO_MANIFEST_DIR"));
+        let _: reachsynth::synth::problem::SynthesisProblem =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap())
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+fn run(args: &[&str], input: &str) -> (i32, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+#[test]
+fn control_streams_answers_and_verify_finds_no_violation() {
+    let dir = std::env::temp_dir().join(format!("reachsynth-synth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let doc_path = dir.join("vdp.json");
+    let (code, out, err) = synth(&problem(""));
+    assert_eq!(code, 0, "{err}");
+    std::fs::write(&doc_path, &out).unwrap();
+    let doc: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // The law by hand for t in substep 1 of step 0 at x_step = c + G·(0.5, −0.25).
+    let step = &doc["controller"]["feedback_steps"][0];
+    let c: Vec<f64> = serde_json::from_value(step["center"].clone()).unwrap();
+    let x_step = [c[0] + 0.2 * 0.5, c[1] - 0.2 * 0.25];
+    let p: Vec<f64> = serde_json::from_value(step["parameters"][1][0].clone()).unwrap();
+    let want = p[0] + p[1] * 0.5 - p[2] * 0.25;
+    let request = format!(
+        "{{\"t\": 0.07, \"x_step\": [{}, {}], \"x\": [0, 0]}}\n[{{\"t\": -3, \"x_step\": [0, 0]}}]\n{{\"t\": 0.1}}\n",
+        x_step[0], x_step[1]
+    );
+    let (code, out, err) = run(&["control", doc_path.to_str().unwrap()], &request);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert!((lines[0]["u"][0].as_f64().unwrap() - want).abs() < 1e-12, "{}", lines[0]);
+    assert!(lines[1][0]["error"].as_str().unwrap().contains("outside"));
+    assert!(lines[2]["error"].as_str().unwrap().contains("x_step"));
+    // Closed-loop simulation against the verified sets.
+    let (code, out, err) = run(
+        &["verify", doc_path.to_str().unwrap(), "--samples", "200"],
+        "",
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(report["samples"], 200);
+    assert!(report["worst_set_norm"].as_f64().unwrap() <= 1.0 + 1e-7);
+    assert!(report["violations"].as_array().unwrap().is_empty());
+    std::fs::remove_dir_all(&dir).ok();
 }

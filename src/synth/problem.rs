@@ -473,3 +473,200 @@ fn document(
         },
     }
 }
+
+impl ControllerDocument {
+    /// The online law (api/controller.md): `u` for time `t` and the state `x_step` measured at
+    /// the start of the feedback step containing `t`. `O(n_x² + n_u n_x)`.
+    pub fn control(&self, t: f64, x_step: &[f64]) -> Result<Vec<f64>, String> {
+        let c = &self.controller;
+        let tf = c.step_duration * c.steps as f64;
+        let tol = 1e-9 * tf.max(1.0);
+        if !t.is_finite() || t < -tol || t > tf + tol {
+            return Err(format!("t = {t} outside [0, {tf}]"));
+        }
+        let i = ((t / c.step_duration).floor().max(0.0) as usize).min(c.steps - 1);
+        let local = t - i as f64 * c.step_duration;
+        let j = ((local / c.substep_duration).floor().max(0.0) as usize).min(c.substeps - 1);
+        let step = &c.feedback_steps[i];
+        let n = step.center.len();
+        if x_step.len() != n || x_step.iter().any(|v| !v.is_finite()) {
+            return Err(format!("x_step needs {n} finite entries"));
+        }
+        let d: Vec<f64> = (0..n).map(|k| x_step[k] - step.center[k]).collect();
+        let beta: Vec<f64> = step
+            .inverse_generators
+            .iter()
+            .map(|row| row.iter().zip(&d).map(|(a, b)| a * b).sum())
+            .collect();
+        Ok(step.parameters[j]
+            .iter()
+            .map(|row| row[0] + row[1..].iter().zip(&beta).map(|(a, b)| a * b).sum::<f64>())
+            .collect())
+    }
+}
+
+/// Outcome of [`verify`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VerifyReport {
+    pub samples: usize,
+    pub checked_states: usize,
+    pub checked_inputs: usize,
+    /// Largest factor norm of a sampled state in the zonotope covering its time (≤ 1 inside).
+    pub worst_set_norm: f64,
+    /// Largest input-constraint violation (≤ 0 inside).
+    pub worst_input_violation: f64,
+    /// Largest state-constraint / final-set violation (≤ 0 inside), if those sets are given.
+    pub worst_state_violation: Option<f64>,
+    pub worst_final_violation: Option<f64>,
+    /// The first violations found (at most 20), human-readable.
+    pub violations: Vec<String>,
+}
+
+/// Closed-loop random simulation of a controller document with DOPRI5: `samples` initial states
+/// from X(0) (vertices among them), piecewise-constant disturbances from W with extreme values,
+/// every sample checked against the time-interval set covering its time (exact zonotope
+/// membership), U, X and X_f.
+pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<VerifyReport, String> {
+    use crate::dynamics::{
+        IntegratorSettings, PiecewiseConstant, random_piecewise_constant, simulate,
+    };
+    let p = &doc.problem;
+    let model = p.model.compile().map_err(|e| format!("model: {e}"))?;
+    let dims = crate::dynamics::Model::dims(&model);
+    let u_set = as_polytope("input_set", &p.input_set).map_err(|e| e.to_string())?;
+    let x_set = match &p.state_constraints {
+        Some(s) => Some(as_polytope("state_constraints", s).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let xf_set = match &p.final_set {
+        Some(s) => Some(as_polytope("final_set", s).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let sets: Vec<(f64, f64, Zonotope)> = doc
+        .time_interval_sets
+        .iter()
+        .map(|s| match &s.set {
+            Set::Zonotope(z) => Ok((s.t[0], s.t[1], z.clone())),
+            other => Err(format!("time-interval set of type {}", other.type_name())),
+        })
+        .collect::<Result<_, _>>()?;
+    let mut rng = crate::rng::SplitMix64::new(seed);
+    let x0s = p
+        .initial_set
+        .sample(&mut rng, samples, 0.4)
+        .map_err(|e| e.to_string())?;
+    let c = &doc.controller;
+    let mut report = VerifyReport {
+        samples,
+        checked_states: 0,
+        checked_inputs: 0,
+        worst_set_norm: 0.0,
+        worst_input_violation: f64::NEG_INFINITY,
+        worst_state_violation: x_set.as_ref().map(|_| f64::NEG_INFINITY),
+        worst_final_violation: xf_set.as_ref().map(|_| f64::NEG_INFINITY),
+        violations: Vec::new(),
+    };
+    let note = |r: &mut VerifyReport, msg: String| {
+        if r.violations.len() < 20 {
+            r.violations.push(msg);
+        }
+    };
+    for (run, x0) in x0s.iter().enumerate() {
+        let mut x = x0.iter().cloned().collect::<Vec<f64>>();
+        for i in 0..c.steps {
+            let t0 = i as f64 * c.step_duration;
+            let t1 = t0 + c.step_duration;
+            let mut values = Vec::with_capacity(c.substeps);
+            for j in 0..c.substeps {
+                let t = t0 + (j as f64 + 0.5) * c.substep_duration;
+                let u = doc.control(t, &x)?;
+                let viol = u_set
+                    .max_violation(&DVector::from_column_slice(&u))
+                    .map_err(|e| e.to_string())?;
+                report.worst_input_violation = report.worst_input_violation.max(viol);
+                report.checked_inputs += 1;
+                if viol > 1e-9 {
+                    note(
+                        &mut report,
+                        format!("sample {run}: u = {u:?} at t = {t} violates U by {viol:.3e}"),
+                    );
+                }
+                values.push(u);
+            }
+            let signal = PiecewiseConstant {
+                times: (0..c.substeps)
+                    .map(|j| t0 + j as f64 * c.substep_duration)
+                    .collect(),
+                values,
+            };
+            let w = match &p.disturbance_set {
+                Some(s) => random_piecewise_constant(s, t0, t1, 1 + run % 6, 0.7, &mut rng)
+                    .map_err(|e| e.to_string())?,
+                None => PiecewiseConstant::constant(t0, vec![0.0; dims.disturbances]),
+            };
+            let tr = simulate(
+                &model,
+                &x,
+                &signal,
+                &w,
+                t0,
+                t1,
+                &IntegratorSettings::default(),
+            )
+            .map_err(|e| e.to_string())?;
+            for k in 0..=24 {
+                let t = t0 + c.step_duration * k as f64 / 24.0;
+                let xt = DVector::from_vec(tr.at(t));
+                let mut best = f64::INFINITY;
+                for (a, b, z) in &sets {
+                    if *a <= t + 1e-12 && t <= *b + 1e-12 {
+                        let hull = z.interval_hull();
+                        let norm = if hull.contains_point_tol(&xt, 1e-9) {
+                            z.factor_norm_of(&xt).map_err(|e| e.to_string())?
+                        } else {
+                            f64::INFINITY
+                        };
+                        best = best.min(norm);
+                    }
+                }
+                report.checked_states += 1;
+                if best > report.worst_set_norm {
+                    report.worst_set_norm = best;
+                }
+                if best > 1.0 + 1e-7 {
+                    note(
+                        &mut report,
+                        format!(
+                            "sample {run}: x({t}) = {:?} outside the verified set",
+                            xt.as_slice()
+                        ),
+                    );
+                }
+                if let (Some(xs), Some(w)) = (&x_set, report.worst_state_violation.as_mut()) {
+                    let v = xs.max_violation(&xt).map_err(|e| e.to_string())?;
+                    *w = w.max(v);
+                    if v > 1e-9 {
+                        note(
+                            &mut report,
+                            format!("sample {run}: x({t}) violates X by {v:.3e}"),
+                        );
+                    }
+                }
+            }
+            x = tr.final_state().to_vec();
+        }
+        if let (Some(xf), Some(w)) = (&xf_set, report.worst_final_violation.as_mut()) {
+            let v = xf
+                .max_violation(&DVector::from_column_slice(&x))
+                .map_err(|e| e.to_string())?;
+            *w = w.max(v);
+            if v > 1e-9 {
+                note(
+                    &mut report,
+                    format!("sample {run}: x(t_f) violates X_f by {v:.3e}"),
+                );
+            }
+        }
+    }
+    Ok(report)
+}
