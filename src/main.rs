@@ -113,6 +113,8 @@ enum Command {
 enum BenchSuite {
     /// Reachability: the example problems and a tanks scaling series with "lin".
     Reach,
+    /// Synthesis: the thesis benchmarks of examples/problems beside the thesis' numbers.
+    Synth,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -208,6 +210,9 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Bench {
             suite: BenchSuite::Reach,
         } => bench_reach(),
+        Command::Bench {
+            suite: BenchSuite::Synth,
+        } => bench_synth(),
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: reachsynth::synth::problem::SynthesisProblem =
@@ -367,6 +372,46 @@ fn bench_reach() -> Result<String, String> {
         out.push_str(&format!(
             "| {name} | {:?} | {} | {:.4} | {} | {:.6} |\n",
             r.stats.algorithm, r.stats.steps, r.stats.seconds, r.stats.max_generators, width
+        ));
+    }
+    Ok(out.trim_end().to_string())
+}
+
+/// The synthesis benchmark table: thesis Tab. 5.1 and 5.2 (MATLAB on an i7-9700K) beside
+/// reachsynth's wall time and csize (5.37).
+fn bench_synth() -> Result<String, String> {
+    let cases = [
+        (
+            "bicycle",
+            include_str!("../examples/problems/bicycle_gsc.json"),
+            27.5,
+            0.92,
+        ),
+        (
+            "vanderpol",
+            include_str!("../examples/problems/vanderpol_gsc.json"),
+            15.50,
+            1.22,
+        ),
+    ];
+    let mut out = String::from(
+        "| case | algorithm | κ | seconds | csize | valid | thesis seconds | thesis csize | speed-up |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, text, t_thesis, c_thesis) in cases {
+        let p: reachsynth::synth::problem::SynthesisProblem =
+            serde_json::from_str(text).map_err(|e| format!("{name}: {e}"))?;
+        let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| format!("{name}: {e}"))?;
+        let m = &doc.metrics;
+        out.push_str(&format!(
+            "| {name} | gsc | {} | {:.3} (ref {:.3}, LP {:.3}, reach {:.3}) | {:.4} | {} | {t_thesis} | {c_thesis} | {:.0}× |\n",
+            p.options.controller_order,
+            m.seconds_total,
+            m.seconds_reference,
+            m.seconds_lp,
+            m.seconds_reach,
+            m.csize,
+            doc.checks.valid,
+            t_thesis / m.seconds_total
         ));
     }
     Ok(out.trim_end().to_string())

@@ -187,7 +187,11 @@ fn control_streams_answers_and_verify_finds_no_violation() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 3);
-    assert!((lines[0]["u"][0].as_f64().unwrap() - want).abs() < 1e-12, "{}", lines[0]);
+    assert!(
+        (lines[0]["u"][0].as_f64().unwrap() - want).abs() < 1e-12,
+        "{}",
+        lines[0]
+    );
     assert!(lines[1][0]["error"].as_str().unwrap().contains("outside"));
     assert!(lines[2]["error"].as_str().unwrap().contains("x_step"));
     // Closed-loop simulation against the verified sets.
