@@ -10,6 +10,30 @@ use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Set, Zonotope};
 use reachsynth::synth::gsc::{GscOptions, GscProblem, GscResult, gsc};
 
+fn builtin(name: &str) -> reachsynth::dynamics::ModelSpec {
+    ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
+        builtin: name.into(),
+        n: None,
+        parameters: Default::default(),
+    })
+    .spec()
+    .unwrap()
+}
+
+/// The double integrator from the box ±0.1 to (1, 0) in 2 s, |u| ≤ 2, |w| ≤ 0.01.
+fn double_integrator_problem() -> GscProblem {
+    GscProblem {
+        model: builtin("double_integrator"),
+        initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: Some(boxed(&[-0.01, -0.01], &[0.01, 0.01]).to_zonotope()),
+        target: DVector::from_vec(vec![1.0, 0.0]),
+        time_horizon: 2.0,
+        steps: 2,
+        substeps: 4,
+    }
+}
+
 fn boxed(lo: &[f64], hi: &[f64]) -> IntervalBox {
     IntervalBox::new(
         DVector::from_column_slice(lo),
@@ -49,7 +73,7 @@ fn check_by_simulation(p: &GscProblem, r: &GscResult, runs: usize, seed: u64) {
                 Some(s) => {
                     random_piecewise_constant(s, t0, t0 + ts, 1 + run % 4, 0.7, &mut rng).unwrap()
                 }
-                None => PiecewiseConstant::constant(t0, vec![0.0; model_dims_w(p)]),
+                None => PiecewiseConstant::constant(t0, vec![0.0; p.model.disturbances.len()]),
             };
             let tr = simulate(
                 &model,
@@ -89,29 +113,9 @@ fn check_by_simulation(p: &GscProblem, r: &GscResult, runs: usize, seed: u64) {
     }
 }
 
-fn model_dims_w(p: &GscProblem) -> usize {
-    p.model.disturbances.len()
-}
-
 #[test]
 fn double_integrator_with_disturbances() {
-    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: "double_integrator".into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap();
-    let p = GscProblem {
-        model,
-        initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
-        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
-        disturbance_set: Some(boxed(&[-0.01, -0.01], &[0.01, 0.01]).to_zonotope()),
-        target: DVector::from_vec(vec![1.0, 0.0]),
-        time_horizon: 2.0,
-        steps: 2,
-        substeps: 4,
-    };
+    let p = double_integrator_problem();
     let t = std::time::Instant::now();
     let r = gsc(&p, &GscOptions::default()).unwrap();
     eprintln!(
@@ -135,13 +139,7 @@ fn double_integrator_with_disturbances() {
 
 #[test]
 fn van_der_pol_small_horizon() {
-    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: "vanderpol".into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap();
+    let model = builtin("vanderpol");
     // Thesis Tab. 5.2 set-up, shortened to t_f = 0.5 with a smaller X(0) for CI.
     let p = GscProblem {
         model,
@@ -171,23 +169,7 @@ fn van_der_pol_small_horizon() {
 
 #[test]
 fn double_integrator_with_the_zonotope_closed_loop() {
-    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: "double_integrator".into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap();
-    let p = GscProblem {
-        model,
-        initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
-        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
-        disturbance_set: Some(boxed(&[-0.01, -0.01], &[0.01, 0.01]).to_zonotope()),
-        target: DVector::from_vec(vec![1.0, 0.0]),
-        time_horizon: 2.0,
-        steps: 2,
-        substeps: 4,
-    };
+    let p = double_integrator_problem();
     let o = GscOptions {
         closed_loop: reachsynth::synth::gsc::ClosedLoopMethod::Lin,
         reach_steps_per_substep: 4,
@@ -201,13 +183,7 @@ fn double_integrator_with_the_zonotope_closed_loop() {
 /// Thesis Tab. 5.2 (GSC row): csize 1.22 in 15.50 s with MATLAB; W = {0} (spec A-22).
 #[test]
 fn van_der_pol_thesis_benchmark() {
-    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: "vanderpol".into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap();
+    let model = builtin("vanderpol");
     let p = GscProblem {
         model,
         initial_set: Zonotope::new(
@@ -238,13 +214,7 @@ fn van_der_pol_thesis_benchmark() {
 /// model (spec A-20), W = {0}.
 #[test]
 fn bicycle_thesis_benchmark() {
-    let model = ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: "bicycle".into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap();
+    let model = builtin("bicycle");
     let p = GscProblem {
         model,
         initial_set: Zonotope::new(

@@ -4,25 +4,7 @@ use std::io::Write;
 use std::process::{Command, Stdio};
 
 fn synth(input: &str) -> (i32, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
-        .args(["synth", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.code().unwrap(),
-        String::from_utf8(out.stdout).unwrap(),
-        String::from_utf8(out.stderr).unwrap(),
-    )
+    run(&["synth", "-"], input)
 }
 
 /// A small Van der Pol problem (Tab. 5.2 set-up with a shorter horizon and smaller X(0)).

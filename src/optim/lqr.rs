@@ -151,26 +151,25 @@ impl Lyapunov {
     }
 }
 
+/// `(M⁻¹, |det M|^{1/k})` for the k×k matrix `M` from one LU factorization: the inverse and
+/// the determinant scaling of a Newton step of the matrix sign function (Byers).
+fn inverse_and_det_scale(m: &DMatrix<f64>) -> Option<(DMatrix<f64>, f64)> {
+    let lu = m.clone().lu();
+    let logdet: f64 = lu.u().diagonal().iter().map(|v| v.abs().ln()).sum();
+    let scale = (logdet / m.nrows() as f64).exp();
+    if !scale.is_finite() || scale == 0.0 {
+        return None;
+    }
+    Some((lu.try_inverse()?, scale))
+}
+
 /// `AᵀY + YA + C = 0` for Hurwitz `A` by the sign function of `[[Aᵀ, C], [0, −A]]`, whose
 /// top-right block converges to `2Y` (Roberts 1971).
 fn lyapunov_sign(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<DMatrix<f64>, LqrError> {
-    let n = a.nrows();
     let mut e = a.transpose();
     let mut cc = c.clone();
     for _ in 0..100 {
-        let lu = e.clone().lu();
-        let e_inv = lu
-            .try_inverse()
-            .ok_or(LqrError::Singular("Lyapunov sign"))?;
-        let logdet: f64 = e
-            .clone()
-            .lu()
-            .u()
-            .diagonal()
-            .iter()
-            .map(|v| v.abs().ln())
-            .sum();
-        let s = (logdet / n as f64).exp();
+        let (e_inv, s) = inverse_and_det_scale(&e).ok_or(LqrError::Singular("Lyapunov sign"))?;
         let e_next = (&e / s + &e_inv * s) * 0.5;
         cc = (&cc / s + &e_inv * &cc * e_inv.transpose() * s) * 0.5;
         let diff = (&e_next - &e).abs().sum();
@@ -230,15 +229,7 @@ pub fn care(
     let mut converged = false;
     for it in 1..=100 {
         iterations = it;
-        let lu = z.clone().lu();
-        let logdet: f64 = lu.u().diagonal().iter().map(|v| v.abs().ln()).sum();
-        let z_inv = lu
-            .try_inverse()
-            .ok_or(LqrError::SignNotConverged(iterations))?;
-        let c = (logdet / (2 * n) as f64).exp();
-        if !c.is_finite() || c == 0.0 {
-            return Err(LqrError::SignNotConverged(iterations));
-        }
+        let (z_inv, c) = inverse_and_det_scale(&z).ok_or(LqrError::SignNotConverged(iterations))?;
         let next = (&z / c + &z_inv * c) * 0.5;
         let diff = (&next - &z).abs().sum();
         z = next;

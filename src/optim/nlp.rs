@@ -523,13 +523,22 @@ pub fn solve(
         let (k_now, best_lambda, best_mu) = best_at_point.clone().expect("set above");
         last_kkt = k_now;
         let dnorm = step.d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let converged = k_now.stationarity <= settings.tolerance
-            && k_now.feasibility <= settings.tolerance
+        let viol = l1_violation(&pt.g, &pt.h);
+        let pred = -step.model_change;
+        let phi_scale = 1.0 + pt.f.abs() + nu * viol;
+        let feasible = k_now.feasibility <= settings.tolerance;
+        let converged = feasible
+            && k_now.stationarity <= settings.tolerance
             && k_now.complementarity <= settings.tolerance;
-        if converged
-            || (dnorm <= 1e-15 * (1.0 + pt.z.iter().fold(0.0f64, |m, v| m.max(v.abs())))
-                && k_now.feasibility <= settings.tolerance)
-        {
+        let null_step =
+            feasible && dnorm <= 1e-15 * (1.0 + pt.z.iter().fold(0.0f64, |m, v| m.max(v.abs())));
+        // The QP predicts no decrease above rounding: the point is as stationary as the
+        // arithmetic allows (residuals reported as measured).
+        let stalled = feasible
+            && pred <= 100.0 * f64::EPSILON * phi_scale
+            && k_now.stationarity <= 1e3 * settings.tolerance
+            && k_now.complementarity <= 1e3 * settings.tolerance;
+        if converged || null_step || stalled {
             return Ok(NlpSolution {
                 objective: pt.f,
                 z: pt.z,
@@ -541,7 +550,6 @@ pub fn solve(
                 settings: settings.clone(),
             });
         }
-        let viol = l1_violation(&pt.g, &pt.h);
         if nu >= settings.max_penalty && viol > settings.tolerance {
             // Linearized constraints cannot be satisfied even at the largest penalty.
             let lin_viol = {
@@ -557,26 +565,6 @@ pub fn solve(
                     z: pt.z,
                 });
             }
-        }
-        let pred = -step.model_change;
-        let phi_scale = 1.0 + pt.f.abs() + nu * viol;
-        if pred <= 100.0 * f64::EPSILON * phi_scale
-            && k_now.feasibility <= settings.tolerance
-            && k_now.stationarity <= 1e3 * settings.tolerance
-            && k_now.complementarity <= 1e3 * settings.tolerance
-        {
-            // The QP predicts no decrease above rounding: the point is as stationary as the
-            // arithmetic allows (residuals reported as measured).
-            return Ok(NlpSolution {
-                objective: pt.f,
-                z: pt.z,
-                lambda: best_lambda,
-                mu: best_mu,
-                iterations: iteration,
-                kkt: k_now,
-                used_bfgs: use_bfgs,
-                settings: settings.clone(),
-            });
         }
         let phi = pt.f + nu * viol;
         let trial_z: Vec<f64> = (0..n)

@@ -289,6 +289,45 @@ fn project(z: &Zonotope, first: usize, len: usize) -> Zonotope {
     )
 }
 
+/// Dimensions of the extended model (`states` states, no inputs) and of the parameters.
+fn check_closed_loop_data(
+    ext: &dyn Model,
+    states: usize,
+    nx: usize,
+    nu: usize,
+    rbar: &Zonotope,
+    params: &[DMatrix<f64>],
+) -> Result<(), ReachError> {
+    let l = rbar.num_generators();
+    let d = ext.dims();
+    if d.states != states || d.inputs != 0 || rbar.dim() != nx {
+        return Err(ReachError::Invalid(format!(
+            "extended model has {} states and {} inputs; expected {states} and 0",
+            d.states, d.inputs
+        )));
+    }
+    if params.is_empty() || params.iter().any(|p| p.shape() != (nu, 1 + l)) {
+        return Err(ReachError::Invalid(format!(
+            "parameters must be {nu}×{} per substep",
+            1 + l
+        )));
+    }
+    Ok(())
+}
+
+/// Appends the x-projections of one substep's time-interval sets, starting at `t0`.
+fn push_time_interval(
+    out: &mut ClosedLoopStep,
+    t0: f64,
+    dt: f64,
+    sets: impl Iterator<Item = Zonotope>,
+) {
+    for (k, z) in sets.enumerate() {
+        out.time_interval
+            .push((t0 + k as f64 * dt, t0 + (k + 1) as f64 * dt, z));
+    }
+}
+
 /// Verified closed-loop sets of one feedback step (thesis sec. 5.2.5.1).
 #[derive(Debug, Clone)]
 pub struct ClosedLoopStep {
@@ -319,21 +358,7 @@ pub fn closed_loop_step(
     opts: &LinOptions,
 ) -> Result<ClosedLoopStep, ReachError> {
     let l = rbar.num_generators();
-    let d = ext.dims();
-    if d.states != nx + nu + l || d.inputs != 0 || rbar.dim() != nx {
-        return Err(ReachError::Invalid(format!(
-            "extended model has {} states and {} inputs; expected {} and 0",
-            d.states,
-            d.inputs,
-            nx + nu + l
-        )));
-    }
-    if params.is_empty() || params.iter().any(|p| p.shape() != (nu, 1 + l)) {
-        return Err(ReachError::Invalid(format!(
-            "parameters must be {nu}×{} per substep",
-            1 + l
-        )));
-    }
+    check_closed_loop_data(ext, nx + nu + l, nx, nu, rbar, params)?;
     let n_ext = nx + nu + l;
     let u_block = |p: &DMatrix<f64>, c_beta: &DVector<f64>, g_beta: &DMatrix<f64>| {
         let gu = p.columns(1, l);
@@ -381,14 +406,12 @@ pub fn closed_loop_step(
             &step_opts,
             |_| Ok(()),
         )?;
-        let t0 = j as f64 * tc;
-        for (k, s) in ti.iter().enumerate() {
-            out.time_interval.push((
-                t0 + k as f64 * step_opts.time_step,
-                t0 + (k + 1) as f64 * step_opts.time_step,
-                project(s, 0, nx),
-            ));
-        }
+        push_time_interval(
+            &mut out,
+            j as f64 * tc,
+            step_opts.time_step,
+            ti.iter().map(|s| project(s, 0, nx)),
+        );
         z = tp.last().expect("reach_steps ≥ 1").clone();
     }
     out.end = project(&z, 0, nx);
@@ -462,21 +485,7 @@ pub fn closed_loop_step_poly(
     opts: &PolyOptions,
 ) -> Result<ClosedLoopStep, ReachError> {
     let l = rbar.num_generators();
-    let d = ext.dims();
-    if d.states != nx + nu || d.inputs != 0 || rbar.dim() != nx {
-        return Err(ReachError::Invalid(format!(
-            "extended model has {} states and {} inputs; expected {} and 0",
-            d.states,
-            d.inputs,
-            nx + nu
-        )));
-    }
-    if params.is_empty() || params.iter().any(|p| p.shape() != (nu, 1 + l)) {
-        return Err(ReachError::Invalid(format!(
-            "parameters must be {nu}×{} per substep",
-            1 + l
-        )));
-    }
+    check_closed_loop_data(ext, nx + nu, nx, nu, rbar, params)?;
     // [x; u] = [c; c_u] + [G; G_u] β with one dependent factor per generator.
     let mut center = DVector::zeros(nx + nu);
     center.rows_mut(0, nx).copy_from(rbar.center());
@@ -508,14 +517,12 @@ pub fn closed_loop_step_poly(
             &step_opts,
             |_| Ok(()),
         )?;
-        let t0 = j as f64 * tc;
-        for (k, s) in ti.iter().enumerate() {
-            out.time_interval.push((
-                t0 + k as f64 * step_opts.time_step,
-                t0 + (k + 1) as f64 * step_opts.time_step,
-                project(&s.to_zonotope(), 0, nx),
-            ));
-        }
+        push_time_interval(
+            &mut out,
+            j as f64 * tc,
+            step_opts.time_step,
+            ti.iter().map(|s| project(&s.to_zonotope(), 0, nx)),
+        );
         z = tp.last().expect("reach_steps ≥ 1").clone();
     }
     out.end = project(&z.to_zonotope(), 0, nx);

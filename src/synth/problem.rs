@@ -213,6 +213,10 @@ fn as_polytope(name: &str, s: &Set) -> Result<HPolytope, SynthError> {
     }
 }
 
+fn optional_polytope(name: &str, s: &Option<Set>) -> Result<Option<HPolytope>, SynthError> {
+    s.as_ref().map(|s| as_polytope(name, s)).transpose()
+}
+
 fn as_zonotope(name: &str, s: &Set) -> Result<Zonotope, SynthError> {
     match s {
         Set::Interval(b) => Ok(b.to_zonotope()),
@@ -257,14 +261,8 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         Some(s) => Some(as_zonotope("disturbance_set", s)?),
         None => None,
     };
-    let x_set = match &p.state_constraints {
-        Some(s) => Some(as_polytope("state_constraints", s)?),
-        None => None,
-    };
-    let xf_set = match &p.final_set {
-        Some(s) => Some(as_polytope("final_set", s)?),
-        None => None,
-    };
+    let x_set = optional_polytope("state_constraints", &p.state_constraints)?;
+    let xf_set = optional_polytope("final_set", &p.final_set)?;
     for (name, h) in [("state_constraints", &x_set), ("final_set", &xf_set)] {
         if let Some(h) = h
             && h.dim() != nx
@@ -318,16 +316,13 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         return Err(field("options", "orders and taylor_terms must be ≥ 1"));
     }
     let adapted = |name: &str, s: &Option<Set>| -> Result<Option<HPolytope>, SynthError> {
-        match s {
-            Some(s) => {
-                let h = as_polytope(name, s)?;
-                if h.dim() != nx {
-                    return Err(field(name, format!("dimension {} ≠ {nx}", h.dim())));
-                }
-                Ok(Some(h))
-            }
-            None => Ok(None),
+        let h = optional_polytope(name, s)?;
+        if let Some(h) = &h
+            && h.dim() != nx
+        {
+            return Err(field(name, format!("dimension {} ≠ {nx}", h.dim())));
         }
+        Ok(h)
     };
     let mut go = GscOptions {
         horizon: Some(o.horizon),
@@ -534,19 +529,15 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
     let model = p.model.compile().map_err(|e| format!("model: {e}"))?;
     let dims = crate::dynamics::Model::dims(&model);
     let u_set = as_polytope("input_set", &p.input_set).map_err(|e| e.to_string())?;
-    let x_set = match &p.state_constraints {
-        Some(s) => Some(as_polytope("state_constraints", s).map_err(|e| e.to_string())?),
-        None => None,
-    };
-    let xf_set = match &p.final_set {
-        Some(s) => Some(as_polytope("final_set", s).map_err(|e| e.to_string())?),
-        None => None,
-    };
-    let sets: Vec<(f64, f64, Zonotope)> = doc
+    let x_set =
+        optional_polytope("state_constraints", &p.state_constraints).map_err(|e| e.to_string())?;
+    let xf_set = optional_polytope("final_set", &p.final_set).map_err(|e| e.to_string())?;
+    // Box hulls computed once: the cheap pre-check before each membership LP.
+    let sets: Vec<(f64, f64, Zonotope, crate::sets::IntervalBox)> = doc
         .time_interval_sets
         .iter()
         .map(|s| match &s.set {
-            Set::Zonotope(z) => Ok((s.t[0], s.t[1], z.clone())),
+            Set::Zonotope(z) => Ok((s.t[0], s.t[1], z.clone(), z.interval_hull())),
             other => Err(format!("time-interval set of type {}", other.type_name())),
         })
         .collect::<Result<_, _>>()?;
@@ -618,9 +609,8 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                 let t = t0 + c.step_duration * k as f64 / 24.0;
                 let xt = DVector::from_vec(tr.at(t));
                 let mut best = f64::INFINITY;
-                for (a, b, z) in &sets {
+                for (a, b, z, hull) in &sets {
                     if *a <= t + 1e-12 && t <= *b + 1e-12 {
-                        let hull = z.interval_hull();
                         let norm = if hull.contains_point_tol(&xt, 1e-9) {
                             z.factor_norm_of(&xt).map_err(|e| e.to_string())?
                         } else {
