@@ -90,13 +90,18 @@ proptest! {
                     let (gp, gm) = (g(&zp), g(&zm));
                     gp.iter().zip(&gm).map(|(a, b)| (a - b) / (2.0 * step)).collect::<Vec<_>>()
                 };
+                // Rounding in the differences: ε·|g| / step (large values, e.g. exp of exp,
+                // cancel to 0).
+                let magnitude = g(&z).iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let rounding = 8.0 * f64::EPSILON * magnitude / 5e-5;
                 let (d1, d2) = (d(1e-4), d(5e-5));
                 for e in 0..exact.len() {
                     if !(d1[e].is_finite() && d2[e].is_finite()) {
                         continue;
                     }
                     let rich = (4.0 * d2[e] - d1[e]) / 3.0;
-                    let uncertainty = (d1[e] - d2[e]).abs() + 1e-6 * (1.0 + rich.abs());
+                    let uncertainty =
+                        (d1[e] - d2[e]).abs() + 1e-6 * (1.0 + rich.abs()) + rounding;
                     prop_assert!(
                         (exact[e] - rich).abs() <= uncertainty,
                         "{what}[{e}] along z{k}: {} vs fd {rich} (±{uncertainty}): {:?} at {z:?}",

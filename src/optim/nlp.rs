@@ -79,6 +79,12 @@ pub struct NlpSettings {
     pub min_curvature: f64,
     /// Use BFGS even when the problem has a Hessian.
     pub force_bfgs: bool,
+    /// Stop with [`NlpError::Stalled`] when the merit `f + ν‖viol‖₁` fell by less than
+    /// `progress_tolerance · (1 + |merit|)` over the last `progress_window` iterations
+    /// (0: off). For models that are approximations anyway, where the last digits of a slowly
+    /// converging solve buy nothing.
+    pub progress_window: usize,
+    pub progress_tolerance: f64,
     /// Settings of the QP subproblems.
     pub qp: ConicSettings,
 }
@@ -94,6 +100,8 @@ impl Default for NlpSettings {
             max_penalty: 1e10,
             min_curvature: 1e-8,
             force_bfgs: false,
+            progress_window: 0,
+            progress_tolerance: 0.0,
             qp: ConicSettings {
                 tolerance: 1e-11,
                 ..ConicSettings::default()
@@ -151,6 +159,14 @@ pub enum NlpError {
     #[error("no progress: trust region below {radius:.1e} (KKT {kkt:?})")]
     NoProgress {
         radius: f64,
+        z: Vec<f64>,
+        kkt: KktResiduals,
+    },
+    /// The merit stopped improving (see [`NlpSettings::progress_window`]), with the last
+    /// iterate and its residuals.
+    #[error("stalled after {iterations} iterations (KKT {kkt:?})")]
+    Stalled {
+        iterations: usize,
         z: Vec<f64>,
         kkt: KktResiduals,
     },
@@ -308,23 +324,48 @@ fn dense_symmetric(n: usize, t: &Triplets) -> Result<DMatrix<f64>, String> {
     Ok(m)
 }
 
-/// Eigenvalues lifted to at least `floor · max(1, |λ|max)`.
+/// Eigenvalues lifted to at least `floor · max(1, |λ|max)`. Only the variables with a non-zero
+/// row are decomposed (the others are uncoupled with eigenvalue 0 and get the floor on the
+/// diagonal), so problems whose curvature touches few of many variables (epigraph and slack
+/// variables) stay cheap.
 fn convexify(b: &DMatrix<f64>, floor: f64) -> DMatrix<f64> {
     let n = b.nrows();
     if n == 0 {
         return b.clone();
     }
     let sym = (b + b.transpose()) * 0.5;
-    let eig = sym.clone().symmetric_eigen();
+    let active: Vec<usize> = (0..n)
+        .filter(|&i| sym.row(i).iter().any(|&v| v != 0.0))
+        .collect();
+    let sub = DMatrix::from_fn(active.len(), active.len(), |i, j| {
+        sym[(active[i], active[j])]
+    });
+    if active.is_empty() {
+        return DMatrix::from_diagonal_element(n, n, floor);
+    }
+    let eig = sub.symmetric_eigen();
     let scale = eig.eigenvalues.iter().fold(1.0f64, |m, v| m.max(v.abs()));
     let lo = floor * scale;
+    let mut out = sym.clone();
+    if active.len() < n {
+        for i in 0..n {
+            if !active.contains(&i) {
+                out[(i, i)] = lo;
+            }
+        }
+    }
     if eig.eigenvalues.iter().all(|&v| v >= lo) {
-        return sym;
+        return out;
     }
     let d = DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(lo)));
     let q = &eig.eigenvectors;
-    let out = q * d * q.transpose();
-    (&out + out.transpose()) * 0.5
+    let lifted = q * d * q.transpose();
+    for (a, &i) in active.iter().enumerate() {
+        for (c, &j) in active.iter().enumerate() {
+            out[(i, j)] = 0.5 * (lifted[(a, c)] + lifted[(c, a)]);
+        }
+    }
+    out
 }
 
 struct QpStep {
@@ -477,6 +518,7 @@ pub fn solve(
     let mut nu = settings.initial_penalty;
     let mut last_kkt = kkt(&pt, &lambda, &mu, &lo, &hi);
     let mut best_at_point: Option<(KktResiduals, Vec<f64>, Vec<f64>)> = None;
+    let mut merits: Vec<f64> = Vec::new();
     for iteration in 0..settings.max_iterations {
         ev.iteration = iteration;
         let b = if use_bfgs {
@@ -567,6 +609,18 @@ pub fn solve(
             }
         }
         let phi = pt.f + nu * viol;
+        merits.push(phi);
+        let w = settings.progress_window;
+        if w > 0
+            && merits.len() > w
+            && merits[merits.len() - 1 - w] - phi <= settings.progress_tolerance * (1.0 + phi.abs())
+        {
+            return Err(NlpError::Stalled {
+                iterations: iteration,
+                z: pt.z,
+                kkt: k_now,
+            });
+        }
         let trial_z: Vec<f64> = (0..n)
             .map(|i| (pt.z[i] + step.d[i]).clamp(lo[i], hi[i]))
             .collect();
@@ -676,6 +730,21 @@ mod tests {
         assert!((v[0] - 2e-3).abs() < 1e-12 && (v[1] - 1.0).abs() < 1e-12);
         let pd = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 2.0]);
         assert_eq!(convexify(&pd, 1e-3), pd);
+        // An uncoupled zero row gets the floor; the coupled block is lifted as a whole.
+        let z = DMatrix::from_row_slice(3, 3, &[-1.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 2.0]);
+        let c = convexify(&z, 1e-3);
+        let mut v: Vec<f64> = c
+            .clone()
+            .symmetric_eigen()
+            .eigenvalues
+            .iter()
+            .cloned()
+            .collect();
+        v.sort_by(f64::total_cmp);
+        let top = 0.5 + (1.5f64.powi(2) + 0.25).sqrt();
+        assert!((v[2] - top).abs() < 1e-12, "{v:?}");
+        assert!((v[0] - 1e-3 * top).abs() < 1e-12 && (v[1] - 1e-3 * top).abs() < 1e-12);
+        assert_eq!(c[(1, 0)], 0.0);
     }
 
     #[test]

@@ -162,14 +162,21 @@ impl TaylorData {
     /// `⊕_k (A^k r^{k+1}/(k+1)!) W̃ ⊕ I_rem·r·W̃`. Covers the whole interval `[0, r]`.
     pub fn particular_zero_input(&self, w: &Zonotope) -> Result<Zonotope, ReachError> {
         let n = self.exp_ar.nrows();
-        let mut out = Zonotope::point(DVector::zeros(n))?;
-        for t in &self.input_terms {
-            out = out.minkowski_sum(&w.linear_map(t)?)?;
-        }
         let rho = &self.remainder * self.r;
         let rem = IntervalMatrix::new(-rho.clone(), rho).map_err(crate::sets::SetError::from)?;
-        out = out.minkowski_sum(&w.interval_matrix_map(&rem)?)?;
-        Ok(out)
+        let tail = w.interval_matrix_map(&rem)?;
+        // One allocation for all blocks (summing one by one copies the growing matrix each time).
+        let m = w.num_generators();
+        let total = m * self.input_terms.len() + tail.num_generators();
+        let mut center = tail.center().clone();
+        let mut gens = DMatrix::zeros(n, total);
+        for (k, t) in self.input_terms.iter().enumerate() {
+            center += t * w.center();
+            gens.columns_mut(k * m, m).copy_from(&(t * w.generators()));
+        }
+        gens.columns_mut(total - tail.num_generators(), tail.num_generators())
+            .copy_from(tail.generators());
+        Ok(Zonotope::new(center, gens)?)
     }
 
     /// `P_ṽ(r) = (Σ A^k r^{k+1}/(k+1)! + I_rem·r) ṽ` for a constant input `ṽ`, as a zonotope:

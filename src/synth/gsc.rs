@@ -10,6 +10,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::pgsc::StepOptimization;
+use super::polynomial::{PolyMap, Template, template_exponents};
 use super::reference::{
     ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory,
 };
@@ -418,54 +420,86 @@ pub fn closed_loop_step(
     Ok(out)
 }
 
-/// Sets the rows `nx..nx+nu` of `pz` to `c_u + G_u β`, with `β` the dependent factors `ids`
-/// (the law's normalized initial factors), dropping every other contribution to those rows.
-fn set_input_rows(
+/// A monomial over PZ factors: `(id, exponent)` pairs.
+pub type FactorMonomial = Vec<(u64, u32)>;
+
+/// Replaces the rows `first..first + c.len()` of `pz` by the polynomial
+/// `c + Σ_k g_k · Π α_id^e` in the factors named by the terms, dropping every other
+/// contribution to those rows (dependent and independent). Factors not yet in `pz` are added.
+pub fn replace_rows(
     pz: &PolyZonotope,
-    nx: usize,
-    nu: usize,
-    cu: &DVector<f64>,
-    gu: &DMatrix<f64>,
-    ids: &[u64],
+    first: usize,
+    c: &DVector<f64>,
+    terms: &[(FactorMonomial, DVector<f64>)],
 ) -> Result<PolyZonotope, ReachError> {
-    let n = pz.dim();
+    let m = c.len();
     let mut center = pz.center().clone();
-    center.rows_mut(nx, nu).copy_from(cu);
+    center.rows_mut(first, m).copy_from(c);
     let mut dep = pz.dependent_generators().clone();
-    dep.rows_mut(nx, nu).fill(0.0);
+    dep.rows_mut(first, m).fill(0.0);
     let mut ind = pz.independent_generators().clone();
-    ind.rows_mut(nx, nu).fill(0.0);
-    let mut pz_ids = pz.ids().to_vec();
-    let mut exps = pz.exponents().clone();
-    for (k, &id) in ids.iter().enumerate() {
-        let row = match pz_ids.iter().position(|&x| x == id) {
-            Some(r) => r,
-            None => {
-                // The factor no longer shapes x (reduced away); it still is the law's β_k.
-                pz_ids.push(id);
-                let rows = exps.nrows();
-                exps = exps.insert_row(rows, 0);
-                rows
+    ind.rows_mut(first, m).fill(0.0);
+    let mut ids = pz.ids().to_vec();
+    for (mono, _) in terms {
+        for (id, _) in mono {
+            if !ids.contains(id) {
+                ids.push(*id);
             }
-        };
-        let col = (0..exps.ncols())
-            .find(|&c| (0..exps.nrows()).all(|r| exps[(r, c)] == u32::from(r == row)));
-        let col = match col {
-            Some(c) => c,
-            None => {
-                let c = exps.ncols();
-                exps = exps.insert_column(c, 0);
-                exps[(row, c)] = 1;
-                dep = dep.insert_column(c, 0.0);
-                c
-            }
-        };
-        for r in 0..nu {
-            dep[(nx + r, col)] = gu[(r, k)];
         }
     }
-    debug_assert_eq!(dep.nrows(), n);
-    Ok(PolyZonotope::new(center, dep, ind, exps, pz_ids)?)
+    let h0 = dep.ncols();
+    let mut exps = DMatrix::<u32>::zeros(ids.len(), h0 + terms.len());
+    exps.view_mut((0, 0), (pz.ids().len(), h0))
+        .copy_from(pz.exponents());
+    let mut gens = DMatrix::zeros(pz.dim(), h0 + terms.len());
+    gens.columns_mut(0, h0).copy_from(&dep);
+    for (k, (mono, g)) in terms.iter().enumerate() {
+        if g.len() != m {
+            return Err(ReachError::Invalid("law term dimension".into()));
+        }
+        for (id, e) in mono {
+            let row = ids.iter().position(|x| x == id).expect("inserted above");
+            exps[(row, h0 + k)] += e;
+        }
+        gens.view_mut((first, h0 + k), (m, 1)).copy_from(g);
+    }
+    Ok(PolyZonotope::new(center, gens, ind, exps, ids)?.compact())
+}
+
+/// The terms of a law `u(β)` (a [`PolyMap`] in the factors `ids`) for [`replace_rows`]:
+/// `(constant, [(monomial, coefficient)])`.
+pub fn law_terms(
+    law: &PolyMap,
+    ids: &[u64],
+) -> (DVector<f64>, Vec<(FactorMonomial, DVector<f64>)>) {
+    let mut constant = DVector::zeros(law.dim());
+    let mut terms = Vec::new();
+    for (e, g) in law.terms() {
+        let mono: FactorMonomial = e
+            .iter()
+            .zip(ids)
+            .filter(|(p, _)| **p > 0)
+            .map(|(p, id)| (*id, *p))
+            .collect();
+        if mono.is_empty() {
+            constant += g;
+        } else {
+            terms.push((mono, g.clone()));
+        }
+    }
+    (constant, terms)
+}
+
+/// The affine law `c_u + G_u β` of `P = [c_u, G_u]` as a polynomial map in `β`.
+pub fn affine_law(p: &DMatrix<f64>) -> PolyMap {
+    let l = p.ncols() - 1;
+    let mut law = PolyMap::constant(p.column(0).into_owned(), l);
+    for k in 0..l {
+        let mut e = vec![0; l];
+        e[k] = 1;
+        law.add_term(e, &p.column(1 + k).into_owned());
+    }
+    law
 }
 
 /// Closed-loop reachability of one feedback step with polynomial zonotopes on the extended
@@ -478,14 +512,27 @@ pub fn closed_loop_step_poly(
     nx: usize,
     nu: usize,
     rbar: &Zonotope,
-    params: &[DMatrix<f64>],
+    laws: &[PolyMap],
     w: &InputSet,
     tc: f64,
     reach_steps: usize,
     opts: &PolyOptions,
 ) -> Result<ClosedLoopStep, ReachError> {
     let l = rbar.num_generators();
-    check_closed_loop_data(ext, nx + nu, nx, nu, rbar, params)?;
+    let d = ext.dims();
+    if d.states != nx + nu || d.inputs != 0 || rbar.dim() != nx {
+        return Err(ReachError::Invalid(format!(
+            "extended model has {} states and {} inputs; expected {} and 0",
+            d.states,
+            d.inputs,
+            nx + nu
+        )));
+    }
+    if laws.is_empty() || laws.iter().any(|p| p.dim() != nu || p.vars() != l) {
+        return Err(ReachError::Invalid(format!(
+            "laws must map {l} factors to {nu} inputs, one per substep"
+        )));
+    }
     // [x; u] = [c; c_u] + [G; G_u] β with one dependent factor per generator.
     let mut center = DVector::zeros(nx + nu);
     center.rows_mut(0, nx).copy_from(rbar.center());
@@ -503,11 +550,17 @@ pub fn closed_loop_step_poly(
         end: rbar.clone(),
         inputs: Vec::new(),
     };
-    for (j, p) in params.iter().enumerate() {
-        let cu = p.column(0).into_owned();
-        let gu = p.columns(1, l).into_owned();
-        z = set_input_rows(&z, nx, nu, &cu, &gu, &ids)?;
-        out.inputs.push(Zonotope::new(cu, gu)?);
+    for (j, law) in laws.iter().enumerate() {
+        let (c, terms) = law_terms(law, &ids);
+        z = replace_rows(&z, nx, &c, &terms)?;
+        // U is checked on the Prop. 4.4 enclosure of the law over β ∈ [−1, 1]^l.
+        let u_pz = replace_rows(
+            &PolyZonotope::from_zonotope(&Zonotope::point(DVector::zeros(nu))?),
+            0,
+            &c,
+            &terms,
+        )?;
+        out.inputs.push(u_pz.to_zonotope());
         let (ti, tp) = reach_poly(
             ext,
             &z,
@@ -662,11 +715,64 @@ pub struct GscResult {
     pub seconds_reach: f64,
     /// Clarabel iterations per LP and NLP iterations of the reference trajectory.
     pub lp_iterations: Vec<u32>,
+    /// The law's monomials and input scaling: `u = c_Ū + G_Ū P^{(i,j)} β^E` (GSC: `E = [0, I]`,
+    /// `Ū = ⟨0, I⟩`, so `P = [c_u, G_u]`).
+    pub template: Template,
+    /// PGSC: the controller NLP of every feedback step (empty for GSC).
+    pub optimizations: Vec<StepOptimization>,
+    pub seconds_param_reach: f64,
+    pub seconds_nlp: f64,
 }
 
 impl GscResult {
+    /// An empty result for the law `template`.
+    pub(crate) fn new(reference: ReferenceTrajectory, template: Template) -> GscResult {
+        GscResult {
+            reference,
+            parallelotopes: Vec::new(),
+            parameters: Vec::new(),
+            time_interval_sets: Vec::new(),
+            step_end_sets: Vec::new(),
+            input_sets: Vec::new(),
+            input_margin: f64::INFINITY,
+            lp_objectives: Vec::new(),
+            lp_max_slacks: Vec::new(),
+            csize: f64::NAN,
+            seconds_reference: 0.0,
+            seconds_lp: 0.0,
+            seconds_reach: 0.0,
+            lp_iterations: Vec::new(),
+            template,
+            optimizations: Vec::new(),
+            seconds_param_reach: 0.0,
+            seconds_nlp: 0.0,
+        }
+    }
+
+    /// Appends a verified feedback step starting at `t0` (global time); returns its end set.
+    pub(crate) fn record_step(
+        &mut self,
+        t0: f64,
+        input_set: &HPolytope,
+        parallelotope: Zonotope,
+        params: Vec<DMatrix<f64>>,
+        cl: ClosedLoopStep,
+    ) -> Zonotope {
+        for (a, b, z) in cl.time_interval {
+            self.time_interval_sets.push((t0 + a, t0 + b, z));
+        }
+        for u in &cl.inputs {
+            self.input_margin = self.input_margin.min(containment_margin(u, input_set));
+        }
+        self.input_sets.push(cl.inputs);
+        self.parallelotopes.push(parallelotope);
+        self.parameters.push(params);
+        self.step_end_sets.push(cl.end.clone());
+        cl.end
+    }
+
     /// The online law (spec §11.3): `β = G⁻¹(x_step − c)` for the parallelotope of feedback
-    /// step `step`, then `u = P^{(step, substep)} [1; β]`. `O(n²)` per evaluation.
+    /// step `step`, then `u = c_Ū + G_Ū P^{(step, substep)} β^E`.
     pub fn control(
         &self,
         step: usize,
@@ -691,8 +797,7 @@ impl GscResult {
             .lu()
             .solve(&(x_step - par.center()))
             .ok_or("degenerate parallelotope")?;
-        let l = beta.len();
-        Ok(p.column(0) + p.columns(1, l) * beta)
+        Ok(self.template.law(p).eval(beta.as_slice()))
     }
 }
 
@@ -713,114 +818,177 @@ pub fn csize(z: &Zonotope, target: &DVector<f64>) -> f64 {
     (z.center() - target).abs().sum() + z.generators().abs().sum()
 }
 
+/// Validated problem data shared by GSC and PGSC.
+pub(crate) struct Setup {
+    pub model: ExprModel,
+    /// [`ModelSpec::extended`] with the requested number of factors.
+    pub ext: ExprModel,
+    pub nx: usize,
+    pub nu: usize,
+    pub w: InputSet,
+    /// `t_c`, `t_s`, `m_s·m_c`.
+    pub tc: f64,
+    pub ts: f64,
+    pub n_total: usize,
+    input_box: (DVector<f64>, DVector<f64>),
+    q_ref: DMatrix<f64>,
+    r_ref: DMatrix<f64>,
+}
+
+impl Setup {
+    pub fn new(p: &GscProblem, o: &GscOptions, factors: usize) -> Result<Setup, GscError> {
+        let model = ExprModel::from_spec(p.model.clone())
+            .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+        let d = model.dims();
+        let (nx, nu) = (d.states, d.inputs);
+        let bad = |s: String| Err(GscError::Invalid(s));
+        if p.initial_set.dim() != nx || p.target.len() != nx {
+            return bad(format!("initial_set and target need dimension {nx}"));
+        }
+        if p.input_set.dim() != nu {
+            return bad(format!("input_set needs dimension {nu}"));
+        }
+        if p.steps == 0 || p.substeps == 0 || p.steps * p.substeps > 10_000 {
+            return bad("steps and substeps must be ≥ 1 (at most 10000 substeps)".into());
+        }
+        if !(p.time_horizon > 0.0 && p.time_horizon.is_finite()) {
+            return bad("time_horizon must be positive".into());
+        }
+        if o.reach_steps_per_substep == 0 {
+            return bad("reach_steps_per_substep must be ≥ 1".into());
+        }
+        let w = match &p.disturbance_set {
+            Some(z) if z.dim() == d.disturbances => InputSet::from_zonotope(z),
+            Some(z) => {
+                return bad(format!(
+                    "disturbance_set has dimension {} ≠ {}",
+                    z.dim(),
+                    d.disturbances
+                ));
+            }
+            None => InputSet {
+                center: DVector::zeros(d.disturbances),
+                generators: DMatrix::zeros(d.disturbances, 0),
+            },
+        };
+        let n_total = p.steps * p.substeps;
+        let tc = p.time_horizon / n_total as f64;
+        let input_box = p
+            .input_set
+            .interval_hull()
+            .map_err(|e| GscError::Invalid(format!("input_set: {e}")))?;
+        let diag =
+            |v: &Option<Vec<f64>>, n: usize, default: f64| -> Result<DMatrix<f64>, GscError> {
+                match v {
+                    Some(v) if v.len() == n => {
+                        Ok(DMatrix::from_diagonal(&DVector::from_column_slice(v)))
+                    }
+                    Some(_) => Err(GscError::Invalid(format!(
+                        "reference weights need {n} entries"
+                    ))),
+                    None => Ok(DMatrix::identity(n, n) * default),
+                }
+            };
+        let ext = ExprModel::from_spec(
+            p.model
+                .extended(factors)
+                .map_err(|e| GscError::Invalid(format!("model: {e}")))?,
+        )
+        .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+        Ok(Setup {
+            model,
+            ext,
+            nx,
+            nu,
+            w,
+            tc,
+            ts: tc * p.substeps as f64,
+            n_total,
+            input_box: (input_box.lower().clone(), input_box.upper().clone()),
+            q_ref: diag(&o.q_ref, nx, 100.0)?,
+            r_ref: diag(&o.r_ref, nu, 0.01)?,
+        })
+    }
+
+    /// The reference trajectory (5.2) from `x0` over the last `intervals` substeps.
+    pub fn reference(
+        &self,
+        p: &GscProblem,
+        o: &GscOptions,
+        x0: &DVector<f64>,
+        intervals: usize,
+        initial_inputs: Option<Vec<DVector<f64>>>,
+    ) -> Result<ReferenceTrajectory, GscError> {
+        Ok(reference_trajectory(
+            &self.model,
+            &ReferenceProblem {
+                x0: x0.clone(),
+                target: p.target.clone(),
+                horizon: self.tc * intervals as f64,
+                intervals,
+                input_box: Some(self.input_box.clone()),
+                input_polytope: Some(p.input_set.clone()),
+                state_constraints: None,
+                checkpoints: 0,
+                q: self.q_ref.clone(),
+                r: self.r_ref.clone(),
+                initial_inputs,
+            },
+            &o.nlp,
+        )?)
+    }
+
+    /// Linearized, discretized dynamics (5.5) of the substeps of a reference.
+    pub fn linearize(
+        &self,
+        reference: &ReferenceTrajectory,
+        count: usize,
+    ) -> Result<Vec<DiscreteAffine>, GscError> {
+        (0..count)
+            .map(|k| {
+                let xb = (&reference.states[k] + &reference.states[k + 1]) * 0.5;
+                linearize_discretize(&self.model, &xb, &reference.inputs[k], self.tc)
+            })
+            .collect::<Result<_, _>>()
+            .map_err(GscError::Invalid)
+    }
+
+    /// ϑ for a horizon of `h` steps.
+    pub fn weights(o: &GscOptions, h: usize) -> Result<Vec<f64>, GscError> {
+        match &o.weights {
+            Some(wv) if wv.len() >= h => Ok(wv[..h].to_vec()),
+            Some(_) => Err(GscError::Invalid(format!(
+                "options.weights needs at least {h} entries"
+            ))),
+            None => Ok((0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect()),
+        }
+    }
+}
+
 /// Runs GSC (Alg. 1).
 pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
-    let model = ExprModel::from_spec(p.model.clone())
-        .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
-    let d = model.dims();
-    let (nx, nu) = (d.states, d.inputs);
-    let bad = |s: String| Err(GscError::Invalid(s));
-    if p.initial_set.dim() != nx || p.target.len() != nx {
-        return bad(format!("initial_set and target need dimension {nx}"));
-    }
-    if p.input_set.dim() != nu {
-        return bad(format!("input_set needs dimension {nu}"));
-    }
-    if p.steps == 0 || p.substeps == 0 || p.steps * p.substeps > 10_000 {
-        return bad("steps and substeps must be ≥ 1 (at most 10000 substeps)".into());
-    }
-    if !(p.time_horizon > 0.0 && p.time_horizon.is_finite()) {
-        return bad("time_horizon must be positive".into());
-    }
-    if o.reach_steps_per_substep == 0 {
-        return bad("reach_steps_per_substep must be ≥ 1".into());
-    }
-    let w = match &p.disturbance_set {
-        Some(z) if z.dim() == d.disturbances => InputSet::from_zonotope(z),
-        Some(z) => {
-            return bad(format!(
-                "disturbance_set has dimension {} ≠ {}",
-                z.dim(),
-                d.disturbances
-            ));
-        }
-        None => InputSet {
-            center: DVector::zeros(d.disturbances),
-            generators: DMatrix::zeros(d.disturbances, 0),
-        },
-    };
-    let n_total = p.steps * p.substeps;
-    let tc = p.time_horizon / n_total as f64;
-    let ts = tc * p.substeps as f64;
-    // Reference trajectory from the centre of X(0).
-    let input_box = p
-        .input_set
-        .interval_hull()
-        .map_err(|e| GscError::Invalid(format!("input_set: {e}")))?;
-    let diag = |v: &Option<Vec<f64>>, n: usize, default: f64| -> Result<DMatrix<f64>, GscError> {
-        match v {
-            Some(v) if v.len() == n => Ok(DMatrix::from_diagonal(&DVector::from_column_slice(v))),
-            Some(_) => Err(GscError::Invalid(format!(
-                "reference weights need {n} entries"
-            ))),
-            None => Ok(DMatrix::identity(n, n) * default),
-        }
-    };
-    let clock = std::time::Instant::now();
-    let reference = reference_trajectory(
-        &model,
-        &ReferenceProblem {
-            x0: p.initial_set.center().clone(),
-            target: p.target.clone(),
-            horizon: p.time_horizon,
-            intervals: n_total,
-            input_box: Some((input_box.lower().clone(), input_box.upper().clone())),
-            input_polytope: Some(p.input_set.clone()),
-            state_constraints: None,
-            checkpoints: 0,
-            q: diag(&o.q_ref, nx, 100.0)?,
-            r: diag(&o.r_ref, nu, 0.01)?,
-            initial_inputs: None,
-        },
-        &o.nlp,
-    )?;
-    // Linearized dynamics of every substep along the reference (5.5).
-    let lin: Vec<DiscreteAffine> = (0..n_total)
-        .map(|k| {
-            let xb = (&reference.states[k] + &reference.states[k + 1]) * 0.5;
-            linearize_discretize(&model, &xb, &reference.inputs[k], tc)
-        })
-        .collect::<Result<_, _>>()
-        .map_err(GscError::Invalid)?;
     let factors = match o.closed_loop {
-        ClosedLoopMethod::Lin => nx,
+        ClosedLoopMethod::Lin => p.initial_set.dim(),
         ClosedLoopMethod::Poly => 0,
     };
-    let ext = ExprModel::from_spec(
-        p.model
-            .extended(factors)
-            .map_err(|e| GscError::Invalid(format!("model: {e}")))?,
-    )
-    .map_err(|e| GscError::Invalid(format!("model: {e}")))?;
+    let clock = std::time::Instant::now();
+    let setup = Setup::new(p, o, factors)?;
+    let (nx, nu, tc, ts, n_total) = (setup.nx, setup.nu, setup.tc, setup.ts, setup.n_total);
+    let (ext, w) = (&setup.ext, &setup.w);
+    let reference = setup.reference(p, o, p.initial_set.center(), n_total, None)?;
+    let lin = setup.linearize(&reference, n_total)?;
     let seconds_reference = clock.elapsed().as_secs_f64();
     let (mut seconds_lp, mut seconds_reach) = (0.0, 0.0);
     let mut rbar = p.initial_set.clone();
-    let mut out = GscResult {
+    let mut out = GscResult::new(
         reference,
-        parallelotopes: Vec::new(),
-        parameters: Vec::new(),
-        time_interval_sets: Vec::new(),
-        step_end_sets: Vec::new(),
-        input_sets: Vec::new(),
-        input_margin: f64::INFINITY,
-        lp_objectives: Vec::new(),
-        lp_max_slacks: Vec::new(),
-        csize: f64::NAN,
-        seconds_reference,
-        seconds_lp: 0.0,
-        seconds_reach: 0.0,
-        lp_iterations: Vec::new(),
-    };
+        Template {
+            exponents: template_exponents(nx, 1),
+            input_center: DVector::zeros(nu),
+            input_generators: DMatrix::identity(nu, nu),
+        },
+    );
+    out.seconds_reference = seconds_reference;
     for i in 0..p.steps {
         rbar = rbar
             .reduce_to_parallelotope(ReductionMethod::Girard)
@@ -829,11 +997,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
                 source: e.into(),
             })?;
         let h = o.horizon.unwrap_or(1).min(p.steps - i).max(1);
-        let weights = match &o.weights {
-            Some(wv) if wv.len() >= h => wv[..h].to_vec(),
-            Some(_) => return bad(format!("options.weights needs at least {h} entries")),
-            None => (0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect(),
-        };
+        let weights = Setup::weights(o, h)?;
         let targets: Vec<DVector<f64>> = (1..=h)
             .map(|k| out.reference.states[(i + k) * p.substeps].clone())
             .collect();
@@ -858,23 +1022,23 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         let clock = std::time::Instant::now();
         let cl = match o.closed_loop {
             ClosedLoopMethod::Lin => closed_loop_step(
-                &ext,
+                ext,
                 nx,
                 nu,
                 &rbar,
                 &params,
-                &w,
+                w,
                 tc,
                 o.reach_steps_per_substep,
                 &o.reach,
             ),
             ClosedLoopMethod::Poly => closed_loop_step_poly(
-                &ext,
+                ext,
                 nx,
                 nu,
                 &rbar,
-                &params,
-                &w,
+                &params.iter().map(affine_law).collect::<Vec<_>>(),
+                w,
                 tc,
                 o.reach_steps_per_substep,
                 &o.poly,
@@ -883,20 +1047,9 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         .map_err(|source| GscError::Reach { step: i, source })?;
         seconds_reach += clock.elapsed().as_secs_f64();
         out.lp_iterations.push(lp.iterations);
-        let t0 = i as f64 * ts;
-        for (a, b, z) in cl.time_interval {
-            out.time_interval_sets.push((t0 + a, t0 + b, z));
-        }
-        for u in &cl.inputs {
-            out.input_margin = out.input_margin.min(containment_margin(u, &p.input_set));
-        }
-        out.input_sets.push(cl.inputs);
         out.lp_objectives.push(lp.objective);
         out.lp_max_slacks.push(lp.max_slack);
-        out.parallelotopes.push(rbar.clone());
-        out.parameters.push(params);
-        out.step_end_sets.push(cl.end.clone());
-        rbar = cl.end;
+        rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
     }
     out.seconds_lp = seconds_lp;
     out.seconds_reach = seconds_reach;

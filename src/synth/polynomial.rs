@@ -131,6 +131,28 @@ impl PolyMap {
         }
         j
     }
+    /// The terms `(e, c)` in exponent order.
+    pub fn terms(&self) -> impl Iterator<Item = (&Vec<u32>, &DVector<f64>)> {
+        self.terms.iter()
+    }
+    /// `A f(z)`.
+    pub fn linear_map(&self, a: &DMatrix<f64>) -> PolyMap {
+        assert_eq!(a.ncols(), self.dim, "linear_map dimension");
+        let mut out = PolyMap::zero(a.nrows(), self.vars);
+        for (e, c) in &self.terms {
+            out.add_term(e.clone(), &(a * c));
+        }
+        out
+    }
+    /// The scalar polynomial `wᵀ f(z)` as `(exponent, coefficient)` pairs, zero terms dropped.
+    pub fn combined_terms(&self, w: &[f64]) -> Vec<(Vec<u32>, f64)> {
+        assert_eq!(w.len(), self.dim, "combined_terms weights");
+        self.terms
+            .iter()
+            .map(|(e, c)| (e.clone(), c.iter().zip(w).map(|(a, b)| a * b).sum::<f64>()))
+            .filter(|(_, v)| *v != 0.0)
+            .collect()
+    }
     /// Hessian of `Σ_i w_i f_i(z)` (p × p).
     pub fn weighted_hessian(&self, z: &[f64], w: &[f64]) -> DMatrix<f64> {
         let mut h = DMatrix::zeros(self.vars, self.vars);
@@ -152,6 +174,149 @@ impl PolyMap {
             }
         }
         h
+    }
+}
+
+/// One monomial `c · Π z_v^{e_v}` with its variables listed sparsely.
+#[derive(Debug, Clone, PartialEq)]
+struct SparseTerm {
+    coefficient: f64,
+    powers: Vec<(usize, u32)>,
+}
+
+impl SparseTerm {
+    fn value(&self, z: &[f64]) -> f64 {
+        self.powers
+            .iter()
+            .fold(self.coefficient, |acc, &(v, e)| acc * z[v].powi(e as i32))
+    }
+    /// `∂/∂z_{powers[q].0}`, by decrementing the exponent (exact at 0, spec A-19).
+    fn derivative(&self, z: &[f64], q: usize) -> f64 {
+        let mut acc = self.coefficient;
+        for (k, &(v, e)) in self.powers.iter().enumerate() {
+            if k == q {
+                acc *= f64::from(e) * z[v].powi(e as i32 - 1);
+            } else {
+                acc *= z[v].powi(e as i32);
+            }
+        }
+        acc
+    }
+    /// `∂²/∂z_{powers[q].0}∂z_{powers[r].0}`.
+    fn second_derivative(&self, z: &[f64], q: usize, r: usize) -> f64 {
+        let mut acc = self.coefficient;
+        for (k, &(v, e)) in self.powers.iter().enumerate() {
+            let e = e as i32;
+            let factor = match (k == q, k == r) {
+                (true, true) => f64::from(e * (e - 1)) * z[v].powi(e - 2),
+                (true, false) | (false, true) => f64::from(e) * z[v].powi(e - 1),
+                (false, false) => z[v].powi(e),
+            };
+            acc *= factor;
+            if acc == 0.0 {
+                return 0.0;
+            }
+        }
+        acc
+    }
+}
+
+/// A list of scalar polynomials in `vars` variables with sparse monomials: values, Jacobian
+/// and weighted Hessians as triplets, for NLPs whose rows each depend on a few variables.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SparsePolys {
+    vars: usize,
+    rows: Vec<Vec<SparseTerm>>,
+}
+
+impl SparsePolys {
+    pub fn new(vars: usize) -> SparsePolys {
+        SparsePolys {
+            vars,
+            rows: Vec::new(),
+        }
+    }
+    pub fn num_rows(&self) -> usize {
+        self.rows.len()
+    }
+    pub fn vars(&self) -> usize {
+        self.vars
+    }
+    /// Appends the row `Σ c z^e` (dense exponents of length `vars`); returns its index.
+    pub fn push_row(&mut self, terms: &[(Vec<u32>, f64)]) -> usize {
+        let row = terms
+            .iter()
+            .filter(|(_, c)| *c != 0.0)
+            .map(|(e, c)| {
+                assert_eq!(e.len(), self.vars, "exponent length");
+                SparseTerm {
+                    coefficient: *c,
+                    powers: e
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, p)| **p > 0)
+                        .map(|(v, p)| (v, *p))
+                        .collect(),
+                }
+            })
+            .collect();
+        self.rows.push(row);
+        self.rows.len() - 1
+    }
+    pub fn eval(&self, z: &[f64]) -> Vec<f64> {
+        self.rows
+            .iter()
+            .map(|row| row.iter().map(|t| t.value(z)).sum())
+            .collect()
+    }
+    /// Entries `(row, var, ∂f_row/∂z_var)` (one per pair; zeros omitted).
+    pub fn jacobian(&self, z: &[f64]) -> Vec<(usize, usize, f64)> {
+        let mut out = Vec::new();
+        let mut acc: BTreeMap<usize, f64> = BTreeMap::new();
+        for (r, row) in self.rows.iter().enumerate() {
+            acc.clear();
+            for t in row {
+                for (q, &(v, _)) in t.powers.iter().enumerate() {
+                    *acc.entry(v).or_insert(0.0) += t.derivative(z, q);
+                }
+            }
+            out.extend(
+                acc.iter()
+                    .filter(|(_, d)| **d != 0.0)
+                    .map(|(&v, &d)| (r, v, d)),
+            );
+        }
+        out
+    }
+    /// Upper triangle `(i ≤ j)` of `∇²(Σ_r w_r f_r)`.
+    pub fn weighted_hessian(&self, z: &[f64], w: &[f64]) -> Vec<(usize, usize, f64)> {
+        let mut acc: BTreeMap<(usize, usize), f64> = BTreeMap::new();
+        for (row, &wr) in self.rows.iter().zip(w) {
+            if wr == 0.0 {
+                continue;
+            }
+            for t in row {
+                let n = t.powers.len();
+                for q in 0..n {
+                    for r in q..n {
+                        let (vq, eq) = t.powers[q];
+                        let vr = t.powers[r].0;
+                        if q == r && eq < 2 {
+                            continue;
+                        }
+                        let d = t.second_derivative(z, q, r);
+                        if d != 0.0 {
+                            let key = if vq <= vr { (vq, vr) } else { (vr, vq) };
+                            *acc.entry(key).or_insert(0.0) += wr * d;
+                        }
+                    }
+                }
+            }
+        }
+        acc.into_iter()
+            .filter(|(_, v)| *v != 0.0)
+            .map(|((i, j), v)| (i, j, v))
+            .collect()
     }
 }
 
@@ -235,6 +400,35 @@ pub fn enclose_over_factors(pz: &PolyZonotope, param_ids: &[u64]) -> ParamZonoto
     }
 }
 
+/// The template data shared by the law and the parameterized set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Template {
+    /// `E`, one exponent vector per monomial (constant first).
+    pub exponents: Vec<Vec<u32>>,
+    /// `Ū = ⟨c_Ū, G_Ū⟩`.
+    pub input_center: DVector<f64>,
+    pub input_generators: DMatrix<f64>,
+}
+
+impl Template {
+    /// `u(β) = c_Ū + G_Ū Σ_k P_{(:,k)} β^{E_k}` as a polynomial map in `β` (5.19).
+    pub fn law(&self, p: &DMatrix<f64>) -> PolyMap {
+        let nx = self.exponents[0].len();
+        let mut law = PolyMap::constant(self.input_center.clone(), nx);
+        let scaled = &self.input_generators * p;
+        for (k, e) in self.exponents.iter().enumerate() {
+            law.add_term(e.clone(), &scaled.column(k).into_owned());
+        }
+        law
+    }
+    pub fn len(&self) -> usize {
+        self.exponents.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.exponents.is_empty()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -310,6 +504,44 @@ mod tests {
                 assert!((&fd2 - hs.column(q)).amax() < 1e-6 * (1.0 + fd2.amax()));
             }
             assert!((&hs - hs.transpose()).amax() < 1e-12);
+        }
+    }
+
+    /// Sparse rows agree with the dense maps: values, Jacobian, weighted Hessian.
+    #[test]
+    fn sparse_polys_agree_with_polymap() {
+        let mut rng = SplitMix64::new(17);
+        for _ in 0..20 {
+            let (m, p) = (3, 5);
+            let f = random_polymap(&mut rng, m, p);
+            let mut sp = SparsePolys::new(p);
+            for i in 0..m {
+                let mut w = vec![0.0; m];
+                w[i] = 1.0;
+                sp.push_row(&f.combined_terms(&w));
+            }
+            let mut z: Vec<f64> = (0..p).map(|_| rng.unit()).collect();
+            z[1] = 0.0;
+            let v = sp.eval(&z);
+            let want = f.eval(&z);
+            for i in 0..m {
+                assert!((v[i] - want[i]).abs() < 1e-12);
+            }
+            let mut j = DMatrix::zeros(m, p);
+            for (r, c, x) in sp.jacobian(&z) {
+                j[(r, c)] += x;
+            }
+            assert!((j - f.jacobian(&z)).amax() < 1e-12);
+            let w: Vec<f64> = (0..m).map(|_| rng.unit()).collect();
+            let mut h = DMatrix::zeros(p, p);
+            for (a, b, x) in sp.weighted_hessian(&z, &w) {
+                assert!(a <= b);
+                h[(a, b)] += x;
+                if a != b {
+                    h[(b, a)] += x;
+                }
+            }
+            assert!((h - f.weighted_hessian(&z, &w)).amax() < 1e-11);
         }
     }
 

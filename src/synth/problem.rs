@@ -5,6 +5,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::gsc::{ClosedLoopMethod, GscOptions, GscProblem, GscResult, containment_margin, gsc};
+use super::pgsc::{PgscOptions, pgsc};
 use crate::dynamics::ModelRef;
 use crate::reach::TimedSet;
 use crate::sets::{HPolytope, Set, Zonotope};
@@ -14,6 +15,16 @@ use crate::sets::{HPolytope, Set, Zonotope};
 #[serde(rename_all = "lowercase")]
 pub enum SynthAlgorithm {
     Gsc,
+    Pgsc,
+}
+
+impl SynthAlgorithm {
+    pub fn name(self) -> &'static str {
+        match self {
+            SynthAlgorithm::Gsc => "gsc",
+            SynthAlgorithm::Pgsc => "pgsc",
+        }
+    }
 }
 
 fn default_one() -> usize {
@@ -36,6 +47,12 @@ fn default_intermediate() -> usize {
 }
 fn default_error_order() -> usize {
     10
+}
+fn default_two() -> usize {
+    2
+}
+fn default_param_reach_steps() -> usize {
+    4
 }
 fn default_closed_loop() -> String {
     "poly".into()
@@ -83,6 +100,18 @@ pub struct SynthOptions {
     pub intermediate_order: usize,
     #[serde(default = "default_error_order")]
     pub error_order: usize,
+    /// PGSC: π of the parameterized reachable set (1 linearization, 2 polynomialization).
+    #[serde(default = "default_two")]
+    pub abstraction_order: usize,
+    /// PGSC: reachability steps per substep of the parameterized reachable set.
+    #[serde(default = "default_param_reach_steps")]
+    pub param_reach_steps: usize,
+    /// PGSC: highest total degree kept in the parameterized set (default 2(κ + 1)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub param_degree: Option<u32>,
+    /// PGSC: reduction order of the set entering the quadratic term of the parameterized set.
+    #[serde(default = "default_error_order")]
+    pub param_error_order: usize,
 }
 
 impl Default for SynthOptions {
@@ -131,7 +160,7 @@ pub struct Checks {
     pub valid: bool,
 }
 
-/// One feedback step of a GSC controller (spec §11.3).
+/// One feedback step of a controller (spec §11.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FeedbackStep {
     pub t: [f64; 2],
@@ -139,8 +168,17 @@ pub struct FeedbackStep {
     pub center: Vec<f64>,
     /// `G⁻¹`, row by row.
     pub inverse_generators: Vec<Vec<f64>>,
-    /// Per substep `P = [c_u, G_u]` (n_u rows of 1 + l entries): `u = P [1; β]`.
+    /// Per substep `P` (n_u rows of `a` entries, one per monomial of `exponents`):
+    /// `u = c_Ū + G_Ū P β^E`.
     pub parameters: Vec<Vec<Vec<f64>>>,
+}
+
+/// `Ū = ⟨c, G⟩`, the parallelotope that scales the template (spec §5.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputScaling {
+    pub center: Vec<f64>,
+    /// `G_Ū`, row by row.
+    pub generators: Vec<Vec<f64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,6 +188,13 @@ pub struct ControllerData {
     pub substeps: usize,
     pub step_duration: f64,
     pub substep_duration: f64,
+    /// `E`: the exponent vector (n_x entries) of every monomial `β^{E_k}`, constant first.
+    /// Absent in documents written before PGSC: the affine `[0, e_1, …, e_n]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exponents: Option<Vec<Vec<u32>>>,
+    /// Absent: `⟨0, I⟩`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_scaling: Option<InputScaling>,
     pub feedback_steps: Vec<FeedbackStep>,
 }
 
@@ -162,6 +207,23 @@ pub struct Metrics {
     pub seconds_total: f64,
     pub lp_iterations: Vec<u32>,
     pub reference_nlp_iterations: usize,
+    /// PGSC: parameterized reachable sets and controller NLPs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seconds_param_reach: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seconds_nlp: Option<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub controller_nlp: Vec<NlpReport>,
+}
+
+/// The controller NLP of one feedback step: (5.32) at the GSC initial guess and at the result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NlpReport {
+    pub initial_objective: f64,
+    pub objective: f64,
+    pub max_slack: f64,
+    pub iterations: usize,
+    pub status: String,
 }
 
 /// The controller document (`api/controller.md`).
@@ -283,11 +345,31 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         return Err(field("substeps", "must be in 1..=1000"));
     }
     let o = &p.options;
-    if o.controller_order != 1 {
-        return Err(field(
-            "options.controller_order",
-            "GSC templates are affine (κ = 1)",
-        ));
+    match p.algorithm {
+        SynthAlgorithm::Gsc if o.controller_order != 1 => {
+            return Err(field(
+                "options.controller_order",
+                "GSC templates are affine (κ = 1)",
+            ));
+        }
+        SynthAlgorithm::Pgsc if !(1..=8).contains(&o.controller_order) => {
+            return Err(field("options.controller_order", "must be in 1..=8"));
+        }
+        _ => {}
+    }
+    if !(1..=2).contains(&o.abstraction_order) {
+        return Err(field("options.abstraction_order", "must be 1 or 2"));
+    }
+    if o.param_reach_steps == 0 || o.param_reach_steps > 1000 {
+        return Err(field("options.param_reach_steps", "must be in 1..=1000"));
+    }
+    if o.param_error_order == 0 {
+        return Err(field("options.param_error_order", "must be ≥ 1"));
+    }
+    if let Some(d) = o.param_degree
+        && !(1..=16).contains(&d)
+    {
+        return Err(field("options.param_degree", "must be in 1..=16"));
     }
     if o.horizon == 0 {
         return Err(field("options.horizon", "must be ≥ 1"));
@@ -356,7 +438,22 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         steps: p.steps,
         substeps: p.substeps,
     };
-    let r = gsc(&gp, &go).map_err(|e| SynthError::Failed(e.to_string()))?;
+    let r = match p.algorithm {
+        SynthAlgorithm::Gsc => gsc(&gp, &go),
+        SynthAlgorithm::Pgsc => pgsc(
+            &gp,
+            &PgscOptions {
+                gsc: go,
+                controller_order: o.controller_order,
+                abstraction_order: o.abstraction_order,
+                param_reach_steps: o.param_reach_steps,
+                param_degree: o.param_degree,
+                param_error_order: o.param_error_order,
+                ..PgscOptions::default()
+            },
+        ),
+    }
+    .map_err(|e| SynthError::Failed(e.to_string()))?;
     Ok(document(p, &r, &u, x_set.as_ref(), xf_set.as_ref(), start))
 }
 
@@ -437,11 +534,16 @@ fn document(
         reachsynth_version: env!("CARGO_PKG_VERSION").into(),
         problem,
         controller: ControllerData {
-            kind: "gsc".into(),
+            kind: p.algorithm.name().into(),
             steps: p.steps,
             substeps: p.substeps,
             step_duration: ts,
             substep_duration: tc,
+            exponents: Some(r.template.exponents.clone()),
+            input_scaling: Some(InputScaling {
+                center: r.template.input_center.iter().cloned().collect(),
+                generators: rows(&r.template.input_generators),
+            }),
             feedback_steps,
         },
         time_interval_sets: r
@@ -465,6 +567,19 @@ fn document(
             seconds_total: start.elapsed().as_secs_f64(),
             lp_iterations: r.lp_iterations.clone(),
             reference_nlp_iterations: r.reference.nlp_iterations,
+            seconds_param_reach: (!r.optimizations.is_empty()).then_some(r.seconds_param_reach),
+            seconds_nlp: (!r.optimizations.is_empty()).then_some(r.seconds_nlp),
+            controller_nlp: r
+                .optimizations
+                .iter()
+                .map(|s| NlpReport {
+                    initial_objective: s.initial_objective,
+                    objective: s.objective,
+                    max_slack: s.max_slack,
+                    iterations: s.iterations,
+                    status: s.status.clone(),
+                })
+                .collect(),
         },
     }
 }
@@ -493,10 +608,31 @@ impl ControllerDocument {
             .iter()
             .map(|row| row.iter().zip(&d).map(|(a, b)| a * b).sum())
             .collect();
-        Ok(step.parameters[j]
+        // Monomials β^{E_k}: O(a·n).
+        let monomials: Vec<f64> = match &c.exponents {
+            Some(e) => e
+                .iter()
+                .map(|ek| {
+                    ek.iter()
+                        .zip(&beta)
+                        .fold(1.0, |acc, (&p, &b)| acc * b.powi(p as i32))
+                })
+                .collect(),
+            None => std::iter::once(1.0).chain(beta.iter().cloned()).collect(),
+        };
+        let scaled: Vec<f64> = step.parameters[j]
             .iter()
-            .map(|row| row[0] + row[1..].iter().zip(&beta).map(|(a, b)| a * b).sum::<f64>())
-            .collect())
+            .map(|row| row.iter().zip(&monomials).map(|(a, b)| a * b).sum())
+            .collect();
+        Ok(match &c.input_scaling {
+            Some(s) => s
+                .center
+                .iter()
+                .zip(&s.generators)
+                .map(|(c0, row)| c0 + row.iter().zip(&scaled).map(|(a, b)| a * b).sum::<f64>())
+                .collect(),
+            None => scaled,
+        })
     }
 }
 

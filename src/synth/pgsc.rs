@@ -1,0 +1,837 @@
+//! Polynomial generator-space control, PGSC (thesis sec. 5.3, Alg. 2; spec §5): per feedback
+//! step a controller polynomial of degree κ in the normalized factors `β` of the current
+//! parallelotope, `u = c_Ū + G_Ū Σ_k P_{(:,k)} β^{E_k}` with `P ∈ [−1, 1]^{n_u×a}` (5.19); the
+//! parameterized reachable set `D(t, P)` by the dependency-preserving part of conservative
+//! polynomialization along a reference recomputed at every step, with the entries of `P` as
+//! PZ factors (5.22)–(5.25); the smooth NLP (5.32) in the reformulation (3.5), started from
+//! GSC (spec §5.6); the verified closed loop by PZ reachability (sec. 5.3.5).
+//!
+//! Choices the thesis leaves open, all options (api/problem.md):
+//! * `D` keeps only dependent terms of total degree ≤ `param_degree` in the factors (β, P and
+//!   the λ of time-interval hulls); higher terms and all independent (error) parts are dropped.
+//!   `D` only shapes the optimization; soundness comes from the closed-loop verification.
+//! * The quadratic term of polynomialization is evaluated on `D` reduced to
+//!   `param_error_order` (Girard) and split at the mid-step drift, as in [`crate::reach::poly`].
+//! * `Ū` is the interval hull of `U` (spec §5.3 allows any parallelotope ⊇ U; for the boxes of
+//!   the benchmarks `Ū = U`).
+//! * The max over substeps / time intervals in (5.31) shares one slack per constraint row.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::gsc::{
+    FactorMonomial, GscError, GscLp, GscOptions, GscProblem, GscResult, Setup,
+    closed_loop_step_poly, csize, replace_rows, solve_gsc_lp,
+};
+use super::polynomial::{SparsePolys, Template, enclose_over_factors, template_exponents};
+use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
+use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
+use crate::reach::ReachError;
+use crate::sets::polyzonotope::fresh_ids;
+use crate::sets::{HPolytope, PolyZonotope, ReductionMethod, Zonotope};
+
+/// Options of PGSC beyond those it shares with GSC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PgscOptions {
+    /// Horizon, weights, ζ, σ, adapted sets, reference weights, closed-loop settings.
+    pub gsc: GscOptions,
+    /// κ, degree of the template.
+    pub controller_order: usize,
+    /// π of the parameterized set: 1 (linearization, Prop. 5.1) or 2 (polynomialization).
+    pub abstraction_order: usize,
+    /// Reachability steps per substep of the parameterized set (m_r of (5.24)).
+    pub param_reach_steps: usize,
+    /// Highest total degree kept in `D`; `None`: `2(κ + 1)`.
+    pub param_degree: Option<u32>,
+    /// Reduction order of the set entering the quadratic term.
+    pub param_error_order: usize,
+    /// Settings of the controller NLP.
+    pub nlp: NlpSettings,
+}
+
+impl Default for PgscOptions {
+    fn default() -> Self {
+        PgscOptions {
+            gsc: GscOptions::default(),
+            controller_order: 1,
+            abstraction_order: 2,
+            param_reach_steps: 4,
+            param_degree: None,
+            param_error_order: 10,
+            nlp: NlpSettings {
+                tolerance: 1e-7,
+                max_iterations: 200,
+                progress_window: 5,
+                progress_tolerance: 1e-2,
+                qp: crate::optim::conic::ConicSettings {
+                    tolerance: 1e-9,
+                    ..crate::optim::conic::ConicSettings::default()
+                },
+                ..NlpSettings::default()
+            },
+        }
+    }
+}
+
+/// The parameterized sets of one feedback step over its horizon (spec §5.4).
+#[derive(Debug, Clone)]
+pub struct ParamSets {
+    /// Factor ids of `β` (the parallelotope's generators) and of the entries of `P`.
+    pub beta_ids: Vec<u64>,
+    pub param_ids: Vec<u64>,
+    /// x-part of `D` at the end of each feedback step of the horizon.
+    pub step_ends: Vec<PolyZonotope>,
+    /// x-part of the time-interval hulls (only when requested).
+    pub intervals: Vec<PolyZonotope>,
+    /// The template's input set of every substep (a PZ in β and P).
+    pub inputs: Vec<PolyZonotope>,
+}
+
+impl ParamSets {
+    /// The point of `pz` (one of the sets) at factors `β` and parameters `p` (other factors 0).
+    pub fn point(&self, pz: &PolyZonotope, beta: &[f64], p: &[f64]) -> DVector<f64> {
+        let alpha: Vec<f64> = pz
+            .ids()
+            .iter()
+            .map(|id| {
+                if let Some(k) = self.beta_ids.iter().position(|x| x == id) {
+                    beta[k]
+                } else if let Some(k) = self.param_ids.iter().position(|x| x == id) {
+                    p[k]
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        pz.evaluate(&alpha, &vec![0.0; pz.num_independent()])
+            .expect("dimensions of the set's own factors")
+    }
+}
+
+/// Inputs of [`parameterized_reach`].
+pub struct ParamReachSetup<'a> {
+    /// The plant `f(x, u, w)` (the reference flow is simulated on it).
+    pub model: &'a dyn Model,
+    /// `[x; u]` with `f_ext = [f(x, u, w); 0]` ([`crate::dynamics::ModelSpec::extended`]`(0)`).
+    pub ext: &'a dyn Model,
+    pub nx: usize,
+    pub nu: usize,
+    /// `X̄ = ⟨c, G⟩`, a parallelotope.
+    pub parallelotope: &'a Zonotope,
+    pub template: &'a Template,
+    /// Reference state at the start of every substep of the horizon and its input.
+    pub reference_states: &'a [DVector<f64>],
+    pub reference_inputs: &'a [DVector<f64>],
+    pub substeps: usize,
+    pub substep_duration: f64,
+    pub reach_steps: usize,
+    pub abstraction_order: usize,
+    pub degree: u32,
+    /// Highest total degree of the set entering the quadratic term.
+    pub quad_degree: u32,
+    /// The quadratic term sees the `error_order · (n_x + n_u)` largest terms of that set.
+    pub error_order: usize,
+    pub intervals: bool,
+}
+
+/// Dependent terms of total degree ≤ `degree` (the polynomial part `D` of (5.23)).
+fn polynomial_part(pz: &PolyZonotope, degree: u32) -> Result<PolyZonotope, ReachError> {
+    let e = pz.exponents();
+    let keep: Vec<usize> = (0..pz.num_dependent())
+        .filter(|&k| e.column(k).iter().map(|&v| u64::from(v)).sum::<u64>() <= u64::from(degree))
+        .collect();
+    let g = pz.dependent_generators();
+    Ok(PolyZonotope::new(
+        pz.center().clone(),
+        DMatrix::from_fn(pz.dim(), keep.len(), |i, j| g[(i, keep[j])]),
+        DMatrix::zeros(pz.dim(), 0),
+        DMatrix::from_fn(e.nrows(), keep.len(), |i, j| e[(i, keep[j])]),
+        pz.ids().to_vec(),
+    )?
+    .compact())
+}
+
+/// The `count` dependent terms of largest 2-norm (the rest dropped, not enclosed: an
+/// enclosure would shift the centre of the quadratic term by the dropped terms' even parts,
+/// a bias of the point values `D(β, P)` the NLP optimizes).
+fn largest_terms(pz: &PolyZonotope, count: usize) -> Result<PolyZonotope, ReachError> {
+    let h = pz.num_dependent();
+    if h <= count {
+        return Ok(pz.clone());
+    }
+    let g = pz.dependent_generators();
+    let mut order: Vec<(f64, usize)> = (0..h).map(|k| (g.column(k).norm(), k)).collect();
+    order.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut keep: Vec<usize> = order[..count].iter().map(|&(_, k)| k).collect();
+    keep.sort_unstable();
+    let e = pz.exponents();
+    Ok(PolyZonotope::new(
+        pz.center().clone(),
+        DMatrix::from_fn(pz.dim(), keep.len(), |i, j| g[(i, keep[j])]),
+        DMatrix::zeros(pz.dim(), 0),
+        DMatrix::from_fn(e.nrows(), keep.len(), |i, j| e[(i, keep[j])]),
+        pz.ids().to_vec(),
+    )?
+    .compact())
+}
+
+/// Rows `first..first+len` of a PZ.
+fn pz_rows(pz: &PolyZonotope, first: usize, len: usize) -> Result<PolyZonotope, ReachError> {
+    Ok(PolyZonotope::new(
+        pz.center().rows(first, len).into_owned(),
+        pz.dependent_generators().rows(first, len).into_owned(),
+        pz.independent_generators().rows(first, len).into_owned(),
+        pz.exponents().clone(),
+        pz.ids().to_vec(),
+    )?
+    .compact())
+}
+
+/// One step of length `r` of the dependency-preserving abstraction at `z̄ = [x̄; ū]`:
+/// `D⁺ = z̄ + e^{Ar}(D − z̄) + T(f̄ + ½ sq(D − z̄ + m, H))` with `T = ∫₀^r e^{Aτ}dτ` and the
+/// mid-step drift `m` (thesis (2.43)–(2.44) without error terms).
+fn abstraction_step(
+    s: &ParamReachSetup,
+    d: &PolyZonotope,
+    z_bar: &DVector<f64>,
+    r: f64,
+) -> Result<PolyZonotope, ReachError> {
+    let n = z_bar.len();
+    let nw = s.ext.dims().disturbances;
+    let mut z_full: Vec<f64> = z_bar.iter().cloned().collect();
+    z_full.extend(std::iter::repeat_n(0.0, nw));
+    let eval = |source| ReachError::Eval { t: 0.0, source };
+    let jac = s.ext.jacobian(&z_full).map_err(eval)?;
+    let a = jac.columns(0, n).into_owned();
+    let mut f = vec![0.0; n];
+    s.ext
+        .f(z_bar.as_slice(), &[], &vec![0.0; nw], &mut f)
+        .map_err(eval)?;
+    let f_bar = DVector::from_vec(f);
+    // [[A r, I r], [0, 0]] ↦ e^{Ar} and T.
+    let mut blk = DMatrix::zeros(2 * n, 2 * n);
+    blk.view_mut((0, 0), (n, n)).copy_from(&(&a * r));
+    blk.view_mut((0, n), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) * r));
+    let e = blk.exp();
+    let exp_ar = e.view((0, 0), (n, n)).into_owned();
+    let t_int = e.view((0, n), (n, n)).into_owned();
+    let delta = d.translate(&-z_bar)?;
+    let mut next = delta
+        .linear_map(&exp_ar)?
+        .translate(&(z_bar + &t_int * &f_bar))?;
+    if s.abstraction_order >= 2 {
+        let hess = s.ext.hessians(&z_full).map_err(eval)?;
+        let half: Vec<DMatrix<f64>> = hess.iter().map(|h| h.view((0, 0), (n, n)) * 0.5).collect();
+        let eye = DMatrix::<f64>::identity(n, n);
+        let offset = ((&exp_ar - &eye) * delta.center() + &t_int * &f_bar) * 0.5;
+        let mid = largest_terms(
+            &polynomial_part(&delta.translate(&offset)?, s.quad_degree)?,
+            s.error_order * n,
+        )?;
+        let quad = polynomial_part(&mid.quad_map(&half)?, s.degree)?;
+        next = next.exact_sum(&quad.linear_map(&t_int)?)?;
+    }
+    polynomial_part(&next, s.degree)
+}
+
+/// The parameterized reachable set `D(t, P)` of one feedback step over its horizon: the
+/// template of substep `j` has its own parameter factors `P^{(j)}` (ids in `param_ids`,
+/// substep-major, then input row, then monomial).
+pub fn parameterized_reach(s: &ParamReachSetup) -> Result<ParamSets, ReachError> {
+    let (nx, nu) = (s.nx, s.nu);
+    let a = s.template.len();
+    let n_sub = s.reference_inputs.len();
+    if s.reference_states.len() < n_sub || n_sub == 0 || s.reach_steps == 0 {
+        return Err(ReachError::Invalid("reference of the horizon".into()));
+    }
+    let par = s.parallelotope;
+    let mut center = DVector::zeros(nx + nu);
+    center.rows_mut(0, nx).copy_from(par.center());
+    let mut gens = DMatrix::zeros(nx + nu, par.num_generators());
+    gens.view_mut((0, 0), (nx, par.num_generators()))
+        .copy_from(par.generators());
+    let mut d = PolyZonotope::from_zonotope(&Zonotope::new(center, gens)?);
+    let beta_ids = d.ids().to_vec();
+    let param_ids = fresh_ids(n_sub * nu * a);
+    let r = s.substep_duration / s.reach_steps as f64;
+    let mut out = ParamSets {
+        beta_ids: beta_ids.clone(),
+        param_ids: param_ids.clone(),
+        step_ends: Vec::new(),
+        intervals: Vec::new(),
+        inputs: Vec::new(),
+    };
+    let point_u = PolyZonotope::from_zonotope(&Zonotope::point(DVector::zeros(nu))?);
+    for j in 0..n_sub {
+        // Template terms G_Ū(:, q) · P_{q,k} β^{E_k}.
+        let mut terms: Vec<(FactorMonomial, DVector<f64>)> = Vec::with_capacity(nu * a);
+        for q in 0..nu {
+            for (k, e) in s.template.exponents.iter().enumerate() {
+                let mut mono: FactorMonomial = e
+                    .iter()
+                    .zip(&beta_ids)
+                    .filter(|(p, _)| **p > 0)
+                    .map(|(p, id)| (*id, *p))
+                    .collect();
+                mono.push((param_ids[(j * nu + q) * a + k], 1));
+                terms.push((mono, s.template.input_generators.column(q).into_owned()));
+            }
+        }
+        d = replace_rows(&d, nx, &s.template.input_center, &terms)?;
+        out.inputs
+            .push(replace_rows(&point_u, 0, &s.template.input_center, &terms)?);
+        // Linearization points along the reference of this substep (5.24, 5.25).
+        let u_ref = &s.reference_inputs[j];
+        let xi = simulate(
+            s.model,
+            s.reference_states[j].as_slice(),
+            &PiecewiseConstant::constant(0.0, u_ref.iter().cloned().collect()),
+            &PiecewiseConstant::constant(0.0, vec![0.0; s.ext.dims().disturbances]),
+            0.0,
+            s.substep_duration,
+            &IntegratorSettings::default(),
+        )
+        .map_err(|e| ReachError::Invalid(format!("reference simulation: {e}")))?;
+        for k in 0..s.reach_steps {
+            let xa = DVector::from_vec(xi.at(k as f64 * r));
+            let xb = DVector::from_vec(xi.at((k + 1) as f64 * r));
+            let mut z_bar = DVector::zeros(nx + nu);
+            z_bar.rows_mut(0, nx).copy_from(&((xa + xb) * 0.5));
+            z_bar.rows_mut(nx, nu).copy_from(u_ref);
+            let next = abstraction_step(s, &d, &z_bar, r)?;
+            if s.intervals {
+                out.intervals.push(polynomial_part(
+                    &pz_rows(&d, 0, nx)?.enclose(&pz_rows(&next, 0, nx)?)?,
+                    s.degree + 1,
+                )?);
+            }
+            d = next;
+        }
+        if (j + 1) % s.substeps == 0 {
+            out.step_ends.push(pz_rows(&d, 0, nx)?);
+        }
+    }
+    Ok(out)
+}
+
+/// `|e(P)|` in (5.30)/(5.31): an epigraph variable, or a constant when `e` does not depend on
+/// `P`.
+enum AbsTerm {
+    Var(usize),
+    Const(f64),
+}
+
+/// The NLP (5.32) in the smooth form (3.5): variables `[P; t; s]` with `t_m ≥ |e_m(P)|`,
+/// objective `Σ w_m t_m + σ Σ s + const`, constraint rows `q_c(P) + Σ_{m∈S_c} t_m ≤ s_c`.
+pub struct ControllerNlp {
+    np: usize,
+    /// Rows `0..nt`: the `e_m`; rows `nt..`: the `q_c`.
+    polys: SparsePolys,
+    abs_weights: Vec<f64>,
+    constraints: Vec<(Vec<usize>, usize)>,
+    n_slacks: usize,
+    sigma: f64,
+    offset: f64,
+}
+
+/// Builds [`ControllerNlp`] from parameterized zonotopes.
+struct NlpBuilder {
+    np: usize,
+    abs_rows: Vec<Vec<(Vec<u32>, f64)>>,
+    abs_weights: Vec<f64>,
+    constraint_rows: Vec<Vec<(Vec<u32>, f64)>>,
+    constraints: Vec<(Vec<usize>, usize)>,
+    n_slacks: usize,
+    offset: f64,
+}
+
+impl NlpBuilder {
+    fn new(np: usize) -> Self {
+        NlpBuilder {
+            np,
+            abs_rows: Vec::new(),
+            abs_weights: Vec::new(),
+            constraint_rows: Vec::new(),
+            constraints: Vec::new(),
+            n_slacks: 0,
+            offset: 0.0,
+        }
+    }
+    fn abs(&mut self, terms: Vec<(Vec<u32>, f64)>, weight: f64) -> AbsTerm {
+        if terms.iter().all(|(e, _)| e.iter().all(|&v| v == 0)) {
+            let v = terms.iter().map(|(_, c)| c).sum::<f64>().abs();
+            self.offset += weight * v;
+            return AbsTerm::Const(v);
+        }
+        self.abs_rows.push(terms);
+        self.abs_weights.push(weight);
+        AbsTerm::Var(self.abs_rows.len() - 1)
+    }
+    /// `weight · ‖[c(P) − target; G(P)(:)]‖₁`.
+    fn objective_set(
+        &mut self,
+        z: &super::polynomial::ParamZonotope,
+        target: &DVector<f64>,
+        weight: f64,
+    ) {
+        if weight == 0.0 {
+            return;
+        }
+        let n = target.len();
+        for i in 0..n {
+            let mut w = vec![0.0; n];
+            w[i] = 1.0;
+            let mut t = z.center.combined_terms(&w);
+            t.push((vec![0; self.np], -target[i]));
+            self.abs(t, weight);
+            for g in &z.generators {
+                self.abs(g.combined_terms(&w), weight);
+            }
+        }
+    }
+    /// A new group of slacks, one per row of `hp`.
+    fn slacks(&mut self, hp: &HPolytope) -> usize {
+        self.n_slacks += hp.num_constraints();
+        self.n_slacks - hp.num_constraints()
+    }
+    /// `ρ(C_r, Z(P)) − d_r ≤ s_{first + r}` for every row (5.31).
+    fn constraint_set(
+        &mut self,
+        z: &super::polynomial::ParamZonotope,
+        hp: &HPolytope,
+        first_slack: usize,
+    ) {
+        for r in 0..hp.num_constraints() {
+            let cr: Vec<f64> = hp.a().row(r).iter().cloned().collect();
+            let mut base = z.center.combined_terms(&cr);
+            base.push((vec![0; self.np], -hp.b()[r]));
+            let mut sum = Vec::new();
+            for g in &z.generators {
+                match self.abs(g.combined_terms(&cr), 0.0) {
+                    AbsTerm::Var(m) => sum.push(m),
+                    AbsTerm::Const(v) => base.push((vec![0; self.np], v)),
+                }
+            }
+            self.constraint_rows.push(base);
+            self.constraints.push((sum, first_slack + r));
+        }
+    }
+    fn finish(self, sigma: f64) -> ControllerNlp {
+        let mut polys = SparsePolys::new(self.np);
+        for r in self.abs_rows.iter().chain(&self.constraint_rows) {
+            polys.push_row(r);
+        }
+        ControllerNlp {
+            np: self.np,
+            polys,
+            abs_weights: self.abs_weights,
+            constraints: self.constraints,
+            n_slacks: self.n_slacks,
+            sigma,
+            offset: self.offset,
+        }
+    }
+}
+
+impl ControllerNlp {
+    fn nt(&self) -> usize {
+        self.abs_weights.len()
+    }
+    /// The full variable vector at `p` with the smallest feasible `t` and `s`.
+    pub fn lift(&self, p: &[f64]) -> Vec<f64> {
+        let nt = self.nt();
+        let v = self.polys.eval(p);
+        let mut z: Vec<f64> = p.to_vec();
+        z.extend(v[..nt].iter().map(|x| x.abs()));
+        let mut s = vec![0.0f64; self.n_slacks];
+        for (c, (sum, slack)) in self.constraints.iter().enumerate() {
+            let g = v[nt + c] + sum.iter().map(|&m| v[m].abs()).sum::<f64>();
+            s[*slack] = s[*slack].max(g);
+        }
+        z.extend(s);
+        z
+    }
+    /// (5.32) at `p` with the smallest feasible `t`, `s`: `(J̃(P) + σ‖s‖₁, ‖s‖∞)`.
+    pub fn penalized_objective(&self, p: &[f64]) -> (f64, f64) {
+        let z = self.lift(p);
+        let s = &z[self.np + self.nt()..];
+        (
+            self.objective(&z).unwrap_or(f64::INFINITY),
+            s.iter().fold(0.0f64, |m, v| m.max(*v)),
+        )
+    }
+}
+
+impl NlpProblem for ControllerNlp {
+    fn num_vars(&self) -> usize {
+        self.np + self.nt() + self.n_slacks
+    }
+    fn num_ineq(&self) -> usize {
+        2 * self.nt() + self.constraints.len()
+    }
+    fn num_eq(&self) -> usize {
+        0
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.num_vars();
+        let mut lo = vec![0.0; n];
+        let mut hi = vec![f64::INFINITY; n];
+        for k in 0..self.np {
+            lo[k] = -1.0;
+            hi[k] = 1.0;
+        }
+        (lo, hi)
+    }
+    fn objective(&self, z: &[f64]) -> Result<f64, String> {
+        let nt = self.nt();
+        let t: f64 = self
+            .abs_weights
+            .iter()
+            .zip(&z[self.np..self.np + nt])
+            .map(|(w, t)| w * t)
+            .sum();
+        let s: f64 = z[self.np + nt..].iter().sum();
+        Ok(self.offset + t + self.sigma * s)
+    }
+    fn gradient(&self, _z: &[f64]) -> Result<Vec<f64>, String> {
+        let mut g = vec![0.0; self.num_vars()];
+        let nt = self.nt();
+        g[self.np..self.np + nt].copy_from_slice(&self.abs_weights);
+        for v in &mut g[self.np + nt..] {
+            *v = self.sigma;
+        }
+        Ok(g)
+    }
+    fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let (np, nt) = (self.np, self.nt());
+        let v = self.polys.eval(&z[..np]);
+        let mut g = Vec::with_capacity(self.num_ineq());
+        for m in 0..nt {
+            g.push(v[m] - z[np + m]);
+            g.push(-v[m] - z[np + m]);
+        }
+        for (c, (sum, slack)) in self.constraints.iter().enumerate() {
+            g.push(v[nt + c] + sum.iter().map(|&m| z[np + m]).sum::<f64>() - z[np + nt + slack]);
+        }
+        Ok((g, Vec::new()))
+    }
+    fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String> {
+        let (np, nt) = (self.np, self.nt());
+        let mut j = Vec::new();
+        for (row, var, d) in self.polys.jacobian(&z[..np]) {
+            if row < nt {
+                j.push((2 * row, var, d));
+                j.push((2 * row + 1, var, -d));
+            } else {
+                j.push((2 * nt + row - nt, var, d));
+            }
+        }
+        for m in 0..nt {
+            j.push((2 * m, np + m, -1.0));
+            j.push((2 * m + 1, np + m, -1.0));
+        }
+        for (c, (sum, slack)) in self.constraints.iter().enumerate() {
+            for &m in sum {
+                j.push((2 * nt + c, np + m, 1.0));
+            }
+            j.push((2 * nt + c, np + nt + slack, -1.0));
+        }
+        Ok((j, Vec::new()))
+    }
+    fn hessian(
+        &self,
+        z: &[f64],
+        _sigma: f64,
+        lambda: &[f64],
+        _mu: &[f64],
+    ) -> Option<Result<Triplets, String>> {
+        let nt = self.nt();
+        let mut w: Vec<f64> = (0..nt).map(|m| lambda[2 * m] - lambda[2 * m + 1]).collect();
+        w.extend_from_slice(&lambda[2 * nt..]);
+        Some(Ok(self.polys.weighted_hessian(&z[..self.np], &w)))
+    }
+}
+
+/// GSC's affine law `[c_u, G_u]` as template parameters (spec §5.6): constant and linear
+/// columns scaled by `G_Ū⁻¹`, higher monomials 0, clipped to `[−1, 1]`.
+pub fn parameters_from_gsc(
+    template: &Template,
+    gsc: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, String> {
+    let nu = gsc.nrows();
+    let nx = gsc.ncols() - 1;
+    let inv = template
+        .input_generators
+        .clone()
+        .try_inverse()
+        .ok_or("the input scaling Ū is degenerate")?;
+    let mut p = DMatrix::zeros(nu, template.len());
+    for (k, e) in template.exponents.iter().enumerate() {
+        let col = if e.iter().all(|&v| v == 0) {
+            &inv * (gsc.column(0) - &template.input_center)
+        } else if let Some(q) = (0..nx).find(|&q| (0..nx).all(|r| e[r] == u32::from(r == q))) {
+            &inv * gsc.column(1 + q)
+        } else {
+            continue;
+        };
+        p.column_mut(k).copy_from(&col);
+    }
+    Ok(p.map(|v| v.clamp(-1.0, 1.0)))
+}
+
+/// The template of order κ with `Ū` = the interval hull of `U` (spec §5.3).
+pub fn template_for(nx: usize, kappa: usize, input_set: &HPolytope) -> Result<Template, String> {
+    let hull = input_set
+        .interval_hull()
+        .map_err(|e| format!("input_set: {e}"))?;
+    let c = (hull.lower() + hull.upper()) * 0.5;
+    let r = (hull.upper() - hull.lower()) * 0.5;
+    if r.iter().any(|v| v.is_nan() || *v <= 0.0) {
+        return Err("input_set must have a non-empty interior in every input".into());
+    }
+    Ok(Template {
+        exponents: template_exponents(nx, kappa),
+        input_center: c,
+        input_generators: DMatrix::from_diagonal(&r),
+    })
+}
+
+/// Outcome of the controller NLP of one feedback step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOptimization {
+    /// (5.32) at the GSC initial guess and at the returned parameters.
+    pub initial_objective: f64,
+    pub objective: f64,
+    pub max_slack: f64,
+    pub iterations: usize,
+    /// "converged", or why the solver stopped (the better of its last iterate and the initial
+    /// guess is used).
+    pub status: String,
+}
+
+/// Solves the controller NLP from `p0`; never worse in (5.32) than `p0`.
+fn optimize(
+    nlp_problem: &ControllerNlp,
+    p0: &[f64],
+    settings: &NlpSettings,
+) -> (Vec<f64>, StepOptimization) {
+    let (j0, _) = nlp_problem.penalized_objective(p0);
+    let z0 = nlp_problem.lift(p0);
+    let np = nlp_problem.np;
+    let (candidate, iterations, status) = match nlp::solve(nlp_problem, &z0, settings) {
+        Ok(sol) => (
+            sol.z[..np].to_vec(),
+            sol.iterations,
+            "converged".to_string(),
+        ),
+        Err(NlpError::IterationLimit { iterations, z, .. }) => {
+            (z[..np].to_vec(), iterations, "iteration limit".to_string())
+        }
+        Err(NlpError::NoProgress { z, .. }) => (z[..np].to_vec(), 0, "no progress".to_string()),
+        Err(NlpError::Stalled { iterations, z, .. }) => {
+            (z[..np].to_vec(), iterations, "stalled".to_string())
+        }
+        Err(e) => (p0.to_vec(), 0, e.to_string()),
+    };
+    let candidate: Vec<f64> = candidate.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+    let (j1, s1) = nlp_problem.penalized_objective(&candidate);
+    let (p, objective, max_slack) = if j1 <= j0 {
+        (candidate, j1, s1)
+    } else {
+        let (_, s0) = nlp_problem.penalized_objective(p0);
+        (p0.to_vec(), j0, s0)
+    };
+    (
+        p,
+        StepOptimization {
+            initial_objective: j0,
+            objective,
+            max_slack,
+            iterations,
+            status,
+        },
+    )
+}
+
+/// The NLP of one feedback step from its parameterized sets (5.30)–(5.32).
+#[allow(clippy::too_many_arguments)]
+fn controller_nlp(
+    sets: &ParamSets,
+    targets: &[DVector<f64>],
+    weights: &[f64],
+    zeta: f64,
+    substeps: usize,
+    input_set: &HPolytope,
+    state_set: Option<&HPolytope>,
+    final_set: Option<&HPolytope>,
+    sigma: f64,
+) -> ControllerNlp {
+    let ids = &sets.param_ids;
+    let mut b = NlpBuilder::new(ids.len());
+    let inputs: Vec<_> = sets
+        .inputs
+        .iter()
+        .map(|u| enclose_over_factors(u, ids))
+        .collect();
+    for (k, end) in sets.step_ends.iter().enumerate() {
+        b.objective_set(&enclose_over_factors(end, ids), &targets[k], weights[k]);
+        if zeta > 0.0 {
+            for u in &inputs[k * substeps..(k + 1) * substeps] {
+                let zero = DVector::zeros(input_set.dim());
+                b.objective_set(u, &zero, zeta * weights[k]);
+            }
+        }
+    }
+    let first = b.slacks(input_set);
+    for u in &inputs {
+        b.constraint_set(u, input_set, first);
+    }
+    if let Some(x) = state_set {
+        let first = b.slacks(x);
+        for s in &sets.intervals {
+            b.constraint_set(&enclose_over_factors(s, ids), x, first);
+        }
+    }
+    if let Some(xf) = final_set {
+        let first = b.slacks(xf);
+        let end = sets.step_ends.last().expect("horizon ≥ 1");
+        b.constraint_set(&enclose_over_factors(end, ids), xf, first);
+    }
+    b.finish(sigma)
+}
+
+/// Runs PGSC (Alg. 2).
+pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
+    let g = &o.gsc;
+    let bad = |s: &str| Err(GscError::Invalid(s.into()));
+    if o.controller_order == 0 || o.controller_order > 8 {
+        return bad("controller_order must be in 1..=8");
+    }
+    if !(1..=2).contains(&o.abstraction_order) {
+        return bad("abstraction_order must be 1 or 2");
+    }
+    if o.param_reach_steps == 0 || o.param_reach_steps > 1000 {
+        return bad("param_reach_steps must be in 1..=1000");
+    }
+    let clock = std::time::Instant::now();
+    let setup = Setup::new(p, g, 0)?;
+    let (nx, nu, tc, ts, n_total) = (setup.nx, setup.nu, setup.tc, setup.ts, setup.n_total);
+    let template = template_for(nx, o.controller_order, &p.input_set).map_err(GscError::Invalid)?;
+    let degree = o
+        .param_degree
+        .unwrap_or(2 * (o.controller_order as u32 + 1));
+    let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
+    let mut out = GscResult::new(first_reference.clone(), template.clone());
+    out.seconds_reference = clock.elapsed().as_secs_f64();
+    let mut reference = first_reference;
+    let mut rbar = p.initial_set.clone();
+    for i in 0..p.steps {
+        let reach_err = |source: ReachError| GscError::Reach { step: i, source };
+        rbar = rbar
+            .reduce_to_parallelotope(ReductionMethod::Girard)
+            .map_err(|e| reach_err(e.into()))?;
+        let remaining = (p.steps - i) * p.substeps;
+        if i > 0 {
+            // Recompute the reference from the centre of X̄(i) (spec §5.2), warm-started with
+            // the rest of the previous one.
+            let clock = std::time::Instant::now();
+            let warm = reference.inputs[p.substeps..].to_vec();
+            reference = setup.reference(p, g, rbar.center(), remaining, Some(warm))?;
+            out.seconds_reference += clock.elapsed().as_secs_f64();
+        }
+        let h = g.horizon.unwrap_or(1).min(p.steps - i).max(1);
+        let weights = Setup::weights(g, h)?;
+        let targets: Vec<DVector<f64>> = (1..=h)
+            .map(|k| reference.states[k * p.substeps].clone())
+            .collect();
+        // GSC initial guess (spec §5.6).
+        let clock = std::time::Instant::now();
+        let lin = setup.linearize(&reference, h * p.substeps)?;
+        let lp = solve_gsc_lp(&GscLp {
+            steps: &lin,
+            substeps: p.substeps,
+            center: rbar.center(),
+            generators: rbar.generators(),
+            targets: &targets,
+            weights: &weights,
+            zeta: g.zeta,
+            input_set: &p.input_set,
+            state_set: g.adapted_state_set.as_ref(),
+            final_set: g.adapted_final_set.as_ref(),
+            sigma: g.sigma,
+            settings: &g.lp,
+        })
+        .map_err(|source| GscError::Lp { step: i, source })?;
+        out.seconds_lp += clock.elapsed().as_secs_f64();
+        out.lp_iterations.push(lp.iterations);
+        out.lp_objectives.push(lp.objective);
+        out.lp_max_slacks.push(lp.max_slack);
+        let mut p0 = Vec::new();
+        for gp in &lp.parameters {
+            let pm = parameters_from_gsc(&template, gp).map_err(GscError::Invalid)?;
+            // Substep-major, then input row, then monomial (as the parameter ids).
+            for q in 0..nu {
+                p0.extend(pm.row(q).iter().cloned());
+            }
+        }
+        // Parameterized reachable set and the NLP.
+        let clock = std::time::Instant::now();
+        let sets = parameterized_reach(&ParamReachSetup {
+            model: &setup.model,
+            ext: &setup.ext,
+            nx,
+            nu,
+            parallelotope: &rbar,
+            template: &template,
+            reference_states: &reference.states[..h * p.substeps],
+            reference_inputs: &reference.inputs[..h * p.substeps],
+            substeps: p.substeps,
+            substep_duration: tc,
+            reach_steps: o.param_reach_steps,
+            abstraction_order: o.abstraction_order,
+            degree,
+            quad_degree: degree.div_ceil(2),
+            error_order: o.param_error_order,
+            intervals: g.adapted_state_set.is_some(),
+        })
+        .map_err(reach_err)?;
+        let nlp_problem = controller_nlp(
+            &sets,
+            &targets,
+            &weights,
+            g.zeta,
+            p.substeps,
+            &p.input_set,
+            g.adapted_state_set.as_ref(),
+            g.adapted_final_set.as_ref(),
+            g.sigma,
+        );
+        out.seconds_param_reach += clock.elapsed().as_secs_f64();
+        let clock = std::time::Instant::now();
+        let (p_opt, report) = optimize(&nlp_problem, &p0, &o.nlp);
+        out.seconds_nlp += clock.elapsed().as_secs_f64();
+        out.optimizations.push(report);
+        let a = template.len();
+        let params: Vec<DMatrix<f64>> = (0..p.substeps)
+            .map(|j| DMatrix::from_row_slice(nu, a, &p_opt[j * nu * a..(j + 1) * nu * a]))
+            .collect();
+        let laws: Vec<_> = params.iter().map(|pm| template.law(pm)).collect();
+        let clock = std::time::Instant::now();
+        let cl = closed_loop_step_poly(
+            &setup.ext,
+            nx,
+            nu,
+            &rbar,
+            &laws,
+            &setup.w,
+            tc,
+            g.reach_steps_per_substep,
+            &g.poly,
+        )
+        .map_err(reach_err)?;
+        out.seconds_reach += clock.elapsed().as_secs_f64();
+        rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
+    }
+    out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
+    Ok(out)
+}
