@@ -388,10 +388,28 @@ fn bench_synth() -> Result<String, String> {
             0.92,
         ),
         (
+            "bicycle",
+            include_str!("../examples/problems/bicycle_pgsc1.json"),
+            36.9,
+            0.65,
+        ),
+        (
             "vanderpol",
             include_str!("../examples/problems/vanderpol_gsc.json"),
             15.50,
             1.22,
+        ),
+        (
+            "vanderpol",
+            include_str!("../examples/problems/vanderpol_pgsc1.json"),
+            20.44,
+            1.09,
+        ),
+        (
+            "vanderpol",
+            include_str!("../examples/problems/vanderpol_pgsc2.json"),
+            18.52,
+            0.79,
         ),
     ];
     let mut out = String::from(
@@ -402,13 +420,24 @@ fn bench_synth() -> Result<String, String> {
             serde_json::from_str(text).map_err(|e| format!("{name}: {e}"))?;
         let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| format!("{name}: {e}"))?;
         let m = &doc.metrics;
+        let phases = match (m.seconds_param_reach, m.seconds_nlp) {
+            (Some(pr), Some(nlp)) => format!(
+                "ref {:.3}, LP {:.3}, param. set {pr:.3}, NLP {nlp:.3} ({} it.), reach {:.3}",
+                m.seconds_reference,
+                m.seconds_lp,
+                m.controller_nlp.iter().map(|c| c.iterations).sum::<usize>(),
+                m.seconds_reach
+            ),
+            _ => format!(
+                "ref {:.3}, LP {:.3}, reach {:.3}",
+                m.seconds_reference, m.seconds_lp, m.seconds_reach
+            ),
+        };
         out.push_str(&format!(
-            "| {name} | gsc | {} | {:.3} (ref {:.3}, LP {:.3}, reach {:.3}) | {:.4} | {} | {t_thesis} | {c_thesis} | {:.0}× |\n",
+            "| {name} | {} | {} | {:.3} ({phases}) | {:.4} | {} | {t_thesis} | {c_thesis} | {:.0}× |\n",
+            p.algorithm.name(),
             p.options.controller_order,
             m.seconds_total,
-            m.seconds_reference,
-            m.seconds_lp,
-            m.seconds_reach,
             m.csize,
             doc.checks.valid,
             t_thesis / m.seconds_total

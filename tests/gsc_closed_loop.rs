@@ -9,6 +9,7 @@ use reachsynth::dynamics::{
 use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Set, Zonotope};
 use reachsynth::synth::gsc::{GscOptions, GscProblem, GscResult, gsc};
+use reachsynth::synth::pgsc::{PgscOptions, pgsc};
 
 fn builtin(name: &str) -> reachsynth::dynamics::ModelSpec {
     ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
@@ -214,8 +215,29 @@ fn van_der_pol_thesis_benchmark() {
 /// model (spec A-20), W = {0}.
 #[test]
 fn bicycle_thesis_benchmark() {
+    let p = bicycle_problem();
+    let t = std::time::Instant::now();
+    let r = gsc(&p, &GscOptions::default()).unwrap();
+    eprintln!("bicycle (thesis): csize {:.4}, {:?}", r.csize, t.elapsed());
+    assert!(r.csize <= 0.92, "csize {} above the thesis' 0.92", r.csize);
+    assert!(r.input_margin >= -1e-9);
+    check_by_simulation(&p, &r, 30, 5);
+}
+
+/// Thesis Tab. 5.1 (PGSC row, κ = 1): csize 0.65.
+#[test]
+fn bicycle_thesis_benchmark_pgsc() {
+    let p = bicycle_problem();
+    let r = pgsc(&p, &PgscOptions::default()).unwrap();
+    eprintln!("bicycle PGSC: csize {:.4}", r.csize);
+    assert!(r.csize <= 0.65, "csize {} above the thesis' 0.65", r.csize);
+    assert!(r.input_margin >= -1e-9);
+    check_by_simulation(&p, &r, 30, 6);
+}
+
+fn bicycle_problem() -> GscProblem {
     let model = builtin("bicycle");
-    let p = GscProblem {
+    GscProblem {
         model,
         initial_set: Zonotope::new(
             DVector::from_vec(vec![0.0, 0.0, 0.0, 20.0, 0.0, 0.0]),
@@ -228,11 +250,5 @@ fn bicycle_thesis_benchmark() {
         time_horizon: 1.0,
         steps: 1,
         substeps: 6,
-    };
-    let t = std::time::Instant::now();
-    let r = gsc(&p, &GscOptions::default()).unwrap();
-    eprintln!("bicycle (thesis): csize {:.4}, {:?}", r.csize, t.elapsed());
-    assert!(r.csize <= 0.92, "csize {} above the thesis' 0.92", r.csize);
-    assert!(r.input_margin >= -1e-9);
-    check_by_simulation(&p, &r, 30, 5);
+    }
 }

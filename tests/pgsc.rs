@@ -144,3 +144,168 @@ fn parameterized_set_tracks_the_closed_loop_on_the_bicycle() {
     let e1 = parameterized_set_error("bicycle", &x0, &u, &[0.0, 0.0], 1, 1, 6, 1.0 / 6.0, 4, 0.1);
     assert!(e2 < e1, "π = 2 ({e2}) should beat π = 1 ({e1})");
 }
+
+use reachsynth::synth::gsc::{GscOptions, GscProblem, gsc};
+use reachsynth::synth::pgsc::{PgscOptions, pgsc};
+use reachsynth::synth::problem::{SynthesisProblem, synthesize, verify};
+
+fn van_der_pol(steps: usize) -> GscProblem {
+    GscProblem {
+        model: builtin("vanderpol"),
+        initial_set: boxed(&[0.8, 1.8], &[2.0, 3.0]).to_zonotope(),
+        input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
+        disturbance_set: None,
+        target: DVector::from_vec(vec![1.93, -0.47]),
+        time_horizon: steps as f64 * 0.5,
+        steps,
+        substeps: 4,
+    }
+}
+
+/// Prop. 5.1: with κ = 1, π = 1, one reachability step per substep, no reduction, a
+/// parallelotope X(0) and only input constraints, the PGSC NLP is the GSC LP: its value at the
+/// GSC solution is the LP optimum, and it finds nothing better.
+#[test]
+fn pgsc_with_linear_abstraction_and_template_is_gsc() {
+    let p = van_der_pol(1);
+    let g = gsc(&p, &GscOptions::default()).unwrap();
+    let o = PgscOptions {
+        controller_order: 1,
+        abstraction_order: 1,
+        param_reach_steps: 1,
+        ..PgscOptions::default()
+    };
+    let r = pgsc(&p, &o).unwrap();
+    let lp = g.lp_objectives[0];
+    let nlp = &r.optimizations[0];
+    assert!(
+        (nlp.initial_objective - lp).abs() < 1e-6 * (1.0 + lp),
+        "NLP at the GSC solution {} vs LP optimum {lp}",
+        nlp.initial_objective
+    );
+    assert!(
+        (nlp.objective - lp).abs() < 1e-5 * (1.0 + lp),
+        "NLP optimum {} vs LP optimum {lp}",
+        nlp.objective
+    );
+    // The law is u = c_Ū + G_Ū P [1; β] with Ū = U = [−2, 2] (the optimum of an LP need not
+    // be unique, so the parameters themselves are not compared with GSC's).
+    let pp = &r.parameters[0];
+    let beta = DVector::from_vec(vec![0.3, -0.7]);
+    let x = r.parallelotopes[0].center() + r.parallelotopes[0].generators() * &beta;
+    for (j, pj) in pp.iter().enumerate() {
+        let up = r.control(0, j, &x).unwrap();
+        let by_hand = 2.0 * (pj[(0, 0)] + pj[(0, 1)] * 0.3 - pj[(0, 2)] * 0.7);
+        assert!((up[0] - by_hand).abs() < 1e-12, "{} vs {by_hand}", up[0]);
+    }
+}
+
+/// The thesis' Van der Pol benchmark (Tab. 5.2) with κ = 2 end to end: verified, simulated
+/// trajectories inside the verified sets, inputs in U, and the law of the document (evaluated
+/// here by hand from its exponents, parameters and scaling) is the one the synthesis used.
+#[test]
+fn quadratic_pgsc_on_van_der_pol_is_verified_by_simulation() {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/vanderpol_pgsc2.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let doc = synthesize(&problem).unwrap();
+    assert!(doc.checks.valid);
+    assert_eq!(doc.controller.kind, "pgsc");
+    let e = doc.controller.exponents.clone().unwrap();
+    assert_eq!(
+        e,
+        vec![
+            vec![0, 0],
+            vec![1, 0],
+            vec![0, 1],
+            vec![2, 0],
+            vec![1, 1],
+            vec![0, 2]
+        ]
+    );
+    let scaling = doc.controller.input_scaling.clone().unwrap();
+    assert_eq!(scaling.center, vec![0.0]);
+    assert_eq!(scaling.generators, vec![vec![2.0]]);
+    let step = &doc.controller.feedback_steps[1];
+    let (b1, b2) = (0.4, -0.9);
+    let g_inv = &step.inverse_generators;
+    // x_step = c + G β with G = (G⁻¹)⁻¹.
+    let gi = DMatrix::from_row_slice(2, 2, &[g_inv[0][0], g_inv[0][1], g_inv[1][0], g_inv[1][1]]);
+    let x = DVector::from_column_slice(&step.center)
+        + gi.try_inverse().unwrap() * DVector::from_vec(vec![b1, b2]);
+    let p = &step.parameters[2][0];
+    let by_hand =
+        2.0 * (p[0] + p[1] * b1 + p[2] * b2 + p[3] * b1 * b1 + p[4] * b1 * b2 + p[5] * b2 * b2);
+    let u = doc.control(0.5 + 2.5 * 0.125, x.as_slice()).unwrap();
+    assert!((u[0] - by_hand).abs() < 1e-10, "{} vs {by_hand}", u[0]);
+    let report = verify(&doc, 200, 7).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+    assert!(report.worst_set_norm <= 1.0 + 1e-7);
+    // Expected ordering of the thesis (Tab. 5.2): GSC > PGSC(κ = 1) > PGSC(κ = 2).
+    let mut p1 = problem.clone();
+    p1.options.controller_order = 1;
+    let d1 = synthesize(&p1).unwrap();
+    let mut p0 = problem.clone();
+    p0.algorithm = reachsynth::synth::problem::SynthAlgorithm::Gsc;
+    p0.options.controller_order = 1;
+    let d0 = synthesize(&p0).unwrap();
+    let (c0, c1, c2) = (d0.metrics.csize, d1.metrics.csize, doc.metrics.csize);
+    assert!(c0 > c1 && c1 > c2, "csize GSC {c0}, PGSC1 {c1}, PGSC2 {c2}");
+}
+
+/// An unreachable final set gives a document that says so, with the violation as margin.
+#[test]
+fn pgsc_reports_an_unmet_final_set() {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/vanderpol_pgsc1.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    problem.final_set = Some(reachsynth::sets::Set::Interval(boxed(
+        &[1.92, -0.48],
+        &[1.94, -0.46],
+    )));
+    let doc = synthesize(&problem).unwrap();
+    assert!(!doc.checks.valid);
+    let f = doc.checks.final_set.unwrap();
+    assert!(!f.satisfied && f.margin < -0.1, "{f:?}");
+}
+
+/// Adapted state constraints enter the NLP over time intervals; the verified sets are checked
+/// against X.
+#[test]
+fn pgsc_with_adapted_state_constraints_keeps_the_verified_set_inside() {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/vanderpol_pgsc1.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    // Without constraints the verified x₂ reaches above 3.2 early on (x₂(0) ≤ 3 and rising).
+    let free = synthesize(&problem).unwrap();
+    let top = free
+        .time_interval_sets
+        .iter()
+        .map(|s| match &s.interval_hull {
+            reachsynth::sets::Set::Interval(b) => b.upper()[1],
+            _ => unreachable!(),
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let limit = 3.0 + 0.75 * (top - 3.0);
+    let x = reachsynth::sets::Set::Interval(boxed(&[-10.0, -10.0], &[10.0, limit]));
+    let tight = reachsynth::sets::Set::Interval(boxed(&[-10.0, -10.0], &[10.0, limit - 0.03]));
+    problem.state_constraints = Some(x);
+    problem.options.adapted_state_constraints = Some(tight);
+    let doc = synthesize(&problem).unwrap();
+    let s = doc.checks.state.unwrap();
+    assert!(top > 3.0, "unconstrained top {top}");
+    assert!(
+        s.satisfied,
+        "state margin {} (limit {limit}), NLP {:?}",
+        s.margin, doc.metrics.controller_nlp
+    );
+}

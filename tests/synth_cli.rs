@@ -90,6 +90,14 @@ fn malformed_problems_name_the_field() {
             "options.controller_order",
         ),
         (
+            r#", "options": {"abstraction_order": 3}"#,
+            "options.abstraction_order",
+        ),
+        (
+            r#", "options": {"param_reach_steps": 0}"#,
+            "options.param_reach_steps",
+        ),
+        (
             r#", "state_constraints": {"type": "interval", "lower": [0], "upper": [1]}"#,
             "state_constraints",
         ),
@@ -113,12 +121,16 @@ fn the_documented_example_problem_parses() {
     let p: reachsynth::synth::problem::SynthesisProblem =
         serde_json::from_str(&md[start..end]).unwrap();
     assert_eq!(p.steps, 2);
-    for name in ["vanderpol_gsc.json", "bicycle_gsc.json"] {
-        let path = format!("{}/examples/problems/{name}", env!("CARGO_MANIFEST_DIR"));
+    let dir = format!("{}/examples/problems", env!("CARGO_MANIFEST_DIR"));
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
         let _: reachsynth::synth::problem::SynthesisProblem =
             serde_json::from_str(&std::fs::read_to_string(&path).unwrap())
-                .unwrap_or_else(|e| panic!("{name}: {e}"));
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        count += 1;
     }
+    assert!(count >= 5, "{count} example problems");
 }
 
 fn run(args: &[&str], input: &str) -> (i32, String, String) {

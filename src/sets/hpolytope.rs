@@ -211,9 +211,13 @@ impl HPolytope {
         }
     }
 
-    /// Tight bounding box by 2n LPs; `Err(Unbounded)` if the polytope is unbounded.
+    /// Tight bounding box by 2n LPs; `Err(Unbounded)` if the polytope is unbounded. Exact
+    /// (no LP) when every row bounds a single coordinate, as for boxes.
     pub fn interval_hull(&self) -> SetResult<IntervalBox> {
         let n = self.dim();
+        if let Some(b) = self.axis_aligned_bounds() {
+            return b;
+        }
         let mut lo = DVector::zeros(n);
         let mut hi = DVector::zeros(n);
         for i in 0..n {
@@ -229,6 +233,34 @@ impl HPolytope {
         // LP optima are accurate to the solver tolerance; widen so the box stays outer.
         let pad = DVector::from_fn(n, |i, _| 1e-9 * (1.0 + lo[i].abs().max(hi[i].abs())));
         IntervalBox::new(&lo - &pad, &hi + &pad)
+    }
+
+    /// The box when every row reads `a x_j ≤ b` and every coordinate is bounded both ways.
+    fn axis_aligned_bounds(&self) -> Option<SetResult<IntervalBox>> {
+        let n = self.dim();
+        let mut lo = DVector::from_element(n, f64::NEG_INFINITY);
+        let mut hi = DVector::from_element(n, f64::INFINITY);
+        for r in 0..self.num_constraints() {
+            let row = self.a.row(r);
+            let mut nz = (0..n).filter(|&j| row[j] != 0.0);
+            let (j, none) = (nz.next(), nz.next());
+            match (j, none) {
+                (Some(j), None) => {
+                    let v = self.b[r] / row[j];
+                    if row[j] > 0.0 {
+                        hi[j] = hi[j].min(v);
+                    } else {
+                        lo[j] = lo[j].max(v);
+                    }
+                }
+                _ => return None,
+            }
+        }
+        if lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+            Some(IntervalBox::new(lo, hi))
+        } else {
+            None
+        }
     }
 
     /// `P ∩ Q` (constraints stacked; exact).

@@ -620,10 +620,28 @@ impl ControllerDocument {
                 .collect(),
             None => std::iter::once(1.0).chain(beta.iter().cloned()).collect(),
         };
-        let scaled: Vec<f64> = step.parameters[j]
+        let params = step
+            .parameters
+            .get(j)
+            .ok_or_else(|| format!("feedback step {i} has no parameters for substep {j}"))?;
+        if params.iter().any(|row| row.len() != monomials.len())
+            || c.exponents.as_ref().is_some_and(|e| e.iter().any(|ek| ek.len() != n))
+        {
+            return Err(format!(
+                "feedback step {i}: parameter rows need {} entries and exponents {n}",
+                monomials.len()
+            ));
+        }
+        let scaled: Vec<f64> = params
             .iter()
             .map(|row| row.iter().zip(&monomials).map(|(a, b)| a * b).sum())
             .collect();
+        if let Some(s) = &c.input_scaling
+            && (s.generators.len() != s.center.len()
+                || s.generators.iter().any(|row| row.len() != scaled.len()))
+        {
+            return Err("input_scaling does not match the parameters".into());
+        }
         Ok(match &c.input_scaling {
             Some(s) => s
                 .center
