@@ -254,6 +254,28 @@ fn quadratic_pgsc_on_van_der_pol_is_verified_by_simulation() {
     let d0 = synthesize(&p0).unwrap();
     let (c0, c1, c2) = (d0.metrics.csize, d1.metrics.csize, doc.metrics.csize);
     assert!(c0 > c1 && c1 > c2, "csize GSC {c0}, PGSC1 {c1}, PGSC2 {c2}");
+    // Thesis Tab. 5.2: PGSC κ = 1 1.09, κ = 2 0.79.
+    assert!(c1 <= 1.09 && c2 <= 0.79, "csize PGSC1 {c1}, PGSC2 {c2}");
+    let report = verify(&d1, 200, 8).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+}
+
+/// Thesis Tab. 5.1 (bicycle, PGSC κ = 1: csize 0.65) through the problem file: valid, and 200
+/// closed-loop simulations stay in the verified sets.
+#[test]
+fn bicycle_pgsc_document_is_verified_by_200_simulations() {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/bicycle_pgsc1.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let doc = synthesize(&problem).unwrap();
+    assert!(doc.checks.valid);
+    assert!(doc.metrics.csize <= 0.65, "csize {}", doc.metrics.csize);
+    let report = verify(&doc, 200, 9).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+    assert!(report.worst_set_norm <= 1.0 + 1e-7);
 }
 
 /// An unreachable final set gives a document that says so, with the violation as margin.

@@ -42,6 +42,66 @@ fn support_ok(rho: f64, b: f64, terms: f64) -> bool {
     rho <= b + SUPPORT_TOL * (1.0 + b.abs() + terms)
 }
 
+/// A cheap upper bound of the factor norm `min{‖ν‖∞ | c + Gν = p}` for repeated point queries
+/// on one zonotope: the minimum-2-norm factors `ν = Gᵀ(GGᵀ)⁻¹(p − c)` reproduce `p` when `G`
+/// has full row rank, so `‖ν‖∞` bounds the factor norm from above. Exact LPs are needed only
+/// when the bound exceeds 1.
+#[derive(Debug, Clone)]
+pub struct FactorNormBound {
+    center: DVector<f64>,
+    /// `Gᵀ(GGᵀ)⁻¹`, `None` when `GGᵀ` is not positive definite.
+    pseudo_inverse: Option<DMatrix<f64>>,
+}
+
+impl FactorNormBound {
+    pub fn new(z: &Zonotope) -> FactorNormBound {
+        let g = z.generators();
+        let pseudo_inverse = (g * g.transpose())
+            .cholesky()
+            .map(|c| g.transpose() * c.inverse());
+        FactorNormBound {
+            center: z.center().clone(),
+            pseudo_inverse,
+        }
+    }
+
+    /// `‖Gᵀ(GGᵀ)⁻¹(p − c)‖∞ ≥` the factor norm of `p`, or `None` for flat zonotopes.
+    pub fn upper(&self, p: &DVector<f64>) -> Option<f64> {
+        let pi = self.pseudo_inverse.as_ref()?;
+        if p.len() != self.center.len() {
+            return None;
+        }
+        Some((pi * (p - &self.center)).amax())
+    }
+
+    /// `true` if alternating projections between `{ν | Gν = p − c}` and `[−0.99, 0.99]^m` reach a
+    /// factor vector in the box within `iterations` (then `p ∈ Z`, up to a residual of
+    /// `1e-12·scale` re-checked at the end); `false` means "not shown", not "outside".
+    pub fn shows_inside(&self, z: &Zonotope, p: &DVector<f64>, iterations: usize) -> bool {
+        let Some(pi) = self.pseudo_inverse.as_ref() else {
+            return false;
+        };
+        if p.len() != self.center.len() {
+            return false;
+        }
+        let g = z.generators();
+        let d = p - &self.center;
+        let scale = 1.0 + d.amax() + g.amax() * g.ncols() as f64;
+        let mut nu = pi * &d;
+        for _ in 0..iterations {
+            if nu.amax() <= 1.0 {
+                let residual = (g * &nu - &d).amax();
+                return residual <= 1e-12 * scale;
+            }
+            // Projecting onto a slightly smaller box makes the iterates, which approach the
+            // intersection from outside, enter [−1, 1]^m for points with factor norm < 0.99.
+            nu.apply(|v| *v = v.clamp(-0.99, 0.99));
+            nu += pi * (&d - g * &nu);
+        }
+        false
+    }
+}
+
 impl Zonotope {
     /// Exact point containment: `min ‖ν‖∞ s.t. Gν = p − c` (an LP) is at most `1 + LP_TOL`.
     /// Flat zonotopes are handled in the range of G; off the affine hull (beyond
@@ -359,6 +419,53 @@ impl PolyZonotope {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn factor_norm_bound_is_an_upper_bound_and_exact_for_parallelotopes() {
+        let mut rng = SplitMix64::new(31);
+        for _ in 0..50 {
+            let z = Zonotope::new(
+                DVector::from_fn(2, |_, _| rng.unit()),
+                DMatrix::from_fn(2, 5, |_, _| rng.unit()),
+            )
+            .unwrap();
+            let b = FactorNormBound::new(&z);
+            let p = DVector::from_fn(2, |_, _| 2.0 * rng.unit());
+            let exact = z.factor_norm_of(&p).unwrap();
+            let upper = b.upper(&p).unwrap();
+            assert!(upper >= exact - 1e-7, "{upper} < {exact}");
+            // Alternating projections only ever claim points that are inside.
+            if b.shows_inside(&z, &p, 30) {
+                assert!(exact <= 1.0 + 1e-7, "claimed inside with norm {exact}");
+            }
+        }
+        // …and find interior points the minimum-norm factors miss.
+        let z = Zonotope::new(
+            DVector::zeros(2),
+            DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 1.0, 0.0, 1.0, 1.0]),
+        )
+        .unwrap();
+        let p = DVector::from_vec(vec![1.9, 1.9]);
+        let b = FactorNormBound::new(&z);
+        assert!(b.upper(&p).unwrap() > 1.0);
+        assert!(z.factor_norm_of(&p).unwrap() < 1.0);
+        assert!(b.shows_inside(&z, &p, 30));
+        // A parallelotope: ν is unique, so the bound is the norm.
+        let par = Zonotope::new(
+            DVector::from_vec(vec![1.0, -1.0]),
+            DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 1.0]),
+        )
+        .unwrap();
+        let p = DVector::from_vec(vec![1.0 + 2.0 * 0.3 + 0.5, -1.0 + 0.5]);
+        let b = FactorNormBound::new(&par).upper(&p).unwrap();
+        assert!((b - 0.5).abs() < 1e-12, "{b}");
+        let flat = Zonotope::new(
+            DVector::zeros(2),
+            DMatrix::from_row_slice(2, 1, &[1.0, 1.0]),
+        )
+        .unwrap();
+        assert!(FactorNormBound::new(&flat).upper(&p).is_none());
+    }
     use super::*;
 
     fn t3() -> Zonotope {

@@ -625,7 +625,9 @@ impl ControllerDocument {
             .get(j)
             .ok_or_else(|| format!("feedback step {i} has no parameters for substep {j}"))?;
         if params.iter().any(|row| row.len() != monomials.len())
-            || c.exponents.as_ref().is_some_and(|e| e.iter().any(|ek| ek.len() != n))
+            || c.exponents
+                .as_ref()
+                .is_some_and(|e| e.iter().any(|ek| ek.len() != n))
         {
             return Err(format!(
                 "feedback step {i}: parameter rows need {} entries and exponents {n}",
@@ -660,7 +662,8 @@ pub struct VerifyReport {
     pub samples: usize,
     pub checked_states: usize,
     pub checked_inputs: usize,
-    /// Largest factor norm of a sampled state in the zonotope covering its time (≤ 1 inside).
+    /// Largest factor norm of a sampled state in the zonotope covering its time (≤ 1 inside;
+    /// an upper bound from the minimum-2-norm factors where that bound is already ≤ 1).
     pub worst_set_norm: f64,
     /// Largest input-constraint violation (≤ 0 inside).
     pub worst_input_violation: f64,
@@ -687,11 +690,24 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
         optional_polytope("state_constraints", &p.state_constraints).map_err(|e| e.to_string())?;
     let xf_set = optional_polytope("final_set", &p.final_set).map_err(|e| e.to_string())?;
     // Box hulls computed once: the cheap pre-check before each membership LP.
-    let sets: Vec<(f64, f64, Zonotope, crate::sets::IntervalBox)> = doc
+    #[allow(clippy::type_complexity)]
+    let sets: Vec<(
+        f64,
+        f64,
+        Zonotope,
+        crate::sets::IntervalBox,
+        crate::sets::containment::FactorNormBound,
+    )> = doc
         .time_interval_sets
         .iter()
         .map(|s| match &s.set {
-            Set::Zonotope(z) => Ok((s.t[0], s.t[1], z.clone(), z.interval_hull())),
+            Set::Zonotope(z) => Ok((
+                s.t[0],
+                s.t[1],
+                z.clone(),
+                z.interval_hull(),
+                crate::sets::containment::FactorNormBound::new(z),
+            )),
             other => Err(format!("time-interval set of type {}", other.type_name())),
         })
         .collect::<Result<_, _>>()?;
@@ -763,14 +779,22 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                 let t = t0 + c.step_duration * k as f64 / 24.0;
                 let xt = DVector::from_vec(tr.at(t));
                 let mut best = f64::INFINITY;
-                for (a, b, z, hull) in &sets {
+                for (a, b, z, hull, bound) in &sets {
                     if *a <= t + 1e-12 && t <= *b + 1e-12 {
-                        let norm = if hull.contains_point_tol(&xt, 1e-9) {
-                            z.factor_norm_of(&xt).map_err(|e| e.to_string())?
-                        } else {
+                        // Box hull (necessary), minimum-2-norm factors (sufficient), LP (exact).
+                        let norm = if !hull.contains_point_tol(&xt, 1e-9) {
                             f64::INFINITY
+                        } else if let Some(u) = bound.upper(&xt).filter(|u| *u <= 1.0) {
+                            u
+                        } else if bound.shows_inside(z, &xt, 30) {
+                            1.0
+                        } else {
+                            z.factor_norm_of(&xt).map_err(|e| e.to_string())?
                         };
                         best = best.min(norm);
+                        if best <= 1.0 {
+                            break;
+                        }
                     }
                 }
                 report.checked_states += 1;
