@@ -331,3 +331,22 @@ fn pgsc_with_adapted_state_constraints_keeps_the_verified_set_inside() {
         s.margin, doc.metrics.controller_nlp
     );
 }
+
+/// Untrusted template sizes are bounded: the error names the option.
+#[test]
+fn oversized_templates_are_rejected_naming_the_option() {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/bicycle_pgsc1.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    problem.options.controller_order = 6; // a = C(12, 6) = 924, ×2 inputs ×6 substeps
+    match synthesize(&problem) {
+        Err(reachsynth::synth::problem::SynthError::Field { field, message }) => {
+            assert_eq!(field, "options.controller_order");
+            assert!(message.contains("11088"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -22,7 +22,10 @@ use super::gsc::{
     FactorMonomial, GscError, GscLp, GscOptions, GscProblem, GscResult, Setup,
     closed_loop_step_poly, csize, replace_rows, solve_gsc_lp,
 };
-use super::polynomial::{SparsePolys, Template, enclose_over_factors, template_exponents};
+use super::polynomial::{
+    MAX_TEMPLATE_PARAMETERS, SparsePolys, Template, enclose_over_factors, template_exponents,
+    template_size,
+};
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
 use crate::reach::ReachError;
@@ -712,6 +715,17 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
     }
     if o.param_reach_steps == 0 || o.param_reach_steps > 1000 {
         return bad("param_reach_steps must be in 1..=1000");
+    }
+    let (nx0, nu0) = (p.initial_set.dim(), p.input_set.dim());
+    let h0 = g.horizon.unwrap_or(1).min(p.steps).max(1);
+    let count = template_size(nx0, o.controller_order)
+        .saturating_mul(nu0)
+        .saturating_mul(p.substeps)
+        .saturating_mul(h0);
+    if count > MAX_TEMPLATE_PARAMETERS {
+        return Err(GscError::Invalid(format!(
+            "{count} template parameters (n_u·C(κ+n_x, n_x)·m_c·h) exceed {MAX_TEMPLATE_PARAMETERS}; lower controller_order, substeps or horizon"
+        )));
     }
     let clock = std::time::Instant::now();
     let setup = Setup::new(p, g, 0)?;

@@ -21,6 +21,21 @@ pub fn template_exponents(n: usize, kappa: usize) -> Vec<Vec<u32>> {
     out
 }
 
+/// `a = C(κ + n, n)`, saturating at `usize::MAX`.
+pub fn template_size(n: usize, kappa: usize) -> usize {
+    let mut a: u128 = 1;
+    for i in 1..=kappa as u128 {
+        a = a * (n as u128 + i) / i;
+        if a > usize::MAX as u128 {
+            return usize::MAX;
+        }
+    }
+    a as usize
+}
+
+/// Most template parameters `n_u · a · m_c · h` of one PGSC controller NLP.
+pub const MAX_TEMPLATE_PARAMETERS: usize = 1000;
+
 fn fill(out: &mut Vec<Vec<u32>>, current: &mut Vec<u32>, pos: usize, left: u32) {
     let n = current.len();
     if n == 0 {
@@ -460,6 +475,7 @@ mod tests {
         for (n, k) in [(6, 1), (2, 2), (3, 3), (4, 2)] {
             let e = template_exponents(n, k);
             assert_eq!(e.len(), binomial(k + n, n));
+            assert_eq!(template_size(n, k), e.len());
             let mut sorted = e.clone();
             sorted.sort();
             sorted.dedup();

@@ -357,6 +357,21 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         }
         _ => {}
     }
+    if p.algorithm == SynthAlgorithm::Pgsc {
+        let count = crate::synth::polynomial::template_size(nx, o.controller_order)
+            .saturating_mul(nu)
+            .saturating_mul(p.substeps)
+            .saturating_mul(o.horizon.min(p.steps));
+        if count > crate::synth::polynomial::MAX_TEMPLATE_PARAMETERS {
+            return Err(field(
+                "options.controller_order",
+                format!(
+                    "{count} template parameters (n_u·C(κ+n_x, n_x)·substeps·horizon) exceed {}",
+                    crate::synth::polynomial::MAX_TEMPLATE_PARAMETERS
+                ),
+            ));
+        }
+    }
     if !(1..=2).contains(&o.abstraction_order) {
         return Err(field("options.abstraction_order", "must be 1 or 2"));
     }
