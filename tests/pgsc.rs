@@ -350,3 +350,75 @@ fn oversized_templates_are_rejected_naming_the_option() {
         other => panic!("{other:?}"),
     }
 }
+
+/// Progress is reported phase by phase, and a cancellation during the NLP stops the run.
+#[test]
+fn progress_is_reported_and_cancellation_stops_the_run() {
+    use reachsynth::synth::hooks::{Cancel, Hooks, Progress, ProgressReport};
+    use std::sync::Mutex;
+    struct Recorder {
+        seen: Mutex<Vec<ProgressReport>>,
+        cancel: Cancel,
+        cancel_in_step: Option<usize>,
+    }
+    impl Progress for Recorder {
+        fn report(&self, r: &ProgressReport) {
+            if Some(r.step) == self.cancel_in_step && r.iteration == Some(1) {
+                self.cancel.cancel();
+            }
+            self.seen.lock().unwrap().push(r.clone());
+        }
+    }
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/problems/vanderpol_pgsc1.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    for cancel_in_step in [None, Some(1)] {
+        let rec = Recorder {
+            seen: Mutex::new(Vec::new()),
+            cancel: Cancel::new(),
+            cancel_in_step,
+        };
+        let out = reachsynth::synth::problem::synthesize_with(
+            &problem,
+            Hooks {
+                progress: &rec,
+                cancel: &rec.cancel,
+            },
+        );
+        let seen = rec.seen.lock().unwrap();
+        let phases: Vec<(&str, usize)> = seen
+            .iter()
+            .filter(|r| r.iteration.is_none())
+            .map(|r| (r.phase.as_str(), r.step))
+            .collect();
+        match cancel_in_step {
+            None => {
+                assert!(out.is_ok());
+                assert_eq!(
+                    phases,
+                    vec![
+                        ("reference", 0),
+                        ("initial_guess", 0),
+                        ("parameterized_set", 0),
+                        ("closed_loop", 0),
+                        ("initial_guess", 1),
+                        ("parameterized_set", 1),
+                        ("closed_loop", 1)
+                    ]
+                );
+                assert!(seen.iter().any(|r| r.phase == "optimization"
+                    && r.cost.is_some_and(|c| c.is_finite())));
+            }
+            Some(_) => {
+                assert!(
+                    matches!(out, Err(reachsynth::synth::problem::SynthError::Cancelled)),
+                    "{out:?}"
+                );
+                assert!(!phases.contains(&("closed_loop", 1)));
+            }
+        }
+    }
+}

@@ -170,6 +170,9 @@ pub enum NlpError {
         z: Vec<f64>,
         kkt: KktResiduals,
     },
+    /// The monitor of [`solve_monitored`] asked to stop.
+    #[error("interrupted at iteration {iterations}")]
+    Interrupted { iterations: usize, z: Vec<f64> },
     #[error("QP subproblem failed: {0}")]
     Qp(#[from] OptimError),
 }
@@ -474,6 +477,18 @@ pub fn solve(
     z0: &[f64],
     settings: &NlpSettings,
 ) -> Result<NlpSolution, NlpError> {
+    solve_monitored(problem, z0, settings, &mut |_, _| true)
+}
+
+/// [`solve`], calling `monitor(iteration, merit)` at the start of every iteration; when it
+/// returns `false` the solve stops with [`NlpError::Interrupted`] (cancellation, progress
+/// reports).
+pub fn solve_monitored(
+    problem: &dyn NlpProblem,
+    z0: &[f64],
+    settings: &NlpSettings,
+    monitor: &mut dyn FnMut(usize, f64) -> bool,
+) -> Result<NlpSolution, NlpError> {
     let n = problem.num_vars();
     let (lo, hi) = problem.bounds();
     if z0.len() != n || lo.len() != n || hi.len() != n {
@@ -609,6 +624,12 @@ pub fn solve(
             }
         }
         let phi = pt.f + nu * viol;
+        if !monitor(iteration, phi) {
+            return Err(NlpError::Interrupted {
+                iterations: iteration,
+                z: pt.z,
+            });
+        }
         merits.push(phi);
         let w = settings.progress_window;
         if w > 0

@@ -10,6 +10,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::hooks::{Cancel, Hooks, no_hooks};
 use super::pgsc::StepOptimization;
 use super::polynomial::{PolyMap, Template, template_exponents};
 use super::reference::{
@@ -358,6 +359,7 @@ pub fn closed_loop_step(
     tc: f64,
     reach_steps: usize,
     opts: &LinOptions,
+    cancel: &Cancel,
 ) -> Result<ClosedLoopStep, ReachError> {
     let l = rbar.num_generators();
     check_closed_loop_data(ext, nx + nu + l, nx, nu, rbar, params)?;
@@ -406,7 +408,13 @@ pub fn closed_loop_step(
             w,
             reach_steps,
             &step_opts,
-            |_| Ok(()),
+            |k| {
+                if cancel.is_cancelled() {
+                    Err(ReachError::Cancelled(k))
+                } else {
+                    Ok(())
+                }
+            },
         )?;
         push_time_interval(
             &mut out,
@@ -517,6 +525,7 @@ pub fn closed_loop_step_poly(
     tc: f64,
     reach_steps: usize,
     opts: &PolyOptions,
+    cancel: &Cancel,
 ) -> Result<ClosedLoopStep, ReachError> {
     let l = rbar.num_generators();
     let d = ext.dims();
@@ -568,7 +577,13 @@ pub fn closed_loop_step_poly(
             w,
             reach_steps,
             &step_opts,
-            |_| Ok(()),
+            |k| {
+                if cancel.is_cancelled() {
+                    Err(ReachError::Cancelled(k))
+                } else {
+                    Ok(())
+                }
+            },
         )?;
         push_time_interval(
             &mut out,
@@ -811,6 +826,18 @@ pub enum GscError {
     Lp { step: usize, source: OptimError },
     #[error("closed-loop reachability of feedback step {step}: {source}")]
     Reach { step: usize, source: ReachError },
+    #[error("cancelled in feedback step {step}")]
+    Cancelled { step: usize },
+}
+
+impl GscError {
+    /// `Reach(Cancelled)` is a cancellation too.
+    pub(crate) fn from_reach(step: usize, source: ReachError) -> GscError {
+        match source {
+            ReachError::Cancelled(_) => GscError::Cancelled { step },
+            source => GscError::Reach { step, source },
+        }
+    }
 }
 
 /// csize (5.37): `‖c − x_f‖₁ + Σ|G_ij|`.
@@ -967,6 +994,12 @@ impl Setup {
 
 /// Runs GSC (Alg. 1).
 pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
+    no_hooks(|h| gsc_with(p, o, h))
+}
+
+/// [`gsc`] with progress reports and cancellation (checked between feedback steps and
+/// reachability steps).
+pub fn gsc_with(p: &GscProblem, o: &GscOptions, hooks: Hooks) -> Result<GscResult, GscError> {
     let factors = match o.closed_loop {
         ClosedLoopMethod::Lin => p.initial_set.dim(),
         ClosedLoopMethod::Poly => 0,
@@ -975,6 +1008,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
     let setup = Setup::new(p, o, factors)?;
     let (nx, nu, tc, ts, n_total) = (setup.nx, setup.nu, setup.tc, setup.ts, setup.n_total);
     let (ext, w) = (&setup.ext, &setup.w);
+    hooks.report("reference", 0, p.steps);
     let reference = setup.reference(p, o, p.initial_set.center(), n_total, None)?;
     let lin = setup.linearize(&reference, n_total)?;
     let seconds_reference = clock.elapsed().as_secs_f64();
@@ -990,6 +1024,10 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
     );
     out.seconds_reference = seconds_reference;
     for i in 0..p.steps {
+        if hooks.cancel.is_cancelled() {
+            return Err(GscError::Cancelled { step: i });
+        }
+        hooks.report("optimization", i, p.steps);
         rbar = rbar
             .reduce_to_parallelotope(ReductionMethod::Girard)
             .map_err(|e| GscError::Reach {
@@ -1019,6 +1057,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
         .map_err(|source| GscError::Lp { step: i, source })?;
         let params: Vec<DMatrix<f64>> = lp.parameters[..p.substeps].to_vec();
         seconds_lp += clock.elapsed().as_secs_f64();
+        hooks.report("closed_loop", i, p.steps);
         let clock = std::time::Instant::now();
         let cl = match o.closed_loop {
             ClosedLoopMethod::Lin => closed_loop_step(
@@ -1031,6 +1070,7 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
                 tc,
                 o.reach_steps_per_substep,
                 &o.reach,
+                hooks.cancel,
             ),
             ClosedLoopMethod::Poly => closed_loop_step_poly(
                 ext,
@@ -1042,9 +1082,10 @@ pub fn gsc(p: &GscProblem, o: &GscOptions) -> Result<GscResult, GscError> {
                 tc,
                 o.reach_steps_per_substep,
                 &o.poly,
+                hooks.cancel,
             ),
         }
-        .map_err(|source| GscError::Reach { step: i, source })?;
+        .map_err(|source| GscError::from_reach(i, source))?;
         seconds_reach += clock.elapsed().as_secs_f64();
         out.lp_iterations.push(lp.iterations);
         out.lp_objectives.push(lp.objective);

@@ -2,6 +2,7 @@
 //! GSC, PGSC, iPGSC and ROC.
 
 pub mod gsc;
+pub mod hooks;
 pub mod pgsc;
 pub mod polynomial;
 pub mod problem;

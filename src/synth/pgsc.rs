@@ -22,6 +22,7 @@ use super::gsc::{
     FactorMonomial, GscError, GscLp, GscOptions, GscProblem, GscResult, Setup,
     closed_loop_step_poly, csize, replace_rows, solve_gsc_lp,
 };
+use super::hooks::{Hooks, ProgressReport, no_hooks};
 use super::polynomial::{
     MAX_TEMPLATE_PARAMETERS, SparsePolys, Template, enclose_over_factors, template_exponents,
     template_size,
@@ -612,30 +613,46 @@ pub struct StepOptimization {
     pub status: String,
 }
 
-/// Solves the controller NLP from `p0`; never worse in (5.32) than `p0`.
+/// Solves the controller NLP from `p0`; never worse in (5.32) than `p0`. `None` when
+/// cancelled.
 fn optimize(
     nlp_problem: &ControllerNlp,
     p0: &[f64],
     settings: &NlpSettings,
-) -> (Vec<f64>, StepOptimization) {
+    hooks: Hooks,
+    step: usize,
+    steps: usize,
+) -> Option<(Vec<f64>, StepOptimization)> {
     let (j0, _) = nlp_problem.penalized_objective(p0);
     let z0 = nlp_problem.lift(p0);
     let np = nlp_problem.np;
-    let (candidate, iterations, status) = match nlp::solve(nlp_problem, &z0, settings) {
-        Ok(sol) => (
-            sol.z[..np].to_vec(),
-            sol.iterations,
-            "converged".to_string(),
-        ),
-        Err(NlpError::IterationLimit { iterations, z, .. }) => {
-            (z[..np].to_vec(), iterations, "iteration limit".to_string())
-        }
-        Err(NlpError::NoProgress { z, .. }) => (z[..np].to_vec(), 0, "no progress".to_string()),
-        Err(NlpError::Stalled { iterations, z, .. }) => {
-            (z[..np].to_vec(), iterations, "stalled".to_string())
-        }
-        Err(e) => (p0.to_vec(), 0, e.to_string()),
+    let mut monitor = |iteration: usize, merit: f64| {
+        hooks.progress.report(&ProgressReport {
+            phase: "optimization".into(),
+            step,
+            steps,
+            iteration: Some(iteration),
+            cost: Some(merit),
+        });
+        !hooks.cancel.is_cancelled()
     };
+    let (candidate, iterations, status) =
+        match nlp::solve_monitored(nlp_problem, &z0, settings, &mut monitor) {
+            Err(NlpError::Interrupted { .. }) => return None,
+            Ok(sol) => (
+                sol.z[..np].to_vec(),
+                sol.iterations,
+                "converged".to_string(),
+            ),
+            Err(NlpError::IterationLimit { iterations, z, .. }) => {
+                (z[..np].to_vec(), iterations, "iteration limit".to_string())
+            }
+            Err(NlpError::NoProgress { z, .. }) => (z[..np].to_vec(), 0, "no progress".to_string()),
+            Err(NlpError::Stalled { iterations, z, .. }) => {
+                (z[..np].to_vec(), iterations, "stalled".to_string())
+            }
+            Err(e) => (p0.to_vec(), 0, e.to_string()),
+        };
     let candidate: Vec<f64> = candidate.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
     let (j1, s1) = nlp_problem.penalized_objective(&candidate);
     let (p, objective, max_slack) = if j1 <= j0 {
@@ -644,7 +661,7 @@ fn optimize(
         let (_, s0) = nlp_problem.penalized_objective(p0);
         (p0.to_vec(), j0, s0)
     };
-    (
+    Some((
         p,
         StepOptimization {
             initial_objective: j0,
@@ -653,7 +670,7 @@ fn optimize(
             iterations,
             status,
         },
-    )
+    ))
 }
 
 /// The NLP of one feedback step from its parameterized sets (5.30)–(5.32).
@@ -705,6 +722,12 @@ fn controller_nlp(
 
 /// Runs PGSC (Alg. 2).
 pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
+    no_hooks(|h| pgsc_with(p, o, h))
+}
+
+/// [`pgsc`] with progress reports and cancellation (checked between phases, NLP iterations
+/// and reachability steps).
+pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscResult, GscError> {
     let g = &o.gsc;
     let bad = |s: &str| Err(GscError::Invalid(s.into()));
     if o.controller_order == 0 || o.controller_order > 8 {
@@ -734,13 +757,17 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
     let degree = o
         .param_degree
         .unwrap_or(2 * (o.controller_order as u32 + 1));
+    hooks.report("reference", 0, p.steps);
     let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
     let mut out = GscResult::new(first_reference.clone(), template.clone());
     out.seconds_reference = clock.elapsed().as_secs_f64();
     let mut reference = first_reference;
     let mut rbar = p.initial_set.clone();
     for i in 0..p.steps {
-        let reach_err = |source: ReachError| GscError::Reach { step: i, source };
+        let reach_err = |source: ReachError| GscError::from_reach(i, source);
+        if hooks.cancel.is_cancelled() {
+            return Err(GscError::Cancelled { step: i });
+        }
         rbar = rbar
             .reduce_to_parallelotope(ReductionMethod::Girard)
             .map_err(|e| reach_err(e.into()))?;
@@ -759,6 +786,7 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
             .map(|k| reference.states[k * p.substeps].clone())
             .collect();
         // GSC initial guess (spec §5.6).
+        hooks.report("initial_guess", i, p.steps);
         let clock = std::time::Instant::now();
         let lin = setup.linearize(&reference, h * p.substeps)?;
         let lp = solve_gsc_lp(&GscLp {
@@ -789,6 +817,7 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
             }
         }
         // Parameterized reachable set and the NLP.
+        hooks.report("parameterized_set", i, p.steps);
         let clock = std::time::Instant::now();
         let sets = parameterized_reach(&ParamReachSetup {
             model: &setup.model,
@@ -822,7 +851,8 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
         );
         out.seconds_param_reach += clock.elapsed().as_secs_f64();
         let clock = std::time::Instant::now();
-        let (p_opt, report) = optimize(&nlp_problem, &p0, &o.nlp);
+        let (p_opt, report) = optimize(&nlp_problem, &p0, &o.nlp, hooks, i, p.steps)
+            .ok_or(GscError::Cancelled { step: i })?;
         out.seconds_nlp += clock.elapsed().as_secs_f64();
         out.optimizations.push(report);
         let a = template.len();
@@ -830,6 +860,7 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
             .map(|j| DMatrix::from_row_slice(nu, a, &p_opt[j * nu * a..(j + 1) * nu * a]))
             .collect();
         let laws: Vec<_> = params.iter().map(|pm| template.law(pm)).collect();
+        hooks.report("closed_loop", i, p.steps);
         let clock = std::time::Instant::now();
         let cl = closed_loop_step_poly(
             &setup.ext,
@@ -841,6 +872,7 @@ pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
             tc,
             g.reach_steps_per_substep,
             &g.poly,
+            hooks.cancel,
         )
         .map_err(reach_err)?;
         out.seconds_reach += clock.elapsed().as_secs_f64();

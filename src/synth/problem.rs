@@ -4,8 +4,11 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::gsc::{ClosedLoopMethod, GscOptions, GscProblem, GscResult, containment_margin, gsc};
-use super::pgsc::{PgscOptions, pgsc};
+use super::gsc::{
+    ClosedLoopMethod, GscError, GscOptions, GscProblem, GscResult, containment_margin, gsc_with,
+};
+use super::hooks::{Hooks, no_hooks};
+use super::pgsc::{PgscOptions, pgsc_with};
 use crate::dynamics::ModelRef;
 use crate::reach::TimedSet;
 use crate::sets::{HPolytope, Set, Zonotope};
@@ -251,6 +254,8 @@ pub enum SynthError {
     Field { field: String, message: String },
     #[error("{0}")]
     Failed(String),
+    #[error("cancelled")]
+    Cancelled,
 }
 
 fn field(field: &str, message: impl Into<String>) -> SynthError {
@@ -301,7 +306,51 @@ fn timed(t: Vec<f64>, z: &Zonotope) -> TimedSet {
 /// Runs a synthesis problem and builds its document. Checks are evaluated on the verified sets;
 /// a controller that fails one is returned with `checks.valid = false`.
 pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError> {
+    no_hooks(|h| synthesize_with(p, h))
+}
+
+/// [`synthesize`] with progress reports and cancellation ([`SynthError::Cancelled`]).
+pub fn synthesize_with(
+    p: &SynthesisProblem,
+    hooks: Hooks,
+) -> Result<ControllerDocument, SynthError> {
     let start = std::time::Instant::now();
+    let prepared = prepare(p)?;
+    let r = match &prepared.algorithm {
+        Prepared::Gsc(go) => gsc_with(&prepared.problem, go, hooks),
+        Prepared::Pgsc(po) => pgsc_with(&prepared.problem, po, hooks),
+    }
+    .map_err(|e| match e {
+        GscError::Cancelled { .. } => SynthError::Cancelled,
+        e => SynthError::Failed(e.to_string()),
+    })?;
+    Ok(document(
+        p,
+        &r,
+        &prepared.problem.input_set,
+        prepared.state_set.as_ref(),
+        prepared.final_set.as_ref(),
+        start,
+    ))
+}
+
+/// A validated problem, ready to run.
+pub struct PreparedProblem {
+    pub problem: GscProblem,
+    pub algorithm: Prepared,
+    pub state_set: Option<HPolytope>,
+    pub final_set: Option<HPolytope>,
+}
+
+/// The algorithm with its options.
+pub enum Prepared {
+    Gsc(GscOptions),
+    Pgsc(PgscOptions),
+}
+
+/// Checks every field of a problem (dimensions, sizes, options) without running anything;
+/// errors name the field.
+pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     let spec = p.model.spec().map_err(|e| field("model", e.to_string()))?;
     let nx = spec.states.len();
     let nu = spec.inputs.len();
@@ -453,23 +502,24 @@ pub fn synthesize(p: &SynthesisProblem) -> Result<ControllerDocument, SynthError
         steps: p.steps,
         substeps: p.substeps,
     };
-    let r = match p.algorithm {
-        SynthAlgorithm::Gsc => gsc(&gp, &go),
-        SynthAlgorithm::Pgsc => pgsc(
-            &gp,
-            &PgscOptions {
-                gsc: go,
-                controller_order: o.controller_order,
-                abstraction_order: o.abstraction_order,
-                param_reach_steps: o.param_reach_steps,
-                param_degree: o.param_degree,
-                param_error_order: o.param_error_order,
-                ..PgscOptions::default()
-            },
-        ),
-    }
-    .map_err(|e| SynthError::Failed(e.to_string()))?;
-    Ok(document(p, &r, &u, x_set.as_ref(), xf_set.as_ref(), start))
+    let algorithm = match p.algorithm {
+        SynthAlgorithm::Gsc => Prepared::Gsc(go),
+        SynthAlgorithm::Pgsc => Prepared::Pgsc(PgscOptions {
+            gsc: go,
+            controller_order: o.controller_order,
+            abstraction_order: o.abstraction_order,
+            param_reach_steps: o.param_reach_steps,
+            param_degree: o.param_degree,
+            param_error_order: o.param_error_order,
+            ..PgscOptions::default()
+        }),
+    };
+    Ok(PreparedProblem {
+        problem: gp,
+        algorithm,
+        state_set: x_set,
+        final_set: xf_set,
+    })
 }
 
 fn document(
