@@ -11,5 +11,6 @@ pub mod dynamics;
 pub mod optim;
 pub mod reach;
 pub mod rng;
+pub mod service;
 pub mod sets;
 pub mod synth;

@@ -68,6 +68,22 @@ enum Command {
         #[arg(long, default_value = "csv")]
         format: OutputFormat,
     },
+    /// Run the synthesis service (HTTP/JSON API, worker pool, SQLite store). Settings:
+    /// config/default.toml, then --config FILE, then REACHSYNTH_* variables, then these flags.
+    Serve {
+        /// A TOML file overriding config/default.toml.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Address to listen on (port 0: ephemeral, printed at start-up).
+        #[arg(long)]
+        listen: Option<String>,
+        /// Directory of the SQLite database.
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+        /// Worker threads (0: cores − 1).
+        #[arg(long)]
+        workers: Option<usize>,
+    },
     /// Release benchmarks that print a table (`reachsynth bench reach`).
     Bench {
         #[arg(value_enum)]
@@ -206,6 +222,36 @@ fn run(cli: Cli) -> Result<String, String> {
                 OutputFormat::Csv => result.to_csv().trim_end().to_string(),
                 OutputFormat::Json => serde_json::to_string(&result).expect("results serialize"),
             })
+        }
+        Command::Serve {
+            config,
+            listen,
+            data_dir,
+            workers,
+        } => {
+            let file = match &config {
+                Some(p) => {
+                    Some(std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
+                }
+                None => None,
+            };
+            let cfg = reachsynth::service::config::Config::load(
+                file.as_deref(),
+                std::env::vars(),
+                reachsynth::service::config::Overrides {
+                    listen,
+                    data_dir,
+                    workers,
+                    ..Default::default()
+                },
+            )?;
+            init_logging(&cfg)?;
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| e.to_string())?;
+            runtime.block_on(reachsynth::service::serve(cfg))?;
+            Ok(String::new())
         }
         Command::Bench {
             suite: BenchSuite::Reach,
@@ -517,6 +563,22 @@ fn control_loop(doc: &reachsynth::synth::problem::ControllerDocument) -> Result<
         stdout.flush().map_err(|e| e.to_string())?;
     }
     Ok(String::new())
+}
+
+/// `tracing` to stderr, human-readable or JSON lines, filtered by `log_level`.
+fn init_logging(cfg: &reachsynth::service::config::Config) -> Result<(), String> {
+    let filter = tracing_subscriber::EnvFilter::try_new(&cfg.log_level)
+        .map_err(|e| format!("log_level: {e}"))?;
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    let result = if cfg.log_format == "json" {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
+    result.map_err(|e| format!("logging: {e}"))
 }
 
 fn main() -> ExitCode {

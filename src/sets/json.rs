@@ -71,6 +71,42 @@ impl Set {
         }
     }
 
+    /// Point membership: exact for intervals, zonotopes (LP), H-polytopes and ellipsoids; for
+    /// polynomial zonotopes through their zonotope enclosure (a necessary condition only).
+    pub fn contains_point(&self, p: &DVector<f64>) -> SetResult<bool> {
+        super::check_dim("contains_point", self.dim(), p.len())?;
+        match self {
+            Set::Interval(s) => Ok(s.contains_point(p)),
+            Set::Zonotope(s) => s.contains_point(p),
+            Set::PolyZonotope(s) => s.to_zonotope().contains_point(p),
+            Set::HPolytope(s) => s.contains_point(p),
+            Set::Ellipsoid(s) => s.contains_point(p),
+        }
+    }
+
+    /// The projection onto the coordinates `dims` (intervals and zonotopes; other types are
+    /// projected through their box hull).
+    pub fn project(&self, dims: &[usize]) -> SetResult<Set> {
+        if let Some(&d) = dims.iter().find(|&&d| d >= self.dim()) {
+            return Err(SetError::Invalid(format!(
+                "dimension {d} out of range (the set has {})",
+                self.dim()
+            )));
+        }
+        let pick =
+            |v: &DVector<f64>| DVector::from_iterator(dims.len(), dims.iter().map(|&d| v[d]));
+        match self {
+            Set::Zonotope(z) => Ok(Set::Zonotope(z.project(dims)?)),
+            other => {
+                let b = other.interval_hull()?;
+                Ok(Set::Interval(IntervalBox::new(
+                    pick(b.lower()),
+                    pick(b.upper()),
+                )?))
+            }
+        }
+    }
+
     /// Parses and validates a set from JSON text.
     pub fn from_json(text: &str) -> Result<Set, serde_json::Error> {
         serde_json::from_str(text)

@@ -1,0 +1,497 @@
+//! The HTTP API (`/v1`, JSON): thin handlers over the store and the worker pool. Errors are one
+//! type, [`ApiError`], answered as `{"error": {"field": …, "message": …}}`.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use axum::body::Bytes;
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use nalgebra::DVector;
+use serde_json::{Value, json};
+
+use super::jobs::{WorkerPool, new_id};
+use super::store::{STATUSES, Store};
+use crate::sets::Set;
+use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, prepare};
+
+/// Shared state of the handlers.
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Store,
+    pub pool: Arc<WorkerPool>,
+}
+
+/// An error answer: status, the offending field (if any), a message.
+#[derive(Debug)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+impl ApiError {
+    fn new(status: StatusCode, field: Option<&str>, message: impl Into<String>) -> ApiError {
+        ApiError {
+            status,
+            field: field.map(str::to_string),
+            message: message.into(),
+        }
+    }
+    fn invalid(field: &str, message: impl Into<String>) -> ApiError {
+        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, Some(field), message)
+    }
+    fn not_found(what: &str, id: &str) -> ApiError {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            None,
+            format!("no {what} with id {id}"),
+        )
+    }
+}
+
+impl From<sqlx::Error> for ApiError {
+    fn from(e: sqlx::Error) -> ApiError {
+        tracing::error!("store: {e}");
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, "storage error")
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (
+            self.status,
+            Json(json!({"error": {"field": self.field, "message": self.message}})),
+        )
+            .into_response()
+    }
+}
+
+type ApiResult<T> = Result<T, ApiError>;
+
+/// The router of `reachsynth serve`.
+pub fn router(state: AppState, max_body_bytes: usize) -> Router {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/metrics", get(metrics))
+        .route("/v1/jobs", post(submit_job).get(list_jobs))
+        .route("/v1/jobs/{id}", get(get_job).delete(cancel_job))
+        .route("/v1/primitives", get(list_primitives))
+        .route("/v1/primitives/{id}", get(get_primitive))
+        .route("/v1/primitives/{id}/reachable-sets", get(reachable_sets))
+        .route("/v1/primitives/{id}/control", post(control))
+        .layer(DefaultBodyLimit::max(max_body_bytes))
+        .with_state(state)
+}
+
+async fn healthz() -> Json<Value> {
+    Json(json!({"status": "ok"}))
+}
+
+/// Prometheus text format: jobs by status, queue depth, busy workers, stored primitives.
+async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
+    let mut out = String::from("# TYPE reachsynth_jobs gauge\n");
+    for status in STATUSES {
+        let n = s.store.count("jobs", Some(status)).await?;
+        out.push_str(&format!("reachsynth_jobs{{status=\"{status}\"}} {n}\n"));
+    }
+    let queued = s.store.count("jobs", Some("queued")).await?;
+    out.push_str(&format!(
+        "# TYPE reachsynth_queue_depth gauge\nreachsynth_queue_depth {queued}\n"
+    ));
+    out.push_str(&format!(
+        "# TYPE reachsynth_workers_busy gauge\nreachsynth_workers_busy {}\n",
+        s.pool.running_count()
+    ));
+    let prims = s.store.count("primitives", None).await?;
+    out.push_str(&format!(
+        "# TYPE reachsynth_primitives gauge\nreachsynth_primitives {prims}\n"
+    ));
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
+}
+
+/// The field a serde error names (`unknown field `x``, `missing field `y``), if any.
+fn serde_field(message: &str) -> Option<String> {
+    let start = message.find('`')? + 1;
+    let end = start + message[start..].find('`')?;
+    Some(message[start..end].to_string())
+}
+
+fn parse_body(body: &Bytes) -> ApiResult<serde_json::Map<String, Value>> {
+    let v: Value = serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            Some("body"),
+            format!("invalid JSON: {e}"),
+        )
+    })?;
+    match v {
+        Value::Object(m) => Ok(m),
+        _ => Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            Some("body"),
+            "expected a JSON object",
+        )),
+    }
+}
+
+/// `POST /v1/jobs`: a reach-avoid problem (api/problem.md) plus optional `name`, `tags`,
+/// `priority`; validated before it is stored; 202 with the job.
+async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Response> {
+    let mut m = parse_body(&body)?;
+    let name = match m.remove("name") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(n)) if n.len() <= 200 => Some(n),
+        Some(_) => return Err(ApiError::invalid("name", "a string of at most 200 bytes")),
+    };
+    let tags: Vec<String> = match m.remove("tags") {
+        None | Some(Value::Null) => Vec::new(),
+        Some(v) => serde_json::from_value::<Vec<String>>(v)
+            .ok()
+            .filter(|t| t.len() <= 32 && t.iter().all(|s| !s.is_empty() && s.len() <= 64))
+            .ok_or_else(|| {
+                ApiError::invalid(
+                    "tags",
+                    "an array of at most 32 non-empty strings (≤ 64 bytes)",
+                )
+            })?,
+    };
+    let priority = match m.remove("priority") {
+        None | Some(Value::Null) => 0,
+        Some(v) => v
+            .as_i64()
+            .filter(|p| (-1000..=1000).contains(p))
+            .ok_or_else(|| ApiError::invalid("priority", "an integer in -1000..=1000"))?,
+    };
+    match m.remove("kind") {
+        None => {}
+        Some(Value::String(k)) if k == "synthesis" => {}
+        Some(Value::String(k)) if k == "reach" => {
+            return Err(ApiError::invalid(
+                "kind",
+                "reachability jobs are not served yet; use `reachsynth reach`",
+            ));
+        }
+        Some(_) => return Err(ApiError::invalid("kind", "\"synthesis\" or \"reach\"")),
+    }
+    let problem: SynthesisProblem = serde_json::from_value(Value::Object(m)).map_err(|e| {
+        let msg = e.to_string();
+        ApiError::invalid(serde_field(&msg).as_deref().unwrap_or("problem"), msg)
+    })?;
+    prepare(&problem).map_err(|e| match e {
+        SynthError::Field { field, message } => ApiError::invalid(&field, message),
+        other => ApiError::invalid("problem", other.to_string()),
+    })?;
+    let text = serde_json::to_string(&problem).expect("problems serialize");
+    let id = new_id("j");
+    let job = s
+        .store
+        .insert_job(&id, "synthesis", name.as_deref(), &tags, priority, &text)
+        .await?;
+    s.pool.notify();
+    tracing::info!(job = id.as_str(), "queued");
+    let mut v = serde_json::to_value(&job).expect("jobs serialize");
+    v["links"] = json!({"self": format!("/v1/jobs/{id}")});
+    Ok((StatusCode::ACCEPTED, Json(v)).into_response())
+}
+
+fn job_json(job: &super::store::JobRecord) -> Value {
+    let mut v = serde_json::to_value(job).expect("jobs serialize");
+    let mut links = json!({"self": format!("/v1/jobs/{}", job.id)});
+    if let Some(p) = &job.primitive_id {
+        links["primitive"] = json!(format!("/v1/primitives/{p}"));
+    }
+    v["links"] = links;
+    v
+}
+
+async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let job = s
+        .store
+        .job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    Ok(Json(job_json(&job)))
+}
+
+fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
+    let cursor =
+        match q.get("cursor") {
+            Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
+                ApiError::invalid("cursor", "the `next_cursor` of a previous page")
+            })?,
+            None => 0,
+        };
+    let limit = match q.get("limit") {
+        Some(l) => l
+            .parse::<i64>()
+            .ok()
+            .filter(|l| (1..=500).contains(l))
+            .ok_or_else(|| ApiError::invalid("limit", "an integer in 1..=500"))?,
+        None => 50,
+    };
+    Ok((cursor, limit))
+}
+
+/// `GET /v1/jobs?status=&limit=&cursor=`.
+async fn list_jobs(
+    State(s): State<AppState>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
+    let status = q.get("status").map(String::as_str);
+    if let Some(st) = status
+        && !STATUSES.contains(&st)
+    {
+        return Err(ApiError::invalid("status", format!("one of {STATUSES:?}")));
+    }
+    let (cursor, limit) = cursor_and_limit(&q)?;
+    let jobs = s.store.jobs(status, cursor, limit).await?;
+    let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string()));
+    Ok(Json(json!({
+        "jobs": jobs.iter().map(job_json).collect::<Vec<_>>(),
+        "next_cursor": next.flatten(),
+    })))
+}
+
+/// `DELETE /v1/jobs/{id}`: a queued job never starts; a running job stops at its next check
+/// point.
+async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let job = s
+        .store
+        .cancel(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    if job.status == "running" {
+        s.pool.cancel_running(&id);
+    }
+    Ok(Json(job_json(&job)))
+}
+
+fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
+    let v: Result<Vec<f64>, _> = text.split(',').map(|x| x.trim().parse::<f64>()).collect();
+    v.ok()
+        .filter(|v| !v.is_empty() && v.len() <= 1000 && v.iter().all(|x| x.is_finite()))
+        .ok_or_else(|| ApiError::invalid(field, "comma-separated finite numbers"))
+}
+
+/// `GET /v1/primitives?model=&tag=&contains_state=x1,x2,…&limit=&cursor=`.
+async fn list_primitives(
+    State(s): State<AppState>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
+    let (cursor, limit) = cursor_and_limit(&q)?;
+    let state = q
+        .get("contains_state")
+        .map(|t| parse_vector("contains_state", t))
+        .transpose()?;
+    let mut out = Vec::new();
+    let mut next = cursor;
+    let mut exhausted = false;
+    // Pages through the store until `limit` matches (the containment filter runs here).
+    while out.len() < limit as usize {
+        let page = s
+            .store
+            .primitives(
+                q.get("model").map(String::as_str),
+                q.get("tag").map(String::as_str),
+                next,
+                limit,
+            )
+            .await?;
+        if page.is_empty() {
+            exhausted = true;
+            break;
+        }
+        for p in page {
+            next = p.seq;
+            let keep = match &state {
+                None => true,
+                Some(x) => serde_json::from_value::<Set>(p.initial_set.clone())
+                    .ok()
+                    .filter(|set| set.dim() == x.len())
+                    .is_some_and(|set| {
+                        set.contains_point(&DVector::from_column_slice(x))
+                            .unwrap_or(false)
+                    }),
+            };
+            if keep {
+                out.push(p);
+                if out.len() == limit as usize {
+                    break;
+                }
+            }
+        }
+    }
+    let items: Vec<Value> = out
+        .iter()
+        .map(|p| {
+            let mut v = serde_json::to_value(p).expect("primitives serialize");
+            v["links"] = json!({"self": format!("/v1/primitives/{}", p.id)});
+            v
+        })
+        .collect();
+    Ok(Json(json!({
+        "primitives": items,
+        "next_cursor": (!exhausted && out.len() == limit as usize).then(|| next.to_string()),
+    })))
+}
+
+/// The stored document with its reachable sets re-attached.
+async fn load_document(
+    s: &AppState,
+    id: &str,
+) -> ApiResult<(super::store::PrimitiveRecord, Value)> {
+    let (meta, doc) = s
+        .store
+        .primitive(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("primitive", id))?;
+    let mut doc: Value = serde_json::from_str(&doc).map_err(|e| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            None,
+            format!("stored document: {e}"),
+        )
+    })?;
+    let sets = s
+        .store
+        .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
+        .await?;
+    doc["time_interval_sets"] = Value::Array(
+        sets.into_iter()
+            .map(|(t0, t1, set, hull)| {
+                json!({
+                    "t": [t0, t1],
+                    "set": serde_json::from_str::<Value>(&set).unwrap_or_default(),
+                    "interval_hull": serde_json::from_str::<Value>(&hull).unwrap_or_default(),
+                })
+            })
+            .collect(),
+    );
+    Ok((meta, doc))
+}
+
+/// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
+async fn get_primitive(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Value>> {
+    let (meta, doc) = load_document(&s, &id).await?;
+    let mut v = serde_json::to_value(&meta).expect("primitives serialize");
+    v["document"] = doc;
+    Ok(Json(v))
+}
+
+/// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
+async fn reachable_sets(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
+    let num = |f: &str, default: f64| -> ApiResult<f64> {
+        match q.get(f) {
+            Some(t) => t
+                .parse::<f64>()
+                .ok()
+                .filter(|v| !v.is_nan())
+                .ok_or_else(|| ApiError::invalid(f, "a number")),
+            None => Ok(default),
+        }
+    };
+    let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
+    if from > to {
+        return Err(ApiError::invalid("from", "must not exceed `to`"));
+    }
+    let dims: Option<Vec<usize>> = match q.get("dims") {
+        Some(t) => Some(
+            t.split(',')
+                .map(|d| d.trim().parse::<usize>())
+                .collect::<Result<Vec<_>, _>>()
+                .ok()
+                .filter(|d| !d.is_empty() && d.len() <= 64)
+                .ok_or_else(|| ApiError::invalid("dims", "comma-separated state indices"))?,
+        ),
+        None => None,
+    };
+    if s.store.primitive(&id).await?.is_none() {
+        return Err(ApiError::not_found("primitive", &id));
+    }
+    let mut out = Vec::new();
+    for (t0, t1, set, _hull) in s.store.reachable_sets(&id, from, to).await? {
+        let set: Set = serde_json::from_str(&set).map_err(|e| {
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                None,
+                format!("stored set: {e}"),
+            )
+        })?;
+        let set = match &dims {
+            Some(d) => set
+                .project(d)
+                .map_err(|e| ApiError::invalid("dims", e.to_string()))?,
+            None => set,
+        };
+        let hull = set
+            .interval_hull()
+            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()))?;
+        out.push(json!({"t": [t0, t1], "set": set, "interval_hull": Set::Interval(hull)}));
+    }
+    Ok(Json(json!({"time_interval_sets": out})))
+}
+
+/// `POST /v1/primitives/{id}/control`: `{"t", "x_step", "x"}` or an array of them (at most
+/// 10,000); answers `{"u"}` / `{"error"}` in the same shape (api/controller.md).
+async fn control(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> ApiResult<Json<Value>> {
+    let request: Value = serde_json::from_slice(&body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            Some("body"),
+            format!("invalid JSON: {e}"),
+        )
+    })?;
+    let (meta, doc) = load_document(&s, &id).await?;
+    let _ = meta;
+    let doc: ControllerDocument = serde_json::from_value(doc).map_err(|e| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            None,
+            format!("stored document: {e}"),
+        )
+    })?;
+    let answer = |r: &Value| -> Value {
+        let t = r.get("t").and_then(Value::as_f64);
+        let x: Option<Vec<f64>> = r
+            .get("x_step")
+            .and_then(|v| serde_json::from_value(v.clone()).ok());
+        match (t, x) {
+            (Some(t), Some(x)) => match doc.control(t, &x) {
+                Ok(u) => json!({"u": u}),
+                Err(e) => json!({"error": e}),
+            },
+            (None, _) => json!({"error": "t: a number is required"}),
+            (_, None) => json!({"error": "x_step: an array of numbers is required"}),
+        }
+    };
+    match &request {
+        Value::Array(rs) if rs.len() <= 10_000 => {
+            Ok(Json(Value::Array(rs.iter().map(answer).collect())))
+        }
+        Value::Array(_) => Err(ApiError::invalid(
+            "body",
+            "at most 10000 requests per batch",
+        )),
+        Value::Object(_) => Ok(Json(answer(&request))),
+        _ => Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            Some("body"),
+            "a request object or an array of them",
+        )),
+    }
+}

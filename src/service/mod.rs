@@ -1,0 +1,79 @@
+//! The long-running service (`reachsynth serve`): HTTP/JSON API ([`api`]), worker pool
+//! ([`jobs`]), SQLite store ([`store`]), settings ([`config`]).
+
+pub mod api;
+pub mod config;
+pub mod jobs;
+pub mod store;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tracing::info;
+
+/// Runs the service until Ctrl-C / SIGTERM: opens the store, re-queues jobs of a dead process,
+/// starts the workers, serves the API. Prints `listening on ADDR` to stderr once bound.
+pub async fn serve(config: config::Config) -> Result<(), String> {
+    let store = store::Store::open(&config.data_dir)
+        .await
+        .map_err(|e| format!("database in {}: {e}", config.data_dir.display()))?;
+    let (requeued, failed) = store
+        .recover(config.max_attempts)
+        .await
+        .map_err(|e| format!("recovery: {e}"))?;
+    if requeued + failed > 0 {
+        info!(requeued, failed, "recovered jobs of a previous process");
+    }
+    let pool = jobs::WorkerPool::new(
+        store.clone(),
+        tokio::runtime::Handle::current(),
+        Duration::from_secs_f64(config.job_time_limit_seconds),
+    );
+    let workers = config.worker_count();
+    let threads = pool.start(workers);
+    let app = api::router(
+        api::AppState {
+            store,
+            pool: Arc::clone(&pool),
+        },
+        config.max_body_bytes,
+    );
+    let listener = tokio::net::TcpListener::bind(&config.listen)
+        .await
+        .map_err(|e| format!("listen on {}: {e}", config.listen))?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    eprintln!("listening on {addr}");
+    info!(%addr, workers, data_dir = %config.data_dir.display(), "serving");
+    axum::serve(listener, app)
+        .with_graceful_shutdown(shutdown_signal())
+        .await
+        .map_err(|e| e.to_string())?;
+    info!("shutting down");
+    pool.stop();
+    let _ = tokio::task::spawn_blocking(move || {
+        for t in threads {
+            let _ = t.join();
+        }
+    })
+    .await;
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            s.recv().await;
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

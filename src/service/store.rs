@@ -1,0 +1,506 @@
+//! The SQLite store (sqlx, WAL, foreign keys, embedded migrations): jobs, motion primitives and
+//! their reachable sets. Runtime-checked queries only, so a fresh clone builds without a
+//! database.
+
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
+use sqlx::{Row, SqliteConnection};
+
+use crate::synth::problem::ControllerDocument;
+
+pub type StoreResult<T> = Result<T, sqlx::Error>;
+
+/// Job states.
+pub const STATUSES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobRecord {
+    pub id: String,
+    pub kind: String,
+    pub status: String,
+    pub name: Option<String>,
+    pub tags: Vec<String>,
+    pub priority: i64,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub attempts: i64,
+    pub progress: Option<serde_json::Value>,
+    pub error: Option<String>,
+    pub primitive_id: Option<String>,
+    #[serde(skip)]
+    pub seq: i64,
+}
+
+/// Metadata of a stored primitive (the document is fetched separately).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PrimitiveRecord {
+    pub id: String,
+    pub job_id: String,
+    pub name: Option<String>,
+    pub tags: Vec<String>,
+    pub model: String,
+    pub algorithm: String,
+    pub csize: f64,
+    pub valid: bool,
+    pub initial_set: serde_json::Value,
+    pub final_set: serde_json::Value,
+    pub target: Vec<f64>,
+    pub time_horizon: f64,
+    pub created_at: String,
+    #[serde(skip)]
+    pub seq: i64,
+}
+
+/// A job as claimed by a worker.
+#[derive(Debug, Clone)]
+pub struct ClaimedJob {
+    pub id: String,
+    pub problem: String,
+    pub name: Option<String>,
+    pub tags: Vec<String>,
+    pub attempts: i64,
+}
+
+#[derive(Clone)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+/// UTC time as RFC 3339 with milliseconds.
+pub fn now_rfc3339() -> String {
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    let secs = d.as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{:03}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60,
+        d.subsec_millis()
+    )
+}
+
+fn tags_of(text: &str) -> Vec<String> {
+    serde_json::from_str(text).unwrap_or_default()
+}
+
+fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
+    JobRecord {
+        id: r.get("id"),
+        kind: r.get("kind"),
+        status: r.get("status"),
+        name: r.get("name"),
+        tags: tags_of(&r.get::<String, _>("tags")),
+        priority: r.get("priority"),
+        created_at: r.get("created_at"),
+        started_at: r.get("started_at"),
+        finished_at: r.get("finished_at"),
+        attempts: r.get("attempts"),
+        progress: r
+            .get::<Option<String>, _>("progress")
+            .and_then(|p| serde_json::from_str(&p).ok()),
+        error: r.get("error"),
+        primitive_id: r.get("primitive_id"),
+        seq: r.get("seq"),
+    }
+}
+
+fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
+    let json = |c: &str| serde_json::from_str(&r.get::<String, _>(c)).unwrap_or_default();
+    PrimitiveRecord {
+        id: r.get("id"),
+        job_id: r.get("job_id"),
+        name: r.get("name"),
+        tags: tags_of(&r.get::<String, _>("tags")),
+        model: r.get("model"),
+        algorithm: r.get("algorithm"),
+        csize: r.get("csize"),
+        valid: r.get::<i64, _>("valid") != 0,
+        initial_set: json("initial_set"),
+        final_set: json("final_set"),
+        target: serde_json::from_str(&r.get::<String, _>("target")).unwrap_or_default(),
+        time_horizon: r.get("time_horizon"),
+        created_at: r.get("created_at"),
+        seq: r.get("seq"),
+    }
+}
+
+macro_rules! job_columns {
+    () => {
+        "id, seq, kind, status, name, tags, priority, created_at, started_at, finished_at, \
+         attempts, progress, error, primitive_id"
+    };
+}
+macro_rules! primitive_columns {
+    () => {
+        "id, seq, job_id, name, tags, model, algorithm, csize, valid, initial_set, final_set, \
+         target, time_horizon, created_at"
+    };
+}
+
+impl Store {
+    /// Opens (creating if needed) `dir/reachsynth.db` and applies the migrations.
+    pub async fn open(dir: &Path) -> StoreResult<Store> {
+        std::fs::create_dir_all(dir).map_err(sqlx::Error::Io)?;
+        let options = SqliteConnectOptions::new()
+            .filename(dir.join("reachsynth.db"))
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .foreign_keys(true)
+            .busy_timeout(std::time::Duration::from_secs(10));
+        Self::with_options(options, 4).await
+    }
+
+    /// An in-memory store (one connection: each connection would get its own database).
+    pub async fn in_memory() -> StoreResult<Store> {
+        let options = SqliteConnectOptions::from_str("sqlite::memory:")?.foreign_keys(true);
+        Self::with_options(options, 1).await
+    }
+
+    async fn with_options(options: SqliteConnectOptions, max: u32) -> StoreResult<Store> {
+        let pool = SqlitePoolOptions::new()
+            .max_connections(max)
+            .connect_with(options)
+            .await?;
+        sqlx::migrate!("./migrations").run(&pool).await?;
+        Ok(Store { pool })
+    }
+
+    /// Inserts a queued job.
+    pub async fn insert_job(
+        &self,
+        id: &str,
+        kind: &str,
+        name: Option<&str>,
+        tags: &[String],
+        priority: i64,
+        problem: &str,
+    ) -> StoreResult<JobRecord> {
+        sqlx::query(
+            "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at) \
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?)",
+        )
+        .bind(id)
+        .bind(kind)
+        .bind(name)
+        .bind(serde_json::to_string(tags).unwrap_or_else(|_| "[]".into()))
+        .bind(priority)
+        .bind(problem)
+        .bind(now_rfc3339())
+        .execute(&self.pool)
+        .await?;
+        Ok(self.job(id).await?.expect("just inserted"))
+    }
+
+    pub async fn job(&self, id: &str) -> StoreResult<Option<JobRecord>> {
+        let row = sqlx::query(concat!(
+            "SELECT ",
+            job_columns!(),
+            " FROM jobs WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.as_ref().map(job_from_row))
+    }
+
+    /// Jobs in submission order after the cursor `after_seq`, optionally of one status.
+    pub async fn jobs(
+        &self,
+        status: Option<&str>,
+        after_seq: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<JobRecord>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            job_columns!(),
+            " FROM jobs WHERE seq > ? AND (? IS NULL OR status = ?) ORDER BY seq LIMIT ?"
+        ))
+        .bind(after_seq)
+        .bind(status)
+        .bind(status)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(job_from_row).collect())
+    }
+
+    /// Atomically takes the highest-priority, oldest queued job and marks it running.
+    pub async fn claim(&self) -> StoreResult<Option<ClaimedJob>> {
+        let row = sqlx::query(
+            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1 \
+             WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
+                         ORDER BY priority DESC, seq LIMIT 1) \
+             RETURNING id, problem, name, tags, attempts",
+        )
+        .bind(now_rfc3339())
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|r| ClaimedJob {
+            id: r.get("id"),
+            problem: r.get("problem"),
+            name: r.get("name"),
+            tags: tags_of(&r.get::<String, _>("tags")),
+            attempts: r.get("attempts"),
+        }))
+    }
+
+    pub async fn set_progress(&self, id: &str, progress: &serde_json::Value) -> StoreResult<()> {
+        sqlx::query("UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running'")
+            .bind(progress.to_string())
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Ends a running job as `failed` or `cancelled`.
+    pub async fn finish_without_primitive(
+        &self,
+        id: &str,
+        status: &str,
+        error: Option<&str>,
+    ) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE jobs SET status = ?, error = ?, finished_at = ? WHERE id = ? AND status = 'running'",
+        )
+        .bind(status)
+        .bind(error)
+        .bind(now_rfc3339())
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Stores the primitive with its reachable sets and marks the job succeeded, in one
+    /// transaction (a crash leaves either nothing or everything).
+    pub async fn finish_with_primitive(
+        &self,
+        job: &ClaimedJob,
+        primitive_id: &str,
+        doc: &ControllerDocument,
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        insert_primitive(&mut tx, job, primitive_id, doc).await?;
+        sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL \
+             WHERE id = ?",
+        )
+        .bind(primitive_id)
+        .bind(now_rfc3339())
+        .bind(&job.id)
+        .execute(&mut *tx)
+        .await?;
+        // New primitives can be successors of old ones.
+        sqlx::query("DELETE FROM successor_cache")
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await
+    }
+
+    /// Cancels a queued job (it never starts) or flags a running one; returns the job after.
+    pub async fn cancel(&self, id: &str) -> StoreResult<Option<JobRecord>> {
+        sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'",
+        )
+        .bind(now_rfc3339())
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        self.job(id).await
+    }
+
+    pub async fn cancel_requested(&self, id: &str) -> StoreResult<bool> {
+        let row = sqlx::query("SELECT cancel_requested FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.is_some_and(|r| r.get::<i64, _>(0) != 0))
+    }
+
+    /// Start-up recovery: jobs left `running` by a dead process are queued again, or failed
+    /// once they have been started `max_attempts` times. Returns (re-queued, failed).
+    pub async fn recover(&self, max_attempts: u32) -> StoreResult<(u64, u64)> {
+        let failed = sqlx::query(
+            "UPDATE jobs SET status = 'failed', finished_at = ?, \
+             error = 'the service stopped while this job ran, ' || attempts || ' times; not retried' \
+             WHERE status = 'running' AND attempts >= ?",
+        )
+        .bind(now_rfc3339())
+        .bind(i64::from(max_attempts))
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        let requeued = sqlx::query(
+            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
+             progress = NULL WHERE status = 'running'",
+        )
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok((requeued, failed))
+    }
+
+    pub async fn primitive(&self, id: &str) -> StoreResult<Option<(PrimitiveRecord, String)>> {
+        let row = sqlx::query(concat!(
+            "SELECT ",
+            primitive_columns!(),
+            ", document FROM primitives WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|r| (primitive_from_row(&r), r.get("document"))))
+    }
+
+    /// Primitives after the cursor, optionally of one model and carrying one tag.
+    pub async fn primitives(
+        &self,
+        model: Option<&str>,
+        tag: Option<&str>,
+        after_seq: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<PrimitiveRecord>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            primitive_columns!(),
+            " FROM primitives WHERE seq > ? AND (? IS NULL OR model = ?) \
+             AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
+             ORDER BY seq LIMIT ?"
+        ))
+        .bind(after_seq)
+        .bind(model)
+        .bind(model)
+        .bind(tag)
+        .bind(tag)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(primitive_from_row).collect())
+    }
+
+    /// Time-interval sets of a primitive overlapping `[from, to]`: `(t0, t1, set, hull)`.
+    pub async fn reachable_sets(
+        &self,
+        id: &str,
+        from: f64,
+        to: f64,
+    ) -> StoreResult<Vec<(f64, f64, String, String)>> {
+        let rows = sqlx::query(
+            "SELECT t0, t1, set_json, hull_json FROM reachable_sets \
+             WHERE primitive_id = ? AND t1 >= ? AND t0 <= ? ORDER BY idx",
+        )
+        .bind(id)
+        .bind(from)
+        .bind(to)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| {
+                (
+                    r.get("t0"),
+                    r.get("t1"),
+                    r.get("set_json"),
+                    r.get("hull_json"),
+                )
+            })
+            .collect())
+    }
+
+    pub async fn count(&self, table: &str, status: Option<&str>) -> StoreResult<i64> {
+        let sql = match (table, status) {
+            ("jobs", Some(_)) => "SELECT COUNT(*) FROM jobs WHERE status = ?",
+            ("jobs", None) => "SELECT COUNT(*) FROM jobs WHERE ? IS NULL",
+            _ => "SELECT COUNT(*) FROM primitives WHERE ? IS NULL",
+        };
+        let row = sqlx::query(sql).bind(status).fetch_one(&self.pool).await?;
+        Ok(row.get(0))
+    }
+}
+
+async fn insert_primitive(
+    tx: &mut SqliteConnection,
+    job: &ClaimedJob,
+    primitive_id: &str,
+    doc: &ControllerDocument,
+) -> StoreResult<()> {
+    let model = match &doc.problem.model {
+        crate::dynamics::ModelRef::Name(n) => n.clone(),
+        crate::dynamics::ModelRef::Builtin(b) => b.builtin.clone(),
+        crate::dynamics::ModelRef::Spec(_) => "custom".into(),
+    };
+    // The document is stored without its sets; they live one row each in reachable_sets.
+    let mut slim = doc.clone();
+    slim.time_interval_sets.clear();
+    let json = |v: &dyn erased::Ser| v.to_json();
+    sqlx::query(
+        "INSERT INTO primitives (id, seq, job_id, name, tags, model, algorithm, csize, valid, \
+         initial_set, final_set, target, time_horizon, document, created_at) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM primitives), ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(primitive_id)
+    .bind(&job.id)
+    .bind(&job.name)
+    .bind(serde_json::to_string(&job.tags).unwrap_or_else(|_| "[]".into()))
+    .bind(model)
+    .bind(doc.problem.algorithm.name())
+    .bind(doc.metrics.csize)
+    .bind(i64::from(doc.checks.valid))
+    .bind(json(&doc.problem.initial_set))
+    .bind(json(&doc.final_set))
+    .bind(json(&doc.problem.target))
+    .bind(doc.problem.time_horizon)
+    .bind(json(&slim))
+    .bind(now_rfc3339())
+    .execute(&mut *tx)
+    .await?;
+    for (k, s) in doc.time_interval_sets.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO reachable_sets (primitive_id, idx, t0, t1, set_json, hull_json) \
+             VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(primitive_id)
+        .bind(k as i64)
+        .bind(s.t[0])
+        .bind(*s.t.last().unwrap_or(&s.t[0]))
+        .bind(json(&s.set))
+        .bind(json(&s.interval_hull))
+        .execute(&mut *tx)
+        .await?;
+    }
+    Ok(())
+}
+
+/// `to_json` for any serializable value behind a trait object.
+mod erased {
+    pub trait Ser {
+        fn to_json(&self) -> String;
+    }
+    impl<T: serde::Serialize> Ser for T {
+        fn to_json(&self) -> String {
+            serde_json::to_string(self).expect("serializable")
+        }
+    }
+}

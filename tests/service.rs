@@ -1,0 +1,334 @@
+//! `reachsynth serve` against a real process on an ephemeral port with a temporary database:
+//! round trip, cancellation, restart recovery after `kill -9`, bad input.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Server {
+    fn start(dir: &Path, workers: usize) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--workers"])
+            .arg(workers.to_string())
+            .arg("--data-dir")
+            .arg(dir)
+            .env("REACHSYNTH_LOG_LEVEL", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let addr = loop {
+            let line = lines.next().expect("server output").unwrap();
+            if let Some(a) = line.strip_prefix("listening on ") {
+                break a.trim().to_string();
+            }
+        };
+        // Keep draining stderr so the server never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        Server { child, addr }
+    }
+
+    fn request(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        let body = body.unwrap_or("");
+        write!(
+            s,
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            self.addr,
+            body.len()
+        )
+        .unwrap();
+        let mut raw = Vec::new();
+        s.read_to_end(&mut raw).unwrap();
+        let text = String::from_utf8(raw).unwrap();
+        let (head, rest) = text.split_once("\r\n\r\n").unwrap();
+        let status: u16 = head.split(' ').nth(1).unwrap().parse().unwrap();
+        let body = if head
+            .to_ascii_lowercase()
+            .contains("transfer-encoding: chunked")
+        {
+            dechunk(rest)
+        } else {
+            rest.to_string()
+        };
+        (
+            status,
+            serde_json::from_str(&body).unwrap_or(Value::String(body)),
+        )
+    }
+
+    fn get(&self, path: &str) -> (u16, Value) {
+        self.request("GET", path, None)
+    }
+
+    fn post(&self, path: &str, body: &Value) -> (u16, Value) {
+        self.request("POST", path, Some(&body.to_string()))
+    }
+
+    /// Polls a job until `done(status)` or the timeout.
+    fn wait_for(&self, id: &str, done: impl Fn(&str) -> bool, timeout: Duration) -> Value {
+        let start = Instant::now();
+        loop {
+            let (code, job) = self.get(&format!("/v1/jobs/{id}"));
+            assert_eq!(code, 200, "{job}");
+            if done(job["status"].as_str().unwrap()) {
+                return job;
+            }
+            assert!(start.elapsed() < timeout, "job {id} stuck: {job}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn dechunk(s: &str) -> String {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some((size, tail)) = rest.split_once("\r\n") {
+        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+        if n == 0 {
+            break;
+        }
+        out.push_str(&tail[..n]);
+        rest = &tail[n + 2..];
+    }
+    out
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("reachsynth-service-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn example(name: &str) -> Value {
+    let path = format!("{}/examples/problems/{name}", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn round_trip_submit_poll_fetch_control_sets() {
+    let dir = temp_dir("roundtrip");
+    let server = Server::start(&dir, 1);
+    assert_eq!(server.get("/healthz").0, 200);
+    let mut problem = example("vanderpol_pgsc1.json");
+    problem["name"] = json!("vdp");
+    problem["tags"] = json!(["demo", "vdp"]);
+    let (code, job) = server.post("/v1/jobs", &problem);
+    assert_eq!(code, 202, "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    assert_eq!(job["status"], "queued");
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let pid = job["primitive_id"].as_str().unwrap();
+    let (code, prim) = server.get(&format!("/v1/primitives/{pid}"));
+    assert_eq!(code, 200);
+    assert_eq!(prim["model"], "vanderpol");
+    assert_eq!(prim["algorithm"], "pgsc");
+    assert_eq!(prim["name"], "vdp");
+    assert!(prim["valid"].as_bool().unwrap());
+    let doc: reachsynth::synth::problem::ControllerDocument =
+        serde_json::from_value(prim["document"].clone()).unwrap();
+    assert!(!doc.time_interval_sets.is_empty());
+    assert!((doc.metrics.csize - prim["csize"].as_f64().unwrap()).abs() < 1e-12);
+    // The planner's first query: primitives whose initial set contains a state.
+    let (_, list) = server.get("/v1/primitives?contains_state=1.4,2.4&tag=vdp");
+    assert_eq!(list["primitives"].as_array().unwrap().len(), 1);
+    let (_, list) = server.get("/v1/primitives?contains_state=5,5");
+    assert!(list["primitives"].as_array().unwrap().is_empty());
+    // Batch control equals the library law.
+    let (code, answers) = server.post(
+        &format!("/v1/primitives/{pid}/control"),
+        &json!([{"t": 0.3, "x_step": [1.5, 2.2]}, {"t": 7.0, "x_step": [1.5, 2.2]}]),
+    );
+    assert_eq!(code, 200);
+    let u = doc.control(0.3, &[1.5, 2.2]).unwrap();
+    assert!((answers[0]["u"][0].as_f64().unwrap() - u[0]).abs() < 1e-12);
+    assert!(answers[1]["error"].as_str().unwrap().contains("outside"));
+    // Reachable sets in a window, projected.
+    let (code, sets) = server.get(&format!(
+        "/v1/primitives/{pid}/reachable-sets?from=0.2&to=0.3&dims=1"
+    ));
+    assert_eq!(code, 200);
+    let sets = sets["time_interval_sets"].as_array().unwrap();
+    assert!(!sets.is_empty());
+    for s in sets {
+        let t = s["t"].as_array().unwrap();
+        assert!(t[1].as_f64().unwrap() >= 0.2 - 1e-12 && t[0].as_f64().unwrap() <= 0.3 + 1e-12);
+        assert_eq!(s["set"]["center"].as_array().unwrap().len(), 1);
+    }
+    let (code, err) = server.get(&format!("/v1/primitives/{pid}/reachable-sets?dims=7"));
+    assert_eq!(code, 422);
+    assert_eq!(err["error"]["field"], "dims");
+    let (code, metrics) = server.get("/metrics");
+    assert_eq!(code, 200);
+    assert!(
+        metrics
+            .as_str()
+            .unwrap()
+            .contains("reachsynth_jobs{status=\"succeeded\"} 1")
+    );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gets_field_naming_errors_and_stores_nothing() {
+    let dir = temp_dir("bad");
+    let server = Server::start(&dir, 1);
+    let good = example("vanderpol_gsc.json");
+    let (code, e) = server.request("POST", "/v1/jobs", Some("{not json"));
+    assert_eq!(code, 400);
+    assert_eq!(e["error"]["field"], "body");
+    let cases: Vec<(Value, &str)> = vec![
+        (
+            {
+                let mut p = good.clone();
+                p["bogus"] = json!(1);
+                p
+            },
+            "bogus",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p["target"] = json!([1.0]);
+                p
+            },
+            "target",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p["steps"] = json!(5000);
+                p
+            },
+            "steps",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p["options"] = json!({"horizon": 0});
+                p
+            },
+            "options.horizon",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p["priority"] = json!("high");
+                p
+            },
+            "priority",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p["tags"] = json!([1, 2]);
+                p
+            },
+            "tags",
+        ),
+        (
+            {
+                let mut p = good.clone();
+                p.as_object_mut().unwrap().remove("input_set");
+                p
+            },
+            "input_set",
+        ),
+        (json!([1, 2]), "body"),
+    ];
+    for (body, field) in cases {
+        let (code, e) = server.post("/v1/jobs", &body);
+        assert!((400..500).contains(&code), "{field}: {code} {e}");
+        assert_eq!(e["error"]["field"], field, "{e}");
+    }
+    let huge = format!("{{\"pad\": \"{}\"}}", "x".repeat(5 << 20));
+    let (code, _) = server.request("POST", "/v1/jobs", Some(&huge));
+    assert_eq!(code, 413);
+    let (code, e) = server.get("/v1/jobs?status=bogus");
+    assert_eq!(code, 422);
+    assert_eq!(e["error"]["field"], "status");
+    assert_eq!(server.get("/v1/jobs/j-nothing").0, 404);
+    let (_, jobs) = server.get("/v1/jobs");
+    assert!(jobs["jobs"].as_array().unwrap().is_empty(), "{jobs}");
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn cancelling_queued_and_running_jobs() {
+    let dir = temp_dir("cancel");
+    let server = Server::start(&dir, 1);
+    let long = example("bicycle_pgsc1.json");
+    let (_, first) = server.post("/v1/jobs", &long);
+    let first = first["id"].as_str().unwrap().to_string();
+    server.wait_for(&first, |s| s == "running", Duration::from_secs(30));
+    let (_, second) = server.post("/v1/jobs", &long);
+    let second = second["id"].as_str().unwrap().to_string();
+    // Queued behind the running one (one worker): cancelled before it starts.
+    let (code, j) = server.request("DELETE", &format!("/v1/jobs/{second}"), None);
+    assert_eq!(code, 200);
+    assert_eq!(j["status"], "cancelled");
+    // The running one stops at its next check point.
+    let (code, _) = server.request("DELETE", &format!("/v1/jobs/{first}"), None);
+    assert_eq!(code, 200);
+    let j = server.wait_for(&first, |s| s != "running", Duration::from_secs(60));
+    assert_eq!(j["status"], "cancelled", "{j}");
+    assert!(j["primitive_id"].is_null());
+    let j = server.get(&format!("/v1/jobs/{second}")).1;
+    assert_eq!(j["status"], "cancelled");
+    assert!(j["started_at"].is_null(), "{j}");
+    let (_, prims) = server.get("/v1/primitives");
+    assert!(prims["primitives"].as_array().unwrap().is_empty());
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_job_survives_kill_9_of_the_service() {
+    let dir = temp_dir("restart");
+    let mut server = Server::start(&dir, 1);
+    let (_, job) = server.post("/v1/jobs", &example("bicycle_pgsc1.json"));
+    let id = job["id"].as_str().unwrap().to_string();
+    server.wait_for(&id, |s| s == "running", Duration::from_secs(30));
+    server.child.kill().unwrap(); // SIGKILL
+    server.child.wait().unwrap();
+    drop(server);
+    let server = Server::start(&dir, 1);
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(300),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["attempts"], 2);
+    let (code, _) = server.get(&format!(
+        "/v1/primitives/{}",
+        job["primitive_id"].as_str().unwrap()
+    ));
+    assert_eq!(code, 200);
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
