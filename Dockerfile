@@ -1,17 +1,24 @@
-# Multi-stage build of the reachsynth binary (pure Rust, default features).
+# reachsynth service image: build the release binary, run it on a slim base.
+#   docker build -t reachsynth .
+#   docker run -p 8080:8080 -v reachsynth-data:/data reachsynth
 FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
+# lib.rs embeds README.md; the binary embeds config/, migrations/ and the example problems.
 COPY Cargo.toml Cargo.lock README.md ./
-COPY src ./src
-COPY benches ./benches
-# The binary embeds the example reachability problems (`reachsynth bench reach`).
-COPY examples ./examples
+COPY src src
+COPY migrations migrations
+COPY config config
+COPY examples examples
+COPY benches benches
 RUN cargo build --release --locked --bin reachsynth
 
 FROM debian:bookworm-slim
+RUN useradd --system --home /data reachsynth && mkdir -p /data && chown reachsynth /data
 COPY --from=build /src/target/release/reachsynth /usr/local/bin/reachsynth
-# The service (a later issue) keeps its SQLite database here.
-VOLUME ["/data"]
-WORKDIR /data
-ENTRYPOINT ["reachsynth"]
-CMD ["--help"]
+USER reachsynth
+ENV REACHSYNTH_LISTEN=0.0.0.0:8080 \
+    REACHSYNTH_DATA_DIR=/data \
+    REACHSYNTH_LOG_FORMAT=json
+VOLUME /data
+EXPOSE 8080
+CMD ["reachsynth", "serve"]
