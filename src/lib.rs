@@ -9,6 +9,7 @@
 
 pub mod dynamics;
 pub mod optim;
+pub mod planner;
 pub mod reach;
 pub mod rng;
 pub mod service;

@@ -332,3 +332,73 @@ fn a_job_survives_kill_9_of_the_service() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Three kinematic-car primitives (straight, left, right at 10 m/s) chain in every order under
+/// the declared translation/rotation invariance; a 5 m/s primitive (speed is not a symmetry)
+/// follows none of them and only itself.
+#[test]
+fn successors_of_car_primitives_follow_the_invariance() {
+    let dir = temp_dir("successors");
+    let server = Server::start(&dir, 1);
+    let car = |v: f64, turn: f64, name: &str| {
+        let (x, y) = if turn == 0.0 {
+            (v, 0.0)
+        } else {
+            (v * turn.sin() / turn, v * (1.0 - turn.cos()) / turn)
+        };
+        json!({
+            "model": "kinematic_car",
+            "initial_set": {"type": "interval", "lower": [v - 0.4, -0.08, -0.5, -0.5],
+                                                "upper": [v + 0.4, 0.08, 0.5, 0.5]},
+            "input_set": {"type": "interval", "lower": [-9.81, -0.8], "upper": [9.81, 0.8]},
+            "target": [v, turn, x, y],
+            "time_horizon": 1.0, "steps": 2, "substeps": 4,
+            "algorithm": "gsc",
+            "invariance": {"translation": [2, 3], "rotation": {"angle": 1, "position": [2, 3]}},
+            "name": name,
+        })
+    };
+    let mut ids = Vec::new();
+    for (v, turn, name) in [
+        (10.0, 0.0, "straight"),
+        (10.0, 0.3, "left"),
+        (10.0, -0.3, "right"),
+        (5.0, 0.0, "slow"),
+    ] {
+        let (code, job) = server.post("/v1/jobs", &car(v, turn, name));
+        assert_eq!(code, 202, "{job}");
+        ids.push(job["id"].as_str().unwrap().to_string());
+    }
+    let mut prims = Vec::new();
+    for id in &ids {
+        let job = server.wait_for(
+            id,
+            |s| s == "succeeded" || s == "failed",
+            Duration::from_secs(300),
+        );
+        assert_eq!(job["status"], "succeeded", "{job}");
+        prims.push(job["primitive_id"].as_str().unwrap().to_string());
+    }
+    let successors = |p: &str| -> Vec<String> {
+        let (code, v) = server.get(&format!("/v1/primitives/{p}/successors"));
+        assert_eq!(code, 200, "{v}");
+        let mut ids: Vec<String> = v["successors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["id"].as_str().unwrap().to_string())
+            .collect();
+        ids.sort();
+        ids
+    };
+    let mut fast: Vec<String> = prims[..3].to_vec();
+    fast.sort();
+    for p in &prims[..3] {
+        assert_eq!(successors(p), fast, "successors of {p}");
+        // Cached answer is the same.
+        assert_eq!(successors(p), fast);
+    }
+    assert_eq!(successors(&prims[3]), vec![prims[3].clone()]);
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -83,6 +83,7 @@ pub fn router(state: AppState, max_body_bytes: usize) -> Router {
         .route("/v1/primitives/{id}", get(get_primitive))
         .route("/v1/primitives/{id}/reachable-sets", get(reachable_sets))
         .route("/v1/primitives/{id}/control", post(control))
+        .route("/v1/primitives/{id}/successors", get(successors))
         .layer(DefaultBodyLimit::max(max_body_bytes))
         .with_state(state)
 }
@@ -494,4 +495,71 @@ async fn control(
             "a request object or an array of them",
         )),
     }
+}
+
+/// `GET /v1/primitives/{id}/successors`: primitives of the same model whose initial set, moved
+/// along the declared invariance of this primitive's problem, contains its final set. Cached
+/// until a primitive is added.
+async fn successors(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let (meta, doc) = s
+        .store
+        .primitive(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
+    let generation = s.store.count("primitives", None).await?;
+    let ids = match s.store.cached_successors(&id, generation).await? {
+        Some(ids) => ids,
+        None => {
+            let doc: ControllerDocument = serde_json::from_str(&doc).map_err(|e| {
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    None,
+                    format!("stored document: {e}"),
+                )
+            })?;
+            let final_set = match &doc.final_set {
+                Set::Zonotope(z) => z.clone(),
+                other => {
+                    return Err(ApiError::new(
+                        StatusCode::INTERNAL_SERVER_ERROR,
+                        None,
+                        format!("final set of type {}", other.type_name()),
+                    ));
+                }
+            };
+            let invariance = doc.problem.invariance.clone().unwrap_or_default();
+            let mut candidates: Vec<(String, Set)> = Vec::new();
+            let mut cursor = 0;
+            loop {
+                let page = s
+                    .store
+                    .primitives(Some(&meta.model), None, cursor, 500)
+                    .await?;
+                let Some(last) = page.last() else { break };
+                cursor = last.seq;
+                for p in page {
+                    if let Ok(set) = serde_json::from_value::<Set>(p.initial_set) {
+                        candidates.push((p.id, set));
+                    }
+                }
+            }
+            // Containment LPs off the async runtime's threads.
+            let ids = tokio::task::spawn_blocking(move || {
+                crate::planner::successors(
+                    &final_set,
+                    &invariance,
+                    candidates.iter().map(|(i, set)| (i.as_str(), set)),
+                )
+            })
+            .await
+            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()))?;
+            s.store.cache_successors(&id, generation, &ids).await?;
+            ids
+        }
+    };
+    let items: Vec<Value> = ids
+        .iter()
+        .map(|i| json!({"id": i, "links": {"self": format!("/v1/primitives/{i}")}}))
+        .collect();
+    Ok(Json(json!({"successors": items})))
 }

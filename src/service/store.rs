@@ -429,6 +429,42 @@ impl Store {
             .collect())
     }
 
+    /// Cached successor ids of a primitive, valid while the number of primitives is
+    /// `generation` (the cache is also cleared whenever a primitive is stored).
+    pub async fn cached_successors(
+        &self,
+        id: &str,
+        generation: i64,
+    ) -> StoreResult<Option<Vec<String>>> {
+        let row = sqlx::query(
+            "SELECT successors FROM successor_cache WHERE primitive_id = ? AND generation = ?",
+        )
+        .bind(id)
+        .bind(generation)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.and_then(|r| serde_json::from_str(&r.get::<String, _>(0)).ok()))
+    }
+
+    pub async fn cache_successors(
+        &self,
+        id: &str,
+        generation: i64,
+        successors: &[String],
+    ) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO successor_cache (primitive_id, generation, successors) VALUES (?, ?, ?) \
+             ON CONFLICT (primitive_id) DO UPDATE SET generation = excluded.generation, \
+             successors = excluded.successors",
+        )
+        .bind(id)
+        .bind(generation)
+        .bind(serde_json::to_string(successors).unwrap_or_else(|_| "[]".into()))
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
     pub async fn count(&self, table: &str, status: Option<&str>) -> StoreResult<i64> {
         let sql = match (table, status) {
             ("jobs", Some(_)) => "SELECT COUNT(*) FROM jobs WHERE status = ?",

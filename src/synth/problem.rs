@@ -143,6 +143,9 @@ pub struct SynthesisProblem {
     pub algorithm: SynthAlgorithm,
     #[serde(default)]
     pub options: SynthOptions,
+    /// Symmetries of the dynamics, for chaining primitives (api/problem.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub invariance: Option<crate::planner::Invariance>,
 }
 
 /// A check on the verified sets: `margin` > 0 inside by that much, < 0 violated by that much.
@@ -380,6 +383,9 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         {
             return Err(field(name, format!("dimension {} ≠ {nx} states", h.dim())));
         }
+    }
+    if let Some(inv) = &p.invariance {
+        inv.validate(nx).map_err(|e| field("invariance", e))?;
     }
     if p.target.len() != nx || p.target.iter().any(|v| !v.is_finite()) {
         return Err(field("target", format!("needs {nx} finite entries")));
