@@ -84,6 +84,8 @@ enum Command {
         #[arg(long)]
         workers: Option<usize>,
     },
+    /// Print the OpenAPI 3.1 document of the service API (committed as api/openapi.json).
+    Openapi,
     /// Release benchmarks that print a table (`reachsynth bench reach`).
     Bench {
         #[arg(value_enum)]
@@ -253,6 +255,9 @@ fn run(cli: Cli) -> Result<String, String> {
             runtime.block_on(reachsynth::service::serve(cfg))?;
             Ok(String::new())
         }
+        Command::Openapi => Ok(reachsynth::service::api::openapi()
+            .to_pretty_json()
+            .map_err(|e| e.to_string())?),
         Command::Bench {
             suite: BenchSuite::Reach,
         } => bench_reach(),

@@ -402,3 +402,52 @@ fn successors_of_car_primitives_follow_the_invariance() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The committed `api/openapi.json` is the generated document, the server serves it, and every
+/// documented route is routed (no fallback 404, no 405).
+#[test]
+fn openapi_document_is_current_and_lists_the_served_routes() {
+    let generated = reachsynth::service::api::openapi()
+        .to_pretty_json()
+        .unwrap();
+    let committed =
+        std::fs::read_to_string(format!("{}/api/openapi.json", env!("CARGO_MANIFEST_DIR")))
+            .unwrap();
+    assert_eq!(
+        committed.trim_end(),
+        generated.trim_end(),
+        "api/openapi.json is stale: run `reachsynth openapi > api/openapi.json`"
+    );
+    let dir = temp_dir("openapi");
+    let server = Server::start(&dir, 1);
+    let (code, served) = server.get("/v1/openapi.json");
+    assert_eq!(code, 200);
+    let doc: Value = serde_json::from_str(&generated).unwrap();
+    assert_eq!(served, doc);
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 9);
+    for (path, ops) in paths {
+        for method in ops.as_object().unwrap().keys() {
+            let concrete = path.replace("{id}", "x-unknown");
+            let body = (method == "post").then_some("{}");
+            let (code, answer) = server.request(&method.to_uppercase(), &concrete, body);
+            assert_ne!(code, 405, "{method} {path}");
+            let fallback = answer["error"]["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("no such route"));
+            assert!(!fallback, "{method} {path} is documented but not routed");
+        }
+    }
+    let (code, answer) = server.get("/v1/nothing-here");
+    assert_eq!(code, 404);
+    assert!(
+        answer["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("no such route")
+    );
+    let (code, _) = server.get("/docs/");
+    assert_eq!(code, 200);
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

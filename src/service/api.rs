@@ -8,7 +8,6 @@ use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 use axum::{Json, Router};
 use nalgebra::DVector;
 use serde_json::{Value, json};
@@ -72,27 +71,147 @@ impl IntoResponse for ApiError {
 
 type ApiResult<T> = Result<T, ApiError>;
 
-/// The router of `reachsynth serve`.
+/// `{"error": {"field", "message"}}`.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ErrorBody {
+    error: ErrorDetail,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ErrorDetail {
+    /// The offending field (`body`, a problem field such as `options.horizon`, a query
+    /// parameter), or null.
+    field: Option<String>,
+    message: String,
+}
+
+/// A job with its links (`self`, and `primitive` once it succeeded).
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct JobView {
+    #[schema(inline)]
+    job: super::store::JobRecord,
+    #[schema(value_type = Object)]
+    links: Value,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct JobList {
+    jobs: Vec<super::store::JobRecord>,
+    /// Pass as `cursor` for the next page; null on the last page.
+    next_cursor: Option<String>,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct PrimitiveList {
+    primitives: Vec<super::store::PrimitiveRecord>,
+    next_cursor: Option<String>,
+}
+
+/// Metadata (the fields of `PrimitiveRecord`) plus `document`, the controller document of
+/// api/controller.md.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct PrimitiveView {
+    #[schema(inline)]
+    meta: super::store::PrimitiveRecord,
+    #[schema(value_type = Object)]
+    document: Value,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct TimedSetView {
+    /// `[t0, t1]`.
+    t: Vec<f64>,
+    #[schema(value_type = Object)]
+    set: Value,
+    #[schema(value_type = Object)]
+    interval_hull: Value,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ReachableSets {
+    time_interval_sets: Vec<TimedSetView>,
+}
+
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct SuccessorList {
+    /// `{"id", "links"}` per successor.
+    #[schema(value_type = Vec<Object>)]
+    successors: Vec<Value>,
+}
+
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "reachsynth",
+        description = "Synthesis of formally verified controllers for reach-avoid problems, served as motion primitives (api/service.md)."
+    ),
+    tags(
+        (name = "jobs", description = "Synthesis jobs"),
+        (name = "primitives", description = "Stored motion primitives"),
+        (name = "operations", description = "Health and metrics")
+    )
+)]
+struct ApiDoc;
+
+/// The routes with their OpenAPI description.
+fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
+    use utoipa::OpenApi;
+    use utoipa_axum::router::OpenApiRouter;
+    use utoipa_axum::routes;
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(healthz))
+        .routes(routes!(metrics))
+        .routes(routes!(submit_job, list_jobs))
+        .routes(routes!(get_job, cancel_job))
+        .routes(routes!(list_primitives))
+        .routes(routes!(get_primitive))
+        .routes(routes!(reachable_sets))
+        .routes(routes!(control))
+        .routes(routes!(successors))
+        .split_for_parts()
+}
+
+/// The OpenAPI 3.1 document of the API (served at `/v1/openapi.json`; committed as
+/// `api/openapi.json`).
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    documented_routes().1
+}
+
+/// The router of `reachsynth serve`: the documented routes, `/v1/openapi.json`, the Swagger UI
+/// at `/docs`, and a JSON 404 for anything else.
 pub fn router(state: AppState, max_body_bytes: usize) -> Router {
-    Router::new()
-        .route("/healthz", get(healthz))
-        .route("/metrics", get(metrics))
-        .route("/v1/jobs", post(submit_job).get(list_jobs))
-        .route("/v1/jobs/{id}", get(get_job).delete(cancel_job))
-        .route("/v1/primitives", get(list_primitives))
-        .route("/v1/primitives/{id}", get(get_primitive))
-        .route("/v1/primitives/{id}/reachable-sets", get(reachable_sets))
-        .route("/v1/primitives/{id}/control", post(control))
-        .route("/v1/primitives/{id}/successors", get(successors))
+    let (routes, api) = documented_routes();
+    routes
+        .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
+        .fallback(|| async {
+            ApiError::new(
+                StatusCode::NOT_FOUND,
+                None,
+                "no such route (see /v1/openapi.json)",
+            )
+        })
         .layer(DefaultBodyLimit::max(max_body_bytes))
         .with_state(state)
 }
 
+#[utoipa::path(get, path = "/healthz", tag = "operations",
+    responses((status = 200, description = "The service is up", body = Object)))]
 async fn healthz() -> Json<Value> {
     Json(json!({"status": "ok"}))
 }
 
 /// Prometheus text format: jobs by status, queue depth, busy workers, stored primitives.
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses((status = 200, description = "Prometheus text format", body = String, content_type = "text/plain")))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     let mut out = String::from("# TYPE reachsynth_jobs gauge\n");
     for status in STATUSES {
@@ -141,6 +260,14 @@ fn parse_body(body: &Bytes) -> ApiResult<serde_json::Map<String, Value>> {
 
 /// `POST /v1/jobs`: a reach-avoid problem (api/problem.md) plus optional `name`, `tags`,
 /// `priority`; validated before it is stored; 202 with the job.
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    request_body(content = Object, content_type = "application/json",
+        description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`"),
+    responses(
+        (status = 202, description = "Stored and queued", body = JobView),
+        (status = 400, description = "Not a JSON object", body = ErrorBody),
+        (status = 413, description = "Body larger than max_body_bytes"),
+        (status = 422, description = "Invalid problem; `field` names it", body = ErrorBody)))]
 async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Response> {
     let mut m = parse_body(&body)?;
     let name = match m.remove("name") {
@@ -209,6 +336,9 @@ fn job_json(job: &super::store::JobRecord) -> Value {
     v
 }
 
+#[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, body = JobView), (status = 404, body = ErrorBody)))]
 async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
     let job = s
         .store
@@ -238,6 +368,12 @@ fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
 }
 
 /// `GET /v1/jobs?status=&limit=&cursor=`.
+#[utoipa::path(get, path = "/v1/jobs", tag = "jobs",
+    params(
+        ("status" = Option<String>, Query, description = "queued, running, succeeded, failed or cancelled"),
+        ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
+        ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
+    responses((status = 200, body = JobList), (status = 422, body = ErrorBody)))]
 async fn list_jobs(
     State(s): State<AppState>,
     Query(q): Query<HashMap<String, String>>,
@@ -259,6 +395,10 @@ async fn list_jobs(
 
 /// `DELETE /v1/jobs/{id}`: a queued job never starts; a running job stops at its next check
 /// point.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The job after the request (a running job stops at its next check point)", body = JobView),
+        (status = 404, body = ErrorBody)))]
 async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
     let job = s
         .store
@@ -279,6 +419,14 @@ fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
 }
 
 /// `GET /v1/primitives?model=&tag=&contains_state=x1,x2,…&limit=&cursor=`.
+#[utoipa::path(get, path = "/v1/primitives", tag = "primitives",
+    params(
+        ("model" = Option<String>, Query, description = "Built-in model name or `custom`"),
+        ("tag" = Option<String>, Query, description = "Only primitives carrying this tag"),
+        ("contains_state" = Option<String>, Query, description = "Comma-separated state: only primitives whose initial set contains it"),
+        ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
+        ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
+    responses((status = 200, body = PrimitiveList), (status = 422, body = ErrorBody)))]
 async fn list_primitives(
     State(s): State<AppState>,
     Query(q): Query<HashMap<String, String>>,
@@ -376,6 +524,9 @@ async fn load_document(
 }
 
 /// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
+#[utoipa::path(get, path = "/v1/primitives/{id}", tag = "primitives",
+    params(("id" = String, Path, description = "Primitive id")),
+    responses((status = 200, body = PrimitiveView), (status = 404, body = ErrorBody)))]
 async fn get_primitive(
     State(s): State<AppState>,
     Path(id): Path<String>,
@@ -387,6 +538,13 @@ async fn get_primitive(
 }
 
 /// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
+#[utoipa::path(get, path = "/v1/primitives/{id}/reachable-sets", tag = "primitives",
+    params(
+        ("id" = String, Path, description = "Primitive id"),
+        ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
+        ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
+        ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
+    responses((status = 200, body = ReachableSets), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn reachable_sets(
     State(s): State<AppState>,
     Path(id): Path<String>,
@@ -445,6 +603,12 @@ async fn reachable_sets(
 
 /// `POST /v1/primitives/{id}/control`: `{"t", "x_step", "x"}` or an array of them (at most
 /// 10,000); answers `{"u"}` / `{"error"}` in the same shape (api/controller.md).
+#[utoipa::path(post, path = "/v1/primitives/{id}/control", tag = "primitives",
+    params(("id" = String, Path, description = "Primitive id")),
+    request_body(content = Object, content_type = "application/json",
+        description = "`{\"t\", \"x_step\", \"x\"}` or an array of up to 10000 of them"),
+    responses((status = 200, description = "`{\"u\"}` or `{\"error\"}` per request, in the request's shape", body = Object),
+        (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
 async fn control(
     State(s): State<AppState>,
     Path(id): Path<String>,
@@ -500,6 +664,9 @@ async fn control(
 /// `GET /v1/primitives/{id}/successors`: primitives of the same model whose initial set, moved
 /// along the declared invariance of this primitive's problem, contains its final set. Cached
 /// until a primitive is added.
+#[utoipa::path(get, path = "/v1/primitives/{id}/successors", tag = "primitives",
+    params(("id" = String, Path, description = "Primitive id")),
+    responses((status = 200, body = SuccessorList), (status = 404, body = ErrorBody)))]
 async fn successors(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
     let (meta, doc) = s
         .store

@@ -16,7 +16,8 @@ pub type StoreResult<T> = Result<T, sqlx::Error>;
 /// Job states.
 pub const STATUSES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// A job as answered by the API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobRecord {
     pub id: String,
     pub kind: String,
@@ -28,6 +29,8 @@ pub struct JobRecord {
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
     pub attempts: i64,
+    /// The last progress report: phase, step, steps, iteration, cost, elapsed_seconds.
+    #[schema(value_type = Option<Object>)]
     pub progress: Option<serde_json::Value>,
     pub error: Option<String>,
     pub primitive_id: Option<String>,
@@ -36,7 +39,7 @@ pub struct JobRecord {
 }
 
 /// Metadata of a stored primitive (the document is fetched separately).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PrimitiveRecord {
     pub id: String,
     pub job_id: String,
@@ -46,7 +49,10 @@ pub struct PrimitiveRecord {
     pub algorithm: String,
     pub csize: f64,
     pub valid: bool,
+    /// A set in the JSON set format (api/sets.md).
+    #[schema(value_type = Object)]
     pub initial_set: serde_json::Value,
+    #[schema(value_type = Object)]
     pub final_set: serde_json::Value,
     pub target: Vec<f64>,
     pub time_horizon: f64,
