@@ -182,12 +182,15 @@ fn round_trip_submit_poll_fetch_control_sets() {
     assert_eq!(err["error"]["field"], "dims");
     let (code, metrics) = server.get("/metrics");
     assert_eq!(code, 200);
+    let metrics = metrics.as_str().unwrap();
+    assert!(metrics.contains("reachsynth_jobs{status=\"succeeded\"} 1"));
     assert!(
-        metrics
-            .as_str()
-            .unwrap()
-            .contains("reachsynth_jobs{status=\"succeeded\"} 1")
+        metrics.contains("reachsynth_job_duration_seconds_count{status=\"succeeded\"} 1"),
+        "{metrics}"
     );
+    assert!(metrics.contains(
+        "reachsynth_request_duration_seconds_count{route=\"/v1/primitives/{id}/control\",method=\"POST\"} 1"
+    ));
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -22,6 +22,7 @@ use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, pr
 pub struct AppState {
     pub store: Store,
     pub pool: Arc<WorkerPool>,
+    pub metrics: Arc<super::metrics::Metrics>,
 }
 
 /// An error answer: status, the offending field (if any), a message.
@@ -70,6 +71,34 @@ impl IntoResponse for ApiError {
 }
 
 type ApiResult<T> = Result<T, ApiError>;
+
+/// Per-request span (method, route; the job handlers log the job id inside it) and latency
+/// histogram.
+async fn observe(
+    State(s): State<AppState>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    use tracing::Instrument;
+    let route = req
+        .extensions()
+        .get::<axum::extract::MatchedPath>()
+        .map(|p| p.as_str().to_string())
+        .unwrap_or_else(|| "unmatched".into());
+    let method = req.method().to_string();
+    let span = tracing::info_span!("request", method = method.as_str(), route = route.as_str());
+    let start = std::time::Instant::now();
+    let response = next.run(req).instrument(span.clone()).await;
+    s.metrics.observe_request(&route, &method, start.elapsed());
+    span.in_scope(|| {
+        tracing::debug!(
+            status = response.status().as_u16(),
+            seconds = start.elapsed().as_secs_f64(),
+            "answered"
+        )
+    });
+    response
+}
 
 /// `{"error": {"field", "message"}}`.
 #[derive(utoipa::ToSchema)]
@@ -191,6 +220,7 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 pub fn router(state: AppState, max_body_bytes: usize) -> Router {
     let (routes, api) = documented_routes();
     routes
+        .route_layer(axum::middleware::from_fn_with_state(state.clone(), observe))
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
         .fallback(|| async {
             ApiError::new(
@@ -230,6 +260,7 @@ async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     out.push_str(&format!(
         "# TYPE reachsynth_primitives gauge\nreachsynth_primitives {prims}\n"
     ));
+    out.push_str(&s.metrics.render());
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
 }
 

@@ -29,6 +29,7 @@ pub struct WorkerPool {
     wake: (Mutex<u64>, Condvar),
     shutdown: AtomicBool,
     time_limit: Duration,
+    metrics: Arc<super::metrics::Metrics>,
 }
 
 /// Stores progress at most this often per job.
@@ -62,7 +63,12 @@ impl Progress for JobProgress<'_> {
 }
 
 impl WorkerPool {
-    pub fn new(store: Store, handle: Handle, time_limit: Duration) -> Arc<WorkerPool> {
+    pub fn new(
+        store: Store,
+        handle: Handle,
+        time_limit: Duration,
+        metrics: Arc<super::metrics::Metrics>,
+    ) -> Arc<WorkerPool> {
         Arc::new(WorkerPool {
             store,
             handle,
@@ -70,6 +76,7 @@ impl WorkerPool {
             wake: (Mutex::new(0), Condvar::new()),
             shutdown: AtomicBool::new(false),
             time_limit,
+            metrics,
         })
     }
 
@@ -210,6 +217,7 @@ impl WorkerPool {
         let stored = match outcome {
             Ok(doc) => {
                 let primitive_id = new_id("p");
+                self.metrics.observe_job("succeeded", started.elapsed());
                 info!(
                     seconds,
                     csize = doc.metrics.csize,
@@ -236,6 +244,7 @@ impl WorkerPool {
                     ),
                     _ => ("cancelled", None),
                 };
+                self.metrics.observe_job(status, started.elapsed());
                 info!(seconds, status, "stopped");
                 self.handle.block_on(self.store.finish_without_primitive(
                     &job.id,
@@ -244,6 +253,7 @@ impl WorkerPool {
                 ))
             }
             Err(e) => {
+                self.metrics.observe_job("failed", started.elapsed());
                 info!(seconds, "failed: {e}");
                 self.handle.block_on(self.store.finish_without_primitive(
                     &job.id,

@@ -4,6 +4,7 @@
 pub mod api;
 pub mod config;
 pub mod jobs;
+pub mod metrics;
 pub mod store;
 
 use std::sync::Arc;
@@ -24,10 +25,12 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
     if requeued + failed > 0 {
         info!(requeued, failed, "recovered jobs of a previous process");
     }
+    let metrics = Arc::new(metrics::Metrics::default());
     let pool = jobs::WorkerPool::new(
         store.clone(),
         tokio::runtime::Handle::current(),
         Duration::from_secs_f64(config.job_time_limit_seconds),
+        Arc::clone(&metrics),
     );
     let workers = config.worker_count();
     let threads = pool.start(workers);
@@ -35,6 +38,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
         api::AppState {
             store,
             pool: Arc::clone(&pool),
+            metrics,
         },
         config.max_body_bytes,
     );
