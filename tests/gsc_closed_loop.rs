@@ -12,13 +12,7 @@ use reachsynth::synth::gsc::{GscOptions, GscProblem, GscResult, gsc};
 use reachsynth::synth::pgsc::{PgscOptions, pgsc};
 
 fn builtin(name: &str) -> reachsynth::dynamics::ModelSpec {
-    ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: name.into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap()
+    ModelRef::Name(name.into()).spec().unwrap()
 }
 
 /// The double integrator from the box ±0.1 to (1, 0) in 2 s, |u| ≤ 2, |w| ≤ 0.01.

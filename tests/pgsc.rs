@@ -10,13 +10,7 @@ use reachsynth::sets::{HPolytope, IntervalBox, Zonotope};
 use reachsynth::synth::pgsc::{ParamReachSetup, parameterized_reach, template_for};
 
 fn builtin(name: &str) -> ModelSpec {
-    ModelRef::Builtin(reachsynth::dynamics::BuiltinRef {
-        builtin: name.into(),
-        n: None,
-        parameters: Default::default(),
-    })
-    .spec()
-    .unwrap()
+    ModelRef::Name(name.into()).spec().unwrap()
 }
 
 fn boxed(lo: &[f64], hi: &[f64]) -> IntervalBox {

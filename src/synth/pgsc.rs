@@ -143,7 +143,12 @@ fn polynomial_part(pz: &PolyZonotope, degree: u32) -> Result<PolyZonotope, Reach
     let keep: Vec<usize> = (0..pz.num_dependent())
         .filter(|&k| e.column(k).iter().map(|&v| u64::from(v)).sum::<u64>() <= u64::from(degree))
         .collect();
-    let g = pz.dependent_generators();
+    dependent_columns(pz, &keep)
+}
+
+/// The PZ made of the centre and the dependent generators `keep` of `pz` (no independent part).
+fn dependent_columns(pz: &PolyZonotope, keep: &[usize]) -> Result<PolyZonotope, ReachError> {
+    let (g, e) = (pz.dependent_generators(), pz.exponents());
     Ok(PolyZonotope::new(
         pz.center().clone(),
         DMatrix::from_fn(pz.dim(), keep.len(), |i, j| g[(i, keep[j])]),
@@ -167,15 +172,7 @@ fn largest_terms(pz: &PolyZonotope, count: usize) -> Result<PolyZonotope, ReachE
     order.sort_by(|a, b| b.0.total_cmp(&a.0));
     let mut keep: Vec<usize> = order[..count].iter().map(|&(_, k)| k).collect();
     keep.sort_unstable();
-    let e = pz.exponents();
-    Ok(PolyZonotope::new(
-        pz.center().clone(),
-        DMatrix::from_fn(pz.dim(), keep.len(), |i, j| g[(i, keep[j])]),
-        DMatrix::zeros(pz.dim(), 0),
-        DMatrix::from_fn(e.nrows(), keep.len(), |i, j| e[(i, keep[j])]),
-        pz.ids().to_vec(),
-    )?
-    .compact())
+    dependent_columns(pz, &keep)
 }
 
 /// Rows `first..first+len` of a PZ.
