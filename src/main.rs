@@ -133,6 +133,8 @@ enum BenchSuite {
     Reach,
     /// Synthesis: the thesis benchmarks of examples/problems beside the thesis' numbers.
     Synth,
+    /// The service under load: 1,000 stored primitives, busy workers, loopback clients.
+    Service,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -264,6 +266,14 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Bench {
             suite: BenchSuite::Synth,
         } => bench_synth(),
+        Command::Bench {
+            suite: BenchSuite::Service,
+        } => reachsynth::service::loadtest::run(&reachsynth::service::loadtest::LoadSettings {
+            primitives: 1000,
+            requests: 2000,
+            concurrency: 16,
+            busy_jobs: 8,
+        }),
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: reachsynth::synth::problem::SynthesisProblem =

@@ -16,7 +16,15 @@ struct Server {
 
 impl Server {
     fn start(dir: &Path, workers: usize) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        Server::start_with(dir, workers, &[])
+    }
+
+    fn start_with(dir: &Path, workers: usize, env: &[(&str, &str)]) -> Server {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_reachsynth"));
+        for (k, v) in env {
+            command.env(k, v);
+        }
+        let mut child = command
             .args(["serve", "--listen", "127.0.0.1:0", "--workers"])
             .arg(workers.to_string())
             .arg("--data-dir")
@@ -451,6 +459,27 @@ fn openapi_document_is_current_and_lists_the_served_routes() {
     );
     let (code, _) = server.get("/docs/");
     assert_eq!(code, 200);
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A job over the wall-time limit is stopped and fails saying so.
+#[test]
+fn the_wall_time_limit_stops_a_job() {
+    let dir = temp_dir("limit");
+    let server = Server::start_with(&dir, 1, &[("REACHSYNTH_JOB_TIME_LIMIT_SECONDS", "0.3")]);
+    let (_, job) = server.post("/v1/jobs", &example("bicycle_pgsc1.json"));
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s != "queued" && s != "running",
+        Duration::from_secs(60),
+    );
+    assert_eq!(job["status"], "failed", "{job}");
+    assert!(
+        job["error"].as_str().unwrap().contains("wall-time limit"),
+        "{job}"
+    );
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,6 +4,7 @@
 pub mod api;
 pub mod config;
 pub mod jobs;
+pub mod loadtest;
 pub mod metrics;
 pub mod store;
 

@@ -546,3 +546,48 @@ mod erased {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn block_on<F: std::future::Future>(f: F) -> F::Output {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+            .block_on(f)
+    }
+
+    /// Claims are atomic and ordered by priority then submission; recovery re-queues a job
+    /// left running until it has been started `max_attempts` times, then fails it.
+    #[test]
+    fn claim_order_and_recovery_with_attempt_cap() {
+        block_on(async {
+            let s = Store::in_memory().await.unwrap();
+            s.insert_job("a", "synthesis", None, &[], 0, "{}")
+                .await
+                .unwrap();
+            s.insert_job("b", "synthesis", Some("high"), &["x".into()], 5, "{}")
+                .await
+                .unwrap();
+            assert_eq!(s.claim().await.unwrap().unwrap().id, "b");
+            assert_eq!(s.claim().await.unwrap().unwrap().id, "a");
+            assert!(s.claim().await.unwrap().is_none());
+            // Both were running when "the process died".
+            assert_eq!(s.recover(2).await.unwrap(), (2, 0));
+            assert_eq!(s.job("a").await.unwrap().unwrap().status, "queued");
+            let again = s.claim().await.unwrap().unwrap();
+            assert_eq!((again.id.as_str(), again.attempts), ("b", 2));
+            assert_eq!(s.recover(2).await.unwrap(), (0, 1));
+            let b = s.job("b").await.unwrap().unwrap();
+            assert_eq!(b.status, "failed");
+            assert!(b.error.unwrap().contains("2 times"));
+            // Cancelling: a queued job is cancelled at once and never claimed.
+            let a = s.cancel("a").await.unwrap().unwrap();
+            assert_eq!(a.status, "cancelled");
+            assert!(s.claim().await.unwrap().is_none());
+            assert!(s.cancel("nope").await.unwrap().is_none());
+        });
+    }
+}
