@@ -23,6 +23,8 @@ pub struct AppState {
     pub store: Store,
     pub pool: Arc<WorkerPool>,
     pub metrics: Arc<super::metrics::Metrics>,
+    /// Parsed controller documents by primitive id (primitives never change once stored).
+    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<ControllerDocument>>>>,
 }
 
 /// An error answer: status, the offending field (if any), a message.
@@ -519,53 +521,85 @@ async fn list_primitives(
     })))
 }
 
-/// The stored document with its reachable sets re-attached.
-async fn load_document(
+fn internal(message: impl Into<String>) -> ApiError {
+    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, message)
+}
+
+/// The stored document text with its reachable sets spliced back in (stored JSON is copied,
+/// not parsed and re-serialized: documents carry hundreds of sets).
+async fn document_text(
     s: &AppState,
     id: &str,
-) -> ApiResult<(super::store::PrimitiveRecord, Value)> {
+) -> ApiResult<(super::store::PrimitiveRecord, String)> {
     let (meta, doc) = s
         .store
         .primitive(id)
         .await?
         .ok_or_else(|| ApiError::not_found("primitive", id))?;
-    let mut doc: Value = serde_json::from_str(&doc).map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            None,
-            format!("stored document: {e}"),
-        )
-    })?;
     let sets = s
         .store
         .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
         .await?;
-    doc["time_interval_sets"] = Value::Array(
-        sets.into_iter()
-            .map(|(t0, t1, set, hull)| {
-                json!({
-                    "t": [t0, t1],
-                    "set": serde_json::from_str::<Value>(&set).unwrap_or_default(),
-                    "interval_hull": serde_json::from_str::<Value>(&hull).unwrap_or_default(),
-                })
-            })
-            .collect(),
-    );
-    Ok((meta, doc))
+    let mut array = String::with_capacity(sets.iter().map(|x| x.2.len() + x.3.len() + 64).sum());
+    array.push('[');
+    for (k, (t0, t1, set, hull)) in sets.iter().enumerate() {
+        if k > 0 {
+            array.push(',');
+        }
+        let t = serde_json::to_string(&[t0, t1]).map_err(|e| internal(e.to_string()))?;
+        array.push_str(&format!(
+            "{{\"t\":{t},\"set\":{set},\"interval_hull\":{hull}}}"
+        ));
+    }
+    array.push(']');
+    // The stored document was written with an empty `time_interval_sets` (store.rs).
+    const EMPTY: &str = "\"time_interval_sets\":[]";
+    if doc.matches(EMPTY).count() != 1 {
+        return Err(internal("stored document without its set placeholder"));
+    }
+    Ok((
+        meta,
+        doc.replacen(EMPTY, &format!("\"time_interval_sets\":{array}"), 1),
+    ))
 }
 
 /// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
 #[utoipa::path(get, path = "/v1/primitives/{id}", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
     responses((status = 200, body = PrimitiveView), (status = 404, body = ErrorBody)))]
-async fn get_primitive(
-    State(s): State<AppState>,
-    Path(id): Path<String>,
-) -> ApiResult<Json<Value>> {
-    let (meta, doc) = load_document(&s, &id).await?;
-    let mut v = serde_json::to_value(&meta).expect("primitives serialize");
-    v["document"] = doc;
-    Ok(Json(v))
+async fn get_primitive(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+    let (meta, doc) = document_text(&s, &id).await?;
+    let meta = serde_json::to_string(&meta).map_err(|e| internal(e.to_string()))?;
+    // `{…meta, "document": doc}` without re-parsing the document.
+    let head = meta
+        .strip_suffix('}')
+        .ok_or_else(|| internal("metadata is not an object"))?;
+    let body = format!("{head},\"document\":{doc}}}");
+    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+}
+
+/// Parsed controller laws of recently used primitives (the law needs no sets); at most
+/// [`LAW_CACHE`] entries, emptied when full.
+const LAW_CACHE: usize = 256;
+
+async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<ControllerDocument>> {
+    if let Some(d) = s.laws.lock().expect("law cache").get(id) {
+        return Ok(Arc::clone(d));
+    }
+    let (_, doc) = s
+        .store
+        .primitive(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("primitive", id))?;
+    let doc: Arc<ControllerDocument> = Arc::new(
+        serde_json::from_str(&doc).map_err(|e| internal(format!("stored document: {e}")))?,
+    );
+    let mut cache = s.laws.lock().expect("law cache");
+    if cache.len() >= LAW_CACHE {
+        cache.clear();
+    }
+    cache.insert(id.to_string(), Arc::clone(&doc));
+    Ok(doc)
 }
 
 /// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
@@ -652,15 +686,7 @@ async fn control(
             format!("invalid JSON: {e}"),
         )
     })?;
-    let (meta, doc) = load_document(&s, &id).await?;
-    let _ = meta;
-    let doc: ControllerDocument = serde_json::from_value(doc).map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            None,
-            format!("stored document: {e}"),
-        )
-    })?;
+    let doc = controller_law(&s, &id).await?;
     let answer = |r: &Value| -> Value {
         let t = r.get("t").and_then(Value::as_f64);
         let x: Option<Vec<f64>> = r

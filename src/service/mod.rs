@@ -40,6 +40,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
             store,
             pool: Arc::clone(&pool),
             metrics,
+            laws: Default::default(),
         },
         config.max_body_bytes,
     );
