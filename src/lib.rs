@@ -12,6 +12,7 @@ pub mod optim;
 pub mod planner;
 pub mod reach;
 pub mod rng;
+#[cfg(feature = "service")]
 pub mod service;
 pub mod sets;
 pub mod synth;

@@ -232,34 +232,8 @@ fn run(cli: Cli) -> Result<String, String> {
             listen,
             data_dir,
             workers,
-        } => {
-            let file = match &config {
-                Some(p) => {
-                    Some(std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
-                }
-                None => None,
-            };
-            let cfg = reachsynth::service::config::Config::load(
-                file.as_deref(),
-                std::env::vars(),
-                reachsynth::service::config::Overrides {
-                    listen,
-                    data_dir,
-                    workers,
-                    ..Default::default()
-                },
-            )?;
-            init_logging(&cfg)?;
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()
-                .map_err(|e| e.to_string())?;
-            runtime.block_on(reachsynth::service::serve(cfg))?;
-            Ok(String::new())
-        }
-        Command::Openapi => Ok(reachsynth::service::api::openapi()
-            .to_pretty_json()
-            .map_err(|e| e.to_string())?),
+        } => service_commands::serve(config, listen, data_dir, workers),
+        Command::Openapi => service_commands::openapi(),
         Command::Bench {
             suite: BenchSuite::Reach,
         } => bench_reach(),
@@ -268,12 +242,7 @@ fn run(cli: Cli) -> Result<String, String> {
         } => bench_synth(),
         Command::Bench {
             suite: BenchSuite::Service,
-        } => reachsynth::service::loadtest::run(&reachsynth::service::loadtest::LoadSettings {
-            primitives: 1000,
-            requests: 2000,
-            concurrency: 16,
-            busy_jobs: 8,
-        }),
+        } => service_commands::bench(),
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: reachsynth::synth::problem::SynthesisProblem =
@@ -580,20 +549,94 @@ fn control_loop(doc: &reachsynth::synth::problem::ControllerDocument) -> Result<
     Ok(String::new())
 }
 
-/// `tracing` to stderr, human-readable or JSON lines, filtered by `log_level`.
-fn init_logging(cfg: &reachsynth::service::config::Config) -> Result<(), String> {
-    let filter = tracing_subscriber::EnvFilter::try_new(&cfg.log_level)
-        .map_err(|e| format!("log_level: {e}"))?;
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    let result = if cfg.log_format == "json" {
-        builder.json().try_init()
-    } else {
-        builder.try_init()
-    };
-    result.map_err(|e| format!("logging: {e}"))
+/// The commands that need the `service` feature.
+#[cfg(feature = "service")]
+mod service_commands {
+    use std::path::PathBuf;
+
+    pub fn serve(
+        config: Option<PathBuf>,
+        listen: Option<String>,
+        data_dir: Option<PathBuf>,
+        workers: Option<usize>,
+    ) -> Result<String, String> {
+        let file = match &config {
+            Some(p) => {
+                Some(std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
+            }
+            None => None,
+        };
+        let cfg = reachsynth::service::config::Config::load(
+            file.as_deref(),
+            std::env::vars(),
+            reachsynth::service::config::Overrides {
+                listen,
+                data_dir,
+                workers,
+                ..Default::default()
+            },
+        )?;
+        init_logging(&cfg)?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?;
+        runtime.block_on(reachsynth::service::serve(cfg))?;
+        Ok(String::new())
+    }
+
+    pub fn openapi() -> Result<String, String> {
+        reachsynth::service::api::openapi()
+            .to_pretty_json()
+            .map_err(|e| e.to_string())
+    }
+
+    pub fn bench() -> Result<String, String> {
+        reachsynth::service::loadtest::run(&reachsynth::service::loadtest::LoadSettings {
+            primitives: 1000,
+            requests: 2000,
+            concurrency: 16,
+            busy_jobs: 8,
+        })
+    }
+
+    /// `tracing` to stderr, human-readable or JSON lines, filtered by `log_level`.
+    fn init_logging(cfg: &reachsynth::service::config::Config) -> Result<(), String> {
+        let filter = tracing_subscriber::EnvFilter::try_new(&cfg.log_level)
+            .map_err(|e| format!("log_level: {e}"))?;
+        let builder = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+        let result = if cfg.log_format == "json" {
+            builder.json().try_init()
+        } else {
+            builder.try_init()
+        };
+        result.map_err(|e| format!("logging: {e}"))
+    }
+}
+
+#[cfg(not(feature = "service"))]
+mod service_commands {
+    use std::path::PathBuf;
+
+    const MISSING: &str = "this reachsynth was built without the `service` feature";
+
+    pub fn serve(
+        _: Option<PathBuf>,
+        _: Option<String>,
+        _: Option<PathBuf>,
+        _: Option<usize>,
+    ) -> Result<String, String> {
+        Err(MISSING.into())
+    }
+    pub fn openapi() -> Result<String, String> {
+        Err(MISSING.into())
+    }
+    pub fn bench() -> Result<String, String> {
+        Err(MISSING.into())
+    }
 }
 
 fn main() -> ExitCode {

@@ -1,5 +1,6 @@
 //! `reachsynth serve` against a real process on an ephemeral port with a temporary database:
 //! round trip, cancellation, restart recovery after `kill -9`, bad input.
+#![cfg(feature = "service")]
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
