@@ -143,6 +143,15 @@ use reachsynth::synth::gsc::{GscOptions, GscProblem, gsc};
 use reachsynth::synth::pgsc::{PgscOptions, pgsc};
 use reachsynth::synth::problem::{SynthesisProblem, synthesize, verify};
 
+/// A problem file of `examples/problems/`.
+fn example_problem(name: &str) -> SynthesisProblem {
+    let path = format!(
+        "{}/examples/problems/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn van_der_pol(steps: usize) -> GscProblem {
     GscProblem {
         model: builtin("vanderpol"),
@@ -199,12 +208,7 @@ fn pgsc_with_linear_abstraction_and_template_is_gsc() {
 /// here by hand from its exponents, parameters and scaling) is the one the synthesis used.
 #[test]
 fn quadratic_pgsc_on_van_der_pol_is_verified_by_simulation() {
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/vanderpol_pgsc2.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let problem = example_problem("vanderpol_pgsc2");
     let doc = synthesize(&problem).unwrap();
     assert!(doc.checks.valid);
     assert_eq!(doc.controller.kind, "pgsc");
@@ -258,12 +262,7 @@ fn quadratic_pgsc_on_van_der_pol_is_verified_by_simulation() {
 /// closed-loop simulations stay in the verified sets.
 #[test]
 fn bicycle_pgsc_document_is_verified_by_200_simulations() {
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/bicycle_pgsc1.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let problem = example_problem("bicycle_pgsc1");
     let doc = synthesize(&problem).unwrap();
     assert!(doc.checks.valid);
     assert!(doc.metrics.csize <= 0.65, "csize {}", doc.metrics.csize);
@@ -275,12 +274,7 @@ fn bicycle_pgsc_document_is_verified_by_200_simulations() {
 /// An unreachable final set gives a document that says so, with the violation as margin.
 #[test]
 fn pgsc_reports_an_unmet_final_set() {
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/vanderpol_pgsc1.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let mut problem = example_problem("vanderpol_pgsc1");
     problem.final_set = Some(reachsynth::sets::Set::Interval(boxed(
         &[1.92, -0.48],
         &[1.94, -0.46],
@@ -295,12 +289,7 @@ fn pgsc_reports_an_unmet_final_set() {
 /// against X.
 #[test]
 fn pgsc_with_adapted_state_constraints_keeps_the_verified_set_inside() {
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/vanderpol_pgsc1.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let mut problem = example_problem("vanderpol_pgsc1");
     // Without constraints the verified x₂ reaches above 3.2 early on (x₂(0) ≤ 3 and rising).
     let free = synthesize(&problem).unwrap();
     let top = free
@@ -329,12 +318,7 @@ fn pgsc_with_adapted_state_constraints_keeps_the_verified_set_inside() {
 /// Untrusted template sizes are bounded: the error names the option.
 #[test]
 fn oversized_templates_are_rejected_naming_the_option() {
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/bicycle_pgsc1.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let mut problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let mut problem = example_problem("bicycle_pgsc1");
     problem.options.controller_order = 6; // a = C(12, 6) = 924, ×2 inputs ×6 substeps
     match synthesize(&problem) {
         Err(reachsynth::synth::problem::SynthError::Field { field, message }) => {
@@ -363,12 +347,7 @@ fn progress_is_reported_and_cancellation_stops_the_run() {
             self.seen.lock().unwrap().push(r.clone());
         }
     }
-    let text = std::fs::read_to_string(format!(
-        "{}/examples/problems/vanderpol_pgsc1.json",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let problem: SynthesisProblem = serde_json::from_str(&text).unwrap();
+    let problem = example_problem("vanderpol_pgsc1");
     for cancel_in_step in [None, Some(1)] {
         let rec = Recorder {
             seen: Mutex::new(Vec::new()),
