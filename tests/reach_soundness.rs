@@ -7,7 +7,7 @@ use reachsynth::dynamics::{
 };
 use reachsynth::reach::{ReachProblem, ReachResult, reach};
 use reachsynth::rng::SplitMix64;
-use reachsynth::sets::{Set, Zonotope};
+use reachsynth::sets::{FactorNormBound, Set, Zonotope};
 
 fn load(name: &str) -> ReachProblem {
     let path = format!("{}/examples/reach/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -25,8 +25,38 @@ fn zonotope_of(s: &Set) -> Zonotope {
     }
 }
 
+/// Exact point-in-zonotope checks for one set, repeated over many samples: the two sufficient
+/// tests of `FactorNormBound` first (minimum-norm factors, alternating projections), the exact
+/// factor-norm LP only when neither shows the point inside. The answer is the LP's.
+struct PointChecker {
+    zonotope: Zonotope,
+    bound: FactorNormBound,
+}
+
+impl PointChecker {
+    fn new(s: &Set) -> PointChecker {
+        let zonotope = zonotope_of(s);
+        let bound = FactorNormBound::new(&zonotope);
+        PointChecker { zonotope, bound }
+    }
+
+    /// The factor norm of `x` if it exceeds 1 (the point is outside), else `None`.
+    fn outside(&self, x: &nalgebra::DVector<f64>) -> Option<f64> {
+        if self.bound.upper(x).is_some_and(|u| u <= 1.0)
+            || self.bound.shows_inside(&self.zonotope, x, 50)
+        {
+            return None;
+        }
+        let norm = self.zonotope.factor_norm_of(x).unwrap();
+        (norm > 1.0 + 1e-6).then_some(norm)
+    }
+}
+
 /// Simulates `runs` trajectories and checks containment. Returns the number of samples checked.
 fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) -> usize {
+    let mut checkers: Vec<Option<PointChecker>> =
+        (0..r.time_interval_sets.len()).map(|_| None).collect();
+    let last = PointChecker::new(&r.time_point_sets.last().unwrap().set);
     let model = p.model.compile().unwrap();
     let d = model.dims();
     let mut rng = SplitMix64::new(seed);
@@ -59,20 +89,27 @@ fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) ->
             let tol = 1e-7 * (1.0 + x.amax());
             // The time-interval sets covering t (two at a step boundary).
             let k = ((t / r_step).floor() as usize).min(r.time_interval_sets.len() - 1);
-            let covering: Vec<_> = [k.saturating_sub(1), k]
+            let covering: Vec<usize> = [k.saturating_sub(1), k]
                 .into_iter()
-                .map(|j| &r.time_interval_sets[j])
-                .filter(|s| s.t[0] <= t + 1e-12 && t <= s.t[1] + 1e-12)
+                .filter(|&j| {
+                    let s = &r.time_interval_sets[j];
+                    s.t[0] <= t + 1e-12 && t <= s.t[1] + 1e-12
+                })
                 .collect();
             assert!(!covering.is_empty(), "no set covers t = {t}");
             // The exact zonotope check on a few samples per run (LPs are the expensive part).
             let exact = si % 20 == run % 20;
-            let inside_any = covering.iter().any(|s| {
+            let inside_any = covering.iter().any(|&j| {
+                let s = &r.time_interval_sets[j];
                 let Set::Interval(h) = &s.interval_hull else {
                     unreachable!()
                 };
                 h.contains_point_tol(&x, tol)
-                    && (!exact || zonotope_of(&s.set).factor_norm_of(&x).unwrap() <= 1.0 + 1e-6)
+                    && (!exact
+                        || checkers[j]
+                            .get_or_insert_with(|| PointChecker::new(&s.set))
+                            .outside(&x)
+                            .is_none())
             });
             assert!(
                 inside_any,
@@ -81,13 +118,10 @@ fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) ->
             checked += 1;
         }
         // The final state against the last time-point set, exactly.
-        let last = zonotope_of(&r.time_point_sets.last().unwrap().set);
         let xf = nalgebra::DVector::from_column_slice(tr.final_state());
-        assert!(
-            last.factor_norm_of(&xf).unwrap() <= 1.0 + 1e-6,
-            "run {run}: final state outside R(t_f): {}",
-            last.factor_norm_of(&xf).unwrap()
-        );
+        if let Some(norm) = last.outside(&xf) {
+            panic!("run {run}: final state outside R(t_f): factor norm {norm}");
+        }
     }
     checked
 }

@@ -23,7 +23,7 @@ pub mod reduce;
 pub mod sampling;
 pub mod zonotope;
 
-pub use containment::Containment;
+pub use containment::{Containment, FactorNormBound};
 pub use ellipsoid::Ellipsoid;
 pub use hpolytope::HPolytope;
 pub use interval::{Interval, IntervalError, IntervalMatrix};
