@@ -441,6 +441,18 @@ fn bench_synth() -> Result<String, String> {
             18.52,
             0.79,
         ),
+        (
+            "bicycle (X_f)",
+            include_str!("../examples/problems/bicycle_ipgsc1.json"),
+            196.0,
+            0.17,
+        ),
+        (
+            "vanderpol (X_f)",
+            include_str!("../examples/problems/vanderpol_ipgsc2.json"),
+            146.66,
+            0.67,
+        ),
     ];
     let mut out = String::from(
         "| case | algorithm | κ | seconds | csize | valid | thesis seconds | thesis csize | speed-up |\n|---|---|---|---|---|---|---|---|---|\n",
@@ -452,11 +464,27 @@ fn bench_synth() -> Result<String, String> {
         let m = &doc.metrics;
         let phases = match (m.seconds_param_reach, m.seconds_nlp) {
             (Some(pr), Some(nlp)) => format!(
-                "ref {:.3}, LP {:.3}, param. set {pr:.3}, NLP {nlp:.3} ({} it.), reach {:.3}",
+                "ref {:.3}, LP {:.3}, param. set {pr:.3}, NLP {nlp:.3} ({} it.), reach {:.3}{}",
                 m.seconds_reference,
                 m.seconds_lp,
                 m.controller_nlp.iter().map(|c| c.iterations).sum::<usize>(),
-                m.seconds_reach
+                m.seconds_reach,
+                if m.trust_region.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        ", TR it. {} ({} accepted)",
+                        m.trust_region
+                            .iter()
+                            .map(|s| s.iterations.len())
+                            .sum::<usize>(),
+                        m.trust_region
+                            .iter()
+                            .flat_map(|s| &s.iterations)
+                            .filter(|i| i.accepted)
+                            .count()
+                    )
+                }
             ),
             _ => format!(
                 "ref {:.3}, LP {:.3}, reach {:.3}",

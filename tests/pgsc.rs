@@ -77,6 +77,7 @@ fn parameterized_set_error(
         quad_degree: kappa as u32 + 1,
         error_order: 10,
         intervals: false,
+        param_offset: None,
     })
     .unwrap();
     let end = sets.step_ends.last().unwrap();

@@ -76,6 +76,21 @@ impl Server {
         )
     }
 
+    /// The response head of a GET with extra header lines.
+    fn head(&self, path: &str, headers: &str) -> String {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: {}\r\n{headers}Connection: close\r\n\r\n",
+            self.addr
+        )
+        .unwrap();
+        let mut raw = Vec::new();
+        s.read_to_end(&mut raw).unwrap();
+        let text = String::from_utf8(raw).unwrap();
+        text.split_once("\r\n\r\n").unwrap().0.to_ascii_lowercase()
+    }
+
     fn get(&self, path: &str) -> (u16, Value) {
         self.request("GET", path, None)
     }
@@ -204,6 +219,99 @@ fn round_trip_submit_poll_fetch_control_sets() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+fn reach_example(name: &str) -> Value {
+    let path = format!("{}/examples/reach/{name}", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A `"kind": "reach"` job: its stored result equals the library's run of the same problem,
+/// windows and projections select and project its sets, and a long one can be cancelled with
+/// progress reported while it runs.
+#[test]
+fn reach_jobs_round_trip_and_cancel() {
+    let dir = temp_dir("reach");
+    let server = Server::start(&dir, 1);
+    let problem = reach_example("vanderpol_lin.json");
+    let mut body = problem.clone();
+    body["kind"] = json!("reach");
+    body["name"] = json!("vdp reach");
+    let (code, job) = server.post("/v1/jobs", &body);
+    assert_eq!(code, 202, "{job}");
+    assert_eq!(job["kind"], "reach");
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(60),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["links"]["result"], format!("/v1/jobs/{id}/result"));
+    assert!(job["primitive_id"].is_null());
+    let (code, result) = server.get(&format!("/v1/jobs/{id}/result"));
+    assert_eq!(code, 200, "{result}");
+    let p: reachsynth::reach::ReachProblem = serde_json::from_value(problem).unwrap();
+    let local = reachsynth::reach::reach(&p, &|| false).unwrap();
+    assert_eq!(result["stats"]["steps"], 100);
+    assert_eq!(
+        result["options"],
+        serde_json::to_value(local.options).unwrap()
+    );
+    let served: Vec<reachsynth::reach::TimedSet> =
+        serde_json::from_value(result["time_interval_sets"].clone()).unwrap();
+    assert_eq!(served, local.time_interval_sets);
+    let served: Vec<reachsynth::reach::TimedSet> =
+        serde_json::from_value(result["time_point_sets"].clone()).unwrap();
+    assert_eq!(served, local.time_point_sets);
+    // A window [0.5, 0.52] meets the interval sets 49..=52 and the point sets at 0.5, 0.51, 0.52.
+    let (code, w) = server.get(&format!("/v1/jobs/{id}/result?from=0.5&to=0.52&dims=1"));
+    assert_eq!(code, 200, "{w}");
+    let ti = w["time_interval_sets"].as_array().unwrap();
+    assert_eq!(ti.len(), 4, "{w}");
+    assert_eq!(w["time_point_sets"].as_array().unwrap().len(), 3, "{w}");
+    let hull = local.time_interval_sets[50].interval_hull.clone();
+    let reachsynth::sets::Set::Interval(hull) = hull else {
+        panic!("box hulls")
+    };
+    assert_eq!(ti[1]["set"]["center"].as_array().unwrap().len(), 1);
+    assert!((ti[1]["interval_hull"]["lower"][0].as_f64().unwrap() - hull.lower()[1]).abs() < 1e-9);
+    assert!((ti[1]["interval_hull"]["upper"][0].as_f64().unwrap() - hull.upper()[1]).abs() < 1e-9);
+    // Request ids: the client's is echoed, otherwise a fresh one is made.
+    let head = server.head("/healthz", "X-Request-Id: trace-42\r\n");
+    assert!(head.contains("x-request-id: trace-42"), "{head}");
+    let head = server.head("/healthz", "");
+    assert!(head.contains("x-request-id: r-"), "{head}");
+    let (code, e) = server.get(&format!("/v1/jobs/{id}/result?dims=2"));
+    assert_eq!(code, 422);
+    assert_eq!(e["error"]["field"], "dims");
+    // A long run (10⁵ steps): progress while running, then cancelled; no result.
+    let mut long = body.clone();
+    long["options"]["time_step"] = json!(1e-5);
+    let (code, job) = server.post("/v1/jobs", &long);
+    assert_eq!(code, 202, "{job}");
+    let long_id = job["id"].as_str().unwrap().to_string();
+    let start = Instant::now();
+    let job = loop {
+        let (_, j) = server.get(&format!("/v1/jobs/{long_id}"));
+        if j["progress"]["phase"] == "reach" && j["progress"]["step"].as_u64().unwrap() > 0 {
+            break j;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no progress: {j}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(job["progress"]["steps"], 100_000, "{job}");
+    let (code, _) = server.request("DELETE", &format!("/v1/jobs/{long_id}"), None);
+    assert_eq!(code, 200);
+    let j = server.wait_for(&long_id, |s| s != "running", Duration::from_secs(30));
+    assert_eq!(j["status"], "cancelled", "{j}");
+    let (code, e) = server.get(&format!("/v1/jobs/{long_id}/result"));
+    assert_eq!(code, 409, "{e}");
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_input_gets_field_naming_errors_and_stores_nothing() {
     let dir = temp_dir("bad");
@@ -270,7 +378,75 @@ fn bad_input_gets_field_naming_errors_and_stores_nothing() {
             "input_set",
         ),
         (json!([1, 2]), "body"),
+        (
+            {
+                let mut p = good.clone();
+                p["kind"] = json!("simulate");
+                p
+            },
+            "kind",
+        ),
     ];
+    let reach = {
+        let mut p = reach_example("vanderpol_lin.json");
+        p["kind"] = json!("reach");
+        p
+    };
+    let reach_cases: Vec<(Value, &str)> = vec![
+        (
+            json!({"kind": "reach", "model": "vanderpol"}),
+            "initial_set",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["initial_set"] = json!({"type": "interval", "lower": [0], "upper": [1]});
+                p
+            },
+            "initial_set",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["options"]["time_step"] = json!(1e-7);
+                p
+            },
+            "options.time_step",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["options"]["zonotope_order"] = json!(0);
+                p
+            },
+            "options.zonotope_order",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["options"]["steps"] = json!(3);
+                p
+            },
+            "steps",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["time_horizon"] = json!(-1.0);
+                p
+            },
+            "time_horizon",
+        ),
+        (
+            {
+                let mut p = reach.clone();
+                p["model"] = json!("no_such_model");
+                p
+            },
+            "model",
+        ),
+    ];
+    let cases: Vec<(Value, &str)> = cases.into_iter().chain(reach_cases).collect();
     for (body, field) in cases {
         let (code, e) = server.post("/v1/jobs", &body);
         assert!((400..500).contains(&code), "{field}: {code} {e}");

@@ -10,13 +10,19 @@ pub mod problem;
 use crate::dynamics::{EvalError, ModelError};
 use crate::sets::SetError;
 
-pub use problem::{Algorithm, ReachOptions, ReachProblem, ReachResult, TimedSet, reach};
+pub use problem::{
+    Algorithm, ReachOptions, ReachPlan, ReachProblem, ReachResult, TimedSet, reach,
+    reach_monitored, validate,
+};
 
 /// Errors of a reachability run; every message says which field or which step failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReachError {
     #[error("{0}")]
     Invalid(String),
+    /// A field of the problem is wrong (`field` is its JSON path).
+    #[error("{field}: {message}")]
+    Field { field: String, message: String },
     #[error("model: {0}")]
     Model(#[from] ModelError),
     #[error("set operation: {0}")]

@@ -137,7 +137,10 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// Outer zonotope of any set of the JSON format (boxes and zonotopes exactly; ellipsoids by
 /// Th. 4.3 with 2n generators; H-polytopes by Prop. 4.3; PZs by Prop. 4.4).
 pub fn outer_zonotope(field: &str, s: &Set) -> Result<Zonotope, ReachError> {
-    let wrap = |e: crate::sets::SetError| ReachError::Invalid(format!("{field}: {e}"));
+    let wrap = |e: crate::sets::SetError| ReachError::Field {
+        field: field.into(),
+        message: e.to_string(),
+    };
     Ok(match s {
         Set::Interval(b) => b.to_zonotope(),
         Set::Zonotope(z) => z.clone(),
@@ -157,76 +160,146 @@ fn input_set(field: &str, s: &Option<Set>, dim: usize) -> Result<InputSet, Reach
         }),
         Some(s) => {
             if s.dim() != dim {
-                return Err(ReachError::Invalid(format!(
-                    "{field}: dimension {} but the model has {dim}",
-                    s.dim()
-                )));
+                return Err(ReachError::Field {
+                    field: field.into(),
+                    message: format!("dimension {} but the model has {dim}", s.dim()),
+                });
             }
             Ok(InputSet::from_zonotope(&outer_zonotope(field, s)?))
         }
     }
 }
 
-/// Runs a reachability problem.
+/// A validated reachability problem: what [`validate`] found out about it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReachPlan {
+    /// The algorithm after resolving `auto`.
+    pub algorithm: Algorithm,
+    /// Number of equal steps covering the horizon.
+    pub steps: usize,
+    /// Their length `time_horizon / steps` (at most `options.time_step`).
+    pub time_step: f64,
+    pub states: usize,
+}
+
+/// Checks every field of a reachability problem without running it; errors name the field.
+pub fn validate(problem: &ReachProblem) -> Result<ReachPlan, ReachError> {
+    let model = problem.model.compile()?;
+    plan(problem, &model)
+}
+
+fn plan(problem: &ReachProblem, model: &dyn Model) -> Result<ReachPlan, ReachError> {
+    let d = model.dims();
+    let o = problem.options;
+    let field = |f: &str, m: String| ReachError::Field {
+        field: f.into(),
+        message: m,
+    };
+    if !(problem.time_horizon > 0.0 && problem.time_horizon.is_finite()) {
+        return Err(field(
+            "time_horizon",
+            format!("must be positive, got {}", problem.time_horizon),
+        ));
+    }
+    let dt = o.time_step.unwrap_or(problem.time_horizon / 100.0);
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(field(
+            "options.time_step",
+            format!("must be positive, got {dt}"),
+        ));
+    }
+    let steps_f = (problem.time_horizon / dt - 1e-9).ceil().max(1.0);
+    if steps_f > MAX_STEPS as f64 {
+        return Err(field(
+            "options.time_step",
+            format!("time_horizon/time_step needs more than {MAX_STEPS} steps"),
+        ));
+    }
+    let steps = steps_f as usize;
+    if o.zonotope_order == 0 {
+        return Err(field("options.zonotope_order", "must be ≥ 1".into()));
+    }
+    if o.taylor_terms == 0 {
+        return Err(field("options.taylor_terms", "must be ≥ 1".into()));
+    }
+    if problem.initial_set.dim() != d.states {
+        return Err(field(
+            "initial_set",
+            format!(
+                "dimension {} but the model has {} states",
+                problem.initial_set.dim(),
+                d.states
+            ),
+        ));
+    }
+    for (name, set, dim) in [
+        ("input_set", &problem.input_set, d.inputs),
+        ("disturbance_set", &problem.disturbance_set, d.disturbances),
+    ] {
+        if let Some(s) = set
+            && s.dim() != dim
+        {
+            return Err(field(
+                name,
+                format!("dimension {} but the model has {dim}", s.dim()),
+            ));
+        }
+    }
+    let algorithm = match o.algorithm {
+        Algorithm::Auto if model.linear_form().is_some() => Algorithm::Linear,
+        Algorithm::Auto => Algorithm::Lin,
+        Algorithm::Linear if model.linear_form().is_none() => {
+            return Err(field(
+                "options.algorithm",
+                "\"linear\" needs a model that is affine in x, u, w".into(),
+            ));
+        }
+        a => a,
+    };
+    Ok(ReachPlan {
+        algorithm,
+        steps,
+        time_step: problem.time_horizon / steps as f64,
+        states: d.states,
+    })
+}
+
+/// Runs a reachability problem; `cancel` is polled before every step.
 pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachResult, ReachError> {
+    reach_monitored(problem, &|_, _| cancel())
+}
+
+/// Runs a reachability problem; `monitor(k, steps)` is called before step `k` (0-based) of
+/// `steps` and stops the run with [`ReachError::Cancelled`] when it returns `true`.
+pub fn reach_monitored(
+    problem: &ReachProblem,
+    monitor: &dyn Fn(usize, usize) -> bool,
+) -> Result<ReachResult, ReachError> {
     let start = Instant::now();
     let model = problem.model.compile()?;
     let d = model.dims();
     let o = problem.options;
-    if !(problem.time_horizon > 0.0 && problem.time_horizon.is_finite()) {
-        return Err(ReachError::Invalid(format!(
-            "time_horizon must be positive, got {}",
-            problem.time_horizon
-        )));
-    }
-    let dt = o.time_step.unwrap_or(problem.time_horizon / 100.0);
-    if !(dt > 0.0 && dt.is_finite()) {
-        return Err(ReachError::Invalid(format!(
-            "options.time_step must be positive, got {dt}"
-        )));
-    }
-    let steps_f = (problem.time_horizon / dt - 1e-9).ceil().max(1.0);
-    if steps_f > MAX_STEPS as f64 {
-        return Err(ReachError::Invalid(format!(
-            "time_horizon/time_step needs more than {MAX_STEPS} steps"
-        )));
-    }
-    let steps = steps_f as usize;
-    let r = problem.time_horizon / steps as f64;
-    if o.zonotope_order == 0 || o.taylor_terms == 0 {
-        return Err(ReachError::Invalid(
-            "options.zonotope_order and options.taylor_terms must be ≥ 1".into(),
-        ));
-    }
-    if problem.initial_set.dim() != d.states {
-        return Err(ReachError::Invalid(format!(
-            "initial_set: dimension {} but the model has {} states",
-            problem.initial_set.dim(),
-            d.states
-        )));
-    }
+    let ReachPlan {
+        algorithm,
+        steps,
+        time_step: r,
+        ..
+    } = plan(problem, &model)?;
     let x0 = outer_zonotope("initial_set", &problem.initial_set)?;
     let u = input_set("input_set", &problem.input_set, d.inputs)?;
     let w = input_set("disturbance_set", &problem.disturbance_set, d.disturbances)?;
     let progress = |k: usize| {
-        if cancel() {
+        if monitor(k, steps) {
             Err(ReachError::Cancelled(k))
         } else {
             Ok(())
         }
     };
-    let algorithm = match o.algorithm {
-        Algorithm::Auto if model.linear_form().is_some() => Algorithm::Linear,
-        Algorithm::Auto => Algorithm::Lin,
-        a => a,
-    };
     let (ti, tp) = match algorithm {
         Algorithm::Linear => {
-            let lf = model.linear_form().ok_or_else(|| {
-                ReachError::Invalid(
-                    "options.algorithm: \"linear\" needs a model that is affine in x, u, w".into(),
-                )
-            })?;
+            let lf = model
+                .linear_form()
+                .expect("plan() checked that the model is affine");
             // V = B U ⊕ E W ⊕ {c}.
             let center = &lf.b * &u.center + &lf.e * &w.center + &lf.c;
             let gens =

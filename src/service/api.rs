@@ -13,7 +13,8 @@ use nalgebra::DVector;
 use serde_json::{Value, json};
 
 use super::jobs::{WorkerPool, new_id};
-use super::store::{STATUSES, Store};
+use super::store::{STATUSES, Store, StoredSet};
+use crate::reach::{ReachError, ReachProblem, validate as validate_reach};
 use crate::sets::Set;
 use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, prepare};
 
@@ -25,7 +26,50 @@ pub struct AppState {
     pub metrics: Arc<super::metrics::Metrics>,
     /// Parsed controller documents by primitive id (primitives never change once stored).
     pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<ControllerDocument>>>>,
+    /// Parsed initial sets with their box hulls by primitive id, for `contains_state`.
+    pub initial_sets: Arc<std::sync::Mutex<HashMap<String, Arc<IndexedSet>>>>,
 }
+
+/// A primitive's initial set with its interval hull: the hull rejects most states of a
+/// `contains_state` query before the exact test.
+pub struct IndexedSet {
+    set: Set,
+    /// The hull of what `Set::contains_point` tests (a PZ's zonotope enclosure), with a margin.
+    hull: Option<(crate::sets::IntervalBox, f64)>,
+}
+
+impl IndexedSet {
+    fn new(set: Set) -> IndexedSet {
+        let hull = match &set {
+            Set::PolyZonotope(p) => Ok(p.to_zonotope().interval_hull()),
+            other => other.interval_hull(),
+        }
+        .ok()
+        .map(|h| {
+            // 1e-6 relative: far looser than the exact tests' tolerances (LP_TOL = 1e-8 on the
+            // factor norm), so the hull never rejects a point they accept.
+            let scale = 1.0 + h.lower().amax().max(h.upper().amax());
+            (h, 1e-6 * scale)
+        });
+        IndexedSet { set, hull }
+    }
+
+    /// Exact containment (the hull test only short-cuts a `false`).
+    fn contains(&self, x: &DVector<f64>) -> bool {
+        if self.set.dim() != x.len() {
+            return false;
+        }
+        if let Some((h, margin)) = &self.hull
+            && !h.contains_point_tol(x, *margin)
+        {
+            return false;
+        }
+        self.set.contains_point(x).unwrap_or(false)
+    }
+}
+
+/// Most cached initial sets (beyond it, sets are parsed per query).
+const INITIAL_SET_CACHE: usize = 100_000;
 
 /// An error answer: status, the offending field (if any), a message.
 #[derive(Debug)]
@@ -74,6 +118,10 @@ impl IntoResponse for ApiError {
 
 type ApiResult<T> = Result<T, ApiError>;
 
+/// Most steps of a reachability job (`reachsynth reach` allows 10⁶; stored results are also
+/// bounded in bytes, `jobs::MAX_REACH_RESULT_BYTES`).
+pub const MAX_REACH_JOB_STEPS: usize = 100_000;
+
 /// Per-request span (method, route; the job handlers log the job id inside it) and latency
 /// histogram.
 async fn observe(
@@ -88,9 +136,26 @@ async fn observe(
         .map(|p| p.as_str().to_string())
         .unwrap_or_else(|| "unmatched".into());
     let method = req.method().to_string();
-    let span = tracing::info_span!("request", method = method.as_str(), route = route.as_str());
+    // The client's `x-request-id` if it is a short printable token, else a fresh one; echoed in
+    // the response and carried by every log line of the request (including "queued <job>").
+    let request_id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .filter(|v| !v.is_empty() && v.len() <= 64 && v.bytes().all(|b| b.is_ascii_graphic()))
+        .map(str::to_string)
+        .unwrap_or_else(|| new_id("r"));
+    let span = tracing::info_span!(
+        "request",
+        id = request_id.as_str(),
+        method = method.as_str(),
+        route = route.as_str()
+    );
     let start = std::time::Instant::now();
-    let response = next.run(req).instrument(span.clone()).await;
+    let mut response = next.run(req).instrument(span.clone()).await;
+    if let Ok(v) = axum::http::HeaderValue::from_str(&request_id) {
+        response.headers_mut().insert("x-request-id", v);
+    }
     s.metrics.observe_request(&route, &method, start.elapsed());
     span.in_scope(|| {
         tracing::debug!(
@@ -171,6 +236,23 @@ pub struct ReachableSets {
     time_interval_sets: Vec<TimedSetView>,
 }
 
+/// The result of a reachability job: the format of `reachsynth reach` (api/reach.md) with the
+/// sets restricted to the requested window.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ReachJobResult {
+    job_id: String,
+    time_interval_sets: Vec<TimedSetView>,
+    /// `t` has one entry for these.
+    time_point_sets: Vec<TimedSetView>,
+    /// Algorithm, steps, time_step, seconds, max_generators.
+    #[schema(value_type = Object)]
+    stats: Value,
+    /// The options of the run, defaults filled in.
+    #[schema(value_type = Object)]
+    options: Value,
+}
+
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct SuccessorList {
@@ -186,7 +268,7 @@ pub struct SuccessorList {
         description = "Synthesis of formally verified controllers for reach-avoid problems, served as motion primitives (api/service.md)."
     ),
     tags(
-        (name = "jobs", description = "Synthesis jobs"),
+        (name = "jobs", description = "Synthesis and reachability jobs"),
         (name = "primitives", description = "Stored motion primitives"),
         (name = "operations", description = "Health and metrics")
     )
@@ -206,6 +288,7 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(list_primitives))
         .routes(routes!(get_primitive))
         .routes(routes!(reachable_sets))
+        .routes(routes!(job_result))
         .routes(routes!(control))
         .routes(routes!(successors))
         .split_for_parts()
@@ -327,36 +410,51 @@ async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Respons
             .filter(|p| (-1000..=1000).contains(p))
             .ok_or_else(|| ApiError::invalid("priority", "an integer in -1000..=1000"))?,
     };
-    match m.remove("kind") {
-        None => {}
-        Some(Value::String(k)) if k == "synthesis" => {}
-        Some(Value::String(k)) if k == "reach" => {
-            return Err(ApiError::invalid(
-                "kind",
-                "reachability jobs are not served yet; use `reachsynth reach`",
-            ));
-        }
+    let kind = match m.remove("kind") {
+        None => "synthesis",
+        Some(Value::String(k)) if k == "synthesis" => "synthesis",
+        Some(Value::String(k)) if k == "reach" => "reach",
         Some(_) => return Err(ApiError::invalid("kind", "\"synthesis\" or \"reach\"")),
-    }
-    let problem: SynthesisProblem = serde_json::from_value(Value::Object(m)).map_err(|e| {
+    };
+    let parse_error = |e: serde_json::Error| {
         let msg = e.to_string();
         ApiError::invalid(serde_field(&msg).as_deref().unwrap_or("problem"), msg)
-    })?;
-    prepare(&problem).map_err(|e| match e {
-        SynthError::Field { field, message } => ApiError::invalid(&field, message),
-        other => ApiError::invalid("problem", other.to_string()),
-    })?;
-    let text = serde_json::to_string(&problem).expect("problems serialize");
+    };
+    let text = if kind == "reach" {
+        let problem: ReachProblem =
+            serde_json::from_value(Value::Object(m)).map_err(parse_error)?;
+        let plan = validate_reach(&problem).map_err(|e| match e {
+            ReachError::Field { field, message } => ApiError::invalid(&field, message),
+            ReachError::Model(e) => ApiError::invalid("model", e.to_string()),
+            other => ApiError::invalid("problem", other.to_string()),
+        })?;
+        if plan.steps > MAX_REACH_JOB_STEPS {
+            return Err(ApiError::invalid(
+                "options.time_step",
+                format!(
+                    "{} steps; reachability jobs take at most {MAX_REACH_JOB_STEPS}",
+                    plan.steps
+                ),
+            ));
+        }
+        serde_json::to_string(&problem).expect("problems serialize")
+    } else {
+        let problem: SynthesisProblem =
+            serde_json::from_value(Value::Object(m)).map_err(parse_error)?;
+        prepare(&problem).map_err(|e| match e {
+            SynthError::Field { field, message } => ApiError::invalid(&field, message),
+            other => ApiError::invalid("problem", other.to_string()),
+        })?;
+        serde_json::to_string(&problem).expect("problems serialize")
+    };
     let id = new_id("j");
     let job = s
         .store
-        .insert_job(&id, "synthesis", name.as_deref(), &tags, priority, &text)
+        .insert_job(&id, kind, name.as_deref(), &tags, priority, &text)
         .await?;
     s.pool.notify();
-    tracing::info!(job = id.as_str(), "queued");
-    let mut v = serde_json::to_value(&job).expect("jobs serialize");
-    v["links"] = json!({"self": format!("/v1/jobs/{id}")});
-    Ok((StatusCode::ACCEPTED, Json(v)).into_response())
+    tracing::info!(job = id.as_str(), kind, "queued");
+    Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
 }
 
 fn job_json(job: &super::store::JobRecord) -> Value {
@@ -365,8 +463,131 @@ fn job_json(job: &super::store::JobRecord) -> Value {
     if let Some(p) = &job.primitive_id {
         links["primitive"] = json!(format!("/v1/primitives/{p}"));
     }
+    if job.kind == "reach" && job.status == "succeeded" {
+        links["result"] = json!(format!("/v1/jobs/{}/result", job.id));
+    }
     v["links"] = links;
     v
+}
+
+/// `GET /v1/jobs/{id}/result?from=&to=&dims=`: the result of a succeeded reachability job
+/// (api/reach.md), its sets restricted to a time window and optionally projected.
+#[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs",
+    params(
+        ("id" = String, Path, description = "Job id"),
+        ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
+        ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
+        ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
+    responses((status = 200, body = ReachJobResult), (status = 404, body = ErrorBody),
+        (status = 409, description = "Not a succeeded reachability job", body = ErrorBody),
+        (status = 422, body = ErrorBody)))]
+async fn job_result(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
+    let window = SetWindow::from_query(&q)?;
+    let job = s
+        .store
+        .job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    if job.kind != "reach" {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            None,
+            format!("job {id} is a synthesis job; its result is the primitive in links.primitive"),
+        ));
+    }
+    let Some((stats, options)) = s.store.reach_result(&id).await? else {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            None,
+            format!("job {id} is {}; it has no result", job.status),
+        ));
+    };
+    let stored = |text: &str| -> ApiResult<Value> {
+        serde_json::from_str(text).map_err(|e| internal(format!("stored result: {e}")))
+    };
+    let interval = s
+        .store
+        .reach_sets(&id, "interval", window.from, window.to)
+        .await?;
+    let point = s
+        .store
+        .reach_sets(&id, "point", window.from, window.to)
+        .await?;
+    Ok(Json(json!({
+        "job_id": id,
+        "time_interval_sets": window.views(&interval)?,
+        "time_point_sets": window.views(&point)?,
+        "stats": stored(&stats)?,
+        "options": stored(&options)?,
+    })))
+}
+
+/// The `from`, `to` and `dims` query parameters of the set endpoints.
+struct SetWindow {
+    from: f64,
+    to: f64,
+    dims: Option<Vec<usize>>,
+}
+
+impl SetWindow {
+    fn from_query(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
+        let num = |f: &str, default: f64| -> ApiResult<f64> {
+            match q.get(f) {
+                Some(t) => t
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| !v.is_nan())
+                    .ok_or_else(|| ApiError::invalid(f, "a number")),
+                None => Ok(default),
+            }
+        };
+        let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
+        if from > to {
+            return Err(ApiError::invalid("from", "must not exceed `to`"));
+        }
+        let dims = match q.get("dims") {
+            Some(t) => Some(
+                t.split(',')
+                    .map(|d| d.trim().parse::<usize>())
+                    .collect::<Result<Vec<_>, _>>()
+                    .ok()
+                    .filter(|d| !d.is_empty() && d.len() <= 64)
+                    .ok_or_else(|| ApiError::invalid("dims", "comma-separated state indices"))?,
+            ),
+            None => None,
+        };
+        Ok(SetWindow { from, to, dims })
+    }
+
+    /// `{"t", "set", "interval_hull"}` per stored set, projected onto `dims` if given.
+    fn views(&self, sets: &[StoredSet]) -> ApiResult<Vec<Value>> {
+        sets.iter()
+            .map(|s| {
+                let t = if s.kind == "point" {
+                    json!([s.t0])
+                } else {
+                    json!([s.t0, s.t1])
+                };
+                let Some(dims) = &self.dims else {
+                    let raw = |text: &str| -> ApiResult<Value> {
+                        serde_json::from_str(text).map_err(|e| internal(format!("stored set: {e}")))
+                    };
+                    return Ok(json!({"t": t, "set": raw(&s.set_json)?, "interval_hull": raw(&s.hull_json)?}));
+                };
+                let set: Set = serde_json::from_str(&s.set_json)
+                    .map_err(|e| internal(format!("stored set: {e}")))?;
+                let set = set
+                    .project(dims)
+                    .map_err(|e| ApiError::invalid("dims", e.to_string()))?;
+                let hull = set.interval_hull().map_err(|e| internal(e.to_string()))?;
+                Ok(json!({"t": t, "set": set, "interval_hull": Set::Interval(hull)}))
+            })
+            .collect()
+    }
 }
 
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
@@ -469,44 +690,60 @@ async fn list_primitives(
         .get("contains_state")
         .map(|t| parse_vector("contains_state", t))
         .transpose()?;
-    let mut out = Vec::new();
+    let (model, tag) = (
+        q.get("model").map(String::as_str),
+        q.get("tag").map(String::as_str),
+    );
+    let Some(x) = state else {
+        let out = s.store.primitives(model, tag, cursor, limit).await?;
+        let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
+        return Ok(primitive_page(&out, next.flatten()));
+    };
+    let x = DVector::from_column_slice(&x);
+    let mut ids = Vec::new();
     let mut next = cursor;
     let mut exhausted = false;
-    // Pages through the store until `limit` matches (the containment filter runs here).
-    while out.len() < limit as usize {
-        let page = s
-            .store
-            .primitives(
-                q.get("model").map(String::as_str),
-                q.get("tag").map(String::as_str),
-                next,
-                limit,
-            )
-            .await?;
+    // Scans (seq, id, initial set) pages until `limit` matches; parsed sets are cached.
+    while ids.len() < limit as usize {
+        let page = s.store.initial_sets(model, tag, next, 500).await?;
         if page.is_empty() {
             exhausted = true;
             break;
         }
-        for p in page {
-            next = p.seq;
-            let keep = match &state {
-                None => true,
-                Some(x) => serde_json::from_value::<Set>(p.initial_set.clone())
-                    .ok()
-                    .filter(|set| set.dim() == x.len())
-                    .is_some_and(|set| {
-                        set.contains_point(&DVector::from_column_slice(x))
-                            .unwrap_or(false)
-                    }),
+        for (seq, id, text) in page {
+            next = seq;
+            let cached = s.initial_sets.lock().expect("set cache").get(&id).cloned();
+            let indexed = match cached {
+                Some(c) => c,
+                None => {
+                    let Ok(set) = serde_json::from_str::<Set>(&text) else {
+                        continue;
+                    };
+                    let c = Arc::new(IndexedSet::new(set));
+                    let mut cache = s.initial_sets.lock().expect("set cache");
+                    if cache.len() < INITIAL_SET_CACHE {
+                        cache.insert(id.clone(), Arc::clone(&c));
+                    }
+                    c
+                }
             };
-            if keep {
-                out.push(p);
-                if out.len() == limit as usize {
+            if indexed.contains(&x) {
+                ids.push(id);
+                if ids.len() == limit as usize {
                     break;
                 }
             }
         }
     }
+    let out = s.store.primitives_by_id(&ids).await?;
+    let more = !exhausted && ids.len() == limit as usize;
+    Ok(primitive_page(&out, more.then(|| next.to_string())))
+}
+
+fn primitive_page(
+    out: &[super::store::PrimitiveRecord],
+    next_cursor: Option<String>,
+) -> Json<Value> {
     let items: Vec<Value> = out
         .iter()
         .map(|p| {
@@ -515,10 +752,7 @@ async fn list_primitives(
             v
         })
         .collect();
-    Ok(Json(json!({
-        "primitives": items,
-        "next_cursor": (!exhausted && out.len() == limit as usize).then(|| next.to_string()),
-    })))
+    Json(json!({"primitives": items, "next_cursor": next_cursor}))
 }
 
 fn internal(message: impl Into<String>) -> ApiError {
@@ -540,15 +774,20 @@ async fn document_text(
         .store
         .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
         .await?;
-    let mut array = String::with_capacity(sets.iter().map(|x| x.2.len() + x.3.len() + 64).sum());
+    let mut array = String::with_capacity(
+        sets.iter()
+            .map(|x| x.set_json.len() + x.hull_json.len() + 64)
+            .sum(),
+    );
     array.push('[');
-    for (k, (t0, t1, set, hull)) in sets.iter().enumerate() {
+    for (k, s) in sets.iter().enumerate() {
         if k > 0 {
             array.push(',');
         }
-        let t = serde_json::to_string(&[t0, t1]).map_err(|e| internal(e.to_string()))?;
+        let t = serde_json::to_string(&[s.t0, s.t1]).map_err(|e| internal(e.to_string()))?;
         array.push_str(&format!(
-            "{{\"t\":{t},\"set\":{set},\"interval_hull\":{hull}}}"
+            "{{\"t\":{t},\"set\":{},\"interval_hull\":{}}}",
+            s.set_json, s.hull_json
         ));
     }
     array.push(']');
@@ -615,55 +854,12 @@ async fn reachable_sets(
     Path(id): Path<String>,
     Query(q): Query<HashMap<String, String>>,
 ) -> ApiResult<Json<Value>> {
-    let num = |f: &str, default: f64| -> ApiResult<f64> {
-        match q.get(f) {
-            Some(t) => t
-                .parse::<f64>()
-                .ok()
-                .filter(|v| !v.is_nan())
-                .ok_or_else(|| ApiError::invalid(f, "a number")),
-            None => Ok(default),
-        }
-    };
-    let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
-    if from > to {
-        return Err(ApiError::invalid("from", "must not exceed `to`"));
-    }
-    let dims: Option<Vec<usize>> = match q.get("dims") {
-        Some(t) => Some(
-            t.split(',')
-                .map(|d| d.trim().parse::<usize>())
-                .collect::<Result<Vec<_>, _>>()
-                .ok()
-                .filter(|d| !d.is_empty() && d.len() <= 64)
-                .ok_or_else(|| ApiError::invalid("dims", "comma-separated state indices"))?,
-        ),
-        None => None,
-    };
+    let window = SetWindow::from_query(&q)?;
     if s.store.primitive(&id).await?.is_none() {
         return Err(ApiError::not_found("primitive", &id));
     }
-    let mut out = Vec::new();
-    for (t0, t1, set, _hull) in s.store.reachable_sets(&id, from, to).await? {
-        let set: Set = serde_json::from_str(&set).map_err(|e| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                None,
-                format!("stored set: {e}"),
-            )
-        })?;
-        let set = match &dims {
-            Some(d) => set
-                .project(d)
-                .map_err(|e| ApiError::invalid("dims", e.to_string()))?,
-            None => set,
-        };
-        let hull = set
-            .interval_hull()
-            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()))?;
-        out.push(json!({"t": [t0, t1], "set": set, "interval_hull": Set::Interval(hull)}));
-    }
-    Ok(Json(json!({"time_interval_sets": out})))
+    let sets = s.store.reachable_sets(&id, window.from, window.to).await?;
+    Ok(Json(json!({"time_interval_sets": window.views(&sets)?})))
 }
 
 /// `POST /v1/primitives/{id}/control`: `{"t", "x_step", "x"}` or an array of them (at most

@@ -10,9 +10,77 @@ use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
 use tracing::{error, info, info_span, warn};
 
-use super::store::{ClaimedJob, Store};
+use super::store::{ClaimedJob, Store, StoredSet};
+use crate::reach::{ReachError, ReachProblem, ReachResult, reach_monitored};
 use crate::synth::hooks::{Cancel, Hooks, Progress, ProgressReport};
-use crate::synth::problem::{SynthError, SynthesisProblem, synthesize_with};
+use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, synthesize_with};
+
+/// Largest stored reachability result (the sets' JSON text); a larger one fails its job with an
+/// error naming the options that shrink it.
+pub const MAX_REACH_RESULT_BYTES: usize = 256 << 20;
+
+/// What a job produced.
+enum Outcome {
+    Primitive(Box<ControllerDocument>),
+    Reach(Box<ReachResult>),
+}
+
+/// Why a job produced nothing.
+enum JobError {
+    Cancelled,
+    Failed(String),
+}
+
+impl From<SynthError> for JobError {
+    fn from(e: SynthError) -> JobError {
+        match e {
+            SynthError::Cancelled => JobError::Cancelled,
+            other => JobError::Failed(other.to_string()),
+        }
+    }
+}
+
+impl From<ReachError> for JobError {
+    fn from(e: ReachError) -> JobError {
+        match e {
+            ReachError::Cancelled(_) => JobError::Cancelled,
+            other => JobError::Failed(other.to_string()),
+        }
+    }
+}
+
+/// The sets of a reachability result as stored rows, or an error when they exceed
+/// [`MAX_REACH_RESULT_BYTES`].
+fn reach_rows(r: &ReachResult) -> Result<Vec<StoredSet>, String> {
+    let mut rows = Vec::with_capacity(r.time_interval_sets.len() + r.time_point_sets.len());
+    let mut bytes = 0usize;
+    for (kind, sets) in [
+        ("interval", &r.time_interval_sets),
+        ("point", &r.time_point_sets),
+    ] {
+        for (index, s) in sets.iter().enumerate() {
+            let set_json = serde_json::to_string(&s.set).map_err(|e| e.to_string())?;
+            let hull_json = serde_json::to_string(&s.interval_hull).map_err(|e| e.to_string())?;
+            bytes += set_json.len() + hull_json.len();
+            if bytes > MAX_REACH_RESULT_BYTES {
+                return Err(format!(
+                    "the result exceeds {} MiB; use a larger options.time_step or a smaller \
+                     options.zonotope_order",
+                    MAX_REACH_RESULT_BYTES >> 20
+                ));
+            }
+            rows.push(StoredSet {
+                kind,
+                index,
+                t0: s.t[0],
+                t1: *s.t.last().unwrap_or(&s.t[0]),
+                set_json,
+                hull_json,
+            });
+        }
+    }
+    Ok(rows)
+}
 
 /// A job being run: its token, start time, and why it was stopped (if it was).
 struct Running {
@@ -177,7 +245,12 @@ impl WorkerPool {
     }
 
     fn run(&self, job: ClaimedJob) {
-        let span = info_span!("job", job = job.id.as_str(), attempt = job.attempts);
+        let span = info_span!(
+            "job",
+            job = job.id.as_str(),
+            kind = job.kind.as_str(),
+            attempt = job.attempts
+        );
         let _enter = span.enter();
         info!("started");
         let cancel = Cancel::new();
@@ -190,23 +263,24 @@ impl WorkerPool {
                 reason: None,
             },
         );
-        let outcome = serde_json::from_str::<SynthesisProblem>(&job.problem)
-            .map_err(|e| SynthError::Failed(format!("stored problem: {e}")))
-            .and_then(|p| {
-                let progress = JobProgress {
-                    pool: self,
-                    job: &job.id,
-                    started,
-                    last: Mutex::new(None),
-                };
-                synthesize_with(
-                    &p,
-                    Hooks {
+        let progress = JobProgress {
+            pool: self,
+            job: &job.id,
+            started,
+            last: Mutex::new(None),
+        };
+        let outcome = match job.kind.as_str() {
+            "reach" => Self::run_reach(&job, &progress, &cancel),
+            _ => serde_json::from_str::<SynthesisProblem>(&job.problem)
+                .map_err(|e| JobError::Failed(format!("stored problem: {e}")))
+                .and_then(|p| {
+                    let hooks = Hooks {
                         progress: &progress,
                         cancel: &cancel,
-                    },
-                )
-            });
+                    };
+                    Ok(Outcome::Primitive(Box::new(synthesize_with(&p, hooks)?)))
+                }),
+        };
         let reason = self
             .running
             .lock()
@@ -214,8 +288,14 @@ impl WorkerPool {
             .remove(&job.id)
             .and_then(|r| r.reason);
         let seconds = started.elapsed().as_secs_f64();
+        let outcome = outcome.and_then(|o| match o {
+            Outcome::Reach(r) => reach_rows(&r)
+                .map(|rows| (Outcome::Reach(r), rows))
+                .map_err(JobError::Failed),
+            other => Ok((other, Vec::new())),
+        });
         let stored = match outcome {
-            Ok(doc) => {
+            Ok((Outcome::Primitive(doc), _)) => {
                 let primitive_id = new_id("p");
                 self.metrics.observe_job("succeeded", started.elapsed());
                 info!(
@@ -228,12 +308,27 @@ impl WorkerPool {
                 self.handle
                     .block_on(self.store.finish_with_primitive(&job, &primitive_id, &doc))
             }
-            Err(SynthError::Cancelled) if self.shutdown.load(Ordering::SeqCst) => {
+            Ok((Outcome::Reach(r), rows)) => {
+                self.metrics.observe_job("succeeded", started.elapsed());
+                info!(
+                    seconds,
+                    steps = r.stats.steps,
+                    max_generators = r.stats.max_generators,
+                    "succeeded"
+                );
+                let stats = serde_json::to_string(&r.stats).expect("stats serialize");
+                let options = serde_json::to_string(&r.options).expect("options serialize");
+                self.handle.block_on(
+                    self.store
+                        .finish_with_reach_result(&job.id, &stats, &options, &rows),
+                )
+            }
+            Err(JobError::Cancelled) if self.shutdown.load(Ordering::SeqCst) => {
                 // Left `running`: re-queued by the recovery at the next start.
                 info!(seconds, "interrupted by shutdown");
                 Ok(())
             }
-            Err(SynthError::Cancelled) => {
+            Err(JobError::Cancelled) => {
                 let (status, error) = match reason {
                     Some("time limit") => (
                         "failed",
@@ -252,19 +347,47 @@ impl WorkerPool {
                     error.as_deref(),
                 ))
             }
-            Err(e) => {
+            Err(JobError::Failed(e)) => {
                 self.metrics.observe_job("failed", started.elapsed());
                 info!(seconds, "failed: {e}");
                 self.handle.block_on(self.store.finish_without_primitive(
                     &job.id,
                     "failed",
-                    Some(&e.to_string()),
+                    Some(&e),
                 ))
             }
         };
         if let Err(e) = stored {
             error!("storing the result failed: {e}");
         }
+    }
+
+    /// A reachability job: progress "reach", step k of steps (stored at most every
+    /// [`PROGRESS_INTERVAL`]); the cancellation token is polled before every step.
+    fn run_reach(
+        job: &ClaimedJob,
+        progress: &JobProgress,
+        cancel: &Cancel,
+    ) -> Result<Outcome, JobError> {
+        let p: ReachProblem = serde_json::from_str(&job.problem)
+            .map_err(|e| JobError::Failed(format!("stored problem: {e}")))?;
+        let last = Mutex::new(None::<Instant>);
+        let monitor = |k: usize, steps: usize| {
+            let mut last = last.lock().expect("monitor lock");
+            if last.is_none_or(|t| t.elapsed() >= PROGRESS_INTERVAL) {
+                *last = Some(Instant::now());
+                progress.report(&ProgressReport {
+                    phase: "reach".into(),
+                    step: k,
+                    steps,
+                    iteration: None,
+                    cost: None,
+                    trust_region: None,
+                });
+            }
+            cancel.is_cancelled()
+        };
+        Ok(Outcome::Reach(Box::new(reach_monitored(&p, &monitor)?)))
     }
 }
 

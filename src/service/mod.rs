@@ -41,6 +41,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
             pool: Arc::clone(&pool),
             metrics,
             laws: Default::default(),
+            initial_sets: Default::default(),
         },
         config.max_body_bytes,
     );

@@ -65,10 +65,24 @@ pub struct PrimitiveRecord {
 #[derive(Debug, Clone)]
 pub struct ClaimedJob {
     pub id: String,
+    /// "synthesis" or "reach".
+    pub kind: String,
     pub problem: String,
     pub name: Option<String>,
     pub tags: Vec<String>,
     pub attempts: i64,
+}
+
+/// One stored set of a reachability result, serialized.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredSet {
+    /// "interval" (a time-interval set) or "point" (a time-point set).
+    pub kind: &'static str,
+    pub index: usize,
+    pub t0: f64,
+    pub t1: f64,
+    pub set_json: String,
+    pub hull_json: String,
 }
 
 #[derive(Clone)]
@@ -253,13 +267,14 @@ impl Store {
             "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1 \
              WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
                          ORDER BY priority DESC, seq LIMIT 1) \
-             RETURNING id, problem, name, tags, attempts",
+             RETURNING id, kind, problem, name, tags, attempts",
         )
         .bind(now_rfc3339())
         .fetch_optional(&self.pool)
         .await?;
         Ok(row.map(|r| ClaimedJob {
             id: r.get("id"),
+            kind: r.get("kind"),
             problem: r.get("problem"),
             name: r.get("name"),
             tags: tags_of(&r.get::<String, _>("tags")),
@@ -319,6 +334,94 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         tx.commit().await
+    }
+
+    /// Stores the result of a reachability job and marks it succeeded, in one transaction.
+    pub async fn finish_with_reach_result(
+        &self,
+        job_id: &str,
+        stats: &str,
+        options: &str,
+        sets: &[StoredSet],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT INTO reach_results (job_id, stats, options, created_at) VALUES (?, ?, ?, ?)",
+        )
+        .bind(job_id)
+        .bind(stats)
+        .bind(options)
+        .bind(now_rfc3339())
+        .execute(&mut *tx)
+        .await?;
+        for s in sets {
+            sqlx::query(
+                "INSERT INTO reach_sets (job_id, kind, idx, t0, t1, set_json, hull_json) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(job_id)
+            .bind(s.kind)
+            .bind(s.index as i64)
+            .bind(s.t0)
+            .bind(s.t1)
+            .bind(&s.set_json)
+            .bind(&s.hull_json)
+            .execute(&mut *tx)
+            .await?;
+        }
+        sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', finished_at = ?, error = NULL WHERE id = ?",
+        )
+        .bind(now_rfc3339())
+        .bind(job_id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await
+    }
+
+    /// `(stats, options)` of a reachability job's result.
+    pub async fn reach_result(&self, job_id: &str) -> StoreResult<Option<(String, String)>> {
+        let row = sqlx::query("SELECT stats, options FROM reach_results WHERE job_id = ?")
+            .bind(job_id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| (r.get("stats"), r.get("options"))))
+    }
+
+    /// Sets of a reachability result of one kind ("interval" or "point") overlapping
+    /// `[from, to]`, in time order.
+    pub async fn reach_sets(
+        &self,
+        job_id: &str,
+        kind: &str,
+        from: f64,
+        to: f64,
+    ) -> StoreResult<Vec<StoredSet>> {
+        let rows = sqlx::query(
+            "SELECT kind, idx, t0, t1, set_json, hull_json FROM reach_sets \
+             WHERE job_id = ? AND kind = ? AND t1 >= ? AND t0 <= ? ORDER BY idx",
+        )
+        .bind(job_id)
+        .bind(kind)
+        .bind(from)
+        .bind(to)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| StoredSet {
+                kind: if r.get::<String, _>("kind") == "point" {
+                    "point"
+                } else {
+                    "interval"
+                },
+                index: r.get::<i64, _>("idx") as usize,
+                t0: r.get("t0"),
+                t1: r.get("t1"),
+                set_json: r.get("set_json"),
+                hull_json: r.get("hull_json"),
+            })
+            .collect())
     }
 
     /// Cancels a queued job (it never starts) or flags a running one; returns the job after.
@@ -406,15 +509,57 @@ impl Store {
         Ok(rows.iter().map(primitive_from_row).collect())
     }
 
-    /// Time-interval sets of a primitive overlapping `[from, to]`: `(t0, t1, set, hull)`.
+    /// `(seq, id, initial_set JSON)` of the primitives after the cursor (filters as
+    /// [`Store::primitives`]): the slim scan behind `contains_state`.
+    pub async fn initial_sets(
+        &self,
+        model: Option<&str>,
+        tag: Option<&str>,
+        after_seq: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<(i64, String, String)>> {
+        let rows = sqlx::query(
+            "SELECT seq, id, initial_set FROM primitives WHERE seq > ? AND (? IS NULL OR model = ?) \
+             AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
+             ORDER BY seq LIMIT ?",
+        )
+        .bind(after_seq)
+        .bind(model)
+        .bind(model)
+        .bind(tag)
+        .bind(tag)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("seq"), r.get("id"), r.get("initial_set")))
+            .collect())
+    }
+
+    /// The records of the given primitives, in `seq` order.
+    pub async fn primitives_by_id(&self, ids: &[String]) -> StoreResult<Vec<PrimitiveRecord>> {
+        let ids = serde_json::to_string(ids).expect("ids serialize");
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            primitive_columns!(),
+            " FROM primitives WHERE id IN (SELECT value FROM json_each(?)) ORDER BY seq"
+        ))
+        .bind(ids)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(primitive_from_row).collect())
+    }
+
+    /// Time-interval sets of a primitive overlapping `[from, to]`, in time order.
     pub async fn reachable_sets(
         &self,
         id: &str,
         from: f64,
         to: f64,
-    ) -> StoreResult<Vec<(f64, f64, String, String)>> {
+    ) -> StoreResult<Vec<StoredSet>> {
         let rows = sqlx::query(
-            "SELECT t0, t1, set_json, hull_json FROM reachable_sets \
+            "SELECT idx, t0, t1, set_json, hull_json FROM reachable_sets \
              WHERE primitive_id = ? AND t1 >= ? AND t0 <= ? ORDER BY idx",
         )
         .bind(id)
@@ -424,13 +569,13 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| {
-                (
-                    r.get("t0"),
-                    r.get("t1"),
-                    r.get("set_json"),
-                    r.get("hull_json"),
-                )
+            .map(|r| StoredSet {
+                kind: "interval",
+                index: r.get::<i64, _>("idx") as usize,
+                t0: r.get("t0"),
+                t1: r.get("t1"),
+                set_json: r.get("set_json"),
+                hull_json: r.get("hull_json"),
             })
             .collect())
     }

@@ -667,6 +667,42 @@ impl PolyZonotope {
         ))
     }
 
+    /// The same set with the dependent factors `from[k]` renamed `to[k]` (others unchanged);
+    /// the ids must stay distinct. Used to identify factors that two computations started
+    /// from the same set under different names.
+    pub fn rename_ids(&self, from: &[u64], to: &[u64]) -> SetResult<PolyZonotope> {
+        if from.len() != to.len() {
+            return Err(SetError::Invalid(format!(
+                "rename_ids: {} old ids but {} new ones",
+                from.len(),
+                to.len()
+            )));
+        }
+        let ids: Vec<u64> = self
+            .ids
+            .iter()
+            .map(|id| match from.iter().position(|f| f == id) {
+                Some(k) => to[k],
+                None => *id,
+            })
+            .collect();
+        let mut sorted = ids.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        if sorted.len() != ids.len() {
+            return Err(SetError::Invalid(
+                "rename_ids: the new ids clash with existing ones".into(),
+            ));
+        }
+        Ok(PolyZonotope::from_parts(
+            self.center.clone(),
+            self.dependent.clone(),
+            self.independent.clone(),
+            self.exponents.clone(),
+            ids,
+        ))
+    }
+
     /// Substitutes values for some dependent factors (by id), keeping the others symbolic:
     /// the operation an online controller uses to resolve a stored law at the measured
     /// factors (thesis subset property, Prop. A.2 with constant substitutes).
@@ -848,6 +884,24 @@ mod tests {
             z.generators(),
             &DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 2.0, 0.5])
         );
+    }
+
+    /// Renaming identifies factors: the exact sum of Ex. 5.2 with a renamed copy of itself
+    /// doubles it (shared factors), while without renaming it is the Minkowski-like sum.
+    #[test]
+    fn renamed_factors_are_shared_by_the_exact_sum() {
+        let a = ex52();
+        let b = a.rename_ids(&[1001, 1002], &[7, 8]).unwrap();
+        assert_eq!(b.ids(), &[7, 8]);
+        let same = a
+            .exact_sum(&b.rename_ids(&[7, 8], &[1001, 1002]).unwrap())
+            .unwrap();
+        let doubled = a.linear_map(&(DMatrix::identity(2, 2) * 2.0)).unwrap();
+        let x = same.evaluate(&[0.3, -0.7], &[]).unwrap();
+        assert!((x - doubled.evaluate(&[0.3, -0.7], &[]).unwrap()).amax() < 1e-14);
+        assert_eq!(a.exact_sum(&b).unwrap().ids().len(), 4);
+        assert!(a.rename_ids(&[1001], &[1002]).is_err());
+        assert!(a.rename_ids(&[1001], &[]).is_err());
     }
 
     #[test]

@@ -527,6 +527,38 @@ pub fn closed_loop_step_poly(
     opts: &PolyOptions,
     cancel: &Cancel,
 ) -> Result<ClosedLoopStep, ReachError> {
+    closed_loop_poly(ext, nx, nu, rbar, laws, w, tc, reach_steps, opts, cancel).map(|c| c.step)
+}
+
+/// [`closed_loop_step_poly`] with the polynomial zonotopes it computed (x-parts), which keep
+/// the dependence on the factors β of `rbar`: what iPGSC anchors its local model on (5.44).
+#[derive(Debug, Clone)]
+pub struct ClosedLoopPoly {
+    pub step: ClosedLoopStep,
+    /// Ids of the factors β (one per generator of `rbar`, in order).
+    pub beta_ids: Vec<u64>,
+    /// `R` at the end of every substep.
+    pub substep_ends: Vec<PolyZonotope>,
+    /// Time-interval sets, `reach_steps` per substep (times as in `step.time_interval`).
+    pub intervals: Vec<PolyZonotope>,
+    /// The applied inputs of every substep (PZs in β).
+    pub inputs: Vec<PolyZonotope>,
+}
+
+/// See [`ClosedLoopPoly`]; any number of substeps (one law each), e.g. an extended horizon.
+#[allow(clippy::too_many_arguments)]
+pub fn closed_loop_poly(
+    ext: &dyn Model,
+    nx: usize,
+    nu: usize,
+    rbar: &Zonotope,
+    laws: &[PolyMap],
+    w: &InputSet,
+    tc: f64,
+    reach_steps: usize,
+    opts: &PolyOptions,
+    cancel: &Cancel,
+) -> Result<ClosedLoopPoly, ReachError> {
     let l = rbar.num_generators();
     let d = ext.dims();
     if d.states != nx + nu || d.inputs != 0 || rbar.dim() != nx {
@@ -559,6 +591,13 @@ pub fn closed_loop_step_poly(
         end: rbar.clone(),
         inputs: Vec::new(),
     };
+    let mut sets = ClosedLoopPoly {
+        step: out.clone(),
+        beta_ids: ids.clone(),
+        substep_ends: Vec::new(),
+        intervals: Vec::new(),
+        inputs: Vec::new(),
+    };
     for (j, law) in laws.iter().enumerate() {
         let (c, terms) = law_terms(law, &ids);
         z = replace_rows(&z, nx, &c, &terms)?;
@@ -570,6 +609,7 @@ pub fn closed_loop_step_poly(
             &terms,
         )?;
         out.inputs.push(u_pz.to_zonotope());
+        sets.inputs.push(u_pz);
         let (ti, tp) = reach_poly(
             ext,
             &z,
@@ -591,10 +631,31 @@ pub fn closed_loop_step_poly(
             step_opts.time_step,
             ti.iter().map(|s| project(&s.to_zonotope(), 0, nx)),
         );
+        for s in &ti {
+            sets.intervals.push(pz_rows(s, 0, nx)?);
+        }
         z = tp.last().expect("reach_steps ≥ 1").clone();
+        sets.substep_ends.push(pz_rows(&z, 0, nx)?);
     }
     out.end = project(&z.to_zonotope(), 0, nx);
-    Ok(out)
+    sets.step = out;
+    Ok(sets)
+}
+
+/// Rows `first..first+len` of a PZ.
+pub(crate) fn pz_rows(
+    pz: &PolyZonotope,
+    first: usize,
+    len: usize,
+) -> Result<PolyZonotope, ReachError> {
+    Ok(PolyZonotope::new(
+        pz.center().rows(first, len).into_owned(),
+        pz.dependent_generators().rows(first, len).into_owned(),
+        pz.independent_generators().rows(first, len).into_owned(),
+        pz.exponents().clone(),
+        pz.ids().to_vec(),
+    )?
+    .compact())
 }
 
 /// `min_r (d_r − ρ_Z(C_r))`: how far the zonotope lies inside the H-polytope (negative: by how

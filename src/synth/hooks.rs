@@ -27,7 +27,7 @@ impl Cancel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProgressReport {
     /// `"reference"`, `"initial_guess"`, `"parameterized_set"`, `"optimization"`,
-    /// `"closed_loop"`.
+    /// `"closed_loop"`, `"trust_region"` (iPGSC), `"reach"` (reachability jobs).
     pub phase: String,
     /// Feedback step `i` (0-based) of `steps`.
     pub step: usize,
@@ -37,6 +37,10 @@ pub struct ProgressReport {
     pub iteration: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cost: Option<f64>,
+    /// iPGSC, phase `"trust_region"`: the iteration just finished (J before/after, predicted
+    /// and actual decrease, radius γ, accepted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trust_region: Option<super::trust_region::TrustRegionIteration>,
 }
 
 /// Receives progress reports (from the worker thread running the synthesis).
@@ -66,6 +70,7 @@ impl<'a> Hooks<'a> {
             steps,
             iteration: None,
             cost: None,
+            trust_region: None,
         });
     }
 }

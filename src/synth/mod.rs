@@ -1,11 +1,13 @@
-//! Controller synthesis (thesis ch. 5, 6). So far: the reference trajectory (5.2) shared by
-//! GSC, PGSC, iPGSC and ROC.
+//! Controller synthesis (thesis ch. 5, 6): the reference trajectory (5.2) shared by all
+//! methods, GSC, PGSC, the trust-region loop and iPGSC, the problem and document formats.
 
 pub mod gsc;
 pub mod hooks;
+pub mod ipgsc;
 pub mod pgsc;
 pub mod polynomial;
 pub mod problem;
 pub mod reference;
+pub mod trust_region;
 
 pub use reference::{ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory};

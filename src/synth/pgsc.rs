@@ -20,12 +20,12 @@ use nalgebra::{DMatrix, DVector};
 
 use super::gsc::{
     FactorMonomial, GscError, GscLp, GscOptions, GscProblem, GscResult, Setup,
-    closed_loop_step_poly, csize, replace_rows, solve_gsc_lp,
+    closed_loop_step_poly, csize, pz_rows, replace_rows, solve_gsc_lp,
 };
 use super::hooks::{Hooks, ProgressReport, no_hooks};
 use super::polynomial::{
-    MAX_TEMPLATE_PARAMETERS, SparsePolys, Template, enclose_over_factors, template_exponents,
-    template_size,
+    MAX_TEMPLATE_PARAMETERS, ParamZonotope, SparsePolys, Template, enclose_over_factors,
+    template_exponents, template_size,
 };
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
@@ -135,6 +135,9 @@ pub struct ParamReachSetup<'a> {
     /// The quadratic term sees the `error_order · (n_x + n_u)` largest terms of that set.
     pub error_order: usize,
     pub intervals: bool,
+    /// iPGSC (5.45): `P = P̄ + scale·M` with the factors `M ∈ [−1, 1]` in place of `P`
+    /// (`param_ids` then name the entries of `M`); `None`: the factors are the entries of `P`.
+    pub param_offset: Option<(&'a [f64], f64)>,
 }
 
 /// Dependent terms of total degree ≤ `degree` (the polynomial part `D` of (5.23)).
@@ -173,18 +176,6 @@ fn largest_terms(pz: &PolyZonotope, count: usize) -> Result<PolyZonotope, ReachE
     let mut keep: Vec<usize> = order[..count].iter().map(|&(_, k)| k).collect();
     keep.sort_unstable();
     dependent_columns(pz, &keep)
-}
-
-/// Rows `first..first+len` of a PZ.
-fn pz_rows(pz: &PolyZonotope, first: usize, len: usize) -> Result<PolyZonotope, ReachError> {
-    Ok(PolyZonotope::new(
-        pz.center().rows(first, len).into_owned(),
-        pz.dependent_generators().rows(first, len).into_owned(),
-        pz.independent_generators().rows(first, len).into_owned(),
-        pz.exponents().clone(),
-        pz.ids().to_vec(),
-    )?
-    .compact())
 }
 
 /// One step of length `r` of the dependency-preserving abstraction at `z̄ = [x̄; ū]`:
@@ -245,6 +236,11 @@ pub fn parameterized_reach(s: &ParamReachSetup) -> Result<ParamSets, ReachError>
     if s.reference_states.len() < n_sub || n_sub == 0 || s.reach_steps == 0 {
         return Err(ReachError::Invalid("reference of the horizon".into()));
     }
+    if s.param_offset
+        .is_some_and(|(p_bar, _)| p_bar.len() != n_sub * nu * a)
+    {
+        return Err(ReachError::Invalid("parameter offset size".into()));
+    }
     let par = s.parallelotope;
     let mut center = DVector::zeros(nx + nu);
     center.rows_mut(0, nx).copy_from(par.center());
@@ -268,14 +264,23 @@ pub fn parameterized_reach(s: &ParamReachSetup) -> Result<ParamSets, ReachError>
         let mut terms: Vec<(FactorMonomial, DVector<f64>)> = Vec::with_capacity(nu * a);
         for q in 0..nu {
             for (k, e) in s.template.exponents.iter().enumerate() {
-                let mut mono: FactorMonomial = e
+                let beta_mono: FactorMonomial = e
                     .iter()
                     .zip(&beta_ids)
                     .filter(|(p, _)| **p > 0)
                     .map(|(p, id)| (*id, *p))
                     .collect();
-                mono.push((param_ids[(j * nu + q) * a + k], 1));
-                terms.push((mono, s.template.input_generators.column(q).into_owned()));
+                let index = (j * nu + q) * a + k;
+                let mut mono = beta_mono.clone();
+                mono.push((param_ids[index], 1));
+                let col = s.template.input_generators.column(q).into_owned();
+                match s.param_offset {
+                    None => terms.push((mono, col)),
+                    Some((p_bar, scale)) => {
+                        terms.push((beta_mono, &col * p_bar[index]));
+                        terms.push((mono, col * scale));
+                    }
+                }
             }
         }
         d = replace_rows(&d, nx, &s.template.input_center, &terms)?;
@@ -326,6 +331,8 @@ enum AbsTerm {
 /// objective `Σ w_m t_m + σ Σ s + const`, constraint rows `q_c(P) + Σ_{m∈S_c} t_m ≤ s_c`.
 pub struct ControllerNlp {
     np: usize,
+    /// Bounds of the parameters (default `[−1, 1]`; iPGSC: the trust region).
+    param_bounds: Option<(Vec<f64>, Vec<f64>)>,
     /// Rows `0..nt`: the `e_m`; rows `nt..`: the `q_c`.
     polys: SparsePolys,
     abs_weights: Vec<f64>,
@@ -369,12 +376,7 @@ impl NlpBuilder {
         AbsTerm::Var(self.abs_rows.len() - 1)
     }
     /// `weight · ‖[c(P) − target; G(P)(:)]‖₁`.
-    fn objective_set(
-        &mut self,
-        z: &super::polynomial::ParamZonotope,
-        target: &DVector<f64>,
-        weight: f64,
-    ) {
+    fn objective_set(&mut self, z: &ParamZonotope, target: &DVector<f64>, weight: f64) {
         if weight == 0.0 {
             return;
         }
@@ -398,11 +400,13 @@ impl NlpBuilder {
     /// `ρ(C_r, Z(P)) − d_r ≤ s_{first + r}` for every row (5.31).
     fn constraint_set(
         &mut self,
-        z: &super::polynomial::ParamZonotope,
+        z: &ParamZonotope,
         hp: &HPolytope,
         first_slack: usize,
+        rows: Option<&[usize]>,
     ) {
-        for r in 0..hp.num_constraints() {
+        let all: Vec<usize> = (0..hp.num_constraints()).collect();
+        for &r in rows.unwrap_or(&all) {
             let cr: Vec<f64> = hp.a().row(r).iter().cloned().collect();
             let mut base = z.center.combined_terms(&cr);
             base.push((vec![0; self.np], -hp.b()[r]));
@@ -417,13 +421,14 @@ impl NlpBuilder {
             self.constraints.push((sum, first_slack + r));
         }
     }
-    fn finish(self, sigma: f64) -> ControllerNlp {
+    fn finish(self, sigma: f64, param_bounds: Option<(Vec<f64>, Vec<f64>)>) -> ControllerNlp {
         let mut polys = SparsePolys::new(self.np);
         for r in self.abs_rows.iter().chain(&self.constraint_rows) {
             polys.push_row(r);
         }
         ControllerNlp {
             np: self.np,
+            param_bounds,
             polys,
             abs_weights: self.abs_weights,
             constraints: self.constraints,
@@ -477,9 +482,15 @@ impl NlpProblem for ControllerNlp {
         let n = self.num_vars();
         let mut lo = vec![0.0; n];
         let mut hi = vec![f64::INFINITY; n];
-        for k in 0..self.np {
-            lo[k] = -1.0;
-            hi[k] = 1.0;
+        match &self.param_bounds {
+            Some((l, h)) => {
+                lo[..self.np].copy_from_slice(l);
+                hi[..self.np].copy_from_slice(h);
+            }
+            None => {
+                lo[..self.np].fill(-1.0);
+                hi[..self.np].fill(1.0);
+            }
         }
         (lo, hi)
     }
@@ -612,7 +623,7 @@ pub struct StepOptimization {
 
 /// Solves the controller NLP from `p0`; never worse in (5.32) than `p0`. `None` when
 /// cancelled.
-fn optimize(
+pub(crate) fn optimize(
     nlp_problem: &ControllerNlp,
     p0: &[f64],
     settings: &NlpSettings,
@@ -630,6 +641,7 @@ fn optimize(
             steps,
             iteration: Some(iteration),
             cost: Some(merit),
+            trust_region: None,
         });
         !hooks.cancel.is_cancelled()
     };
@@ -650,7 +662,12 @@ fn optimize(
             }
             Err(e) => (p0.to_vec(), 0, e.to_string()),
         };
-    let candidate: Vec<f64> = candidate.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+    let (lo, hi) = nlp_problem.bounds();
+    let candidate: Vec<f64> = candidate
+        .iter()
+        .enumerate()
+        .map(|(k, v)| v.clamp(lo[k], hi[k]))
+        .collect();
     let (j1, s1) = nlp_problem.penalized_objective(&candidate);
     let (p, objective, max_slack) = if j1 <= j0 {
         (candidate, j1, s1)
@@ -670,51 +687,79 @@ fn optimize(
     ))
 }
 
-/// The NLP of one feedback step from its parameterized sets (5.30)–(5.32).
-#[allow(clippy::too_many_arguments)]
-fn controller_nlp(
-    sets: &ParamSets,
-    targets: &[DVector<f64>],
-    weights: &[f64],
-    zeta: f64,
-    substeps: usize,
-    input_set: &HPolytope,
-    state_set: Option<&HPolytope>,
-    final_set: Option<&HPolytope>,
-    sigma: f64,
+/// The sets a controller NLP is built from: zonotopes whose centre and generators are
+/// polynomials in the parameters (Prop. 4.4 over all other factors).
+pub(crate) struct NlpSets {
+    /// The set at the end of every feedback step of the horizon.
+    pub step_ends: Vec<ParamZonotope>,
+    /// The applied input set of every substep.
+    pub inputs: Vec<ParamZonotope>,
+    /// Time-interval sets checked against X, each with the rows of X it is checked against
+    /// (`None`: all rows).
+    pub intervals: Vec<(ParamZonotope, Option<Vec<usize>>)>,
+    /// The set checked against X_f.
+    pub final_set: Option<ParamZonotope>,
+}
+
+/// Problem data of a controller NLP beyond its sets.
+pub(crate) struct NlpData<'a> {
+    pub targets: &'a [DVector<f64>],
+    pub weights: &'a [f64],
+    pub zeta: f64,
+    pub substeps: usize,
+    pub input_set: &'a HPolytope,
+    pub state_set: Option<&'a HPolytope>,
+    pub final_set: Option<&'a HPolytope>,
+    pub sigma: f64,
+}
+
+/// (5.30)–(5.32) from parameterized zonotopes in `np` parameters; `bounds` default to
+/// `[−1, 1]`. With `np = 0` it is the cost (5.42) of fixed sets: [`ControllerNlp::
+/// penalized_objective`] at `&[]`.
+pub(crate) fn build_nlp(
+    np: usize,
+    sets: &NlpSets,
+    d: &NlpData,
+    bounds: Option<(Vec<f64>, Vec<f64>)>,
 ) -> ControllerNlp {
-    let ids = &sets.param_ids;
-    let mut b = NlpBuilder::new(ids.len());
-    let inputs: Vec<_> = sets
-        .inputs
-        .iter()
-        .map(|u| enclose_over_factors(u, ids))
-        .collect();
+    let mut b = NlpBuilder::new(np);
     for (k, end) in sets.step_ends.iter().enumerate() {
-        b.objective_set(&enclose_over_factors(end, ids), &targets[k], weights[k]);
-        if zeta > 0.0 {
-            for u in &inputs[k * substeps..(k + 1) * substeps] {
-                let zero = DVector::zeros(input_set.dim());
-                b.objective_set(u, &zero, zeta * weights[k]);
+        b.objective_set(end, &d.targets[k], d.weights[k]);
+        if d.zeta > 0.0 {
+            for u in &sets.inputs[k * d.substeps..(k + 1) * d.substeps] {
+                let zero = DVector::zeros(d.input_set.dim());
+                b.objective_set(u, &zero, d.zeta * d.weights[k]);
             }
         }
     }
-    let first = b.slacks(input_set);
-    for u in &inputs {
-        b.constraint_set(u, input_set, first);
+    let first = b.slacks(d.input_set);
+    for u in &sets.inputs {
+        b.constraint_set(u, d.input_set, first, None);
     }
-    if let Some(x) = state_set {
+    if let Some(x) = d.state_set {
         let first = b.slacks(x);
-        for s in &sets.intervals {
-            b.constraint_set(&enclose_over_factors(s, ids), x, first);
+        for (s, rows) in &sets.intervals {
+            b.constraint_set(s, x, first, rows.as_deref());
         }
     }
-    if let Some(xf) = final_set {
+    if let (Some(xf), Some(end)) = (d.final_set, &sets.final_set) {
         let first = b.slacks(xf);
-        let end = sets.step_ends.last().expect("horizon ≥ 1");
-        b.constraint_set(&enclose_over_factors(end, ids), xf, first);
+        b.constraint_set(end, xf, first, None);
     }
-    b.finish(sigma)
+    b.finish(d.sigma, bounds)
+}
+
+/// The NLP of one feedback step from its parameterized sets (5.30)–(5.32).
+fn controller_nlp(sets: &ParamSets, d: &NlpData) -> ControllerNlp {
+    let ids = &sets.param_ids;
+    let enclose = |z: &PolyZonotope| enclose_over_factors(z, ids);
+    let nlp_sets = NlpSets {
+        step_ends: sets.step_ends.iter().map(enclose).collect(),
+        inputs: sets.inputs.iter().map(enclose).collect(),
+        intervals: sets.intervals.iter().map(|s| (enclose(s), None)).collect(),
+        final_set: sets.step_ends.last().map(enclose),
+    };
+    build_nlp(ids.len(), &nlp_sets, d, None)
 }
 
 /// Runs PGSC (Alg. 2).
@@ -833,18 +878,21 @@ pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscRes
             quad_degree: degree.div_ceil(2),
             error_order: o.param_error_order,
             intervals: g.adapted_state_set.is_some(),
+            param_offset: None,
         })
         .map_err(reach_err)?;
         let nlp_problem = controller_nlp(
             &sets,
-            &targets,
-            &weights,
-            g.zeta,
-            p.substeps,
-            &p.input_set,
-            g.adapted_state_set.as_ref(),
-            g.adapted_final_set.as_ref(),
-            g.sigma,
+            &NlpData {
+                targets: &targets,
+                weights: &weights,
+                zeta: g.zeta,
+                substeps: p.substeps,
+                input_set: &p.input_set,
+                state_set: g.adapted_state_set.as_ref(),
+                final_set: g.adapted_final_set.as_ref(),
+                sigma: g.sigma,
+            },
         );
         out.seconds_param_reach += clock.elapsed().as_secs_f64();
         let clock = std::time::Instant::now();

@@ -8,7 +8,9 @@ use super::gsc::{
     ClosedLoopMethod, GscError, GscOptions, GscProblem, GscResult, containment_margin, gsc_with,
 };
 use super::hooks::{Hooks, no_hooks};
+use super::ipgsc::{IpgscOptions, TrustRegionStep, ipgsc_with};
 use super::pgsc::{PgscOptions, pgsc_with};
+use super::trust_region::{TrustRegionIteration, TrustRegionSettings};
 use crate::dynamics::ModelRef;
 use crate::reach::TimedSet;
 use crate::sets::{HPolytope, Set, Zonotope};
@@ -19,6 +21,7 @@ use crate::sets::{HPolytope, Set, Zonotope};
 pub enum SynthAlgorithm {
     Gsc,
     Pgsc,
+    Ipgsc,
 }
 
 impl SynthAlgorithm {
@@ -26,6 +29,7 @@ impl SynthAlgorithm {
         match self {
             SynthAlgorithm::Gsc => "gsc",
             SynthAlgorithm::Pgsc => "pgsc",
+            SynthAlgorithm::Ipgsc => "ipgsc",
         }
     }
 }
@@ -115,6 +119,9 @@ pub struct SynthOptions {
     /// PGSC: reduction order of the set entering the quadratic term of the parameterized set.
     #[serde(default = "default_error_order")]
     pub param_error_order: usize,
+    /// iPGSC: the trust-region loop (Alg. 4); every setting has a default (api/problem.md).
+    #[serde(default)]
+    pub trust_region: TrustRegionSettings,
 }
 
 impl Default for SynthOptions {
@@ -220,6 +227,19 @@ pub struct Metrics {
     pub seconds_nlp: Option<f64>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub controller_nlp: Vec<NlpReport>,
+    /// iPGSC: the trust-region history of every feedback step (thesis Fig. 5.11).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trust_region: Vec<TrustRegionReport>,
+}
+
+/// The trust-region loop of one feedback step: J of the initial guess and of the result, why
+/// it stopped, and every iteration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrustRegionReport {
+    pub initial_cost: f64,
+    pub cost: f64,
+    pub status: String,
+    pub iterations: Vec<TrustRegionIteration>,
 }
 
 /// The controller NLP of one feedback step: (5.32) at the GSC initial guess and at the result.
@@ -319,22 +339,33 @@ pub fn synthesize_with(
 ) -> Result<ControllerDocument, SynthError> {
     let start = std::time::Instant::now();
     let prepared = prepare(p)?;
-    let r = match &prepared.algorithm {
-        Prepared::Gsc(go) => gsc_with(&prepared.problem, go, hooks),
-        Prepared::Pgsc(po) => pgsc_with(&prepared.problem, po, hooks),
+    let (r, history) = match &prepared.algorithm {
+        Prepared::Gsc(go) => gsc_with(&prepared.problem, go, hooks).map(|r| (r, Vec::new())),
+        Prepared::Pgsc(po) => pgsc_with(&prepared.problem, po, hooks).map(|r| (r, Vec::new())),
+        Prepared::Ipgsc(io) => ipgsc_with(&prepared.problem, io, hooks),
     }
     .map_err(|e| match e {
         GscError::Cancelled { .. } => SynthError::Cancelled,
         e => SynthError::Failed(e.to_string()),
     })?;
-    Ok(document(
+    let mut doc = document(
         p,
         &r,
         &prepared.problem.input_set,
         prepared.state_set.as_ref(),
         prepared.final_set.as_ref(),
         start,
-    ))
+    );
+    doc.metrics.trust_region = history
+        .into_iter()
+        .map(|s: TrustRegionStep| TrustRegionReport {
+            initial_cost: s.initial_cost,
+            cost: s.cost,
+            status: s.status,
+            iterations: s.iterations,
+        })
+        .collect();
+    Ok(doc)
 }
 
 /// A validated problem, ready to run.
@@ -349,6 +380,7 @@ pub struct PreparedProblem {
 pub enum Prepared {
     Gsc(GscOptions),
     Pgsc(PgscOptions),
+    Ipgsc(IpgscOptions),
 }
 
 /// Checks every field of a problem (dimensions, sizes, options) without running anything;
@@ -407,12 +439,17 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
                 "GSC templates are affine (κ = 1)",
             ));
         }
-        SynthAlgorithm::Pgsc if !(1..=8).contains(&o.controller_order) => {
+        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc if !(1..=8).contains(&o.controller_order) => {
             return Err(field("options.controller_order", "must be in 1..=8"));
         }
         _ => {}
     }
-    if p.algorithm == SynthAlgorithm::Pgsc {
+    if p.algorithm == SynthAlgorithm::Ipgsc {
+        o.trust_region
+            .validate()
+            .map_err(|(f, m)| field(&format!("options.trust_region.{f}"), m))?;
+    }
+    if matches!(p.algorithm, SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc) {
         let count = crate::synth::polynomial::template_size(nx, o.controller_order)
             .saturating_mul(nu)
             .saturating_mul(p.substeps)
@@ -508,16 +545,23 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         steps: p.steps,
         substeps: p.substeps,
     };
+    let pgsc_options = |go: GscOptions| PgscOptions {
+        gsc: go,
+        controller_order: o.controller_order,
+        abstraction_order: o.abstraction_order,
+        param_reach_steps: o.param_reach_steps,
+        param_degree: o.param_degree,
+        param_error_order: o.param_error_order,
+        ..PgscOptions::default()
+    };
     let algorithm = match p.algorithm {
         SynthAlgorithm::Gsc => Prepared::Gsc(go),
-        SynthAlgorithm::Pgsc => Prepared::Pgsc(PgscOptions {
-            gsc: go,
-            controller_order: o.controller_order,
-            abstraction_order: o.abstraction_order,
-            param_reach_steps: o.param_reach_steps,
-            param_degree: o.param_degree,
-            param_error_order: o.param_error_order,
-            ..PgscOptions::default()
+        SynthAlgorithm::Pgsc => Prepared::Pgsc(pgsc_options(go)),
+        SynthAlgorithm::Ipgsc => Prepared::Ipgsc(IpgscOptions {
+            pgsc: pgsc_options(go),
+            trust_region: o.trust_region,
+            state_set: x_set.clone(),
+            final_set: xf_set.clone(),
         }),
     };
     Ok(PreparedProblem {
@@ -651,6 +695,7 @@ fn document(
                     status: s.status.clone(),
                 })
                 .collect(),
+            trust_region: Vec::new(),
         },
     }
 }
