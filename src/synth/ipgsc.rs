@@ -7,7 +7,8 @@
 //! `P = P̄ + 2γM` and `M ∈ [−1, 1]` as the PZ factors of `D` (5.45, spec A-13).
 //!
 //! Choices the thesis leaves open (options in api/problem.md):
-//! * The initial guess is GSC's LP (mapped onto the template as in PGSC, spec §5.6).
+//! * The initial guess (`initial_guess`) is GSC's LP mapped onto the template (spec §5.6), or
+//!   PGSC's NLP started from it with the original X and X_f as constraint sets.
 //! * `D` is linearized along the centre trajectory of the verified `R(t, P̄)` with the input of
 //!   the law at `β = 0` (spec A-13 allows it; the model is then local to `P̄`).
 //! * `R(t, P̄)` and `D` share the factors `β` of the step's parallelotope: the verified set's
@@ -27,8 +28,8 @@ use super::gsc::{
 };
 use super::hooks::{Hooks, ProgressReport, no_hooks};
 use super::pgsc::{
-    NlpData, NlpSets, ParamReachSetup, PgscOptions, StepOptimization, build_nlp, optimize,
-    parameterized_reach, parameters_from_gsc, template_for,
+    NlpData, NlpSets, ParamReachSetup, PgscOptions, PgscStep, StepOptimization, build_nlp,
+    optimize, parameterized_reach, parameters_from_gsc, pgsc_step, template_for,
 };
 use super::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
 use super::trust_region::{
@@ -47,6 +48,18 @@ pub struct IpgscOptions {
     /// The original state constraints and final set (5.41).
     pub state_set: Option<HPolytope>,
     pub final_set: Option<HPolytope>,
+    /// The parameters the trust region starts from.
+    pub initial_guess: InitialGuess,
+}
+
+/// Initial guess of every feedback step (Alg. 3, l. 8: "e.g. GSC").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitialGuess {
+    /// GSC's LP, mapped onto the template (spec §5.6).
+    Gsc,
+    /// PGSC's NLP started from GSC, with the original X and X_f as its constraint sets.
+    Pgsc,
 }
 
 /// The trust-region history of one feedback step (kept in the controller document).
@@ -404,6 +417,42 @@ pub fn ipgsc_with(
                 p0.extend(pm.row(q).iter().cloned());
             }
         }
+        let final_set = if i + h == p.steps {
+            o.final_set.as_ref()
+        } else {
+            None
+        };
+        if o.initial_guess == InitialGuess::Pgsc {
+            let (pp, report, secs_param, secs_nlp) = pgsc_step(
+                &PgscStep {
+                    setup: &setup,
+                    options: po,
+                    template: &template,
+                    parallelotope: &rbar,
+                    reference_states: &reference.states[..h * p.substeps],
+                    reference_inputs: &reference.inputs[..h * p.substeps],
+                    degree,
+                    data: NlpData {
+                        targets: &targets,
+                        weights: &weights,
+                        zeta: g.zeta,
+                        substeps: p.substeps,
+                        input_set: &p.input_set,
+                        state_set: o.state_set.as_ref(),
+                        final_set,
+                        sigma: g.sigma,
+                    },
+                },
+                &p0,
+                hooks,
+                i,
+                p.steps,
+            )?;
+            out.seconds_param_reach += secs_param;
+            out.seconds_nlp += secs_nlp;
+            out.optimizations.push(report);
+            p0 = pp;
+        }
         let mut problem = StepProblem {
             setup: &setup,
             o,
@@ -414,11 +463,7 @@ pub fn ipgsc_with(
             targets: &targets,
             weights: &weights,
             input_set: &p.input_set,
-            final_set: if i + h == p.steps {
-                o.final_set.as_ref()
-            } else {
-                None
-            },
+            final_set,
             degree,
             hooks,
             step: i,

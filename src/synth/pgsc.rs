@@ -351,6 +351,9 @@ struct NlpBuilder {
     constraints: Vec<(Vec<usize>, usize)>,
     n_slacks: usize,
     offset: f64,
+    /// Epigraph variables by their polynomial up to sign (bit patterns): `|e|` and `|−e|` share
+    /// one, e.g. the rows `±e_i` of a box and the objective's `|G_ij|`.
+    abs_index: std::collections::HashMap<Vec<(Vec<u32>, u64)>, usize>,
 }
 
 impl NlpBuilder {
@@ -363,6 +366,7 @@ impl NlpBuilder {
             constraints: Vec::new(),
             n_slacks: 0,
             offset: 0.0,
+            abs_index: Default::default(),
         }
     }
     fn abs(&mut self, terms: Vec<(Vec<u32>, f64)>, weight: f64) -> AbsTerm {
@@ -371,8 +375,22 @@ impl NlpBuilder {
             self.offset += weight * v;
             return AbsTerm::Const(v);
         }
+        let sign = terms
+            .iter()
+            .map(|(_, c)| *c)
+            .find(|c| *c != 0.0)
+            .map_or(1.0, f64::signum);
+        let key: Vec<(Vec<u32>, u64)> = terms
+            .iter()
+            .map(|(e, c)| (e.clone(), (sign * c + 0.0).to_bits()))
+            .collect();
+        if let Some(&m) = self.abs_index.get(&key) {
+            self.abs_weights[m] += weight;
+            return AbsTerm::Var(m);
+        }
         self.abs_rows.push(terms);
         self.abs_weights.push(weight);
+        self.abs_index.insert(key, self.abs_rows.len() - 1);
         AbsTerm::Var(self.abs_rows.len() - 1)
     }
     /// `weight · ‖[c(P) − target; G(P)(:)]‖₁`.
@@ -762,6 +780,60 @@ fn controller_nlp(sets: &ParamSets, d: &NlpData) -> ControllerNlp {
     build_nlp(ids.len(), &nlp_sets, d, None)
 }
 
+/// One feedback step's PGSC controller computation (Alg. 2, l. 10–11).
+pub(crate) struct PgscStep<'a> {
+    pub setup: &'a Setup,
+    pub options: &'a PgscOptions,
+    pub template: &'a Template,
+    pub parallelotope: &'a Zonotope,
+    /// The reference over the horizon's substeps.
+    pub reference_states: &'a [DVector<f64>],
+    pub reference_inputs: &'a [DVector<f64>],
+    pub degree: u32,
+    /// Targets, weights and the sets the NLP enforces.
+    pub data: NlpData<'a>,
+}
+
+/// `D(t, P)` along the reference and the NLP (5.32) solved from `p0`: the parameters, the
+/// solver report, and the seconds spent on the set and on the NLP.
+pub(crate) fn pgsc_step(
+    s: &PgscStep,
+    p0: &[f64],
+    hooks: Hooks,
+    step: usize,
+    steps: usize,
+) -> Result<(Vec<f64>, StepOptimization, f64, f64), GscError> {
+    let o = s.options;
+    hooks.report("parameterized_set", step, steps);
+    let clock = std::time::Instant::now();
+    let sets = parameterized_reach(&ParamReachSetup {
+        model: &s.setup.model,
+        ext: &s.setup.ext,
+        nx: s.setup.nx,
+        nu: s.setup.nu,
+        parallelotope: s.parallelotope,
+        template: s.template,
+        reference_states: s.reference_states,
+        reference_inputs: s.reference_inputs,
+        substeps: s.data.substeps,
+        substep_duration: s.setup.tc,
+        reach_steps: o.param_reach_steps,
+        abstraction_order: o.abstraction_order,
+        degree: s.degree,
+        quad_degree: s.degree.div_ceil(2),
+        error_order: o.param_error_order,
+        intervals: s.data.state_set.is_some(),
+        param_offset: None,
+    })
+    .map_err(|e| GscError::from_reach(step, e))?;
+    let nlp_problem = controller_nlp(&sets, &s.data);
+    let secs_param = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let (p, report) = optimize(&nlp_problem, p0, &o.nlp, hooks, step, steps)
+        .ok_or(GscError::Cancelled { step })?;
+    Ok((p, report, secs_param, clock.elapsed().as_secs_f64()))
+}
+
 /// Runs PGSC (Alg. 2).
 pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
     no_hooks(|h| pgsc_with(p, o, h))
@@ -859,46 +931,33 @@ pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscRes
             }
         }
         // Parameterized reachable set and the NLP.
-        hooks.report("parameterized_set", i, p.steps);
-        let clock = std::time::Instant::now();
-        let sets = parameterized_reach(&ParamReachSetup {
-            model: &setup.model,
-            ext: &setup.ext,
-            nx,
-            nu,
-            parallelotope: &rbar,
-            template: &template,
-            reference_states: &reference.states[..h * p.substeps],
-            reference_inputs: &reference.inputs[..h * p.substeps],
-            substeps: p.substeps,
-            substep_duration: tc,
-            reach_steps: o.param_reach_steps,
-            abstraction_order: o.abstraction_order,
-            degree,
-            quad_degree: degree.div_ceil(2),
-            error_order: o.param_error_order,
-            intervals: g.adapted_state_set.is_some(),
-            param_offset: None,
-        })
-        .map_err(reach_err)?;
-        let nlp_problem = controller_nlp(
-            &sets,
-            &NlpData {
-                targets: &targets,
-                weights: &weights,
-                zeta: g.zeta,
-                substeps: p.substeps,
-                input_set: &p.input_set,
-                state_set: g.adapted_state_set.as_ref(),
-                final_set: g.adapted_final_set.as_ref(),
-                sigma: g.sigma,
+        let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
+            &PgscStep {
+                setup: &setup,
+                options: o,
+                template: &template,
+                parallelotope: &rbar,
+                reference_states: &reference.states[..h * p.substeps],
+                reference_inputs: &reference.inputs[..h * p.substeps],
+                degree,
+                data: NlpData {
+                    targets: &targets,
+                    weights: &weights,
+                    zeta: g.zeta,
+                    substeps: p.substeps,
+                    input_set: &p.input_set,
+                    state_set: g.adapted_state_set.as_ref(),
+                    final_set: g.adapted_final_set.as_ref(),
+                    sigma: g.sigma,
+                },
             },
-        );
-        out.seconds_param_reach += clock.elapsed().as_secs_f64();
-        let clock = std::time::Instant::now();
-        let (p_opt, report) = optimize(&nlp_problem, &p0, &o.nlp, hooks, i, p.steps)
-            .ok_or(GscError::Cancelled { step: i })?;
-        out.seconds_nlp += clock.elapsed().as_secs_f64();
+            &p0,
+            hooks,
+            i,
+            p.steps,
+        )?;
+        out.seconds_param_reach += secs_param;
+        out.seconds_nlp += secs_nlp;
         out.optimizations.push(report);
         let a = template.len();
         let params: Vec<DMatrix<f64>> = (0..p.substeps)

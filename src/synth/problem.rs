@@ -8,7 +8,7 @@ use super::gsc::{
     ClosedLoopMethod, GscError, GscOptions, GscProblem, GscResult, containment_margin, gsc_with,
 };
 use super::hooks::{Hooks, no_hooks};
-use super::ipgsc::{IpgscOptions, TrustRegionStep, ipgsc_with};
+use super::ipgsc::{InitialGuess, IpgscOptions, TrustRegionStep, ipgsc_with};
 use super::pgsc::{PgscOptions, pgsc_with};
 use super::trust_region::{TrustRegionIteration, TrustRegionSettings};
 use crate::dynamics::ModelRef;
@@ -122,6 +122,13 @@ pub struct SynthOptions {
     /// iPGSC: the trust-region loop (Alg. 4); every setting has a default (api/problem.md).
     #[serde(default)]
     pub trust_region: TrustRegionSettings,
+    /// iPGSC: where the trust region starts in every feedback step.
+    #[serde(default = "default_initial_guess")]
+    pub initial_guess: InitialGuess,
+}
+
+fn default_initial_guess() -> InitialGuess {
+    InitialGuess::Pgsc
 }
 
 impl Default for SynthOptions {
@@ -562,6 +569,7 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             trust_region: o.trust_region,
             state_set: x_set.clone(),
             final_set: xf_set.clone(),
+            initial_guess: o.initial_guess,
         }),
     };
     Ok(PreparedProblem {

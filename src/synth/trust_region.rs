@@ -5,9 +5,14 @@
 //!
 //! Choices the thesis leaves open (all in [`TrustRegionSettings`], echoed in results):
 //! * `v` of (5.50) is piecewise linear: `v(0) = c̄`, `v(ψ) = 1`, `v(r) = c̲` for `r ≥ ψ̄`, with
-//!   `ψ = model_tolerance · max(1, |J̄|)` and `ψ̄ = model_tolerance_max · max(1, |J̄|)`
-//!   (spec §6.5 scales ψ with µ; a relative model error is what the thesis' ε measures, and
-//!   tying it to µ made every model with a 0.1 % error shrink the radius).
+//!   `ψ = model_tolerance · δ` and `ψ̄ = model_tolerance_max · δ` for the predicted decrease
+//!   `δ = J̄ − J̃(P̂)` of the iteration. The thesis fixes no scale; spec §6.5 proposes
+//!   `ψ = µ·max(1, |J̄|)`. Measured against the cost, a model error that is small for `J` but
+//!   larger than the step's predicted gain keeps γ, so a rejected step is repeated unchanged
+//!   until `l_max` (seen on Van der Pol). Against `δ` a rejection always means `r ≥ δ`
+//!   (`J(P̂) ≥ J̄`), so with `model_tolerance_max ≤ 1` γ shrinks by c̲ after every rejection,
+//!   as in classical trust-region methods, and grows only when the model predicted the step
+//!   well.
 //! * A candidate whose verification fails (e.g. the abstraction error diverges) is rejected
 //!   and `γ ← c̲ γ` (as iPROC halves its radii on failed reachability, sec. 6.3).
 //! * A model minimizer that predicts no decrease (below `µ·max(1, |J̄|)`) is not verified and
@@ -31,9 +36,9 @@ pub struct TrustRegionSettings {
     pub growth: f64,
     /// c̲ < 1/c̄: shrink of γ after a poor model or a failed verification.
     pub shrink: f64,
-    /// ψ / max(1, |J̄|): model errors up to this keep γ (below it γ grows).
+    /// ψ / δ (δ: the predicted decrease): model errors up to this keep γ (below it γ grows).
     pub model_tolerance: f64,
-    /// ψ̄ / max(1, |J̄|): model errors from this on shrink γ by c̲.
+    /// ψ̄ / δ: model errors from this on shrink γ by c̲ (≤ 1: every rejection shrinks γ).
     pub model_tolerance_max: f64,
 }
 
@@ -45,8 +50,8 @@ impl Default for TrustRegionSettings {
             initial_radius: 1.0,
             growth: 2.0,
             shrink: 0.25,
-            model_tolerance: 1e-2,
-            model_tolerance_max: 1e-1,
+            model_tolerance: 0.1,
+            model_tolerance_max: 1.0,
         }
     }
 }
@@ -73,15 +78,18 @@ impl TrustRegionSettings {
         if !(self.model_tolerance > 0.0 && self.model_tolerance < self.model_tolerance_max) {
             return bad("model_tolerance", "must be > 0 and < model_tolerance_max");
         }
-        if !self.model_tolerance_max.is_finite() {
-            return bad("model_tolerance_max", "must be finite");
+        if self.model_tolerance_max > 1.0 {
+            return bad(
+                "model_tolerance_max",
+                "must be ≤ 1 (else a rejected step can leave γ unchanged)",
+            );
         }
         Ok(())
     }
 
-    /// `v(r)` of (5.50) for the model error `r` at the cost scale `max(1, |J̄|)`.
-    pub fn radius_factor(&self, model_error: f64, cost: f64) -> f64 {
-        let scale = cost.abs().max(1.0);
+    /// `v(r)` of (5.50) for the model error `r` of a step with predicted decrease `δ > 0`.
+    pub fn radius_factor(&self, model_error: f64, predicted_decrease: f64) -> f64 {
+        let scale = predicted_decrease.max(f64::MIN_POSITIVE);
         let (psi, psi_bar) = (
             self.model_tolerance * scale,
             self.model_tolerance_max * scale,
@@ -232,7 +240,7 @@ pub fn trust_region<P: TrustRegionProblem>(
                 sets: new_sets,
             } => {
                 let error = (predicted - new_cost).abs();
-                gamma = (settings.radius_factor(error, cost) * gamma).min(1.0);
+                gamma = (settings.radius_factor(error, predicted_decrease) * gamma).min(1.0);
                 record.cost_after = Some(new_cost);
                 record.actual_decrease = Some(cost - new_cost);
                 record.next_radius = gamma;
@@ -426,16 +434,16 @@ mod tests {
     #[test]
     fn radius_factor_is_monotone_with_the_thesis_end_values() {
         let s = TrustRegionSettings::default();
-        assert_eq!(s.radius_factor(0.0, 0.5), s.growth);
-        assert!((s.radius_factor(s.model_tolerance, 0.5) - 1.0).abs() < 1e-12);
-        assert_eq!(s.radius_factor(s.model_tolerance_max, 0.5), s.shrink);
-        assert_eq!(s.radius_factor(1e9, 0.5), s.shrink);
-        assert_eq!(s.radius_factor(f64::NAN, 0.5), s.shrink);
-        // Scaled by max(1, |J̄|).
-        assert!((s.radius_factor(10.0 * s.model_tolerance, 10.0) - 1.0).abs() < 1e-12);
+        assert_eq!(s.radius_factor(0.0, 1.0), s.growth);
+        assert!((s.radius_factor(s.model_tolerance, 1.0) - 1.0).abs() < 1e-12);
+        assert_eq!(s.radius_factor(s.model_tolerance_max, 1.0), s.shrink);
+        assert_eq!(s.radius_factor(1e9, 1.0), s.shrink);
+        assert_eq!(s.radius_factor(f64::NAN, 1.0), s.shrink);
+        // Scaled by the predicted decrease.
+        assert!((s.radius_factor(0.1 * s.model_tolerance, 0.1) - 1.0).abs() < 1e-12);
         let mut last = f64::INFINITY;
         for k in 0..=200 {
-            let v = s.radius_factor(k as f64 * 1e-3, 0.5);
+            let v = s.radius_factor(k as f64 * 1e-2, 1.0);
             assert!(v <= last + 1e-15);
             last = v;
         }
