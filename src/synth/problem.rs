@@ -387,7 +387,7 @@ pub struct PreparedProblem {
 pub enum Prepared {
     Gsc(GscOptions),
     Pgsc(PgscOptions),
-    Ipgsc(IpgscOptions),
+    Ipgsc(Box<IpgscOptions>),
 }
 
 /// Checks every field of a problem (dimensions, sizes, options) without running anything;
@@ -564,13 +564,13 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     let algorithm = match p.algorithm {
         SynthAlgorithm::Gsc => Prepared::Gsc(go),
         SynthAlgorithm::Pgsc => Prepared::Pgsc(pgsc_options(go)),
-        SynthAlgorithm::Ipgsc => Prepared::Ipgsc(IpgscOptions {
+        SynthAlgorithm::Ipgsc => Prepared::Ipgsc(Box::new(IpgscOptions {
             pgsc: pgsc_options(go),
             trust_region: o.trust_region,
             state_set: x_set.clone(),
             final_set: xf_set.clone(),
             initial_guess: o.initial_guess,
-        }),
+        })),
     };
     Ok(PreparedProblem {
         problem: gp,
