@@ -37,8 +37,15 @@ impl SynthAlgorithm {
 fn default_one() -> usize {
     1
 }
-fn default_sigma() -> f64 {
-    1e3
+/// σ when the options give none: 1000 for the LP / NLP slacks of GSC and PGSC; 100 for the
+/// exact penalty of iPGSC's cost (thesis Ex. 5.4, spec §9.6: on the bicycle, σ = 1000 makes
+/// every centimetre of model error in X_f outweigh the objective, and csize is 0.18 in 21 s
+/// against 0.13 in 18 s for σ = 100).
+pub fn default_sigma(algorithm: SynthAlgorithm) -> f64 {
+    match algorithm {
+        SynthAlgorithm::Ipgsc => 100.0,
+        _ => 1000.0,
+    }
 }
 fn default_reach_steps() -> usize {
     20
@@ -82,8 +89,8 @@ pub struct SynthOptions {
     #[serde(default)]
     pub zeta: f64,
     /// σ, penalty on the slacks of the LP's constraint rows.
-    #[serde(default = "default_sigma")]
-    pub sigma: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<f64>,
     /// X̃, X̃f: the adapted constraint sets the GSC LP uses (H-polytopes or boxes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adapted_state_constraints: Option<Set>,
@@ -471,6 +478,9 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             ));
         }
     }
+    if o.sigma.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
+        return Err(field("options.sigma", "must be positive and finite"));
+    }
     if !(1..=2).contains(&o.abstraction_order) {
         return Err(field("options.abstraction_order", "must be 1 or 2"));
     }
@@ -524,7 +534,7 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         horizon: Some(o.horizon),
         weights: o.weights.clone(),
         zeta: o.zeta,
-        sigma: o.sigma,
+        sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
         adapted_state_set: adapted(
             "options.adapted_state_constraints",
             &o.adapted_state_constraints,
@@ -639,6 +649,7 @@ fn document(
     );
     let mut problem = p.clone();
     // Echo the defaults that depend on the problem.
+    problem.options.sigma = Some(problem.options.sigma.unwrap_or(default_sigma(p.algorithm)));
     if problem.options.weights.is_none() {
         let h = problem.options.horizon;
         problem.options.weights =

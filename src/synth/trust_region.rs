@@ -30,7 +30,8 @@ pub struct TrustRegionSettings {
     pub tolerance: f64,
     /// l_max: most trust-region iterations per feedback step.
     pub max_iterations: usize,
-    /// γ at the first iteration (Alg. 4: 1).
+    /// γ at the first iteration (Alg. 4: 1; Ex. 5.4: 1/4, our default: from the PGSC guess a
+    /// full-box step is rejected on the bicycle, so γ = 1 costs an iteration).
     pub initial_radius: f64,
     /// c̄ = v(0) > 1: growth of γ after an exact model.
     pub growth: f64,
@@ -47,7 +48,7 @@ impl Default for TrustRegionSettings {
         TrustRegionSettings {
             tolerance: 1e-3,
             max_iterations: 10,
-            initial_radius: 1.0,
+            initial_radius: 0.25,
             growth: 2.0,
             shrink: 0.25,
             model_tolerance: 0.1,
