@@ -312,6 +312,35 @@ fn reach_jobs_round_trip_and_cancel() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An iPGSC job runs through the service; its primitive keeps the trust-region history.
+#[test]
+fn ipgsc_jobs_store_their_trust_region_history() {
+    let dir = temp_dir("ipgsc");
+    let server = Server::start(&dir, 1);
+    let (code, job) = server.post("/v1/jobs", &example("vanderpol_ipgsc2.json"));
+    assert_eq!(code, 202, "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let (_, prim) = server.get(&format!(
+        "/v1/primitives/{}",
+        job["primitive_id"].as_str().unwrap()
+    ));
+    assert_eq!(prim["algorithm"], "ipgsc");
+    assert!(prim["valid"].as_bool().unwrap());
+    let history = prim["document"]["metrics"]["trust_region"]
+        .as_array()
+        .unwrap();
+    assert_eq!(history.len(), 2);
+    assert!(!history[0]["iterations"].as_array().unwrap().is_empty());
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_input_gets_field_naming_errors_and_stores_nothing() {
     let dir = temp_dir("bad");
