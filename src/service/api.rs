@@ -34,6 +34,8 @@ pub struct AppState {
 /// `contains_state` query before the exact test.
 pub struct IndexedSet {
     set: Set,
+    /// Zonotopes: the cheap sufficient membership tests run before the exact LP.
+    bound: Option<crate::sets::FactorNormBound>,
     /// The hull of what `Set::contains_point` tests (a PZ's zonotope enclosure), with a margin.
     hull: Option<(crate::sets::IntervalBox, f64)>,
 }
@@ -51,7 +53,11 @@ impl IndexedSet {
             let scale = 1.0 + h.lower().amax().max(h.upper().amax());
             (h, 1e-6 * scale)
         });
-        IndexedSet { set, hull }
+        let bound = match &set {
+            Set::Zonotope(z) => Some(crate::sets::FactorNormBound::new(z)),
+            _ => None,
+        };
+        IndexedSet { set, bound, hull }
     }
 
     /// Exact containment (the hull test only short-cuts a `false`).
@@ -63,6 +69,11 @@ impl IndexedSet {
             && !h.contains_point_tol(x, *margin)
         {
             return false;
+        }
+        if let (Some(b), Set::Zonotope(z)) = (&self.bound, &self.set)
+            && (b.upper(x).is_some_and(|u| u <= 1.0) || b.shows_inside(z, x, 50))
+        {
+            return true;
         }
         self.set.contains_point(x).unwrap_or(false)
     }
@@ -703,9 +714,12 @@ async fn list_primitives(
     let mut ids = Vec::new();
     let mut next = cursor;
     let mut exhausted = false;
-    // Scans (seq, id, initial set) pages until `limit` matches; parsed sets are cached.
+    // Scans (seq, id, initial set) pages until `limit` matches; parsed sets are cached. Pages
+    // start at `limit` rows (dense matches need no more) and double up to 500 (sparse ones).
+    let mut page_size = limit;
     while ids.len() < limit as usize {
-        let page = s.store.initial_sets(model, tag, next, 500).await?;
+        let page = s.store.initial_sets(model, tag, next, page_size).await?;
+        page_size = (page_size * 2).min(500);
         if page.is_empty() {
             exhausted = true;
             break;

@@ -95,7 +95,9 @@ async fn measure(
     ))
 }
 
-/// Stores `count` copies of the Van der Pol GSC primitive (each from its own finished job).
+/// Stores `count` copies of the Van der Pol GSC primitive (each from its own finished job),
+/// the `k`-th with its initial set's metadata moved by `1.3·(k mod 100)` in `x₁`, so a state
+/// lies in the initial sets of 1 % of them (the planner's sparse `contains_state` case).
 async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
     let problem: SynthesisProblem =
         serde_json::from_str(include_str!("../../examples/problems/vanderpol_gsc.json"))
@@ -113,8 +115,14 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
         let claimed = store.claim().await.map_err(|e| e.to_string())?;
         let claimed: ClaimedJob = claimed.ok_or("seed job not claimable")?;
         let id = format!("p-seed-{k}");
+        let mut moved = doc.clone();
+        let mut set =
+            serde_json::to_value(&moved.problem.initial_set).map_err(|e| e.to_string())?;
+        let c0 = set["center"][0].as_f64().ok_or("a zonotope initial set")?;
+        set["center"][0] = serde_json::json!(c0 + 1.3 * (k % 100) as f64);
+        moved.problem.initial_set = serde_json::from_value(set).map_err(|e| e.to_string())?;
         store
-            .finish_with_primitive(&claimed, &id, &doc)
+            .finish_with_primitive(&claimed, &id, &moved)
             .await
             .map_err(|e| e.to_string())?;
         ids.push(id);
@@ -178,7 +186,7 @@ pub fn run(settings: &LoadSettings) -> Result<String, String> {
         );
         for (name, method, paths, body, count) in [
             ("GET /v1/primitives/{id}", "GET", &one, "", n),
-            ("GET /v1/primitives?contains_state (limit 10)", "GET", &contains, "", n / 4),
+            ("GET /v1/primitives?contains_state (10 of 1000 match)", "GET", &contains, "", n / 4),
             ("POST /v1/primitives/{id}/control (batch of 100)", "POST", &control, batch.as_str(), n),
         ] {
             let (p50, p99, rps) = measure(&addr, method, paths, body, count.max(c), c).await?;
