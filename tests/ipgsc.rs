@@ -212,3 +212,18 @@ fn invalid_trust_region_settings_name_the_field() {
     let e = reachsynth::synth::problem::prepare(&p).err().unwrap();
     assert!(e.to_string().starts_with("options.sigma"), "{e}");
 }
+
+/// Thesis sec. 5.4.6.1 (bicycle, κ = 1, X_f enforced): csize no worse than the thesis' 0.17,
+/// X_f met, 200 simulations inside the verified sets. About 25 s in release; run with
+/// `cargo test --release --test ipgsc -- --ignored` (`reachsynth bench synth` runs it too).
+#[test]
+#[ignore = "release only: ~25 s optimized, minutes in debug"]
+fn bicycle_benchmark_is_verified() {
+    let p = example_problem("bicycle_ipgsc1");
+    let doc = synthesize(&p).unwrap();
+    check_history(&doc);
+    assert!(doc.checks.valid, "{:?}", doc.checks);
+    assert!(doc.metrics.csize <= 0.17, "csize {}", doc.metrics.csize);
+    let report = verify(&doc, 200, 11).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+}
