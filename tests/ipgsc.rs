@@ -211,6 +211,10 @@ fn invalid_trust_region_settings_name_the_field() {
     p.options.sigma = Some(-1.0);
     let e = reachsynth::synth::problem::prepare(&p).err().unwrap();
     assert!(e.to_string().starts_with("options.sigma"), "{e}");
+    let mut p = example_problem("vanderpol_ipgsc2");
+    p.options.closed_loop = "lin".into();
+    let e = reachsynth::synth::problem::prepare(&p).err().unwrap();
+    assert!(e.to_string().starts_with("options.closed_loop"), "{e}");
 }
 
 /// Thesis sec. 5.4.6.1 (bicycle, κ = 1, X_f enforced): csize no worse than the thesis' 0.17,

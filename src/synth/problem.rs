@@ -508,6 +508,12 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             ));
         }
     };
+    if closed_loop == ClosedLoopMethod::Lin && p.algorithm != SynthAlgorithm::Gsc {
+        return Err(field(
+            "options.closed_loop",
+            "PGSC and iPGSC verify polynomial laws with polynomial zonotopes (\"poly\"); \"lin\" is for GSC only",
+        ));
+    }
     if o.reach_steps_per_substep == 0 || o.reach_steps_per_substep > 10_000 {
         return Err(field(
             "options.reach_steps_per_substep",
