@@ -2,6 +2,7 @@
 //! systems ([`linear`]) and of nonlinear systems by conservative linearization ([`lin`]); the
 //! problem/result format of `reachsynth reach` (`api/reach.md`).
 
+pub mod deviation;
 pub mod lin;
 pub mod linear;
 pub mod poly;

@@ -1,0 +1,141 @@
+//! Ellipsoidal deviation sets of a linear time-varying closed loop `Δẋ = A_cl Δx + E w`,
+//! `w ∈ ⟨0, W̄⟩_E` (thesis sec. 6.3.4, (6.39); spec feedback-synthesis §4.7): the shape matrix
+//! is propagated as `D(t + δ) = Φ D(t) Φᵀ + V` with `Φ = e^{A_cl δ}` and
+//! `V = ∫₀^δ e^{A_cl s} E W̄ Eᵀ e^{A_clᵀ s} ds`.
+//!
+//! As the thesis says, summing shape matrices is not an outer approximation of the Minkowski
+//! sum of the ellipsoids (twice the sum is, [28, Th. 4.2]); iPROC uses these shapes only inside
+//! its local model, scaled at the current iterate to the verified zonotope sets.
+
+use nalgebra::DMatrix;
+
+/// `(Φ, V)` for one step of length `delta` (Van Loan 1978): with
+/// `exp([[−A, S], [0, Aᵀ]] δ) = [[F₁₁, F₁₂], [0, F₂₂]]`, `Φ = F₂₂ᵀ` and `V = F₂₂ᵀ F₁₂`.
+/// `V` is symmetrized (the exact integral is symmetric; rounding is not).
+pub fn discretize_shape(
+    a: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+    delta: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    let mut m = DMatrix::zeros(2 * n, 2 * n);
+    m.view_mut((0, 0), (n, n)).copy_from(&(-a * delta));
+    m.view_mut((0, n), (n, n)).copy_from(&(s * delta));
+    m.view_mut((n, n), (n, n))
+        .copy_from(&(a.transpose() * delta));
+    let f = m.exp();
+    let phi = f.view((n, n), (n, n)).transpose();
+    let v = &phi * f.view((0, n), (n, n));
+    let v = (&v + v.transpose()) * 0.5;
+    (phi, v)
+}
+
+/// The shape matrices `D(kδ)`, `k = 0 … steps.len()`, from `D(0) = d0` under the closed loops
+/// `(A_cl, E)` of the steps and the disturbance shape `W̄` (6.39).
+pub fn propagate_shapes(
+    d0: &DMatrix<f64>,
+    steps: &[(DMatrix<f64>, DMatrix<f64>)],
+    w_shape: &DMatrix<f64>,
+    delta: f64,
+) -> Vec<DMatrix<f64>> {
+    let mut out = Vec::with_capacity(steps.len() + 1);
+    out.push(d0.clone());
+    for (a, e) in steps {
+        let s = e * w_shape * e.transpose();
+        let (phi, v) = discretize_shape(a, &s, delta);
+        let last = out.last().expect("d0 pushed");
+        let next = &phi * last * phi.transpose() + v;
+        out.push((&next + next.transpose()) * 0.5);
+    }
+    out
+}
+
+/// Support function `√(lᵀ D l + ε)` of the shape `D` (6.40), smooth for `ε > 0`.
+pub fn shape_support(d: &DMatrix<f64>, l: &[f64], epsilon: f64) -> f64 {
+    let l = nalgebra::DVector::from_column_slice(l);
+    ((l.transpose() * d * &l)[0].max(0.0) + epsilon).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    #[test]
+    fn scalar_step_matches_the_closed_form() {
+        // V = ∫₀^δ e^{2as} s ds = s (e^{2aδ} − 1) / (2a).
+        let (a, s, delta) = (-1.7, 0.3, 0.25);
+        let (phi, v) = discretize_shape(
+            &DMatrix::from_element(1, 1, a),
+            &DMatrix::from_element(1, 1, s),
+            delta,
+        );
+        assert!((phi[(0, 0)] - (a * delta).exp()).abs() < 1e-15);
+        let exact = s * ((2.0 * a * delta).exp() - 1.0) / (2.0 * a);
+        assert!(
+            (v[(0, 0)] - exact).abs() < 1e-15 * exact.abs().max(1.0),
+            "{}",
+            v[(0, 0)]
+        );
+    }
+
+    /// Random Hurwitz systems: the Lyapunov identity `A V + V Aᵀ = Φ S Φᵀ − S`, symmetry and
+    /// positive semidefiniteness of V, and agreement with a fine RK4 quadrature of the integral.
+    #[test]
+    fn random_steps_satisfy_the_lyapunov_identity_and_the_integral() {
+        let mut rng = SplitMix64::new(5);
+        for n in [1usize, 2, 3, 5] {
+            let mut a = DMatrix::from_fn(n, n, |_, _| rng.uniform_in(-1.0, 1.0));
+            // Shift the spectrum left: A − (‖A‖ + 0.5) I is Hurwitz.
+            let shift = a.norm() + 0.5;
+            for i in 0..n {
+                a[(i, i)] -= shift;
+            }
+            let e = DMatrix::from_fn(n, n, |_, _| rng.uniform_in(-0.5, 0.5));
+            let s = &e * e.transpose();
+            let delta = 0.2;
+            let (phi, v) = discretize_shape(&a, &s, delta);
+            let lhs = &a * &v + &v * a.transpose();
+            let rhs = &phi * &s * phi.transpose() - &s;
+            assert!((lhs - rhs).amax() < 1e-12, "n = {n}");
+            assert!((&v - v.transpose()).amax() == 0.0);
+            assert!(v.clone().symmetric_eigenvalues().min() > -1e-14);
+            // Composite Simpson on e^{As} S e^{Aᵀs}.
+            let k = 400;
+            let h = delta / k as f64;
+            let mut quad = DMatrix::zeros(n, n);
+            for j in 0..=k {
+                let ea = (&a * (j as f64 * h)).exp();
+                let w = if j == 0 || j == k {
+                    1.0
+                } else if j % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                quad += &ea * &s * ea.transpose() * (w * h / 3.0);
+            }
+            assert!((&quad - &v).amax() < 1e-10 * (1.0 + v.amax()), "n = {n}");
+        }
+    }
+
+    #[test]
+    fn propagation_composes_steps() {
+        // Two steps of δ with the same system equal one step of 2δ.
+        let a = DMatrix::from_row_slice(2, 2, &[-1.0, 0.4, -0.2, -2.0]);
+        let e = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let w = DMatrix::from_element(1, 1, 0.09);
+        let d0 = DMatrix::from_row_slice(2, 2, &[0.01, 0.0, 0.0, 0.02]);
+        let two = propagate_shapes(
+            &d0,
+            &[(a.clone(), e.clone()), (a.clone(), e.clone())],
+            &w,
+            0.1,
+        );
+        let one = propagate_shapes(&d0, &[(a, e)], &w, 0.2);
+        assert_eq!(two.len(), 3);
+        assert!((&two[2] - &one[1]).amax() < 1e-14);
+        assert!((shape_support(&one[1], &[1.0, 0.0], 0.0) - one[1][(0, 0)].sqrt()).abs() < 1e-15);
+        assert!(shape_support(&DMatrix::zeros(2, 2), &[1.0, 0.0], 1e-12) > 0.0);
+    }
+}
