@@ -212,10 +212,13 @@ impl Store {
         priority: i64,
         problem: &str,
     ) -> StoreResult<JobRecord> {
-        sqlx::query(
+        // RETURNING: the job as inserted (a worker may claim it before a separate read).
+        let row = sqlx::query(concat!(
             "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?)",
-        )
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?) \
+             RETURNING ",
+            job_columns!()
+        ))
         .bind(id)
         .bind(kind)
         .bind(name)
@@ -223,9 +226,9 @@ impl Store {
         .bind(priority)
         .bind(problem)
         .bind(now_rfc3339())
-        .execute(&self.pool)
+        .fetch_one(&self.pool)
         .await?;
-        Ok(self.job(id).await?.expect("just inserted"))
+        Ok(job_from_row(&row))
     }
 
     pub async fn job(&self, id: &str) -> StoreResult<Option<JobRecord>> {
