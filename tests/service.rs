@@ -48,17 +48,32 @@ impl Server {
     }
 
     fn request(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
-        let mut s = TcpStream::connect(&self.addr).unwrap();
+        self.try_request(method, path, body).unwrap()
+    }
+
+    /// A request whose connection may be closed by the server before the whole body is sent
+    /// (it rejects oversized bodies with 413 and closes): then the error, if no answer arrived.
+    fn try_request(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<&str>,
+    ) -> std::io::Result<(u16, Value)> {
+        let mut s = TcpStream::connect(&self.addr)?;
         let body = body.unwrap_or("");
         write!(
             s,
-            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
             self.addr,
             body.len()
-        )
-        .unwrap();
+        )?;
+        let write = s.write_all(body.as_bytes());
         let mut raw = Vec::new();
-        s.read_to_end(&mut raw).unwrap();
+        let read = s.read_to_end(&mut raw);
+        if raw.is_empty() {
+            write?;
+            read?;
+        }
         let text = String::from_utf8(raw).unwrap();
         let (head, rest) = text.split_once("\r\n\r\n").unwrap();
         let status: u16 = head.split(' ').nth(1).unwrap().parse().unwrap();
@@ -70,10 +85,10 @@ impl Server {
         } else {
             rest.to_string()
         };
-        (
+        Ok((
             status,
             serde_json::from_str(&body).unwrap_or(Value::String(body)),
-        )
+        ))
     }
 
     /// The response head of a GET with extra header lines.
@@ -482,8 +497,17 @@ fn bad_input_gets_field_naming_errors_and_stores_nothing() {
         assert_eq!(e["error"]["field"], field, "{e}");
     }
     let huge = format!("{{\"pad\": \"{}\"}}", "x".repeat(5 << 20));
-    let (code, _) = server.request("POST", "/v1/jobs", Some(&huge));
-    assert_eq!(code, 413);
+    // 413, or the connection closed by the server before the body was sent.
+    match server.try_request("POST", "/v1/jobs", Some(&huge)) {
+        Ok((code, _)) => assert_eq!(code, 413),
+        Err(e) => assert!(
+            matches!(
+                e.kind(),
+                std::io::ErrorKind::BrokenPipe | std::io::ErrorKind::ConnectionReset
+            ),
+            "{e}"
+        ),
+    }
     let (code, e) = server.get("/v1/jobs?status=bogus");
     assert_eq!(code, 422);
     assert_eq!(e["error"]["field"], "status");
