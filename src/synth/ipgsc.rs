@@ -22,14 +22,11 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::gsc::{
-    ClosedLoopPoly, GscError, GscLp, GscProblem, GscResult, Setup, closed_loop_poly, csize,
-    solve_gsc_lp,
-};
+use super::gsc::{ClosedLoopPoly, GscError, GscProblem, GscResult, Setup, closed_loop_poly, csize};
 use super::hooks::{Hooks, ProgressReport, no_hooks};
 use super::pgsc::{
     NlpData, NlpSets, ParamReachSetup, PgscOptions, PgscStep, StepOptimization, build_nlp,
-    optimize, parameterized_reach, parameters_from_gsc, pgsc_step, template_for,
+    gsc_guess, optimize, parameterized_reach, pgsc_step, template_for,
 };
 use super::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
 use super::trust_region::{
@@ -389,34 +386,9 @@ pub fn ipgsc_with(
             .collect();
         // GSC initial guess (spec §5.6), with the adapted sets if any were given.
         hooks.report("initial_guess", i, p.steps);
-        let clock = std::time::Instant::now();
-        let lin = setup.linearize(&reference, h * p.substeps)?;
-        let lp = solve_gsc_lp(&GscLp {
-            steps: &lin,
-            substeps: p.substeps,
-            center: rbar.center(),
-            generators: rbar.generators(),
-            targets: &targets,
-            weights: &weights,
-            zeta: g.zeta,
-            input_set: &p.input_set,
-            state_set: g.adapted_state_set.as_ref(),
-            final_set: g.adapted_final_set.as_ref(),
-            sigma: g.sigma,
-            settings: &g.lp,
-        })
-        .map_err(|source| GscError::Lp { step: i, source })?;
-        out.seconds_lp += clock.elapsed().as_secs_f64();
-        out.lp_iterations.push(lp.iterations);
-        out.lp_objectives.push(lp.objective);
-        out.lp_max_slacks.push(lp.max_slack);
-        let mut p0 = Vec::new();
-        for gp in &lp.parameters {
-            let pm = parameters_from_gsc(&template, gp).map_err(GscError::Invalid)?;
-            for q in 0..nu {
-                p0.extend(pm.row(q).iter().cloned());
-            }
-        }
+        let mut p0 = gsc_guess(
+            &setup, p, g, &template, &rbar, &reference, &targets, &weights, &mut out, i,
+        )?;
         let final_set = if i + h == p.steps {
             o.final_set.as_ref()
         } else {

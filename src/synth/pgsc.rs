@@ -780,6 +780,53 @@ fn controller_nlp(sets: &ParamSets, d: &NlpData) -> ControllerNlp {
     build_nlp(ids.len(), &nlp_sets, d, None)
 }
 
+/// The GSC LP of feedback step `step` along `reference` (with the adapted sets, if any),
+/// recorded in `out`, and its law as template parameters (spec §5.6): substep-major, then input
+/// row, then monomial (the order of the parameter ids).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gsc_guess(
+    setup: &Setup,
+    p: &GscProblem,
+    g: &GscOptions,
+    template: &Template,
+    rbar: &Zonotope,
+    reference: &crate::synth::ReferenceTrajectory,
+    targets: &[DVector<f64>],
+    weights: &[f64],
+    out: &mut GscResult,
+    step: usize,
+) -> Result<Vec<f64>, GscError> {
+    let clock = std::time::Instant::now();
+    let lin = setup.linearize(reference, targets.len() * p.substeps)?;
+    let lp = solve_gsc_lp(&GscLp {
+        steps: &lin,
+        substeps: p.substeps,
+        center: rbar.center(),
+        generators: rbar.generators(),
+        targets,
+        weights,
+        zeta: g.zeta,
+        input_set: &p.input_set,
+        state_set: g.adapted_state_set.as_ref(),
+        final_set: g.adapted_final_set.as_ref(),
+        sigma: g.sigma,
+        settings: &g.lp,
+    })
+    .map_err(|source| GscError::Lp { step, source })?;
+    out.seconds_lp += clock.elapsed().as_secs_f64();
+    out.lp_iterations.push(lp.iterations);
+    out.lp_objectives.push(lp.objective);
+    out.lp_max_slacks.push(lp.max_slack);
+    let mut p0 = Vec::new();
+    for gp in &lp.parameters {
+        let pm = parameters_from_gsc(template, gp).map_err(GscError::Invalid)?;
+        for q in 0..pm.nrows() {
+            p0.extend(pm.row(q).iter().cloned());
+        }
+    }
+    Ok(p0)
+}
+
 /// One feedback step's PGSC controller computation (Alg. 2, l. 10–11).
 pub(crate) struct PgscStep<'a> {
     pub setup: &'a Setup,
@@ -901,35 +948,9 @@ pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscRes
             .collect();
         // GSC initial guess (spec §5.6).
         hooks.report("initial_guess", i, p.steps);
-        let clock = std::time::Instant::now();
-        let lin = setup.linearize(&reference, h * p.substeps)?;
-        let lp = solve_gsc_lp(&GscLp {
-            steps: &lin,
-            substeps: p.substeps,
-            center: rbar.center(),
-            generators: rbar.generators(),
-            targets: &targets,
-            weights: &weights,
-            zeta: g.zeta,
-            input_set: &p.input_set,
-            state_set: g.adapted_state_set.as_ref(),
-            final_set: g.adapted_final_set.as_ref(),
-            sigma: g.sigma,
-            settings: &g.lp,
-        })
-        .map_err(|source| GscError::Lp { step: i, source })?;
-        out.seconds_lp += clock.elapsed().as_secs_f64();
-        out.lp_iterations.push(lp.iterations);
-        out.lp_objectives.push(lp.objective);
-        out.lp_max_slacks.push(lp.max_slack);
-        let mut p0 = Vec::new();
-        for gp in &lp.parameters {
-            let pm = parameters_from_gsc(&template, gp).map_err(GscError::Invalid)?;
-            // Substep-major, then input row, then monomial (as the parameter ids).
-            for q in 0..nu {
-                p0.extend(pm.row(q).iter().cloned());
-            }
-        }
+        let p0 = gsc_guess(
+            &setup, p, g, &template, &rbar, &reference, &targets, &weights, &mut out, i,
+        )?;
         // Parameterized reachable set and the NLP.
         let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
             &PgscStep {
