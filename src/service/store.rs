@@ -141,6 +141,18 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
     }
 }
 
+/// A row with the columns `idx, t0, t1, set_json, hull_json`.
+fn stored_set_from_row(r: &sqlx::sqlite::SqliteRow, kind: &'static str) -> StoredSet {
+    StoredSet {
+        kind,
+        index: r.get::<i64, _>("idx") as usize,
+        t0: r.get("t0"),
+        t1: r.get("t1"),
+        set_json: r.get("set_json"),
+        hull_json: r.get("hull_json"),
+    }
+}
+
 fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
     let json = |c: &str| serde_json::from_str(&r.get::<String, _>(c)).unwrap_or_default();
     PrimitiveRecord {
@@ -412,17 +424,9 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| StoredSet {
-                kind: if r.get::<String, _>("kind") == "point" {
-                    "point"
-                } else {
-                    "interval"
-                },
-                index: r.get::<i64, _>("idx") as usize,
-                t0: r.get("t0"),
-                t1: r.get("t1"),
-                set_json: r.get("set_json"),
-                hull_json: r.get("hull_json"),
+            .map(|r| {
+                let point = r.get::<String, _>("kind") == "point";
+                stored_set_from_row(r, if point { "point" } else { "interval" })
             })
             .collect())
     }
@@ -572,14 +576,7 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| StoredSet {
-                kind: "interval",
-                index: r.get::<i64, _>("idx") as usize,
-                t0: r.get("t0"),
-                t1: r.get("t1"),
-                set_json: r.get("set_json"),
-                hull_json: r.get("hull_json"),
-            })
+            .map(|r| stored_set_from_row(r, "interval"))
             .collect())
     }
 
