@@ -277,7 +277,7 @@ fn run(cli: Cli) -> Result<String, String> {
         }
         Command::Control { controller } => {
             let doc = load_controller(&controller)?;
-            control_loop(&doc)
+            control_loop(doc)
         }
         Command::Verify {
             controller,
@@ -527,17 +527,17 @@ fn load_controller(
 struct ControlRequest {
     t: f64,
     x_step: Vec<f64>,
+    /// The current state (ROC, iPROC; piecewise-constant laws ignore it).
     #[serde(default)]
-    #[allow(dead_code)] // piecewise-constant laws use only x_step
     x: Option<Vec<f64>>,
 }
 
 fn control_answer(
-    doc: &reachsynth::synth::problem::ControllerDocument,
+    law: &reachsynth::synth::problem::OnlineLaw,
     v: serde_json::Value,
 ) -> serde_json::Value {
     match serde_json::from_value::<ControlRequest>(v) {
-        Ok(r) => match doc.control(r.t, &r.x_step) {
+        Ok(r) => match law.control(r.t, &r.x_step, r.x.as_deref()) {
             Ok(u) => serde_json::json!({ "u": u }),
             Err(e) => serde_json::json!({ "error": e }),
         },
@@ -546,8 +546,10 @@ fn control_answer(
 }
 
 /// Streams answers: one line per request line, flushed, so a simulator can drive the law.
-fn control_loop(doc: &reachsynth::synth::problem::ControllerDocument) -> Result<String, String> {
+fn control_loop(doc: reachsynth::synth::problem::ControllerDocument) -> Result<String, String> {
     use std::io::{BufRead, Write};
+    let law = reachsynth::synth::problem::OnlineLaw::new(std::sync::Arc::new(doc))?;
+    let doc = &law;
     let stdin = std::io::stdin();
     let mut stdout = std::io::stdout().lock();
     for line in stdin.lock().lines() {

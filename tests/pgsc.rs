@@ -238,7 +238,7 @@ fn quadratic_pgsc_on_van_der_pol_is_verified_by_simulation() {
     let p = &step.parameters[2][0];
     let by_hand =
         2.0 * (p[0] + p[1] * b1 + p[2] * b2 + p[3] * b1 * b1 + p[4] * b1 * b2 + p[5] * b2 * b2);
-    let u = doc.control(0.5 + 2.5 * 0.125, x.as_slice()).unwrap();
+    let u = doc.control(0.5 + 2.5 * 0.125, x.as_slice(), None).unwrap();
     assert!((u[0] - by_hand).abs() < 1e-10, "{} vs {by_hand}", u[0]);
     let report = verify(&doc, 200, 7).unwrap();
     assert!(report.violations.is_empty(), "{:?}", report.violations);

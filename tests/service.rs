@@ -201,7 +201,7 @@ fn round_trip_submit_poll_fetch_control_sets() {
         &json!([{"t": 0.3, "x_step": [1.5, 2.2]}, {"t": 7.0, "x_step": [1.5, 2.2]}]),
     );
     assert_eq!(code, 200);
-    let u = doc.control(0.3, &[1.5, 2.2]).unwrap();
+    let u = doc.control(0.3, &[1.5, 2.2], None).unwrap();
     assert!((answers[0]["u"][0].as_f64().unwrap() - u[0]).abs() < 1e-12);
     assert!(answers[1]["error"].as_str().unwrap().contains("outside"));
     // Reachable sets in a window, projected.

@@ -11,7 +11,8 @@ pub mod tape;
 
 pub use library::{BUILTINS, BuiltinRef, ModelRef, builtin_spec};
 pub use model::{
-    Dims, EvalError, ExprModel, JacobiansXuw, LinearForm, Model, ModelError, ModelSpec, ThirdOrder,
+    Dims, EvalError, ExprModel, FeedbackNames, JacobiansXuw, LinearForm, Model, ModelError,
+    ModelSpec, ThirdOrder,
 };
 pub use simulate::{
     InputLaw, IntegratorSettings, PiecewiseConstant, Signal, SimError, SimulationRequest,

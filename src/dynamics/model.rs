@@ -216,6 +216,127 @@ impl ModelSpec {
     }
 }
 
+/// Names of the variables [`ModelSpec::feedback_extended`] adds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeedbackNames {
+    /// Gain entry `K[i][j]` (input i, state j) is the parameter `gains[i][j]`.
+    pub gains: Vec<Vec<String>>,
+}
+
+impl ModelSpec {
+    /// The closed loop of thesis sec. 6.3.2 with the continuous feedback
+    /// `u = u_ff + K (x − x_ff − e)`: states `[x; x_ff; u_ff]` with
+    /// `ẋ = f(x, u, w)`, `ẋ_ff = f(x_ff, u_ff, 0)`, `u̇_ff = 0`; disturbances `[w; e]`, where
+    /// `e` (one per state) is the error of the online `x_ff` that the verified set covers
+    /// (api/controller.md). The gain entries are parameters (set them in `parameters` before
+    /// compiling). New names get the prefix `ff_`, `err_` or `gain_`, extended with `_` until
+    /// no existing name clashes.
+    pub fn feedback_extended(&self) -> Result<(ModelSpec, FeedbackNames), ModelError> {
+        use std::collections::HashMap;
+        let taken: std::collections::HashSet<String> = self
+            .states
+            .iter()
+            .chain(&self.inputs)
+            .chain(&self.disturbances)
+            .chain(self.parameters.keys())
+            .cloned()
+            .chain(
+                self.definitions
+                    .iter()
+                    .filter_map(|d| d.split_once('=').map(|(lhs, _)| lhs.trim().to_string())),
+            )
+            .collect();
+        let prefix = |base: &str| -> String {
+            let mut p = base.to_string();
+            while taken.iter().any(|n| n.starts_with(&p)) {
+                p.push('_');
+            }
+            p
+        };
+        let (ff, err, gain) = (prefix("ff_"), prefix("err_"), prefix("gain_"));
+        let ff_name = |n: &str| format!("{ff}{n}");
+        let def_names: Vec<String> = self
+            .definitions
+            .iter()
+            .filter_map(|d| d.split_once('=').map(|(lhs, _)| lhs.trim().to_string()))
+            .collect();
+        // The x_ff copy: states and inputs renamed, disturbances 0, definitions renamed.
+        let mut copy: HashMap<String, String> = HashMap::new();
+        for n in self.states.iter().chain(&self.inputs).chain(&def_names) {
+            copy.insert(n.clone(), ff_name(n));
+        }
+        for n in &self.disturbances {
+            copy.insert(n.clone(), "0".into());
+        }
+        let rename = |field: String, src: &str| -> Result<String, ModelError> {
+            super::parse::substitute_names(src, &copy).map_err(|e| ModelError::Invalid {
+                field,
+                message: e.message,
+            })
+        };
+        let nx = self.states.len();
+        let gains: Vec<Vec<String>> = (0..self.inputs.len())
+            .map(|i| {
+                (0..nx)
+                    .map(|j| format!("{gain}{}_{}", i + 1, j + 1))
+                    .collect()
+            })
+            .collect();
+        let errors: Vec<String> = (1..=nx).map(|j| format!("{err}{j}")).collect();
+        let mut out = self.clone();
+        out.name = self.name.as_ref().map(|n| format!("{n}_feedback"));
+        out.states = self
+            .states
+            .iter()
+            .cloned()
+            .chain(self.states.iter().map(|n| ff_name(n)))
+            .chain(self.inputs.iter().map(|n| ff_name(n)))
+            .collect();
+        out.inputs.clear();
+        out.disturbances.extend(errors.iter().cloned());
+        for row in &gains {
+            for g in row {
+                out.parameters.insert(g.clone(), 0.0);
+            }
+        }
+        // u_i = u_ff,i + Σ_j K_ij (x_j − x_ff,j − e_j), then f's definitions on x and u, then
+        // their copies on x_ff and u_ff.
+        let mut definitions: Vec<String> = self
+            .inputs
+            .iter()
+            .zip(&gains)
+            .map(|(u, row)| {
+                let terms: Vec<String> = row
+                    .iter()
+                    .zip(self.states.iter().zip(&errors))
+                    .map(|(g, (x, e))| format!("{g}*({x} - {} - {e})", ff_name(x)))
+                    .collect();
+                format!("{u} = {} + {}", ff_name(u), terms.join(" + "))
+            })
+            .collect();
+        definitions.extend(self.definitions.iter().cloned());
+        for (i, d) in self.definitions.iter().enumerate() {
+            let (lhs, rhs) = d.split_once('=').ok_or_else(|| ModelError::Invalid {
+                field: format!("definitions[{i}]"),
+                message: "expected `name = expression`".into(),
+            })?;
+            definitions.push(format!(
+                "{} = {}",
+                ff_name(lhs.trim()),
+                rename(format!("definitions[{i}]"), rhs)?
+            ));
+        }
+        out.definitions = definitions;
+        let mut dynamics = self.dynamics.clone();
+        for (i, f) in self.dynamics.iter().enumerate() {
+            dynamics.push(rename(format!("dynamics[{i}]"), f)?);
+        }
+        dynamics.extend(std::iter::repeat_n("0".to_string(), self.inputs.len()));
+        out.dynamics = dynamics;
+        Ok((out, FeedbackNames { gains }))
+    }
+}
+
 /// Sparse derivative structure: one tape per order, with the index of every output.
 #[derive(Debug, Clone)]
 struct DerivativeTape<I> {

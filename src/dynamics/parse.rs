@@ -282,6 +282,27 @@ impl Parser<'_> {
     }
 }
 
+/// `src` with every name in `map` replaced by its value (wrapped in parentheses), the rest of
+/// the text unchanged: how derived models copy an equation onto other variables.
+pub fn substitute_names(src: &str, map: &HashMap<String, String>) -> Result<String, ParseError> {
+    let chars: Vec<char> = src.chars().collect();
+    let mut out = String::with_capacity(src.len());
+    let mut copied = 0;
+    for (start, tok) in tokenize(src)? {
+        if let Tok::Name(name) = &tok
+            && let Some(with) = map.get(name)
+        {
+            out.extend(&chars[copied..start]);
+            out.push('(');
+            out.push_str(with);
+            out.push(')');
+            copied = start + name.chars().count();
+        }
+    }
+    out.extend(&chars[copied..]);
+    Ok(out)
+}
+
 /// Parses one expression into `pool`.
 pub fn parse_expression(
     src: &str,
@@ -338,6 +359,23 @@ mod tests {
         ]
         .into_iter()
         .collect()
+    }
+
+    /// Whole names only (not `x` inside `xx` or `exp`), numbers like `2e-3` untouched, and the
+    /// result parses to the substituted value.
+    #[test]
+    fn substitute_names_replaces_whole_names() {
+        let map: HashMap<String, String> = [
+            ("x".to_string(), "y - 1".to_string()),
+            ("xx".to_string(), "0".to_string()),
+        ]
+        .into_iter()
+        .collect();
+        let out = substitute_names("exp(x)*2e-3 + xx + x^2", &map).unwrap();
+        assert_eq!(out, "exp((y - 1))*2e-3 + (0) + (y - 1)^2");
+        let v = eval(&out, 0.0, 3.0);
+        assert!((v - (2f64.exp() * 2e-3 + 4.0)).abs() < 1e-12);
+        assert!(substitute_names("x $ 1", &map).is_err());
     }
 
     fn eval(src: &str, x: f64, y: f64) -> f64 {

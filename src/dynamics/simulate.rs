@@ -308,6 +308,7 @@ pub fn simulate(
             }
             let last = t + h >= t_end - 1e-12 * (t_end - t0).abs().max(1.0);
             let hh = if last { t_end - t } else { h };
+            let mut stage_error = None;
             for s in 1..7 {
                 for i in 0..n {
                     let mut acc = x[i];
@@ -316,10 +317,24 @@ pub fn simulate(
                     }
                     xs[i] = acc;
                 }
-                rhs(t + C[s] * hh, &xs, &mut k[s], &mut u)?;
+                if let Err(e) = rhs(t + C[s] * hh, &xs, &mut k[s], &mut u) {
+                    stage_error = Some(e);
+                    break;
+                }
                 if s == 6 {
                     x_new.copy_from_slice(&xs);
                 }
+            }
+            // A stage outside the model's domain (an overshooting trial step, e.g. a level
+            // below 0 under a square root) rejects the step; only an error at an accepted
+            // state ends the simulation.
+            if let Some(e) = stage_error {
+                traj.rejected_steps += 1;
+                h = hh * 0.2;
+                if h < 1e-14 * t.abs().max(1.0) {
+                    return Err(e);
+                }
+                continue;
             }
             // Error estimate with k7 = f(x_new) (FSAL).
             let mut err = 0.0;

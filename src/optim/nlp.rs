@@ -645,15 +645,16 @@ pub fn solve_monitored(
         let trial_z: Vec<f64> = (0..n)
             .map(|i| (pt.z[i] + step.d[i]).clamp(lo[i], hi[i]))
             .collect();
-        let (ft, gt, ht) = ev.values(&trial_z)?;
-        let mut rho = if pred > 0.0 {
-            (phi - (ft + nu * l1_violation(&gt, &ht))) / pred
-        } else {
-            -1.0
+        // A trial point where the problem cannot be evaluated (e.g. outside the domain of a
+        // square root) is a rejected step: the radius shrinks, the iterate stays.
+        let trial = ev.values(&trial_z).ok();
+        let mut rho = match &trial {
+            Some((ft, gt, ht)) if pred > 0.0 => (phi - (ft + nu * l1_violation(gt, ht))) / pred,
+            _ => -1.0,
         };
         let mut accepted_z = trial_z;
         let mut accepted_d = step.d.clone();
-        if rho < 0.1 && pred > 0.0 {
+        if let Some((_, gt, ht)) = trial.as_ref().filter(|_| rho < 0.1 && pred > 0.0) {
             // Second-order correction: constants g(z+d) − J d, same model.
             let jg = j_times(&pt.jg, &step.d, mg);
             let jh = j_times(&pt.jh, &step.d, mh);
@@ -663,8 +664,9 @@ pub fn solve_monitored(
                 let z2: Vec<f64> = (0..n)
                     .map(|i| (pt.z[i] + soc.d[i]).clamp(lo[i], hi[i]))
                     .collect();
-                let (f2, g2, h2) = ev.values(&z2)?;
-                let rho2 = (phi - (f2 + nu * l1_violation(&g2, &h2))) / pred;
+                let rho2 = ev.values(&z2).map_or(f64::NEG_INFINITY, |(f2, g2, h2)| {
+                    (phi - (f2 + nu * l1_violation(&g2, &h2))) / pred
+                });
                 if rho2 > rho {
                     rho = rho2;
                     accepted_z = z2;

@@ -16,7 +16,7 @@ use super::jobs::{WorkerPool, new_id};
 use super::store::{STATUSES, Store, StoredSet};
 use crate::reach::{ReachError, ReachProblem, validate as validate_reach};
 use crate::sets::Set;
-use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, prepare};
+use crate::synth::problem::{ControllerDocument, OnlineLaw, SynthError, SynthesisProblem, prepare};
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -25,7 +25,7 @@ pub struct AppState {
     pub pool: Arc<WorkerPool>,
     pub metrics: Arc<super::metrics::Metrics>,
     /// Parsed controller documents by primitive id (primitives never change once stored).
-    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<ControllerDocument>>>>,
+    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<OnlineLaw>>>>,
     /// Parsed initial sets with their box hulls by primitive id, for `contains_state`.
     pub initial_sets: Arc<std::sync::Mutex<HashMap<String, Arc<IndexedSet>>>>,
 }
@@ -835,7 +835,7 @@ async fn get_primitive(State(s): State<AppState>, Path(id): Path<String>) -> Api
 /// [`LAW_CACHE`] entries, emptied when full.
 const LAW_CACHE: usize = 256;
 
-async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<ControllerDocument>> {
+async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<OnlineLaw>> {
     if let Some(d) = s.laws.lock().expect("law cache").get(id) {
         return Ok(Arc::clone(d));
     }
@@ -847,12 +847,13 @@ async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<ControllerDocum
     let doc: Arc<ControllerDocument> = Arc::new(
         serde_json::from_str(&doc).map_err(|e| internal(format!("stored document: {e}")))?,
     );
+    let law = Arc::new(OnlineLaw::new(doc).map_err(|e| internal(format!("stored document: {e}")))?);
     let mut cache = s.laws.lock().expect("law cache");
     if cache.len() >= LAW_CACHE {
         cache.clear();
     }
-    cache.insert(id.to_string(), Arc::clone(&doc));
-    Ok(doc)
+    cache.insert(id.to_string(), Arc::clone(&law));
+    Ok(law)
 }
 
 /// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
@@ -899,11 +900,14 @@ async fn control(
     let doc = controller_law(&s, &id).await?;
     let answer = |r: &Value| -> Value {
         let t = r.get("t").and_then(Value::as_f64);
-        let x: Option<Vec<f64>> = r
+        let x_step: Option<Vec<f64>> = r
             .get("x_step")
             .and_then(|v| serde_json::from_value(v.clone()).ok());
-        match (t, x) {
-            (Some(t), Some(x)) => match doc.control(t, &x) {
+        let x: Option<Vec<f64>> = r
+            .get("x")
+            .and_then(|v| serde_json::from_value(v.clone()).ok());
+        match (t, x_step) {
+            (Some(t), Some(x_step)) => match doc.control(t, &x_step, x.as_deref()) {
                 Ok(u) => json!({"u": u}),
                 Err(e) => json!({"error": e}),
             },

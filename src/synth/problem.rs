@@ -10,8 +10,11 @@ use super::gsc::{
 use super::hooks::{Hooks, no_hooks};
 use super::ipgsc::{InitialGuess, IpgscOptions, TrustRegionStep, ipgsc_with};
 use super::pgsc::{PgscOptions, pgsc_with};
+use super::roc::{
+    FeedbackResult, RocOptions, WeightSearchIteration, WeightSearchSettings, roc_with,
+};
 use super::trust_region::{TrustRegionIteration, TrustRegionSettings};
-use crate::dynamics::ModelRef;
+use crate::dynamics::{ExprModel, InputLaw, IntegratorSettings, ModelRef, PiecewiseConstant};
 use crate::reach::TimedSet;
 use crate::sets::{HPolytope, Set, Zonotope};
 
@@ -22,6 +25,7 @@ pub enum SynthAlgorithm {
     Gsc,
     Pgsc,
     Ipgsc,
+    Roc,
 }
 
 impl SynthAlgorithm {
@@ -30,6 +34,7 @@ impl SynthAlgorithm {
             SynthAlgorithm::Gsc => "gsc",
             SynthAlgorithm::Pgsc => "pgsc",
             SynthAlgorithm::Ipgsc => "ipgsc",
+            SynthAlgorithm::Roc => "roc",
         }
     }
 }
@@ -132,6 +137,23 @@ pub struct SynthOptions {
     /// iPGSC: where the trust region starts in every feedback step.
     #[serde(default = "default_initial_guess")]
     pub initial_guess: InitialGuess,
+    /// ROC: Ũ ⊆ U for the feedforward, given as a set, or as a factor that shrinks U about the
+    /// centre of its interval hull (default 0.9, AROC's default; only one of the two).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tightened_input_set: Option<Set>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_tightening: Option<f64>,
+    /// ROC: the search over the LQR weights (6.16).
+    #[serde(default)]
+    pub feedback_weights: WeightSearchSettings,
+    /// ROC: most reachability steps per substep; gains whose closed loop needs more
+    /// (`‖A + BK‖∞ Δt ≤ 1`) count as failed (default 5 × reach_steps_per_substep).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_reach_steps_per_substep: Option<usize>,
+    /// ROC, iPROC: bound ε of the online x_ff error per state, covered by the verified sets
+    /// (default 10⁻⁶·max(1, |c_i| + Σ|G_ik|) of X(0); api/controller.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_tolerance: Option<Vec<f64>>,
 }
 
 fn default_initial_guess() -> InitialGuess {
@@ -223,6 +245,23 @@ pub struct ControllerData {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_scaling: Option<InputScaling>,
     pub feedback_steps: Vec<FeedbackStep>,
+    /// ROC, iPROC: the continuous feedback `K^{(j)}(x − x_ff)` added to the feedforward.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub continuous_feedback: Option<ContinuousFeedback>,
+}
+
+/// The continuous feedback of ROC and iPROC (thesis (6.1)): on substep `j`,
+/// `u = u_ff^{(j)} + gains[j] (x − x_ff)`, with `x_ff` the undisturbed trajectory from
+/// `x_step` under the feedforward (api/controller.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ContinuousFeedback {
+    /// `K^{(j)}` per substep, row by row (n_u rows of n_x entries).
+    pub gains: Vec<Vec<Vec<f64>>>,
+    /// The LQR weights `diag(Q)`, `diag(R)` the gains come from.
+    pub q: Vec<f64>,
+    pub r: Vec<f64>,
+    /// ε: the verified sets cover any online `x_ff` within `|e_i| ≤ ε_i` of the exact one.
+    pub tracking_tolerance: Vec<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -244,6 +283,13 @@ pub struct Metrics {
     /// iPGSC: the trust-region history of every feedback step (thesis Fig. 5.11).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trust_region: Vec<TrustRegionReport>,
+    /// ROC: the search over the LQR weights, every poll; closed-loop runs and threads.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub feedback_weights: Vec<WeightSearchIteration>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop_evaluations: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
 }
 
 /// The trust-region loop of one feedback step: J of the initial guess and of the result, why
@@ -353,15 +399,20 @@ pub fn synthesize_with(
 ) -> Result<ControllerDocument, SynthError> {
     let start = std::time::Instant::now();
     let prepared = prepare(p)?;
+    let failed = |e: GscError| match e {
+        GscError::Cancelled { .. } => SynthError::Cancelled,
+        e => SynthError::Failed(e.to_string()),
+    };
     let (r, history) = match &prepared.algorithm {
         Prepared::Gsc(go) => gsc_with(&prepared.problem, go, hooks).map(|r| (r, Vec::new())),
         Prepared::Pgsc(po) => pgsc_with(&prepared.problem, po, hooks).map(|r| (r, Vec::new())),
         Prepared::Ipgsc(io) => ipgsc_with(&prepared.problem, io, hooks),
+        Prepared::Roc(ro) => {
+            let r = roc_with(&prepared.problem, ro, hooks).map_err(failed)?;
+            return Ok(feedback_document(p, &r, start));
+        }
     }
-    .map_err(|e| match e {
-        GscError::Cancelled { .. } => SynthError::Cancelled,
-        e => SynthError::Failed(e.to_string()),
-    })?;
+    .map_err(failed)?;
     let mut doc = document(
         p,
         &r,
@@ -395,6 +446,7 @@ pub enum Prepared {
     Gsc(GscOptions),
     Pgsc(PgscOptions),
     Ipgsc(Box<IpgscOptions>),
+    Roc(Box<RocOptions>),
 }
 
 /// Checks every field of a problem (dimensions, sizes, options) without running anything;
@@ -441,6 +493,12 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     }
     if p.steps == 0 || p.steps > 1000 {
         return Err(field("steps", "must be in 1..=1000"));
+    }
+    if p.algorithm == SynthAlgorithm::Roc && p.steps != 1 {
+        return Err(field(
+            "steps",
+            "ROC has one feedback step (m_s = 1, thesis sec. 6.1); use substeps for m_c",
+        ));
     }
     if p.substeps == 0 || p.substeps > 1000 {
         return Err(field("substeps", "must be in 1..=1000"));
@@ -508,6 +566,18 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             ));
         }
     };
+    if p.algorithm != SynthAlgorithm::Roc
+        && (o.tightened_input_set.is_some()
+            || o.input_tightening.is_some()
+            || o.tracking_tolerance.is_some()
+            || o.max_reach_steps_per_substep.is_some()
+            || o.feedback_weights != WeightSearchSettings::default())
+    {
+        return Err(field(
+            "options",
+            "tightened_input_set, input_tightening, tracking_tolerance, max_reach_steps_per_substep and feedback_weights are ROC options",
+        ));
+    }
     if closed_loop == ClosedLoopMethod::Lin && p.algorithm != SynthAlgorithm::Gsc {
         return Err(field(
             "options.closed_loop",
@@ -587,6 +657,67 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             final_set: xf_set.clone(),
             initial_guess: o.initial_guess,
         })),
+        SynthAlgorithm::Roc => {
+            if closed_loop == ClosedLoopMethod::Lin {
+                return Err(field(
+                    "options.closed_loop",
+                    "ROC verifies the continuous feedback with polynomial zonotopes (\"poly\")",
+                ));
+            }
+            o.feedback_weights
+                .validate(nx, nu)
+                .map_err(|(f, m)| field(&format!("options.feedback_weights.{f}"), m))?;
+            let tightened = match (&o.tightened_input_set, o.input_tightening) {
+                (Some(_), Some(_)) => {
+                    return Err(field(
+                        "options.input_tightening",
+                        "give tightened_input_set or input_tightening, not both",
+                    ));
+                }
+                (Some(s), None) => {
+                    let h = as_polytope("options.tightened_input_set", s)?;
+                    if h.dim() != nu {
+                        return Err(field(
+                            "options.tightened_input_set",
+                            format!("dimension {} ≠ {nu} inputs", h.dim()),
+                        ));
+                    }
+                    h
+                }
+                (None, f) => {
+                    let f = f.unwrap_or(DEFAULT_INPUT_TIGHTENING);
+                    if !(f > 0.0 && f <= 1.0) {
+                        return Err(field("options.input_tightening", "must be in (0, 1]"));
+                    }
+                    shrink_about_center(&u, f).map_err(|e| field("input_set", e.to_string()))?
+                }
+            };
+            let eps = tracking_tolerance(o, &gp.initial_set)?;
+            let max_reach_steps = o
+                .max_reach_steps_per_substep
+                .unwrap_or(5 * o.reach_steps_per_substep);
+            if max_reach_steps < o.reach_steps_per_substep
+                || max_reach_steps > crate::synth::feedback::MAX_STEPS_PER_INTERVAL
+            {
+                return Err(field(
+                    "options.max_reach_steps_per_substep",
+                    format!(
+                        "must be in reach_steps_per_substep..={}",
+                        crate::synth::feedback::MAX_STEPS_PER_INTERVAL
+                    ),
+                ));
+            }
+            Prepared::Roc(Box::new(RocOptions {
+                gsc: go,
+                tightened_input_set: tightened,
+                state_set: x_set.clone(),
+                final_set: xf_set.clone(),
+                sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
+                tracking_tolerance: eps,
+                max_reach_steps,
+                search: o.feedback_weights.clone(),
+            }))
+        }
     };
     Ok(PreparedProblem {
         problem: gp,
@@ -594,6 +725,34 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         state_set: x_set,
         final_set: xf_set,
     })
+}
+
+/// ROC's default Ũ = 0.9 U (AROC's default tightening).
+pub const DEFAULT_INPUT_TIGHTENING: f64 = 0.9;
+
+/// `{c + f (u − c) : u ∈ U}` with `c` the centre of U's interval hull.
+fn shrink_about_center(u: &HPolytope, f: f64) -> Result<HPolytope, crate::sets::SetError> {
+    let hull = u.interval_hull()?;
+    let c = (hull.lower() + hull.upper()) * 0.5;
+    // A (c + f(u − c)) ≤ b  ⇔  A u' ≤ f b + (1 − f) A c for u' in the shrunk set.
+    let b = u.b() * f + (u.a() * &c) * (1.0 - f);
+    HPolytope::new(u.a().clone(), b)
+}
+
+/// ε of the online x_ff (the option or [`crate::synth::feedback::default_tracking_tolerance`]).
+fn tracking_tolerance(o: &SynthOptions, x0: &Zonotope) -> Result<DVector<f64>, SynthError> {
+    match &o.tracking_tolerance {
+        Some(v) => {
+            if v.len() != x0.dim() || v.iter().any(|e| !(*e > 0.0 && e.is_finite())) {
+                return Err(field(
+                    "options.tracking_tolerance",
+                    format!("needs {} positive finite entries", x0.dim()),
+                ));
+            }
+            Ok(DVector::from_column_slice(v))
+        }
+        None => Ok(crate::synth::feedback::default_tracking_tolerance(x0)),
+    }
 }
 
 fn document(
@@ -653,21 +812,7 @@ fn document(
             .enumerate()
             .map(|(i, z)| timed(vec![(i + 1) as f64 * ts], z)),
     );
-    let mut problem = p.clone();
-    // Echo the defaults that depend on the problem.
-    problem.options.sigma = Some(problem.options.sigma.unwrap_or(default_sigma(p.algorithm)));
-    if problem.options.weights.is_none() {
-        let h = problem.options.horizon;
-        problem.options.weights =
-            Some((0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect());
-    }
-    let nx = p.target.len();
-    if problem.options.q_ref.is_none() {
-        problem.options.q_ref = Some(vec![100.0; nx]);
-    }
-    if problem.options.r_ref.is_none() {
-        problem.options.r_ref = Some(vec![0.01; u.dim()]);
-    }
+    let problem = echoed_problem(p, u.dim());
     ControllerDocument {
         format: CONTROLLER_FORMAT.into(),
         version: CONTROLLER_FORMAT_VERSION,
@@ -685,6 +830,7 @@ fn document(
                 generators: rows(&r.template.input_generators),
             }),
             feedback_steps,
+            continuous_feedback: None,
         },
         time_interval_sets: r
             .time_interval_sets
@@ -721,14 +867,346 @@ fn document(
                 })
                 .collect(),
             trust_region: Vec::new(),
+            feedback_weights: Vec::new(),
+            closed_loop_evaluations: None,
+            threads: None,
         },
     }
 }
 
+fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| m.row(i).iter().cloned().collect())
+        .collect()
+}
+
+/// Echoes the defaults that depend on the problem.
+fn echoed_problem(p: &SynthesisProblem, nu: usize) -> SynthesisProblem {
+    let mut problem = p.clone();
+    problem.options.sigma = Some(problem.options.sigma.unwrap_or(default_sigma(p.algorithm)));
+    if problem.options.weights.is_none() {
+        let h = problem.options.horizon;
+        problem.options.weights =
+            Some((0..h).map(|k| if k + 1 == h { 1.0 } else { 0.0 }).collect());
+    }
+    let nx = p.target.len();
+    if problem.options.q_ref.is_none() {
+        problem.options.q_ref = Some(vec![100.0; nx]);
+    }
+    if problem.options.r_ref.is_none() {
+        problem.options.r_ref = Some(vec![0.01; nu]);
+    }
+    problem
+}
+
+/// The document of a ch. 6 controller (ROC, iPROC): one feedback step whose substeps carry the
+/// feedforward parameters, plus the continuous feedback.
+fn feedback_document(
+    p: &SynthesisProblem,
+    r: &FeedbackResult,
+    start: std::time::Instant,
+) -> ControllerDocument {
+    let tf = p.time_horizon;
+    let tc = tf / p.substeps as f64;
+    let check = |margin: f64| Check {
+        satisfied: margin >= 0.0,
+        margin,
+    };
+    let input = check(r.input_margin);
+    let state = r.state_margin.map(check);
+    let final_check = r.final_margin.map(check);
+    let valid = input.satisfied
+        && state.as_ref().is_none_or(|c| c.satisfied)
+        && final_check.as_ref().is_none_or(|c| c.satisfied);
+    let par = &r.parallelotope;
+    let mut problem = echoed_problem(p, r.r.len());
+    if problem.algorithm == SynthAlgorithm::Roc && problem.options.tightened_input_set.is_none() {
+        problem.options.input_tightening = Some(
+            problem
+                .options
+                .input_tightening
+                .unwrap_or(DEFAULT_INPUT_TIGHTENING),
+        );
+    }
+    problem.options.tracking_tolerance = Some(r.tracking_tolerance.iter().cloned().collect());
+    if problem.algorithm == SynthAlgorithm::Roc {
+        problem.options.max_reach_steps_per_substep = Some(
+            problem
+                .options
+                .max_reach_steps_per_substep
+                .unwrap_or(5 * problem.options.reach_steps_per_substep),
+        );
+    }
+    if problem.options.feedback_weights.threads == 0 {
+        problem.options.feedback_weights.threads = r.threads;
+    }
+    ControllerDocument {
+        format: CONTROLLER_FORMAT.into(),
+        version: CONTROLLER_FORMAT_VERSION,
+        reachsynth_version: env!("CARGO_PKG_VERSION").into(),
+        problem,
+        controller: ControllerData {
+            kind: p.algorithm.name().into(),
+            steps: 1,
+            substeps: p.substeps,
+            step_duration: tf,
+            substep_duration: tc,
+            exponents: Some(r.template.exponents.clone()),
+            input_scaling: Some(InputScaling {
+                center: r.template.input_center.iter().cloned().collect(),
+                generators: matrix_rows(&r.template.input_generators),
+            }),
+            feedback_steps: vec![FeedbackStep {
+                t: [0.0, tf],
+                center: par.center().iter().cloned().collect(),
+                inverse_generators: matrix_rows(
+                    &par.generators()
+                        .clone()
+                        .try_inverse()
+                        .unwrap_or_else(|| DMatrix::from_element(par.dim(), par.dim(), f64::NAN)),
+                ),
+                parameters: r.parameters.iter().map(matrix_rows).collect(),
+            }],
+            continuous_feedback: Some(ContinuousFeedback {
+                gains: r.gains.iter().map(matrix_rows).collect(),
+                q: r.q.iter().cloned().collect(),
+                r: r.r.iter().cloned().collect(),
+                tracking_tolerance: r.tracking_tolerance.iter().cloned().collect(),
+            }),
+        },
+        time_interval_sets: r
+            .closed_loop
+            .time_interval
+            .iter()
+            .map(|(a, b, z)| timed(vec![*a, *b], z))
+            .collect(),
+        time_point_sets: vec![timed(vec![0.0], par), timed(vec![tf], &r.closed_loop.end)],
+        final_set: Set::Zonotope(r.closed_loop.end.clone()),
+        checks: Checks {
+            input,
+            state,
+            final_set: final_check,
+            valid,
+        },
+        metrics: Metrics {
+            csize: r.csize,
+            seconds_reference: r.seconds_reference,
+            seconds_lp: r.seconds_lp,
+            seconds_reach: r.seconds_reach,
+            seconds_total: start.elapsed().as_secs_f64(),
+            lp_iterations: vec![r.lp_iterations],
+            reference_nlp_iterations: r.reference.nlp_iterations,
+            seconds_param_reach: None,
+            seconds_nlp: None,
+            controller_nlp: Vec::new(),
+            trust_region: Vec::new(),
+            feedback_weights: r.history.clone(),
+            closed_loop_evaluations: Some(r.evaluations),
+            threads: Some(r.threads),
+        },
+    }
+}
+
+/// Integrator settings of the online `x_ff` (api/controller.md): the answer comes from the
+/// fine run; the coarse run (100× looser) must agree within ε/10 in every entry, so the error
+/// of the fine run is, by the usual asymptotics of DOPRI5, far inside the covered ε.
+fn tracking_integrators(eps: &[f64]) -> (IntegratorSettings, IntegratorSettings) {
+    let atol = eps.iter().cloned().fold(f64::INFINITY, f64::min) * 1e-3;
+    let fine = IntegratorSettings {
+        rtol: 1e-11,
+        atol: atol * 1e-2,
+        ..IntegratorSettings::default()
+    };
+    let coarse = IntegratorSettings {
+        rtol: 1e-9,
+        atol,
+        ..IntegratorSettings::default()
+    };
+    (fine, coarse)
+}
+
+/// A controller document ready for online use: the model compiled once when the law needs
+/// it (ROC, iPROC integrate `x_ff`).
+pub struct OnlineLaw {
+    pub doc: std::sync::Arc<ControllerDocument>,
+    model: Option<ExprModel>,
+}
+
+impl OnlineLaw {
+    pub fn new(doc: std::sync::Arc<ControllerDocument>) -> Result<OnlineLaw, String> {
+        let model = match &doc.controller.continuous_feedback {
+            Some(_) => Some(
+                doc.problem
+                    .model
+                    .compile()
+                    .map_err(|e| format!("model: {e}"))?,
+            ),
+            None => None,
+        };
+        Ok(OnlineLaw { doc, model })
+    }
+
+    /// See [`ControllerDocument::control`].
+    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, String> {
+        self.doc.control_with(self.model.as_ref(), t, x_step, x)
+    }
+}
+
+/// The law of a ch. 6 controller along one run: `u(t, x) = u_ff^{(j)} + K^{(j)}(x − x_ff(t))`.
+pub struct TrackingLaw {
+    feedforward: Vec<Vec<f64>>,
+    gains: Vec<DMatrix<f64>>,
+    tc: f64,
+    tracked: crate::dynamics::Trajectory,
+}
+
+impl TrackingLaw {
+    fn substep(&self, t: f64) -> usize {
+        ((t / self.tc).floor().max(0.0) as usize).min(self.gains.len() - 1)
+    }
+    /// `x_ff(t)`.
+    pub fn tracked_state(&self, t: f64) -> Vec<f64> {
+        self.tracked.at(t)
+    }
+}
+
+impl InputLaw for TrackingLaw {
+    fn dim(&self) -> usize {
+        self.feedforward[0].len()
+    }
+    fn input(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        let j = self.substep(t);
+        let xff = self.tracked.at(t);
+        let k = &self.gains[j];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.feedforward[j][i]
+                + (0..x.len())
+                    .map(|q| k[(i, q)] * (x[q] - xff[q]))
+                    .sum::<f64>();
+        }
+    }
+    fn breakpoints(&self) -> Vec<f64> {
+        (1..self.gains.len()).map(|j| j as f64 * self.tc).collect()
+    }
+}
+
 impl ControllerDocument {
-    /// The online law (api/controller.md): `u` for time `t` and the state `x_step` measured at
+    /// The online law (api/controller.md): `u` for time `t`, the state `x_step` measured at
+    /// the start of the feedback step containing `t`, and (ROC, iPROC) the current state `x`.
+    /// Piecewise-constant laws cost `O(n_x² + n_u n_x)`; ROC and iPROC also integrate `x_ff`
+    /// over `[0, t]` (compile the model once with [`OnlineLaw`] for repeated calls).
+    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, String> {
+        match &self.controller.continuous_feedback {
+            Some(_) => {
+                let model = self
+                    .problem
+                    .model
+                    .compile()
+                    .map_err(|e| format!("model: {e}"))?;
+                self.control_with(Some(&model), t, x_step, x)
+            }
+            None => self.feedforward(t, x_step),
+        }
+    }
+
+    fn control_with(
+        &self,
+        model: Option<&ExprModel>,
+        t: f64,
+        x_step: &[f64],
+        x: Option<&[f64]>,
+    ) -> Result<Vec<f64>, String> {
+        let u_ff = self.feedforward(t, x_step)?;
+        let (Some(fb), Some(model)) = (&self.controller.continuous_feedback, model) else {
+            return Ok(u_ff);
+        };
+        let x = x.ok_or("x: the current state is required by this controller (ROC, iPROC)")?;
+        let n = x_step.len();
+        if x.len() != n || x.iter().any(|v| !v.is_finite()) {
+            return Err(format!("x needs {n} finite entries"));
+        }
+        let law = self.tracking_law(model, x_step, t.max(0.0))?;
+        let j = law.substep(t);
+        let k = law.gains[j].clone();
+        if fb.gains.get(j).is_none() {
+            return Err(format!("continuous_feedback has no gain for substep {j}"));
+        }
+        let xff = law.tracked_state(t);
+        Ok((0..u_ff.len())
+            .map(|i| u_ff[i] + (0..n).map(|q| k[(i, q)] * (x[q] - xff[q])).sum::<f64>())
+            .collect())
+    }
+
+    /// The tracking law of a run from `x_step` (ROC, iPROC), with `x_ff` integrated up to
+    /// `until` and checked against the coarse run (api/controller.md).
+    pub fn tracking_law(
+        &self,
+        model: &ExprModel,
+        x_step: &[f64],
+        until: f64,
+    ) -> Result<TrackingLaw, String> {
+        let c = &self.controller;
+        let fb = c
+            .continuous_feedback
+            .as_ref()
+            .ok_or("the controller has no continuous feedback")?;
+        let n = x_step.len();
+        if fb.gains.len() != c.substeps
+            || fb.tracking_tolerance.len() != n
+            || fb.gains.iter().any(|k| k.iter().any(|row| row.len() != n))
+        {
+            return Err(format!(
+                "continuous_feedback needs {} gains of n_x = {n} columns and {n} tolerances",
+                c.substeps
+            ));
+        }
+        let tc = c.substep_duration;
+        let feedforward = (0..c.substeps)
+            .map(|j| self.feedforward((j as f64 + 0.5) * tc, x_step))
+            .collect::<Result<Vec<_>, _>>()?;
+        let gains: Vec<DMatrix<f64>> = fb
+            .gains
+            .iter()
+            .map(|k| DMatrix::from_row_iterator(k.len(), n, k.iter().flatten().cloned()))
+            .collect();
+        let signal = PiecewiseConstant {
+            times: (0..c.substeps).map(|j| j as f64 * tc).collect(),
+            values: feedforward.clone(),
+        };
+        let nw = crate::dynamics::Model::dims(model).disturbances;
+        let w = PiecewiseConstant::constant(0.0, vec![0.0; nw]);
+        let until = until.min(tc * c.substeps as f64);
+        let (fine, coarse) = tracking_integrators(&fb.tracking_tolerance);
+        let run = |s: &IntegratorSettings| {
+            crate::dynamics::simulate(model, x_step, &signal, &w, 0.0, until, s)
+                .map_err(|e| format!("x_ff: {e}"))
+        };
+        let tracked = run(&fine)?;
+        let check = run(&coarse)?;
+        for k in 0..=16 {
+            let t = until * k as f64 / 16.0;
+            let (a, b) = (tracked.at(t), check.at(t));
+            for i in 0..n {
+                if (a[i] - b[i]).abs() > 0.1 * fb.tracking_tolerance[i] {
+                    return Err(format!(
+                        "x_ff: the integration error estimate {:.2e} of state {i} at t = {t} exceeds a tenth of the covered tracking_tolerance {:.2e}",
+                        (a[i] - b[i]).abs(),
+                        fb.tracking_tolerance[i]
+                    ));
+                }
+            }
+        }
+        Ok(TrackingLaw {
+            feedforward,
+            gains,
+            tc,
+            tracked,
+        })
+    }
+
+    /// The feedforward part of the law: `u` for time `t` and the state `x_step` measured at
     /// the start of the feedback step containing `t`. `O(n_x² + n_u n_x)`.
-    pub fn control(&self, t: f64, x_step: &[f64]) -> Result<Vec<f64>, String> {
+    pub fn feedforward(&self, t: f64, x_step: &[f64]) -> Result<Vec<f64>, String> {
         let c = &self.controller;
         let tf = c.step_duration * c.steps as f64;
         let tol = 1e-9 * tf.max(1.0);
@@ -815,6 +1293,72 @@ pub struct VerifyReport {
     pub violations: Vec<String>,
 }
 
+/// One sampled state of [`verify`] against the time-interval sets covering `t` and X.
+#[allow(clippy::type_complexity)]
+fn check_sampled_state(
+    report: &mut VerifyReport,
+    sets: &[(
+        f64,
+        f64,
+        Zonotope,
+        crate::sets::IntervalBox,
+        crate::sets::containment::FactorNormBound,
+    )],
+    x_set: Option<&HPolytope>,
+    run: usize,
+    t: f64,
+    xt: &DVector<f64>,
+) -> Result<(), String> {
+    let note = |r: &mut VerifyReport, msg: String| {
+        if r.violations.len() < 20 {
+            r.violations.push(msg);
+        }
+    };
+    let mut best = f64::INFINITY;
+    for (a, b, z, hull, bound) in sets {
+        if *a <= t + 1e-12 && t <= *b + 1e-12 {
+            // Box hull (necessary), minimum-2-norm factors (sufficient), LP (exact).
+            let norm = if !hull.contains_point_tol(xt, 1e-9) {
+                f64::INFINITY
+            } else if let Some(u) = bound.upper(xt).filter(|u| *u <= 1.0) {
+                u
+            } else if bound.shows_inside(z, xt, 30) {
+                1.0
+            } else {
+                z.factor_norm_of(xt).map_err(|e| e.to_string())?
+            };
+            best = best.min(norm);
+            if best <= 1.0 {
+                break;
+            }
+        }
+    }
+    report.checked_states += 1;
+    if best > report.worst_set_norm {
+        report.worst_set_norm = best;
+    }
+    if best > 1.0 + 1e-7 {
+        note(
+            report,
+            format!(
+                "sample {run}: x({t}) = {:?} outside the verified set",
+                xt.as_slice()
+            ),
+        );
+    }
+    if let (Some(xs), Some(w)) = (x_set, report.worst_state_violation.as_mut()) {
+        let v = xs.max_violation(xt).map_err(|e| e.to_string())?;
+        *w = w.max(v);
+        if v > 1e-9 {
+            note(
+                report,
+                format!("sample {run}: x({t}) violates X by {v:.3e}"),
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Closed-loop random simulation of a controller document with DOPRI5: `samples` initial states
 /// from X(0) (vertices among them), piecewise-constant disturbances from W with extreme values,
 /// every sample checked against the time-interval set covering its time (exact zonotope
@@ -858,6 +1402,7 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
         .sample(&mut rng, samples, 0.4)
         .map_err(|e| e.to_string())?;
     let c = &doc.controller;
+    let tracking_model = doc.controller.continuous_feedback.as_ref().map(|_| &model);
     let mut report = VerifyReport {
         samples,
         checked_states: 0,
@@ -875,13 +1420,26 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
     };
     for (run, x0) in x0s.iter().enumerate() {
         let mut x = x0.iter().cloned().collect::<Vec<f64>>();
-        for i in 0..c.steps {
-            let t0 = i as f64 * c.step_duration;
-            let t1 = t0 + c.step_duration;
-            let mut values = Vec::with_capacity(c.substeps);
-            for j in 0..c.substeps {
-                let t = t0 + (j as f64 + 0.5) * c.substep_duration;
-                let u = doc.control(t, &x)?;
+        if let Some(model) = tracking_model {
+            // ROC, iPROC: the continuous law along the run, x_ff integrated as online.
+            let tf = c.step_duration;
+            let law = doc.tracking_law(model, &x, tf)?;
+            let w = match &p.disturbance_set {
+                Some(s) => {
+                    random_piecewise_constant(s, 0.0, tf, (1 + run % 6) * c.substeps, 0.7, &mut rng)
+                        .map_err(|e| e.to_string())?
+                }
+                None => PiecewiseConstant::constant(0.0, vec![0.0; dims.disturbances]),
+            };
+            let tr = simulate(model, &x, &law, &w, 0.0, tf, &IntegratorSettings::default())
+                .map_err(|e| e.to_string())?;
+            let checks = 24 * c.substeps;
+            let mut u = vec![0.0; dims.inputs];
+            for k in 0..=checks {
+                let t = tf * k as f64 / checks as f64;
+                let xt = DVector::from_vec(tr.at(t));
+                check_sampled_state(&mut report, &sets, x_set.as_ref(), run, t, &xt)?;
+                law.input(t.min(tf.next_down()), xt.as_slice(), &mut u);
                 let viol = u_set
                     .max_violation(&DVector::from_column_slice(&u))
                     .map_err(|e| e.to_string())?;
@@ -893,76 +1451,57 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                         format!("sample {run}: u = {u:?} at t = {t} violates U by {viol:.3e}"),
                     );
                 }
-                values.push(u);
-            }
-            let signal = PiecewiseConstant {
-                times: (0..c.substeps)
-                    .map(|j| t0 + j as f64 * c.substep_duration)
-                    .collect(),
-                values,
-            };
-            let w = match &p.disturbance_set {
-                Some(s) => random_piecewise_constant(s, t0, t1, 1 + run % 6, 0.7, &mut rng)
-                    .map_err(|e| e.to_string())?,
-                None => PiecewiseConstant::constant(t0, vec![0.0; dims.disturbances]),
-            };
-            let tr = simulate(
-                &model,
-                &x,
-                &signal,
-                &w,
-                t0,
-                t1,
-                &IntegratorSettings::default(),
-            )
-            .map_err(|e| e.to_string())?;
-            for k in 0..=24 {
-                let t = t0 + c.step_duration * k as f64 / 24.0;
-                let xt = DVector::from_vec(tr.at(t));
-                let mut best = f64::INFINITY;
-                for (a, b, z, hull, bound) in &sets {
-                    if *a <= t + 1e-12 && t <= *b + 1e-12 {
-                        // Box hull (necessary), minimum-2-norm factors (sufficient), LP (exact).
-                        let norm = if !hull.contains_point_tol(&xt, 1e-9) {
-                            f64::INFINITY
-                        } else if let Some(u) = bound.upper(&xt).filter(|u| *u <= 1.0) {
-                            u
-                        } else if bound.shows_inside(z, &xt, 30) {
-                            1.0
-                        } else {
-                            z.factor_norm_of(&xt).map_err(|e| e.to_string())?
-                        };
-                        best = best.min(norm);
-                        if best <= 1.0 {
-                            break;
-                        }
-                    }
-                }
-                report.checked_states += 1;
-                if best > report.worst_set_norm {
-                    report.worst_set_norm = best;
-                }
-                if best > 1.0 + 1e-7 {
-                    note(
-                        &mut report,
-                        format!(
-                            "sample {run}: x({t}) = {:?} outside the verified set",
-                            xt.as_slice()
-                        ),
-                    );
-                }
-                if let (Some(xs), Some(w)) = (&x_set, report.worst_state_violation.as_mut()) {
-                    let v = xs.max_violation(&xt).map_err(|e| e.to_string())?;
-                    *w = w.max(v);
-                    if v > 1e-9 {
-                        note(
-                            &mut report,
-                            format!("sample {run}: x({t}) violates X by {v:.3e}"),
-                        );
-                    }
-                }
             }
             x = tr.final_state().to_vec();
+        } else {
+            for i in 0..c.steps {
+                let t0 = i as f64 * c.step_duration;
+                let t1 = t0 + c.step_duration;
+                let mut values = Vec::with_capacity(c.substeps);
+                for j in 0..c.substeps {
+                    let t = t0 + (j as f64 + 0.5) * c.substep_duration;
+                    let u = doc.feedforward(t, &x)?;
+                    let viol = u_set
+                        .max_violation(&DVector::from_column_slice(&u))
+                        .map_err(|e| e.to_string())?;
+                    report.worst_input_violation = report.worst_input_violation.max(viol);
+                    report.checked_inputs += 1;
+                    if viol > 1e-9 {
+                        note(
+                            &mut report,
+                            format!("sample {run}: u = {u:?} at t = {t} violates U by {viol:.3e}"),
+                        );
+                    }
+                    values.push(u);
+                }
+                let signal = PiecewiseConstant {
+                    times: (0..c.substeps)
+                        .map(|j| t0 + j as f64 * c.substep_duration)
+                        .collect(),
+                    values,
+                };
+                let w = match &p.disturbance_set {
+                    Some(s) => random_piecewise_constant(s, t0, t1, 1 + run % 6, 0.7, &mut rng)
+                        .map_err(|e| e.to_string())?,
+                    None => PiecewiseConstant::constant(t0, vec![0.0; dims.disturbances]),
+                };
+                let tr = simulate(
+                    &model,
+                    &x,
+                    &signal,
+                    &w,
+                    t0,
+                    t1,
+                    &IntegratorSettings::default(),
+                )
+                .map_err(|e| e.to_string())?;
+                for k in 0..=24 {
+                    let t = t0 + c.step_duration * k as f64 / 24.0;
+                    let xt = DVector::from_vec(tr.at(t));
+                    check_sampled_state(&mut report, &sets, x_set.as_ref(), run, t, &xt)?;
+                }
+                x = tr.final_state().to_vec();
+            }
         }
         if let (Some(xf), Some(w)) = (&xf_set, report.worst_final_violation.as_mut()) {
             let v = xf

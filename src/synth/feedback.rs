@@ -1,0 +1,361 @@
+//! The closed loop of thesis ch. 6 shared by ROC and iPROC: a piecewise-constant feedforward
+//! `u_ff(β)` plus a continuous LQR feedback on the deviation from the undisturbed feedforward
+//! trajectory, `u(t) = u_ff^{(j)}(β) + K^{(j)} (x(t) − x_ff(t))` (6.1)–(6.2).
+//!
+//! Verified reachability runs on the extended state `[x; x_ff; u_ff]` (thesis sec. 6.3.2) with
+//! polynomial zonotopes, so `x` and `x_ff` keep their common dependence on the initial factors
+//! β and the deviation `x − x_ff` is only what the disturbance causes. The online `x_ff` is
+//! integrated numerically; its error `e`, `|e_i| ≤ ε_i`, is a disturbance of the verified
+//! model (`u = u_ff + K(x − x_ff − e)`), so any online integration within ε is covered
+//! (api/controller.md; spec feedback-synthesis §6.2 option (iii)).
+
+use nalgebra::{DMatrix, DVector};
+
+use super::gsc::{law_terms, replace_rows};
+use super::hooks::Cancel;
+use super::polynomial::PolyMap;
+use crate::dynamics::{ExprModel, FeedbackNames, Model, ModelSpec};
+use crate::optim::lqr::{LqrError, care, controllability_rank};
+use crate::reach::ReachError;
+use crate::reach::lin::InputSet;
+use crate::reach::poly::{PolyOptions, reach_poly};
+use crate::sets::{PolyZonotope, Zonotope};
+
+/// The extended closed-loop model `[x; x_ff; u_ff]` of a system, compiled per gain.
+#[derive(Debug, Clone)]
+pub struct FeedbackSystem {
+    spec: ModelSpec,
+    names: FeedbackNames,
+    pub nx: usize,
+    pub nu: usize,
+    pub nw: usize,
+}
+
+impl FeedbackSystem {
+    pub fn new(model: &ModelSpec) -> Result<FeedbackSystem, String> {
+        let (spec, names) = model.feedback_extended().map_err(|e| e.to_string())?;
+        Ok(FeedbackSystem {
+            spec,
+            names,
+            nx: model.states.len(),
+            nu: model.inputs.len(),
+            nw: model.disturbances.len(),
+        })
+    }
+
+    /// The extended model with the gain `K` (n_u × n_x).
+    pub fn compile(&self, k: &DMatrix<f64>) -> Result<ExprModel, String> {
+        if k.shape() != (self.nu, self.nx) || k.iter().any(|v| !v.is_finite()) {
+            return Err(format!(
+                "gain must be a finite {}×{} matrix",
+                self.nu, self.nx
+            ));
+        }
+        let mut spec = self.spec.clone();
+        for (i, row) in self.names.gains.iter().enumerate() {
+            for (j, name) in row.iter().enumerate() {
+                spec.parameters.insert(name.clone(), k[(i, j)]);
+            }
+        }
+        ExprModel::from_spec(spec).map_err(|e| format!("closed-loop model: {e}"))
+    }
+}
+
+/// The disturbance set `[W; E]` of the extended model, `E = ⟨0, diag(ε)⟩`.
+pub fn tracking_disturbance(w: &InputSet, eps: &DVector<f64>) -> InputSet {
+    let (nw, mw) = (w.center.len(), w.generators.ncols());
+    let nx = eps.len();
+    let mut center = DVector::zeros(nw + nx);
+    center.rows_mut(0, nw).copy_from(&w.center);
+    let mut generators = DMatrix::zeros(nw + nx, mw + nx);
+    generators
+        .view_mut((0, 0), (nw, mw))
+        .copy_from(&w.generators);
+    for i in 0..nx {
+        generators[(nw + i, mw + i)] = eps[i];
+    }
+    InputSet { center, generators }
+}
+
+/// Default bound ε of the online `x_ff` error: `10⁻⁶ · max(1, |c_i| + Σ_k |G_ik|)` of X(0),
+/// six orders below the initial set's scale and far above DOPRI5's error at the tolerances
+/// the online law uses (api/controller.md).
+pub fn default_tracking_tolerance(x0: &Zonotope) -> DVector<f64> {
+    DVector::from_iterator(
+        x0.dim(),
+        (0..x0.dim())
+            .map(|i| 1e-6 * (x0.center()[i].abs() + x0.generators().row(i).abs().sum()).max(1.0)),
+    )
+}
+
+/// LQR gains `K^{(j)} = LQR(A^{(j)}, B^{(j)}, Q, R)` at the linearization points
+/// `(x_lin^{(j)}, u_lin^{(j)})`, `w = 0` (thesis (6.20)–(6.23)); errors when a pair is not
+/// controllable (Cor. 2.1) or the CARE fails.
+pub fn lqr_gains(
+    model: &dyn Model,
+    points: &[(DVector<f64>, DVector<f64>)],
+    q: &DVector<f64>,
+    r: &DVector<f64>,
+) -> Result<Vec<DMatrix<f64>>, String> {
+    let d = model.dims();
+    let qm = DMatrix::from_diagonal(q);
+    let rm = DMatrix::from_diagonal(r);
+    points
+        .iter()
+        .enumerate()
+        .map(|(j, (x, u))| {
+            let mut z = x.iter().cloned().collect::<Vec<f64>>();
+            z.extend(u.iter());
+            z.extend(std::iter::repeat_n(0.0, d.disturbances));
+            let jac = model
+                .jacobians_xuw(&z)
+                .map_err(|e| format!("linearization of interval {j}: {e}"))?;
+            let rank = controllability_rank(&jac.x, &jac.u);
+            if rank < d.states {
+                return Err(format!(
+                    "interval {j}: {}",
+                    LqrError::NotControllable { rank, n: d.states }
+                ));
+            }
+            care(&jac.x, &jac.u, &qm, &rm)
+                .map(|l| l.k)
+                .map_err(|e| format!("LQR of interval {j}: {e}"))
+        })
+        .collect()
+}
+
+/// Most reachability steps of one controller interval any option may allow.
+pub const MAX_STEPS_PER_INTERVAL: usize = 20_000;
+
+/// Reachability steps per interval: at least `min_steps`, and enough that
+/// `‖A + B K^{(j)}‖∞ · Δt ≤ 1` for the linearization of the interval; an error when that
+/// takes more than `max_steps`. Fast feedback makes the abstraction-error iteration diverge
+/// on longer steps (two tanks, `K ≈ −1`: fails at `‖A_cl‖Δt ≈ 1.8`, converges at 0.9). The
+/// cap is what bounds the gains of a search (the thesis' fixed step does the same implicitly):
+/// without it, two tanks reach csize 0.016 with `r = 0.013` in 661 s and 10⁴ sets.
+pub fn reach_steps_for_gains(
+    model: &dyn Model,
+    points: &[(DVector<f64>, DVector<f64>)],
+    gains: &[DMatrix<f64>],
+    tc: f64,
+    min_steps: usize,
+    max_steps: usize,
+) -> Result<Vec<usize>, String> {
+    let d = model.dims();
+    points
+        .iter()
+        .zip(gains)
+        .enumerate()
+        .map(|(j, ((x, u), k))| {
+            let mut z = x.iter().cloned().collect::<Vec<f64>>();
+            z.extend(u.iter());
+            z.extend(std::iter::repeat_n(0.0, d.disturbances));
+            let jac = model
+                .jacobians_xuw(&z)
+                .map_err(|e| format!("linearization of interval {j}: {e}"))?;
+            let a_cl = &jac.x + &jac.u * k;
+            let norm = (0..a_cl.nrows())
+                .map(|i| a_cl.row(i).abs().sum())
+                .fold(0.0, f64::max);
+            let steps = (tc * norm).ceil().max(min_steps as f64);
+            if steps > max_steps.min(MAX_STEPS_PER_INTERVAL) as f64 {
+                return Err(format!(
+                    "interval {j}: the gain makes ‖A + BK‖∞ = {norm:.3e}; {steps} reachability steps would be needed, more than max_reach_steps_per_substep = {max_steps}"
+                ));
+            }
+            Ok(steps as usize)
+        })
+        .collect()
+}
+
+/// Verified closed-loop sets over the horizon.
+#[derive(Debug, Clone)]
+pub struct FeedbackLoop {
+    /// `(t0, t1, X)`: time-interval sets of `x`.
+    pub time_interval: Vec<(f64, f64, Zonotope)>,
+    /// Applied inputs `u_ff + K(x − x_ff − e)` over every time interval.
+    pub inputs: Vec<Zonotope>,
+    /// `[x; x_ff]` over every time interval and at the end of every reach step (PZs in β).
+    pub interval_states: Vec<PolyZonotope>,
+    pub point_states: Vec<PolyZonotope>,
+    /// Ids of the factors β (one per generator of the initial parallelotope).
+    pub beta_ids: Vec<u64>,
+    /// `x` at `t_f`.
+    pub end: Zonotope,
+}
+
+fn rows_zonotope(pz: &PolyZonotope, first: usize, len: usize) -> Zonotope {
+    let z = pz.to_zonotope();
+    Zonotope::from_parts_unchecked(
+        z.center().rows(first, len).into_owned(),
+        z.generators().rows(first, len).into_owned(),
+    )
+}
+
+/// Closed-loop reachability of (6.1) from the parallelotope `x0` (thesis sec. 6.3.2): the
+/// initial set `[x0(β); x0(β); u_ff^{(0)}(β)]`; at every controller switch the `u_ff` rows are
+/// replaced by the next law in the same factors β. `models[j]` is
+/// [`FeedbackSystem::compile`] with `gains[j]`, `w` the extended disturbance
+/// ([`tracking_disturbance`] with the bound `eps`), `reach_steps[j]` steps in interval `j`
+/// (of length `tc`).
+#[allow(clippy::too_many_arguments)]
+pub fn feedback_closed_loop(
+    system: &FeedbackSystem,
+    models: &[ExprModel],
+    gains: &[DMatrix<f64>],
+    x0: &Zonotope,
+    laws: &[PolyMap],
+    w: &InputSet,
+    eps: &DVector<f64>,
+    tc: f64,
+    reach_steps: &[usize],
+    opts: &PolyOptions,
+    cancel: &Cancel,
+) -> Result<FeedbackLoop, ReachError> {
+    let (nx, nu) = (system.nx, system.nu);
+    let l = x0.num_generators();
+    let n_ext = 2 * nx + nu;
+    if models.len() != laws.len()
+        || gains.len() != laws.len()
+        || reach_steps.len() != laws.len()
+        || reach_steps.contains(&0)
+        || laws.is_empty()
+        || laws.iter().any(|p| p.dim() != nu || p.vars() != l)
+        || x0.dim() != nx
+        || eps.len() != nx
+    {
+        return Err(ReachError::Invalid(format!(
+            "one model, gain and law ({l} factors → {nu} inputs) per interval; x0 and ε of dimension {nx}"
+        )));
+    }
+    let mut center = DVector::zeros(n_ext);
+    center.rows_mut(0, nx).copy_from(x0.center());
+    center.rows_mut(nx, nx).copy_from(x0.center());
+    let mut gens = DMatrix::zeros(n_ext, l);
+    gens.view_mut((0, 0), (nx, l)).copy_from(x0.generators());
+    gens.view_mut((nx, 0), (nx, l)).copy_from(x0.generators());
+    let start = PolyZonotope::from_zonotope(&Zonotope::new(center, gens)?);
+    let ids = start.ids().to_vec();
+    let mut z = start;
+    let mut out = FeedbackLoop {
+        time_interval: Vec::new(),
+        inputs: Vec::new(),
+        interval_states: Vec::new(),
+        point_states: Vec::new(),
+        beta_ids: ids.clone(),
+        end: x0.clone(),
+    };
+    let state_rows = |pz: &PolyZonotope| -> Result<PolyZonotope, ReachError> {
+        super::gsc::pz_rows(pz, 0, 2 * nx)
+    };
+    for (j, ((law, model), k)) in laws.iter().zip(models).zip(gains).enumerate() {
+        let steps = reach_steps[j];
+        let dt = tc / steps as f64;
+        let step_opts = PolyOptions {
+            time_step: dt,
+            ..*opts
+        };
+        let (c, terms) = law_terms(law, &ids);
+        z = replace_rows(&z, 2 * nx, &c, &terms)?;
+        let (ti, tp) = reach_poly(model, &z, &InputSet::none(), w, steps, &step_opts, |k| {
+            if cancel.is_cancelled() {
+                Err(ReachError::Cancelled(k))
+            } else {
+                Ok(())
+            }
+        })?;
+        // u = [K, −K, I] [x; x_ff; u_ff] − K e.
+        let mut map = DMatrix::zeros(nu, n_ext);
+        map.view_mut((0, 0), (nu, nx)).copy_from(k);
+        map.view_mut((0, nx), (nu, nx)).copy_from(&(-k));
+        for i in 0..nu {
+            map[(i, 2 * nx + i)] = 1.0;
+        }
+        let tracking = Zonotope::new(DVector::zeros(nu), k * DMatrix::from_diagonal(eps))?;
+        let t0 = j as f64 * tc;
+        for (s, set) in ti.iter().enumerate() {
+            out.time_interval.push((
+                t0 + s as f64 * dt,
+                t0 + (s + 1) as f64 * dt,
+                rows_zonotope(set, 0, nx),
+            ));
+            out.inputs.push(
+                set.linear_map(&map)?
+                    .to_zonotope()
+                    .minkowski_sum(&tracking)?,
+            );
+            out.interval_states.push(state_rows(set)?);
+        }
+        for set in &tp {
+            out.point_states.push(state_rows(set)?);
+        }
+        z = tp.last().expect("steps ≥ 1").clone();
+    }
+    out.end = rows_zonotope(&z, 0, nx);
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The extended model's right-hand side is `[f(x, u_ff + K(x − x_ff − e), w);
+    /// f(x_ff, u_ff, 0); 0]`, checked on the space-rendezvous model (definitions, parameters).
+    #[test]
+    fn extended_model_evaluates_the_closed_loop() {
+        let spec = crate::dynamics::builtin_spec("space_rendezvous", None).unwrap();
+        let base = ExprModel::from_spec(spec.clone()).unwrap();
+        let sys = FeedbackSystem::new(&spec).unwrap();
+        let k = DMatrix::from_row_slice(2, 4, &[-0.3, 0.1, -2.0, 0.5, 0.2, -0.4, 0.3, -1.5]);
+        let ext = sys.compile(&k).unwrap();
+        let d = ext.dims();
+        assert_eq!((d.states, d.inputs, d.disturbances), (10, 0, 6));
+        let x = [-95.0, -30.0, 0.3, -0.2];
+        let xff = [-94.0, -29.5, 0.1, 0.05];
+        let uff = [1.2, -0.7];
+        let w = [0.05, -0.08];
+        let e = [1e-3, -2e-3, 4e-4, 0.0];
+        let z: Vec<f64> = x.iter().chain(&xff).chain(&uff).cloned().collect();
+        let we: Vec<f64> = w.iter().chain(&e).cloned().collect();
+        let mut out = vec![0.0; 10];
+        ext.f(&z, &[], &we, &mut out).unwrap();
+        let dx = DVector::from_fn(4, |i, _| x[i] - xff[i] - e[i]);
+        let u = DVector::from_column_slice(&uff) + &k * dx;
+        let mut fx = vec![0.0; 4];
+        base.f(&x, u.as_slice(), &w, &mut fx).unwrap();
+        let mut fff = vec![0.0; 4];
+        base.f(&xff, &uff, &[0.0, 0.0], &mut fff).unwrap();
+        for i in 0..4 {
+            assert!(
+                (out[i] - fx[i]).abs() <= 1e-12 * (1.0 + fx[i].abs()),
+                "x {i}"
+            );
+            assert!(
+                (out[4 + i] - fff[i]).abs() <= 1e-12 * (1.0 + fff[i].abs()),
+                "ff {i}"
+            );
+        }
+        assert_eq!(&out[8..], &[0.0, 0.0]);
+    }
+
+    /// Names that would clash with the generated prefixes get a longer prefix.
+    #[test]
+    fn generated_names_avoid_existing_ones() {
+        let spec: ModelSpec = serde_json::from_value(serde_json::json!({
+            "states": ["ff_x", "x"], "inputs": ["gain_1"], "disturbances": ["err_1"],
+            "dynamics": ["x", "gain_1 + err_1 - ff_x"]
+        }))
+        .unwrap();
+        let sys = FeedbackSystem::new(&spec).unwrap();
+        let m = sys
+            .compile(&DMatrix::from_row_slice(1, 2, &[-1.0, -2.0]))
+            .unwrap();
+        let mut out = vec![0.0; 5];
+        // x = (1, 2), x_ff = (0.5, 1), u_ff = 0.25, w = 0.1, e = 0.
+        m.f(&[1.0, 2.0, 0.5, 1.0, 0.25], &[], &[0.1, 0.0, 0.0], &mut out)
+            .unwrap();
+        let u = 0.25 - 1.0 * 0.5 - 2.0 * 1.0;
+        assert!((out[1] - (u + 0.1 - 1.0)).abs() < 1e-14);
+        assert!((out[3] - (0.25 - 0.5)).abs() < 1e-14);
+    }
+}

@@ -1,0 +1,577 @@
+//! ROC, reachset optimal control (thesis sec. 6.2, Alg. 5): a GSC feedforward under the
+//! tightened input set Ũ (and the adapted X̃, X̃_f), frozen; then the diagonal LQR weights
+//! `Q = diag(q)`, `R = diag(r)` (`q₁ = 1`: `K(sQ, sR) = K(Q, R)`) chosen by a derivative-free
+//! search whose every evaluation is a verified closed-loop reachability run (6.16).
+//!
+//! Where this differs from the thesis (each also in api/problem.md):
+//! - **Tracked trajectory.** The feedback tracks the undisturbed nonlinear feedforward
+//!   trajectory `x_ff` (the iPROC law (6.1)), not the linearized `x̃_ff = x_ref + Δx̃_ff` of
+//!   (6.7): one closed-loop model and one online law for both algorithms, with the online
+//!   integration error covered as a disturbance (see [`super::feedback`]).
+//! - **Optimizer.** (6.16) is non-smooth (generator identities change with Q, R; sec. 6.2.7);
+//!   the thesis uses a gradient method with parallel finite differences. Here: a compass
+//!   search in `log₁₀` of the free weights, polling all `2(n_x − 1 + n_u)` neighbours in
+//!   parallel (one thread per core), halving the step when no neighbour improves. Constraints
+//!   enter as an exact penalty `σ Σ max(0, −margin)`; a failed reachability run costs `+∞`
+//!   (as in AROC).
+//! - **Start.** All weights 1 (AROC), not the upper bounds the thesis names (spec §3.5).
+//! - **Reference.** One reference trajectory under Ũ serves the GSC LP and the linearization
+//!   points of the gains `(½(x_ref^{(j)} + x_ref^{(j+1)}), u_ref^{(j)})` (sec. 6.2.1).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::feedback::{
+    FeedbackLoop, FeedbackSystem, feedback_closed_loop, lqr_gains, reach_steps_for_gains,
+    tracking_disturbance,
+};
+use super::gsc::{
+    GscError, GscLp, GscOptions, GscProblem, Setup, affine_law, containment_margin, csize,
+    solve_gsc_lp,
+};
+use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
+use super::polynomial::{Template, template_exponents};
+use super::reference::ReferenceTrajectory;
+use crate::dynamics::Model;
+use crate::sets::{HPolytope, ReductionMethod, Zonotope};
+
+/// Settings of the weight search (defaults in api/problem.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WeightSearchSettings {
+    /// Bounds of every `q_i` (`q₁ = 1` fixed) and `r_i` (default `[1e-3, 1e3]`, AROC's
+    /// `bound = 1000`).
+    pub q_bounds: [f64; 2],
+    pub r_bounds: [f64; 2],
+    /// Start: all weights 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_initial: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub r_initial: Option<Vec<f64>>,
+    /// First poll step in decades (default 1: factors of 10), and the step below which the
+    /// search stops (default 1/8 decade: factors of 1.33).
+    pub initial_step: f64,
+    pub min_step: f64,
+    /// Closed-loop evaluations at most (default 200).
+    pub max_evaluations: usize,
+    /// Threads for parallel polls; 0 = the machine's cores (default).
+    pub threads: usize,
+}
+
+impl Default for WeightSearchSettings {
+    fn default() -> Self {
+        WeightSearchSettings {
+            q_bounds: [1e-3, 1e3],
+            r_bounds: [1e-3, 1e3],
+            q_initial: None,
+            r_initial: None,
+            initial_step: 1.0,
+            min_step: 0.125,
+            max_evaluations: 200,
+            threads: 0,
+        }
+    }
+}
+
+impl WeightSearchSettings {
+    /// Errors name the field.
+    pub fn validate(&self, nx: usize, nu: usize) -> Result<(), (String, String)> {
+        let bad = |f: &str, m: &str| Err((f.to_string(), m.to_string()));
+        for (name, b) in [("q_bounds", self.q_bounds), ("r_bounds", self.r_bounds)] {
+            if !(b[0] > 0.0 && b[0] <= b[1] && b[1].is_finite()) {
+                return bad(name, "need 0 < lower ≤ upper < ∞");
+            }
+        }
+        if !(self.q_bounds[0] <= 1.0 && 1.0 <= self.q_bounds[1]) {
+            return bad("q_bounds", "must contain 1 (q₁ = 1 is fixed)");
+        }
+        for (name, v, n, b) in [
+            ("q_initial", &self.q_initial, nx, self.q_bounds),
+            ("r_initial", &self.r_initial, nu, self.r_bounds),
+        ] {
+            if let Some(v) = v
+                && (v.len() != n || v.iter().any(|x| !(*x >= b[0] && *x <= b[1])))
+            {
+                return bad(name, &format!("needs {n} entries within the bounds"));
+            }
+        }
+        if let Some(q) = &self.q_initial
+            && q.first() != Some(&1.0)
+        {
+            return bad(
+                "q_initial",
+                "q₁ must be 1 (the weights are scale-invariant)",
+            );
+        }
+        if !(self.initial_step > 0.0
+            && self.min_step > 0.0
+            && self.min_step <= self.initial_step
+            && self.initial_step.is_finite())
+        {
+            return bad("initial_step", "need 0 < min_step ≤ initial_step < ∞");
+        }
+        if self.max_evaluations == 0 || self.max_evaluations > 100_000 {
+            return bad("max_evaluations", "must be in 1..=100000");
+        }
+        if self.threads > 256 {
+            return bad("threads", "at most 256");
+        }
+        Ok(())
+    }
+
+    /// Threads actually used.
+    pub fn thread_count(&self) -> usize {
+        if self.threads > 0 {
+            self.threads
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
+    }
+}
+
+/// Options of ROC.
+#[derive(Debug, Clone)]
+pub struct RocOptions {
+    /// GSC options of the feedforward (adapted sets X̃, X̃_f, σ of the LP, reach orders).
+    pub gsc: GscOptions,
+    /// Ũ ⊆ U for the feedforward.
+    pub tightened_input_set: HPolytope,
+    /// The original X and X_f the closed loop must meet.
+    pub state_set: Option<HPolytope>,
+    pub final_set: Option<HPolytope>,
+    /// σ of the exact penalty in the search's cost.
+    pub sigma: f64,
+    /// Most reachability steps per controller interval (faster gains count as failed).
+    pub max_reach_steps: usize,
+    /// Bound ε of the online x_ff error (one per state).
+    pub tracking_tolerance: DVector<f64>,
+    pub search: WeightSearchSettings,
+}
+
+/// One poll of the search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeightSearchIteration {
+    /// 1-based.
+    pub iteration: usize,
+    /// Cost of the incumbent before the poll (`None`: no verified incumbent yet) and of the
+    /// best neighbour (`None`: every neighbour failed).
+    pub cost_before: Option<f64>,
+    pub best_neighbour_cost: Option<f64>,
+    /// Neighbours whose closed loop failed (cost +∞), with the first reason.
+    pub failures: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+    /// Poll step in decades.
+    pub step: f64,
+    pub accepted: bool,
+    pub evaluations: usize,
+    /// The incumbent after the poll.
+    pub q: Vec<f64>,
+    pub r: Vec<f64>,
+}
+
+/// A controller of ch. 6 (ROC or iPROC) with its verified closed loop.
+#[derive(Debug, Clone)]
+pub struct FeedbackResult {
+    pub reference: ReferenceTrajectory,
+    /// `X̄(0)`, the parallelotope whose factors the feedforward uses.
+    pub parallelotope: Zonotope,
+    /// Per interval `P^{(j)}` of `template`.
+    pub parameters: Vec<DMatrix<f64>>,
+    pub template: Template,
+    pub q: DVector<f64>,
+    pub r: DVector<f64>,
+    /// `K^{(j)}`, exactly the gains of the verified sets.
+    pub gains: Vec<DMatrix<f64>>,
+    pub tracking_tolerance: DVector<f64>,
+    pub closed_loop: FeedbackLoop,
+    pub input_margin: f64,
+    pub state_margin: Option<f64>,
+    pub final_margin: Option<f64>,
+    pub csize: f64,
+    /// The search's cost (csize + penalty) of the result.
+    pub cost: f64,
+    pub history: Vec<WeightSearchIteration>,
+    pub evaluations: usize,
+    pub threads: usize,
+    pub lp_iterations: u32,
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+    pub seconds_reach: f64,
+}
+
+/// Everything one evaluation of (6.16) needs, shared by the search threads.
+struct Evaluator<'a> {
+    system: FeedbackSystem,
+    model: &'a dyn Model,
+    points: Vec<(DVector<f64>, DVector<f64>)>,
+    x0: Zonotope,
+    laws: Vec<super::polynomial::PolyMap>,
+    w: crate::reach::lin::InputSet,
+    p: &'a GscProblem,
+    o: &'a RocOptions,
+    tc: f64,
+}
+
+/// A verified evaluation: the cost and what it was computed on.
+struct Evaluation {
+    cost: f64,
+    gains: Vec<DMatrix<f64>>,
+    closed_loop: FeedbackLoop,
+    margins: (f64, Option<f64>, Option<f64>),
+}
+
+impl Evaluator<'_> {
+    fn evaluate(
+        &self,
+        q: &DVector<f64>,
+        r: &DVector<f64>,
+        cancel: &Cancel,
+    ) -> Result<Evaluation, String> {
+        let gains = lqr_gains(self.model, &self.points, q, r)?;
+        let steps = reach_steps_for_gains(
+            self.model,
+            &self.points,
+            &gains,
+            self.tc,
+            self.o.gsc.reach_steps_per_substep,
+            self.o.max_reach_steps,
+        )?;
+        let models = gains
+            .iter()
+            .map(|k| self.system.compile(k))
+            .collect::<Result<Vec<_>, _>>()?;
+        let cl = feedback_closed_loop(
+            &self.system,
+            &models,
+            &gains,
+            &self.x0,
+            &self.laws,
+            &self.w,
+            &self.o.tracking_tolerance,
+            self.tc,
+            &steps,
+            &self.o.gsc.poly,
+            cancel,
+        )
+        .map_err(|e| e.to_string())?;
+        let margins = closed_loop_margins(
+            &cl,
+            &self.p.input_set,
+            self.o.state_set.as_ref(),
+            self.o.final_set.as_ref(),
+        );
+        let penalty = [Some(margins.0), margins.1, margins.2]
+            .into_iter()
+            .flatten()
+            .map(|m| (-m).max(0.0))
+            .sum::<f64>();
+        Ok(Evaluation {
+            cost: csize(&cl.end, &self.p.target) + self.o.sigma * penalty,
+            gains,
+            closed_loop: cl,
+            margins,
+        })
+    }
+}
+
+/// `(input, state, final)` margins of a verified closed loop (Prop. 4.6; negative: violated).
+pub fn closed_loop_margins(
+    cl: &FeedbackLoop,
+    u: &HPolytope,
+    x: Option<&HPolytope>,
+    xf: Option<&HPolytope>,
+) -> (f64, Option<f64>, Option<f64>) {
+    let input = cl
+        .inputs
+        .iter()
+        .map(|z| containment_margin(z, u))
+        .fold(f64::INFINITY, f64::min);
+    let state = x.map(|x| {
+        cl.time_interval
+            .iter()
+            .map(|(_, _, z)| containment_margin(z, x))
+            .fold(f64::INFINITY, f64::min)
+    });
+    (input, state, xf.map(|xf| containment_margin(&cl.end, xf)))
+}
+
+/// Runs ROC.
+pub fn roc(p: &GscProblem, o: &RocOptions) -> Result<FeedbackResult, GscError> {
+    no_hooks(|h| roc_with(p, o, h))
+}
+
+/// [`roc`] with progress (phase `"feedback_weights"`, one report per poll) and cancellation.
+pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<FeedbackResult, GscError> {
+    if p.steps != 1 {
+        return Err(GscError::Invalid(
+            "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
+        ));
+    }
+    let nx = p.initial_set.dim();
+    let nu = p.input_set.dim();
+    o.search
+        .validate(nx, nu)
+        .map_err(|(f, m)| GscError::Invalid(format!("search.{f}: {m}")))?;
+    let clock = std::time::Instant::now();
+    // Feedforward: GSC (m_s = h = 1) under Ũ.
+    let ff = GscProblem {
+        input_set: o.tightened_input_set.clone(),
+        ..p.clone()
+    };
+    let setup = Setup::new(&ff, &o.gsc, 0)?;
+    let mc = p.substeps;
+    hooks.report("reference", 0, 1);
+    let reference = setup.reference(&ff, &o.gsc, p.initial_set.center(), mc, None)?;
+    let lin = setup.linearize(&reference, mc)?;
+    let seconds_reference = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let x0 = p
+        .initial_set
+        .reduce_to_parallelotope(ReductionMethod::Girard)
+        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
+    hooks.report("optimization", 0, 1);
+    let lp = solve_gsc_lp(&GscLp {
+        steps: &lin,
+        substeps: mc,
+        center: x0.center(),
+        generators: x0.generators(),
+        targets: &[reference.states[mc].clone()],
+        weights: &[1.0],
+        zeta: o.gsc.zeta,
+        input_set: &o.tightened_input_set,
+        state_set: o.gsc.adapted_state_set.as_ref(),
+        final_set: o.gsc.adapted_final_set.as_ref(),
+        sigma: o.gsc.sigma,
+        settings: &o.gsc.lp,
+    })
+    .map_err(|source| GscError::Lp { step: 0, source })?;
+    let seconds_lp = clock.elapsed().as_secs_f64();
+    let params: Vec<DMatrix<f64>> = lp.parameters[..mc].to_vec();
+    let system = FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?;
+    let points = (0..mc)
+        .map(|j| {
+            (
+                (&reference.states[j] + &reference.states[j + 1]) * 0.5,
+                reference.inputs[j].clone(),
+            )
+        })
+        .collect();
+    let eval = Evaluator {
+        system,
+        model: &setup.model,
+        points,
+        x0: x0.clone(),
+        laws: params.iter().map(affine_law).collect(),
+        w: tracking_disturbance(&setup.w, &o.tracking_tolerance),
+        p,
+        o,
+        tc: setup.tc,
+    };
+    let clock = std::time::Instant::now();
+    let threads = o.search.thread_count();
+    let (best, q, r, history, evaluations) = compass_search(&eval, &o.search, threads, hooks)?;
+    let seconds_reach = clock.elapsed().as_secs_f64();
+    Ok(FeedbackResult {
+        reference,
+        parallelotope: x0,
+        parameters: params,
+        template: Template {
+            exponents: template_exponents(nx, 1),
+            input_center: DVector::zeros(nu),
+            input_generators: DMatrix::identity(nu, nu),
+        },
+        q,
+        r,
+        gains: best.gains,
+        tracking_tolerance: o.tracking_tolerance.clone(),
+        csize: csize(&best.closed_loop.end, &p.target),
+        closed_loop: best.closed_loop,
+        input_margin: best.margins.0,
+        state_margin: best.margins.1,
+        final_margin: best.margins.2,
+        cost: best.cost,
+        history,
+        evaluations,
+        threads,
+        lp_iterations: lp.iterations,
+        seconds_reference,
+        seconds_lp,
+        seconds_reach,
+    })
+}
+
+/// `(q, r)` of a point in log space (`q₁ = 1` first).
+fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
+    let q = DVector::from_iterator(
+        nx,
+        std::iter::once(1.0).chain(x[..nx - 1].iter().map(|v| 10f64.powf(*v))),
+    );
+    let r = DVector::from_iterator(x.len() + 1 - nx, x[nx - 1..].iter().map(|v| 10f64.powf(*v)));
+    (q, r)
+}
+
+/// Evaluates `points` on `threads` threads (in order).
+fn evaluate_all(
+    eval: &Evaluator,
+    points: &[Vec<f64>],
+    threads: usize,
+    cancel: &Cancel,
+) -> Vec<Result<Evaluation, String>> {
+    let nx = eval.p.initial_set.dim();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<Result<Evaluation, String>>>> =
+        points.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..threads.min(points.len()).max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    if i >= points.len() {
+                        break;
+                    }
+                    let (q, r) = weights_of(&points[i], nx);
+                    let result = if cancel.is_cancelled() {
+                        Err("cancelled".into())
+                    } else {
+                        eval.evaluate(&q, &r, cancel)
+                    };
+                    *slots[i].lock().expect("no panics hold the lock") = Some(result);
+                }
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|m| {
+            m.into_inner()
+                .expect("no panics")
+                .expect("every slot evaluated")
+        })
+        .collect()
+}
+
+#[allow(clippy::type_complexity)]
+fn compass_search(
+    eval: &Evaluator,
+    s: &WeightSearchSettings,
+    threads: usize,
+    hooks: Hooks,
+) -> Result<
+    (
+        Evaluation,
+        DVector<f64>,
+        DVector<f64>,
+        Vec<WeightSearchIteration>,
+        usize,
+    ),
+    GscError,
+> {
+    let nx = eval.p.initial_set.dim();
+    let nu = eval.p.input_set.dim();
+    let lo: Vec<f64> = (1..nx)
+        .map(|_| s.q_bounds[0].log10())
+        .chain((0..nu).map(|_| s.r_bounds[0].log10()))
+        .collect();
+    let hi: Vec<f64> = (1..nx)
+        .map(|_| s.q_bounds[1].log10())
+        .chain((0..nu).map(|_| s.r_bounds[1].log10()))
+        .collect();
+    let mut x: Vec<f64> = s
+        .q_initial
+        .as_ref()
+        .map(|q| q[1..].iter().map(|v| v.log10()).collect())
+        .unwrap_or_else(|| vec![0.0; nx - 1])
+        .into_iter()
+        .chain(
+            s.r_initial
+                .as_ref()
+                .map(|r| r.iter().map(|v| v.log10()).collect())
+                .unwrap_or_else(|| vec![0.0; nu]),
+        )
+        .collect();
+    for i in 0..x.len() {
+        x[i] = x[i].clamp(lo[i], hi[i]);
+    }
+    hooks.report("closed_loop", 0, 1);
+    let mut evaluations = 1;
+    let mut best = evaluate_all(eval, std::slice::from_ref(&x), 1, hooks.cancel)
+        .pop()
+        .expect("one point");
+    if hooks.cancel.is_cancelled() {
+        return Err(GscError::Cancelled { step: 0 });
+    }
+    let mut history = Vec::new();
+    let mut step = s.initial_step;
+    while step >= s.min_step && evaluations < s.max_evaluations {
+        let mut polls = Vec::new();
+        for i in 0..x.len() {
+            for sign in [1.0, -1.0] {
+                let mut y = x.clone();
+                y[i] = (y[i] + sign * step).clamp(lo[i], hi[i]);
+                if y[i] != x[i] && !polls.contains(&y) {
+                    polls.push(y);
+                }
+            }
+        }
+        polls.truncate(s.max_evaluations - evaluations);
+        if polls.is_empty() {
+            break;
+        }
+        evaluations += polls.len();
+        let results = evaluate_all(eval, &polls, threads, hooks.cancel);
+        if hooks.cancel.is_cancelled() {
+            return Err(GscError::Cancelled { step: 0 });
+        }
+        let cost_before = best.as_ref().map_or(f64::INFINITY, |e| e.cost);
+        let failures = results.iter().filter(|r| r.is_err()).count();
+        let note = results.iter().find_map(|r| r.as_ref().err().cloned());
+        let (k, neighbour) = results
+            .into_iter()
+            .enumerate()
+            .filter_map(|(k, r)| r.ok().map(|e| (k, e)))
+            .min_by(|a, b| a.1.cost.total_cmp(&b.1.cost))
+            .map_or((usize::MAX, None), |(k, e)| (k, Some(e)));
+        let best_neighbour_cost = neighbour.as_ref().map(|e| e.cost);
+        // Accept a strict decrease beyond round-off.
+        let accepted = best_neighbour_cost.is_some_and(|c| {
+            c < cost_before - 1e-9 * cost_before.abs().max(1.0)
+                || (!cost_before.is_finite() && c.is_finite())
+        });
+        if accepted {
+            x = polls[k].clone();
+            best = Ok(neighbour.expect("accepted"));
+        } else {
+            step *= 0.5;
+        }
+        let (q, r) = weights_of(&x, nx);
+        let it = WeightSearchIteration {
+            iteration: history.len() + 1,
+            cost_before: cost_before.is_finite().then_some(cost_before),
+            best_neighbour_cost,
+            failures,
+            note,
+            step: if accepted { step } else { step * 2.0 },
+            accepted,
+            evaluations: polls.len(),
+            q: q.iter().cloned().collect(),
+            r: r.iter().cloned().collect(),
+        };
+        hooks.progress.report(&ProgressReport {
+            phase: "feedback_weights".into(),
+            step: 0,
+            steps: 1,
+            iteration: Some(it.iteration),
+            cost: best.as_ref().ok().map(|e| e.cost),
+            trust_region: None,
+        });
+        history.push(it);
+    }
+    let best = best.map_err(|e| {
+        GscError::Invalid(format!(
+            "no weights in the bounds gave a verified closed loop: {e}"
+        ))
+    })?;
+    let (q, r) = weights_of(&x, nx);
+    Ok((best, q, r, history, evaluations))
+}
