@@ -90,6 +90,10 @@ enum Command {
     Bench {
         #[arg(value_enum)]
         suite: BenchSuite,
+        /// `synth`: run only the cases whose name or algorithm contains this text
+        /// (e.g. `roc`, `tanks`).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// Synthesize a verified controller for a reach-avoid problem (api/problem.md) and print
     /// the controller document (api/controller.md) as JSON.
@@ -236,12 +240,15 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Openapi => service_commands::openapi(),
         Command::Bench {
             suite: BenchSuite::Reach,
+            ..
         } => bench_reach(),
         Command::Bench {
             suite: BenchSuite::Synth,
-        } => bench_synth(),
+            only,
+        } => bench_synth(only.as_deref()),
         Command::Bench {
             suite: BenchSuite::Service,
+            ..
         } => service_commands::bench(),
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
@@ -407,9 +414,10 @@ fn bench_reach() -> Result<String, String> {
     Ok(out.trim_end().to_string())
 }
 
-/// The synthesis benchmark table: thesis Tab. 5.1 and 5.2 (MATLAB on an i7-9700K) beside
-/// reachsynth's wall time and csize (5.37).
-fn bench_synth() -> Result<String, String> {
+/// The synthesis benchmark table: thesis Tab. 5.1, 5.2 and 6.1–6.4 (MATLAB on an i7-9700K;
+/// ROC on 8 cores) beside reachsynth's wall time and csize (5.37). Tanks 16 and 32 have no
+/// thesis numbers (the n-scaling series).
+fn bench_synth(only: Option<&str>) -> Result<String, String> {
     let cases = [
         (
             "bicycle",
@@ -453,6 +461,54 @@ fn bench_synth() -> Result<String, String> {
             146.66,
             0.67,
         ),
+        (
+            "space rendezvous",
+            include_str!("../examples/problems/space_rendezvous_roc.json"),
+            553.0,
+            0.19,
+        ),
+        (
+            "kinematic car",
+            include_str!("../examples/problems/kinematic_car_roc.json"),
+            487.0,
+            0.39,
+        ),
+        (
+            "tanks n=2",
+            include_str!("../examples/problems/tanks2_roc.json"),
+            30.0,
+            0.48,
+        ),
+        (
+            "tanks n=4",
+            include_str!("../examples/problems/tanks4_roc.json"),
+            102.0,
+            2.00,
+        ),
+        (
+            "tanks n=6",
+            include_str!("../examples/problems/tanks6_roc.json"),
+            383.0,
+            4.00,
+        ),
+        (
+            "tanks n=8",
+            include_str!("../examples/problems/tanks8_roc.json"),
+            1209.0,
+            6.06,
+        ),
+        (
+            "tanks n=16",
+            include_str!("../examples/problems/tanks16_roc.json"),
+            f64::NAN,
+            f64::NAN,
+        ),
+        (
+            "tanks n=32",
+            include_str!("../examples/problems/tanks32_roc.json"),
+            f64::NAN,
+            f64::NAN,
+        ),
     ];
     let mut out = String::from(
         "| case | algorithm | κ | seconds | csize | valid | thesis seconds | thesis csize | speed-up |\n|---|---|---|---|---|---|---|---|---|\n",
@@ -460,6 +516,9 @@ fn bench_synth() -> Result<String, String> {
     for (name, text, t_thesis, c_thesis) in cases {
         let p: reachsynth::synth::problem::SynthesisProblem =
             serde_json::from_str(text).map_err(|e| format!("{name}: {e}"))?;
+        if only.is_some_and(|o| !name.contains(o) && !p.algorithm.name().contains(o)) {
+            continue;
+        }
         let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| format!("{name}: {e}"))?;
         let m = &doc.metrics;
         let phases = match (m.seconds_param_reach, m.seconds_nlp) {
@@ -486,10 +545,19 @@ fn bench_synth() -> Result<String, String> {
                     )
                 }
             ),
-            _ => format!(
-                "ref {:.3}, LP {:.3}, reach {:.3}",
-                m.seconds_reference, m.seconds_lp, m.seconds_reach
-            ),
+            _ => match m.closed_loop_evaluations {
+                Some(evaluations) => format!(
+                    "ref {:.3}, LP {:.3}, weight search {:.3} ({evaluations} closed loops on {} threads)",
+                    m.seconds_reference,
+                    m.seconds_lp,
+                    m.seconds_reach,
+                    m.threads.unwrap_or(1)
+                ),
+                None => format!(
+                    "ref {:.3}, LP {:.3}, reach {:.3}",
+                    m.seconds_reference, m.seconds_lp, m.seconds_reach
+                ),
+            },
         };
         out.push_str(&format!(
             "| {name} | {} | {} | {:.3} ({phases}) | {:.4} | {} | {t_thesis} | {c_thesis} | {:.0}× |\n",

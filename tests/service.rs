@@ -356,6 +356,60 @@ fn ipgsc_jobs_store_their_trust_region_history() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A ROC job runs through the service; its primitive answers `control` with the continuous
+/// law (u_ff + K(x − x_ff), so a deviation from x_ff moves u by K times it) and keeps the
+/// weight search's history.
+#[test]
+fn roc_jobs_serve_the_continuous_law() {
+    let dir = temp_dir("roc");
+    let server = Server::start(&dir, 1);
+    let mut p = example("tanks2_roc.json");
+    p["options"] = json!({"reach_steps_per_substep": 10,
+                          "feedback_weights": {"max_evaluations": 3, "r_initial": [10.0]}});
+    let (code, job) = server.post("/v1/jobs", &p);
+    assert_eq!(code, 202, "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let prim_id = job["primitive_id"].as_str().unwrap().to_string();
+    let (_, prim) = server.get(&format!("/v1/primitives/{prim_id}"));
+    assert_eq!(prim["algorithm"], "roc");
+    assert!(prim["valid"].as_bool().unwrap());
+    let doc = &prim["document"];
+    assert!(
+        !doc["metrics"]["feedback_weights"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+    let k = doc["controller"]["continuous_feedback"]["gains"][1][0].clone();
+    let (k1, k2) = (k[0].as_f64().unwrap(), k[1].as_f64().unwrap());
+    let x_step = json!([9.5, 10.5]);
+    let (code, answers) = server.post(
+        &format!("/v1/primitives/{prim_id}/control"),
+        &json!([
+            {"t": 80.0, "x_step": x_step, "x": [10.0, 10.0]},
+            {"t": 80.0, "x_step": x_step, "x": [10.1, 9.8]},
+            {"t": 80.0, "x_step": x_step}
+        ]),
+    );
+    assert_eq!(code, 200, "{answers}");
+    let u0 = answers[0]["u"][0].as_f64().unwrap();
+    let u1 = answers[1]["u"][0].as_f64().unwrap();
+    let want = u0 + k1 * 0.1 + k2 * -0.2;
+    assert!((u1 - want).abs() < 1e-9, "{u1} vs {want}");
+    assert!(
+        answers[2]["error"].as_str().unwrap().starts_with("x:"),
+        "{answers}"
+    );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_input_gets_field_naming_errors_and_stores_nothing() {
     let dir = temp_dir("bad");

@@ -30,6 +30,32 @@ pub fn discretize_shape(
     (phi, v)
 }
 
+/// Directional derivatives `(dΦ, dV)` of [`discretize_shape`] in the direction `(dA, dS)`:
+/// the Fréchet derivative of the Van Loan block exponential in the direction
+/// `[[−dA, dS], [0, dAᵀ]]` (then `dΦ = dF₂₂ᵀ`, `dV = dF₂₂ᵀ F₁₂ + F₂₂ᵀ dF₁₂`), thesis (6.66)–(6.68)
+/// without quadrature.
+pub fn discretize_shape_derivative(
+    a: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+    da: &DMatrix<f64>,
+    ds: &DMatrix<f64>,
+    delta: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    let block = |a: &DMatrix<f64>, s: &DMatrix<f64>| {
+        let mut m = DMatrix::zeros(2 * n, 2 * n);
+        m.view_mut((0, 0), (n, n)).copy_from(&(-a));
+        m.view_mut((0, n), (n, n)).copy_from(s);
+        m.view_mut((n, n), (n, n)).copy_from(&a.transpose());
+        m
+    };
+    let (f, df) = crate::optim::expm::exp_frechet(&block(a, s), &block(da, ds), delta);
+    let f22t = f.view((n, n), (n, n)).transpose();
+    let df22t = df.view((n, n), (n, n)).transpose();
+    let dv = &df22t * f.view((0, n), (n, n)) + &f22t * df.view((0, n), (n, n));
+    (df22t, (&dv + dv.transpose()) * 0.5)
+}
+
 /// The shape matrices `D(kδ)`, `k = 0 … steps.len()`, from `D(0) = d0` under the closed loops
 /// `(A_cl, E)` of the steps and the disturbance shape `W̄` (6.39).
 pub fn propagate_shapes(
@@ -60,6 +86,34 @@ pub fn shape_support(d: &DMatrix<f64>, l: &[f64], epsilon: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::rng::SplitMix64;
+
+    /// The derivative of (Φ, V) against central differences on a random stable 3×3 system.
+    #[test]
+    fn shape_derivative_matches_finite_differences() {
+        let mut rng = SplitMix64::new(5);
+        let mut r = |n: usize, m: usize| DMatrix::from_fn(n, m, |_, _| rng.uniform_in(-1.0, 1.0));
+        let a = r(3, 3) - DMatrix::identity(3, 3) * 2.0;
+        let g = r(3, 2);
+        let s = &g * g.transpose();
+        let da = r(3, 3);
+        let dg = r(3, 2);
+        let ds = &dg * g.transpose() + &g * dg.transpose();
+        let delta = 0.4;
+        let (dphi, dv) = discretize_shape_derivative(&a, &s, &da, &ds, delta);
+        let h = 1e-6;
+        let (pp, vp) = discretize_shape(&(&a + &da * h), &(&s + &ds * h), delta);
+        let (pm, vm) = discretize_shape(&(&a - &da * h), &(&s - &ds * h), delta);
+        let fd_phi = (pp - pm) / (2.0 * h);
+        let fd_v = (vp - vm) / (2.0 * h);
+        assert!(
+            (&dphi - &fd_phi).amax() < 1e-7 * (1.0 + fd_phi.amax()),
+            "{dphi} {fd_phi}"
+        );
+        assert!(
+            (&dv - &fd_v).amax() < 1e-7 * (1.0 + fd_v.amax()),
+            "{dv} {fd_v}"
+        );
+    }
 
     #[test]
     fn scalar_step_matches_the_closed_form() {
