@@ -53,18 +53,27 @@ impl Zonotope {
             })
             .collect();
         let mut order_idx: Vec<usize> = (0..m).collect();
-        order_idx.sort_by(|&a, &b| metric[a].total_cmp(&metric[b]).then(a.cmp(&b)));
         let removed_count = m - keep_count;
-        let mut removed: Vec<usize> = order_idx[..removed_count]
-            .iter()
-            .map(|&i| nonzero[i])
+        // A partition, not a sort: the comparator is a total order (ties by index), so the
+        // removed set is exactly the first `removed_count` of the sorted order, in O(m).
+        if removed_count < m {
+            order_idx.select_nth_unstable_by(removed_count, |&a, &b| {
+                metric[a].total_cmp(&metric[b]).then(a.cmp(&b))
+            });
+        }
+        // Both lists in index order (a mark per column instead of two sorts).
+        let mut is_removed = vec![false; m];
+        for &i in &order_idx[..removed_count] {
+            is_removed[i] = true;
+        }
+        let removed: Vec<usize> = (0..m)
+            .filter(|&i| is_removed[i])
+            .map(|i| nonzero[i])
             .collect();
-        let mut kept: Vec<usize> = order_idx[removed_count..]
-            .iter()
-            .map(|&i| nonzero[i])
+        let kept: Vec<usize> = (0..m)
+            .filter(|&i| !is_removed[i])
+            .map(|i| nonzero[i])
             .collect();
-        removed.sort_unstable();
-        kept.sort_unstable();
         let g_box = match method {
             ReductionMethod::Girard | ReductionMethod::Combastel => {
                 let mut r = DVector::zeros(n);
@@ -87,7 +96,9 @@ impl Zonotope {
         for (j, &k) in box_cols.iter().enumerate() {
             out.column_mut(kept.len() + j).copy_from(&g_box.column(k));
         }
-        Zonotope::new(self.center().clone(), out)
+        // Kept columns are the input's (finite); only the box sums can overflow.
+        super::check_finite("reduced generators", g_box.iter())?;
+        Ok(Zonotope::from_parts_unchecked(self.center().clone(), out))
     }
 
     /// Parallelotope enclosure `Z↓1` (n generators): the axis-aligned box for Girard and

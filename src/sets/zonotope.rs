@@ -108,10 +108,13 @@ impl Zonotope {
     /// `⟨c, G⟩ ⊕ ⟨d, M⟩ = ⟨c + d, [G, M]⟩` (thesis sec. 2.6.5).
     pub fn minkowski_sum(&self, other: &Zonotope) -> SetResult<Zonotope> {
         check_dim("minkowski_sum", self.dim(), other.dim())?;
-        Zonotope::new(
-            &self.center + &other.center,
+        // Both generator matrices are finite already; only the centre sum can overflow.
+        let center = &self.center + &other.center;
+        check_finite("center", center.iter())?;
+        Ok(Zonotope::from_parts_unchecked(
+            center,
             hcat(&self.generators, &other.generators),
-        )
+        ))
     }
 
     /// `Z₁ × Z₂ = ⟨[c₁; c₂], blkdiag(G₁, G₂)⟩`.
