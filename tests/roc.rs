@@ -25,20 +25,21 @@ fn with_options(mut p: SynthesisProblem, options: serde_json::Value) -> Synthesi
     p
 }
 
-/// The search's history: every poll starts from the incumbent, moves only on a strict
-/// decrease, and the document's weights and cost are the last incumbent's.
+/// The search's history: every poll starts from the incumbent, moves only on a decrease by
+/// more than µ·cost, and the document's weights and cost are the last incumbent's.
 fn check_history(doc: &ControllerDocument) {
     let h = &doc.metrics.feedback_weights;
+    let mu = doc.problem.options.feedback_weights.tolerance;
     assert!(!h.is_empty());
     let mut cost = h[0].cost_before;
     for it in h {
         assert_eq!(it.cost_before, cost, "{it:?}");
         if it.accepted {
             let c = it.best_neighbour_cost.unwrap();
-            assert!(cost.is_none_or(|b| c < b), "{it:?}");
+            assert!(cost.is_none_or(|b| c < b * (1.0 - mu)), "{it:?}");
             cost = Some(c);
         } else if let (Some(c), Some(b)) = (it.best_neighbour_cost, cost) {
-            assert!(c >= b - 1e-9 * b.abs().max(1.0), "{it:?}");
+            assert!(c >= b * (1.0 - mu) - 1e-9 * b.abs().max(1.0), "{it:?}");
         }
     }
     let fb = doc.controller.continuous_feedback.as_ref().unwrap();
