@@ -295,9 +295,99 @@ pub fn feedback_closed_loop(
     Ok(out)
 }
 
+/// `(Ẑ(R_xff), Ẑ(R ⊕ₑ −R_xff))`: the x_ff block and the deviation `x − x_ff` of a `[x; x_ff]`
+/// PZ (thesis (6.31)), the deviation by the exact map `[I, −I]` before Prop. 4.4, so the
+/// common dependence on β cancels.
+pub fn feedforward_and_deviation(
+    pz: &PolyZonotope,
+    nx: usize,
+) -> Result<(Zonotope, Zonotope), ReachError> {
+    if pz.dim() != 2 * nx {
+        return Err(ReachError::Invalid(format!(
+            "[x; x_ff] has dimension {}, expected {}",
+            pz.dim(),
+            2 * nx
+        )));
+    }
+    let mut diff = DMatrix::zeros(nx, 2 * nx);
+    for i in 0..nx {
+        diff[(i, i)] = 1.0;
+        diff[(i, nx + i)] = -1.0;
+    }
+    let ff = super::gsc::pz_rows(pz, nx, nx)?.to_zonotope();
+    Ok((ff, pz.linear_map(&diff)?.compact().to_zonotope()))
+}
+
+/// `Σ_i (|c_i| + ‖G_(i,:)‖₁) = 1ᵀ max(ρ(−I), ρ(I))` of a zonotope (thesis (6.37); an upper bound
+/// of `max ‖Δx‖₁`, spec §4.5).
+pub fn box_norm(z: &Zonotope) -> f64 {
+    z.center().abs().sum() + z.generators().abs().sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A double integrator under LQR feedback with zero feedforward: the deviation at t_f
+    /// encloses the exact disturbance reachable set (support function by quadrature of
+    /// `∫ Σ_k |lᵀ e^{A_cl s} e_k| w_k ds`) and is within 15 % of it; x_ff is the undisturbed
+    /// image of X(0) (its centre stays at the origin).
+    #[test]
+    fn deviation_set_of_a_linear_loop_encloses_the_exact_one() {
+        let spec = crate::dynamics::builtin_spec("double_integrator", None).unwrap();
+        let sys = FeedbackSystem::new(&spec).unwrap();
+        let base = ExprModel::from_spec(spec).unwrap();
+        let x0 = Zonotope::new(
+            DVector::zeros(2),
+            DMatrix::from_diagonal(&DVector::from_vec(vec![0.1, 0.1])),
+        )
+        .unwrap();
+        let points = vec![(DVector::zeros(2), DVector::zeros(1))];
+        let q = DVector::from_vec(vec![1.0, 1.0]);
+        let r = DVector::from_vec(vec![1.0]);
+        let gains = lqr_gains(&base, &points, &q, &r).unwrap();
+        let model = sys.compile(&gains[0]).unwrap();
+        let w_half = [0.05, 0.2];
+        let w = InputSet {
+            center: DVector::zeros(2),
+            generators: DMatrix::from_diagonal(&DVector::from_vec(w_half.to_vec())),
+        };
+        let eps = DVector::from_vec(vec![1e-9, 1e-9]);
+        let tf = 2.0;
+        let opts = crate::synth::gsc::GscOptions::default().poly;
+        let cl = feedback_closed_loop(
+            &sys,
+            &[model],
+            &gains,
+            &x0,
+            &[crate::synth::gsc::affine_law(&DMatrix::zeros(1, 3))],
+            &tracking_disturbance(&w, &eps),
+            &eps,
+            tf,
+            &[40],
+            &opts,
+            &Cancel::new(),
+        )
+        .unwrap();
+        let (ff, dev) = feedforward_and_deviation(cl.point_states.last().unwrap(), 2).unwrap();
+        assert!(ff.center().amax() < 1e-9);
+        let a_cl = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0])
+            + DMatrix::from_row_slice(2, 1, &[0.0, 1.0]) * &gains[0];
+        let steps = 4000;
+        for l in [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, -2.0]] {
+            let l = DVector::from_vec(l.to_vec());
+            let mut exact = 0.0;
+            for k in 0..steps {
+                let s = (k as f64 + 0.5) * tf / steps as f64;
+                let row = l.transpose() * (&a_cl * s).exp();
+                exact += (row[0].abs() * w_half[0] + row[1].abs() * w_half[1]) * tf / steps as f64;
+            }
+            let rho = dev.support_function(&l).unwrap();
+            assert!(rho >= exact * (1.0 - 1e-6), "{l}: {rho} < exact {exact}");
+            assert!(rho <= exact * 1.15, "{l}: {rho} vs exact {exact}");
+        }
+        assert!(box_norm(&dev) >= dev.interval_hull().upper().abs().sum() - 1e-12);
+    }
 
     /// The extended model's right-hand side is `[f(x, u_ff + K(x − x_ff − e), w);
     /// f(x_ff, u_ff, 0); 0]`, checked on the space-rendezvous model (definitions, parameters).
