@@ -88,18 +88,16 @@ pub fn default_tracking_tolerance(x0: &Zonotope) -> DVector<f64> {
     )
 }
 
-/// LQR gains `K^{(j)} = LQR(A^{(j)}, B^{(j)}, Q, R)` at the linearization points
-/// `(x_lin^{(j)}, u_lin^{(j)})`, `w = 0` (thesis (6.20)–(6.23)); errors when a pair is not
-/// controllable (Cor. 2.1) or the CARE fails.
-pub fn lqr_gains(
+/// `(A, B)` of one controller interval.
+pub type LinearPair = (DMatrix<f64>, DMatrix<f64>);
+
+/// `(A^{(j)}, B^{(j)}) = (∂f/∂x, ∂f/∂u)` at the linearization points `(x_lin^{(j)}, u_lin^{(j)})`,
+/// `w = 0` (thesis (6.20)–(6.21)); errors when a pair is not controllable (Cor. 2.1).
+pub fn linearize_for_gains(
     model: &dyn Model,
     points: &[(DVector<f64>, DVector<f64>)],
-    q: &DVector<f64>,
-    r: &DVector<f64>,
-) -> Result<Vec<DMatrix<f64>>, String> {
+) -> Result<Vec<LinearPair>, String> {
     let d = model.dims();
-    let qm = DMatrix::from_diagonal(q);
-    let rm = DMatrix::from_diagonal(r);
     points
         .iter()
         .enumerate()
@@ -117,7 +115,25 @@ pub fn lqr_gains(
                     LqrError::NotControllable { rank, n: d.states }
                 ));
             }
-            care(&jac.x, &jac.u, &qm, &rm)
+            Ok((jac.x, jac.u))
+        })
+        .collect()
+}
+
+/// LQR gains `K^{(j)} = LQR(A^{(j)}, B^{(j)}, diag(q), diag(r))` (6.23) of the linearizations
+/// of [`linearize_for_gains`].
+pub fn lqr_gains(
+    systems: &[LinearPair],
+    q: &DVector<f64>,
+    r: &DVector<f64>,
+) -> Result<Vec<DMatrix<f64>>, String> {
+    let qm = DMatrix::from_diagonal(q);
+    let rm = DMatrix::from_diagonal(r);
+    systems
+        .iter()
+        .enumerate()
+        .map(|(j, (a, b))| {
+            care(a, b, &qm, &rm)
                 .map(|l| l.k)
                 .map_err(|e| format!("LQR of interval {j}: {e}"))
         })
@@ -134,26 +150,18 @@ pub const MAX_STEPS_PER_INTERVAL: usize = 20_000;
 /// cap is what bounds the gains of a search (the thesis' fixed step does the same implicitly):
 /// without it, two tanks reach csize 0.016 with `r = 0.013` in 661 s and 10⁴ sets.
 pub fn reach_steps_for_gains(
-    model: &dyn Model,
-    points: &[(DVector<f64>, DVector<f64>)],
+    systems: &[LinearPair],
     gains: &[DMatrix<f64>],
     tc: f64,
     min_steps: usize,
     max_steps: usize,
 ) -> Result<Vec<usize>, String> {
-    let d = model.dims();
-    points
+    systems
         .iter()
         .zip(gains)
         .enumerate()
-        .map(|(j, ((x, u), k))| {
-            let mut z = x.iter().cloned().collect::<Vec<f64>>();
-            z.extend(u.iter());
-            z.extend(std::iter::repeat_n(0.0, d.disturbances));
-            let jac = model
-                .jacobians_xuw(&z)
-                .map_err(|e| format!("linearization of interval {j}: {e}"))?;
-            let a_cl = &jac.x + &jac.u * k;
+        .map(|(j, ((a, b), k))| {
+            let a_cl = a + b * k;
             let norm = (0..a_cl.nrows())
                 .map(|i| a_cl.row(i).abs().sum())
                 .fold(0.0, f64::max);
@@ -345,7 +353,7 @@ mod tests {
         let points = vec![(DVector::zeros(2), DVector::zeros(1))];
         let q = DVector::from_vec(vec![1.0, 1.0]);
         let r = DVector::from_vec(vec![1.0]);
-        let gains = lqr_gains(&base, &points, &q, &r).unwrap();
+        let gains = lqr_gains(&linearize_for_gains(&base, &points).unwrap(), &q, &r).unwrap();
         let model = sys.compile(&gains[0]).unwrap();
         let w_half = [0.05, 0.2];
         let w = InputSet {

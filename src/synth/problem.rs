@@ -209,6 +209,26 @@ pub struct Checks {
     pub valid: bool,
 }
 
+impl Checks {
+    /// Checks from margins (`≥ 0`: satisfied); `valid` is their conjunction.
+    pub fn from_margins(input: f64, state: Option<f64>, final_set: Option<f64>) -> Checks {
+        let check = |margin: f64| Check {
+            satisfied: margin >= 0.0,
+            margin,
+        };
+        let (input, state, final_set) = (check(input), state.map(check), final_set.map(check));
+        let valid = input.satisfied
+            && state.as_ref().is_none_or(|c| c.satisfied)
+            && final_set.as_ref().is_none_or(|c| c.satisfied);
+        Checks {
+            input,
+            state,
+            final_set,
+            valid,
+        }
+    }
+}
+
 /// One feedback step of a controller (spec §11.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FeedbackStep {
@@ -765,29 +785,19 @@ fn document(
 ) -> ControllerDocument {
     let ts = p.time_horizon / p.steps as f64;
     let tc = ts / p.substeps as f64;
-    let check = |margin: f64| Check {
-        satisfied: margin >= 0.0,
-        margin,
-    };
-    let input = check(r.input_margin);
     let state = x_set.map(|x| {
-        check(
-            r.time_interval_sets
-                .iter()
-                .map(|(_, _, z)| containment_margin(z, x))
-                .fold(f64::INFINITY, f64::min),
-        )
+        r.time_interval_sets
+            .iter()
+            .map(|(_, _, z)| containment_margin(z, x))
+            .fold(f64::INFINITY, f64::min)
     });
     let final_z = r.step_end_sets.last().expect("steps ≥ 1");
-    let final_check = xf_set.map(|xf| check(containment_margin(final_z, xf)));
-    let valid = input.satisfied
-        && state.as_ref().is_none_or(|c| c.satisfied)
-        && final_check.as_ref().is_none_or(|c| c.satisfied);
-    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
-        (0..m.nrows())
-            .map(|i| m.row(i).iter().cloned().collect())
-            .collect()
-    };
+    let checks = Checks::from_margins(
+        r.input_margin,
+        state,
+        xf_set.map(|xf| containment_margin(final_z, xf)),
+    );
+    let rows = matrix_rows;
     let feedback_steps = r
         .parallelotopes
         .iter()
@@ -839,12 +849,7 @@ fn document(
             .collect(),
         time_point_sets,
         final_set: Set::Zonotope(final_z.clone()),
-        checks: Checks {
-            input,
-            state,
-            final_set: final_check,
-            valid,
-        },
+        checks,
         metrics: Metrics {
             csize: r.csize,
             seconds_reference: r.seconds_reference,
@@ -908,16 +913,7 @@ fn feedback_document(
 ) -> ControllerDocument {
     let tf = p.time_horizon;
     let tc = tf / p.substeps as f64;
-    let check = |margin: f64| Check {
-        satisfied: margin >= 0.0,
-        margin,
-    };
-    let input = check(r.input_margin);
-    let state = r.state_margin.map(check);
-    let final_check = r.final_margin.map(check);
-    let valid = input.satisfied
-        && state.as_ref().is_none_or(|c| c.satisfied)
-        && final_check.as_ref().is_none_or(|c| c.satisfied);
+    let checks = Checks::from_margins(r.input_margin, r.state_margin, r.final_margin);
     let par = &r.parallelotope;
     let mut problem = echoed_problem(p, r.r.len());
     if problem.algorithm == SynthAlgorithm::Roc && problem.options.tightened_input_set.is_none() {
@@ -982,12 +978,7 @@ fn feedback_document(
             .collect(),
         time_point_sets: vec![timed(vec![0.0], par), timed(vec![tf], &r.closed_loop.end)],
         final_set: Set::Zonotope(r.closed_loop.end.clone()),
-        checks: Checks {
-            input,
-            state,
-            final_set: final_check,
-            valid,
-        },
+        checks,
         metrics: Metrics {
             csize: r.csize,
             seconds_reference: r.seconds_reference,
@@ -1116,8 +1107,9 @@ impl ControllerDocument {
         x_step: &[f64],
         x: Option<&[f64]>,
     ) -> Result<Vec<f64>, String> {
+        // Validates t and x_step; the whole law for piecewise-constant controllers.
         let u_ff = self.feedforward(t, x_step)?;
-        let (Some(fb), Some(model)) = (&self.controller.continuous_feedback, model) else {
+        let (Some(_), Some(model)) = (&self.controller.continuous_feedback, model) else {
             return Ok(u_ff);
         };
         let x = x.ok_or("x: the current state is required by this controller (ROC, iPROC)")?;
@@ -1126,15 +1118,9 @@ impl ControllerDocument {
             return Err(format!("x needs {n} finite entries"));
         }
         let law = self.tracking_law(model, x_step, t.max(0.0))?;
-        let j = law.substep(t);
-        let k = law.gains[j].clone();
-        if fb.gains.get(j).is_none() {
-            return Err(format!("continuous_feedback has no gain for substep {j}"));
-        }
-        let xff = law.tracked_state(t);
-        Ok((0..u_ff.len())
-            .map(|i| u_ff[i] + (0..n).map(|q| k[(i, q)] * (x[q] - xff[q])).sum::<f64>())
-            .collect())
+        let mut u = u_ff;
+        law.input(t, x, &mut u);
+        Ok(u)
     }
 
     /// The tracking law of a run from `x_step` (ROC, iPROC), with `x_ff` integrated up to

@@ -22,8 +22,8 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::feedback::{
-    FeedbackLoop, FeedbackSystem, feedback_closed_loop, lqr_gains, reach_steps_for_gains,
-    tracking_disturbance,
+    FeedbackLoop, FeedbackSystem, feedback_closed_loop, linearize_for_gains, lqr_gains,
+    reach_steps_for_gains, tracking_disturbance,
 };
 use super::gsc::{
     GscError, GscLp, GscOptions, GscProblem, Setup, affine_law, containment_margin, csize,
@@ -32,7 +32,6 @@ use super::gsc::{
 use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
 use super::polynomial::{Template, template_exponents};
 use super::reference::ReferenceTrajectory;
-use crate::dynamics::Model;
 use crate::sets::{HPolytope, ReductionMethod, Zonotope};
 
 /// Settings of the weight search (defaults in api/problem.md).
@@ -211,8 +210,8 @@ pub struct FeedbackResult {
 /// Everything one evaluation of (6.16) needs, shared by the search threads.
 struct Evaluator<'a> {
     system: FeedbackSystem,
-    model: &'a dyn Model,
-    points: Vec<(DVector<f64>, DVector<f64>)>,
+    /// `(A^{(j)}, B^{(j)})` at the reference midpoints, fixed for the whole search.
+    systems: Vec<super::feedback::LinearPair>,
     x0: Zonotope,
     laws: Vec<super::polynomial::PolyMap>,
     w: crate::reach::lin::InputSet,
@@ -236,10 +235,9 @@ impl Evaluator<'_> {
         r: &DVector<f64>,
         cancel: &Cancel,
     ) -> Result<Evaluation, String> {
-        let gains = lqr_gains(self.model, &self.points, q, r)?;
+        let gains = lqr_gains(&self.systems, q, r)?;
         let steps = reach_steps_for_gains(
-            self.model,
-            &self.points,
+            &self.systems,
             &gains,
             self.tc,
             self.o.gsc.reach_steps_per_substep,
@@ -357,7 +355,7 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
     let seconds_lp = clock.elapsed().as_secs_f64();
     let params: Vec<DMatrix<f64>> = lp.parameters[..mc].to_vec();
     let system = FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?;
-    let points = (0..mc)
+    let points: Vec<_> = (0..mc)
         .map(|j| {
             (
                 (&reference.states[j] + &reference.states[j + 1]) * 0.5,
@@ -365,10 +363,10 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
             )
         })
         .collect();
+    let systems = linearize_for_gains(&setup.model, &points).map_err(GscError::Invalid)?;
     let eval = Evaluator {
         system,
-        model: &setup.model,
-        points,
+        systems,
         x0: x0.clone(),
         laws: params.iter().map(affine_law).collect(),
         w: tracking_disturbance(&setup.w, &o.tracking_tolerance),
