@@ -383,6 +383,7 @@ impl WorkerPool {
                     iteration: None,
                     cost: None,
                     trust_region: None,
+                    feedback_trust_region: None,
                 });
             }
             cancel.is_cancelled()

@@ -41,6 +41,10 @@ pub struct ProgressReport {
     /// and actual decrease, radius γ, accepted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trust_region: Option<super::trust_region::TrustRegionIteration>,
+    /// iPROC, phase `"trust_region"`: the iteration just finished (J, predicted and actual
+    /// decrease, γ, η, the model errors of Thm. 6.1, accepted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback_trust_region: Option<super::iproc::IprocIteration>,
 }
 
 /// Receives progress reports (from the worker thread running the synthesis).
@@ -71,6 +75,7 @@ impl<'a> Hooks<'a> {
             iteration: None,
             cost: None,
             trust_region: None,
+            feedback_trust_region: None,
         });
     }
 }

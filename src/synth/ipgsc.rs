@@ -144,7 +144,7 @@ impl StepProblem<'_> {
 }
 
 /// `R̃ = R ⊕ₑ D(M) ⊕ₑ (−D(0))` (5.44) enclosed over the factors `M` (Prop. 4.4).
-fn anchored(
+pub(crate) fn anchored(
     r: &PolyZonotope,
     r_beta: &[u64],
     d: &PolyZonotope,
@@ -453,6 +453,7 @@ pub fn ipgsc_with(
                 iteration: Some(it.iteration),
                 cost: Some(it.cost_after.unwrap_or(it.cost_before)),
                 trust_region: Some(it.clone()),
+                feedback_trust_region: None,
             });
         };
         let outcome = trust_region(&mut problem, p0, &o.trust_region, &mut report);

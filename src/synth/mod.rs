@@ -6,6 +6,7 @@ pub mod feedback;
 pub mod gsc;
 pub mod hooks;
 pub mod ipgsc;
+pub mod iproc;
 pub mod pgsc;
 pub mod polynomial;
 pub mod problem;

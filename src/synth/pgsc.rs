@@ -343,7 +343,7 @@ pub struct ControllerNlp {
 }
 
 /// Builds [`ControllerNlp`] from parameterized zonotopes.
-struct NlpBuilder {
+pub(crate) struct NlpBuilder {
     np: usize,
     abs_rows: Vec<Vec<(Vec<u32>, f64)>>,
     abs_weights: Vec<f64>,
@@ -357,7 +357,7 @@ struct NlpBuilder {
 }
 
 impl NlpBuilder {
-    fn new(np: usize) -> Self {
+    pub(crate) fn new(np: usize) -> Self {
         NlpBuilder {
             np,
             abs_rows: Vec::new(),
@@ -394,7 +394,7 @@ impl NlpBuilder {
         AbsTerm::Var(self.abs_rows.len() - 1)
     }
     /// `weight · ‖[c(P) − target; G(P)(:)]‖₁`.
-    fn objective_set(&mut self, z: &ParamZonotope, target: &DVector<f64>, weight: f64) {
+    pub(crate) fn objective_set(&mut self, z: &ParamZonotope, target: &DVector<f64>, weight: f64) {
         if weight == 0.0 {
             return;
         }
@@ -411,12 +411,16 @@ impl NlpBuilder {
         }
     }
     /// A new group of slacks, one per row of `hp`.
-    fn slacks(&mut self, hp: &HPolytope) -> usize {
+    /// Constraint rows so far (the next row's index).
+    pub(crate) fn num_constraint_rows(&self) -> usize {
+        self.constraints.len()
+    }
+    pub(crate) fn slacks(&mut self, hp: &HPolytope) -> usize {
         self.n_slacks += hp.num_constraints();
         self.n_slacks - hp.num_constraints()
     }
     /// `ρ(C_r, Z(P)) − d_r ≤ s_{first + r}` for every row (5.31).
-    fn constraint_set(
+    pub(crate) fn constraint_set(
         &mut self,
         z: &ParamZonotope,
         hp: &HPolytope,
@@ -439,7 +443,11 @@ impl NlpBuilder {
             self.constraints.push((sum, first_slack + r));
         }
     }
-    fn finish(self, sigma: f64, param_bounds: Option<(Vec<f64>, Vec<f64>)>) -> ControllerNlp {
+    pub(crate) fn finish(
+        self,
+        sigma: f64,
+        param_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    ) -> ControllerNlp {
         let mut polys = SparsePolys::new(self.np);
         for r in self.abs_rows.iter().chain(&self.constraint_rows) {
             polys.push_row(r);
@@ -460,6 +468,14 @@ impl NlpBuilder {
 impl ControllerNlp {
     fn nt(&self) -> usize {
         self.abs_weights.len()
+    }
+    /// Number of epigraph variables `t` (the inequality rows `2m, 2m + 1` bound `|e_m|`).
+    pub(crate) fn num_abs_terms(&self) -> usize {
+        self.nt()
+    }
+    /// The slack (index within `s`) of constraint row `c` (inequality row `2·nt + c`).
+    pub(crate) fn constraint_slack(&self, c: usize) -> usize {
+        self.constraints[c].1
     }
     /// The full variable vector at `p` with the smallest feasible `t` and `s`.
     pub fn lift(&self, p: &[f64]) -> Vec<f64> {
@@ -660,6 +676,7 @@ pub(crate) fn optimize(
             iteration: Some(iteration),
             cost: Some(merit),
             trust_region: None,
+            feedback_trust_region: None,
         });
         !hooks.cancel.is_cancelled()
     };

@@ -9,6 +9,7 @@ use super::gsc::{
 };
 use super::hooks::{Hooks, no_hooks};
 use super::ipgsc::{InitialGuess, IpgscOptions, TrustRegionStep, ipgsc_with};
+use super::iproc::{IprocHistory, IprocOptions, IprocSettings, iproc_with};
 use super::pgsc::{PgscOptions, pgsc_with};
 use super::roc::{
     FeedbackResult, RocOptions, WeightSearchIteration, WeightSearchSettings, roc_with,
@@ -26,6 +27,7 @@ pub enum SynthAlgorithm {
     Pgsc,
     Ipgsc,
     Roc,
+    Iproc,
 }
 
 impl SynthAlgorithm {
@@ -35,6 +37,7 @@ impl SynthAlgorithm {
             SynthAlgorithm::Pgsc => "pgsc",
             SynthAlgorithm::Ipgsc => "ipgsc",
             SynthAlgorithm::Roc => "roc",
+            SynthAlgorithm::Iproc => "iproc",
         }
     }
 }
@@ -137,7 +140,7 @@ pub struct SynthOptions {
     /// iPGSC: where the trust region starts in every feedback step.
     #[serde(default = "default_initial_guess")]
     pub initial_guess: InitialGuess,
-    /// ROC: Ũ ⊆ U for the feedforward, given as a set, or as a factor that shrinks U about the
+    /// ROC (iPROC: its initial guess): Ũ ⊆ U for the feedforward, given as a set, or as a factor that shrinks U about the
     /// centre of its interval hull (default 0.9, AROC's default; only one of the two).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tightened_input_set: Option<Set>,
@@ -146,7 +149,11 @@ pub struct SynthOptions {
     /// ROC: the search over the LQR weights (6.16).
     #[serde(default)]
     pub feedback_weights: WeightSearchSettings,
-    /// ROC: most reachability steps per substep; gains whose closed loop needs more
+    /// iPROC: the trust-region loop of Alg. 6 (weight bounds, l_max, µ, m_d, radius rule);
+    /// every setting has a default (api/problem.md).
+    #[serde(default)]
+    pub iproc: IprocSettings,
+    /// ROC, iPROC: most reachability steps per substep; gains whose closed loop needs more
     /// (`‖A + BK‖∞ Δt ≤ 1`) count as failed (default 5 × reach_steps_per_substep).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_reach_steps_per_substep: Option<usize>,
@@ -310,6 +317,9 @@ pub struct Metrics {
     pub closed_loop_evaluations: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub threads: Option<usize>,
+    /// iPROC: the trust-region loop over (P, Q, R), every iteration (thesis Fig. 6.8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback_trust_region: Option<IprocHistory>,
 }
 
 /// The trust-region loop of one feedback step: J of the initial guess and of the result, why
@@ -431,6 +441,14 @@ pub fn synthesize_with(
             let r = roc_with(&prepared.problem, ro, hooks).map_err(failed)?;
             return Ok(feedback_document(p, &r, start));
         }
+        Prepared::Iproc(io) => {
+            let (r, history) = iproc_with(&prepared.problem, io, hooks).map_err(failed)?;
+            let mut doc = feedback_document(p, &r, start);
+            doc.metrics.seconds_param_reach = Some(history.seconds_param_reach);
+            doc.metrics.seconds_nlp = Some(history.seconds_nlp);
+            doc.metrics.feedback_trust_region = Some(history);
+            return Ok(doc);
+        }
     }
     .map_err(failed)?;
     let mut doc = document(
@@ -467,6 +485,7 @@ pub enum Prepared {
     Pgsc(PgscOptions),
     Ipgsc(Box<IpgscOptions>),
     Roc(Box<RocOptions>),
+    Iproc(Box<IprocOptions>),
 }
 
 /// Checks every field of a problem (dimensions, sizes, options) without running anything;
@@ -514,10 +533,11 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if p.steps == 0 || p.steps > 1000 {
         return Err(field("steps", "must be in 1..=1000"));
     }
-    if p.algorithm == SynthAlgorithm::Roc && p.steps != 1 {
+    let feedback = matches!(p.algorithm, SynthAlgorithm::Roc | SynthAlgorithm::Iproc);
+    if feedback && p.steps != 1 {
         return Err(field(
             "steps",
-            "ROC has one feedback step (m_s = 1, thesis sec. 6.1); use substeps for m_c",
+            "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1); use substeps for m_c",
         ));
     }
     if p.substeps == 0 || p.substeps > 1000 {
@@ -531,7 +551,9 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
                 "GSC templates are affine (κ = 1)",
             ));
         }
-        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc if !(1..=8).contains(&o.controller_order) => {
+        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc | SynthAlgorithm::Iproc
+            if !(1..=8).contains(&o.controller_order) =>
+        {
             return Err(field("options.controller_order", "must be in 1..=8"));
         }
         _ => {}
@@ -541,7 +563,10 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             .validate()
             .map_err(|(f, m)| field(&format!("options.trust_region.{f}"), m))?;
     }
-    if matches!(p.algorithm, SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc) {
+    if matches!(
+        p.algorithm,
+        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc | SynthAlgorithm::Iproc
+    ) {
         let count = crate::synth::polynomial::template_size(nx, o.controller_order)
             .saturating_mul(nu)
             .saturating_mul(p.substeps)
@@ -586,17 +611,36 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             ));
         }
     };
-    if p.algorithm != SynthAlgorithm::Roc
+    if !feedback
         && (o.tightened_input_set.is_some()
             || o.input_tightening.is_some()
             || o.tracking_tolerance.is_some()
-            || o.max_reach_steps_per_substep.is_some()
-            || o.feedback_weights != WeightSearchSettings::default())
+            || o.max_reach_steps_per_substep.is_some())
     {
         return Err(field(
             "options",
-            "tightened_input_set, input_tightening, tracking_tolerance, max_reach_steps_per_substep and feedback_weights are ROC options",
+            "tightened_input_set, input_tightening, tracking_tolerance and max_reach_steps_per_substep are ROC and iPROC options",
         ));
+    }
+    if p.algorithm != SynthAlgorithm::Roc && o.feedback_weights != WeightSearchSettings::default() {
+        return Err(field(
+            "options.feedback_weights",
+            "is a ROC option (iPROC: options.iproc)",
+        ));
+    }
+    if p.algorithm != SynthAlgorithm::Iproc && o.iproc != IprocSettings::default() {
+        return Err(field("options.iproc", "is an iPROC option"));
+    }
+    if p.algorithm == SynthAlgorithm::Iproc {
+        o.iproc
+            .validate()
+            .map_err(|(f, m)| field(&format!("options.iproc.{f}"), m))?;
+        if o.zeta != 0.0 {
+            return Err(field(
+                "options.zeta",
+                "iPROC supports ζ = 0 only (the thesis' setting)",
+            ));
+        }
     }
     if closed_loop == ClosedLoopMethod::Lin && p.algorithm != SynthAlgorithm::Gsc {
         return Err(field(
@@ -677,11 +721,11 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             final_set: xf_set.clone(),
             initial_guess: o.initial_guess,
         })),
-        SynthAlgorithm::Roc => {
+        SynthAlgorithm::Roc | SynthAlgorithm::Iproc => {
             if closed_loop == ClosedLoopMethod::Lin {
                 return Err(field(
                     "options.closed_loop",
-                    "ROC verifies the continuous feedback with polynomial zonotopes (\"poly\")",
+                    "ROC and iPROC verify the continuous feedback with polynomial zonotopes (\"poly\")",
                 ));
             }
             o.feedback_weights
@@ -727,16 +771,30 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
                     ),
                 ));
             }
-            Prepared::Roc(Box::new(RocOptions {
-                gsc: go,
-                tightened_input_set: tightened,
-                state_set: x_set.clone(),
-                final_set: xf_set.clone(),
-                sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
-                tracking_tolerance: eps,
-                max_reach_steps,
-                search: o.feedback_weights.clone(),
-            }))
+            let sigma = o.sigma.unwrap_or(default_sigma(p.algorithm));
+            if p.algorithm == SynthAlgorithm::Roc {
+                Prepared::Roc(Box::new(RocOptions {
+                    gsc: go,
+                    tightened_input_set: tightened,
+                    state_set: x_set.clone(),
+                    final_set: xf_set.clone(),
+                    sigma,
+                    tracking_tolerance: eps,
+                    max_reach_steps,
+                    search: o.feedback_weights.clone(),
+                }))
+            } else {
+                Prepared::Iproc(Box::new(IprocOptions {
+                    pgsc: pgsc_options(go),
+                    guess_input_set: tightened,
+                    state_set: x_set.clone(),
+                    final_set: xf_set.clone(),
+                    sigma,
+                    max_reach_steps,
+                    tracking_tolerance: eps,
+                    settings: o.iproc.clone(),
+                }))
+            }
         }
     };
     Ok(PreparedProblem {
@@ -875,6 +933,7 @@ fn document(
             feedback_weights: Vec::new(),
             closed_loop_evaluations: None,
             threads: None,
+            feedback_trust_region: None,
         },
     }
 }
@@ -916,7 +975,7 @@ fn feedback_document(
     let checks = Checks::from_margins(r.input_margin, r.state_margin, r.final_margin);
     let par = &r.parallelotope;
     let mut problem = echoed_problem(p, r.r.len());
-    if problem.algorithm == SynthAlgorithm::Roc && problem.options.tightened_input_set.is_none() {
+    if problem.options.tightened_input_set.is_none() {
         problem.options.input_tightening = Some(
             problem
                 .options
@@ -925,7 +984,7 @@ fn feedback_document(
         );
     }
     problem.options.tracking_tolerance = Some(r.tracking_tolerance.iter().cloned().collect());
-    if problem.algorithm == SynthAlgorithm::Roc {
+    {
         problem.options.max_reach_steps_per_substep = Some(
             problem
                 .options
@@ -933,8 +992,11 @@ fn feedback_document(
                 .unwrap_or(5 * problem.options.reach_steps_per_substep),
         );
     }
-    if problem.options.feedback_weights.threads == 0 {
+    if problem.algorithm == SynthAlgorithm::Roc && problem.options.feedback_weights.threads == 0 {
         problem.options.feedback_weights.threads = r.threads;
+    }
+    if problem.algorithm == SynthAlgorithm::Iproc && problem.options.iproc.threads == 0 {
+        problem.options.iproc.threads = r.threads;
     }
     ControllerDocument {
         format: CONTROLLER_FORMAT.into(),
@@ -994,6 +1056,7 @@ fn feedback_document(
             feedback_weights: r.history.clone(),
             closed_loop_evaluations: Some(r.evaluations),
             threads: Some(r.threads),
+            feedback_trust_region: None,
         },
     }
 }

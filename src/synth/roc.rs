@@ -570,6 +570,7 @@ fn compass_search(
             iteration: Some(it.iteration),
             cost: best.as_ref().ok().map(|e| e.cost),
             trust_region: None,
+            feedback_trust_region: None,
         });
         history.push(it);
     }

@@ -1,0 +1,1530 @@
+//! iPROC, iterative polynomial reachset optimal control (thesis sec. 6.3, Alg. 6; spec
+//! feedback-synthesis §4): the feedforward parameters `P` of the template and the diagonal
+//! LQR weights `(q, r)` are optimized together inside two trust regions, `γ` for `P`
+//! (`P = P̄ + 2γM`, (5.45)) and `η` for the weights. Every iterate's cost `J` (6.37) comes
+//! from a verified closed-loop reachable set on `[x; x_ff; u_ff]` ([`feedback_closed_loop`]);
+//! the local model `J̃` (6.50)–(6.52) is smooth: the feedforward part is iPGSC's anchored
+//! parameterized set (5.44) of the undisturbed system, the deviation part the anchored,
+//! χ-scaled ellipsoidal supports (6.43) of [`DeviationModel`].
+//!
+//! Choices where the thesis is silent or where reachsynth differs (all in api/problem.md):
+//! - **Weights in log space.** `q_i = 10^{θ_i}`, `r_i = 10^{θ_{n_x−1+i}}` (`q₁ = 1`), and the
+//!   η-box is `|θ − θ̄| ≤ η·(log₁₀ hi − log₁₀ lo)`. This is an admissible smooth `h_Q` of
+//!   (6.48); the linear box of the thesis' diagonal choice spans six decades in one step at
+//!   η = 1 and cannot resolve weights below 1.
+//! - **Linearization points.** The gains and the deviation model are linearized along the
+//!   simulated centre trajectory of `x_ff` (β = 0, the law's input at β = 0), not along the
+//!   enclosure centres of `R̃_xff`; the deviation model is frozen at `P̄` within an iteration
+//!   (its `P`-dependence through `A(P), B(P)` is dropped: derivatives in θ only).
+//! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
+//!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
+//!   deviation anchor; so `J̃(z̄) = J(z̄)` holds exactly (tested).
+//! - **Errors of Thm. 6.1.** `v` of (6.55) is iPGSC's piecewise-linear factor scaled by the
+//!   predicted decrease (see [`super::trust_region`]); the second run at `(P̂, Q̄, R̄)` runs in
+//!   parallel with the one at `ẑ` when two cores are available; if it is better than both `J̄`
+//!   and `J(ẑ)` it is accepted instead (both are verified).
+//! - `ζ = 0` only (the thesis' setting in all experiments): the input-norm term is not
+//!   modelled.
+//! - The initial guess is GSC's LP under `Ũ` (`input_tightening`, default 0.9 U, as ROC),
+//!   mapped to the template (sec. 6.3.8), with `Q = I`, `R = I`.
+
+use std::cell::RefCell;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::deviation_model::{DeviationModel, DeviationSubstep, support_with_gradient};
+use super::feedback::{
+    FeedbackLoop, FeedbackSystem, LinearPair, box_norm, feedback_closed_loop,
+    feedforward_and_deviation, linearize_for_gains, lqr_gains, reach_steps_for_gains,
+    tracking_disturbance,
+};
+use super::gsc::{GscError, GscLp, GscProblem, Setup, csize, pz_rows, solve_gsc_lp};
+use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
+use super::ipgsc::anchored;
+use super::pgsc::{
+    ControllerNlp, NlpBuilder, ParamReachSetup, PgscOptions, parameterized_reach,
+    parameters_from_gsc, template_for,
+};
+use super::polynomial::{PolyMap, Template, enclose_over_factors};
+use super::roc::{FeedbackResult, closed_loop_margins};
+use super::trust_region::{TrustRegionSettings, tol};
+use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
+use crate::optim::nlp::{self, NlpError, NlpProblem, Triplets};
+use crate::reach::lin::InputSet;
+use crate::sets::conversions::MaxNormBound;
+use crate::sets::{HPolytope, ReductionMethod, Zonotope};
+
+/// Settings of Alg. 6 (defaults in api/problem.md, echoed in the document).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IprocSettings {
+    /// Bounds of every `q_i` (`q₁ = 1`) and `r_i` (spec §4.2: `[1e-3, 1e3]`).
+    pub q_bounds: [f64; 2],
+    pub r_bounds: [f64; 2],
+    /// l_max (spec §4.1: 20).
+    pub max_iterations: usize,
+    /// µ: stop after an accepted step with `tol(Ĵ, J̄) < µ` (thesis: 1e-2).
+    pub tolerance: f64,
+    /// m_d, linearization substeps of the deviation model per controller interval.
+    pub deviation_substeps: usize,
+    /// `v` of (6.55)–(6.56): `v(0) = growth`, `v(model_tolerance·δ) = 1`, `v(e) = shrink` for
+    /// `e ≥ model_tolerance_max·δ`, δ the predicted decrease (c̄ = 2, c̲ = 1/4, ψ = δ/10).
+    pub growth: f64,
+    pub shrink: f64,
+    pub model_tolerance: f64,
+    pub model_tolerance_max: f64,
+    /// Thm. 6.1's separate errors for γ and η (one extra closed loop per iteration at
+    /// `(P̂, Q̄, R̄)`); `false`: the simplification `e_Δ,γ = e_Δ,η = |J̃_Δx(ẑ) − J(ẑ)|`.
+    pub separate_errors: bool,
+    /// Threads for the two closed loops of an iteration; 0 = the machine's cores (at most 2
+    /// are used).
+    pub threads: usize,
+}
+
+impl Default for IprocSettings {
+    fn default() -> Self {
+        IprocSettings {
+            q_bounds: [1e-3, 1e3],
+            r_bounds: [1e-3, 1e3],
+            max_iterations: 20,
+            tolerance: 1e-2,
+            deviation_substeps: 5,
+            growth: 2.0,
+            shrink: 0.25,
+            model_tolerance: 0.1,
+            model_tolerance_max: 1.0,
+            separate_errors: true,
+            threads: 0,
+        }
+    }
+}
+
+impl IprocSettings {
+    /// Errors name the field.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |f: &str, m: &str| Err((f.to_string(), m.to_string()));
+        for (name, b) in [("q_bounds", self.q_bounds), ("r_bounds", self.r_bounds)] {
+            if !(b[0] > 0.0 && b[0] < b[1] && b[1].is_finite()) {
+                return bad(name, "need 0 < lower < upper < ∞");
+            }
+        }
+        if !(self.q_bounds[0] <= 1.0 && 1.0 <= self.q_bounds[1]) {
+            return bad("q_bounds", "must contain 1 (q₁ = 1 is fixed)");
+        }
+        if !(self.r_bounds[0] <= 1.0 && 1.0 <= self.r_bounds[1]) {
+            return bad("r_bounds", "must contain 1 (the initial guess R = I)");
+        }
+        if self.max_iterations == 0 || self.max_iterations > 1000 {
+            return bad("max_iterations", "must be in 1..=1000");
+        }
+        if !(0.0..1.0).contains(&self.tolerance) {
+            return bad("tolerance", "must be in [0, 1)");
+        }
+        if self.deviation_substeps == 0 || self.deviation_substeps > 1000 {
+            return bad("deviation_substeps", "must be in 1..=1000");
+        }
+        if self.threads > 256 {
+            return bad("threads", "at most 256");
+        }
+        self.radius_rule()
+            .validate()
+            .map_err(|(f, m)| (f.to_string(), m))
+    }
+
+    /// The radius factor `v` as iPGSC's (same conditions of Thm. 5.1 / 6.1).
+    fn radius_rule(&self) -> TrustRegionSettings {
+        TrustRegionSettings {
+            growth: self.growth,
+            shrink: self.shrink,
+            model_tolerance: self.model_tolerance,
+            model_tolerance_max: self.model_tolerance_max,
+            ..TrustRegionSettings::default()
+        }
+    }
+
+    /// Threads used for the closed loops of one iteration (1 or 2).
+    pub fn thread_count(&self) -> usize {
+        let n = if self.threads > 0 {
+            self.threads
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        };
+        n.clamp(1, 2)
+    }
+}
+
+/// Options of iPROC.
+#[derive(Debug, Clone)]
+pub struct IprocOptions {
+    /// Template order κ, parameterized-set and NLP settings; GSC options of the initial guess
+    /// and of the closed loop (σ of the LP, reach orders, reach steps per interval).
+    pub pgsc: PgscOptions,
+    /// Ũ of the initial guess' GSC LP.
+    pub guess_input_set: HPolytope,
+    /// The X and X_f the closed loop must meet (U is the problem's).
+    pub state_set: Option<HPolytope>,
+    pub final_set: Option<HPolytope>,
+    /// σ of the exact penalty in J (6.37).
+    pub sigma: f64,
+    /// Most reachability steps per controller interval (faster gains fail the run).
+    pub max_reach_steps: usize,
+    /// ε of the online x_ff error (one per state).
+    pub tracking_tolerance: DVector<f64>,
+    pub settings: IprocSettings,
+}
+
+/// The three model errors of Thm. 6.1 (6.57)–(6.59).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelErrors {
+    /// `e_ff,γ = |J̃(ẑ) − J̃_Δx(ẑ)|`.
+    pub feedforward: f64,
+    /// `e_Δ,γ = |J̃_Δx(P̂, Q̄, R̄) − J(P̂, Q̄, R̄)|` (`None`: not computed; +∞ in the rule).
+    pub deviation_gamma: Option<f64>,
+    /// `e_Δ,η`.
+    pub deviation_eta: f64,
+}
+
+/// One iteration of Alg. 6, as reported and kept in the controller document (thesis Fig. 6.8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IprocIteration {
+    /// 1-based.
+    pub iteration: usize,
+    /// J(z̄) before the iteration.
+    pub cost_before: f64,
+    /// J̃(ẑ), the model's cost at its minimizer (`None`: the model could not be built).
+    pub predicted_cost: Option<f64>,
+    /// J(ẑ) on verified sets (`None`: the run failed).
+    pub cost_after: Option<f64>,
+    /// J(P̂, Q̄, R̄) of the second run, if made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost_feedforward_only: Option<f64>,
+    /// J̄ − J̃(ẑ) and J̄ − J(ẑ).
+    pub predicted_decrease: Option<f64>,
+    pub actual_decrease: Option<f64>,
+    /// γ and η of this iteration and after the update.
+    pub gamma: f64,
+    pub eta: f64,
+    pub next_gamma: f64,
+    pub next_eta: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_errors: Option<ModelErrors>,
+    pub accepted: bool,
+    /// The weights of the candidate ẑ.
+    pub q: Vec<f64>,
+    pub r: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+/// The trust-region record of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IprocHistory {
+    /// J of the initial guess and of the result.
+    pub initial_cost: f64,
+    pub cost: f64,
+    /// "converged" (µ met after an accepted step), "stationary" (the model predicts less than
+    /// µ·J̄) , "radius" (both radii below 1e-6) or "iteration limit".
+    pub status: String,
+    pub iterations: Vec<IprocIteration>,
+    pub seconds_param_reach: f64,
+    pub seconds_nlp: f64,
+}
+
+/// Everything shared by the evaluations of a run.
+struct Context<'a> {
+    p: &'a GscProblem,
+    o: &'a IprocOptions,
+    setup: Setup,
+    system: FeedbackSystem,
+    x0: Zonotope,
+    template: Template,
+    /// W with the tracking error `e` appended.
+    w: InputSet,
+    /// `W̄ = Ê(W)` (Th. 4.1).
+    w_shape: DMatrix<f64>,
+    tc: f64,
+    mc: usize,
+    md: usize,
+}
+
+/// One reach interval of a verified closed loop, split as (6.31).
+struct IntervalParts {
+    mid: f64,
+    interval: usize,
+    ff: Zonotope,
+    dev: Zonotope,
+    /// `K^{(j)} Z_Δx ⊕ K^{(j)}·E_ε`.
+    dev_input: Zonotope,
+}
+
+/// The terms of J (6.37) of a verified closed loop.
+struct Parts {
+    intervals: Vec<IntervalParts>,
+    ff_end: Zonotope,
+    dev_end: Zonotope,
+    /// `Ẑ(u_ff^{(j)})` per interval.
+    feedforward_inputs: Vec<Zonotope>,
+}
+
+/// A verified iterate.
+struct Evaluation {
+    p: Vec<f64>,
+    theta: Vec<f64>,
+    /// `x_ff` at β = 0 at the `m_d`-substep boundaries, and the law's inputs at β = 0.
+    nominal: Vec<DVector<f64>>,
+    inputs: Vec<DVector<f64>>,
+    systems: Vec<LinearPair>,
+    gains: Vec<DMatrix<f64>>,
+    closed_loop: FeedbackLoop,
+    parts: Parts,
+    cost: f64,
+    margins: (f64, Option<f64>, Option<f64>),
+}
+
+/// `ρ(l, Z) = lᵀc + ‖lᵀG‖₁`.
+fn support(z: &Zonotope, l: &DVector<f64>) -> f64 {
+    l.dot(z.center()) + (l.transpose() * z.generators()).abs().sum()
+}
+
+fn row_of(hp: &HPolytope, r: usize) -> DVector<f64> {
+    hp.a().row(r).transpose()
+}
+
+/// `(q, r)` of θ (`q₁ = 1`).
+fn weights_of(theta: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
+    let q = DVector::from_iterator(
+        nx,
+        std::iter::once(1.0).chain(theta[..nx - 1].iter().map(|v| 10f64.powf(*v))),
+    );
+    let r = DVector::from_iterator(
+        theta.len() + 1 - nx,
+        theta[nx - 1..].iter().map(|v| 10f64.powf(*v)),
+    );
+    (q, r)
+}
+
+impl Context<'_> {
+    fn nx(&self) -> usize {
+        self.setup.nx
+    }
+    fn nu(&self) -> usize {
+        self.setup.nu
+    }
+
+    fn laws(&self, p: &[f64]) -> Vec<PolyMap> {
+        let (nu, a) = (self.nu(), self.template.len());
+        (0..self.mc)
+            .map(|j| {
+                let pm = DMatrix::from_row_slice(nu, a, &p[j * nu * a..(j + 1) * nu * a]);
+                self.template.law(&pm)
+            })
+            .collect()
+    }
+
+    fn parameter_matrices(&self, p: &[f64]) -> Vec<DMatrix<f64>> {
+        let (nu, a) = (self.nu(), self.template.len());
+        (0..self.mc)
+            .map(|j| DMatrix::from_row_slice(nu, a, &p[j * nu * a..(j + 1) * nu * a]))
+            .collect()
+    }
+
+    /// `x_ff` of the centre (β = 0) at `k·t_c/m_d`, `k = 0..=m_c m_d`, and the inputs.
+    fn nominal(&self, laws: &[PolyMap]) -> Result<(Vec<DVector<f64>>, Vec<DVector<f64>>), String> {
+        let l = self.x0.num_generators();
+        let nw = self.setup.model.dims().disturbances;
+        let mut x = self.x0.center().clone();
+        let mut states = vec![x.clone()];
+        let mut inputs = Vec::with_capacity(self.mc);
+        for (j, law) in laws.iter().enumerate() {
+            let u = law.eval(&vec![0.0; l]);
+            let traj = simulate(
+                &self.setup.model,
+                x.as_slice(),
+                &PiecewiseConstant::constant(0.0, u.iter().cloned().collect()),
+                &PiecewiseConstant::constant(0.0, vec![0.0; nw]),
+                0.0,
+                self.tc,
+                &IntegratorSettings::default(),
+            )
+            .map_err(|e| format!("centre trajectory of interval {j}: {e}"))?;
+            for k in 1..=self.md {
+                states.push(DVector::from_vec(
+                    traj.at(k as f64 * self.tc / self.md as f64),
+                ));
+            }
+            x = states.last().expect("one state per substep").clone();
+            inputs.push(u);
+        }
+        Ok((states, inputs))
+    }
+
+    /// The verified closed loop at `(P, θ)` and its cost J (6.37).
+    fn evaluate(&self, p: &[f64], theta: &[f64], cancel: &Cancel) -> Result<Evaluation, String> {
+        let (nx, mc, md) = (self.nx(), self.mc, self.md);
+        let laws = self.laws(p);
+        let (nominal, inputs) = self.nominal(&laws)?;
+        let points: Vec<_> = (0..mc)
+            .map(|j| {
+                (
+                    (&nominal[j * md] + &nominal[(j + 1) * md]) * 0.5,
+                    inputs[j].clone(),
+                )
+            })
+            .collect();
+        let systems = linearize_for_gains(&self.setup.model, &points)?;
+        let (q, r) = weights_of(theta, nx);
+        let gains = lqr_gains(&systems, &q, &r)?;
+        let g = &self.o.pgsc.gsc;
+        let steps = reach_steps_for_gains(
+            &systems,
+            &gains,
+            self.tc,
+            g.reach_steps_per_substep,
+            self.o.max_reach_steps,
+        )?;
+        let models = gains
+            .iter()
+            .map(|k| self.system.compile(k))
+            .collect::<Result<Vec<_>, _>>()?;
+        let cl = feedback_closed_loop(
+            &self.system,
+            &models,
+            &gains,
+            &self.x0,
+            &laws,
+            &self.w,
+            &self.o.tracking_tolerance,
+            self.tc,
+            &steps,
+            &g.poly,
+            cancel,
+        )
+        .map_err(|e| e.to_string())?;
+        let parts = self.parts(&cl, &laws, &gains).map_err(|e| e.to_string())?;
+        let margins = closed_loop_margins(
+            &cl,
+            &self.p.input_set,
+            self.o.state_set.as_ref(),
+            self.o.final_set.as_ref(),
+        );
+        let cost = self.cost(&parts);
+        Ok(Evaluation {
+            p: p.to_vec(),
+            theta: theta.to_vec(),
+            nominal,
+            inputs,
+            systems,
+            gains,
+            closed_loop: cl,
+            parts,
+            cost,
+            margins,
+        })
+    }
+
+    fn parts(
+        &self,
+        cl: &FeedbackLoop,
+        laws: &[PolyMap],
+        gains: &[DMatrix<f64>],
+    ) -> Result<Parts, crate::reach::ReachError> {
+        let nx = self.nx();
+        let eps = DMatrix::from_diagonal(&self.o.tracking_tolerance);
+        let mut intervals = Vec::with_capacity(cl.interval_states.len());
+        for ((a, b, _), set) in cl.time_interval.iter().zip(&cl.interval_states) {
+            let mid = 0.5 * (a + b);
+            let j = ((mid / self.tc) as usize).min(self.mc - 1);
+            let (ff, dev) = feedforward_and_deviation(set, nx)?;
+            let k = &gains[j];
+            let tracking = Zonotope::new(DVector::zeros(self.nu()), k * &eps)?;
+            let dev_input = dev.linear_map(k)?.minkowski_sum(&tracking)?;
+            intervals.push(IntervalParts {
+                mid,
+                interval: j,
+                ff,
+                dev,
+                dev_input,
+            });
+        }
+        let (ff_end, dev_end) =
+            feedforward_and_deviation(cl.point_states.last().expect("≥ 1 step"), nx)?;
+        let feedforward_inputs = laws
+            .iter()
+            .map(|law| law_zonotope(law, &cl.beta_ids))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Parts {
+            intervals,
+            ff_end,
+            dev_end,
+            feedforward_inputs,
+        })
+    }
+
+    /// J (6.37) with ζ = 0: the feedforward end set's distance and size, the deviation's box
+    /// norm, and σ times the violations of the separated supports (6.32)–(6.36).
+    fn cost(&self, parts: &Parts) -> f64 {
+        let target = &self.p.target;
+        let objective = (parts.ff_end.center() - target).abs().sum()
+            + parts.ff_end.generators().abs().sum()
+            + box_norm(&parts.dev_end);
+        let u = &self.p.input_set;
+        let mut penalty = 0.0;
+        for r in 0..u.num_constraints() {
+            let l = row_of(u, r);
+            let worst = parts
+                .intervals
+                .iter()
+                .map(|s| {
+                    support(&parts.feedforward_inputs[s.interval], &l) + support(&s.dev_input, &l)
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            penalty += (worst - u.b()[r]).max(0.0);
+        }
+        if let Some(x) = &self.o.state_set {
+            for r in 0..x.num_constraints() {
+                let l = row_of(x, r);
+                let worst = parts
+                    .intervals
+                    .iter()
+                    .map(|s| support(&s.ff, &l) + support(&s.dev, &l))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                penalty += (worst - x.b()[r]).max(0.0);
+            }
+        }
+        if let Some(xf) = &self.o.final_set {
+            for r in 0..xf.num_constraints() {
+                let l = row_of(xf, r);
+                let rho = support(&parts.ff_end, &l) + support(&parts.dev_end, &l);
+                penalty += (rho - xf.b()[r]).max(0.0);
+            }
+        }
+        objective + self.o.sigma * penalty
+    }
+
+    /// `m_d`-substep of a time.
+    fn substep_of(&self, t: f64) -> usize {
+        ((t / (self.tc / self.md as f64)) as usize).min(self.mc * self.md - 1)
+    }
+
+    /// The deviation model at `z̄`: gains at `bar`'s points, `m_c m_d` substeps along its
+    /// centre trajectory.
+    fn deviation_model(&self, bar: &Evaluation) -> Result<DeviationModel, String> {
+        let (md, nw) = (self.md, self.setup.model.dims().disturbances);
+        let mut substeps = Vec::with_capacity(self.mc * md);
+        for k in 0..self.mc * md {
+            let j = k / md;
+            let x = (&bar.nominal[k] + &bar.nominal[k + 1]) * 0.5;
+            let mut z: Vec<f64> = x.iter().cloned().collect();
+            z.extend(bar.inputs[j].iter());
+            z.extend(std::iter::repeat_n(0.0, nw));
+            let jac = self
+                .setup
+                .model
+                .jacobians_xuw(&z)
+                .map_err(|e| format!("deviation model, substep {k}: {e}"))?;
+            substeps.push(DeviationSubstep {
+                interval: j,
+                a: jac.x,
+                b: jac.u,
+                e: jac.w,
+            });
+        }
+        Ok(DeviationModel {
+            gain_systems: bar.systems.clone(),
+            substeps,
+            w_shape: self.w_shape.clone(),
+            delta: self.tc / md as f64,
+        })
+    }
+
+    /// The trust-region subproblem (6.50) at `bar` with radii `γ`, `η`.
+    fn build_model(&self, bar: &Evaluation, gamma: f64, eta: f64) -> Result<LocalModel, String> {
+        let (nx, mc, md) = (self.nx(), self.mc, self.md);
+        let po = &self.o.pgsc;
+        let degree = po
+            .param_degree
+            .unwrap_or(2 * (po.controller_order as u32 + 1));
+        let scale = 2.0 * gamma;
+        let reference_states: Vec<DVector<f64>> =
+            (0..mc).map(|j| bar.nominal[j * md].clone()).collect();
+        let d = parameterized_reach(&ParamReachSetup {
+            model: &self.setup.model,
+            ext: &self.setup.ext,
+            nx,
+            nu: self.nu(),
+            parallelotope: &self.x0,
+            template: &self.template,
+            reference_states: &reference_states,
+            reference_inputs: &bar.inputs,
+            substeps: mc,
+            substep_duration: self.tc,
+            reach_steps: po.param_reach_steps,
+            abstraction_order: po.abstraction_order,
+            degree,
+            quad_degree: degree.div_ceil(2),
+            error_order: po.param_error_order,
+            intervals: self.o.state_set.is_some(),
+            param_offset: Some((&bar.p, scale)),
+        })
+        .map_err(|e| format!("parameterized feedforward set: {e}"))?;
+        let m_ids = &d.param_ids;
+        let cl = &bar.closed_loop;
+        let ff_rows = |pz| pz_rows(pz, nx, nx).map_err(|e| e.to_string());
+        let anchor = |r, dz| {
+            anchored(&ff_rows(r)?, &cl.beta_ids, dz, &d.beta_ids, m_ids).map_err(|e| e.to_string())
+        };
+        let ff_end = anchor(cl.point_states.last().expect("≥ 1 step"), &d.step_ends[0])?;
+        let deviation = self.deviation_model(bar)?;
+        let (q, r) = weights_of(&bar.theta, nx);
+        let shapes = deviation.shapes(&q, &r, false)?;
+        let regularization = 1e-12 * self.w_shape.trace().max(1.0);
+        let mut rows = ModelRows::default();
+        let mut add_term = |kind: TermKind, substep: usize, dir: DVector<f64>, anchor: f64| {
+            let shape = match kind {
+                TermKind::State => &shapes.state[substep],
+                TermKind::Input => &shapes.input[substep],
+            };
+            let (rho_bar, _) = support_with_gradient(shape, &[], &dir, regularization);
+            rows.terms.push(SmoothTerm {
+                kind,
+                substep,
+                dir,
+                anchor,
+                chi: anchor / rho_bar,
+                rho_bar,
+            });
+            rows.terms.len() - 1
+        };
+        let last = mc * md - 1;
+        let parts = &bar.parts;
+        let np = m_ids.len();
+        let mut b = NlpBuilder::new(np);
+        b.objective_set(&ff_end, &self.p.target, 1.0);
+        let mut objective_terms = Vec::with_capacity(nx);
+        for i in 0..nx {
+            let e = DVector::from_fn(nx, |k, _| if k == i { 1.0 } else { 0.0 });
+            let plus = add_term(
+                TermKind::State,
+                last,
+                e.clone(),
+                support(&parts.dev_end, &e),
+            );
+            let minus = add_term(TermKind::State, last, -&e, support(&parts.dev_end, &-&e));
+            objective_terms.push((plus, minus));
+        }
+        let mut row_terms: Vec<(usize, usize)> = Vec::new();
+        // Reach intervals per m_d-substep.
+        let mut by_substep: Vec<Vec<usize>> = vec![Vec::new(); mc * md];
+        for (i, s) in parts.intervals.iter().enumerate() {
+            by_substep[self.substep_of(s.mid)].push(i);
+        }
+        let u = &self.p.input_set;
+        let first_u = b.slacks(u);
+        let mut u_rows = Vec::new();
+        for j in 0..mc {
+            let uff = enclose_over_factors(&d.inputs[j], m_ids);
+            for (k, members) in by_substep.iter().enumerate().skip(j * md).take(md) {
+                if members.is_empty() {
+                    continue;
+                }
+                let start = b.num_constraint_rows();
+                b.constraint_set(&uff, u, first_u, None);
+                for row in 0..u.num_constraints() {
+                    let l = row_of(u, row);
+                    let a = members
+                        .iter()
+                        .map(|&i| support(&parts.intervals[i].dev_input, &l))
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let t = add_term(TermKind::Input, k, l, a);
+                    row_terms.push((start + row, t));
+                    u_rows.push(ModelRow {
+                        interval: j,
+                        substep: k,
+                        row,
+                        term: t,
+                    });
+                }
+            }
+        }
+        let mut x_rows = Vec::new();
+        if let Some(x) = &self.o.state_set {
+            let first_x = b.slacks(x);
+            let n_d = d.intervals.len();
+            let d_len = self.tc / po.param_reach_steps as f64;
+            for (k, members) in by_substep.iter().enumerate() {
+                if members.is_empty() {
+                    continue;
+                }
+                // The binding reach interval of every row at z̄.
+                let mut chosen: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+                for row in 0..x.num_constraints() {
+                    let l = row_of(x, row);
+                    let best = members
+                        .iter()
+                        .map(|&i| {
+                            let s = &parts.intervals[i];
+                            (support(&s.ff, &l) + support(&s.dev, &l), i)
+                        })
+                        .max_by(|a, b| a.0.total_cmp(&b.0))
+                        .expect("members is not empty")
+                        .1;
+                    chosen.entry(best).or_default().push(row);
+                }
+                for (i, rows_here) in chosen {
+                    let s = &parts.intervals[i];
+                    let kd = ((s.mid / d_len) as usize).min(n_d - 1);
+                    let z = anchor(&cl.interval_states[i], &d.intervals[kd])?;
+                    let start = b.num_constraint_rows();
+                    b.constraint_set(&z, x, first_x, Some(&rows_here));
+                    for (idx, &row) in rows_here.iter().enumerate() {
+                        let l = row_of(x, row);
+                        let a = support(&s.dev, &l);
+                        let t = add_term(TermKind::State, k, l, a);
+                        row_terms.push((start + idx, t));
+                        x_rows.push(ModelRow {
+                            interval: k / md,
+                            substep: k,
+                            row,
+                            term: t,
+                        });
+                    }
+                }
+            }
+        }
+        let mut xf_rows = Vec::new();
+        if let Some(xf) = &self.o.final_set {
+            let first = b.slacks(xf);
+            let start = b.num_constraint_rows();
+            b.constraint_set(&ff_end, xf, first, None);
+            for row in 0..xf.num_constraints() {
+                let l = row_of(xf, row);
+                let a = support(&parts.dev_end, &l);
+                let t = add_term(TermKind::State, last, l, a);
+                row_terms.push((start + row, t));
+                xf_rows.push(ModelRow {
+                    interval: mc - 1,
+                    substep: last,
+                    row,
+                    term: t,
+                });
+            }
+        }
+        // P = P̄ + 2γM ∈ [−1, 1] ∩ P_γ(P̄).
+        let lo: Vec<f64> = bar
+            .p
+            .iter()
+            .map(|v| ((-1.0 - v) / scale).clamp(-1.0, 0.0))
+            .collect();
+        let hi: Vec<f64> = bar
+            .p
+            .iter()
+            .map(|v| ((1.0 - v) / scale).clamp(0.0, 1.0))
+            .collect();
+        let base = b.finish(self.o.sigma, Some((lo, hi)));
+        // |θ − θ̄| ≤ η·(log₁₀ hi − log₁₀ lo) within the bounds.
+        let s = &self.o.settings;
+        let (theta_lo, theta_hi): (Vec<f64>, Vec<f64>) = bar
+            .theta
+            .iter()
+            .enumerate()
+            .map(|(a, &v)| {
+                let [lo, hi] = if a < nx - 1 { s.q_bounds } else { s.r_bounds };
+                let (lo, hi) = (lo.log10(), hi.log10());
+                let w = eta * (hi - lo);
+                ((v - w).max(lo), (v + w).min(hi))
+            })
+            .unzip();
+        rows.objective = objective_terms;
+        rows.input = u_rows;
+        rows.state = x_rows;
+        rows.final_rows = xf_rows;
+        let nlp = IprocNlp::new(
+            base,
+            deviation,
+            rows,
+            row_terms,
+            regularization,
+            (theta_lo, theta_hi),
+            nx,
+        );
+        Ok(LocalModel {
+            nlp,
+            scale,
+            p_bar: bar.p.clone(),
+            theta_bar: bar.theta.clone(),
+        })
+    }
+}
+
+/// `Ẑ` of a law's input set over the factors `ids` (Prop. 4.4).
+fn law_zonotope(law: &PolyMap, ids: &[u64]) -> Result<Zonotope, crate::reach::ReachError> {
+    let (c, terms) = super::gsc::law_terms(law, ids);
+    let point =
+        crate::sets::PolyZonotope::from_zonotope(&Zonotope::point(DVector::zeros(c.len()))?);
+    Ok(super::gsc::replace_rows(&point, 0, &c, &terms)?.to_zonotope())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TermKind {
+    State,
+    Input,
+}
+
+/// `ρ̃(l, k, θ) = a + χ (ρ^{(E)}(l, k, θ) − ρ^{(E)}(l, k, θ̄))` (6.43) with `χ = a / ρ^{(E)}(l, k,
+/// θ̄)` and the verified anchor `a = ρ^{(Z)}(l, ·, z̄)`.
+#[derive(Debug, Clone)]
+struct SmoothTerm {
+    kind: TermKind,
+    substep: usize,
+    dir: DVector<f64>,
+    anchor: f64,
+    chi: f64,
+    rho_bar: f64,
+}
+
+/// A constraint row of the model: H-row `row` at `m_d`-substep `substep` of interval
+/// `interval`, with its deviation term.
+#[derive(Debug, Clone)]
+struct ModelRow {
+    interval: usize,
+    substep: usize,
+    row: usize,
+    term: usize,
+}
+
+/// The deviation terms and where they enter the model.
+#[derive(Debug, Clone, Default)]
+struct ModelRows {
+    terms: Vec<SmoothTerm>,
+    /// `(ρ̃_Δx(e_i, t_f), ρ̃_Δx(−e_i, t_f))` of the objective.
+    objective: Vec<(usize, usize)>,
+    input: Vec<ModelRow>,
+    state: Vec<ModelRow>,
+    final_rows: Vec<ModelRow>,
+}
+
+/// Values and θ-gradients of every term.
+#[derive(Debug, Clone)]
+struct TermValues {
+    values: Vec<f64>,
+    gradients: Vec<Vec<f64>>,
+}
+
+/// The subproblem (6.50) as an NLP: variables `[M; t; s; θ; y]`. `[M; t; s]` and the
+/// polynomial rows are [`ControllerNlp`]'s (feedforward, (5.44)); each constraint row gets
+/// its deviation term added, and `y_i ≥ ρ̃_Δx(±e_i, t_f)` are the epigraphs of the objective.
+struct IprocNlp {
+    base: ControllerNlp,
+    deviation: DeviationModel,
+    rows: ModelRows,
+    /// (constraint row of `base`, term).
+    row_terms: Vec<(usize, usize)>,
+    regularization: f64,
+    theta_bounds: (Vec<f64>, Vec<f64>),
+    nx: usize,
+    cache: RefCell<Option<(Vec<f64>, TermValues)>>,
+}
+
+/// Step of the central differences of the θ-block of the Hessian (decades).
+const HESSIAN_STEP: f64 = 1e-4;
+
+impl IprocNlp {
+    fn new(
+        base: ControllerNlp,
+        deviation: DeviationModel,
+        rows: ModelRows,
+        row_terms: Vec<(usize, usize)>,
+        regularization: f64,
+        theta_bounds: (Vec<f64>, Vec<f64>),
+        nx: usize,
+    ) -> IprocNlp {
+        IprocNlp {
+            base,
+            deviation,
+            rows,
+            row_terms,
+            regularization,
+            theta_bounds,
+            nx,
+            cache: RefCell::new(None),
+        }
+    }
+    fn nb(&self) -> usize {
+        self.base.num_vars()
+    }
+    fn n_theta(&self) -> usize {
+        self.theta_bounds.0.len()
+    }
+    fn base_ineq(&self) -> usize {
+        self.base.num_ineq()
+    }
+
+    /// The terms at θ, with gradients in θ (chain rule `∂/∂θ_a = ln 10 · w_a ∂/∂w_a`).
+    fn term_values(&self, theta: &[f64]) -> Result<TermValues, String> {
+        if let Some((t, v)) = self.cache.borrow().as_ref()
+            && t.as_slice() == theta
+        {
+            return Ok(v.clone());
+        }
+        let (q, r) = weights_of(theta, self.nx);
+        let shapes = self.deviation.shapes(&q, &r, true)?;
+        let w: Vec<f64> = q.iter().skip(1).chain(r.iter()).cloned().collect();
+        let ln10 = std::f64::consts::LN_10;
+        let mut values = Vec::with_capacity(self.rows.terms.len());
+        let mut gradients = Vec::with_capacity(self.rows.terms.len());
+        for t in &self.rows.terms {
+            let (shape, d_shape) = match t.kind {
+                TermKind::State => (&shapes.state[t.substep], &shapes.d_state[t.substep]),
+                TermKind::Input => (&shapes.input[t.substep], &shapes.d_input[t.substep]),
+            };
+            let (rho, grad) = support_with_gradient(shape, d_shape, &t.dir, self.regularization);
+            values.push(t.anchor + t.chi * (rho - t.rho_bar));
+            gradients.push(
+                grad.iter()
+                    .zip(&w)
+                    .map(|(g, wa)| t.chi * g * wa * ln10)
+                    .collect(),
+            );
+        }
+        let v = TermValues { values, gradients };
+        *self.cache.borrow_mut() = Some((theta.to_vec(), v.clone()));
+        Ok(v)
+    }
+
+    /// The smallest feasible `[M; t; s; θ; y]` at `(M, θ)`.
+    fn lift(&self, m: &[f64], theta: &[f64]) -> Result<Vec<f64>, String> {
+        let nb = self.nb();
+        let np = m.len();
+        let mut z = self.base.lift(m);
+        let nt = self.base.num_abs_terms();
+        for v in &mut z[np + nt..nb] {
+            *v = 0.0;
+        }
+        let (g, _) = self.base.constraints(&z)?;
+        let v = self.term_values(theta)?;
+        let mut g_rows: Vec<f64> = g[2 * nt..].to_vec();
+        for &(row, t) in &self.row_terms {
+            g_rows[row] += v.values[t];
+        }
+        for (c, g) in g_rows.iter().enumerate() {
+            let slack = np + nt + self.base.constraint_slack(c);
+            z[slack] = z[slack].max(*g);
+        }
+        z.extend_from_slice(theta);
+        z.extend(
+            self.rows
+                .objective
+                .iter()
+                .map(|&(a, b)| v.values[a].max(v.values[b])),
+        );
+        Ok(z)
+    }
+
+    /// `J̃_TR` at `(M, θ)` with the smallest feasible auxiliaries (Prop. 6.1).
+    fn penalized(&self, m: &[f64], theta: &[f64]) -> f64 {
+        self.lift(m, theta)
+            .and_then(|z| self.objective(&z))
+            .unwrap_or(f64::INFINITY)
+    }
+
+    /// `Σ_t w_t ∇_θ ρ̃_t(θ)`.
+    fn weighted_gradient(&self, theta: &[f64], w: &[f64]) -> Result<Vec<f64>, String> {
+        let v = self.term_values(theta)?;
+        let mut g = vec![0.0; theta.len()];
+        for (t, wt) in w.iter().enumerate() {
+            if *wt != 0.0 {
+                for (ga, d) in g.iter_mut().zip(&v.gradients[t]) {
+                    *ga += wt * d;
+                }
+            }
+        }
+        Ok(g)
+    }
+}
+
+impl NlpProblem for IprocNlp {
+    fn num_vars(&self) -> usize {
+        self.nb() + self.n_theta() + self.rows.objective.len()
+    }
+    fn num_ineq(&self) -> usize {
+        self.base_ineq() + 2 * self.rows.objective.len()
+    }
+    fn num_eq(&self) -> usize {
+        0
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let (mut lo, mut hi) = self.base.bounds();
+        lo.extend_from_slice(&self.theta_bounds.0);
+        hi.extend_from_slice(&self.theta_bounds.1);
+        let ny = self.rows.objective.len();
+        lo.extend(std::iter::repeat_n(f64::NEG_INFINITY, ny));
+        hi.extend(std::iter::repeat_n(f64::INFINITY, ny));
+        (lo, hi)
+    }
+    fn objective(&self, z: &[f64]) -> Result<f64, String> {
+        let nb = self.nb();
+        let y: f64 = z[nb + self.n_theta()..].iter().sum();
+        Ok(self.base.objective(&z[..nb])? + y)
+    }
+    fn gradient(&self, z: &[f64]) -> Result<Vec<f64>, String> {
+        let nb = self.nb();
+        let mut g = self.base.gradient(&z[..nb])?;
+        g.extend(std::iter::repeat_n(0.0, self.n_theta()));
+        g.extend(std::iter::repeat_n(1.0, self.rows.objective.len()));
+        Ok(g)
+    }
+    fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let (nb, nth) = (self.nb(), self.n_theta());
+        let (mut g, _) = self.base.constraints(&z[..nb])?;
+        let v = self.term_values(&z[nb..nb + nth])?;
+        let offset = 2 * self.base.num_abs_terms();
+        for &(row, t) in &self.row_terms {
+            g[offset + row] += v.values[t];
+        }
+        for (i, &(a, b)) in self.rows.objective.iter().enumerate() {
+            let y = z[nb + nth + i];
+            g.push(v.values[a] - y);
+            g.push(v.values[b] - y);
+        }
+        Ok((g, Vec::new()))
+    }
+    fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String> {
+        let (nb, nth) = (self.nb(), self.n_theta());
+        let (mut j, _) = self.base.jacobians(&z[..nb])?;
+        let v = self.term_values(&z[nb..nb + nth])?;
+        let offset = 2 * self.base.num_abs_terms();
+        for &(row, t) in &self.row_terms {
+            for (a, d) in v.gradients[t].iter().enumerate() {
+                j.push((offset + row, nb + a, *d));
+            }
+        }
+        let first = self.base_ineq();
+        for (i, &(pa, pb)) in self.rows.objective.iter().enumerate() {
+            for (k, t) in [pa, pb].into_iter().enumerate() {
+                let row = first + 2 * i + k;
+                for (a, d) in v.gradients[t].iter().enumerate() {
+                    j.push((row, nb + a, *d));
+                }
+                j.push((row, nb + nth + i, -1.0));
+            }
+        }
+        Ok((j, Vec::new()))
+    }
+    fn hessian(
+        &self,
+        z: &[f64],
+        sigma: f64,
+        lambda: &[f64],
+        mu: &[f64],
+    ) -> Option<Result<Triplets, String>> {
+        let (nb, nth) = (self.nb(), self.n_theta());
+        let first = self.base_ineq();
+        let mut h = match self.base.hessian(&z[..nb], sigma, &lambda[..first], mu)? {
+            Ok(h) => h,
+            Err(e) => return Some(Err(e)),
+        };
+        // θ-block: central differences of the analytic gradient of Σ λ_row ρ̃_row(θ).
+        let offset = 2 * self.base.num_abs_terms();
+        let mut w = vec![0.0; self.rows.terms.len()];
+        for &(row, t) in &self.row_terms {
+            w[t] += lambda[offset + row];
+        }
+        for (i, &(a, b)) in self.rows.objective.iter().enumerate() {
+            w[a] += lambda[first + 2 * i];
+            w[b] += lambda[first + 2 * i + 1];
+        }
+        if w.iter().all(|v| *v == 0.0) {
+            return Some(Ok(h));
+        }
+        let theta = z[nb..nb + nth].to_vec();
+        let mut block = DMatrix::zeros(nth, nth);
+        for a in 0..nth {
+            let mut plus = theta.clone();
+            let mut minus = theta.clone();
+            plus[a] += HESSIAN_STEP;
+            minus[a] -= HESSIAN_STEP;
+            let gp = match self.weighted_gradient(&plus, &w) {
+                Ok(g) => g,
+                Err(e) => return Some(Err(e)),
+            };
+            let gm = match self.weighted_gradient(&minus, &w) {
+                Ok(g) => g,
+                Err(e) => return Some(Err(e)),
+            };
+            for b in 0..nth {
+                block[(b, a)] = (gp[b] - gm[b]) / (2.0 * HESSIAN_STEP);
+            }
+        }
+        // Restore the cache at θ for the solver's next calls.
+        let _ = self.term_values(&theta);
+        for a in 0..nth {
+            for b in a..nth {
+                let v = 0.5 * (block[(a, b)] + block[(b, a)]);
+                if v != 0.0 {
+                    h.push((nb + a, nb + b, v));
+                }
+            }
+        }
+        Some(Ok(h))
+    }
+}
+
+/// The subproblem of one iteration.
+struct LocalModel {
+    nlp: IprocNlp,
+    /// 2γ.
+    scale: f64,
+    p_bar: Vec<f64>,
+    theta_bar: Vec<f64>,
+}
+
+impl LocalModel {
+    fn parameters(&self, m: &[f64]) -> Vec<f64> {
+        self.p_bar
+            .iter()
+            .zip(m)
+            .map(|(pb, m)| (pb + self.scale * m).clamp(-1.0, 1.0))
+            .collect()
+    }
+
+    /// `J̃_Δx` (Thm. 6.1): the model with the feedforward parts replaced by the verified ones
+    /// of `ff` (a run at the same P) and the deviation terms at θ.
+    fn cost_with_verified_feedforward(
+        &self,
+        ctx: &Context,
+        ff: &Parts,
+        theta: &[f64],
+    ) -> Result<f64, String> {
+        let v = self.nlp.term_values(theta)?.values;
+        let rows = &self.nlp.rows;
+        let target = &ctx.p.target;
+        let mut j = (ff.ff_end.center() - target).abs().sum()
+            + ff.ff_end.generators().abs().sum()
+            + rows
+                .objective
+                .iter()
+                .map(|&(a, b)| v[a].max(v[b]))
+                .sum::<f64>();
+        let mut penalty = 0.0;
+        let u = &ctx.p.input_set;
+        let mut worst = vec![f64::NEG_INFINITY; u.num_constraints()];
+        for m in &rows.input {
+            let rho = support(&ff.feedforward_inputs[m.interval], &row_of(u, m.row)) + v[m.term];
+            worst[m.row] = worst[m.row].max(rho);
+        }
+        penalty += hinge(&worst, u.b());
+        if let Some(x) = &ctx.o.state_set {
+            let mut ff_max = vec![vec![f64::NEG_INFINITY; x.num_constraints()]; ctx.mc * ctx.md];
+            for s in &ff.intervals {
+                let k = ctx.substep_of(s.mid);
+                for (r, best) in ff_max[k].iter_mut().enumerate() {
+                    *best = best.max(support(&s.ff, &row_of(x, r)));
+                }
+            }
+            let mut worst = vec![f64::NEG_INFINITY; x.num_constraints()];
+            for m in &rows.state {
+                let f = ff_max[m.substep][m.row];
+                if f.is_finite() {
+                    worst[m.row] = worst[m.row].max(f + v[m.term]);
+                }
+            }
+            penalty += hinge(&worst, x.b());
+        }
+        if let Some(xf) = &ctx.o.final_set {
+            let mut worst = vec![f64::NEG_INFINITY; xf.num_constraints()];
+            for m in &rows.final_rows {
+                worst[m.row] = support(&ff.ff_end, &row_of(xf, m.row)) + v[m.term];
+            }
+            penalty += hinge(&worst, xf.b());
+        }
+        j += ctx.o.sigma * penalty;
+        Ok(j)
+    }
+}
+
+/// `Σ_r max(0, worst_r − b_r)` over the rows that have a value.
+fn hinge(worst: &[f64], b: &DVector<f64>) -> f64 {
+    worst
+        .iter()
+        .zip(b.iter())
+        .filter(|(w, _)| w.is_finite())
+        .map(|(w, b)| (w - b).max(0.0))
+        .sum()
+}
+
+/// The model's minimizer: `(M̂, θ̂, J̃(ẑ), NLP iterations, status)`; never worse than the start
+/// `(0, θ̄)`. `None` when cancelled.
+fn minimize(
+    model: &LocalModel,
+    settings: &nlp::NlpSettings,
+    cancel: &Cancel,
+) -> Option<(Vec<f64>, Vec<f64>, f64, f64)> {
+    let np = model.p_bar.len();
+    let nb = model.nlp.nb();
+    let nth = model.nlp.n_theta();
+    let zero = vec![0.0; np];
+    let start = model.nlp.penalized(&zero, &model.theta_bar);
+    let z0 = match model.nlp.lift(&zero, &model.theta_bar) {
+        Ok(z) => z,
+        Err(_) => return Some((zero, model.theta_bar.clone(), start, start)),
+    };
+    let mut monitor = |_: usize, _: f64| !cancel.is_cancelled();
+    let candidate = match nlp::solve_monitored(&model.nlp, &z0, settings, &mut monitor) {
+        Err(NlpError::Interrupted { .. }) => return None,
+        Ok(sol) => Some(sol.z),
+        Err(NlpError::IterationLimit { z, .. })
+        | Err(NlpError::NoProgress { z, .. })
+        | Err(NlpError::Stalled { z, .. }) => Some(z),
+        Err(_) => None,
+    };
+    if let Some(z) = candidate {
+        let (lo, hi) = model.nlp.bounds();
+        let clamp = |k: usize| z[k].clamp(lo[k], hi[k]);
+        let m: Vec<f64> = (0..np).map(clamp).collect();
+        let theta: Vec<f64> = (nb..nb + nth).map(clamp).collect();
+        let value = model.nlp.penalized(&m, &theta);
+        if value < start {
+            return Some((m, theta, value, start));
+        }
+    }
+    Some((zero, model.theta_bar.clone(), start, start))
+}
+
+/// Runs iPROC.
+pub fn iproc(p: &GscProblem, o: &IprocOptions) -> Result<(FeedbackResult, IprocHistory), GscError> {
+    no_hooks(|h| iproc_with(p, o, h))
+}
+
+/// [`iproc`] with progress (phase `"trust_region"`, one report per iteration with the
+/// iteration record) and cancellation.
+pub fn iproc_with(
+    p: &GscProblem,
+    o: &IprocOptions,
+    hooks: Hooks,
+) -> Result<(FeedbackResult, IprocHistory), GscError> {
+    if p.steps != 1 {
+        return Err(GscError::Invalid(
+            "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
+        ));
+    }
+    let s = &o.settings;
+    s.validate()
+        .map_err(|(f, m)| GscError::Invalid(format!("iproc.{f}: {m}")))?;
+    if o.pgsc.gsc.zeta != 0.0 {
+        return Err(GscError::Invalid(
+            "zeta: iPROC supports ζ = 0 only (the thesis' setting)".into(),
+        ));
+    }
+    let nx = p.initial_set.dim();
+    let nu = p.input_set.dim();
+    let clock = std::time::Instant::now();
+    // Initial guess (sec. 6.3.8): GSC (m_s = h = 1) under Ũ on the template, Q = I, R = I.
+    let ff = GscProblem {
+        input_set: o.guess_input_set.clone(),
+        ..p.clone()
+    };
+    let g = &o.pgsc.gsc;
+    let setup = Setup::new(&ff, g, 0)?;
+    let mc = p.substeps;
+    hooks.report("reference", 0, 1);
+    let reference = setup.reference(&ff, g, p.initial_set.center(), mc, None)?;
+    let lin = setup.linearize(&reference, mc)?;
+    let seconds_reference = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let x0 = p
+        .initial_set
+        .reduce_to_parallelotope(ReductionMethod::Girard)
+        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
+    hooks.report("initial_guess", 0, 1);
+    let lp = solve_gsc_lp(&GscLp {
+        steps: &lin,
+        substeps: mc,
+        center: x0.center(),
+        generators: x0.generators(),
+        targets: &[reference.states[mc].clone()],
+        weights: &[1.0],
+        zeta: 0.0,
+        input_set: &o.guess_input_set,
+        state_set: g.adapted_state_set.as_ref(),
+        final_set: g.adapted_final_set.as_ref(),
+        sigma: g.sigma,
+        settings: &g.lp,
+    })
+    .map_err(|source| GscError::Lp { step: 0, source })?;
+    let seconds_lp = clock.elapsed().as_secs_f64();
+    let template =
+        template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(GscError::Invalid)?;
+    let mut p0 = Vec::with_capacity(mc * nu * template.len());
+    for params in &lp.parameters[..mc] {
+        let pm = parameters_from_gsc(&template, params).map_err(GscError::Invalid)?;
+        for q in 0..nu {
+            p0.extend(pm.row(q).iter());
+        }
+    }
+    let w_zonotope = Zonotope::new(setup.w.center.clone(), setup.w.generators.clone())
+        .map_err(|e| GscError::Invalid(format!("disturbance_set: {e}")))?;
+    let w_shape = if setup.w.generators.ncols() == 0 {
+        DMatrix::zeros(setup.w.center.len(), setup.w.center.len())
+    } else {
+        w_zonotope
+            .to_ellipsoid_outer(MaxNormBound::Auto)
+            .map_err(|e| GscError::Invalid(format!("disturbance_set: {e}")))?
+            .shape()
+            .clone()
+    };
+    let ctx = Context {
+        p,
+        o,
+        system: FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?,
+        w: tracking_disturbance(&setup.w, &o.tracking_tolerance),
+        setup,
+        x0: x0.clone(),
+        template,
+        w_shape,
+        tc: p.time_horizon / mc as f64,
+        mc,
+        md: s.deviation_substeps,
+    };
+    let threads = s.thread_count();
+    let theta0: Vec<f64> = vec![0.0; nx - 1 + nu];
+    let cancelled = || GscError::Cancelled { step: 0 };
+    let reach_clock = std::time::Instant::now();
+    let mut seconds_reach = 0.0;
+    hooks.report("closed_loop", 0, 1);
+    let mut bar = ctx.evaluate(&p0, &theta0, hooks.cancel).map_err(|e| {
+        if hooks.cancel.is_cancelled() {
+            cancelled()
+        } else {
+            GscError::Invalid(format!(
+                "the closed loop of the initial guess (GSC, Q = I, R = I) failed: {e}"
+            ))
+        }
+    })?;
+    let mut evaluations = 1;
+    seconds_reach += reach_clock.elapsed().as_secs_f64();
+    let mut history = IprocHistory {
+        initial_cost: bar.cost,
+        cost: bar.cost,
+        status: "iteration limit".into(),
+        iterations: Vec::new(),
+        seconds_param_reach: 0.0,
+        seconds_nlp: 0.0,
+    };
+    let rule = s.radius_rule();
+    let (mut gamma, mut eta) = (1.0f64, 1.0f64);
+    for iteration in 1..=s.max_iterations {
+        if hooks.cancel.is_cancelled() {
+            return Err(cancelled());
+        }
+        let (qh, rh) = weights_of(&bar.theta, nx);
+        let mut it = IprocIteration {
+            iteration,
+            cost_before: bar.cost,
+            predicted_cost: None,
+            cost_after: None,
+            cost_feedforward_only: None,
+            predicted_decrease: None,
+            actual_decrease: None,
+            gamma,
+            eta,
+            next_gamma: gamma,
+            next_eta: eta,
+            model_errors: None,
+            accepted: false,
+            q: qh.iter().cloned().collect(),
+            r: rh.iter().cloned().collect(),
+            note: None,
+        };
+        hooks.report("parameterized_set", 0, 1);
+        let clock = std::time::Instant::now();
+        let model = ctx.build_model(&bar, gamma, eta);
+        history.seconds_param_reach += clock.elapsed().as_secs_f64();
+        let model = match model {
+            Ok(m) => m,
+            Err(e) => {
+                // Alg. 6 leaves `reach_param_ff`'s γ rule open (spec §4.1): halve γ.
+                gamma *= 0.5;
+                it.next_gamma = gamma;
+                it.note = Some(e);
+                report_iteration(&hooks, &it, bar.cost);
+                history.iterations.push(it);
+                if gamma < 1e-6 {
+                    history.status = "radius".into();
+                    break;
+                }
+                continue;
+            }
+        };
+        hooks.report("optimization", 0, 1);
+        let clock = std::time::Instant::now();
+        let (m_hat, theta_hat, predicted, start) =
+            minimize(&model, &o.pgsc.nlp, hooks.cancel).ok_or_else(cancelled)?;
+        history.seconds_nlp += clock.elapsed().as_secs_f64();
+        let p_hat = model.parameters(&m_hat);
+        let (qh, rh) = weights_of(&theta_hat, nx);
+        it.q = qh.iter().cloned().collect();
+        it.r = rh.iter().cloned().collect();
+        it.predicted_cost = Some(predicted);
+        let delta = bar.cost - predicted;
+        it.predicted_decrease = Some(delta);
+        if (start - bar.cost).abs() > 1e-6 * bar.cost.abs().max(1e-9) {
+            tracing::debug!(
+                model = start,
+                verified = bar.cost,
+                "iPROC model differs from J at z̄"
+            );
+        }
+        if p_hat == bar.p && theta_hat == bar.theta {
+            it.note = Some("the model's minimizer is the current iterate".into());
+            report_iteration(&hooks, &it, bar.cost);
+            history.iterations.push(it);
+            history.status = "stationary".into();
+            break;
+        }
+        let stationary = delta < s.tolerance * bar.cost.abs();
+        let extra_needed = s.separate_errors && theta_hat != bar.theta && !stationary;
+        hooks.report("closed_loop", 0, 1);
+        let clock = std::time::Instant::now();
+        let (hat, extra) = if extra_needed && threads >= 2 {
+            std::thread::scope(|sc| {
+                let h = sc.spawn(|| ctx.evaluate(&p_hat, &theta_hat, hooks.cancel));
+                let x = ctx.evaluate(&p_hat, &bar.theta, hooks.cancel);
+                (h.join().expect("no panics in evaluate"), Some(x))
+            })
+        } else {
+            let h = ctx.evaluate(&p_hat, &theta_hat, hooks.cancel);
+            let x = extra_needed.then(|| ctx.evaluate(&p_hat, &bar.theta, hooks.cancel));
+            (h, x)
+        };
+        seconds_reach += clock.elapsed().as_secs_f64();
+        evaluations += 1 + usize::from(extra.is_some());
+        if hooks.cancel.is_cancelled() {
+            return Err(cancelled());
+        }
+        let hat = match hat {
+            Ok(h) => h,
+            Err(e) => {
+                // Alg. 6 l. 13–17.
+                gamma *= 0.5;
+                eta *= 0.5;
+                it.next_gamma = gamma;
+                it.next_eta = eta;
+                it.note = Some(format!("closed loop failed: {e}"));
+                report_iteration(&hooks, &it, bar.cost);
+                history.iterations.push(it);
+                if gamma < 1e-6 && eta < 1e-6 {
+                    history.status = "radius".into();
+                    break;
+                }
+                continue;
+            }
+        };
+        it.cost_after = Some(hat.cost);
+        it.actual_decrease = Some(bar.cost - hat.cost);
+        // Thm. 6.1's errors.
+        let j_dx_hat = model
+            .cost_with_verified_feedforward(&ctx, &hat.parts, &theta_hat)
+            .unwrap_or(f64::INFINITY);
+        let e_ff = (predicted - j_dx_hat).abs();
+        let (e_dg, e_de) = match &extra {
+            Some(Ok(x)) => {
+                it.cost_feedforward_only = Some(x.cost);
+                let j_dx_x = model
+                    .cost_with_verified_feedforward(&ctx, &x.parts, &bar.theta)
+                    .unwrap_or(f64::INFINITY);
+                (
+                    Some((j_dx_x - x.cost).abs()),
+                    (j_dx_hat - j_dx_x - (hat.cost - x.cost)).abs(),
+                )
+            }
+            Some(Err(e)) => {
+                it.note = Some(format!("the run at (P̂, Q̄, R̄) failed: {e}"));
+                (None, (j_dx_hat - hat.cost).abs())
+            }
+            None if theta_hat == bar.theta => (Some((j_dx_hat - hat.cost).abs()), 0.0),
+            None => {
+                let e = (j_dx_hat - hat.cost).abs();
+                (Some(e), e)
+            }
+        };
+        let scale = delta.max(1e-12 * bar.cost.abs().max(1e-12));
+        let e_gamma = e_ff.max(e_dg.unwrap_or(f64::INFINITY));
+        gamma = (rule.radius_factor(e_gamma, scale) * gamma).min(1.0);
+        eta = (rule.radius_factor(e_de, scale) * eta).min(1.0);
+        it.next_gamma = gamma;
+        it.next_eta = eta;
+        it.model_errors = Some(ModelErrors {
+            feedforward: e_ff,
+            deviation_gamma: e_dg,
+            deviation_eta: e_de,
+        });
+        // Accept the best verified candidate that lowers J.
+        let mut candidate = hat;
+        if let Some(Ok(x)) = extra
+            && x.cost < candidate.cost
+        {
+            it.note = Some("the run at (P̂, Q̄, R̄) was better than ẑ and is accepted".into());
+            candidate = x;
+        }
+        let before = bar.cost;
+        let mut converged = false;
+        if candidate.cost < bar.cost {
+            it.accepted = true;
+            converged = tol(candidate.cost, before) < s.tolerance;
+            bar = candidate;
+        }
+        report_iteration(&hooks, &it, bar.cost);
+        history.iterations.push(it);
+        if converged {
+            history.status = "converged".into();
+            break;
+        }
+        if stationary {
+            history.status = "stationary".into();
+            break;
+        }
+        if gamma < 1e-6 && eta < 1e-6 {
+            history.status = "radius".into();
+            break;
+        }
+    }
+    history.cost = bar.cost;
+    let (q, r) = weights_of(&bar.theta, nx);
+    let result = FeedbackResult {
+        reference,
+        parallelotope: x0,
+        parameters: ctx.parameter_matrices(&bar.p),
+        template: ctx.template.clone(),
+        q,
+        r,
+        gains: bar.gains,
+        tracking_tolerance: o.tracking_tolerance.clone(),
+        csize: csize(&bar.closed_loop.end, &p.target),
+        closed_loop: bar.closed_loop,
+        input_margin: bar.margins.0,
+        state_margin: bar.margins.1,
+        final_margin: bar.margins.2,
+        cost: bar.cost,
+        history: Vec::new(),
+        evaluations,
+        threads,
+        lp_iterations: lp.iterations,
+        seconds_reference,
+        seconds_lp,
+        seconds_reach,
+    };
+    Ok((result, history))
+}
+
+fn report_iteration(hooks: &Hooks, it: &IprocIteration, cost: f64) {
+    hooks.progress.report(&ProgressReport {
+        phase: "trust_region".into(),
+        step: 0,
+        steps: 1,
+        iteration: Some(it.iteration),
+        cost: Some(cost),
+        trust_region: None,
+        feedback_trust_region: Some(it.clone()),
+    });
+}
