@@ -509,6 +509,54 @@ fn bench_synth(only: Option<&str>) -> Result<String, String> {
             f64::NAN,
             f64::NAN,
         ),
+        (
+            "space rendezvous",
+            include_str!("../examples/problems/space_rendezvous_iproc.json"),
+            732.0,
+            0.15,
+        ),
+        (
+            "kinematic car",
+            include_str!("../examples/problems/kinematic_car_iproc.json"),
+            497.0,
+            0.13,
+        ),
+        (
+            "tanks n=2",
+            include_str!("../examples/problems/tanks2_iproc.json"),
+            116.0,
+            0.17,
+        ),
+        (
+            "tanks n=4",
+            include_str!("../examples/problems/tanks4_iproc.json"),
+            218.0,
+            1.62,
+        ),
+        (
+            "tanks n=6",
+            include_str!("../examples/problems/tanks6_iproc.json"),
+            473.0,
+            3.66,
+        ),
+        (
+            "tanks n=8",
+            include_str!("../examples/problems/tanks8_iproc.json"),
+            1056.0,
+            5.77,
+        ),
+        (
+            "tanks n=16",
+            include_str!("../examples/problems/tanks16_iproc.json"),
+            f64::NAN,
+            f64::NAN,
+        ),
+        (
+            "tanks n=32",
+            include_str!("../examples/problems/tanks32_iproc.json"),
+            f64::NAN,
+            f64::NAN,
+        ),
     ];
     let mut out = String::from(
         "| case | algorithm | κ | seconds | csize | valid | thesis seconds | thesis csize | speed-up |\n|---|---|---|---|---|---|---|---|---|\n",
@@ -516,7 +564,7 @@ fn bench_synth(only: Option<&str>) -> Result<String, String> {
     for (name, text, t_thesis, c_thesis) in cases {
         let p: reachsynth::synth::problem::SynthesisProblem =
             serde_json::from_str(text).map_err(|e| format!("{name}: {e}"))?;
-        if only.is_some_and(|o| !name.contains(o) && !p.algorithm.name().contains(o)) {
+        if only.is_some_and(|o| !name.contains(o) && p.algorithm.name() != o) {
             continue;
         }
         let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| format!("{name}: {e}"))?;

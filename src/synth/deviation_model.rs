@@ -47,6 +47,8 @@ pub struct DeviationShapes {
     pub input: Vec<DMatrix<f64>>,
     pub d_state: Vec<Vec<DMatrix<f64>>>,
     pub d_input: Vec<Vec<DMatrix<f64>>>,
+    /// `∂K^{(j)}/∂θ_a`, `[interval][θ_a]` (with derivatives only).
+    pub d_gains: Vec<Vec<DMatrix<f64>>>,
 }
 
 impl DeviationModel {
@@ -102,6 +104,7 @@ impl DeviationModel {
             input: Vec::with_capacity(self.substeps.len()),
             d_state: Vec::new(),
             d_input: Vec::new(),
+            d_gains: Vec::new(),
         };
         for (k, st) in self.substeps.iter().enumerate() {
             let gain = out
@@ -140,6 +143,7 @@ impl DeviationModel {
             out.input.push(gain * &d * gain.transpose());
             out.state.push(d.clone());
         }
+        out.d_gains = dgains;
         Ok(out)
     }
 }

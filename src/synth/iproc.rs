@@ -35,9 +35,9 @@ use serde::{Deserialize, Serialize};
 
 use super::deviation_model::{DeviationModel, DeviationSubstep, support_with_gradient};
 use super::feedback::{
-    FeedbackLoop, FeedbackSystem, LinearPair, box_norm, feedback_closed_loop,
-    feedforward_and_deviation, linearize_for_gains, lqr_gains, reach_steps_for_gains,
-    tracking_disturbance,
+    FeedbackLoop, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
+    feedback_closed_loop, feedforward_and_deviation, linearize_for_gains, lqr_gains,
+    reach_steps_for_gains, tracking_disturbance,
 };
 use super::gsc::{GscError, GscLp, GscProblem, Setup, csize, pz_rows, solve_gsc_lp};
 use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
@@ -747,6 +747,10 @@ impl Context<'_> {
             regularization,
             (theta_lo, theta_hi),
             nx,
+            (
+                self.tc,
+                STEP_BUDGET_SHARE * self.o.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
+            ),
         );
         Ok(LocalModel {
             nlp,
@@ -823,8 +827,20 @@ struct IprocNlp {
     regularization: f64,
     theta_bounds: (Vec<f64>, Vec<f64>),
     nx: usize,
+    /// `t_c Σ_k |A_cl,ik(θ)| ≤ step_budget` for every interval and row `i`: the closed loop
+    /// is only run with `⌈t_c ‖A + BK‖∞⌉ ≤ max_reach_steps_per_substep` steps
+    /// ([`reach_steps_for_gains`]), so the model knows which weights cannot be verified.
+    tc: f64,
+    step_budget: f64,
     cache: RefCell<Option<(Vec<f64>, TermValues)>>,
 }
+
+/// The share of `max_reach_steps_per_substep` the model may plan for (the rest absorbs the
+/// smoothing and the ceiling of the step rule).
+const STEP_BUDGET_SHARE: f64 = 0.99;
+
+/// `|x| ≈ √(x² + τ²)` in the step-budget rows.
+const BUDGET_SMOOTHING: f64 = 1e-9;
 
 /// Step of the central differences of the θ-block of the Hessian (decades).
 const HESSIAN_STEP: f64 = 1e-4;
@@ -838,6 +854,7 @@ impl IprocNlp {
         regularization: f64,
         theta_bounds: (Vec<f64>, Vec<f64>),
         nx: usize,
+        (tc, step_budget): (f64, f64),
     ) -> IprocNlp {
         IprocNlp {
             base,
@@ -847,6 +864,8 @@ impl IprocNlp {
             regularization,
             theta_bounds,
             nx,
+            tc,
+            step_budget,
             cache: RefCell::new(None),
         }
     }
@@ -858,6 +877,9 @@ impl IprocNlp {
     }
     fn base_ineq(&self) -> usize {
         self.base.num_ineq()
+    }
+    fn budget_rows(&self) -> usize {
+        self.deviation.gain_systems.len() * self.nx
     }
 
     /// The terms at θ, with gradients in θ (chain rule `∂/∂θ_a = ln 10 · w_a ∂/∂w_a`).
@@ -886,6 +908,25 @@ impl IprocNlp {
                     .map(|(g, wa)| t.chi * g * wa * ln10)
                     .collect(),
             );
+        }
+        // The reach-step budget per interval and row of A_cl (see `step_budget`).
+        for (j, (a, b)) in self.deviation.gain_systems.iter().enumerate() {
+            let a_cl = a + b * &shapes.gains[j];
+            let d_a_cl: Vec<DMatrix<f64>> = shapes.d_gains[j].iter().map(|dk| b * dk).collect();
+            for i in 0..self.nx {
+                let mut value = -self.step_budget;
+                let mut grad = vec![0.0; w.len()];
+                for k in 0..self.nx {
+                    let x = a_cl[(i, k)];
+                    let sabs = (x * x + BUDGET_SMOOTHING * BUDGET_SMOOTHING).sqrt();
+                    value += self.tc * sabs;
+                    for (ga, da) in grad.iter_mut().zip(&d_a_cl) {
+                        *ga += self.tc * x / sabs * da[(i, k)];
+                    }
+                }
+                values.push(value);
+                gradients.push(grad.iter().zip(&w).map(|(g, wa)| g * wa * ln10).collect());
+            }
         }
         let v = TermValues { values, gradients };
         *self.cache.borrow_mut() = Some((theta.to_vec(), v.clone()));
@@ -948,7 +989,7 @@ impl NlpProblem for IprocNlp {
         self.nb() + self.n_theta() + self.rows.objective.len()
     }
     fn num_ineq(&self) -> usize {
-        self.base_ineq() + 2 * self.rows.objective.len()
+        self.base_ineq() + 2 * self.rows.objective.len() + self.budget_rows()
     }
     fn num_eq(&self) -> usize {
         0
@@ -987,6 +1028,7 @@ impl NlpProblem for IprocNlp {
             g.push(v.values[a] - y);
             g.push(v.values[b] - y);
         }
+        g.extend_from_slice(&v.values[self.rows.terms.len()..]);
         Ok((g, Vec::new()))
     }
     fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String> {
@@ -1009,6 +1051,13 @@ impl NlpProblem for IprocNlp {
                 j.push((row, nb + nth + i, -1.0));
             }
         }
+        let first_budget = first + 2 * self.rows.objective.len();
+        let n_terms = self.rows.terms.len();
+        for (r, grad) in v.gradients[n_terms..].iter().enumerate() {
+            for (a, d) in grad.iter().enumerate() {
+                j.push((first_budget + r, nb + a, *d));
+            }
+        }
         Ok((j, Vec::new()))
     }
     fn hessian(
@@ -1026,7 +1075,8 @@ impl NlpProblem for IprocNlp {
         };
         // θ-block: central differences of the analytic gradient of Σ λ_row ρ̃_row(θ).
         let offset = 2 * self.base.num_abs_terms();
-        let mut w = vec![0.0; self.rows.terms.len()];
+        let n_terms = self.rows.terms.len();
+        let mut w = vec![0.0; n_terms + self.budget_rows()];
         for &(row, t) in &self.row_terms {
             w[t] += lambda[offset + row];
         }
@@ -1034,6 +1084,8 @@ impl NlpProblem for IprocNlp {
             w[a] += lambda[first + 2 * i];
             w[b] += lambda[first + 2 * i + 1];
         }
+        let first_budget = first + 2 * self.rows.objective.len();
+        w[n_terms..].copy_from_slice(&lambda[first_budget..first_budget + self.budget_rows()]);
         if w.iter().all(|v| *v == 0.0) {
             return Some(Ok(h));
         }
@@ -1191,31 +1243,18 @@ fn minimize(
     Some((zero, model.theta_bar.clone(), start, start))
 }
 
-/// Runs iPROC.
-pub fn iproc(p: &GscProblem, o: &IprocOptions) -> Result<(FeedbackResult, IprocHistory), GscError> {
-    no_hooks(|h| iproc_with(p, o, h))
+/// The context of a run and its initial guess (sec. 6.3.8).
+struct Start<'a> {
+    ctx: Context<'a>,
+    p0: Vec<f64>,
+    reference: super::reference::ReferenceTrajectory,
+    lp_iterations: u32,
+    seconds_reference: f64,
+    seconds_lp: f64,
 }
 
-/// [`iproc`] with progress (phase `"trust_region"`, one report per iteration with the
-/// iteration record) and cancellation.
-pub fn iproc_with(
-    p: &GscProblem,
-    o: &IprocOptions,
-    hooks: Hooks,
-) -> Result<(FeedbackResult, IprocHistory), GscError> {
-    if p.steps != 1 {
-        return Err(GscError::Invalid(
-            "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
-        ));
-    }
-    let s = &o.settings;
-    s.validate()
-        .map_err(|(f, m)| GscError::Invalid(format!("iproc.{f}: {m}")))?;
-    if o.pgsc.gsc.zeta != 0.0 {
-        return Err(GscError::Invalid(
-            "zeta: iPROC supports ζ = 0 only (the thesis' setting)".into(),
-        ));
-    }
+/// Initial guess (sec. 6.3.8): GSC (m_s = h = 1) under Ũ, mapped to the template.
+fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<Start<'a>, GscError> {
     let nx = p.initial_set.dim();
     let nu = p.input_set.dim();
     let clock = std::time::Instant::now();
@@ -1284,8 +1323,54 @@ pub fn iproc_with(
         w_shape,
         tc: p.time_horizon / mc as f64,
         mc,
-        md: s.deviation_substeps,
+        md: o.settings.deviation_substeps,
     };
+    Ok(Start {
+        ctx,
+        p0,
+        reference,
+        lp_iterations: lp.iterations,
+        seconds_reference,
+        seconds_lp,
+    })
+}
+
+/// Runs iPROC.
+pub fn iproc(p: &GscProblem, o: &IprocOptions) -> Result<(FeedbackResult, IprocHistory), GscError> {
+    no_hooks(|h| iproc_with(p, o, h))
+}
+
+/// [`iproc`] with progress (phase `"trust_region"`, one report per iteration with the
+/// iteration record) and cancellation.
+pub fn iproc_with(
+    p: &GscProblem,
+    o: &IprocOptions,
+    hooks: Hooks,
+) -> Result<(FeedbackResult, IprocHistory), GscError> {
+    if p.steps != 1 {
+        return Err(GscError::Invalid(
+            "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
+        ));
+    }
+    let s = &o.settings;
+    s.validate()
+        .map_err(|(f, m)| GscError::Invalid(format!("iproc.{f}: {m}")))?;
+    if o.pgsc.gsc.zeta != 0.0 {
+        return Err(GscError::Invalid(
+            "zeta: iPROC supports ζ = 0 only (the thesis' setting)".into(),
+        ));
+    }
+    let nx = p.initial_set.dim();
+    let nu = p.input_set.dim();
+    let Start {
+        ctx,
+        p0,
+        reference,
+        lp_iterations,
+        seconds_reference,
+        seconds_lp,
+    } = start(p, o, &hooks)?;
+    let x0 = ctx.x0.clone();
     let threads = s.thread_count();
     let theta0: Vec<f64> = vec![0.0; nx - 1 + nu];
     let cancelled = || GscError::Cancelled { step: 0 };
@@ -1448,7 +1533,12 @@ pub fn iproc_with(
                 (Some(e), e)
             }
         };
-        let scale = delta.max(1e-12 * bar.cost.abs().max(1e-12));
+        // Errors are measured against the smaller of the predicted decrease and the predicted
+        // cost: a step out of a large penalty predicts a large decrease, and errors far above
+        // the cost it predicts must still shrink the radii.
+        let scale = delta
+            .min(predicted.abs())
+            .max(1e-12 * bar.cost.abs().max(1e-12));
         let e_gamma = e_ff.max(e_dg.unwrap_or(f64::INFINITY));
         gamma = (rule.radius_factor(e_gamma, scale) * gamma).min(1.0);
         eta = (rule.radius_factor(e_de, scale) * eta).min(1.0);
@@ -1509,7 +1599,7 @@ pub fn iproc_with(
         history: Vec::new(),
         evaluations,
         threads,
-        lp_iterations: lp.iterations,
+        lp_iterations,
         seconds_reference,
         seconds_lp,
         seconds_reach,
@@ -1527,4 +1617,135 @@ fn report_iteration(hooks: &Hooks, it: &IprocIteration, cost: f64) {
         trust_region: None,
         feedback_trust_region: Some(it.clone()),
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
+
+    /// Two tanks with X and X_f added (so every kind of model row is present).
+    fn two_tanks() -> (GscProblem, IprocOptions) {
+        let text = include_str!("../../examples/problems/tanks2_iproc.json");
+        let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
+        v["state_constraints"] =
+            serde_json::json!({"type": "interval", "lower": [7, 7], "upper": [13, 13]});
+        v["final_set"] =
+            serde_json::json!({"type": "interval", "lower": [9.6, 9.6], "upper": [10.4, 10.4]});
+        let sp: SynthesisProblem = serde_json::from_value(v).unwrap();
+        let prepared = prepare(&sp).unwrap();
+        match prepared.algorithm {
+            Prepared::Iproc(o) => (prepared.problem, *o),
+            _ => unreachable!("an iPROC problem"),
+        }
+    }
+
+    fn dense(t: &Triplets, rows: usize, cols: usize) -> DMatrix<f64> {
+        let mut m = DMatrix::zeros(rows, cols);
+        for &(i, j, v) in t {
+            m[(i, j)] += v;
+        }
+        m
+    }
+
+    /// `J̃(z̄) = J(z̄)` (the model is anchored on the verified sets, sec. 6.3.4), and the
+    /// model's constraint Jacobian — the CARE gain derivatives, the shape recursion and the
+    /// chain rule into log-weights — and its θ-Hessian agree with central differences.
+    #[test]
+    fn model_equals_cost_at_the_anchor_and_derivatives_match_differences() {
+        let (p, o) = two_tanks();
+        let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let ctx = &st.ctx;
+        let theta0 = vec![0.1, 0.2];
+        let bar = ctx.evaluate(&st.p0, &theta0, &Cancel::new()).unwrap();
+        let model = ctx.build_model(&bar, 0.5, 0.5).unwrap();
+        let nlp = &model.nlp;
+        let np = model.p_bar.len();
+        let rows = &nlp.rows;
+        assert!(!rows.input.is_empty() && !rows.state.is_empty() && !rows.final_rows.is_empty());
+        let j0 = nlp.penalized(&vec![0.0; np], &bar.theta);
+        assert!(
+            (j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0),
+            "J̃(z̄) = {j0}, J(z̄) = {}",
+            bar.cost
+        );
+        // The model with verified feedforward sets at z̄ itself is J up to the time grid of
+        // the X rows (per m_d-substep the largest feedforward support plus the anchor).
+        let j_dx = model
+            .cost_with_verified_feedforward(ctx, &bar.parts, &bar.theta)
+            .unwrap();
+        assert!(j_dx >= bar.cost - 1e-9 * bar.cost.abs().max(1.0));
+
+        // A point inside the bounds, away from z̄.
+        let (lo, hi) = nlp.bounds();
+        let n = nlp.num_vars();
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let nb = nlp.nb();
+        let z: Vec<f64> = (0..n)
+            .map(|k| {
+                let (a, b) = (lo[k].max(-1.0), hi[k].min(1.0));
+                if k >= nb && k < nb + nlp.n_theta() {
+                    a + (b - a) * rng.uniform_in(0.3, 0.7)
+                } else {
+                    a + (b - a) * rng.uniform_in(0.0, 1.0)
+                }
+            })
+            .collect();
+        let m = nlp.num_ineq();
+        let (jg, _) = nlp.jacobians(&z).unwrap();
+        let analytic = dense(&jg, m, n);
+        let h = 1e-6;
+        for k in 0..n {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[k] += h;
+            zm[k] -= h;
+            let (gp, _) = nlp.constraints(&zp).unwrap();
+            let (gm, _) = nlp.constraints(&zm).unwrap();
+            for i in 0..m {
+                let fd = (gp[i] - gm[i]) / (2.0 * h);
+                let a = analytic[(i, k)];
+                assert!(
+                    (fd - a).abs() <= 1e-5 * (1.0 + a.abs()),
+                    "∂g_{i}/∂z_{k}: analytic {a}, differences {fd}"
+                );
+            }
+        }
+        let g = nlp.gradient(&z).unwrap();
+        for k in 0..n {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[k] += h;
+            zm[k] -= h;
+            let fd = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
+            assert!((fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()));
+        }
+        // The θ-block of the Lagrangian Hessian against differences of λᵀ∇g.
+        let lambda: Vec<f64> = (0..m).map(|_| rng.uniform_in(0.0, 1.0)).collect();
+        let hess = dense(&nlp.hessian(&z, 1.0, &lambda, &[]).unwrap().unwrap(), n, n);
+        let grad_l = |z: &[f64]| -> Vec<f64> {
+            let (j, _) = nlp.jacobians(z).unwrap();
+            let mut out = vec![0.0; n];
+            for (i, k, v) in j {
+                out[k] += lambda[i] * v;
+            }
+            out
+        };
+        let hh = 1e-5;
+        for a in nb..nb + nlp.n_theta() {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[a] += hh;
+            zm[a] -= hh;
+            let (gp, gm) = (grad_l(&zp), grad_l(&zm));
+            for b in nb..nb + nlp.n_theta() {
+                let fd = (gp[b] - gm[b]) / (2.0 * hh);
+                let an = if a <= b { hess[(a, b)] } else { hess[(b, a)] };
+                assert!(
+                    (fd - an).abs() <= 1e-4 * (1.0 + an.abs()),
+                    "H[{a},{b}]: {an} vs {fd}"
+                );
+            }
+        }
+    }
 }
