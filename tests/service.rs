@@ -361,11 +361,50 @@ fn ipgsc_jobs_store_their_trust_region_history() {
 /// weight search's history.
 #[test]
 fn roc_jobs_serve_the_continuous_law() {
-    let dir = temp_dir("roc");
+    let doc = continuous_law_job(
+        "roc",
+        json!({"reach_steps_per_substep": 10,
+               "feedback_weights": {"max_evaluations": 3, "r_initial": [10.0]}}),
+    );
+    assert!(
+        !doc["metrics"]["feedback_weights"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+}
+
+#[test]
+fn iproc_jobs_serve_the_continuous_law() {
+    let doc = continuous_law_job(
+        "iproc",
+        json!({"reach_steps_per_substep": 10, "iproc": {"max_iterations": 2}}),
+    );
+    let h = &doc["metrics"]["feedback_trust_region"];
+    let iterations = h["iterations"].as_array().unwrap();
+    assert!(!iterations.is_empty() && iterations.len() <= 2, "{h}");
+    for key in [
+        "cost_before",
+        "gamma",
+        "eta",
+        "next_gamma",
+        "next_eta",
+        "outcome",
+    ] {
+        assert!(!iterations[0][key].is_null(), "{key}: {h}");
+    }
+    // The template's Ū scaling is in the document.
+    assert_eq!(doc["controller"]["input_scaling"]["center"], json!([1.0]));
+}
+
+/// A two-tanks job of a continuous-feedback algorithm through the service: it succeeds, is
+/// stored valid, and `control` answers `u_ff + K(x − x_ff)` (a deviation moves u by K·d) and
+/// names `x` when it is missing. Returns the stored document.
+fn continuous_law_job(algorithm: &str, options: Value) -> Value {
+    let dir = temp_dir(algorithm);
     let server = Server::start(&dir, 1);
-    let mut p = example("tanks2_roc.json");
-    p["options"] = json!({"reach_steps_per_substep": 10,
-                          "feedback_weights": {"max_evaluations": 3, "r_initial": [10.0]}});
+    let mut p = example(&format!("tanks2_{algorithm}.json"));
+    p["options"] = options;
     let (code, job) = server.post("/v1/jobs", &p);
     assert_eq!(code, 202, "{job}");
     let id = job["id"].as_str().unwrap().to_string();
@@ -377,15 +416,9 @@ fn roc_jobs_serve_the_continuous_law() {
     assert_eq!(job["status"], "succeeded", "{job}");
     let prim_id = job["primitive_id"].as_str().unwrap().to_string();
     let (_, prim) = server.get(&format!("/v1/primitives/{prim_id}"));
-    assert_eq!(prim["algorithm"], "roc");
+    assert_eq!(prim["algorithm"], algorithm);
     assert!(prim["valid"].as_bool().unwrap());
-    let doc = &prim["document"];
-    assert!(
-        !doc["metrics"]["feedback_weights"]
-            .as_array()
-            .unwrap()
-            .is_empty()
-    );
+    let doc = prim["document"].clone();
     let k = doc["controller"]["continuous_feedback"]["gains"][1][0].clone();
     let (k1, k2) = (k[0].as_f64().unwrap(), k[1].as_f64().unwrap());
     let x_step = json!([9.5, 10.5]);
@@ -408,6 +441,7 @@ fn roc_jobs_serve_the_continuous_law() {
     );
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
+    doc
 }
 
 #[test]

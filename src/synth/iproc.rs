@@ -210,6 +210,7 @@ pub struct IprocIteration {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model_errors: Option<ModelErrors>,
     pub accepted: bool,
+    pub outcome: IterationOutcome,
     /// The weights of the candidate ẑ.
     pub q: Vec<f64>,
     pub r: Vec<f64>,
@@ -217,9 +218,29 @@ pub struct IprocIteration {
     pub note: Option<String>,
 }
 
+/// What became of an iteration's candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IterationOutcome {
+    /// `J(ẑ) < J̄`: ẑ is the new iterate.
+    Accepted,
+    /// The second run `(P̂, Q̄, R̄)` was below both `J̄` and `J(ẑ)` and is the new iterate.
+    AcceptedFeedforwardOnly,
+    /// `J(ẑ) ≥ J̄`; the radii follow Thm. 6.1.
+    Rejected,
+    /// The closed loop at ẑ could not be verified: γ and η are halved (Alg. 6 l. 13–17).
+    ClosedLoopFailed,
+    /// The parameterized feedforward set could not be computed: γ is halved.
+    ModelFailed,
+    /// The model's minimizer is z̄ itself; the loop stops.
+    Stationary,
+}
+
 /// The trust-region record of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IprocHistory {
+    /// `log₁₀ r` of the initial guess (0: R = I; more when that closed loop failed).
+    pub initial_r_shift: f64,
     /// J of the initial guess and of the result.
     pub initial_cost: f64,
     pub cost: f64,
@@ -1372,23 +1393,40 @@ pub fn iproc_with(
     } = start(p, o, &hooks)?;
     let x0 = ctx.x0.clone();
     let threads = s.thread_count();
-    let theta0: Vec<f64> = vec![0.0; nx - 1 + nu];
     let cancelled = || GscError::Cancelled { step: 0 };
     let reach_clock = std::time::Instant::now();
     let mut seconds_reach = 0.0;
     hooks.report("closed_loop", 0, 1);
-    let mut bar = ctx.evaluate(&p0, &theta0, hooks.cancel).map_err(|e| {
-        if hooks.cancel.is_cancelled() {
-            cancelled()
-        } else {
-            GscError::Invalid(format!(
-                "the closed loop of the initial guess (GSC, Q = I, R = I) failed: {e}"
-            ))
+    // Q = I, R = I (sec. 6.3.8); when that closed loop cannot be verified (typically: gains
+    // too fast for the reach-step budget), R grows by decades up to its bound.
+    let mut evaluations = 0;
+    let mut first_failure = None;
+    let mut initial = None;
+    let r_top = s.r_bounds[1].log10();
+    let mut shift = 0.0f64;
+    while initial.is_none() && shift <= r_top {
+        let theta0: Vec<f64> = (0..nx - 1 + nu)
+            .map(|a| if a < nx - 1 { 0.0 } else { shift })
+            .collect();
+        evaluations += 1;
+        match ctx.evaluate(&p0, &theta0, hooks.cancel) {
+            Ok(e) => initial = Some(e),
+            Err(_) if hooks.cancel.is_cancelled() => return Err(cancelled()),
+            Err(e) => {
+                first_failure.get_or_insert(e);
+            }
         }
+        shift += 1.0;
+    }
+    let mut bar = initial.ok_or_else(|| {
+        GscError::Invalid(format!(
+            "the closed loop of the initial guess (GSC, Q = I, R = 10^k I for k = 0, 1, …) failed: {}",
+            first_failure.unwrap_or_default()
+        ))
     })?;
-    let mut evaluations = 1;
     seconds_reach += reach_clock.elapsed().as_secs_f64();
     let mut history = IprocHistory {
+        initial_r_shift: bar.theta[nx - 1],
         initial_cost: bar.cost,
         cost: bar.cost,
         status: "iteration limit".into(),
@@ -1417,6 +1455,7 @@ pub fn iproc_with(
             next_eta: eta,
             model_errors: None,
             accepted: false,
+            outcome: IterationOutcome::Rejected,
             q: qh.iter().cloned().collect(),
             r: rh.iter().cloned().collect(),
             note: None,
@@ -1432,6 +1471,7 @@ pub fn iproc_with(
                 gamma *= 0.5;
                 it.next_gamma = gamma;
                 it.note = Some(e);
+                it.outcome = IterationOutcome::ModelFailed;
                 report_iteration(&hooks, &it, bar.cost);
                 history.iterations.push(it);
                 if gamma < 1e-6 {
@@ -1462,6 +1502,7 @@ pub fn iproc_with(
         }
         if p_hat == bar.p && theta_hat == bar.theta {
             it.note = Some("the model's minimizer is the current iterate".into());
+            it.outcome = IterationOutcome::Stationary;
             report_iteration(&hooks, &it, bar.cost);
             history.iterations.push(it);
             history.status = "stationary".into();
@@ -1490,12 +1531,11 @@ pub fn iproc_with(
         let hat = match hat {
             Ok(h) => h,
             Err(e) => {
-                // Alg. 6 l. 13–17.
-                gamma *= 0.5;
-                eta *= 0.5;
+                (gamma, eta) = next_radii(&rule, gamma, eta, None);
                 it.next_gamma = gamma;
                 it.next_eta = eta;
                 it.note = Some(format!("closed loop failed: {e}"));
+                it.outcome = IterationOutcome::ClosedLoopFailed;
                 report_iteration(&hooks, &it, bar.cost);
                 history.iterations.push(it);
                 if gamma < 1e-6 && eta < 1e-6 {
@@ -1540,8 +1580,7 @@ pub fn iproc_with(
             .min(predicted.abs())
             .max(1e-12 * bar.cost.abs().max(1e-12));
         let e_gamma = e_ff.max(e_dg.unwrap_or(f64::INFINITY));
-        gamma = (rule.radius_factor(e_gamma, scale) * gamma).min(1.0);
-        eta = (rule.radius_factor(e_de, scale) * eta).min(1.0);
+        (gamma, eta) = next_radii(&rule, gamma, eta, Some((e_gamma, e_de, scale)));
         it.next_gamma = gamma;
         it.next_eta = eta;
         it.model_errors = Some(ModelErrors {
@@ -1551,17 +1590,22 @@ pub fn iproc_with(
         });
         // Accept the best verified candidate that lowers J.
         let mut candidate = hat;
+        let mut outcome = IterationOutcome::Accepted;
         if let Some(Ok(x)) = extra
             && x.cost < candidate.cost
         {
-            it.note = Some("the run at (P̂, Q̄, R̄) was better than ẑ and is accepted".into());
             candidate = x;
+            outcome = IterationOutcome::AcceptedFeedforwardOnly;
         }
         let before = bar.cost;
         let mut converged = false;
         if candidate.cost < bar.cost {
             it.accepted = true;
-            converged = tol(candidate.cost, before) < s.tolerance;
+            it.outcome = outcome;
+            // µ ends the loop only after an accepted model step (Alg. 6 l. 22): the second
+            // run's small gains at the old weights say nothing about the weights' optimum.
+            converged =
+                outcome == IterationOutcome::Accepted && tol(candidate.cost, before) < s.tolerance;
             bar = candidate;
         }
         report_iteration(&hooks, &it, bar.cost);
@@ -1607,6 +1651,24 @@ pub fn iproc_with(
     Ok((result, history))
 }
 
+/// `(γ, η)` after an iteration: halved both when the closed loop failed (`None`, Alg. 6
+/// l. 13–17), else `γ ← min(1, v(max(e_ff,γ, e_Δ,γ)) γ)`, `η ← min(1, v(e_Δ,η) η)` (6.55)–(6.56)
+/// for `Some((e_γ, e_η, scale))`.
+fn next_radii(
+    rule: &TrustRegionSettings,
+    gamma: f64,
+    eta: f64,
+    errors: Option<(f64, f64, f64)>,
+) -> (f64, f64) {
+    match errors {
+        None => (0.5 * gamma, 0.5 * eta),
+        Some((e_gamma, e_eta, scale)) => (
+            (rule.radius_factor(e_gamma, scale) * gamma).min(1.0),
+            (rule.radius_factor(e_eta, scale) * eta).min(1.0),
+        ),
+    }
+}
+
 fn report_iteration(hooks: &Hooks, it: &IprocIteration, cost: f64) {
     hooks.progress.report(&ProgressReport {
         phase: "trust_region".into(),
@@ -1638,6 +1700,28 @@ mod tests {
             Prepared::Iproc(o) => (prepared.problem, *o),
             _ => unreachable!("an iPROC problem"),
         }
+    }
+
+    /// Thm. 6.1's update: a failed run halves both radii; exact errors grow them by c̄ (up to
+    /// 1); errors from ψ̄ on shrink by c̲; the two radii follow their own errors.
+    #[test]
+    fn radius_update() {
+        let rule = IprocSettings::default().radius_rule();
+        assert_eq!(next_radii(&rule, 0.5, 0.25, None), (0.25, 0.125));
+        assert_eq!(
+            next_radii(&rule, 0.5, 0.25, Some((0.0, 0.0, 1.0))),
+            (1.0, 0.5)
+        );
+        assert_eq!(
+            next_radii(&rule, 0.3, 0.8, Some((0.0, 0.0, 1.0))),
+            (0.6, 1.0)
+        );
+        let (g, e) = next_radii(&rule, 0.5, 0.5, Some((1.0, 0.05, 1.0)));
+        assert_eq!(g, 0.5 * 0.25);
+        // v(ψ/2) = (c̄ + 1)/2 with ψ = 0.1·scale.
+        assert!((e - 0.5 * 1.5).abs() < 1e-15);
+        let (g, _) = next_radii(&rule, 0.5, 0.5, Some((f64::INFINITY, 0.0, 1.0)));
+        assert_eq!(g, 0.125);
     }
 
     fn dense(t: &Triplets, rows: usize, cols: usize) -> DMatrix<f64> {

@@ -1,0 +1,237 @@
+//! iPROC (thesis sec. 6.3, Alg. 6): the tank benchmark end to end (valid, below the thesis'
+//! iPROC csize, 200 simulations inside the sets and U), the invariants of the trust-region
+//! history, the gains of the document are exactly those of its verified set (the closed loop
+//! recomputed from the document alone reproduces the final set), and option errors.
+
+use nalgebra::{DMatrix, DVector};
+use reachsynth::reach::lin::InputSet;
+use reachsynth::synth::feedback::{FeedbackSystem, feedback_closed_loop, tracking_disturbance};
+use reachsynth::synth::gsc::GscOptions;
+use reachsynth::synth::hooks::Cancel;
+use reachsynth::synth::iproc::IterationOutcome;
+use reachsynth::synth::polynomial::Template;
+use reachsynth::synth::problem::{
+    ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
+};
+
+fn example_problem(name: &str) -> SynthesisProblem {
+    let path = format!(
+        "{}/examples/problems/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn with_options(mut p: SynthesisProblem, options: serde_json::Value) -> SynthesisProblem {
+    let mut o = serde_json::to_value(&p.options).unwrap();
+    for (k, v) in options.as_object().unwrap() {
+        o[k] = v.clone();
+    }
+    p.options = serde_json::from_value(o).unwrap();
+    p
+}
+
+/// Alg. 6's invariants on the document's history: J̄ never increases and changes only on
+/// acceptance (to a verified cost below it); γ, η ∈ (0, 1] and carried from one iteration to
+/// the next; a failed closed loop halves both; the result's cost is the last J̄; the loop stops
+/// only by its rules.
+fn check_history(doc: &ControllerDocument) {
+    let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
+    let mu = doc.problem.options.iproc.tolerance;
+    assert!(!h.iterations.is_empty());
+    let mut cost = h.initial_cost;
+    let mut radii = (1.0, 1.0);
+    for (k, it) in h.iterations.iter().enumerate() {
+        assert_eq!(it.iteration, k + 1);
+        assert_eq!(it.cost_before, cost, "{it:?}");
+        assert_eq!((it.gamma, it.eta), radii, "{it:?}");
+        for r in [it.gamma, it.eta, it.next_gamma, it.next_eta] {
+            assert!(r > 0.0 && r <= 1.0, "{it:?}");
+        }
+        match it.outcome {
+            IterationOutcome::ClosedLoopFailed => {
+                assert_eq!(it.next_gamma, 0.5 * it.gamma);
+                assert_eq!(it.next_eta, 0.5 * it.eta);
+                assert!(!it.accepted && it.cost_after.is_none());
+            }
+            IterationOutcome::Accepted => {
+                let c = it.cost_after.unwrap();
+                assert!(it.accepted && c < cost, "{it:?}");
+                cost = c;
+            }
+            IterationOutcome::AcceptedFeedforwardOnly => {
+                let c = it.cost_feedforward_only.unwrap();
+                assert!(it.accepted && c < cost && c < it.cost_after.unwrap());
+                cost = c;
+            }
+            IterationOutcome::Rejected => {
+                assert!(!it.accepted);
+                assert!(it.cost_after.unwrap() >= cost);
+            }
+            IterationOutcome::ModelFailed | IterationOutcome::Stationary => assert!(!it.accepted),
+        }
+        if let Some(p) = it.predicted_cost {
+            assert!(
+                p <= it.cost_before * (1.0 + 1e-12),
+                "the model never predicts worse"
+            );
+        }
+        radii = (it.next_gamma, it.next_eta);
+    }
+    assert_eq!(h.cost, cost);
+    let last = h.iterations.last().unwrap();
+    match h.status.as_str() {
+        "converged" => {
+            assert_eq!(last.outcome, IterationOutcome::Accepted);
+            assert!((last.cost_before - cost).abs() / cost.abs() < mu);
+        }
+        "iteration limit" => {
+            assert_eq!(h.iterations.len(), doc.problem.options.iproc.max_iterations)
+        }
+        "stationary" | "radius" => {}
+        other => panic!("status {other}"),
+    }
+    let fb = doc.controller.continuous_feedback.as_ref().unwrap();
+    assert_eq!(fb.q[0], 1.0, "q₁ is fixed");
+    let s = &doc.problem.options.iproc;
+    for q in &fb.q {
+        assert!(*q >= s.q_bounds[0] * (1.0 - 1e-12) && *q <= s.q_bounds[1] * (1.0 + 1e-12));
+    }
+}
+
+/// The closed loop recomputed from the document alone (feedforward parameters, template,
+/// gains, ε, the reach steps of its sets) reproduces its final set: the stored gains are the
+/// ones the verified set was computed with.
+fn recompute_final_set(doc: &ControllerDocument, w_half: &[f64]) {
+    let p = &doc.problem;
+    let spec = p.model.spec().unwrap();
+    let system = FeedbackSystem::new(&spec).unwrap();
+    let c = &doc.controller;
+    let fb = c.continuous_feedback.as_ref().unwrap();
+    let rows = |m: &Vec<Vec<f64>>| {
+        DMatrix::from_row_iterator(m.len(), m[0].len(), m.iter().flatten().cloned())
+    };
+    let gains: Vec<DMatrix<f64>> = fb.gains.iter().map(rows).collect();
+    let scaling = c.input_scaling.as_ref().unwrap();
+    let template = Template {
+        exponents: c.exponents.clone().unwrap(),
+        input_center: DVector::from_vec(scaling.center.clone()),
+        input_generators: rows(&scaling.generators),
+    };
+    let step = &c.feedback_steps[0];
+    let laws: Vec<_> = step
+        .parameters
+        .iter()
+        .map(|pm| template.law(&rows(pm)))
+        .collect();
+    let g = rows(&step.inverse_generators).try_inverse().unwrap();
+    let x0 = reachsynth::sets::Zonotope::new(DVector::from_vec(step.center.clone()), g).unwrap();
+    let tc = c.substep_duration;
+    let steps: Vec<usize> = (0..c.substeps)
+        .map(|j| {
+            doc.time_interval_sets
+                .iter()
+                .filter(|s| ((0.5 * (s.t[0] + s.t[1]) / tc) as usize).min(c.substeps - 1) == j)
+                .count()
+        })
+        .collect();
+    let models: Vec<_> = gains.iter().map(|k| system.compile(k).unwrap()).collect();
+    let eps = DVector::from_vec(fb.tracking_tolerance.clone());
+    let w = InputSet {
+        center: DVector::zeros(w_half.len()),
+        generators: DMatrix::from_diagonal(&DVector::from_column_slice(w_half)),
+    };
+    let mut opts = GscOptions::default().poly;
+    opts.taylor_terms = p.options.taylor_terms;
+    opts.zonotope_order = p.options.zonotope_order;
+    opts.intermediate_order = p.options.intermediate_order;
+    opts.error_order = p.options.error_order;
+    let cl = feedback_closed_loop(
+        &system,
+        &models,
+        &gains,
+        &x0,
+        &laws,
+        &tracking_disturbance(&w, &eps),
+        &eps,
+        tc,
+        &steps,
+        &opts,
+        &Cancel::new(),
+    )
+    .unwrap();
+    let stored = match &doc.final_set {
+        reachsynth::sets::Set::Zonotope(z) => z.clone(),
+        other => panic!("final set {other:?}"),
+    };
+    assert!((cl.end.center() - stored.center()).amax() < 1e-9);
+    assert_eq!(cl.end.generators().shape(), stored.generators().shape());
+    assert!((cl.end.generators() - stored.generators()).amax() < 1e-9);
+}
+
+/// Thesis Table 6.4, two tanks: iPROC is valid and below the thesis' iPROC csize 0.17, its
+/// history obeys Alg. 6, the gains are those of the verified set, and 200 simulated runs stay
+/// in the sets and U.
+#[test]
+fn two_tanks_end_to_end() {
+    let p = example_problem("tanks2_iproc");
+    let doc = synthesize(&p).unwrap();
+    assert_eq!(doc.controller.kind, "iproc");
+    assert!(doc.checks.valid, "{:?}", doc.checks);
+    check_history(&doc);
+    assert!(doc.metrics.csize < 0.17, "csize {}", doc.metrics.csize);
+    let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
+    assert!(h.cost < h.initial_cost);
+    // Defaults are echoed.
+    let o = &doc.problem.options;
+    assert_eq!(o.input_tightening, Some(0.9));
+    assert_eq!(o.iproc.deviation_substeps, 5);
+    assert!(o.iproc.threads >= 1);
+    recompute_final_set(&doc, &[0.02]);
+    let report = verify(&doc, 200, 11).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+    assert!(report.worst_set_norm <= 1.0 + 1e-7);
+    assert!(report.worst_input_violation <= 0.0);
+}
+
+/// Bad options name their fields.
+#[test]
+fn iproc_options_are_validated() {
+    let field_of = |p: &SynthesisProblem| match synthesize(p) {
+        Err(SynthError::Field { field, .. }) => field,
+        other => panic!("expected a field error, got {:?}", other.map(|d| d.checks)),
+    };
+    let base = example_problem("tanks2_iproc");
+    let cases = [
+        (
+            serde_json::json!({"iproc": {"max_iterations": 0}}),
+            "options.iproc.max_iterations",
+        ),
+        (
+            serde_json::json!({"iproc": {"q_bounds": [2.0, 10.0]}}),
+            "options.iproc.q_bounds",
+        ),
+        (
+            serde_json::json!({"iproc": {"shrink": 0.6}}),
+            "options.iproc.shrink",
+        ),
+        (
+            serde_json::json!({"feedback_weights": {"max_evaluations": 3}}),
+            "options.feedback_weights",
+        ),
+        (serde_json::json!({"zeta": 0.1}), "options.zeta"),
+        (
+            serde_json::json!({"closed_loop": "lin"}),
+            "options.closed_loop",
+        ),
+    ];
+    for (options, field) in cases {
+        assert_eq!(field_of(&with_options(base.clone(), options)), field);
+    }
+    let mut two_steps = base.clone();
+    two_steps.steps = 2;
+    assert_eq!(field_of(&two_steps), "steps");
+    let mut roc = with_options(base, serde_json::json!({"iproc": {"max_iterations": 3}}));
+    roc.algorithm = reachsynth::synth::problem::SynthAlgorithm::Roc;
+    assert_eq!(field_of(&roc), "options.iproc");
+}
