@@ -303,6 +303,12 @@ struct Evaluation {
     margins: (f64, Option<f64>, Option<f64>),
 }
 
+/// `x_ff` at β = 0 at the `m_d`-substep boundaries and the law's inputs at β = 0.
+struct CentreTrajectory {
+    states: Vec<DVector<f64>>,
+    inputs: Vec<DVector<f64>>,
+}
+
 /// `ρ(l, Z) = lᵀc + ‖lᵀG‖₁`.
 fn support(z: &Zonotope, l: &DVector<f64>) -> f64 {
     l.dot(z.center()) + (l.transpose() * z.generators()).abs().sum()
@@ -351,7 +357,7 @@ impl Context<'_> {
     }
 
     /// `x_ff` of the centre (β = 0) at `k·t_c/m_d`, `k = 0..=m_c m_d`, and the inputs.
-    fn nominal(&self, laws: &[PolyMap]) -> Result<(Vec<DVector<f64>>, Vec<DVector<f64>>), String> {
+    fn nominal(&self, laws: &[PolyMap]) -> Result<CentreTrajectory, String> {
         let l = self.x0.num_generators();
         let nw = self.setup.model.dims().disturbances;
         let mut x = self.x0.center().clone();
@@ -377,14 +383,17 @@ impl Context<'_> {
             x = states.last().expect("one state per substep").clone();
             inputs.push(u);
         }
-        Ok((states, inputs))
+        Ok(CentreTrajectory { states, inputs })
     }
 
     /// The verified closed loop at `(P, θ)` and its cost J (6.37).
     fn evaluate(&self, p: &[f64], theta: &[f64], cancel: &Cancel) -> Result<Evaluation, String> {
         let (nx, mc, md) = (self.nx(), self.mc, self.md);
         let laws = self.laws(p);
-        let (nominal, inputs) = self.nominal(&laws)?;
+        let CentreTrajectory {
+            states: nominal,
+            inputs,
+        } = self.nominal(&laws)?;
         let points: Vec<_> = (0..mc)
             .map(|j| {
                 (
@@ -760,19 +769,19 @@ impl Context<'_> {
         rows.input = u_rows;
         rows.state = x_rows;
         rows.final_rows = xf_rows;
-        let nlp = IprocNlp::new(
+        let nlp = IprocNlp {
             base,
             deviation,
             rows,
             row_terms,
             regularization,
-            (theta_lo, theta_hi),
+            theta_bounds: (theta_lo, theta_hi),
             nx,
-            (
-                self.tc,
-                STEP_BUDGET_SHARE * self.o.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
-            ),
-        );
+            tc: self.tc,
+            step_budget: STEP_BUDGET_SHARE
+                * self.o.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
+            cache: RefCell::new(None),
+        };
         Ok(LocalModel {
             nlp,
             scale,
@@ -867,29 +876,6 @@ const BUDGET_SMOOTHING: f64 = 1e-9;
 const HESSIAN_STEP: f64 = 1e-4;
 
 impl IprocNlp {
-    fn new(
-        base: ControllerNlp,
-        deviation: DeviationModel,
-        rows: ModelRows,
-        row_terms: Vec<(usize, usize)>,
-        regularization: f64,
-        theta_bounds: (Vec<f64>, Vec<f64>),
-        nx: usize,
-        (tc, step_budget): (f64, f64),
-    ) -> IprocNlp {
-        IprocNlp {
-            base,
-            deviation,
-            rows,
-            row_terms,
-            regularization,
-            theta_bounds,
-            nx,
-            tc,
-            step_budget,
-            cache: RefCell::new(None),
-        }
-    }
     fn nb(&self) -> usize {
         self.base.num_vars()
     }
