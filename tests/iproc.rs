@@ -40,7 +40,8 @@ fn check_history(doc: &ControllerDocument) {
     let mu = doc.problem.options.iproc.tolerance;
     assert!(!h.iterations.is_empty());
     let mut cost = h.initial_cost;
-    let mut radii = (1.0, 1.0);
+    let o = &doc.problem.options.iproc;
+    let mut radii = (o.initial_gamma, o.initial_eta);
     for (k, it) in h.iterations.iter().enumerate() {
         assert_eq!(it.iteration, k + 1);
         assert_eq!(it.cost_before, cost, "{it:?}");
@@ -69,6 +70,12 @@ fn check_history(doc: &ControllerDocument) {
                 assert!(it.cost_after.unwrap() >= cost);
             }
             IterationOutcome::ModelFailed | IterationOutcome::Stationary => assert!(!it.accepted),
+        }
+        if let Some(m) = it.model_cost_before {
+            assert!(
+                (m - it.cost_before).abs() <= 1e-9 * it.cost_before.abs(),
+                "J̃(z̄) ≠ J(z̄): {it:?}"
+            );
         }
         if let Some(p) = it.predicted_cost {
             assert!(

@@ -68,6 +68,11 @@ pub struct IprocSettings {
     pub tolerance: f64,
     /// m_d, linearization substeps of the deviation model per controller interval.
     pub deviation_substeps: usize,
+    /// γ and η of the first iteration (Alg. 6: 1 and 1). Default η = 1/16 (±0.375 decades):
+    /// on two to eight tanks every step at η = 1 and 1/4 was rejected with model errors
+    /// 10²–10³ times the cost, so they cost two iterations (four closed loops) each.
+    pub initial_gamma: f64,
+    pub initial_eta: f64,
     /// `v` of (6.55)–(6.56): `v(0) = growth`, `v(model_tolerance·δ) = 1`, `v(e) = shrink` for
     /// `e ≥ model_tolerance_max·δ`, δ the predicted decrease (c̄ = 2, c̲ = 1/4, ψ = δ/10).
     pub growth: f64,
@@ -90,6 +95,8 @@ impl Default for IprocSettings {
             max_iterations: 20,
             tolerance: 1e-2,
             deviation_substeps: 5,
+            initial_gamma: 1.0,
+            initial_eta: 0.0625,
             growth: 2.0,
             shrink: 0.25,
             model_tolerance: 0.1,
@@ -126,6 +133,14 @@ impl IprocSettings {
         }
         if self.threads > 256 {
             return bad("threads", "at most 256");
+        }
+        for (name, v) in [
+            ("initial_gamma", self.initial_gamma),
+            ("initial_eta", self.initial_eta),
+        ] {
+            if !(v > 0.0 && v <= 1.0) {
+                return bad(name, "must be in (0, 1]");
+            }
         }
         self.radius_rule()
             .validate()
@@ -192,6 +207,9 @@ pub struct IprocIteration {
     pub iteration: usize,
     /// J(z̄) before the iteration.
     pub cost_before: f64,
+    /// J̃(z̄), the model at the current iterate (= J(z̄) by construction, sec. 6.3.4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_cost_before: Option<f64>,
     /// J̃(ẑ), the model's cost at its minimizer (`None`: the model could not be built).
     pub predicted_cost: Option<f64>,
     /// J(ẑ) on verified sets (`None`: the run failed).
@@ -1421,7 +1439,7 @@ pub fn iproc_with(
         seconds_nlp: 0.0,
     };
     let rule = s.radius_rule();
-    let (mut gamma, mut eta) = (1.0f64, 1.0f64);
+    let (mut gamma, mut eta) = (s.initial_gamma, s.initial_eta);
     for iteration in 1..=s.max_iterations {
         if hooks.cancel.is_cancelled() {
             return Err(cancelled());
@@ -1430,6 +1448,7 @@ pub fn iproc_with(
         let mut it = IprocIteration {
             iteration,
             cost_before: bar.cost,
+            model_cost_before: None,
             predicted_cost: None,
             cost_after: None,
             cost_feedforward_only: None,
@@ -1479,13 +1498,7 @@ pub fn iproc_with(
         it.predicted_cost = Some(predicted);
         let delta = bar.cost - predicted;
         it.predicted_decrease = Some(delta);
-        if (start - bar.cost).abs() > 1e-6 * bar.cost.abs().max(1e-9) {
-            tracing::debug!(
-                model = start,
-                verified = bar.cost,
-                "iPROC model differs from J at z̄"
-            );
-        }
+        it.model_cost_before = Some(start);
         if p_hat == bar.p && theta_hat == bar.theta {
             it.note = Some("the model's minimizer is the current iterate".into());
             it.outcome = IterationOutcome::Stationary;
