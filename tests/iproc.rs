@@ -90,7 +90,8 @@ fn check_history(doc: &ControllerDocument) {
     match h.status.as_str() {
         "converged" => {
             assert_eq!(last.outcome, IterationOutcome::Accepted);
-            assert!((last.cost_before - cost).abs() / cost.abs() < mu);
+            // Def. 2.1: the smaller of the absolute and the relative change.
+            assert!(reachsynth::synth::trust_region::tol(cost, last.cost_before) < mu);
         }
         "iteration limit" => {
             assert_eq!(h.iterations.len(), doc.problem.options.iproc.max_iterations)

@@ -39,7 +39,7 @@ use super::feedback::{
     feedback_closed_loop, feedforward_and_deviation, linearize_for_gains, lqr_gains,
     reach_steps_for_gains, tracking_disturbance,
 };
-use super::gsc::{GscError, GscLp, GscProblem, Setup, csize, pz_rows, solve_gsc_lp};
+use super::gsc::{GscError, GscProblem, Setup, csize, pz_rows};
 use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
 use super::ipgsc::anchored;
 use super::pgsc::{
@@ -47,13 +47,13 @@ use super::pgsc::{
     parameters_from_gsc, template_for,
 };
 use super::polynomial::{PolyMap, Template, enclose_over_factors};
-use super::roc::{FeedbackResult, closed_loop_margins};
+use super::roc::{FeedbackResult, closed_loop_margins, weights_of};
 use super::trust_region::{TrustRegionSettings, tol};
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, Triplets};
 use crate::reach::lin::InputSet;
 use crate::sets::conversions::MaxNormBound;
-use crate::sets::{HPolytope, ReductionMethod, Zonotope};
+use crate::sets::{HPolytope, Zonotope};
 
 /// Settings of Alg. 6 (defaults in api/problem.md, echoed in the document).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,9 +68,10 @@ pub struct IprocSettings {
     pub tolerance: f64,
     /// m_d, linearization substeps of the deviation model per controller interval.
     pub deviation_substeps: usize,
-    /// γ and η of the first iteration (Alg. 6: 1 and 1). Default η = 1/16 (±0.375 decades):
-    /// on two to eight tanks every step at η = 1 and 1/4 was rejected with model errors
-    /// 10²–10³ times the cost, so they cost two iterations (four closed loops) each.
+    /// γ and η of the first iteration (Alg. 6: 1 and 1, the default). On two to eight tanks
+    /// the weight steps at η = 1 and 1/4 are rejected (model errors 10²–10³ times the cost);
+    /// η = 1/16 saves those two iterations there, but on the car, whose initial guess violates
+    /// X_f, it ends invalid at J = 313 (against 0.25 from η = 1).
     pub initial_gamma: f64,
     pub initial_eta: f64,
     /// `v` of (6.55)–(6.56): `v(0) = growth`, `v(model_tolerance·δ) = 1`, `v(e) = shrink` for
@@ -96,7 +97,7 @@ impl Default for IprocSettings {
             tolerance: 1e-2,
             deviation_substeps: 5,
             initial_gamma: 1.0,
-            initial_eta: 0.0625,
+            initial_eta: 1.0,
             growth: 2.0,
             shrink: 0.25,
             model_tolerance: 0.1,
@@ -262,8 +263,9 @@ pub struct IprocHistory {
     /// J of the initial guess and of the result.
     pub initial_cost: f64,
     pub cost: f64,
-    /// "converged" (µ met after an accepted step), "stationary" (the model predicts less than
-    /// µ·J̄) , "radius" (both radii below 1e-6) or "iteration limit".
+    /// "converged" (µ met after an accepted model step), "stationary" (the model's minimizer
+    /// is z̄, or it predicts less than µ·J̄ and is not accepted), "radius" (both radii below
+    /// 1e-6) or "iteration limit".
     pub status: String,
     pub iterations: Vec<IprocIteration>,
     pub seconds_param_reach: f64,
@@ -334,19 +336,6 @@ fn support(z: &Zonotope, l: &DVector<f64>) -> f64 {
 
 fn row_of(hp: &HPolytope, r: usize) -> DVector<f64> {
     hp.a().row(r).transpose()
-}
-
-/// `(q, r)` of θ (`q₁ = 1`).
-fn weights_of(theta: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
-    let q = DVector::from_iterator(
-        nx,
-        std::iter::once(1.0).chain(theta[..nx - 1].iter().map(|v| 10f64.powf(*v))),
-    );
-    let r = DVector::from_iterator(
-        theta.len() + 1 - nx,
-        theta[nx - 1..].iter().map(|v| 10f64.powf(*v)),
-    );
-    (q, r)
 }
 
 impl Context<'_> {
@@ -1282,41 +1271,15 @@ struct Start<'a> {
 fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<Start<'a>, GscError> {
     let nx = p.initial_set.dim();
     let nu = p.input_set.dim();
-    let clock = std::time::Instant::now();
-    // Initial guess (sec. 6.3.8): GSC (m_s = h = 1) under Ũ on the template, Q = I, R = I.
-    let ff = GscProblem {
-        input_set: o.guess_input_set.clone(),
-        ..p.clone()
-    };
-    let g = &o.pgsc.gsc;
-    let setup = Setup::new(&ff, g, 0)?;
+    let super::roc::FeedforwardGuess {
+        setup,
+        reference,
+        x0,
+        lp,
+        seconds_reference,
+        seconds_lp,
+    } = super::roc::feedforward_guess(p, &o.pgsc.gsc, &o.guess_input_set, hooks)?;
     let mc = p.substeps;
-    hooks.report("reference", 0, 1);
-    let reference = setup.reference(&ff, g, p.initial_set.center(), mc, None)?;
-    let lin = setup.linearize(&reference, mc)?;
-    let seconds_reference = clock.elapsed().as_secs_f64();
-    let clock = std::time::Instant::now();
-    let x0 = p
-        .initial_set
-        .reduce_to_parallelotope(ReductionMethod::Girard)
-        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
-    hooks.report("initial_guess", 0, 1);
-    let lp = solve_gsc_lp(&GscLp {
-        steps: &lin,
-        substeps: mc,
-        center: x0.center(),
-        generators: x0.generators(),
-        targets: &[reference.states[mc].clone()],
-        weights: &[1.0],
-        zeta: 0.0,
-        input_set: &o.guess_input_set,
-        state_set: g.adapted_state_set.as_ref(),
-        final_set: g.adapted_final_set.as_ref(),
-        sigma: g.sigma,
-        settings: &g.lp,
-    })
-    .map_err(|source| GscError::Lp { step: 0, source })?;
-    let seconds_lp = clock.elapsed().as_secs_f64();
     let template =
         template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(GscError::Invalid)?;
     let mut p0 = Vec::with_capacity(mc * nu * template.len());
@@ -1607,13 +1570,16 @@ pub fn iproc_with(
                 outcome == IterationOutcome::Accepted && tol(candidate.cost, before) < s.tolerance;
             bar = candidate;
         }
+        let it_accepted = it.accepted;
         report_iteration(&hooks, &it, bar.cost);
         history.iterations.push(it);
         if converged {
             history.status = "converged".into();
             break;
         }
-        if stationary {
+        // A step predicted below µ·J̄ ends the loop unless it was accepted: then µ decides
+        // (a verified gain larger than predicted is worth another iteration).
+        if stationary && !it_accepted {
             history.status = "stationary".into();
             break;
         }

@@ -302,6 +302,68 @@ pub fn closed_loop_margins(
     (input, state, xf.map(|xf| containment_margin(&cl.end, xf)))
 }
 
+/// The GSC feedforward of ROC and of iPROC's initial guess.
+pub(crate) struct FeedforwardGuess {
+    pub setup: Setup,
+    /// The reference under Ũ.
+    pub reference: ReferenceTrajectory,
+    /// `X̄(0)`, X(0)'s parallelotope enclosure.
+    pub x0: Zonotope,
+    pub lp: super::gsc::GscLpSolution,
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+}
+
+/// The reference trajectory under `input_set` (Ũ) and the GSC LP (5.12) with m_s = h = 1
+/// along it, with Ũ and the adapted X̃, X̃_f of `g`.
+pub(crate) fn feedforward_guess(
+    p: &GscProblem,
+    g: &GscOptions,
+    input_set: &HPolytope,
+    hooks: &Hooks,
+) -> Result<FeedforwardGuess, GscError> {
+    let clock = std::time::Instant::now();
+    let ff = GscProblem {
+        input_set: input_set.clone(),
+        ..p.clone()
+    };
+    let setup = Setup::new(&ff, g, 0)?;
+    let mc = p.substeps;
+    hooks.report("reference", 0, 1);
+    let reference = setup.reference(&ff, g, p.initial_set.center(), mc, None)?;
+    let lin = setup.linearize(&reference, mc)?;
+    let seconds_reference = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let x0 = p
+        .initial_set
+        .reduce_to_parallelotope(ReductionMethod::Girard)
+        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
+    hooks.report("initial_guess", 0, 1);
+    let lp = solve_gsc_lp(&GscLp {
+        steps: &lin,
+        substeps: mc,
+        center: x0.center(),
+        generators: x0.generators(),
+        targets: &[reference.states[mc].clone()],
+        weights: &[1.0],
+        zeta: g.zeta,
+        input_set,
+        state_set: g.adapted_state_set.as_ref(),
+        final_set: g.adapted_final_set.as_ref(),
+        sigma: g.sigma,
+        settings: &g.lp,
+    })
+    .map_err(|source| GscError::Lp { step: 0, source })?;
+    Ok(FeedforwardGuess {
+        setup,
+        reference,
+        x0,
+        lp,
+        seconds_reference,
+        seconds_lp: clock.elapsed().as_secs_f64(),
+    })
+}
+
 /// Runs ROC.
 pub fn roc(p: &GscProblem, o: &RocOptions) -> Result<FeedbackResult, GscError> {
     no_hooks(|h| roc_with(p, o, h))
@@ -319,40 +381,15 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
     o.search
         .validate(nx, nu)
         .map_err(|(f, m)| GscError::Invalid(format!("search.{f}: {m}")))?;
-    let clock = std::time::Instant::now();
-    // Feedforward: GSC (m_s = h = 1) under Ũ.
-    let ff = GscProblem {
-        input_set: o.tightened_input_set.clone(),
-        ..p.clone()
-    };
-    let setup = Setup::new(&ff, &o.gsc, 0)?;
+    let FeedforwardGuess {
+        setup,
+        reference,
+        x0,
+        lp,
+        seconds_reference,
+        seconds_lp,
+    } = feedforward_guess(p, &o.gsc, &o.tightened_input_set, &hooks)?;
     let mc = p.substeps;
-    hooks.report("reference", 0, 1);
-    let reference = setup.reference(&ff, &o.gsc, p.initial_set.center(), mc, None)?;
-    let lin = setup.linearize(&reference, mc)?;
-    let seconds_reference = clock.elapsed().as_secs_f64();
-    let clock = std::time::Instant::now();
-    let x0 = p
-        .initial_set
-        .reduce_to_parallelotope(ReductionMethod::Girard)
-        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
-    hooks.report("optimization", 0, 1);
-    let lp = solve_gsc_lp(&GscLp {
-        steps: &lin,
-        substeps: mc,
-        center: x0.center(),
-        generators: x0.generators(),
-        targets: &[reference.states[mc].clone()],
-        weights: &[1.0],
-        zeta: o.gsc.zeta,
-        input_set: &o.tightened_input_set,
-        state_set: o.gsc.adapted_state_set.as_ref(),
-        final_set: o.gsc.adapted_final_set.as_ref(),
-        sigma: o.gsc.sigma,
-        settings: &o.gsc.lp,
-    })
-    .map_err(|source| GscError::Lp { step: 0, source })?;
-    let seconds_lp = clock.elapsed().as_secs_f64();
     let params: Vec<DMatrix<f64>> = lp.parameters[..mc].to_vec();
     let system = FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?;
     let points: Vec<_> = (0..mc)
@@ -407,8 +444,8 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
     })
 }
 
-/// `(q, r)` of a point in log space (`q₁ = 1` first).
-fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
+/// `(q, r)` of a point in log space (`q₁ = 1` first), shared with iPROC.
+pub(crate) fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
     let q = DVector::from_iterator(
         nx,
         std::iter::once(1.0).chain(x[..nx - 1].iter().map(|v| 10f64.powf(*v))),
