@@ -788,6 +788,7 @@ impl Context<'_> {
             step_budget: STEP_BUDGET_SHARE
                 * self.o.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
             cache: RefCell::new(None),
+            hessian_cache: RefCell::new(None),
         };
         Ok(LocalModel {
             nlp,
@@ -870,6 +871,7 @@ struct IprocNlp {
     tc: f64,
     step_budget: f64,
     cache: RefCell<Option<(Vec<f64>, TermValues)>>,
+    hessian_cache: RefCell<Option<std::rc::Rc<Vec<DMatrix<f64>>>>>,
 }
 
 /// The share of `max_reach_steps_per_substep` the model may plan for (the rest absorbs the
@@ -983,18 +985,35 @@ impl IprocNlp {
             .unwrap_or(f64::INFINITY)
     }
 
-    /// `Σ_t w_t ∇_θ ρ̃_t(θ)`.
-    fn weighted_gradient(&self, theta: &[f64], w: &[f64]) -> Result<Vec<f64>, String> {
-        let v = self.term_values(theta)?;
-        let mut g = vec![0.0; theta.len()];
-        for (t, wt) in w.iter().enumerate() {
-            if *wt != 0.0 {
-                for (ga, d) in g.iter_mut().zip(&v.gradients[t]) {
-                    *ga += wt * d;
+    /// The θ-Hessians of every term (and budget row) by central differences of their analytic
+    /// gradients, computed at the first θ asked for and then kept (frozen) for the rest of the
+    /// solve: `2 n_θ` shape evaluations per NLP instead of per iteration. The gradients stay
+    /// exact, so only the SQP's curvature model is approximate.
+    fn term_hessians(&self, theta: &[f64]) -> Result<std::rc::Rc<Vec<DMatrix<f64>>>, String> {
+        if let Some(h) = self.hessian_cache.borrow().as_ref() {
+            return Ok(h.clone());
+        }
+        let nth = theta.len();
+        let n = self.rows.terms.len() + self.budget_rows();
+        let mut out = vec![DMatrix::zeros(nth, nth); n];
+        for a in 0..nth {
+            let mut plus = theta.to_vec();
+            let mut minus = theta.to_vec();
+            plus[a] += HESSIAN_STEP;
+            minus[a] -= HESSIAN_STEP;
+            let gp = self.term_values(&plus)?.gradients;
+            let gm = self.term_values(&minus)?.gradients;
+            for (t, h) in out.iter_mut().enumerate() {
+                for b in 0..nth {
+                    h[(b, a)] = (gp[t][b] - gm[t][b]) / (2.0 * HESSIAN_STEP);
                 }
             }
         }
-        Ok(g)
+        // Restore the value cache at θ for the solver's next calls.
+        let _ = self.term_values(theta);
+        let h = std::rc::Rc::new(out);
+        *self.hessian_cache.borrow_mut() = Some(h.clone());
+        Ok(h)
     }
 }
 
@@ -1104,26 +1123,16 @@ impl NlpProblem for IprocNlp {
             return Some(Ok(h));
         }
         let theta = z[nb..nb + nth].to_vec();
+        let term_hessians = match self.term_hessians(&theta) {
+            Ok(t) => t,
+            Err(e) => return Some(Err(e)),
+        };
         let mut block = DMatrix::zeros(nth, nth);
-        for a in 0..nth {
-            let mut plus = theta.clone();
-            let mut minus = theta.clone();
-            plus[a] += HESSIAN_STEP;
-            minus[a] -= HESSIAN_STEP;
-            let gp = match self.weighted_gradient(&plus, &w) {
-                Ok(g) => g,
-                Err(e) => return Some(Err(e)),
-            };
-            let gm = match self.weighted_gradient(&minus, &w) {
-                Ok(g) => g,
-                Err(e) => return Some(Err(e)),
-            };
-            for b in 0..nth {
-                block[(b, a)] = (gp[b] - gm[b]) / (2.0 * HESSIAN_STEP);
+        for (wt, ht) in w.iter().zip(term_hessians.iter()) {
+            if *wt != 0.0 {
+                block += ht * *wt;
             }
         }
-        // Restore the cache at θ for the solver's next calls.
-        let _ = self.term_values(&theta);
         for a in 0..nth {
             for b in a..nth {
                 let v = 0.5 * (block[(a, b)] + block[(b, a)]);
