@@ -1106,7 +1106,7 @@ impl NlpProblem for IprocNlp {
             Ok(h) => h,
             Err(e) => return Some(Err(e)),
         };
-        // θ-block: central differences of the analytic gradient of Σ λ_row ρ̃_row(θ).
+        // θ-block: Σ λ_row ∇²ρ̃_row from the frozen per-term Hessians.
         let offset = 2 * self.base.num_abs_terms();
         let n_terms = self.rows.terms.len();
         let mut w = vec![0.0; n_terms + self.budget_rows()];
