@@ -14,22 +14,9 @@ use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
 
-fn example_problem(name: &str) -> SynthesisProblem {
-    let path = format!(
-        "{}/examples/problems/{name}.json",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-fn with_options(mut p: SynthesisProblem, options: serde_json::Value) -> SynthesisProblem {
-    let mut o = serde_json::to_value(&p.options).unwrap();
-    for (k, v) in options.as_object().unwrap() {
-        o[k] = v.clone();
-    }
-    p.options = serde_json::from_value(o).unwrap();
-    p
-}
+#[path = "support/problems.rs"]
+mod problems;
+use problems::{example_problem, with_options};
 
 /// Alg. 6's invariants on the document's history: J̄ never increases and changes only on
 /// acceptance (to a verified cost below it); γ, η ∈ (0, 1] and carried from one iteration to

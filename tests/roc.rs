@@ -8,22 +8,9 @@ use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
 
-fn example_problem(name: &str) -> SynthesisProblem {
-    let path = format!(
-        "{}/examples/problems/{name}.json",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-fn with_options(mut p: SynthesisProblem, options: serde_json::Value) -> SynthesisProblem {
-    let mut o = serde_json::to_value(&p.options).unwrap();
-    for (k, v) in options.as_object().unwrap() {
-        o[k] = v.clone();
-    }
-    p.options = serde_json::from_value(o).unwrap();
-    p
-}
+#[path = "support/problems.rs"]
+mod problems;
+use problems::{example_problem, with_options};
 
 /// The search's history: every poll starts from the incumbent, moves only on a decrease by
 /// more than µ·cost, and the document's weights and cost are the last incumbent's.

@@ -19,9 +19,25 @@ use crate::optim::lqr::{LqrError, care, controllability_rank};
 use crate::reach::ReachError;
 use crate::reach::lin::InputSet;
 use crate::reach::poly::{PolyOptions, reach_poly};
-use crate::sets::{PolyZonotope, Zonotope};
+use crate::sets::{HPolytope, PolyZonotope, Zonotope};
 
 /// The extended closed-loop model `[x; x_ff; u_ff]` of a system, compiled per gain.
+/// The options ROC and iPROC share (api/problem.md).
+#[derive(Debug, Clone)]
+pub struct FeedbackOptions {
+    /// Ũ ⊆ U of the GSC feedforward (ROC) or of the initial guess (iPROC).
+    pub tightened_input_set: HPolytope,
+    /// The original X and X_f the closed loop must meet (U is the problem's).
+    pub state_set: Option<HPolytope>,
+    pub final_set: Option<HPolytope>,
+    /// σ of the exact penalty in the cost.
+    pub sigma: f64,
+    /// Most reachability steps per controller interval (faster gains fail the run).
+    pub max_reach_steps: usize,
+    /// Bound ε of the online x_ff error (one per state).
+    pub tracking_tolerance: DVector<f64>,
+}
+
 #[derive(Debug, Clone)]
 pub struct FeedbackSystem {
     spec: ModelSpec,

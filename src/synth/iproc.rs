@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use super::deviation_model::{DeviationModel, DeviationSubstep, support_with_gradient};
 use super::feedback::{
-    FeedbackLoop, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
+    FeedbackLoop, FeedbackOptions, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
     feedback_closed_loop, feedforward_and_deviation, linearize_for_gains, lqr_gains,
     reach_steps_for_gains, tracking_disturbance,
 };
@@ -176,17 +176,8 @@ pub struct IprocOptions {
     /// Template order κ, parameterized-set and NLP settings; GSC options of the initial guess
     /// and of the closed loop (σ of the LP, reach orders, reach steps per interval).
     pub pgsc: PgscOptions,
-    /// Ũ of the initial guess' GSC LP.
-    pub guess_input_set: HPolytope,
-    /// The X and X_f the closed loop must meet (U is the problem's).
-    pub state_set: Option<HPolytope>,
-    pub final_set: Option<HPolytope>,
-    /// σ of the exact penalty in J (6.37).
-    pub sigma: f64,
-    /// Most reachability steps per controller interval (faster gains fail the run).
-    pub max_reach_steps: usize,
-    /// ε of the online x_ff error (one per state).
-    pub tracking_tolerance: DVector<f64>,
+    /// Ũ of the initial guess, X, X_f, σ of J (6.37), the reach-step cap and ε.
+    pub feedback: FeedbackOptions,
     pub settings: IprocSettings,
 }
 
@@ -418,7 +409,7 @@ impl Context<'_> {
             &gains,
             self.tc,
             g.reach_steps_per_substep,
-            self.o.max_reach_steps,
+            self.o.feedback.max_reach_steps,
         )?;
         let models = gains
             .iter()
@@ -431,7 +422,7 @@ impl Context<'_> {
             &self.x0,
             &laws,
             &self.w,
-            &self.o.tracking_tolerance,
+            &self.o.feedback.tracking_tolerance,
             self.tc,
             &steps,
             &g.poly,
@@ -442,8 +433,8 @@ impl Context<'_> {
         let margins = closed_loop_margins(
             &cl,
             &self.p.input_set,
-            self.o.state_set.as_ref(),
-            self.o.final_set.as_ref(),
+            self.o.feedback.state_set.as_ref(),
+            self.o.feedback.final_set.as_ref(),
         );
         let cost = self.cost(&parts);
         Ok(Evaluation {
@@ -467,7 +458,7 @@ impl Context<'_> {
         gains: &[DMatrix<f64>],
     ) -> Result<Parts, crate::reach::ReachError> {
         let nx = self.nx();
-        let eps = DMatrix::from_diagonal(&self.o.tracking_tolerance);
+        let eps = DMatrix::from_diagonal(&self.o.feedback.tracking_tolerance);
         let mut intervals = Vec::with_capacity(cl.interval_states.len());
         for ((a, b, _), set) in cl.time_interval.iter().zip(&cl.interval_states) {
             let mid = 0.5 * (a + b);
@@ -518,7 +509,7 @@ impl Context<'_> {
                 .fold(f64::NEG_INFINITY, f64::max);
             penalty += (worst - u.b()[r]).max(0.0);
         }
-        if let Some(x) = &self.o.state_set {
+        if let Some(x) = &self.o.feedback.state_set {
             for r in 0..x.num_constraints() {
                 let l = row_of(x, r);
                 let worst = parts
@@ -529,14 +520,14 @@ impl Context<'_> {
                 penalty += (worst - x.b()[r]).max(0.0);
             }
         }
-        if let Some(xf) = &self.o.final_set {
+        if let Some(xf) = &self.o.feedback.final_set {
             for r in 0..xf.num_constraints() {
                 let l = row_of(xf, r);
                 let rho = support(&parts.ff_end, &l) + support(&parts.dev_end, &l);
                 penalty += (rho - xf.b()[r]).max(0.0);
             }
         }
-        objective + self.o.sigma * penalty
+        objective + self.o.feedback.sigma * penalty
     }
 
     /// `m_d`-substep of a time.
@@ -601,7 +592,7 @@ impl Context<'_> {
             degree,
             quad_degree: degree.div_ceil(2),
             error_order: po.param_error_order,
-            intervals: self.o.state_set.is_some(),
+            intervals: self.o.feedback.state_set.is_some(),
             param_offset: Some((&bar.p, scale)),
         })
         .map_err(|e| format!("parameterized feedforward set: {e}"))?;
@@ -685,7 +676,7 @@ impl Context<'_> {
             }
         }
         let mut x_rows = Vec::new();
-        if let Some(x) = &self.o.state_set {
+        if let Some(x) = &self.o.feedback.state_set {
             let first_x = b.slacks(x);
             let n_d = d.intervals.len();
             let d_len = self.tc / po.param_reach_steps as f64;
@@ -730,7 +721,7 @@ impl Context<'_> {
             }
         }
         let mut xf_rows = Vec::new();
-        if let Some(xf) = &self.o.final_set {
+        if let Some(xf) = &self.o.feedback.final_set {
             let first = b.slacks(xf);
             let start = b.num_constraint_rows();
             b.constraint_set(&ff_end, xf, first, None);
@@ -758,7 +749,7 @@ impl Context<'_> {
             .iter()
             .map(|v| ((1.0 - v) / scale).clamp(0.0, 1.0))
             .collect();
-        let base = b.finish(self.o.sigma, Some((lo, hi)));
+        let base = b.finish(self.o.feedback.sigma, Some((lo, hi)));
         // |θ − θ̄| ≤ η·(log₁₀ hi − log₁₀ lo) within the bounds.
         let s = &self.o.settings;
         let (theta_lo, theta_hi): (Vec<f64>, Vec<f64>) = bar
@@ -786,7 +777,7 @@ impl Context<'_> {
             nx,
             tc: self.tc,
             step_budget: STEP_BUDGET_SHARE
-                * self.o.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
+                * self.o.feedback.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
             cache: RefCell::new(None),
             hessian_cache: RefCell::new(None),
         };
@@ -1189,7 +1180,7 @@ impl LocalModel {
             worst[m.row] = worst[m.row].max(rho);
         }
         penalty += hinge(&worst, u.b());
-        if let Some(x) = &ctx.o.state_set {
+        if let Some(x) = &ctx.o.feedback.state_set {
             let mut ff_max = vec![vec![f64::NEG_INFINITY; x.num_constraints()]; ctx.mc * ctx.md];
             for s in &ff.intervals {
                 let k = ctx.substep_of(s.mid);
@@ -1206,14 +1197,14 @@ impl LocalModel {
             }
             penalty += hinge(&worst, x.b());
         }
-        if let Some(xf) = &ctx.o.final_set {
+        if let Some(xf) = &ctx.o.feedback.final_set {
             let mut worst = vec![f64::NEG_INFINITY; xf.num_constraints()];
             for m in &rows.final_rows {
                 worst[m.row] = support(&ff.ff_end, &row_of(xf, m.row)) + v[m.term];
             }
             penalty += hinge(&worst, xf.b());
         }
-        j += ctx.o.sigma * penalty;
+        j += ctx.o.feedback.sigma * penalty;
         Ok(j)
     }
 }
@@ -1287,7 +1278,7 @@ fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<St
         lp,
         seconds_reference,
         seconds_lp,
-    } = super::roc::feedforward_guess(p, &o.pgsc.gsc, &o.guess_input_set, hooks)?;
+    } = super::roc::feedforward_guess(p, &o.pgsc.gsc, &o.feedback.tightened_input_set, hooks)?;
     let mc = p.substeps;
     let template =
         template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(GscError::Invalid)?;
@@ -1313,7 +1304,7 @@ fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<St
         p,
         o,
         system: FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?,
-        w: tracking_disturbance(&setup.w, &o.tracking_tolerance),
+        w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
         setup,
         x0: x0.clone(),
         template,
@@ -1607,7 +1598,7 @@ pub fn iproc_with(
         q,
         r,
         gains: bar.gains,
-        tracking_tolerance: o.tracking_tolerance.clone(),
+        tracking_tolerance: o.feedback.tracking_tolerance.clone(),
         csize: csize(&bar.closed_loop.end, &p.target),
         closed_loop: bar.closed_loop,
         input_margin: bar.margins.0,

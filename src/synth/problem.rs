@@ -4,6 +4,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use super::feedback::FeedbackOptions;
 use super::gsc::{
     ClosedLoopMethod, GscError, GscOptions, GscProblem, GscResult, containment_margin, gsc_with,
 };
@@ -771,27 +772,24 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
                     ),
                 ));
             }
-            let sigma = o.sigma.unwrap_or(default_sigma(p.algorithm));
+            let feedback = FeedbackOptions {
+                tightened_input_set: tightened,
+                state_set: x_set.clone(),
+                final_set: xf_set.clone(),
+                sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
+                max_reach_steps,
+                tracking_tolerance: eps,
+            };
             if p.algorithm == SynthAlgorithm::Roc {
                 Prepared::Roc(Box::new(RocOptions {
                     gsc: go,
-                    tightened_input_set: tightened,
-                    state_set: x_set.clone(),
-                    final_set: xf_set.clone(),
-                    sigma,
-                    tracking_tolerance: eps,
-                    max_reach_steps,
+                    feedback,
                     search: o.feedback_weights.clone(),
                 }))
             } else {
                 Prepared::Iproc(Box::new(IprocOptions {
                     pgsc: pgsc_options(go),
-                    guess_input_set: tightened,
-                    state_set: x_set.clone(),
-                    final_set: xf_set.clone(),
-                    sigma,
-                    max_reach_steps,
-                    tracking_tolerance: eps,
+                    feedback,
                     settings: o.iproc.clone(),
                 }))
             }

@@ -22,8 +22,8 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::feedback::{
-    FeedbackLoop, FeedbackSystem, feedback_closed_loop, linearize_for_gains, lqr_gains,
-    reach_steps_for_gains, tracking_disturbance,
+    FeedbackLoop, FeedbackOptions, FeedbackSystem, feedback_closed_loop, linearize_for_gains,
+    lqr_gains, reach_steps_for_gains, tracking_disturbance,
 };
 use super::gsc::{
     GscError, GscLp, GscOptions, GscProblem, Setup, affine_law, containment_margin, csize,
@@ -141,17 +141,8 @@ impl WeightSearchSettings {
 pub struct RocOptions {
     /// GSC options of the feedforward (adapted sets X̃, X̃_f, σ of the LP, reach orders).
     pub gsc: GscOptions,
-    /// Ũ ⊆ U for the feedforward.
-    pub tightened_input_set: HPolytope,
-    /// The original X and X_f the closed loop must meet.
-    pub state_set: Option<HPolytope>,
-    pub final_set: Option<HPolytope>,
-    /// σ of the exact penalty in the search's cost.
-    pub sigma: f64,
-    /// Most reachability steps per controller interval (faster gains count as failed).
-    pub max_reach_steps: usize,
-    /// Bound ε of the online x_ff error (one per state).
-    pub tracking_tolerance: DVector<f64>,
+    /// Ũ, X, X_f, σ, the reach-step cap and ε.
+    pub feedback: FeedbackOptions,
     pub search: WeightSearchSettings,
 }
 
@@ -241,7 +232,7 @@ impl Evaluator<'_> {
             &gains,
             self.tc,
             self.o.gsc.reach_steps_per_substep,
-            self.o.max_reach_steps,
+            self.o.feedback.max_reach_steps,
         )?;
         let models = gains
             .iter()
@@ -254,7 +245,7 @@ impl Evaluator<'_> {
             &self.x0,
             &self.laws,
             &self.w,
-            &self.o.tracking_tolerance,
+            &self.o.feedback.tracking_tolerance,
             self.tc,
             &steps,
             &self.o.gsc.poly,
@@ -264,8 +255,8 @@ impl Evaluator<'_> {
         let margins = closed_loop_margins(
             &cl,
             &self.p.input_set,
-            self.o.state_set.as_ref(),
-            self.o.final_set.as_ref(),
+            self.o.feedback.state_set.as_ref(),
+            self.o.feedback.final_set.as_ref(),
         );
         let penalty = [Some(margins.0), margins.1, margins.2]
             .into_iter()
@@ -273,7 +264,7 @@ impl Evaluator<'_> {
             .map(|m| (-m).max(0.0))
             .sum::<f64>();
         Ok(Evaluation {
-            cost: csize(&cl.end, &self.p.target) + self.o.sigma * penalty,
+            cost: csize(&cl.end, &self.p.target) + self.o.feedback.sigma * penalty,
             gains,
             closed_loop: cl,
             margins,
@@ -388,7 +379,7 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
         lp,
         seconds_reference,
         seconds_lp,
-    } = feedforward_guess(p, &o.gsc, &o.tightened_input_set, &hooks)?;
+    } = feedforward_guess(p, &o.gsc, &o.feedback.tightened_input_set, &hooks)?;
     let mc = p.substeps;
     let params: Vec<DMatrix<f64>> = lp.parameters[..mc].to_vec();
     let system = FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?;
@@ -406,7 +397,7 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
         systems,
         x0: x0.clone(),
         laws: params.iter().map(affine_law).collect(),
-        w: tracking_disturbance(&setup.w, &o.tracking_tolerance),
+        w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
         p,
         o,
         tc: setup.tc,
@@ -427,7 +418,7 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
         q,
         r,
         gains: best.gains,
-        tracking_tolerance: o.tracking_tolerance.clone(),
+        tracking_tolerance: o.feedback.tracking_tolerance.clone(),
         csize: csize(&best.closed_loop.end, &p.target),
         closed_loop: best.closed_loop,
         input_margin: best.margins.0,
