@@ -41,6 +41,24 @@ pub fn discretize_shape_derivative(
     ds: &DMatrix<f64>,
     delta: f64,
 ) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (_, _, mut d) = discretize_shape_derivatives(a, s, &[(da.clone(), ds.clone())], delta);
+    d.pop().expect("one direction")
+}
+
+/// `(Φ, V)` of [`discretize_shape`] and its directional derivatives in every direction
+/// `(dA_k, dS_k)`, with one shared Padé evaluation of the Van Loan block
+/// ([`crate::optim::expm::exp_frechet_many`]).
+#[allow(clippy::type_complexity)]
+pub fn discretize_shape_derivatives(
+    a: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+    directions: &[(DMatrix<f64>, DMatrix<f64>)],
+    delta: f64,
+) -> (
+    DMatrix<f64>,
+    DMatrix<f64>,
+    Vec<(DMatrix<f64>, DMatrix<f64>)>,
+) {
     let n = a.nrows();
     let block = |a: &DMatrix<f64>, s: &DMatrix<f64>| {
         let mut m = DMatrix::zeros(2 * n, 2 * n);
@@ -49,11 +67,21 @@ pub fn discretize_shape_derivative(
         m.view_mut((n, n), (n, n)).copy_from(&a.transpose());
         m
     };
-    let (f, df) = crate::optim::expm::exp_frechet(&block(a, s), &block(da, ds), delta);
+    let blocks: Vec<DMatrix<f64>> = directions.iter().map(|(da, ds)| block(da, ds)).collect();
+    let (f, dfs) = crate::optim::expm::exp_frechet_many(&block(a, s), &blocks, delta);
     let f22t = f.view((n, n), (n, n)).transpose();
-    let df22t = df.view((n, n), (n, n)).transpose();
-    let dv = &df22t * f.view((0, n), (n, n)) + &f22t * df.view((0, n), (n, n));
-    (df22t, (&dv + dv.transpose()) * 0.5)
+    let f12 = f.view((0, n), (n, n));
+    let v = &f22t * f12;
+    let v = (&v + v.transpose()) * 0.5;
+    let derivatives = dfs
+        .iter()
+        .map(|df| {
+            let df22t = df.view((n, n), (n, n)).transpose();
+            let dv = &df22t * f12 + &f22t * df.view((0, n), (n, n));
+            (df22t, (&dv + dv.transpose()) * 0.5)
+        })
+        .collect();
+    (f22t, v, derivatives)
 }
 
 /// The shape matrices `D(kδ)`, `k = 0 … steps.len()`, from `D(0) = d0` under the closed loops

@@ -7,7 +7,7 @@
 //! per linearization substep `k` of that interval, `A_cl^{(k)} = A^{(k)} + B^{(k)} K^{(j)}` and
 //! `D(t + δ) = Φ D Φᵀ + V` (6.39), `D_Δu = K D Kᵀ`. Derivatives: `∂K` from the CARE (Lemma 6.1,
 //! App. A.3 via [`gain_derivatives`]), `∂A_cl = B ∂K`, `(∂Φ, ∂V)` by the Fréchet derivative of
-//! the Van Loan exponential ([`discretize_shape_derivative`]), and the product rule for `D`.
+//! the Van Loan exponential ([`discretize_shape_derivatives`], all weights at once), and the product rule for `D`.
 //!
 //! The linearization points stay fixed while the weights move (the thesis also moves them
 //! with P through the centres of the feedforward set; here they are refreshed at every accepted
@@ -16,7 +16,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::optim::lqr::{ParameterDerivatives, care, gain_derivatives};
-use crate::reach::deviation::{discretize_shape, discretize_shape_derivative};
+use crate::reach::deviation::{discretize_shape, discretize_shape_derivatives};
 
 /// One linearization substep: the interval whose gain it uses and its `(A, B, E)`.
 #[derive(Debug, Clone)]
@@ -113,15 +113,21 @@ impl DeviationModel {
                 .ok_or_else(|| format!("substep {k} names interval {}", st.interval))?;
             let a_cl = &st.a + &st.b * gain;
             let s = &st.e * &self.w_shape * st.e.transpose();
-            let (phi, v) = discretize_shape(&a_cl, &s, self.delta);
+            let (phi, v, step_derivatives) = if with_derivatives {
+                let zero = DMatrix::zeros(nx, nx);
+                let directions: Vec<_> = dgains[st.interval]
+                    .iter()
+                    .map(|dk| (&st.b * dk, zero.clone()))
+                    .collect();
+                discretize_shape_derivatives(&a_cl, &s, &directions, self.delta)
+            } else {
+                let (phi, v) = discretize_shape(&a_cl, &s, self.delta);
+                (phi, v, Vec::new())
+            };
             let next = &phi * &d * phi.transpose() + v;
             if with_derivatives {
-                let zero = DMatrix::zeros(nx, nx);
                 let mut next_d = Vec::with_capacity(p);
-                for (ia, dd_a) in dd.iter().enumerate() {
-                    let dk = &dgains[st.interval][ia];
-                    let (dphi, dv) =
-                        discretize_shape_derivative(&a_cl, &s, &(&st.b * dk), &zero, self.delta);
+                for (dd_a, (dphi, dv)) in dd.iter().zip(step_derivatives) {
                     let t = &dphi * &d * phi.transpose();
                     let nd = &t + t.transpose() + &phi * dd_a * phi.transpose() + dv;
                     next_d.push((&nd + nd.transpose()) * 0.5);
