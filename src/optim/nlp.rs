@@ -327,48 +327,140 @@ fn dense_symmetric(n: usize, t: &Triplets) -> Result<DMatrix<f64>, String> {
     Ok(m)
 }
 
-/// Eigenvalues lifted to at least `floor · max(1, |λ|max)`. Only the variables with a non-zero
-/// row are decomposed (the others are uncoupled with eigenvalue 0 and get the floor on the
-/// diagonal), so problems whose curvature touches few of many variables (epigraph and slack
-/// variables) stay cheap.
-fn convexify(b: &DMatrix<f64>, floor: f64) -> DMatrix<f64> {
-    let n = b.nrows();
-    if n == 0 {
-        return b.clone();
-    }
-    let sym = (b + b.transpose()) * 0.5;
-    let active: Vec<usize> = (0..n)
-        .filter(|&i| sym.row(i).iter().any(|&v| v != 0.0))
-        .collect();
-    let sub = DMatrix::from_fn(active.len(), active.len(), |i, j| {
-        sym[(active[i], active[j])]
-    });
-    if active.is_empty() {
-        return DMatrix::from_diagonal_element(n, n, floor);
-    }
-    let eig = sub.symmetric_eigen();
-    let scale = eig.eigenvalues.iter().fold(1.0f64, |m, v| m.max(v.abs()));
-    let lo = floor * scale;
-    let mut out = sym.clone();
-    if active.len() < n {
-        for i in 0..n {
-            if !active.contains(&i) {
-                out[(i, i)] = lo;
-            }
+/// The QP's curvature `B`: a dense symmetric block on the `active` variables and `floor` on
+/// the diagonal of every other variable (uncoupled, no curvature of their own). Problems whose
+/// curvature touches few of many variables (epigraph and slack variables) never build an
+/// `n × n` matrix.
+#[derive(Debug, Clone, PartialEq)]
+struct Curvature {
+    n: usize,
+    active: Vec<usize>,
+    block: DMatrix<f64>,
+    floor: f64,
+}
+
+impl Curvature {
+    /// A dense `B` (BFGS): every variable active.
+    fn dense(b: &DMatrix<f64>) -> Self {
+        Curvature {
+            n: b.nrows(),
+            active: (0..b.nrows()).collect(),
+            block: b.clone(),
+            floor: 0.0,
         }
     }
+
+    /// `dᵀ B d`.
+    fn quadratic_form(&self, d: &[f64]) -> f64 {
+        let mut is_active = vec![false; self.n];
+        let da = DVector::from_iterator(
+            self.active.len(),
+            self.active.iter().map(|&i| {
+                is_active[i] = true;
+                d[i]
+            }),
+        );
+        let inactive: f64 = (0..self.n)
+            .filter(|&i| !is_active[i])
+            .map(|i| d[i] * d[i])
+            .sum();
+        (da.transpose() * &self.block * &da)[0] + self.floor * inactive
+    }
+
+    /// The upper triangle `(i, j, B_ij)`, `i ≤ j`, of the non-zero entries.
+    fn upper_triangle(&self) -> Triplets {
+        let mut is_active = vec![false; self.n];
+        let mut out = Vec::new();
+        for (a, &i) in self.active.iter().enumerate() {
+            is_active[i] = true;
+            for (c, &j) in self.active.iter().enumerate() {
+                let v = self.block[(a, c)];
+                if i <= j && v != 0.0 {
+                    out.push((i, j, v));
+                }
+            }
+        }
+        if self.floor != 0.0 {
+            out.extend(
+                (0..self.n)
+                    .filter(|&i| !is_active[i])
+                    .map(|i| (i, i, self.floor)),
+            );
+        }
+        out
+    }
+
+    #[cfg(test)]
+    fn to_dense(&self) -> DMatrix<f64> {
+        let mut m = DMatrix::zeros(self.n, self.n);
+        for (i, j, v) in self.upper_triangle() {
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+        m
+    }
+}
+
+/// The symmetric `B` of Hessian triplets (entries summed, `(i, j)` and `(j, i)` alike) with
+/// its eigenvalues lifted to at least `floor · max(1, |λ|max)`. Only the variables with a
+/// non-zero row are decomposed (the others are uncoupled with eigenvalue 0 and get the floor on
+/// the diagonal).
+fn convexify(n: usize, t: &Triplets, floor: f64) -> Result<Curvature, String> {
+    let mut touched = vec![false; n];
+    for &(i, j, v) in t {
+        if i >= n || j >= n || !v.is_finite() {
+            return Err("Hessian entry out of range or non-finite".into());
+        }
+        touched[i] = true;
+        touched[j] = true;
+    }
+    let candidates: Vec<usize> = (0..n).filter(|&i| touched[i]).collect();
+    let mut local = vec![usize::MAX; n];
+    for (a, &i) in candidates.iter().enumerate() {
+        local[i] = a;
+    }
+    // As `dense_symmetric`: an off-diagonal triplet counts for (i, j) and (j, i).
+    let mut sym = DMatrix::zeros(candidates.len(), candidates.len());
+    for &(i, j, v) in t {
+        let (a, c) = (local[i], local[j]);
+        sym[(a, c)] += v;
+        if a != c {
+            sym[(c, a)] += v;
+        }
+    }
+    let keep: Vec<usize> = (0..candidates.len())
+        .filter(|&a| sym.row(a).iter().any(|&v| v != 0.0))
+        .collect();
+    let active: Vec<usize> = keep.iter().map(|&a| candidates[a]).collect();
+    let sub = DMatrix::from_fn(keep.len(), keep.len(), |a, c| sym[(keep[a], keep[c])]);
+    if active.is_empty() {
+        return Ok(Curvature {
+            n,
+            active,
+            block: sub,
+            floor,
+        });
+    }
+    let eig = sub.clone().symmetric_eigen();
+    let scale = eig.eigenvalues.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+    let lo = floor * scale;
     if eig.eigenvalues.iter().all(|&v| v >= lo) {
-        return out;
+        return Ok(Curvature {
+            n,
+            active,
+            block: sub,
+            floor: lo,
+        });
     }
     let d = DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(lo)));
     let q = &eig.eigenvectors;
     let lifted = q * d * q.transpose();
-    for (a, &i) in active.iter().enumerate() {
-        for (c, &j) in active.iter().enumerate() {
-            out[(i, j)] = 0.5 * (lifted[(a, c)] + lifted[(c, a)]);
-        }
-    }
-    out
+    Ok(Curvature {
+        n,
+        active,
+        block: (&lifted + lifted.transpose()) * 0.5,
+        floor: lo,
+    })
 }
 
 struct QpStep {
@@ -386,7 +478,7 @@ fn solve_qp(
     pt: &Point,
     g0: &[f64],
     h0: &[f64],
-    b: &DMatrix<f64>,
+    b: &Curvature,
     nu: f64,
     radius: f64,
     lo: &[f64],
@@ -401,11 +493,9 @@ fn solve_qp(
     let q0 = qp.add_vars(mh);
     for i in 0..n {
         qp.add_cost(i, pt.grad[i]);
-        for j in i..n {
-            if b[(i, j)] != 0.0 {
-                qp.add_quadratic_cost(i, j, b[(i, j)]);
-            }
-        }
+    }
+    for (i, j, v) in b.upper_triangle() {
+        qp.add_quadratic_cost(i, j, v);
     }
     for k in 0..mg {
         qp.add_cost(t0 + k, nu);
@@ -460,10 +550,9 @@ fn solve_qp(
 }
 
 /// `∇fᵀd + ½dᵀBd + ν(‖(g0 + J_g d)⁺‖₁ + ‖h0 + J_h d‖₁)`.
-fn penalty_model(pt: &Point, g0: &[f64], h0: &[f64], b: &DMatrix<f64>, nu: f64, d: &[f64]) -> f64 {
-    let dv = DVector::from_column_slice(d);
+fn penalty_model(pt: &Point, g0: &[f64], h0: &[f64], b: &Curvature, nu: f64, d: &[f64]) -> f64 {
     let lin: f64 = pt.grad.iter().zip(d).map(|(g, x)| g * x).sum();
-    let quad = 0.5 * (dv.transpose() * b * &dv)[0];
+    let quad = 0.5 * b.quadratic_form(d);
     let jg = j_times(&pt.jg, d, g0.len());
     let jh = j_times(&pt.jh, d, h0.len());
     let gl: Vec<f64> = g0.iter().zip(&jg).map(|(a, b)| a + b).collect();
@@ -537,16 +626,13 @@ pub fn solve_monitored(
     for iteration in 0..settings.max_iterations {
         ev.iteration = iteration;
         let b = if use_bfgs {
-            bfgs.clone()
+            Curvature::dense(&bfgs)
         } else {
             let t = problem
                 .hessian(&pt.z, 1.0, &lambda, &mu)
                 .expect("hessian availability does not change")
                 .map_err(|e| ev.err(e))?;
-            convexify(
-                &dense_symmetric(n, &t).map_err(|e| ev.err(e))?,
-                settings.min_curvature,
-            )
+            convexify(n, &t, settings.min_curvature).map_err(|e| ev.err(e))?
         };
         // QP with penalty update: raise ν while a multiplier sits at it (elastic constraint
         // active although the linearization may be satisfiable).
@@ -743,8 +829,48 @@ fn damped_bfgs_update(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>) 
 mod tests {
     use super::*;
 
+    /// `convexify` of a dense symmetric matrix through its upper-triangle triplets.
+    fn convexify_dense(b: &DMatrix<f64>, floor: f64) -> DMatrix<f64> {
+        let n = b.nrows();
+        let t: Triplets = (0..n)
+            .flat_map(|i| (i..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| b[(i, j)] != 0.0)
+            .map(|(i, j)| (i, j, b[(i, j)]))
+            .collect();
+        convexify(n, &t, floor).expect("valid triplets").to_dense()
+    }
+
+    #[test]
+    fn curvature_agrees_with_the_dense_matrix_of_its_triplets() {
+        // Duplicates summed, (i, j) and (j, i) both counted, untouched variables get the floor.
+        let t: Triplets = vec![
+            (0, 0, 2.0),
+            (3, 0, 0.5),
+            (0, 3, 0.25),
+            (3, 3, 1.0),
+            (3, 3, 1.5),
+            (1, 1, 0.0),
+        ];
+        let c = convexify(5, &t, 1e-3).unwrap();
+        assert_eq!(c.active, vec![0, 3]);
+        let dense = dense_symmetric(5, &t).unwrap();
+        let mut expected = dense.clone();
+        let top = dense.clone().symmetric_eigen().eigenvalues.amax();
+        for i in [1, 2, 4] {
+            expected[(i, i)] = 1e-3 * top;
+        }
+        assert!((c.to_dense() - &expected).amax() < 1e-15);
+        let d = [0.3, -1.0, 2.0, 0.7, -0.4];
+        let dv = DVector::from_column_slice(&d);
+        let quad = (dv.transpose() * &expected * &dv)[0];
+        assert!((c.quadratic_form(&d) - quad).abs() < 1e-14);
+        assert!(convexify(5, &vec![(5, 0, 1.0)], 1e-3).is_err());
+        assert!(convexify(5, &vec![(0, 0, f64::NAN)], 1e-3).is_err());
+    }
+
     #[test]
     fn convexify_lifts_negative_eigenvalues_only() {
+        let convexify = convexify_dense;
         let b = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -2.0]);
         let c = convexify(&b, 1e-3);
         let e = c.symmetric_eigen().eigenvalues;
