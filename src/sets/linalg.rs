@@ -103,6 +103,22 @@ pub fn select_columns(m: &DMatrix<f64>, idx: &[usize]) -> DMatrix<f64> {
     out
 }
 
+/// `Lᵀ Q R` using only the rows and columns of `Q` that hold non-zeros (the Hessians of
+/// dynamics are mostly sparse: each component depends on few states).
+pub fn sandwich(l: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> DMatrix<f64> {
+    let rows: Vec<usize> = (0..q.nrows())
+        .filter(|&i| q.row(i).iter().any(|&v| v != 0.0))
+        .collect();
+    let cols: Vec<usize> = (0..q.ncols())
+        .filter(|&j| q.column(j).iter().any(|&v| v != 0.0))
+        .collect();
+    if rows.len() == q.nrows() && cols.len() == q.ncols() {
+        return l.transpose() * (q * r);
+    }
+    let q_sub = DMatrix::from_fn(rows.len(), cols.len(), |a, b| q[(rows[a], cols[b])]);
+    l.select_rows(&rows).transpose() * (q_sub * r.select_rows(&cols))
+}
+
 /// Horizontal concatenation `[a, b]` (same number of rows).
 pub fn hcat(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     assert_eq!(a.nrows(), b.nrows(), "hcat: row counts differ");
@@ -123,6 +139,26 @@ pub fn blkdiag(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sandwich_equals_the_dense_product() {
+        let l = DMatrix::from_fn(4, 3, |i, j| (i as f64 + 1.0) * 0.5 - j as f64);
+        let r = DMatrix::from_fn(4, 5, |i, j| (i * j) as f64 * 0.25 - 1.0);
+        // Non-zeros in rows {0, 2} and columns {1, 3} only; then dense; then zero.
+        let mut q = DMatrix::zeros(4, 4);
+        q[(0, 1)] = 2.0;
+        q[(2, 3)] = -1.5;
+        q[(2, 1)] = 0.75;
+        for q in [
+            q,
+            DMatrix::from_fn(4, 4, |i, j| (i + 2 * j) as f64 - 3.5),
+            DMatrix::zeros(4, 4),
+        ] {
+            let dense = l.transpose() * (&q * &r);
+            assert_eq!(sandwich(&l, &q, &r).shape(), (3, 5));
+            assert!((sandwich(&l, &q, &r) - dense).amax() < 1e-14);
+        }
+    }
 
     #[test]
     fn sqrtm_squares_back() {

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::{DMatrix, DVector};
 
-use super::linalg::{blkdiag, hcat, select_columns};
+use super::linalg::{blkdiag, hcat, sandwich, select_columns};
 use super::{ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite};
 use crate::rng::SplitMix64;
 
@@ -352,7 +352,7 @@ impl PolyZonotope {
             if qi.iter().all(|&v| v == 0.0) {
                 continue;
             }
-            let m = ga.transpose() * (qi * &gb);
+            let m = sandwich(&ga, qi, &gb);
             for (col, &(j, k)) in pairs.iter().enumerate() {
                 g[(i, col)] = if other.is_none() && j != k {
                     m[(j, k)] + m[(k, j)]

@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::interval::IntervalMatrix;
-use super::linalg::{abs_row_sums, blkdiag, hcat, select_columns};
+use super::linalg::{abs_row_sums, blkdiag, hcat, sandwich, select_columns};
 use super::{IntervalBox, SetError, SetResult, check_dim, check_finite};
 
 /// Most generators for which sign enumeration (2ᵐ points) is allowed.
@@ -199,7 +199,7 @@ impl Zonotope {
             if !nz[i] {
                 continue;
             }
-            let m = zl.transpose() * (qi * &zr);
+            let m = sandwich(&zl, qi, &zr);
             if other.is_none() {
                 let mut col = 0;
                 c[i] = m[(0, 0)];
