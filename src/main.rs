@@ -789,7 +789,8 @@ mod service_commands {
 /// 32 MiB) and the free top of every heap back to the kernel at once, and the numerics free and
 /// re-allocate such blocks (generator matrices, NLP matrices) millions of times: on iPROC's tank
 /// n = 8 benchmark that was 23 s of page-fault system time in a 59 s run (0.2 s and 51 s with
-/// this). Freed memory is kept in the process instead (up to 1 GiB of free heap top). Skipped
+/// this). Freed memory is kept in the process instead (heaps grow by 256 MiB and are not trimmed
+/// below 2 GiB of free top). Skipped
 /// when the user sets `GLIBC_TUNABLES`.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_allocator() {
@@ -799,8 +800,8 @@ fn tune_allocator() {
     // SAFETY: mallopt only sets allocator parameters; it runs before any other thread exists.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TOP_PAD, 16 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
     }
 }
 
