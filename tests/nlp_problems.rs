@@ -159,3 +159,87 @@ fn bad_input_is_a_typed_error() {
         Err(NlpError::IterationLimit { iterations: 1, .. })
     ));
 }
+
+/// `min (z₀ − 1)² + (z₁ + 2)² + Σ_{i≥2} z_i` over `0 ≤ z_i ≤ 1` (i ≥ 2), with 50 000 variables of
+/// which two have curvature: the solver must not build `n × n` matrices (an identity alone
+/// would be 20 GB), and dense BFGS refuses this size with an error instead.
+struct ManyLinearVariables {
+    n: usize,
+    exact_hessian: bool,
+}
+
+impl NlpProblem for ManyLinearVariables {
+    fn num_vars(&self) -> usize {
+        self.n
+    }
+    fn num_ineq(&self) -> usize {
+        0
+    }
+    fn num_eq(&self) -> usize {
+        0
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let mut lo = vec![0.0; self.n];
+        let mut hi = vec![1.0; self.n];
+        lo[0] = -10.0;
+        lo[1] = -10.0;
+        hi[0] = 10.0;
+        hi[1] = 10.0;
+        (lo, hi)
+    }
+    fn objective(&self, z: &[f64]) -> Result<f64, String> {
+        Ok((z[0] - 1.0).powi(2) + (z[1] + 2.0).powi(2) + z[2..].iter().sum::<f64>())
+    }
+    fn gradient(&self, z: &[f64]) -> Result<Vec<f64>, String> {
+        let mut g = vec![1.0; self.n];
+        g[0] = 2.0 * (z[0] - 1.0);
+        g[1] = 2.0 * (z[1] + 2.0);
+        Ok(g)
+    }
+    fn constraints(&self, _z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
+        Ok((vec![], vec![]))
+    }
+    fn jacobians(
+        &self,
+        _z: &[f64],
+    ) -> Result<
+        (
+            reachsynth::optim::nlp::Triplets,
+            reachsynth::optim::nlp::Triplets,
+        ),
+        String,
+    > {
+        Ok((vec![], vec![]))
+    }
+    fn hessian(
+        &self,
+        _z: &[f64],
+        sigma: f64,
+        _lambda: &[f64],
+        _mu: &[f64],
+    ) -> Option<Result<reachsynth::optim::nlp::Triplets, String>> {
+        self.exact_hessian
+            .then(|| Ok(vec![(0, 0, 2.0 * sigma), (1, 1, 2.0 * sigma)]))
+    }
+}
+
+#[test]
+fn many_variables_without_curvature_need_no_dense_matrices() {
+    let p = ManyLinearVariables {
+        n: 50_000,
+        exact_hessian: true,
+    };
+    let z0 = vec![0.5; p.n];
+    let s = solve(&p, &z0, &NlpSettings::default()).expect("solves");
+    assert!((s.z[0] - 1.0).abs() < 1e-8 && (s.z[1] + 2.0).abs() < 1e-8);
+    assert!(s.z[2..].iter().all(|&v| v.abs() < 1e-8));
+    assert!(s.objective.abs() < 1e-8, "{}", s.objective);
+    let bfgs = ManyLinearVariables {
+        n: 50_000,
+        exact_hessian: false,
+    };
+    match solve(&bfgs, &z0, &NlpSettings::default()) {
+        Err(NlpError::InvalidProblem(m)) => assert!(m.contains("BFGS"), "{m}"),
+        other => panic!("dense BFGS on 50 000 variables: {other:?}"),
+    }
+}

@@ -312,6 +312,9 @@ fn kkt(pt: &Point, lambda: &[f64], mu: &[f64], lo: &[f64], hi: &[f64]) -> KktRes
 }
 
 /// Symmetric dense matrix from upper-triangle triplets.
+/// Dense BFGS matrices stay below 8 · 4000² B = 128 MB.
+const MAX_BFGS_VARS: usize = 4000;
+
 fn dense_symmetric(n: usize, t: &Triplets) -> Result<DMatrix<f64>, String> {
     let mut m = DMatrix::zeros(n, n);
     for &(i, j, v) in t {
@@ -606,17 +609,28 @@ pub fn solve_monitored(
     let mut lambda = vec![0.0; mg];
     let mut mu = vec![0.0; mh];
     let use_bfgs = settings.force_bfgs || problem.hessian(&pt.z, 1.0, &lambda, &mu).is_none();
-    let mut bfgs = match problem.bfgs_start(&pt.z) {
-        Some(t) => {
-            let b0 = dense_symmetric(n, &t).map_err(|e| ev.err(e))?;
-            if b0.clone().cholesky().is_none() {
-                return Err(NlpError::InvalidProblem(
-                    "bfgs_start is not positive definite".into(),
-                ));
-            }
-            b0
+    // The dense BFGS matrix only when it is used (an n × n identity for a problem with exact
+    // Hessians and 10⁵ variables would be 80 GB); its size is bounded.
+    let mut bfgs = if use_bfgs {
+        if n > MAX_BFGS_VARS {
+            return Err(NlpError::InvalidProblem(format!(
+                "{n} variables: dense BFGS is limited to {MAX_BFGS_VARS}"
+            )));
         }
-        None => DMatrix::<f64>::identity(n, n),
+        match problem.bfgs_start(&pt.z) {
+            Some(t) => {
+                let b0 = dense_symmetric(n, &t).map_err(|e| ev.err(e))?;
+                if b0.clone().cholesky().is_none() {
+                    return Err(NlpError::InvalidProblem(
+                        "bfgs_start is not positive definite".into(),
+                    ));
+                }
+                b0
+            }
+            None => DMatrix::<f64>::identity(n, n),
+        }
+    } else {
+        DMatrix::zeros(0, 0)
     };
     let mut radius = settings.initial_radius;
     let mut nu = settings.initial_penalty;
