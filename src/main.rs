@@ -788,10 +788,9 @@ mod service_commands {
 /// glibc's malloc hands freed blocks above its mmap threshold (128 KiB, rising to at most
 /// 32 MiB) and the free top of every heap back to the kernel at once, and the numerics free and
 /// re-allocate such blocks (generator matrices, NLP matrices) millions of times: on iPROC's tank
-/// n = 8 benchmark that was 23 s of page-fault system time in a 59 s run (0.2 s and 51 s with
-/// this). Freed memory is kept in the process instead (heaps grow by 256 MiB and are not trimmed
-/// below 2 GiB of free top). Skipped
-/// when the user sets `GLIBC_TUNABLES`.
+/// n = 6 benchmark that was 15 s of page-fault system time, 39–43 s wall (0.1 s and 29–34 s
+/// with this). Freed memory is kept in the process instead (heaps grow by 256 MiB and are not
+/// trimmed below 2 GiB of free top). Skipped when the user sets `GLIBC_TUNABLES`.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_allocator() {
     if std::env::var_os("GLIBC_TUNABLES").is_some() {

@@ -311,10 +311,10 @@ fn kkt(pt: &Point, lambda: &[f64], mu: &[f64], lo: &[f64], hi: &[f64]) -> KktRes
     }
 }
 
-/// Symmetric dense matrix from upper-triangle triplets.
 /// Dense BFGS matrices stay below 8 · 4000² B = 128 MB.
 const MAX_BFGS_VARS: usize = 4000;
 
+/// Symmetric dense matrix from upper-triangle triplets.
 fn dense_symmetric(n: usize, t: &Triplets) -> Result<DMatrix<f64>, String> {
     let mut m = DMatrix::zeros(n, n);
     for &(i, j, v) in t {
@@ -353,29 +353,26 @@ impl Curvature {
         }
     }
 
+    /// The variables outside the block (floor on the diagonal).
+    fn inactive(&self) -> impl Iterator<Item = usize> + '_ {
+        let mut is_active = vec![false; self.n];
+        for &i in &self.active {
+            is_active[i] = true;
+        }
+        (0..self.n).filter(move |&i| !is_active[i])
+    }
+
     /// `dᵀ B d`.
     fn quadratic_form(&self, d: &[f64]) -> f64 {
-        let mut is_active = vec![false; self.n];
-        let da = DVector::from_iterator(
-            self.active.len(),
-            self.active.iter().map(|&i| {
-                is_active[i] = true;
-                d[i]
-            }),
-        );
-        let inactive: f64 = (0..self.n)
-            .filter(|&i| !is_active[i])
-            .map(|i| d[i] * d[i])
-            .sum();
+        let da = DVector::from_iterator(self.active.len(), self.active.iter().map(|&i| d[i]));
+        let inactive: f64 = self.inactive().map(|i| d[i] * d[i]).sum();
         (da.transpose() * &self.block * &da)[0] + self.floor * inactive
     }
 
     /// The upper triangle `(i, j, B_ij)`, `i ≤ j`, of the non-zero entries.
     fn upper_triangle(&self) -> Triplets {
-        let mut is_active = vec![false; self.n];
         let mut out = Vec::new();
         for (a, &i) in self.active.iter().enumerate() {
-            is_active[i] = true;
             for (c, &j) in self.active.iter().enumerate() {
                 let v = self.block[(a, c)];
                 if i <= j && v != 0.0 {
@@ -384,11 +381,7 @@ impl Curvature {
             }
         }
         if self.floor != 0.0 {
-            out.extend(
-                (0..self.n)
-                    .filter(|&i| !is_active[i])
-                    .map(|i| (i, i, self.floor)),
-            );
+            out.extend(self.inactive().map(|i| (i, i, self.floor)));
         }
         out
     }
