@@ -83,6 +83,12 @@ pub struct IprocSettings {
     /// Thm. 6.1's separate errors for γ and η (one extra closed loop per iteration at
     /// `(P̂, Q̄, R̄)`); `false`: the simplification `e_Δ,γ = e_Δ,η = |J̃_Δx(ẑ) − J(ẑ)|`.
     pub separate_errors: bool,
+    /// The model's `|e(P)|` of smallest `P`-dependence are frozen at the anchor while their
+    /// dependences sum to at most this share of the total, per objective set and constraint
+    /// row (the model stays exact at the anchor; elsewhere it is off by at most this share of
+    /// the total dependence). At n = 16 tanks 1e-8 keeps ≈ 1/3 of the objective's epigraph
+    /// variables; 0 keeps them all.
+    pub model_drop_tolerance: f64,
     /// Threads for the two closed loops of an iteration; 0 = the machine's cores (at most 2
     /// are used).
     pub threads: usize,
@@ -103,6 +109,7 @@ impl Default for IprocSettings {
             model_tolerance: 0.1,
             model_tolerance_max: 1.0,
             separate_errors: true,
+            model_drop_tolerance: 1e-8,
             threads: 0,
         }
     }
@@ -131,6 +138,9 @@ impl IprocSettings {
         }
         if self.deviation_substeps == 0 || self.deviation_substeps > 1000 {
             return bad("deviation_substeps", "must be in 1..=1000");
+        }
+        if !(0.0..=1e-2).contains(&self.model_drop_tolerance) {
+            return bad("model_drop_tolerance", "must be in [0, 1e-2]");
         }
         if self.threads > 256 {
             return bad("threads", "at most 256");
@@ -627,7 +637,7 @@ impl Context<'_> {
         let last = mc * md - 1;
         let parts = &bar.parts;
         let np = m_ids.len();
-        let mut b = NlpBuilder::new(np);
+        let mut b = NlpBuilder::new(np).with_drop_tolerance(self.o.settings.model_drop_tolerance);
         b.objective_set(&ff_end, &self.p.target, 1.0);
         let mut objective_terms = Vec::with_capacity(nx);
         for i in 0..nx {

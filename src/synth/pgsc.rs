@@ -327,6 +327,39 @@ enum AbsTerm {
     Const(f64),
 }
 
+/// Replaces the polynomials `e` of smallest mass `‖e − e(0)‖ = Σ_{α ≠ 0} |c_α|` by their
+/// constant parts `e(0)`, smallest first, while the replaced masses sum to at most
+/// `tolerance` times the total. On `P ∈ [−1, 1]^{n_p}` (every monomial in `[−1, 1]`) each
+/// `|e(P)|` then moves by at most its mass: the model is exact at `P = 0` (the anchor of
+/// iPGSC / iPROC) and off by at most `tolerance` times the total elsewhere. Each frozen `e`
+/// saves an epigraph variable and two rows of the NLP.
+fn freeze_smallest(polys: &mut [Vec<(Vec<u32>, f64)>], tolerance: f64) {
+    if tolerance <= 0.0 {
+        return;
+    }
+    let is_constant = |e: &[u32]| e.iter().all(|&v| v == 0);
+    let mass: Vec<f64> = polys
+        .iter()
+        .map(|t| {
+            t.iter()
+                .filter(|(e, _)| !is_constant(e))
+                .map(|(_, c)| c.abs())
+                .sum()
+        })
+        .collect();
+    let budget = tolerance * mass.iter().sum::<f64>();
+    let mut order: Vec<usize> = (0..polys.len()).filter(|&k| mass[k] > 0.0).collect();
+    order.sort_by(|&a, &b| mass[a].total_cmp(&mass[b]));
+    let mut dropped = 0.0;
+    for k in order {
+        dropped += mass[k];
+        if dropped > budget {
+            break;
+        }
+        polys[k].retain(|(e, _)| is_constant(e));
+    }
+}
+
 /// The NLP (5.32) in the smooth form (3.5): variables `[P; t; s]` with `t_m ≥ |e_m(P)|`,
 /// objective `Σ w_m t_m + σ Σ s + const`, constraint rows `q_c(P) + Σ_{m∈S_c} t_m ≤ s_c`.
 pub struct ControllerNlp {
@@ -354,6 +387,8 @@ pub(crate) struct NlpBuilder {
     /// Epigraph variables by their polynomial up to sign (bit patterns): `|e|` and `|−e|` share
     /// one, e.g. the rows `±e_i` of a box and the objective's `|G_ij|`.
     abs_index: std::collections::HashMap<Vec<(Vec<u32>, u64)>, usize>,
+    /// See [`NlpBuilder::with_drop_tolerance`].
+    drop_tolerance: f64,
 }
 
 impl NlpBuilder {
@@ -367,7 +402,15 @@ impl NlpBuilder {
             n_slacks: 0,
             offset: 0.0,
             abs_index: Default::default(),
+            drop_tolerance: 0.0,
         }
+    }
+    /// Within each objective set and each constraint row, the `|e(P)|` of smallest
+    /// `P`-dependence are frozen at `P = 0` as long as their dependences sum to at most
+    /// `tolerance` times the total ([`freeze_smallest`]). 0 (the default) keeps the model exact.
+    pub(crate) fn with_drop_tolerance(mut self, tolerance: f64) -> Self {
+        self.drop_tolerance = tolerance;
+        self
     }
     fn abs(&mut self, terms: Vec<(Vec<u32>, f64)>, weight: f64) -> AbsTerm {
         if terms.iter().all(|(e, _)| e.iter().all(|&v| v == 0)) {
@@ -399,15 +442,18 @@ impl NlpBuilder {
             return;
         }
         let n = target.len();
+        let mut polys = Vec::with_capacity(n * (1 + z.generators.len()));
         for i in 0..n {
             let mut w = vec![0.0; n];
             w[i] = 1.0;
             let mut t = z.center.combined_terms(&w);
             t.push((vec![0; self.np], -target[i]));
+            polys.push(t);
+            polys.extend(z.generators.iter().map(|g| g.combined_terms(&w)));
+        }
+        freeze_smallest(&mut polys, self.drop_tolerance);
+        for t in polys {
             self.abs(t, weight);
-            for g in &z.generators {
-                self.abs(g.combined_terms(&w), weight);
-            }
         }
     }
     /// A new group of slacks, one per row of `hp`.
@@ -432,9 +478,11 @@ impl NlpBuilder {
             let cr: Vec<f64> = hp.a().row(r).iter().cloned().collect();
             let mut base = z.center.combined_terms(&cr);
             base.push((vec![0; self.np], -hp.b()[r]));
+            let mut polys: Vec<_> = z.generators.iter().map(|g| g.combined_terms(&cr)).collect();
+            freeze_smallest(&mut polys, self.drop_tolerance);
             let mut sum = Vec::new();
-            for g in &z.generators {
-                match self.abs(g.combined_terms(&cr), 0.0) {
+            for g in polys {
+                match self.abs(g, 0.0) {
                     AbsTerm::Var(m) => sum.push(m),
                     AbsTerm::Const(v) => base.push((vec![0; self.np], v)),
                 }
@@ -1022,4 +1070,62 @@ pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscRes
     }
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::freeze_smallest;
+
+    type Poly = Vec<(Vec<u32>, f64)>;
+
+    fn eval(t: &Poly, p: &[f64]) -> f64 {
+        t.iter()
+            .map(|(e, c)| {
+                c * e
+                    .iter()
+                    .zip(p)
+                    .map(|(k, v)| v.powi(*k as i32))
+                    .product::<f64>()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn freezing_keeps_the_anchor_and_bounds_the_model_change() {
+        // Masses 0.5, 1e-9, 2e-9, 1 (total 1.5 + 3e-9); a budget of 1e-8 freezes the two
+        // small ones, smallest first, and keeps the constant of the third.
+        let polys: Vec<Poly> = vec![
+            vec![(vec![0, 0], 1.0), (vec![1, 0], 0.5)],
+            vec![(vec![0, 1], -1e-9)],
+            vec![(vec![0, 0], 2.0), (vec![2, 0], 1e-9), (vec![1, 1], -1e-9)],
+            vec![(vec![1, 2], 1.0)],
+        ];
+        let tolerance = 1e-8 / 1.5;
+        let mut frozen = polys.clone();
+        freeze_smallest(&mut frozen, tolerance);
+        assert_eq!(frozen[0], polys[0]);
+        assert!(frozen[1].is_empty());
+        assert_eq!(frozen[2], vec![(vec![0, 0], 2.0)]);
+        assert_eq!(frozen[3], polys[3]);
+        // A budget below the smallest mass freezes nothing; 0 is off.
+        let mut none = polys.clone();
+        freeze_smallest(&mut none, 0.5e-9 / 1.5);
+        assert_eq!(none, polys);
+        freeze_smallest(&mut none, 0.0);
+        assert_eq!(none, polys);
+        // Exact at P = 0; on the box the sum of |e(P)| moves by at most tolerance·total.
+        let total = 1.5 + 3e-9;
+        let sum_abs = |ps: &[Poly], p: &[f64]| ps.iter().map(|t| eval(t, p).abs()).sum::<f64>();
+        assert_eq!(sum_abs(&frozen, &[0.0, 0.0]), sum_abs(&polys, &[0.0, 0.0]));
+        let mut worst = 0.0f64;
+        for a in -10..=10 {
+            for b in -10..=10 {
+                let p = [a as f64 / 10.0, b as f64 / 10.0];
+                worst = worst.max((sum_abs(&frozen, &p) - sum_abs(&polys, &p)).abs());
+            }
+        }
+        assert!(worst <= tolerance * total, "{worst}");
+        // At P = (1, −1) the frozen terms' full mass is lost: the bound is attained.
+        assert!(worst > 0.9 * 3e-9, "{worst}");
+    }
 }
