@@ -20,6 +20,7 @@ use super::ReachError;
 use super::lin::{InputSet, Linearization, box_zonotope, error_contained, linearize, shifted_box};
 use super::linear::{Remainder, TaylorData};
 use crate::dynamics::Model;
+use crate::sets::quadratic::{QuadTerm, reduced_sum_of_quad_maps};
 use crate::sets::{Interval, PolyZonotope, ReductionMethod, Zonotope};
 
 /// Highest total degree of the start set entering the static quadratic map (its output has at
@@ -158,10 +159,16 @@ pub fn reach_poly(
             let change_total = change.minkowski_sum(&r_err)?;
             let z_change = extend(&change_total.translate(&-&offset)?, &uw_box)
                 .reduce(opts.reduction, opts.error_order)?;
-            let dyn2 = z_delta
-                .quad_map_mixed(&z_change, &half)?
-                .minkowski_sum(&z_change.quad_map_mixed(&z_delta, &half)?)?
-                .minkowski_sum(&z_change.quad_map(&half)?)?;
+            let dyn2 = reduced_sum_of_quad_maps(
+                &[
+                    QuadTerm::Mixed(&z_delta, &z_change),
+                    QuadTerm::Mixed(&z_change, &z_delta),
+                    QuadTerm::Square(&z_change),
+                ],
+                &half,
+                opts.reduction,
+                opts.intermediate_order,
+            )?;
             // Third-order Lagrange remainder over the box of the time-interval set.
             let hull = delta
                 .to_zonotope()
@@ -187,9 +194,7 @@ pub fn reach_poly(
             });
             // The dynamic error stays a zonotope (CORA's VerrorDyn) for the propagation; only
             // the acceptance test uses its box.
-            let dyn_error = dyn2
-                .reduce(opts.reduction, opts.intermediate_order)?
-                .minkowski_sum(&box_zonotope(&third_bound)?)?;
+            let dyn_error = dyn2.minkowski_sum(&box_zonotope(&third_bound)?)?;
             let h2 = dyn_error.interval_hull();
             let bound = DVector::from_fn(n, |i, _| h2.lower()[i].abs().max(h2.upper()[i].abs()));
             if error_contained(

@@ -19,6 +19,7 @@ pub mod interval_box;
 pub mod json;
 pub mod linalg;
 pub mod polyzonotope;
+pub mod quadratic;
 pub mod reduce;
 pub mod sampling;
 pub mod zonotope;
