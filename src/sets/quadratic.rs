@@ -22,32 +22,74 @@ pub enum QuadTerm<'a> {
     Mixed(&'a Zonotope, &'a Zonotope),
 }
 
-/// The non-zero entries `(a, b, q_ab)` of each non-zero matrix, by output.
+/// The non-zero entries `(a, b, q_ab)` of each non-zero matrix (CSR by output).
 struct SparseForms {
     outputs: Vec<usize>,
-    entries: Vec<Vec<(usize, usize, f64)>>,
+    offsets: Vec<usize>,
+    entries: Vec<(usize, usize, f64)>,
+    /// Every matrix equals its transpose (Hessians): `lᵀQr + rᵀQl = 2 lᵀQr`.
+    symmetric: bool,
 }
 
 impl SparseForms {
     fn new(q: &[DMatrix<f64>]) -> SparseForms {
         let mut outputs = Vec::new();
+        let mut offsets = vec![0];
         let mut entries = Vec::new();
+        let mut symmetric = true;
         for (k, qk) in q.iter().enumerate() {
-            let mut e = Vec::new();
+            let before = entries.len();
             for b in 0..qk.ncols() {
                 for a in 0..qk.nrows() {
                     let v = qk[(a, b)];
                     if v != 0.0 {
-                        e.push((a, b, v));
+                        entries.push((a, b, v));
+                        symmetric &= qk.is_square() && qk[(b, a)] == v;
                     }
                 }
             }
-            if !e.is_empty() {
+            if entries.len() > before {
                 outputs.push(k);
-                entries.push(e);
+                offsets.push(entries.len());
             }
         }
-        SparseForms { outputs, entries }
+        SparseForms {
+            outputs,
+            offsets,
+            entries,
+            symmetric,
+        }
+    }
+
+    /// `lᵀ Q_k r` for every output.
+    #[inline]
+    fn bilinear(&self, l: &[f64], r: &[f64], out: &mut [f64]) {
+        for (o, w) in out.iter_mut().zip(self.offsets.windows(2)) {
+            let mut s = 0.0;
+            for &(a, b, v) in &self.entries[w[0]..w[1]] {
+                s += v * l[a] * r[b];
+            }
+            *o = s;
+        }
+    }
+
+    /// `lᵀ Q_k r + rᵀ Q_k l` for every output.
+    #[inline]
+    fn symmetrized(&self, l: &[f64], r: &[f64], out: &mut [f64]) {
+        if self.symmetric {
+            self.bilinear(l, r, out);
+            for o in out.iter_mut() {
+                *o *= 2.0;
+            }
+            return;
+        }
+        for (o, w) in out.iter_mut().zip(self.offsets.windows(2)) {
+            let mut s = 0.0;
+            for &(a, b, v) in &self.entries[w[0]..w[1]] {
+                s += v * (l[a] * r[b] + r[a] * l[b]);
+            }
+            *o = s;
+        }
     }
 }
 
@@ -61,81 +103,106 @@ fn extended_column(z: &Zonotope, j: usize) -> &[f64] {
     }
 }
 
-/// The generators of one term in the column order of [`Zonotope::quad_map`] /
-/// [`Zonotope::quad_map_mixed`], evaluated into `out` (one value per entry of
-/// `forms.outputs`), and the term's centre.
-struct TermGenerators<'a> {
-    term: QuadTerm<'a>,
-    forms: &'a SparseForms,
-}
-
-impl TermGenerators<'_> {
-    /// `lᵀ Q_k r` for every output.
-    fn bilinear(&self, l: &[f64], r: &[f64], out: &mut [f64]) {
-        for (o, e) in out.iter_mut().zip(&self.forms.entries) {
-            *o = e.iter().map(|&(a, b, v)| v * l[a] * r[b]).sum();
+impl QuadTerm<'_> {
+    /// Generators in the column order of [`Zonotope::quad_map`] (`½M_jj` for `j ≥ 1`, then
+    /// `M_jk + M_kj` for `j < k`) or [`Zonotope::quad_map_mixed`] (`M_jk`, row-major, without
+    /// `(0, 0)`), `M = [c, G]ᵀ Q [c, G]`.
+    fn count(&self) -> usize {
+        match *self {
+            QuadTerm::Square(z) => {
+                let ml = z.num_generators() + 1;
+                (ml - 1) + (ml - 1) * ml / 2
+            }
+            QuadTerm::Mixed(l, r) => (l.num_generators() + 1) * (r.num_generators() + 1) - 1,
         }
     }
 
-    /// `lᵀ Q_k r + rᵀ Q_k l` for every output.
-    fn symmetric(&self, l: &[f64], r: &[f64], out: &mut [f64]) {
-        for (o, e) in out.iter_mut().zip(&self.forms.entries) {
-            *o = e.iter().map(|&(a, b, v)| v * l[a] * r[b]).sum::<f64>()
-                + e.iter().map(|&(a, b, v)| v * r[a] * l[b]).sum::<f64>();
+    /// The columns `(j, k)` of generator `p` (the inverse of the order of [`Self::count`]).
+    fn columns(&self, p: usize) -> (usize, usize) {
+        match *self {
+            QuadTerm::Square(z) => {
+                let ml = z.num_generators() + 1;
+                if p < ml - 1 {
+                    return (p + 1, p + 1);
+                }
+                let (mut q, mut j) = (p - (ml - 1), 0);
+                while q >= ml - 1 - j {
+                    q -= ml - 1 - j;
+                    j += 1;
+                }
+                (j, j + 1 + q)
+            }
+            QuadTerm::Mixed(_, r) => {
+                let mr = r.num_generators() + 1;
+                ((p + 1) / mr, (p + 1) % mr)
+            }
+        }
+    }
+
+    /// Generator `(j, k)` into `out` (one value per output of `forms`).
+    #[inline]
+    fn generator(&self, forms: &SparseForms, j: usize, k: usize, out: &mut [f64]) {
+        match *self {
+            QuadTerm::Square(z) => {
+                let (gj, gk) = (extended_column(z, j), extended_column(z, k));
+                if j == k {
+                    forms.bilinear(gj, gj, out);
+                    for o in out.iter_mut() {
+                        *o *= 0.5;
+                    }
+                } else {
+                    forms.symmetrized(gj, gk, out);
+                }
+            }
+            QuadTerm::Mixed(l, r) => {
+                forms.bilinear(extended_column(l, j), extended_column(r, k), out);
+            }
         }
     }
 
     /// The centre per output (quad_map: `M₀₀ + ½ Σ_j M_jj`; mixed: `M₀₀`).
-    fn center(&self, out: &mut [f64]) {
-        let mut buf = vec![0.0; out.len()];
-        match self.term {
+    fn center(&self, forms: &SparseForms, out: &mut [f64]) {
+        match *self {
             QuadTerm::Square(z) => {
                 let c = extended_column(z, 0);
-                self.bilinear(c, c, out);
+                forms.bilinear(c, c, out);
+                let mut buf = vec![0.0; out.len()];
                 for j in 1..=z.num_generators() {
-                    let g = extended_column(z, j);
-                    self.bilinear(g, g, &mut buf);
+                    self.generator(forms, j, j, &mut buf);
                     for (o, v) in out.iter_mut().zip(&buf) {
-                        *o += 0.5 * v;
+                        *o += v;
                     }
                 }
             }
             QuadTerm::Mixed(l, r) => {
-                self.bilinear(extended_column(l, 0), extended_column(r, 0), out);
+                forms.bilinear(extended_column(l, 0), extended_column(r, 0), out);
             }
         }
     }
 
-    /// Calls `visit` with every generator, in column order.
-    fn for_each(&self, buf: &mut [f64], visit: &mut impl FnMut(&[f64])) {
-        match self.term {
+    /// Calls `visit` with every generator, in the order of [`Self::count`].
+    fn for_each(&self, forms: &SparseForms, buf: &mut [f64], mut visit: impl FnMut(&[f64])) {
+        match *self {
             QuadTerm::Square(z) => {
                 let ml = z.num_generators() + 1;
                 for j in 1..ml {
-                    let g = extended_column(z, j);
-                    self.bilinear(g, g, buf);
-                    for v in buf.iter_mut() {
-                        *v *= 0.5;
-                    }
+                    self.generator(forms, j, j, buf);
                     visit(buf);
                 }
                 for j in 0..ml {
-                    let gj = extended_column(z, j);
                     for k in (j + 1)..ml {
-                        self.symmetric(gj, extended_column(z, k), buf);
+                        self.generator(forms, j, k, buf);
                         visit(buf);
                     }
                 }
             }
             QuadTerm::Mixed(l, r) => {
                 for j in 0..=l.num_generators() {
-                    let gl = extended_column(l, j);
                     for k in 0..=r.num_generators() {
-                        if j == 0 && k == 0 {
-                            continue;
+                        if j != 0 || k != 0 {
+                            self.generator(forms, j, k, buf);
+                            visit(buf);
                         }
-                        self.bilinear(gl, extended_column(r, k), buf);
-                        visit(buf);
                     }
                 }
             }
@@ -144,9 +211,14 @@ impl TermGenerators<'_> {
 }
 
 /// `reduce(⊕_t quad_map_t(Q), method, order)` (thesis (2.47) and Def. 2.17 / Girard), equal
-/// to the materialized computation up to rounding. PCA needs all removed generators at once
-/// and takes the materialized path, as does a form with at most one non-zero output (where
-/// [`Zonotope::quad_map`] collapses its generators into one).
+/// to the materialized computation up to rounding. Pass 1 computes the centre, the reduction
+/// metric of every generator and the per-coordinate sums `Σ|g|` of all of them; pass 2
+/// recomputes only the kept generators, and the box of the removed ones is the total minus
+/// the kept sums, enlarged by a bound on the rounding of both sums (`2(m + 1)u` times the
+/// total, `u` the unit roundoff) so that it never falls below the directly summed box. PCA
+/// needs all removed generators at once and takes the materialized path, as does a form
+/// with at most one non-zero output (where [`Zonotope::quad_map`] collapses its generators
+/// into one).
 pub fn reduced_sum_of_quad_maps(
     terms: &[QuadTerm],
     q: &[DMatrix<f64>],
@@ -180,92 +252,105 @@ pub fn reduced_sum_of_quad_maps(
     }
     let n = q.len();
     let no = forms.outputs.len();
-    let generators: Vec<TermGenerators> = terms
-        .iter()
-        .map(|&term| TermGenerators {
-            term,
-            forms: &forms,
-        })
-        .collect();
     let metric_of = |v: &[f64]| match method {
         ReductionMethod::Combastel => v.iter().map(|x| x * x).sum::<f64>(),
         _ => v.iter().map(|x| x.abs()).sum::<f64>() - v.iter().fold(0.0_f64, |m, x| m.max(x.abs())),
     };
-    // Pass 1: the centre, and the metric of every non-zero generator (zero ones are dropped,
-    // as by `reduce`).
-    let mut center = DVector::zeros(n);
+    // Pass 1. Zero generators are dropped, as by `reduce`; `position` is the generator's
+    // index in the concatenation of the terms.
+    let mut center = vec![0.0; no];
+    let mut total = vec![0.0; no];
+    // Non-zero entries per output, of all generators and (pass 2) of the kept ones: a box
+    // entry only where a removed generator has one.
+    let mut nonzeros = vec![0usize; no];
     let mut buf = vec![0.0; no];
     let mut metric: Vec<f64> = Vec::new();
-    let mut is_nonzero: Vec<bool> = Vec::new();
-    for g in &generators {
-        g.center(&mut buf);
-        for (&k, v) in forms.outputs.iter().zip(&buf) {
-            center[k] += v;
+    let mut position: Vec<usize> = Vec::new();
+    let mut first = 0;
+    for t in terms {
+        t.center(&forms, &mut buf);
+        for (c, v) in center.iter_mut().zip(&buf) {
+            *c += v;
         }
-        g.for_each(&mut buf.clone(), &mut |v| {
-            let nonzero = v.iter().any(|&x| x != 0.0);
-            is_nonzero.push(nonzero);
-            if nonzero {
+        let mut p = first;
+        t.for_each(&forms, &mut buf, |v| {
+            if v.iter().any(|&x| x != 0.0) {
                 metric.push(metric_of(v));
+                position.push(p);
+                for ((s, c), x) in total.iter_mut().zip(nonzeros.iter_mut()).zip(v) {
+                    *s += x.abs();
+                    *c += usize::from(*x != 0.0);
+                }
             }
+            p += 1;
         });
+        first += t.count();
     }
-    check_finite("center", center.iter())?;
     let m = metric.len();
-    // Which non-zero generators are removed (the `removed_count` smallest metrics, ties by
-    // position: the partition of `reduce`).
-    let mut is_removed = vec![false; m];
-    let keep_count = if m <= n * order {
-        m
+    // The kept generators: all when there are at most n·order, else the n(order − 1) largest
+    // metrics (ties by position: the partition of `reduce`).
+    let kept: Vec<usize> = if m <= n * order {
+        (0..m).collect()
     } else {
-        let keep_count = n * (order - 1);
-        let removed_count = m - keep_count;
-        if removed_count == m {
-            is_removed.fill(true);
-        } else {
-            let mut idx: Vec<usize> = (0..m).collect();
+        let removed_count = m - n * (order - 1);
+        let mut idx: Vec<usize> = (0..m).collect();
+        if removed_count < m {
             idx.select_nth_unstable_by(removed_count, |&a, &b| {
                 metric[a].total_cmp(&metric[b]).then(a.cmp(&b))
             });
-            for &i in &idx[..removed_count] {
-                is_removed[i] = true;
+        }
+        let mut kept = idx.split_off(removed_count);
+        kept.sort_unstable();
+        kept
+    };
+    // Pass 2.
+    let starts: Vec<usize> = terms
+        .iter()
+        .scan(0, |s, t| {
+            let start = *s;
+            *s += t.count();
+            Some(start)
+        })
+        .collect();
+    let mut kept_sum = vec![0.0; no];
+    let mut kept_nonzeros = vec![0usize; no];
+    let box_needed = kept.len() < m;
+    let mut out_kept = DMatrix::zeros(n, kept.len());
+    for (col, &i) in kept.iter().enumerate() {
+        let p = position[i];
+        let t = starts.partition_point(|&s| s <= p) - 1;
+        let (j, k) = terms[t].columns(p - starts[t]);
+        terms[t].generator(&forms, j, k, &mut buf);
+        for (o, (&row, x)) in forms.outputs.iter().zip(&buf).enumerate() {
+            out_kept[(row, col)] = *x;
+            kept_sum[o] += x.abs();
+            kept_nonzeros[o] += usize::from(*x != 0.0);
+        }
+    }
+    let u = f64::EPSILON / 2.0;
+    let mut radius = DVector::zeros(n);
+    if box_needed {
+        for (o, &row) in forms.outputs.iter().enumerate() {
+            if nonzeros[o] > kept_nonzeros[o] {
+                radius[row] =
+                    (total[o] - kept_sum[o]).max(0.0) + 2.0 * (m as f64 + 1.0) * u * total[o];
             }
         }
-        keep_count
-    };
-    // Pass 2: kept generators in order, removed ones summed into the box.
-    let mut kept = DMatrix::zeros(n, keep_count);
-    let mut radius = DVector::zeros(n);
-    let (mut position, mut nonzero_index, mut column) = (0usize, 0usize, 0usize);
-    for g in &generators {
-        g.for_each(&mut buf.clone(), &mut |v| {
-            let nonzero = is_nonzero[position];
-            position += 1;
-            if !nonzero {
-                return;
-            }
-            if is_removed[nonzero_index] {
-                for (&k, x) in forms.outputs.iter().zip(v) {
-                    radius[k] += x.abs();
-                }
-            } else {
-                for (&k, x) in forms.outputs.iter().zip(v) {
-                    kept[(k, column)] = *x;
-                }
-                column += 1;
-            }
-            nonzero_index += 1;
-        });
     }
-    check_finite("quadratic map generators", kept.iter())?;
+    let mut c = DVector::zeros(n);
+    for (&row, v) in forms.outputs.iter().zip(&center) {
+        c[row] = *v;
+    }
+    check_finite("center", c.iter())?;
+    check_finite("quadratic map generators", out_kept.iter())?;
     check_finite("reduced generators", radius.iter())?;
     let box_rows: Vec<usize> = (0..n).filter(|&i| radius[i] != 0.0).collect();
-    let mut out = DMatrix::zeros(n, keep_count + box_rows.len());
-    out.columns_mut(0, keep_count).copy_from(&kept);
+    let mut out = DMatrix::zeros(n, kept.len() + box_rows.len());
+    out.columns_mut(0, kept.len()).copy_from(&out_kept);
     for (j, &i) in box_rows.iter().enumerate() {
-        out[(i, keep_count + j)] = radius[i];
+        out[(i, kept.len() + j)] = radius[i];
     }
-    Ok(Zonotope::from_parts_unchecked(center, out))
+    Ok(Zonotope::from_parts_unchecked(c, out))
 }
 
 /// `reduce(⊕_t quad_map_t(Q))` through the full generator matrix.
@@ -329,12 +414,17 @@ mod tests {
             QuadTerm::Square(&b),
             QuadTerm::Square(&a),
         ];
-        for method in [ReductionMethod::Girard, ReductionMethod::Combastel] {
-            // Reduced (4 · 3 kept of ≈ 110), and below the order (nothing removed).
-            for order in [1, 4, 200] {
-                let fused = reduced_sum_of_quad_maps(&terms, &q, method, order).unwrap();
-                let reference = materialized(&terms, &q, method, order).unwrap();
-                assert_close(&fused, &reference);
+        // Symmetric forms only (Hessians) take the 2·lᵀQr shortcut.
+        let mut q_sym = q.clone();
+        q_sym[1] = &q[1] + q[1].transpose();
+        for forms in [&q, &q_sym] {
+            for method in [ReductionMethod::Girard, ReductionMethod::Combastel] {
+                // Reduced (4 · 3 kept of ≈ 110), and below the order (nothing removed).
+                for order in [1, 4, 200] {
+                    let fused = reduced_sum_of_quad_maps(&terms, forms, method, order).unwrap();
+                    let reference = materialized(&terms, forms, method, order).unwrap();
+                    assert_close(&fused, &reference);
+                }
             }
         }
         // Output 2 has no form: its row is zero, in the box too.
