@@ -266,8 +266,16 @@ pub fn reduced_sum_of_quad_maps(
     let mut buf = vec![0.0; no];
     let mut metric: Vec<f64> = Vec::new();
     let mut position: Vec<usize> = Vec::new();
-    let mut first = 0;
-    for t in terms {
+    // Where each term's generators start in the concatenation.
+    let starts: Vec<usize> = terms
+        .iter()
+        .scan(0, |s, t| {
+            let start = *s;
+            *s += t.count();
+            Some(start)
+        })
+        .collect();
+    for (t, &first) in terms.iter().zip(&starts) {
         t.center(&forms, &mut buf);
         for (c, v) in center.iter_mut().zip(&buf) {
             *c += v;
@@ -284,7 +292,6 @@ pub fn reduced_sum_of_quad_maps(
             }
             p += 1;
         });
-        first += t.count();
     }
     let m = metric.len();
     // The kept generators: all when there are at most n·order, else the n(order − 1) largest
@@ -304,14 +311,6 @@ pub fn reduced_sum_of_quad_maps(
         kept
     };
     // Pass 2.
-    let starts: Vec<usize> = terms
-        .iter()
-        .scan(0, |s, t| {
-            let start = *s;
-            *s += t.count();
-            Some(start)
-        })
-        .collect();
     let mut kept_sum = vec![0.0; no];
     let mut kept_nonzeros = vec![0usize; no];
     let box_needed = kept.len() < m;

@@ -337,12 +337,11 @@ fn freeze_smallest(polys: &mut [Vec<(Vec<u32>, f64)>], tolerance: f64) {
     if tolerance <= 0.0 {
         return;
     }
-    let is_constant = |e: &[u32]| e.iter().all(|&v| v == 0);
     let mass: Vec<f64> = polys
         .iter()
         .map(|t| {
             t.iter()
-                .filter(|(e, _)| !is_constant(e))
+                .filter(|(e, _)| !is_constant_monomial(e))
                 .map(|(_, c)| c.abs())
                 .sum()
         })
@@ -356,8 +355,13 @@ fn freeze_smallest(polys: &mut [Vec<(Vec<u32>, f64)>], tolerance: f64) {
         if dropped > budget {
             break;
         }
-        polys[k].retain(|(e, _)| is_constant(e));
+        polys[k].retain(|(e, _)| is_constant_monomial(e));
     }
+}
+
+/// The exponent vector of the constant monomial.
+fn is_constant_monomial(e: &[u32]) -> bool {
+    e.iter().all(|&v| v == 0)
 }
 
 /// The NLP (5.32) in the smooth form (3.5): variables `[P; t; s]` with `t_m ≥ |e_m(P)|`,
@@ -413,7 +417,7 @@ impl NlpBuilder {
         self
     }
     fn abs(&mut self, terms: Vec<(Vec<u32>, f64)>, weight: f64) -> AbsTerm {
-        if terms.iter().all(|(e, _)| e.iter().all(|&v| v == 0)) {
+        if terms.iter().all(|(e, _)| is_constant_monomial(e)) {
             let v = terms.iter().map(|(_, c)| c).sum::<f64>().abs();
             self.offset += weight * v;
             return AbsTerm::Const(v);
