@@ -320,6 +320,23 @@ fn equilibria_and_hand_values() {
         "2n = {}",
         j[(2, 3)]
     );
+    // Thrust in N → kg·m/min² over 500 kg; w an acceleration by default, on the thrust with
+    // disturbance_scale = 3600/500.
+    assert!((j[(2, 4)] - 7.2).abs() < 1e-12 && (j[(3, 5)] - 7.2).abs() < 1e-12);
+    assert_eq!(
+        (j[(2, 6)], j[(3, 7)], j[(2, 7)], j[(3, 6)]),
+        (1.0, 1.0, 0.0, 0.0)
+    );
+    let on_thrust = ModelRef::Builtin(
+        serde_json::from_str(
+            r#"{"builtin":"space_rendezvous","parameters":{"disturbance_scale":7.2}}"#,
+        )
+        .unwrap(),
+    )
+    .compile()
+    .unwrap();
+    let jt = on_thrust.jacobian(&[0.0; 8]).unwrap();
+    assert!((jt[(2, 6)] - 7.2).abs() < 1e-12 && (jt[(3, 7)] - 7.2).abs() < 1e-12);
     // Van der Pol at (1, 2) with u = 0.5, w = 0: ẋ2 = (1 − 1)·2 − 1 + 0.5.
     let v = ModelRef::Name("vanderpol".into()).compile().unwrap();
     let mut o = vec![0.0; 2];

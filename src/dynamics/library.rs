@@ -127,24 +127,34 @@ fn car(name: &str) -> ModelSpec {
 }
 
 /// Thesis (6.72), space rendezvous, in minutes with the thrust converted from N to
-/// kg·m/min² (factor 3600) and the disturbance acting on the thrust (spec feedback-synthesis
-/// §7.1). `c/r_c³` as in the ARCH benchmark.
+/// kg·m/min² (factor 3600). (6.72) has no disturbance although W ⊂ R² (spec feedback-synthesis
+/// §7.1): reachsynth adds `disturbance_scale · w` to the accelerations, with scale 1 (w in
+/// m/min²) by default. The spec's reconstruction, w on the thrust, is `disturbance_scale =
+/// thrust_scale/msc = 7.2`; under it the thesis' W = ±0.1 is a 0.72 m/min² disturbance and
+/// iPROC's verified csize stays far above the thesis' 0.15, while scale 1 reproduces it (0.147,
+/// api/models.md). `c/r_c³` as in the ARCH benchmark.
 fn space_rendezvous() -> ModelSpec {
     ModelSpec {
         name: Some("space_rendezvous".into()),
         description: Some(
-            "Space rendezvous, thesis (6.72); time in minutes, thrust in N scaled by 3600 to kg m/min^2, w on the thrust".into(),
+            "Space rendezvous, thesis (6.72); time in minutes, thrust in N scaled by 3600 to kg m/min^2, w an acceleration in m/min^2 (times disturbance_scale)".into(),
         ),
         states: strings(&["sx", "sy", "vx", "vy"]),
         inputs: strings(&["Fx", "Fy"]),
         disturbances: strings(&["w1", "w2"]),
-        parameters: params(&[("c", 1.4350e18), ("r", 42164e3), ("msc", 500.0), ("thrust_scale", 3600.0)]),
+        parameters: params(&[
+            ("c", 1.4350e18),
+            ("r", 42164e3),
+            ("msc", 500.0),
+            ("thrust_scale", 3600.0),
+            ("disturbance_scale", 1.0),
+        ]),
         definitions: strings(&["n = sqrt(c/r^3)", "rc = sqrt((r + sx)^2 + sy^2)"]),
         dynamics: strings(&[
             "vx",
             "vy",
-            "n^2*sx + 2*n*vy + c/r^2 - c/rc^3*(r + sx) + thrust_scale*(Fx + w1)/msc",
-            "n^2*sy - 2*n*vx - c/rc^3*sy + thrust_scale*(Fy + w2)/msc",
+            "n^2*sx + 2*n*vy + c/r^2 - c/rc^3*(r + sx) + thrust_scale*Fx/msc + disturbance_scale*w1",
+            "n^2*sy - 2*n*vx - c/rc^3*sy + thrust_scale*Fy/msc + disturbance_scale*w2",
         ]),
     }
 }

@@ -173,8 +173,16 @@ pub enum NlpError {
     /// The monitor of [`solve_monitored`] asked to stop.
     #[error("interrupted at iteration {iterations}")]
     Interrupted { iterations: usize, z: Vec<f64> },
-    #[error("QP subproblem failed: {0}")]
-    Qp(#[from] OptimError),
+    /// The QP subproblem failed [`MAX_QP_FAILURES`] times in a row although the trust region
+    /// shrank after each failure (the elastic QP is bounded and feasible by construction, so
+    /// this is numerical: e.g. a penalty many decades above the objective's scale). Carries
+    /// the last accepted iterate, whose merit is no worse than the start's.
+    #[error("QP subproblem failed at iteration {iterations}: {error}")]
+    Qp {
+        iterations: usize,
+        z: Vec<f64>,
+        error: OptimError,
+    },
 }
 
 struct Point {
@@ -313,6 +321,8 @@ fn kkt(pt: &Point, lambda: &[f64], mu: &[f64], lo: &[f64], hi: &[f64]) -> KktRes
 
 /// Dense BFGS matrices stay below 8 · 4000² B = 128 MB.
 const MAX_BFGS_VARS: usize = 4000;
+/// Consecutive QP failures after which a solve gives up with [`NlpError::Qp`].
+pub const MAX_QP_FAILURES: usize = 3;
 
 /// Symmetric dense matrix from upper-triangle triplets.
 fn dense_symmetric(n: usize, t: &Triplets) -> Result<DMatrix<f64>, String> {
@@ -481,6 +491,10 @@ fn solve_qp(
     hi: &[f64],
     settings: &ConicSettings,
 ) -> Result<QpStep, OptimError> {
+    #[cfg(test)]
+    if tests::qp_fault(radius) {
+        return Err(OptimError::Unbounded { certificate: true });
+    }
     let n = pt.z.len();
     let (mg, mh) = (g0.len(), h0.len());
     let mut qp = ConicProblem::new(n);
@@ -627,6 +641,7 @@ pub fn solve_monitored(
     };
     let mut radius = settings.initial_radius;
     let mut nu = settings.initial_penalty;
+    let mut qp_failures = 0usize;
     let mut last_kkt = kkt(&pt, &lambda, &mu, &lo, &hi);
     let mut best_at_point: Option<(KktResiduals, Vec<f64>, Vec<f64>)> = None;
     let mut merits: Vec<f64> = Vec::new();
@@ -643,18 +658,65 @@ pub fn solve_monitored(
         };
         // QP with penalty update: raise ν while a multiplier sits at it (elastic constraint
         // active although the linearization may be satisfiable).
-        let step = loop {
-            let s = solve_qp(&pt, &pt.g, &pt.h, &b, nu, radius, &lo, &hi, &settings.qp)?;
-            let mult = s
-                .lambda
-                .iter()
-                .chain(s.mu.iter())
-                .fold(0.0f64, |m, v| m.max(v.abs()));
-            if mult >= 0.99 * nu && nu < settings.max_penalty {
-                nu = (nu * 10.0).min(settings.max_penalty);
+        // The penalty is not raised when the trust region, not the penalty, keeps the
+        // linearized constraints violated (both steps at the radius and < 10 % less
+        // linearized violation at 10ν): raising it then only worsens the QP's scaling (the
+        // space-rendezvous model NLP went from ν = 10⁴ to 10⁹ in one iteration at radius
+        // 3·10⁻⁵ and Clarabel reported the bounded QP unbounded).
+        let linearized_violation = |d: &[f64]| {
+            let jg = j_times(&pt.jg, d, mg);
+            let jh = j_times(&pt.jh, d, mh);
+            let gl: Vec<f64> = pt.g.iter().zip(&jg).map(|(a, b)| a + b).collect();
+            let hl: Vec<f64> = pt.h.iter().zip(&jh).map(|(a, b)| a + b).collect();
+            l1_violation(&gl, &hl)
+        };
+        let at_radius = |d: &[f64]| d.iter().fold(0.0f64, |m, v| m.max(v.abs())) >= 0.99 * radius;
+        let qp = match solve_qp(&pt, &pt.g, &pt.h, &b, nu, radius, &lo, &hi, &settings.qp) {
+            Err(e) => Err(e),
+            Ok(mut s) => loop {
+                let mult = s
+                    .lambda
+                    .iter()
+                    .chain(s.mu.iter())
+                    .fold(0.0f64, |m, v| m.max(v.abs()));
+                if mult < 0.99 * nu || nu >= settings.max_penalty {
+                    break Ok(s);
+                }
+                let nu_up = (nu * 10.0).min(settings.max_penalty);
+                let Ok(s_up) =
+                    solve_qp(&pt, &pt.g, &pt.h, &b, nu_up, radius, &lo, &hi, &settings.qp)
+                else {
+                    break Ok(s);
+                };
+                if at_radius(&s.d)
+                    && at_radius(&s_up.d)
+                    && linearized_violation(&s_up.d) > 0.9 * linearized_violation(&s.d)
+                {
+                    break Ok(s);
+                }
+                nu = nu_up;
+                s = s_up;
+            },
+        };
+        // A failed QP is a rejected step: the iterate stays and the radius shrinks (a smaller
+        // box is better conditioned).
+        let step = match qp {
+            Ok(s) => {
+                qp_failures = 0;
+                s
+            }
+            Err(error) => {
+                qp_failures += 1;
+                if qp_failures >= MAX_QP_FAILURES {
+                    return Err(NlpError::Qp {
+                        iterations: iteration,
+                        z: pt.z,
+                        error,
+                    });
+                }
+                radius *= 0.25;
                 continue;
             }
-            break s;
         };
         // Convergence check at the current point with the new multiplier estimates.
         // Multiplier estimates from a QP whose trust region binds are poor; keep the best
@@ -835,6 +897,116 @@ fn damped_bfgs_update(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::cell::{Cell, RefCell};
+
+    /// Test-only fault injection: `(solve count, radius) ↦ fail this QP`.
+    type QpFault = Box<dyn Fn(usize, f64) -> bool>;
+
+    thread_local! {
+        static QP_FAULT: RefCell<Option<QpFault>> = RefCell::new(None);
+        static QP_SOLVES: Cell<usize> = const { Cell::new(0) };
+    }
+
+    pub(super) fn qp_fault(radius: f64) -> bool {
+        let k = QP_SOLVES.with(|c| {
+            let k = c.get();
+            c.set(k + 1);
+            k
+        });
+        QP_FAULT.with(|f| f.borrow().as_ref().is_some_and(|f| f(k, radius)))
+    }
+
+    fn with_qp_fault<T>(
+        fault: impl Fn(usize, f64) -> bool + 'static,
+        run: impl FnOnce() -> T,
+    ) -> T {
+        QP_SOLVES.with(|c| c.set(0));
+        QP_FAULT.with(|f| *f.borrow_mut() = Some(Box::new(fault)));
+        let out = run();
+        QP_FAULT.with(|f| *f.borrow_mut() = None);
+        out
+    }
+
+    /// `min (z₀ − 3)² + (z₁ + 1)²` s.t. `z₀ + z₁ ≤ 1`: optimum (2.5, −1.5), f* = 0.5.
+    struct SmallQp;
+
+    impl NlpProblem for SmallQp {
+        fn num_vars(&self) -> usize {
+            2
+        }
+        fn num_ineq(&self) -> usize {
+            1
+        }
+        fn num_eq(&self) -> usize {
+            0
+        }
+        fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+            (vec![f64::NEG_INFINITY; 2], vec![f64::INFINITY; 2])
+        }
+        fn objective(&self, z: &[f64]) -> Result<f64, String> {
+            Ok((z[0] - 3.0).powi(2) + (z[1] + 1.0).powi(2))
+        }
+        fn gradient(&self, z: &[f64]) -> Result<Vec<f64>, String> {
+            Ok(vec![2.0 * (z[0] - 3.0), 2.0 * (z[1] + 1.0)])
+        }
+        fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
+            Ok((vec![z[0] + z[1] - 1.0], vec![]))
+        }
+        fn jacobians(&self, _z: &[f64]) -> Result<(Triplets, Triplets), String> {
+            Ok((vec![(0, 0, 1.0), (0, 1, 1.0)], vec![]))
+        }
+        fn hessian(
+            &self,
+            _z: &[f64],
+            sigma: f64,
+            _lambda: &[f64],
+            _mu: &[f64],
+        ) -> Option<Result<Triplets, String>> {
+            Some(Ok(vec![(0, 0, 2.0 * sigma), (1, 1, 2.0 * sigma)]))
+        }
+    }
+
+    #[test]
+    fn a_failed_qp_shrinks_the_radius_and_the_solve_recovers() {
+        // Every QP with a radius above 0.3 fails: from the default radius 1 two failures
+        // (1 → 0.25) and then the solve must still reach the optimum.
+        let settings = NlpSettings::default();
+        let sol = with_qp_fault(|_, r| r > 0.3, || solve(&SmallQp, &[10.0, 10.0], &settings))
+            .expect("recovers after the failures");
+        assert!(
+            (sol.z[0] - 2.5).abs() < 1e-7 && (sol.z[1] + 1.5).abs() < 1e-7,
+            "{:?}",
+            sol.z
+        );
+        assert!((sol.objective - 0.5).abs() < 1e-7);
+        // Without faults the same optimum.
+        let clean = solve(&SmallQp, &[10.0, 10.0], &settings).unwrap();
+        assert!((clean.z[0] - sol.z[0]).abs() < 1e-7 && (clean.z[1] - sol.z[1]).abs() < 1e-7);
+    }
+
+    #[test]
+    fn persistent_qp_failures_return_the_last_accepted_iterate() {
+        let settings = NlpSettings::default();
+        let start = [10.0, 10.0];
+        // All QPs fail: the start comes back, after MAX_QP_FAILURES attempts.
+        let err = with_qp_fault(|_, _| true, || solve(&SmallQp, &start, &settings)).unwrap_err();
+        match err {
+            NlpError::Qp { iterations, z, .. } => {
+                assert_eq!(z, start.to_vec());
+                assert_eq!(iterations, MAX_QP_FAILURES - 1);
+            }
+            e => panic!("expected a QP error, got {e:?}"),
+        }
+        // Failures from the fourth QP on (the first steps are solved): the iterate
+        // returned is past the start and its merit below the start's.
+        let err = with_qp_fault(|k, _| k >= 3, || solve(&SmallQp, &start, &settings)).unwrap_err();
+        let NlpError::Qp { z, .. } = err else {
+            panic!("expected a QP error, got {err:?}");
+        };
+        assert_ne!(z, start.to_vec());
+        let merit = |z: &[f64]| SmallQp.objective(z).unwrap() + 10.0 * (z[0] + z[1] - 1.0).max(0.0);
+        assert!(merit(&z) < merit(&start), "{z:?}");
+    }
 
     /// `convexify` of a dense symmetric matrix through its upper-triangle triplets.
     fn convexify_dense(b: &DMatrix<f64>, floor: f64) -> DMatrix<f64> {

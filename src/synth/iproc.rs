@@ -1251,7 +1251,8 @@ fn minimize(
         Ok(sol) => Some(sol.z),
         Err(NlpError::IterationLimit { z, .. })
         | Err(NlpError::NoProgress { z, .. })
-        | Err(NlpError::Stalled { z, .. }) => Some(z),
+        | Err(NlpError::Stalled { z, .. })
+        | Err(NlpError::Qp { z, .. }) => Some(z),
         Err(_) => None,
     };
     if let Some(z) = candidate {

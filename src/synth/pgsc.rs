@@ -747,6 +747,15 @@ pub(crate) fn optimize(
             Err(NlpError::Stalled { iterations, z, .. }) => {
                 (z[..np].to_vec(), iterations, "stalled".to_string())
             }
+            Err(NlpError::Qp {
+                iterations,
+                z,
+                error,
+            }) => (
+                z[..np].to_vec(),
+                iterations,
+                format!("QP subproblem failed: {error}"),
+            ),
             Err(e) => (p0.to_vec(), 0, e.to_string()),
         };
     let (lo, hi) = nlp_problem.bounds();
