@@ -10,24 +10,49 @@
 use nalgebra::DMatrix;
 
 /// `(Φ, V)` for one step of length `delta` (Van Loan 1978): with
-/// `exp([[−A, S], [0, Aᵀ]] δ) = [[F₁₁, F₁₂], [0, F₂₂]]`, `Φ = F₂₂ᵀ` and `V = F₂₂ᵀ F₁₂`.
-/// `V` is symmetrized (the exact integral is symmetric; rounding is not).
+/// `exp([[−A, S], [0, Aᵀ]] h) = [[F₁₁, F₁₂], [0, F₂₂]]`, `Φ(h) = F₂₂ᵀ` and `V(h) = F₂₂ᵀ F₁₂`,
+/// on a substep `h = δ/2^k` with `‖A‖₁ h ≤ 1/2`, then doubled `k` times:
+/// `Φ(2h) = Φ(h)²`, `V(2h) = Φ(h) V(h) Φ(h)ᵀ + V(h)`.
+///
+/// The doubling is not in the thesis. On one long step `V = F₂₂ᵀ F₁₂` multiplies
+/// `F₁₂ ~ e^{‖A‖δ}` by `F₂₂ᵀ ~ e^{−‖A‖δ}` and loses about `e^{2‖A‖δ}·u` relative accuracy
+/// (space rendezvous, `‖A_cl‖ δ ≈ 13`: 3·10⁻⁴ between two exponential routines); with
+/// `‖A‖ h ≤ 1/2` both factors are O(1). `V` is symmetrized (the exact integral is symmetric;
+/// rounding is not).
 pub fn discretize_shape(
     a: &DMatrix<f64>,
     s: &DMatrix<f64>,
     delta: f64,
 ) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = a.nrows();
+    let k = doublings(a, delta);
+    let h = delta / f64::powi(2.0, k as i32);
     let mut m = DMatrix::zeros(2 * n, 2 * n);
-    m.view_mut((0, 0), (n, n)).copy_from(&(-a * delta));
-    m.view_mut((0, n), (n, n)).copy_from(&(s * delta));
-    m.view_mut((n, n), (n, n))
-        .copy_from(&(a.transpose() * delta));
+    m.view_mut((0, 0), (n, n)).copy_from(&(-a * h));
+    m.view_mut((0, n), (n, n)).copy_from(&(s * h));
+    m.view_mut((n, n), (n, n)).copy_from(&(a.transpose() * h));
     let f = m.exp();
-    let phi = f.view((n, n), (n, n)).transpose();
+    let mut phi: DMatrix<f64> = f.view((n, n), (n, n)).transpose();
     let v = &phi * f.view((0, n), (n, n));
-    let v = (&v + v.transpose()) * 0.5;
+    let mut v = (&v + v.transpose()) * 0.5;
+    for _ in 0..k {
+        let next = &phi * &v * phi.transpose() + &v;
+        v = (&next + next.transpose()) * 0.5;
+        phi = &phi * &phi;
+    }
     (phi, v)
+}
+
+/// Smallest `k` with `‖A‖₁ δ / 2^k ≤ 1/2` (at most 60).
+fn doublings(a: &DMatrix<f64>, delta: f64) -> u32 {
+    let norm = (0..a.ncols())
+        .map(|j| a.column(j).abs().sum())
+        .fold(0.0f64, f64::max)
+        * delta.abs();
+    if !norm.is_finite() || norm <= 0.5 {
+        return 0;
+    }
+    ((2.0 * norm).log2().ceil() as u32).min(60)
 }
 
 /// Directional derivatives `(dΦ, dV)` of [`discretize_shape`] in the direction `(dA, dS)`:
@@ -60,6 +85,8 @@ pub fn discretize_shape_derivatives(
     Vec<(DMatrix<f64>, DMatrix<f64>)>,
 ) {
     let n = a.nrows();
+    let k = doublings(a, delta);
+    let h = delta / f64::powi(2.0, k as i32);
     let block = |a: &DMatrix<f64>, s: &DMatrix<f64>| {
         let mut m = DMatrix::zeros(2 * n, 2 * n);
         m.view_mut((0, 0), (n, n)).copy_from(&(-a));
@@ -68,20 +95,34 @@ pub fn discretize_shape_derivatives(
         m
     };
     let blocks: Vec<DMatrix<f64>> = directions.iter().map(|(da, ds)| block(da, ds)).collect();
-    let (f, dfs) = crate::optim::expm::exp_frechet_many(&block(a, s), &blocks, delta);
-    let f22t = f.view((n, n), (n, n)).transpose();
+    let (f, dfs) = crate::optim::expm::exp_frechet_many(&block(a, s), &blocks, h);
+    let mut phi: DMatrix<f64> = f.view((n, n), (n, n)).transpose();
     let f12 = f.view((0, n), (n, n));
-    let v = &f22t * f12;
-    let v = (&v + v.transpose()) * 0.5;
-    let derivatives = dfs
+    let v = &phi * f12;
+    let mut v = (&v + v.transpose()) * 0.5;
+    let mut derivatives: Vec<(DMatrix<f64>, DMatrix<f64>)> = dfs
         .iter()
         .map(|df| {
             let df22t = df.view((n, n), (n, n)).transpose();
-            let dv = &df22t * f12 + &f22t * df.view((0, n), (n, n));
+            let dv = &df22t * f12 + &phi * df.view((0, n), (n, n));
             (df22t, (&dv + dv.transpose()) * 0.5)
         })
         .collect();
-    (f22t, v, derivatives)
+    // Doubling as in [`discretize_shape`], differentiated: dΦ(2h) = dΦ Φ + Φ dΦ,
+    // dV(2h) = dΦ V Φᵀ + Φ dV Φᵀ + Φ V dΦᵀ + dV.
+    for _ in 0..k {
+        for (dphi, dv) in derivatives.iter_mut() {
+            let t = &*dphi * &v * phi.transpose();
+            let next_dv = &t + t.transpose() + &phi * &*dv * phi.transpose() + &*dv;
+            let next_dphi = &*dphi * &phi + &phi * &*dphi;
+            *dv = (&next_dv + next_dv.transpose()) * 0.5;
+            *dphi = next_dphi;
+        }
+        let next = &phi * &v * phi.transpose() + &v;
+        v = (&next + next.transpose()) * 0.5;
+        phi = &phi * &phi;
+    }
+    (phi, v, derivatives)
 }
 
 /// The shape matrices `D(kδ)`, `k = 0 … steps.len()`, from `D(0) = d0` under the closed loops
@@ -141,6 +182,46 @@ mod tests {
             (&dv - &fd_v).amax() < 1e-7 * (1.0 + fd_v.amax()),
             "{dv} {fd_v}"
         );
+    }
+
+    /// Long steps of a fast loop (`|a| δ` up to 60): the doubled Van Loan step keeps `V` exact
+    /// to rounding (a single step of the block loses ~e^{2|a|δ}·u), and the value and
+    /// derivative routines agree.
+    #[test]
+    fn long_steps_of_fast_loops_stay_accurate() {
+        for (a, delta) in [(-20.0, 2.0), (-5.0, 12.0), (-0.3, 40.0), (-60.0, 1.0)] {
+            let s = 0.7;
+            let (phi, v) = discretize_shape(
+                &DMatrix::from_element(1, 1, a),
+                &DMatrix::from_element(1, 1, s),
+                delta,
+            );
+            let exact = s * ((2.0 * a * delta).exp() - 1.0) / (2.0 * a);
+            assert!(
+                (v[(0, 0)] - exact).abs() <= 1e-13 * exact,
+                "a {a} δ {delta}: {v} vs {exact}"
+            );
+            let phi_exact = (a * delta).exp();
+            assert!(
+                (phi[(0, 0)] - phi_exact).abs() <= 1e-12 * phi_exact + 1e-300,
+                "{phi}"
+            );
+        }
+        let mut rng = SplitMix64::new(9);
+        let mut r = |n: usize, m: usize| DMatrix::from_fn(n, m, |_, _| rng.uniform_in(-1.0, 1.0));
+        let a = r(3, 3) * 6.0 - DMatrix::identity(3, 3) * 15.0;
+        let g = r(3, 2);
+        let s = &g * g.transpose();
+        let delta = 3.0;
+        let (phi, v) = discretize_shape(&a, &s, delta);
+        let (phi2, v2, d) =
+            discretize_shape_derivatives(&a, &s, &[(r(3, 3), r(3, 3) * 0.0)], delta);
+        assert!((&phi - &phi2).amax() <= 1e-14 && (&v - &v2).amax() <= 1e-14 * v.amax());
+        // Lyapunov identity of the integral: A V + V Aᵀ = Φ S Φᵀ − S.
+        let lhs = &a * &v + &v * a.transpose();
+        let rhs = &phi * &s * phi.transpose() - &s;
+        assert!((&lhs - &rhs).amax() <= 1e-12 * s.amax(), "{lhs} {rhs}");
+        assert_eq!(d.len(), 1);
     }
 
     #[test]

@@ -1246,7 +1246,15 @@ fn minimize(
         Err(_) => return Some((zero, model.theta_bar.clone(), start, start)),
     };
     let mut monitor = |_: usize, _: f64| !cancel.is_cancelled();
-    let candidate = match nlp::solve_monitored(&model.nlp, &z0, settings, &mut monitor) {
+    // The NLP's progress stop compares the merit's fall with `tol · (1 + |merit|)`; J̃ is often
+    // ≪ 1 (space rendezvous 0.25), where that is 1 % of 1, not of J̃ (it stopped the first
+    // model solve there after 9 iterations: verified csize 0.1623 against 0.1612 with the
+    // scaled stop). Scaled here to `tol · |J̃(z̄)|`.
+    let settings = nlp::NlpSettings {
+        progress_tolerance: settings.progress_tolerance * start.abs() / (1.0 + start.abs()),
+        ..settings.clone()
+    };
+    let candidate = match nlp::solve_monitored(&model.nlp, &z0, &settings, &mut monitor) {
         Err(NlpError::Interrupted { .. }) => return None,
         Ok(sol) => Some(sol.z),
         Err(NlpError::IterationLimit { z, .. })
