@@ -985,6 +985,33 @@ mod tests {
     }
 
     #[test]
+    fn the_penalty_stays_when_the_trust_region_binds() {
+        // From (100, 100) the linearized z₀ + z₁ ≤ 1 needs a step of 199 against a radius of 1:
+        // the elastic variable stays active at every ν, so the old rule re-solved the first QP
+        // at ν = 10, 100, …, 10¹⁰ (10 solves). Now: ν and 10ν, then the radius governs.
+        let radii = std::rc::Rc::new(RefCell::new(Vec::new()));
+        let seen = radii.clone();
+        let sol = with_qp_fault(
+            move |_, r| {
+                seen.borrow_mut().push(r);
+                false
+            },
+            || solve(&SmallQp, &[100.0, 100.0], &NlpSettings::default()),
+        )
+        .expect("converges");
+        assert!(
+            (sol.z[0] - 2.5).abs() < 1e-7 && (sol.z[1] + 1.5).abs() < 1e-7,
+            "{:?}",
+            sol.z
+        );
+        let first = radii.borrow().iter().filter(|&&r| r == 1.0).count();
+        assert!(
+            (2..=3).contains(&first),
+            "{first} QP solves at the first radius"
+        );
+    }
+
+    #[test]
     fn persistent_qp_failures_return_the_last_accepted_iterate() {
         let settings = NlpSettings::default();
         let start = [10.0, 10.0];
