@@ -559,15 +559,20 @@ fn solve_qp(
     })
 }
 
-/// `∇fᵀd + ½dᵀBd + ν(‖(g0 + J_g d)⁺‖₁ + ‖h0 + J_h d‖₁)`.
-fn penalty_model(pt: &Point, g0: &[f64], h0: &[f64], b: &Curvature, nu: f64, d: &[f64]) -> f64 {
-    let lin: f64 = pt.grad.iter().zip(d).map(|(g, x)| g * x).sum();
-    let quad = 0.5 * b.quadratic_form(d);
+/// `‖(g0 + J_g d)⁺‖₁ + ‖h0 + J_h d‖₁`: the ℓ1 violation of the linearized constraints.
+fn linearized_violation(pt: &Point, g0: &[f64], h0: &[f64], d: &[f64]) -> f64 {
     let jg = j_times(&pt.jg, d, g0.len());
     let jh = j_times(&pt.jh, d, h0.len());
     let gl: Vec<f64> = g0.iter().zip(&jg).map(|(a, b)| a + b).collect();
     let hl: Vec<f64> = h0.iter().zip(&jh).map(|(a, b)| a + b).collect();
-    lin + quad + nu * l1_violation(&gl, &hl)
+    l1_violation(&gl, &hl)
+}
+
+/// `∇fᵀd + ½dᵀBd + ν(‖(g0 + J_g d)⁺‖₁ + ‖h0 + J_h d‖₁)`.
+fn penalty_model(pt: &Point, g0: &[f64], h0: &[f64], b: &Curvature, nu: f64, d: &[f64]) -> f64 {
+    let lin: f64 = pt.grad.iter().zip(d).map(|(g, x)| g * x).sum();
+    let quad = 0.5 * b.quadratic_form(d);
+    lin + quad + nu * linearized_violation(pt, g0, h0, d)
 }
 
 /// Solves the problem from `z0`.
@@ -663,13 +668,6 @@ pub fn solve_monitored(
         // linearized violation at 10ν): raising it then only worsens the QP's scaling (the
         // space-rendezvous model NLP went from ν = 10⁴ to 10⁹ in one iteration at radius
         // 3·10⁻⁵ and Clarabel reported the bounded QP unbounded).
-        let linearized_violation = |d: &[f64]| {
-            let jg = j_times(&pt.jg, d, mg);
-            let jh = j_times(&pt.jh, d, mh);
-            let gl: Vec<f64> = pt.g.iter().zip(&jg).map(|(a, b)| a + b).collect();
-            let hl: Vec<f64> = pt.h.iter().zip(&jh).map(|(a, b)| a + b).collect();
-            l1_violation(&gl, &hl)
-        };
         let at_radius = |d: &[f64]| d.iter().fold(0.0f64, |m, v| m.max(v.abs())) >= 0.99 * radius;
         let qp = match solve_qp(&pt, &pt.g, &pt.h, &b, nu, radius, &lo, &hi, &settings.qp) {
             Err(e) => Err(e),
@@ -690,7 +688,8 @@ pub fn solve_monitored(
                 };
                 if at_radius(&s.d)
                     && at_radius(&s_up.d)
-                    && linearized_violation(&s_up.d) > 0.9 * linearized_violation(&s.d)
+                    && linearized_violation(&pt, &pt.g, &pt.h, &s_up.d)
+                        > 0.9 * linearized_violation(&pt, &pt.g, &pt.h, &s.d)
                 {
                     break Ok(s);
                 }
@@ -764,14 +763,7 @@ pub fn solve_monitored(
         }
         if nu >= settings.max_penalty && viol > settings.tolerance {
             // Linearized constraints cannot be satisfied even at the largest penalty.
-            let lin_viol = {
-                let jg = j_times(&pt.jg, &step.d, mg);
-                let jh = j_times(&pt.jh, &step.d, mh);
-                let gl: Vec<f64> = pt.g.iter().zip(&jg).map(|(a, b)| a + b).collect();
-                let hl: Vec<f64> = pt.h.iter().zip(&jh).map(|(a, b)| a + b).collect();
-                l1_violation(&gl, &hl)
-            };
-            if lin_viol >= 0.999 * viol {
+            if linearized_violation(&pt, &pt.g, &pt.h, &step.d) >= 0.999 * viol {
                 return Err(NlpError::LocallyInfeasible {
                     violation: violation(&pt.g, &pt.h),
                     z: pt.z,

@@ -36,11 +36,15 @@ pub fn discretize_shape(
     let v = &phi * f.view((0, n), (n, n));
     let mut v = (&v + v.transpose()) * 0.5;
     for _ in 0..k {
-        let next = &phi * &v * phi.transpose() + &v;
-        v = (&next + next.transpose()) * 0.5;
-        phi = &phi * &phi;
+        (phi, v) = doubled(&phi, &v);
     }
     (phi, v)
+}
+
+/// `(Φ(2h), V(2h)) = (Φ², Φ V Φᵀ + V)`, `V` symmetrized.
+fn doubled(phi: &DMatrix<f64>, v: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let next = phi * v * phi.transpose() + v;
+    (phi * phi, (&next + next.transpose()) * 0.5)
 }
 
 /// Smallest `k` with `‖A‖₁ δ / 2^k ≤ 1/2` (at most 60).
@@ -118,9 +122,7 @@ pub fn discretize_shape_derivatives(
             *dv = (&next_dv + next_dv.transpose()) * 0.5;
             *dphi = next_dphi;
         }
-        let next = &phi * &v * phi.transpose() + &v;
-        v = (&next + next.transpose()) * 0.5;
-        phi = &phi * &phi;
+        (phi, v) = doubled(&phi, &v);
     }
     (phi, v, derivatives)
 }
