@@ -14,8 +14,13 @@
 //!   η = 1 and cannot resolve weights below 1.
 //! - **Linearization points.** The gains and the deviation model are linearized along the
 //!   simulated centre trajectory of `x_ff` (β = 0, the law's input at β = 0), not along the
-//!   enclosure centres of `R̃_xff`; the deviation model is frozen at `P̄` within an iteration
-//!   (its `P`-dependence through `A(P), B(P)` is dropped: derivatives in θ only).
+//!   enclosure centres of `R̃_xff`; the deviation shapes are frozen at `P̄` within an iteration
+//!   (their `P`-dependence through `A(P), B(P)` is dropped: derivatives in θ only).
+//! - **Secants in `P`.** Each deviation term gets `g·(P − P̄)`, `g` from Broyden's update on the
+//!   verified runs (`deviation_secants`). On the car, re-linearizing the shapes along
+//!   `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified ones
+//!   move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
+//!   feedforward spread, zonotope reductions), so it is measured rather than derived.
 //! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
 //!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
 //!   deviation anchor; so `J̃(z̄) = J(z̄)` holds exactly (tested).
@@ -83,6 +88,11 @@ pub struct IprocSettings {
     /// Thm. 6.1's separate errors for γ and η (one extra closed loop per iteration at
     /// `(P̂, Q̄, R̄)`); `false`: the simplification `e_Δ,γ = e_Δ,η = |J̃_Δx(ẑ) − J(ẑ)|`.
     pub separate_errors: bool,
+    /// Secant (Broyden) estimates of the deviation terms' dependence on `P`, learned from the
+    /// verified runs at `(P̂, Q̄, R̄)` and added to the model as `g·(P − P̄)` (zero at the
+    /// anchor). The thesis' model has no `P`-dependence in the deviation part; see the module
+    /// documentation. `false`: the thesis' model.
+    pub deviation_secants: bool,
     /// The model's `|e(P)|` of smallest `P`-dependence are frozen at the anchor while their
     /// dependences sum to at most this share of the total, per objective set and constraint
     /// row (the model stays exact at the anchor; elsewhere it is off by at most this share of
@@ -109,6 +119,7 @@ impl Default for IprocSettings {
             model_tolerance: 0.1,
             model_tolerance_max: 1.0,
             separate_errors: true,
+            deviation_secants: true,
             model_drop_tolerance: 1e-8,
             threads: 0,
         }
@@ -540,6 +551,62 @@ impl Context<'_> {
         objective + self.o.feedback.sigma * penalty
     }
 
+    /// The value of the deviation term `key` (direction `dir`) in the verified `parts`, as the
+    /// model's anchors are taken in [`Self::build_model`].
+    fn term_actual(&self, key: TermKey, dir: &DVector<f64>, parts: &Parts) -> Option<f64> {
+        let in_substep = |k: usize| {
+            parts
+                .intervals
+                .iter()
+                .filter(move |s| self.substep_of(s.mid) == k)
+        };
+        match key {
+            TermKey::Objective { .. } | TermKey::Final { .. } => Some(support(&parts.dev_end, dir)),
+            TermKey::Input { substep, .. } => in_substep(substep)
+                .map(|s| support(&s.dev_input, dir))
+                .reduce(f64::max),
+            TermKey::State { substep, .. } => in_substep(substep)
+                .map(|s| {
+                    (
+                        support(&s.ff, dir) + support(&s.dev, dir),
+                        support(&s.dev, dir),
+                    )
+                })
+                .reduce(|a, b| if b.0 > a.0 { b } else { a })
+                .map(|(_, dev)| dev),
+        }
+    }
+
+    /// Broyden's update of the secants from the verified run `run` at `(P, θ)` against the
+    /// model anchored at `p_bar`: `g ← g + (ρ(run) − ρ̃(P, θ)) ΔP / ‖ΔP‖²`, so the model is
+    /// exact along the measured `ΔP` and unchanged across it.
+    fn update_secants(
+        &self,
+        secants: &mut Secants,
+        model: &IprocNlp,
+        p_bar: &[f64],
+        run: &Evaluation,
+        theta: &[f64],
+    ) -> Result<(), String> {
+        let dp = DVector::from_iterator(p_bar.len(), run.p.iter().zip(p_bar).map(|(p, pb)| p - pb));
+        let norm2 = dp.norm_squared();
+        if norm2 == 0.0 {
+            return Ok(());
+        }
+        let predicted = model.term_values(theta)?.values;
+        for (t, term) in model.rows.terms.iter().enumerate() {
+            let Some(actual) = self.term_actual(term.key, &term.dir, &run.parts) else {
+                continue;
+            };
+            let g = secants
+                .entry(term.key)
+                .or_insert_with(|| DVector::zeros(dp.len()));
+            let error = actual - (predicted[t] + g.dot(&dp));
+            g.axpy(error / norm2, &dp, 1.0);
+        }
+        Ok(())
+    }
+
     /// `m_d`-substep of a time.
     fn substep_of(&self, t: f64) -> usize {
         ((t / (self.tc / self.md as f64)) as usize).min(self.mc * self.md - 1)
@@ -577,7 +644,13 @@ impl Context<'_> {
     }
 
     /// The trust-region subproblem (6.50) at `bar` with radii `γ`, `η`.
-    fn build_model(&self, bar: &Evaluation, gamma: f64, eta: f64) -> Result<LocalModel, String> {
+    fn build_model(
+        &self,
+        bar: &Evaluation,
+        gamma: f64,
+        eta: f64,
+        secants: &Secants,
+    ) -> Result<LocalModel, String> {
         let (nx, mc, md) = (self.nx(), self.mc, self.md);
         let po = &self.o.pgsc;
         let degree = po
@@ -618,14 +691,22 @@ impl Context<'_> {
         let shapes = deviation.shapes(&q, &r, false)?;
         let regularization = 1e-12 * self.w_shape.trace().max(1.0);
         let mut rows = ModelRows::default();
-        let mut add_term = |kind: TermKind, substep: usize, dir: DVector<f64>, anchor: f64| {
+        let mut slopes = Vec::new();
+        let mut add_term = |key: TermKey, substep: usize, dir: DVector<f64>, anchor: f64| {
+            let kind = match key {
+                TermKey::Input { .. } => TermKind::Input,
+                _ => TermKind::State,
+            };
             let shape = match kind {
                 TermKind::State => &shapes.state[substep],
                 TermKind::Input => &shapes.input[substep],
             };
             let (rho_bar, _) = support_with_gradient(shape, &[], &dir, regularization);
+            // ρ̃ += g·(P − P̄) = (2γ g)·M.
+            slopes.push(secants.get(&key).map(|g| g * scale));
             rows.terms.push(SmoothTerm {
                 kind,
+                key,
                 substep,
                 dir,
                 anchor,
@@ -643,12 +724,23 @@ impl Context<'_> {
         for i in 0..nx {
             let e = DVector::from_fn(nx, |k, _| if k == i { 1.0 } else { 0.0 });
             let plus = add_term(
-                TermKind::State,
+                TermKey::Objective {
+                    axis: i,
+                    negative: false,
+                },
                 last,
                 e.clone(),
                 support(&parts.dev_end, &e),
             );
-            let minus = add_term(TermKind::State, last, -&e, support(&parts.dev_end, &-&e));
+            let minus = add_term(
+                TermKey::Objective {
+                    axis: i,
+                    negative: true,
+                },
+                last,
+                -&e,
+                support(&parts.dev_end, &-&e),
+            );
             objective_terms.push((plus, minus));
         }
         let mut row_terms: Vec<(usize, usize)> = Vec::new();
@@ -674,7 +766,7 @@ impl Context<'_> {
                         .iter()
                         .map(|&i| support(&parts.intervals[i].dev_input, &l))
                         .fold(f64::NEG_INFINITY, f64::max);
-                    let t = add_term(TermKind::Input, k, l, a);
+                    let t = add_term(TermKey::Input { substep: k, row }, k, l, a);
                     row_terms.push((start + row, t));
                     u_rows.push(ModelRow {
                         interval: j,
@@ -718,7 +810,7 @@ impl Context<'_> {
                     for (idx, &row) in rows_here.iter().enumerate() {
                         let l = row_of(x, row);
                         let a = support(&s.dev, &l);
-                        let t = add_term(TermKind::State, k, l, a);
+                        let t = add_term(TermKey::State { substep: k, row }, k, l, a);
                         row_terms.push((start + idx, t));
                         x_rows.push(ModelRow {
                             interval: k / md,
@@ -738,7 +830,7 @@ impl Context<'_> {
             for row in 0..xf.num_constraints() {
                 let l = row_of(xf, row);
                 let a = support(&parts.dev_end, &l);
-                let t = add_term(TermKind::State, last, l, a);
+                let t = add_term(TermKey::Final { row }, last, l, a);
                 row_terms.push((start + row, t));
                 xf_rows.push(ModelRow {
                     interval: mc - 1,
@@ -784,6 +876,7 @@ impl Context<'_> {
             row_terms,
             regularization,
             theta_bounds: (theta_lo, theta_hi),
+            slopes,
             nx,
             tc: self.tc,
             step_budget: STEP_BUDGET_SHARE
@@ -819,12 +912,29 @@ enum TermKind {
 #[derive(Debug, Clone)]
 struct SmoothTerm {
     kind: TermKind,
+    key: TermKey,
     substep: usize,
     dir: DVector<f64>,
     anchor: f64,
     chi: f64,
     rho_bar: f64,
 }
+
+/// What a deviation term bounds, the same across iterations (the key of its secant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum TermKey {
+    /// `ρ_Δx(±e_i, t_f)` of the objective (`negative`: −e_i).
+    Objective { axis: usize, negative: bool },
+    /// `ρ(l_r, K Z_Δx ⊕ K E_ε)` of U-row `row`, largest over the reach intervals of a substep.
+    Input { substep: usize, row: usize },
+    /// `ρ(l_r, Z_Δx)` of X-row `row` at the substep's binding reach interval.
+    State { substep: usize, row: usize },
+    /// `ρ(l_r, Z_Δx(t_f))` of X_f-row `row`.
+    Final { row: usize },
+}
+
+/// Secant estimates `∂ρ̃/∂P` of the deviation terms (see `IprocSettings::deviation_secants`).
+type Secants = std::collections::BTreeMap<TermKey, DVector<f64>>;
 
 /// A constraint row of the model: H-row `row` at `m_d`-substep `substep` of interval
 /// `interval`, with its deviation term.
@@ -865,6 +975,8 @@ struct IprocNlp {
     row_terms: Vec<(usize, usize)>,
     regularization: f64,
     theta_bounds: (Vec<f64>, Vec<f64>),
+    /// Per term, its secant slope in `M` (`2γ g`), if any.
+    slopes: Vec<Option<DVector<f64>>>,
     nx: usize,
     /// `t_c Σ_k |A_cl,ik(θ)| ≤ step_budget` for every interval and row `i`: the closed loop
     /// is only run with `⌈t_c ‖A + BK‖∞⌉ ≤ max_reach_steps_per_substep` steps
@@ -894,6 +1006,10 @@ impl IprocNlp {
     }
     fn base_ineq(&self) -> usize {
         self.base.num_ineq()
+    }
+    /// Length of `M`.
+    fn np(&self) -> usize {
+        self.base.num_params()
     }
     fn budget_rows(&self) -> usize {
         self.deviation.gain_systems.len() * self.nx
@@ -950,6 +1066,17 @@ impl IprocNlp {
         Ok(v)
     }
 
+    /// The deviation terms at `(M, θ)`: [`Self::term_values`] plus the secant parts.
+    fn terms_at(&self, m: &[f64], theta: &[f64]) -> Result<TermValues, String> {
+        let mut v = self.term_values(theta)?;
+        for (value, slope) in v.values.iter_mut().zip(&self.slopes) {
+            if let Some(g) = slope {
+                *value += g.iter().zip(m).map(|(a, b)| a * b).sum::<f64>();
+            }
+        }
+        Ok(v)
+    }
+
     /// The smallest feasible `[M; t; s; θ; y]` at `(M, θ)`.
     fn lift(&self, m: &[f64], theta: &[f64]) -> Result<Vec<f64>, String> {
         let nb = self.nb();
@@ -960,7 +1087,7 @@ impl IprocNlp {
             *v = 0.0;
         }
         let (g, _) = self.base.constraints(&z)?;
-        let v = self.term_values(theta)?;
+        let v = self.terms_at(m, theta)?;
         let mut g_rows: Vec<f64> = g[2 * nt..].to_vec();
         for &(row, t) in &self.row_terms {
             g_rows[row] += v.values[t];
@@ -1052,7 +1179,7 @@ impl NlpProblem for IprocNlp {
     fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
         let (nb, nth) = (self.nb(), self.n_theta());
         let (mut g, _) = self.base.constraints(&z[..nb])?;
-        let v = self.term_values(&z[nb..nb + nth])?;
+        let v = self.terms_at(&z[..self.np()], &z[nb..nb + nth])?;
         let offset = 2 * self.base.num_abs_terms();
         for &(row, t) in &self.row_terms {
             g[offset + row] += v.values[t];
@@ -1070,10 +1197,16 @@ impl NlpProblem for IprocNlp {
         let (mut j, _) = self.base.jacobians(&z[..nb])?;
         let v = self.term_values(&z[nb..nb + nth])?;
         let offset = 2 * self.base.num_abs_terms();
+        let slope = |j: &mut Triplets, row: usize, t: usize| {
+            if let Some(g) = &self.slopes[t] {
+                j.extend(g.iter().enumerate().map(|(k, d)| (row, k, *d)));
+            }
+        };
         for &(row, t) in &self.row_terms {
             for (a, d) in v.gradients[t].iter().enumerate() {
                 j.push((offset + row, nb + a, *d));
             }
+            slope(&mut j, offset + row, t);
         }
         let first = self.base_ineq();
         for (i, &(pa, pb)) in self.rows.objective.iter().enumerate() {
@@ -1082,6 +1215,7 @@ impl NlpProblem for IprocNlp {
                 for (a, d) in v.gradients[t].iter().enumerate() {
                     j.push((row, nb + a, *d));
                 }
+                slope(&mut j, row, t);
                 j.push((row, nb + nth + i, -1.0));
             }
         }
@@ -1170,9 +1304,10 @@ impl LocalModel {
         &self,
         ctx: &Context,
         ff: &Parts,
+        m: &[f64],
         theta: &[f64],
     ) -> Result<f64, String> {
-        let v = self.nlp.term_values(theta)?.values;
+        let v = self.nlp.terms_at(m, theta)?.values;
         let rows = &self.nlp.rows;
         let target = &ctx.p.target;
         let mut j = (ff.ff_end.center() - target).abs().sum()
@@ -1422,6 +1557,7 @@ pub fn iproc_with(
     };
     let rule = s.radius_rule();
     let (mut gamma, mut eta) = (s.initial_gamma, s.initial_eta);
+    let mut secants = Secants::new();
     for iteration in 1..=s.max_iterations {
         if hooks.cancel.is_cancelled() {
             return Err(cancelled());
@@ -1449,7 +1585,7 @@ pub fn iproc_with(
         };
         hooks.report("parameterized_set", 0, 1);
         let clock = std::time::Instant::now();
-        let model = ctx.build_model(&bar, gamma, eta);
+        let model = ctx.build_model(&bar, gamma, eta, &secants);
         history.seconds_param_reach += clock.elapsed().as_secs_f64();
         let model = match model {
             Ok(m) => m,
@@ -1530,14 +1666,14 @@ pub fn iproc_with(
         it.actual_decrease = Some(bar.cost - hat.cost);
         // Thm. 6.1's errors.
         let j_dx_hat = model
-            .cost_with_verified_feedforward(&ctx, &hat.parts, &theta_hat)
+            .cost_with_verified_feedforward(&ctx, &hat.parts, &m_hat, &theta_hat)
             .unwrap_or(f64::INFINITY);
         let e_ff = (predicted - j_dx_hat).abs();
         let (e_dg, e_de) = match &extra {
             Some(Ok(x)) => {
                 it.cost_feedforward_only = Some(x.cost);
                 let j_dx_x = model
-                    .cost_with_verified_feedforward(&ctx, &x.parts, &bar.theta)
+                    .cost_with_verified_feedforward(&ctx, &x.parts, &m_hat, &bar.theta)
                     .unwrap_or(f64::INFINITY);
                 (
                     Some((j_dx_x - x.cost).abs()),
@@ -1569,6 +1705,15 @@ pub fn iproc_with(
             deviation_gamma: e_dg,
             deviation_eta: e_de,
         });
+        if s.deviation_secants {
+            // The P-only run if there is one (at θ̄), else ẑ's.
+            let (run, theta_run) = match &extra {
+                Some(Ok(x)) => (x, &bar.theta),
+                _ => (&hat, &theta_hat),
+            };
+            ctx.update_secants(&mut secants, &model.nlp, &bar.p, run, theta_run)
+                .map_err(GscError::Invalid)?;
+        }
         // Accept the best verified candidate that lowers J.
         let mut candidate = hat;
         let mut outcome = IterationOutcome::Accepted;
@@ -1708,6 +1853,68 @@ mod tests {
         assert_eq!(g, 0.125);
     }
 
+    /// Broyden's update makes the model's deviation terms exact at the measured run
+    /// (`ρ̃(P̂, θ̄) = ρ(P̂, θ̄)` on verified sets) and leaves them unchanged across `ΔP`.
+    #[test]
+    fn secants_reproduce_the_measured_run_and_nothing_across_it() {
+        let (p, o) = two_tanks();
+        let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let ctx = &st.ctx;
+        let theta = vec![0.1, 0.2];
+        let cancel = Cancel::new();
+        let bar = ctx.evaluate(&st.p0, &theta, &cancel).unwrap();
+        let gamma = 0.25;
+        let plain = ctx.build_model(&bar, gamma, 0.5, &Secants::new()).unwrap();
+        let np = bar.p.len();
+        // A step of the feedforward parameters only (θ̄ kept), as the second run of Alg. 6.
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let m: Vec<f64> = (0..np).map(|_| rng.uniform_in(-0.05, 0.05)).collect();
+        let run = ctx
+            .evaluate(&plain.parameters(&m), &theta, &cancel)
+            .unwrap();
+        // The step as taken (P is clamped to [−1, 1]).
+        let m: Vec<f64> = run
+            .p
+            .iter()
+            .zip(&bar.p)
+            .map(|(p, pb)| (p - pb) / plain.scale)
+            .collect();
+        let mut secants = Secants::new();
+        ctx.update_secants(&mut secants, &plain.nlp, &bar.p, &run, &theta)
+            .unwrap();
+        let learned = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
+        let before = plain.nlp.terms_at(&m, &theta).unwrap().values;
+        let after = learned.nlp.terms_at(&m, &theta).unwrap().values;
+        let mut moved = 0;
+        for (t, term) in learned.nlp.rows.terms.iter().enumerate() {
+            let actual = ctx.term_actual(term.key, &term.dir, &run.parts).unwrap();
+            assert!(
+                (after[t] - actual).abs() <= 1e-9 * (1.0 + actual.abs()),
+                "{:?}: model {} after the update, verified {actual}",
+                term.key,
+                after[t]
+            );
+            if (before[t] - actual).abs() > 1e-6 * (1.0 + actual.abs()) {
+                moved += 1;
+            }
+        }
+        // The run's deviation sets differ from z̄'s, so the plain model missed some of them.
+        assert!(moved > 0);
+        // Across ΔP the secant adds nothing.
+        let dm = DVector::from_column_slice(&m);
+        let mut across = DVector::from_fn(np, |_, _| rng.uniform_in(-0.3, 0.3));
+        across -= &dm * (across.dot(&dm) / dm.norm_squared());
+        let a: Vec<f64> = across.iter().cloned().collect();
+        let before = plain.nlp.terms_at(&a, &theta).unwrap().values;
+        let after = learned.nlp.terms_at(&a, &theta).unwrap().values;
+        for (x, y) in before.iter().zip(&after) {
+            assert!((x - y).abs() <= 1e-9 * (1.0 + x.abs()));
+        }
+        // The model still equals J at the anchor.
+        let j0 = learned.nlp.penalized(&vec![0.0; np], &theta);
+        assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
+    }
+
     fn dense(t: &Triplets, rows: usize, cols: usize) -> DMatrix<f64> {
         let mut m = DMatrix::zeros(rows, cols);
         for &(i, j, v) in t {
@@ -1726,9 +1933,22 @@ mod tests {
         let ctx = &st.ctx;
         let theta0 = vec![0.1, 0.2];
         let bar = ctx.evaluate(&st.p0, &theta0, &Cancel::new()).unwrap();
-        let model = ctx.build_model(&bar, 0.5, 0.5).unwrap();
+        // Secants on every term, so their M-columns are checked too.
+        let plain = ctx.build_model(&bar, 0.5, 0.5, &Secants::new()).unwrap();
+        let np = plain.p_bar.len();
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let secants: Secants = plain
+            .nlp
+            .rows
+            .terms
+            .iter()
+            .map(|t| {
+                let g = DVector::from_fn(np, |_, _| rng.uniform_in(-0.5, 0.5));
+                (t.key, g)
+            })
+            .collect();
+        let model = ctx.build_model(&bar, 0.5, 0.5, &secants).unwrap();
         let nlp = &model.nlp;
-        let np = model.p_bar.len();
         let rows = &nlp.rows;
         assert!(!rows.input.is_empty() && !rows.state.is_empty() && !rows.final_rows.is_empty());
         let j0 = nlp.penalized(&vec![0.0; np], &bar.theta);
@@ -1740,14 +1960,13 @@ mod tests {
         // The model with verified feedforward sets at z̄ itself is J up to the time grid of
         // the X rows (per m_d-substep the largest feedforward support plus the anchor).
         let j_dx = model
-            .cost_with_verified_feedforward(ctx, &bar.parts, &bar.theta)
+            .cost_with_verified_feedforward(ctx, &bar.parts, &vec![0.0; np], &bar.theta)
             .unwrap();
         assert!(j_dx >= bar.cost - 1e-9 * bar.cost.abs().max(1.0));
 
         // A point inside the bounds, away from z̄.
         let (lo, hi) = nlp.bounds();
         let n = nlp.num_vars();
-        let mut rng = crate::rng::SplitMix64::new(5);
         let nb = nlp.nb();
         let z: Vec<f64> = (0..n)
             .map(|k| {
@@ -1787,6 +2006,19 @@ mod tests {
             zm[k] -= h;
             let fd = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
             assert!((fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()));
+        }
+        // The secant parts are linear in M with slope 2γ g.
+        let m_point = &z[..np];
+        let with = nlp.terms_at(m_point, &z[nb..nb + nlp.n_theta()]).unwrap();
+        let without = plain
+            .nlp
+            .terms_at(m_point, &z[nb..nb + nlp.n_theta()])
+            .unwrap();
+        for (t, term) in rows.terms.iter().enumerate() {
+            let expected =
+                secants[&term.key].dot(&DVector::from_column_slice(m_point)) * model.scale;
+            let got = with.values[t] - without.values[t];
+            assert!((got - expected).abs() <= 1e-12 * (1.0 + expected.abs()));
         }
         // The θ-block of the Lagrangian Hessian against differences of λᵀ∇g.
         let lambda: Vec<f64> = (0..m).map(|_| rng.uniform_in(0.0, 1.0)).collect();

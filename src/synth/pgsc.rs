@@ -521,6 +521,10 @@ impl ControllerNlp {
     fn nt(&self) -> usize {
         self.abs_weights.len()
     }
+    /// Number of parameters `M` (the first variables).
+    pub(crate) fn num_params(&self) -> usize {
+        self.np
+    }
     /// Number of epigraph variables `t` (the inequality rows `2m, 2m + 1` bound `|e_m|`).
     pub(crate) fn num_abs_terms(&self) -> usize {
         self.nt()
