@@ -232,17 +232,18 @@ fn iproc_options_are_validated() {
 }
 
 /// Thesis Table 6.1, space rendezvous (w an acceleration, api/models.md): iPROC is valid and
-/// below the thesis' ROC csize 0.19 (its iPROC: 0.15; ours 0.161), its history obeys Alg. 6,
-/// and 200 simulated runs stay in the sets and U. About 25 s in release; run with
+/// below the thesis' iPROC csize 0.15 (ours 0.082 with 800 reach steps per substep), its
+/// history obeys Alg. 6, and 200 simulated runs stay in the sets and U. About 45 s in
+/// release; run with
 /// `cargo test --release --test iproc -- --ignored` (`reachsynth bench synth` runs it too).
 #[test]
-#[ignore = "release only: ~25 s optimized, minutes in debug"]
+#[ignore = "release only: ~45 s optimized, minutes in debug"]
 fn space_rendezvous_benchmark_is_verified() {
     let p = example_problem("space_rendezvous_iproc");
     let doc = synthesize(&p).unwrap();
     assert!(doc.checks.valid, "{:?}", doc.checks);
     check_history(&doc);
-    assert!(doc.metrics.csize < 0.19, "csize {}", doc.metrics.csize);
+    assert!(doc.metrics.csize < 0.15, "csize {}", doc.metrics.csize);
     let report = verify(&doc, 200, 11).unwrap();
     assert!(report.violations.is_empty(), "{:?}", report.violations);
     assert!(report.worst_input_violation <= 0.0);

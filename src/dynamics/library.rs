@@ -131,8 +131,8 @@ fn car(name: &str) -> ModelSpec {
 /// §7.1): reachsynth adds `disturbance_scale · w` to the accelerations, with scale 1 (w in
 /// m/min²) by default. The spec's reconstruction, w on the thrust, is `disturbance_scale =
 /// thrust_scale/msc = 7.2`; under it the thesis' W = ±0.1 is a 0.72 m/min² disturbance and
-/// iPROC's verified csize stays far above the thesis' 0.15, while scale 1 comes close (0.161,
-/// api/models.md). `c/r_c³` as in the ARCH benchmark.
+/// iPROC's verified csize stays far above the thesis' 0.15, while scale 1 reaches it (0.161 with
+/// 400 reach steps per substep, 0.082 with 800; api/models.md). `c/r_c³` as in the ARCH benchmark.
 fn space_rendezvous() -> ModelSpec {
     ModelSpec {
         name: Some("space_rendezvous".into()),

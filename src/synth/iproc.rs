@@ -16,10 +16,11 @@
 //!   simulated centre trajectory of `x_ff` (β = 0, the law's input at β = 0), not along the
 //!   enclosure centres of `R̃_xff`; the deviation shapes are frozen at `P̄` within an iteration
 //!   (their `P`-dependence through `A(P), B(P)` is dropped: derivatives in θ only).
-//! - **Secants in `P`.** Each deviation term gets `g·(P − P̄)`, `g` from Broyden's update on the
-//!   verified runs (`deviation_secants`). On the car, re-linearizing the shapes along
-//!   `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified ones
-//!   move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
+//! - **Secants.** Each deviation term gets `g·(P − P̄) + h·(θ − θ̄)`, `g`, `h` from Broyden's
+//!   update on the verified runs (`deviation_secants`): `g` from the run at `(P̂, θ̄)`, `h` from
+//!   the change between the runs at `ẑ` and `(P̂, θ̄)`. On the car, re-linearizing the shapes
+//!   along `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified
+//!   ones move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
 //!   feedforward spread, zonotope reductions), so it is measured rather than derived.
 //! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
 //!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
@@ -577,9 +578,9 @@ impl Context<'_> {
         }
     }
 
-    /// Broyden's update of the secants from the verified run `run` at `(P, θ)` against the
-    /// model anchored at `p_bar`: `g ← g + (ρ(run) − ρ̃(P, θ)) ΔP / ‖ΔP‖²`, so the model is
-    /// exact along the measured `ΔP` and unchanged across it.
+    /// Broyden's update of the `P`-slopes from the verified run `run` at `(P, θ)` against the
+    /// model anchored at `p_bar` (its shapes at θ, without secants): the model becomes exact
+    /// along the measured `ΔP` and is unchanged across it.
     fn update_secants(
         &self,
         secants: &mut Secants,
@@ -589,20 +590,44 @@ impl Context<'_> {
         theta: &[f64],
     ) -> Result<(), String> {
         let dp = DVector::from_iterator(p_bar.len(), run.p.iter().zip(p_bar).map(|(p, pb)| p - pb));
-        let norm2 = dp.norm_squared();
-        if norm2 == 0.0 {
-            return Ok(());
-        }
         let predicted = model.term_values(theta)?.values;
         for (t, term) in model.rows.terms.iter().enumerate() {
-            let Some(actual) = self.term_actual(term.key, &term.dir, &run.parts) else {
+            if let Some(actual) = self.term_actual(term.key, &term.dir, &run.parts) {
+                broyden(&mut secants.p, term.key, &dp, actual - predicted[t]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Broyden's update of the θ-slopes from the runs `hat` at `(P̂, θ̂)` and `extra` at
+    /// `(P̂, θ̄)`: the verified change `ρ(hat) − ρ(extra)` against the shapes' change
+    /// `ρ̃(θ̂) − ρ̃(θ̄)` (the `P`-parts cancel).
+    fn update_theta_secants(
+        &self,
+        secants: &mut Secants,
+        model: &IprocNlp,
+        (hat, theta_hat): (&Evaluation, &[f64]),
+        (extra, theta_bar): (&Evaluation, &[f64]),
+    ) -> Result<(), String> {
+        let dtheta = DVector::from_iterator(
+            theta_hat.len(),
+            theta_hat.iter().zip(theta_bar).map(|(a, b)| a - b),
+        );
+        let at_hat = model.term_values(theta_hat)?.values;
+        let at_bar = model.term_values(theta_bar)?.values;
+        for (t, term) in model.rows.terms.iter().enumerate() {
+            let (Some(a), Some(b)) = (
+                self.term_actual(term.key, &term.dir, &hat.parts),
+                self.term_actual(term.key, &term.dir, &extra.parts),
+            ) else {
                 continue;
             };
-            let g = secants
-                .entry(term.key)
-                .or_insert_with(|| DVector::zeros(dp.len()));
-            let error = actual - (predicted[t] + g.dot(&dp));
-            g.axpy(error / norm2, &dp, 1.0);
+            broyden(
+                &mut secants.theta,
+                term.key,
+                &dtheta,
+                (a - b) - (at_hat[t] - at_bar[t]),
+            );
         }
         Ok(())
     }
@@ -692,20 +717,18 @@ impl Context<'_> {
         let regularization = 1e-12 * self.w_shape.trace().max(1.0);
         let mut rows = ModelRows::default();
         let mut slopes = Vec::new();
+        let mut theta_slopes = Vec::new();
         let mut add_term = |key: TermKey, substep: usize, dir: DVector<f64>, anchor: f64| {
-            let kind = match key {
-                TermKey::Input { .. } => TermKind::Input,
-                _ => TermKind::State,
-            };
-            let shape = match kind {
-                TermKind::State => &shapes.state[substep],
-                TermKind::Input => &shapes.input[substep],
+            let shape = if key.is_input() {
+                &shapes.input[substep]
+            } else {
+                &shapes.state[substep]
             };
             let (rho_bar, _) = support_with_gradient(shape, &[], &dir, regularization);
-            // ρ̃ += g·(P − P̄) = (2γ g)·M.
-            slopes.push(secants.get(&key).map(|g| g * scale));
+            // ρ̃ += g·(P − P̄) + h·(θ − θ̄) = (2γ g)·M + h·(θ − θ̄).
+            slopes.push(secants.p.get(&key).map(|g| g * scale));
+            theta_slopes.push(secants.theta.get(&key).cloned());
             rows.terms.push(SmoothTerm {
-                kind,
                 key,
                 substep,
                 dir,
@@ -877,6 +900,8 @@ impl Context<'_> {
             regularization,
             theta_bounds: (theta_lo, theta_hi),
             slopes,
+            theta_slopes,
+            theta_anchor: bar.theta.clone(),
             nx,
             tc: self.tc,
             step_budget: STEP_BUDGET_SHARE
@@ -901,17 +926,10 @@ fn law_zonotope(law: &PolyMap, ids: &[u64]) -> Result<Zonotope, crate::reach::Re
     Ok(super::gsc::replace_rows(&point, 0, &c, &terms)?.to_zonotope())
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum TermKind {
-    State,
-    Input,
-}
-
 /// `ρ̃(l, k, θ) = a + χ (ρ^{(E)}(l, k, θ) − ρ^{(E)}(l, k, θ̄))` (6.43) with `χ = a / ρ^{(E)}(l, k,
 /// θ̄)` and the verified anchor `a = ρ^{(Z)}(l, ·, z̄)`.
 #[derive(Debug, Clone)]
 struct SmoothTerm {
-    kind: TermKind,
     key: TermKey,
     substep: usize,
     dir: DVector<f64>,
@@ -933,8 +951,39 @@ enum TermKey {
     Final { row: usize },
 }
 
-/// Secant estimates `∂ρ̃/∂P` of the deviation terms (see `IprocSettings::deviation_secants`).
-type Secants = std::collections::BTreeMap<TermKey, DVector<f64>>;
+impl TermKey {
+    /// A term of `D_Δu` (the input shapes); the others are of `D_Δx`.
+    fn is_input(self) -> bool {
+        matches!(self, TermKey::Input { .. })
+    }
+}
+
+/// Secant estimates of the deviation terms' slopes (see `IprocSettings::deviation_secants`).
+#[derive(Debug, Clone, Default)]
+struct Secants {
+    /// `∂ρ/∂P`, from the runs at `(P̂, θ̄)`.
+    p: std::collections::BTreeMap<TermKey, DVector<f64>>,
+    /// `∂(ρ − ρ̃)/∂θ`, what the χ-scaled ellipsoids miss, from the pair of runs `(P̂, θ̂)`,
+    /// `(P̂, θ̄)`.
+    theta: std::collections::BTreeMap<TermKey, DVector<f64>>,
+}
+
+/// Broyden's rank-one update `g ← g + (measured − predicted − g·d) d / ‖d‖²` of the slope of
+/// `key` (zero if new): exact along `d`, unchanged across it.
+fn broyden(
+    slopes: &mut std::collections::BTreeMap<TermKey, DVector<f64>>,
+    key: TermKey,
+    d: &DVector<f64>,
+    residual: f64,
+) {
+    let norm2 = d.norm_squared();
+    if norm2 == 0.0 {
+        return;
+    }
+    let g = slopes.entry(key).or_insert_with(|| DVector::zeros(d.len()));
+    let error = residual - g.dot(d);
+    g.axpy(error / norm2, d, 1.0);
+}
 
 /// A constraint row of the model: H-row `row` at `m_d`-substep `substep` of interval
 /// `interval`, with its deviation term.
@@ -975,8 +1024,10 @@ struct IprocNlp {
     row_terms: Vec<(usize, usize)>,
     regularization: f64,
     theta_bounds: (Vec<f64>, Vec<f64>),
-    /// Per term, its secant slope in `M` (`2γ g`), if any.
+    /// Per term, its secant slopes in `M` (`2γ g`) and in θ (`h`, at `θ̄ = theta_anchor`).
     slopes: Vec<Option<DVector<f64>>>,
+    theta_slopes: Vec<Option<DVector<f64>>>,
+    theta_anchor: Vec<f64>,
     nx: usize,
     /// `t_c Σ_k |A_cl,ik(θ)| ≤ step_budget` for every interval and row `i`: the closed loop
     /// is only run with `⌈t_c ‖A + BK‖∞⌉ ≤ max_reach_steps_per_substep` steps
@@ -991,7 +1042,9 @@ struct IprocNlp {
 /// smoothing and the ceiling of the step rule).
 const STEP_BUDGET_SHARE: f64 = 0.99;
 
-/// `|x| ≈ √(x² + τ²)` in the step-budget rows.
+/// `|x| ≈ √(x² + τ²)` in the step-budget rows. (A relative τ = 1e-3 of the mean entry let the
+/// SQP slide along an active budget on the space rendezvous, stationarity 6e-4 → 4e-6 and
+/// csize 0.0824 → 0.0815, but made one of four car variants end invalid; kept absolute.)
 const BUDGET_SMOOTHING: f64 = 1e-9;
 
 /// Step of the central differences of the θ-block of the Hessian (decades).
@@ -1029,9 +1082,10 @@ impl IprocNlp {
         let mut values = Vec::with_capacity(self.rows.terms.len());
         let mut gradients = Vec::with_capacity(self.rows.terms.len());
         for t in &self.rows.terms {
-            let (shape, d_shape) = match t.kind {
-                TermKind::State => (&shapes.state[t.substep], &shapes.d_state[t.substep]),
-                TermKind::Input => (&shapes.input[t.substep], &shapes.d_input[t.substep]),
+            let (shape, d_shape) = if t.key.is_input() {
+                (&shapes.input[t.substep], &shapes.d_input[t.substep])
+            } else {
+                (&shapes.state[t.substep], &shapes.d_state[t.substep])
             };
             let (rho, grad) = support_with_gradient(shape, d_shape, &t.dir, self.regularization);
             values.push(t.anchor + t.chi * (rho - t.rho_bar));
@@ -1069,9 +1123,18 @@ impl IprocNlp {
     /// The deviation terms at `(M, θ)`: [`Self::term_values`] plus the secant parts.
     fn terms_at(&self, m: &[f64], theta: &[f64]) -> Result<TermValues, String> {
         let mut v = self.term_values(theta)?;
-        for (value, slope) in v.values.iter_mut().zip(&self.slopes) {
+        for (t, slope) in self.slopes.iter().enumerate() {
             if let Some(g) = slope {
-                *value += g.iter().zip(m).map(|(a, b)| a * b).sum::<f64>();
+                v.values[t] += g.iter().zip(m).map(|(a, b)| a * b).sum::<f64>();
+            }
+        }
+        for (t, slope) in self.theta_slopes.iter().enumerate() {
+            if let Some(h) = slope {
+                let d = theta.iter().zip(&self.theta_anchor).map(|(a, b)| a - b);
+                v.values[t] += h.iter().zip(d).map(|(a, b)| a * b).sum::<f64>();
+                for (g, hk) in v.gradients[t].iter_mut().zip(h.iter()) {
+                    *g += hk;
+                }
             }
         }
         Ok(v)
@@ -1195,7 +1258,7 @@ impl NlpProblem for IprocNlp {
     fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String> {
         let (nb, nth) = (self.nb(), self.n_theta());
         let (mut j, _) = self.base.jacobians(&z[..nb])?;
-        let v = self.term_values(&z[nb..nb + nth])?;
+        let v = self.terms_at(&z[..self.np()], &z[nb..nb + nth])?;
         let offset = 2 * self.base.num_abs_terms();
         let slope = |j: &mut Triplets, row: usize, t: usize| {
             if let Some(g) = &self.slopes[t] {
@@ -1557,7 +1620,7 @@ pub fn iproc_with(
     };
     let rule = s.radius_rule();
     let (mut gamma, mut eta) = (s.initial_gamma, s.initial_eta);
-    let mut secants = Secants::new();
+    let mut secants = Secants::default();
     for iteration in 1..=s.max_iterations {
         if hooks.cancel.is_cancelled() {
             return Err(cancelled());
@@ -1706,13 +1769,21 @@ pub fn iproc_with(
             deviation_eta: e_de,
         });
         if s.deviation_secants {
-            // The P-only run if there is one (at θ̄), else ẑ's.
-            let (run, theta_run) = match &extra {
-                Some(Ok(x)) => (x, &bar.theta),
-                _ => (&hat, &theta_hat),
+            // P from the P-only run if there is one (at θ̄), else from ẑ's; θ from the pair.
+            let updated = match &extra {
+                Some(Ok(x)) => ctx
+                    .update_secants(&mut secants, &model.nlp, &bar.p, x, &bar.theta)
+                    .and_then(|_| {
+                        ctx.update_theta_secants(
+                            &mut secants,
+                            &model.nlp,
+                            (&hat, &theta_hat),
+                            (x, &bar.theta),
+                        )
+                    }),
+                _ => ctx.update_secants(&mut secants, &model.nlp, &bar.p, &hat, &theta_hat),
             };
-            ctx.update_secants(&mut secants, &model.nlp, &bar.p, run, theta_run)
-                .map_err(GscError::Invalid)?;
+            updated.map_err(GscError::Invalid)?;
         }
         // Accept the best verified candidate that lowers J.
         let mut candidate = hat;
@@ -1854,7 +1925,8 @@ mod tests {
     }
 
     /// Broyden's update makes the model's deviation terms exact at the measured run
-    /// (`ρ̃(P̂, θ̄) = ρ(P̂, θ̄)` on verified sets) and leaves them unchanged across `ΔP`.
+    /// (`ρ̃(P̂, θ̄) = ρ(P̂, θ̄)` on verified sets) and leaves them unchanged across `ΔP`; the
+    /// θ-update makes the model's change from θ̄ to θ̂ the verified one.
     #[test]
     fn secants_reproduce_the_measured_run_and_nothing_across_it() {
         let (p, o) = two_tanks();
@@ -1864,7 +1936,9 @@ mod tests {
         let cancel = Cancel::new();
         let bar = ctx.evaluate(&st.p0, &theta, &cancel).unwrap();
         let gamma = 0.25;
-        let plain = ctx.build_model(&bar, gamma, 0.5, &Secants::new()).unwrap();
+        let plain = ctx
+            .build_model(&bar, gamma, 0.5, &Secants::default())
+            .unwrap();
         let np = bar.p.len();
         // A step of the feedforward parameters only (θ̄ kept), as the second run of Alg. 6.
         let mut rng = crate::rng::SplitMix64::new(11);
@@ -1879,7 +1953,7 @@ mod tests {
             .zip(&bar.p)
             .map(|(p, pb)| (p - pb) / plain.scale)
             .collect();
-        let mut secants = Secants::new();
+        let mut secants = Secants::default();
         ctx.update_secants(&mut secants, &plain.nlp, &bar.p, &run, &theta)
             .unwrap();
         let learned = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
@@ -1913,6 +1987,48 @@ mod tests {
         // The model still equals J at the anchor.
         let j0 = learned.nlp.penalized(&vec![0.0; np], &theta);
         assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
+
+        // θ: from the pair (P̂, θ̂), (P̂, θ̄) the model's change in θ at P̂ becomes the
+        // verified one.
+        let theta_hat = vec![-0.2, 0.5];
+        let hat = ctx.evaluate(&run.p, &theta_hat, &cancel).unwrap();
+        ctx.update_theta_secants(
+            &mut secants,
+            &learned.nlp,
+            (&hat, &theta_hat),
+            (&run, &theta),
+        )
+        .unwrap();
+        let both = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
+        let at_hat = both.nlp.terms_at(&m, &theta_hat).unwrap().values;
+        let at_bar = both.nlp.terms_at(&m, &theta).unwrap().values;
+        let plain_change: Vec<f64> = {
+            let a = plain.nlp.terms_at(&m, &theta_hat).unwrap().values;
+            let b = plain.nlp.terms_at(&m, &theta).unwrap().values;
+            a.iter().zip(&b).map(|(a, b)| a - b).collect()
+        };
+        let mut corrected = 0;
+        for (t, term) in both.nlp.rows.terms.iter().enumerate() {
+            let a = ctx.term_actual(term.key, &term.dir, &hat.parts).unwrap();
+            let b = ctx.term_actual(term.key, &term.dir, &run.parts).unwrap();
+            let model_change = at_hat[t] - at_bar[t];
+            assert!(
+                (model_change - (a - b)).abs() <= 1e-9 * (1.0 + (a - b).abs()),
+                "{:?}: model change {model_change}, verified {}",
+                term.key,
+                a - b
+            );
+            if (plain_change[t] - (a - b)).abs() > 1e-6 * (1.0 + (a - b).abs()) {
+                corrected += 1;
+            }
+        }
+        assert!(
+            corrected > 0,
+            "the ellipsoids alone already matched every term"
+        );
+        // Both secants vanish at the anchor.
+        let j0 = both.nlp.penalized(&vec![0.0; np], &theta);
+        assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
     }
 
     fn dense(t: &Triplets, rows: usize, cols: usize) -> DMatrix<f64> {
@@ -1934,19 +2050,19 @@ mod tests {
         let theta0 = vec![0.1, 0.2];
         let bar = ctx.evaluate(&st.p0, &theta0, &Cancel::new()).unwrap();
         // Secants on every term, so their M-columns are checked too.
-        let plain = ctx.build_model(&bar, 0.5, 0.5, &Secants::new()).unwrap();
+        let plain = ctx
+            .build_model(&bar, 0.5, 0.5, &Secants::default())
+            .unwrap();
         let np = plain.p_bar.len();
+        let nth = bar.theta.len();
         let mut rng = crate::rng::SplitMix64::new(5);
-        let secants: Secants = plain
-            .nlp
-            .rows
-            .terms
-            .iter()
-            .map(|t| {
-                let g = DVector::from_fn(np, |_, _| rng.uniform_in(-0.5, 0.5));
-                (t.key, g)
-            })
-            .collect();
+        let mut secants = Secants::default();
+        for t in &plain.nlp.rows.terms {
+            let g = DVector::from_fn(np, |_, _| rng.uniform_in(-0.5, 0.5));
+            let h = DVector::from_fn(nth, |_, _| rng.uniform_in(-0.5, 0.5));
+            secants.p.insert(t.key, g);
+            secants.theta.insert(t.key, h);
+        }
         let model = ctx.build_model(&bar, 0.5, 0.5, &secants).unwrap();
         let nlp = &model.nlp;
         let rows = &nlp.rows;
@@ -2007,16 +2123,17 @@ mod tests {
             let fd = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
             assert!((fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()));
         }
-        // The secant parts are linear in M with slope 2γ g.
+        // The secant parts are linear: 2γ g·M + h·(θ − θ̄).
         let m_point = &z[..np];
-        let with = nlp.terms_at(m_point, &z[nb..nb + nlp.n_theta()]).unwrap();
-        let without = plain
-            .nlp
-            .terms_at(m_point, &z[nb..nb + nlp.n_theta()])
-            .unwrap();
+        let theta_point = &z[nb..nb + nlp.n_theta()];
+        let with = nlp.terms_at(m_point, theta_point).unwrap();
+        let without = plain.nlp.terms_at(m_point, theta_point).unwrap();
+        let d_theta =
+            DVector::from_iterator(nth, theta_point.iter().zip(&bar.theta).map(|(a, b)| a - b));
         for (t, term) in rows.terms.iter().enumerate() {
-            let expected =
-                secants[&term.key].dot(&DVector::from_column_slice(m_point)) * model.scale;
+            let expected = secants.p[&term.key].dot(&DVector::from_column_slice(m_point))
+                * model.scale
+                + secants.theta[&term.key].dot(&d_theta);
             let got = with.values[t] - without.values[t];
             assert!((got - expected).abs() <= 1e-12 * (1.0 + expected.abs()));
         }
