@@ -35,6 +35,7 @@
 //!   mapped to the template (sec. 6.3.8), with `Q = I`, `R = I`.
 
 use std::cell::RefCell;
+use std::collections::BTreeMap;
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -810,7 +811,7 @@ impl Context<'_> {
                     continue;
                 }
                 // The binding reach interval of every row at z̄.
-                let mut chosen: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+                let mut chosen: BTreeMap<usize, Vec<usize>> = Default::default();
                 for row in 0..x.num_constraints() {
                     let l = row_of(x, row);
                     let best = members
@@ -962,16 +963,16 @@ impl TermKey {
 #[derive(Debug, Clone, Default)]
 struct Secants {
     /// `∂ρ/∂P`, from the runs at `(P̂, θ̄)`.
-    p: std::collections::BTreeMap<TermKey, DVector<f64>>,
+    p: BTreeMap<TermKey, DVector<f64>>,
     /// `∂(ρ − ρ̃)/∂θ`, what the χ-scaled ellipsoids miss, from the pair of runs `(P̂, θ̂)`,
     /// `(P̂, θ̄)`.
-    theta: std::collections::BTreeMap<TermKey, DVector<f64>>,
+    theta: BTreeMap<TermKey, DVector<f64>>,
 }
 
 /// Broyden's rank-one update `g ← g + (measured − predicted − g·d) d / ‖d‖²` of the slope of
 /// `key` (zero if new): exact along `d`, unchanged across it.
 fn broyden(
-    slopes: &mut std::collections::BTreeMap<TermKey, DVector<f64>>,
+    slopes: &mut BTreeMap<TermKey, DVector<f64>>,
     key: TermKey,
     d: &DVector<f64>,
     residual: f64,
