@@ -233,11 +233,11 @@ fn iproc_options_are_validated() {
 
 /// Thesis Table 6.1, space rendezvous (w an acceleration, api/models.md): iPROC is valid and
 /// below the thesis' iPROC csize 0.15 (ours 0.082 with 800 reach steps per substep), its
-/// history obeys Alg. 6, and 200 simulated runs stay in the sets and U. About 45 s in
-/// release; run with
+/// history obeys Alg. 6, and 200 simulated runs stay in the sets and U. About 70 s in
+/// release (synthesis 40 s); run with
 /// `cargo test --release --test iproc -- --ignored` (`reachsynth bench synth` runs it too).
 #[test]
-#[ignore = "release only: ~45 s optimized, minutes in debug"]
+#[ignore = "release only: ~70 s optimized, minutes in debug"]
 fn space_rendezvous_benchmark_is_verified() {
     let p = example_problem("space_rendezvous_iproc");
     let doc = synthesize(&p).unwrap();
