@@ -579,58 +579,14 @@ impl Context<'_> {
         }
     }
 
-    /// Broyden's update of the `P`-slopes from the verified run `run` at `(P, θ)` against the
-    /// model anchored at `p_bar` (its shapes at θ, without secants): the model becomes exact
-    /// along the measured `ΔP` and is unchanged across it.
-    fn update_secants(
-        &self,
-        secants: &mut Secants,
-        model: &IprocNlp,
-        p_bar: &[f64],
-        run: &Evaluation,
-        theta: &[f64],
-    ) -> Result<(), String> {
-        let dp = DVector::from_iterator(p_bar.len(), run.p.iter().zip(p_bar).map(|(p, pb)| p - pb));
-        let predicted = model.term_values(theta)?.values;
-        for (t, term) in model.rows.terms.iter().enumerate() {
-            if let Some(actual) = self.term_actual(term.key, &term.dir, &run.parts) {
-                broyden(&mut secants.p, term.key, &dp, actual - predicted[t]);
-            }
-        }
-        Ok(())
-    }
-
-    /// Broyden's update of the θ-slopes from the runs `hat` at `(P̂, θ̂)` and `extra` at
-    /// `(P̂, θ̄)`: the verified change `ρ(hat) − ρ(extra)` against the shapes' change
-    /// `ρ̃(θ̂) − ρ̃(θ̄)` (the `P`-parts cancel).
-    fn update_theta_secants(
-        &self,
-        secants: &mut Secants,
-        model: &IprocNlp,
-        (hat, theta_hat): (&Evaluation, &[f64]),
-        (extra, theta_bar): (&Evaluation, &[f64]),
-    ) -> Result<(), String> {
-        let dtheta = DVector::from_iterator(
-            theta_hat.len(),
-            theta_hat.iter().zip(theta_bar).map(|(a, b)| a - b),
-        );
-        let at_hat = model.term_values(theta_hat)?.values;
-        let at_bar = model.term_values(theta_bar)?.values;
-        for (t, term) in model.rows.terms.iter().enumerate() {
-            let (Some(a), Some(b)) = (
-                self.term_actual(term.key, &term.dir, &hat.parts),
-                self.term_actual(term.key, &term.dir, &extra.parts),
-            ) else {
-                continue;
-            };
-            broyden(
-                &mut secants.theta,
-                term.key,
-                &dtheta,
-                (a - b) - (at_hat[t] - at_bar[t]),
-            );
-        }
-        Ok(())
+    /// [`Self::term_actual`] of every term of `model` in the verified `parts`.
+    fn term_actuals(&self, model: &IprocNlp, parts: &Parts) -> Vec<Option<f64>> {
+        model
+            .rows
+            .terms
+            .iter()
+            .map(|term| self.term_actual(term.key, &term.dir, parts))
+            .collect()
     }
 
     /// `m_d`-substep of a time.
@@ -967,6 +923,49 @@ struct Secants {
     /// `∂(ρ − ρ̃)/∂θ`, what the χ-scaled ellipsoids miss, from the pair of runs `(P̂, θ̂)`,
     /// `(P̂, θ̄)`.
     theta: BTreeMap<TermKey, DVector<f64>>,
+}
+
+/// Broyden's update of the `P`-slopes from a verified run at `(P, θ)` (its terms `actual`,
+/// [`Context::term_actuals`]) against the model anchored at `p_bar` (its shapes at θ, without
+/// secants): the model becomes exact along the measured `ΔP` and is unchanged across it.
+fn update_secants(
+    secants: &mut Secants,
+    model: &IprocNlp,
+    p_bar: &[f64],
+    (p, actual): (&[f64], &[Option<f64>]),
+    theta: &[f64],
+) -> Result<(), String> {
+    let dp = DVector::from_iterator(p_bar.len(), p.iter().zip(p_bar).map(|(p, pb)| p - pb));
+    let predicted = model.term_values(theta)?.values;
+    for ((term, actual), predicted) in model.rows.terms.iter().zip(actual).zip(&predicted) {
+        if let Some(actual) = actual {
+            broyden(&mut secants.p, term.key, &dp, actual - predicted);
+        }
+    }
+    Ok(())
+}
+
+/// Broyden's update of the θ-slopes from the verified terms of the runs at `(P̂, θ̂)` and
+/// `(P̂, θ̄)`: their change against the shapes' change `ρ̃(θ̂) − ρ̃(θ̄)` (the `P`-parts cancel).
+fn update_theta_secants(
+    secants: &mut Secants,
+    model: &IprocNlp,
+    (at_hat, theta_hat): (&[Option<f64>], &[f64]),
+    (at_extra, theta_bar): (&[Option<f64>], &[f64]),
+) -> Result<(), String> {
+    let dtheta = DVector::from_iterator(
+        theta_hat.len(),
+        theta_hat.iter().zip(theta_bar).map(|(a, b)| a - b),
+    );
+    let model_hat = model.term_values(theta_hat)?.values;
+    let model_bar = model.term_values(theta_bar)?.values;
+    for (t, term) in model.rows.terms.iter().enumerate() {
+        if let (Some(a), Some(b)) = (at_hat[t], at_extra[t]) {
+            let residual = (a - b) - (model_hat[t] - model_bar[t]);
+            broyden(&mut secants.theta, term.key, &dtheta, residual);
+        }
+    }
+    Ok(())
 }
 
 /// Broyden's rank-one update `g ← g + (measured − predicted − g·d) d / ‖d‖²` of the slope of
@@ -1771,18 +1770,33 @@ pub fn iproc_with(
         });
         if s.deviation_secants {
             // P from the P-only run if there is one (at θ̄), else from ẑ's; θ from the pair.
+            let at_hat = ctx.term_actuals(&model.nlp, &hat.parts);
             let updated = match &extra {
-                Some(Ok(x)) => ctx
-                    .update_secants(&mut secants, &model.nlp, &bar.p, x, &bar.theta)
+                Some(Ok(x)) => {
+                    let at_extra = ctx.term_actuals(&model.nlp, &x.parts);
+                    update_secants(
+                        &mut secants,
+                        &model.nlp,
+                        &bar.p,
+                        (&x.p, &at_extra),
+                        &bar.theta,
+                    )
                     .and_then(|_| {
-                        ctx.update_theta_secants(
+                        update_theta_secants(
                             &mut secants,
                             &model.nlp,
-                            (&hat, &theta_hat),
-                            (x, &bar.theta),
+                            (&at_hat, &theta_hat),
+                            (&at_extra, &bar.theta),
                         )
-                    }),
-                _ => ctx.update_secants(&mut secants, &model.nlp, &bar.p, &hat, &theta_hat),
+                    })
+                }
+                _ => update_secants(
+                    &mut secants,
+                    &model.nlp,
+                    &bar.p,
+                    (&hat.p, &at_hat),
+                    &theta_hat,
+                ),
             };
             updated.map_err(GscError::Invalid)?;
         }
@@ -1955,8 +1969,8 @@ mod tests {
             .map(|(p, pb)| (p - pb) / plain.scale)
             .collect();
         let mut secants = Secants::default();
-        ctx.update_secants(&mut secants, &plain.nlp, &bar.p, &run, &theta)
-            .unwrap();
+        let at_run = ctx.term_actuals(&plain.nlp, &run.parts);
+        update_secants(&mut secants, &plain.nlp, &bar.p, (&run.p, &at_run), &theta).unwrap();
         let learned = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
         let before = plain.nlp.terms_at(&m, &theta).unwrap().values;
         let after = learned.nlp.terms_at(&m, &theta).unwrap().values;
@@ -1993,11 +2007,12 @@ mod tests {
         // verified one.
         let theta_hat = vec![-0.2, 0.5];
         let hat = ctx.evaluate(&run.p, &theta_hat, &cancel).unwrap();
-        ctx.update_theta_secants(
+        let at_hat = ctx.term_actuals(&learned.nlp, &hat.parts);
+        update_theta_secants(
             &mut secants,
             &learned.nlp,
-            (&hat, &theta_hat),
-            (&run, &theta),
+            (&at_hat, &theta_hat),
+            (&at_run, &theta),
         )
         .unwrap();
         let both = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
