@@ -72,6 +72,46 @@ fn two_tanks_end_to_end() {
     assert_eq!(report.checked_inputs, 200 * (24 * 2 + 1));
 }
 
+/// Opportunistic polls (opt-in) keep the search's rules (µ-decrease, incumbent) and run fewer
+/// closed loops per poll than full polls from the same start.
+#[test]
+fn opportunistic_polls_keep_the_rules_with_fewer_closed_loops() {
+    let run = |opportunistic: bool| {
+        let p = with_options(
+            example_problem("tanks2_roc"),
+            serde_json::json!({"reach_steps_per_substep": 10,
+                               "feedback_weights": {"min_step": 0.5, "threads": 2,
+                                                    "opportunistic": opportunistic}}),
+        );
+        synthesize(&p).unwrap()
+    };
+    let (full, opp) = (run(false), run(true));
+    for doc in [&full, &opp] {
+        assert!(doc.checks.valid, "{:?}", doc.checks);
+        check_history(doc);
+    }
+    let per_poll = |doc: &ControllerDocument| {
+        let h = &doc.metrics.feedback_weights;
+        h.iter().map(|it| it.evaluations).sum::<usize>() as f64 / h.len() as f64
+    };
+    assert!(
+        per_poll(&opp) < per_poll(&full),
+        "{} vs {}",
+        per_poll(&opp),
+        per_poll(&full)
+    );
+    // The first poll of both starts at the same incumbent; an accepted opportunistic one
+    // stops after its first improving round of two.
+    let (f0, o0) = (
+        &full.metrics.feedback_weights[0],
+        &opp.metrics.feedback_weights[0],
+    );
+    assert_eq!(f0.cost_before, o0.cost_before);
+    if o0.accepted {
+        assert!(o0.evaluations <= f0.evaluations);
+    }
+}
+
 /// Without disturbance `x = x_ff`: the feedback never acts, so the closed loop's final set is
 /// the feedforward's (GSC's verified set with the same LP, Ũ = U) up to reachability errors.
 #[test]

@@ -236,6 +236,40 @@ pub fn feedback_closed_loop(
     opts: &PolyOptions,
     cancel: &Cancel,
 ) -> Result<FeedbackLoop, ReachError> {
+    feedback_closed_loop_monitored(
+        system,
+        models,
+        gains,
+        x0,
+        laws,
+        w,
+        eps,
+        tc,
+        reach_steps,
+        opts,
+        cancel,
+        &mut |_| true,
+    )
+    .map(|cl| cl.expect("the monitor never stops"))
+}
+
+/// [`feedback_closed_loop`] that shows the sets so far to `go_on` after every interval
+/// (controller switch); `Ok(None)` when it returns false (`end` not computed).
+#[allow(clippy::too_many_arguments)]
+pub fn feedback_closed_loop_monitored(
+    system: &FeedbackSystem,
+    models: &[ExprModel],
+    gains: &[DMatrix<f64>],
+    x0: &Zonotope,
+    laws: &[PolyMap],
+    w: &InputSet,
+    eps: &DVector<f64>,
+    tc: f64,
+    reach_steps: &[usize],
+    opts: &PolyOptions,
+    cancel: &Cancel,
+    go_on: &mut dyn FnMut(&FeedbackLoop) -> bool,
+) -> Result<Option<FeedbackLoop>, ReachError> {
     let (nx, nu) = (system.nx, system.nu);
     let l = x0.num_generators();
     let n_ext = 2 * nx + nu;
@@ -314,9 +348,12 @@ pub fn feedback_closed_loop(
             out.point_states.push(state_rows(set)?);
         }
         z = tp.last().expect("steps ≥ 1").clone();
+        if j + 1 < laws.len() && !go_on(&out) {
+            return Ok(None);
+        }
     }
     out.end = rows_zonotope(&z, 0, nx);
-    Ok(out)
+    Ok(Some(out))
 }
 
 /// `(Ẑ(R_xff), Ẑ(R ⊕ₑ −R_xff))`: the x_ff block and the deviation `x − x_ff` of a `[x; x_ff]`

@@ -10,8 +10,9 @@
 //!   integration error covered as a disturbance (see [`super::feedback`]).
 //! - **Optimizer.** (6.16) is non-smooth (generator identities change with Q, R; sec. 6.2.7);
 //!   the thesis uses a gradient method with parallel finite differences. Here: a compass
-//!   search in `log₁₀` of the free weights, polling all `2(n_x − 1 + n_u)` neighbours in
-//!   parallel (one thread per core), halving the step when no neighbour improves. Constraints
+//!   search in `log₁₀` of the free weights, polling the `2(n_x − 1 + n_u)` neighbours in
+//!   parallel (one thread per core; optionally opportunistic: the poll ends at the first
+//!   round that improves), halving the step when no neighbour improves. Constraints
 //!   enter as an exact penalty `σ Σ max(0, −margin)`; a failed reachability run costs `+∞`
 //!   (as in AROC).
 //! - **Start.** All weights 1 (AROC), not the upper bounds the thesis names (spec §3.5).
@@ -22,8 +23,8 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::feedback::{
-    FeedbackLoop, FeedbackOptions, FeedbackSystem, feedback_closed_loop, linearize_for_gains,
-    lqr_gains, reach_steps_for_gains, tracking_disturbance,
+    FeedbackLoop, FeedbackOptions, FeedbackSystem, feedback_closed_loop_monitored,
+    linearize_for_gains, lqr_gains, reach_steps_for_gains, tracking_disturbance,
 };
 use super::gsc::{
     GscError, GscLp, GscOptions, GscProblem, Setup, affine_law, containment_margin, csize,
@@ -59,6 +60,12 @@ pub struct WeightSearchSettings {
     pub tolerance: f64,
     /// Threads for parallel polls; 0 = the machine's cores (default).
     pub threads: usize,
+    /// Opportunistic polls (default false): the neighbours are evaluated in rounds of
+    /// `threads`, the last accepted move first, and the poll stops after the first round with
+    /// an acceptable neighbour (the best of that round is taken). `false`: every neighbour,
+    /// the best taken. Fewer closed loops per poll, but a worse path on the space
+    /// rendezvous (api/problem.md), so it is opt-in.
+    pub opportunistic: bool,
 }
 
 impl Default for WeightSearchSettings {
@@ -73,6 +80,7 @@ impl Default for WeightSearchSettings {
             max_evaluations: 200,
             tolerance: 1e-2,
             threads: 0,
+            opportunistic: false,
         }
     }
 }
@@ -157,6 +165,10 @@ pub struct WeightSearchIteration {
     pub best_neighbour_cost: Option<f64>,
     /// Neighbours whose closed loop failed (cost +∞), with the first reason.
     pub failures: usize,
+    /// Neighbours stopped at a controller switch because the penalty of the sets so far
+    /// already reached the cost they had to beat.
+    #[serde(default)]
+    pub pruned: usize,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
     /// Poll step in decades.
@@ -219,13 +231,44 @@ struct Evaluation {
     margins: (f64, Option<f64>, Option<f64>),
 }
 
-impl Evaluator<'_> {
-    fn evaluate(
+impl<'a> Evaluator<'a> {
+    /// The closed loop of the frozen feedforward `params` (one affine law per interval) from
+    /// `x0`, with the gains linearized at the reference midpoints.
+    fn new(
+        p: &'a GscProblem,
+        o: &'a RocOptions,
+        setup: &Setup,
+        reference: &ReferenceTrajectory,
+        x0: &Zonotope,
+        params: &[DMatrix<f64>],
+    ) -> Result<Self, GscError> {
+        let points: Vec<_> = (0..p.substeps)
+            .map(|j| {
+                (
+                    (&reference.states[j] + &reference.states[j + 1]) * 0.5,
+                    reference.inputs[j].clone(),
+                )
+            })
+            .collect();
+        Ok(Evaluator {
+            system: FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?,
+            systems: linearize_for_gains(&setup.model, &points).map_err(GscError::Invalid)?,
+            x0: x0.clone(),
+            laws: params.iter().map(affine_law).collect(),
+            w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
+            p,
+            o,
+            tc: setup.tc,
+        })
+    }
+
+    /// The gains and reach steps of `(q, r)`, or why they cannot be run (an uncontrollable
+    /// pair, or more steps than the cap): the cheap part of [`Self::evaluate`].
+    fn gains_and_steps(
         &self,
         q: &DVector<f64>,
         r: &DVector<f64>,
-        cancel: &Cancel,
-    ) -> Result<Evaluation, String> {
+    ) -> Result<(Vec<DMatrix<f64>>, Vec<usize>), String> {
         let gains = lqr_gains(&self.systems, q, r)?;
         let steps = reach_steps_for_gains(
             &self.systems,
@@ -234,11 +277,38 @@ impl Evaluator<'_> {
             self.o.gsc.reach_steps_per_substep,
             self.o.feedback.max_reach_steps,
         )?;
+        Ok((gains, steps))
+    }
+
+    /// The verified cost of `(q, r)`; `Ok(None)` when the penalty of the sets of the first
+    /// intervals alone reaches `bound` (the cost can only be higher: csize ≥ 0 and the
+    /// margins over more sets only lower).
+    fn evaluate(
+        &self,
+        q: &DVector<f64>,
+        r: &DVector<f64>,
+        bound: f64,
+        cancel: &Cancel,
+    ) -> Result<Option<Evaluation>, String> {
+        let (gains, steps) = self.gains_and_steps(q, r)?;
         let models = gains
             .iter()
             .map(|k| self.system.compile(k))
             .collect::<Result<Vec<_>, _>>()?;
-        let cl = feedback_closed_loop(
+        let (u, x) = (&self.p.input_set, self.o.feedback.state_set.as_ref());
+        let sigma = self.o.feedback.sigma;
+        let (mut seen, mut input, mut state) = (0, f64::INFINITY, f64::INFINITY);
+        let mut below_bound = |cl: &FeedbackLoop| {
+            for (z, (_, _, xz)) in cl.inputs[seen..].iter().zip(&cl.time_interval[seen..]) {
+                input = input.min(containment_margin(z, u));
+                if let Some(x) = x {
+                    state = state.min(containment_margin(xz, x));
+                }
+            }
+            seen = cl.inputs.len();
+            sigma * ((-input).max(0.0) + (-state).max(0.0)) < bound
+        };
+        let Some(cl) = feedback_closed_loop_monitored(
             &self.system,
             &models,
             &gains,
@@ -250,8 +320,12 @@ impl Evaluator<'_> {
             &steps,
             &self.o.gsc.poly,
             cancel,
+            &mut below_bound,
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| e.to_string())?
+        else {
+            return Ok(None);
+        };
         let margins = closed_loop_margins(
             &cl,
             &self.p.input_set,
@@ -263,12 +337,12 @@ impl Evaluator<'_> {
             .flatten()
             .map(|m| (-m).max(0.0))
             .sum::<f64>();
-        Ok(Evaluation {
-            cost: csize(&cl.end, &self.p.target) + self.o.feedback.sigma * penalty,
+        Ok(Some(Evaluation {
+            cost: csize(&cl.end, &self.p.target) + sigma * penalty,
             gains,
             closed_loop: cl,
             margins,
-        })
+        }))
     }
 }
 
@@ -380,28 +454,8 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
         seconds_reference,
         seconds_lp,
     } = feedforward_guess(p, &o.gsc, &o.feedback.tightened_input_set, &hooks)?;
-    let mc = p.substeps;
-    let params: Vec<DMatrix<f64>> = lp.parameters[..mc].to_vec();
-    let system = FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?;
-    let points: Vec<_> = (0..mc)
-        .map(|j| {
-            (
-                (&reference.states[j] + &reference.states[j + 1]) * 0.5,
-                reference.inputs[j].clone(),
-            )
-        })
-        .collect();
-    let systems = linearize_for_gains(&setup.model, &points).map_err(GscError::Invalid)?;
-    let eval = Evaluator {
-        system,
-        systems,
-        x0: x0.clone(),
-        laws: params.iter().map(affine_law).collect(),
-        w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
-        p,
-        o,
-        tc: setup.tc,
-    };
+    let params: Vec<DMatrix<f64>> = lp.parameters[..p.substeps].to_vec();
+    let eval = Evaluator::new(p, o, &setup, &reference, &x0, &params)?;
     let clock = std::time::Instant::now();
     let threads = o.search.thread_count();
     let (best, q, r, history, evaluations) = compass_search(&eval, &o.search, threads, hooks)?;
@@ -445,16 +499,20 @@ pub(crate) fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
     (q, r)
 }
 
+/// An evaluation's result: verified, pruned (`None`), or failed (why).
+type Outcome = Result<Option<Evaluation>, String>;
+
 /// Evaluates `points` on `threads` threads (in order).
 fn evaluate_all(
     eval: &Evaluator,
     points: &[Vec<f64>],
+    bound: f64,
     threads: usize,
     cancel: &Cancel,
-) -> Vec<Result<Evaluation, String>> {
+) -> Vec<Outcome> {
     let nx = eval.p.initial_set.dim();
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<Evaluation, String>>>> =
+    let slots: Vec<std::sync::Mutex<Option<Outcome>>> =
         points.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..threads.min(points.len()).max(1) {
@@ -468,7 +526,7 @@ fn evaluate_all(
                     let result = if cancel.is_cancelled() {
                         Err("cancelled".into())
                     } else {
-                        eval.evaluate(&q, &r, cancel)
+                        eval.evaluate(&q, &r, bound, cancel)
                     };
                     *slots[i].lock().expect("no panics hold the lock") = Some(result);
                 }
@@ -483,6 +541,41 @@ fn evaluate_all(
                 .expect("every slot evaluated")
         })
         .collect()
+}
+
+/// The neighbours of `x` at `step` (clamped to `[lo, hi]`, duplicates and `x` itself left
+/// out), coordinate by coordinate, `+` before `−`; the last accepted move first and its
+/// reverse (back towards the previous incumbent) last.
+fn poll_points(
+    x: &[f64],
+    step: f64,
+    lo: &[f64],
+    hi: &[f64],
+    last_move: Option<(usize, f64)>,
+) -> Vec<Vec<f64>> {
+    let mut moves: Vec<(usize, f64)> = (0..x.len()).flat_map(|i| [(i, 1.0), (i, -1.0)]).collect();
+    if let Some((i, sign)) = last_move {
+        moves.retain(|&m| m != (i, sign) && m != (i, -sign));
+        moves.insert(0, (i, sign));
+        moves.push((i, -sign));
+    }
+    let mut polls: Vec<Vec<f64>> = Vec::new();
+    for (i, sign) in moves {
+        let mut y = x.to_vec();
+        y[i] = (y[i] + sign * step).clamp(lo[i], hi[i]);
+        if y[i] != x[i] && !polls.contains(&y) {
+            polls.push(y);
+        }
+    }
+    polls
+}
+
+/// The coordinate and direction in which `y` differs from `x`.
+fn move_of(x: &[f64], y: &[f64]) -> (usize, f64) {
+    let i = (0..x.len())
+        .find(|&i| x[i] != y[i])
+        .expect("a neighbour differs in one coordinate");
+    (i, (y[i] - x[i]).signum())
 }
 
 #[allow(clippy::type_complexity)]
@@ -529,50 +622,94 @@ fn compass_search(
     }
     hooks.report("closed_loop", 0, 1);
     let mut evaluations = 1;
-    let mut best = evaluate_all(eval, std::slice::from_ref(&x), 1, hooks.cancel)
-        .pop()
-        .expect("one point");
+    let mut best = evaluate_all(
+        eval,
+        std::slice::from_ref(&x),
+        f64::INFINITY,
+        1,
+        hooks.cancel,
+    )
+    .pop()
+    .expect("one point")
+    .map(|e| e.expect("no bound"));
     if hooks.cancel.is_cancelled() {
         return Err(GscError::Cancelled { step: 0 });
     }
     let mut history = Vec::new();
     let mut step = s.initial_step;
+    // The last accepted move `(coordinate, sign)`: polled first, its reverse last.
+    let mut last_move: Option<(usize, f64)> = None;
     while step >= s.min_step && evaluations < s.max_evaluations {
-        let mut polls = Vec::new();
-        for i in 0..x.len() {
-            for sign in [1.0, -1.0] {
-                let mut y = x.clone();
-                y[i] = (y[i] + sign * step).clamp(lo[i], hi[i]);
-                if y[i] != x[i] && !polls.contains(&y) {
-                    polls.push(y);
-                }
-            }
-        }
-        polls.truncate(s.max_evaluations - evaluations);
+        let polls = poll_points(&x, step, &lo, &hi, last_move);
         if polls.is_empty() {
             break;
         }
-        evaluations += polls.len();
-        let results = evaluate_all(eval, &polls, threads, hooks.cancel);
-        if hooks.cancel.is_cancelled() {
-            return Err(GscError::Cancelled { step: 0 });
-        }
-        let cost_before = best.as_ref().map_or(f64::INFINITY, |e| e.cost);
-        let failures = results.iter().filter(|r| r.is_err()).count();
-        let note = results.iter().find_map(|r| r.as_ref().err().cloned());
-        let (k, neighbour) = results
+        // Neighbours whose gains cannot be run fail without a closed loop.
+        let (mut failures, mut note) = (0, None);
+        let polls: Vec<Vec<f64>> = polls
             .into_iter()
-            .enumerate()
-            .filter_map(|(k, r)| r.ok().map(|e| (k, e)))
-            .min_by(|a, b| a.1.cost.total_cmp(&b.1.cost))
-            .map_or((usize::MAX, None), |(k, e)| (k, Some(e)));
-        let best_neighbour_cost = neighbour.as_ref().map(|e| e.cost);
+            .filter(|y| {
+                let (q, r) = weights_of(y, nx);
+                match eval.gains_and_steps(&q, &r) {
+                    Ok(_) => true,
+                    Err(e) => {
+                        failures += 1;
+                        note.get_or_insert(e);
+                        false
+                    }
+                }
+            })
+            .collect();
+        let cost_before = best.as_ref().map_or(f64::INFINITY, |e| e.cost);
         // Accept a decrease by more than µ·cost (and beyond round-off).
         let margin = (s.tolerance * cost_before.abs()).max(1e-9 * cost_before.abs().max(1.0));
-        let accepted = best_neighbour_cost.is_some_and(|c| {
-            c < cost_before - margin || (!cost_before.is_finite() && c.is_finite())
-        });
+        let improves =
+            |c: f64| c < cost_before - margin || (!cost_before.is_finite() && c.is_finite());
+        let batch = if s.opportunistic {
+            threads.max(1)
+        } else {
+            polls.len()
+        };
+        let (mut polled, mut pruned) = (0, 0);
+        let mut neighbour: Option<(usize, Evaluation)> = None;
+        while polled < polls.len() && evaluations < s.max_evaluations {
+            let end = (polled + batch)
+                .min(polls.len())
+                .min(polled + s.max_evaluations - evaluations);
+            let bound = if cost_before.is_finite() {
+                cost_before - margin
+            } else {
+                f64::INFINITY
+            };
+            let results = evaluate_all(eval, &polls[polled..end], bound, threads, hooks.cancel);
+            if hooks.cancel.is_cancelled() {
+                return Err(GscError::Cancelled { step: 0 });
+            }
+            evaluations += end - polled;
+            for (k, r) in results.into_iter().enumerate() {
+                match r {
+                    Err(e) => {
+                        failures += 1;
+                        note.get_or_insert(e);
+                    }
+                    Ok(None) => pruned += 1,
+                    Ok(Some(e)) => {
+                        if neighbour.as_ref().is_none_or(|(_, b)| e.cost < b.cost) {
+                            neighbour = Some((polled + k, e));
+                        }
+                    }
+                }
+            }
+            polled = end;
+            if neighbour.as_ref().is_some_and(|(_, e)| improves(e.cost)) {
+                break;
+            }
+        }
+        let (k, neighbour) = neighbour.map_or((usize::MAX, None), |(k, e)| (k, Some(e)));
+        let best_neighbour_cost = neighbour.as_ref().map(|e| e.cost);
+        let accepted = best_neighbour_cost.is_some_and(improves);
         if accepted {
+            last_move = Some(move_of(&x, &polls[k]));
             x = polls[k].clone();
             best = Ok(neighbour.expect("accepted"));
         } else {
@@ -584,10 +721,11 @@ fn compass_search(
             cost_before: cost_before.is_finite().then_some(cost_before),
             best_neighbour_cost,
             failures,
+            pruned,
             note,
             step: if accepted { step } else { step * 2.0 },
             accepted,
-            evaluations: polls.len(),
+            evaluations: polled,
             q: q.iter().cloned().collect(),
             r: r.iter().cloned().collect(),
         };
@@ -609,4 +747,96 @@ fn compass_search(
     })?;
     let (q, r) = weights_of(&x, nx);
     Ok((best, q, r, history, evaluations))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
+
+    /// The two-tank ROC example with `options` merged in.
+    fn two_tanks(options: serde_json::Value) -> (GscProblem, RocOptions) {
+        let text = include_str!("../../examples/problems/tanks2_roc.json");
+        let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
+        for (k, x) in options.as_object().unwrap() {
+            v["options"][k] = x.clone();
+        }
+        let sp: SynthesisProblem = serde_json::from_value(v).unwrap();
+        let prepared = prepare(&sp).unwrap();
+        match prepared.algorithm {
+            Prepared::Roc(o) => (prepared.problem, *o),
+            _ => unreachable!("a ROC problem"),
+        }
+    }
+
+    /// Neighbours coordinate by coordinate (`+` first), clamped ones equal to the incumbent
+    /// left out; the last accepted move first and its reverse last.
+    #[test]
+    fn polls_start_with_the_last_move_and_end_with_its_reverse() {
+        let (lo, hi) = ([-3.0; 3], [3.0; 3]);
+        let x = [0.0, 2.5, 0.0];
+        let plain = poll_points(&x, 1.0, &lo, &hi, None);
+        let expected = [
+            [1.0, 2.5, 0.0],
+            [-1.0, 2.5, 0.0],
+            [0.0, 3.0, 0.0],
+            [0.0, 1.5, 0.0],
+            [0.0, 2.5, 1.0],
+            [0.0, 2.5, -1.0],
+        ];
+        assert_eq!(plain, expected.map(|y| y.to_vec()).to_vec());
+        let ordered = poll_points(&x, 1.0, &lo, &hi, Some((2, -1.0)));
+        assert_eq!(ordered.len(), 6);
+        assert_eq!(ordered[0], vec![0.0, 2.5, -1.0]);
+        assert_eq!(ordered[5], vec![0.0, 2.5, 1.0]);
+        assert_eq!(ordered[1..5], plain[..4]);
+        for y in &ordered {
+            let (i, sign) = move_of(&x, y);
+            assert_eq!(y[i], (x[i] + sign).min(3.0));
+        }
+        // At the bound the clamped move is no neighbour.
+        let at_bound = poll_points(&[0.0, 3.0, 0.0], 1.0, &lo, &hi, Some((1, 1.0)));
+        assert_eq!(at_bound.len(), 5);
+        assert_eq!(at_bound[4], vec![0.0, 2.0, 0.0]);
+    }
+
+    /// Pruning stops a closed loop only when the penalty of its first intervals reaches the
+    /// bound, which the full cost then reaches too; a bound above that penalty changes
+    /// nothing.
+    #[test]
+    fn a_pruned_evaluation_could_not_have_been_accepted() {
+        // Ũ = U leaves the feedback no input capacity where the feedforward is saturated.
+        let (p, o) = two_tanks(
+            serde_json::json!({"max_reach_steps_per_substep": 400, "input_tightening": 1.0}),
+        );
+        let ff = no_hooks(|h| feedforward_guess(&p, &o.gsc, &o.feedback.tightened_input_set, &h))
+            .unwrap();
+        let params = ff.lp.parameters[..p.substeps].to_vec();
+        let eval = Evaluator::new(&p, &o, &ff.setup, &ff.reference, &ff.x0, &params).unwrap();
+        let cancel = Cancel::new();
+        let (q, r) = (
+            DVector::from_vec(vec![1.0, 1.0]),
+            DVector::from_vec(vec![1.0]),
+        );
+        let full = eval
+            .evaluate(&q, &r, f64::INFINITY, &cancel)
+            .unwrap()
+            .unwrap();
+        let (_, steps) = eval.gains_and_steps(&q, &r).unwrap();
+        let first = full.closed_loop.inputs[..steps[0]]
+            .iter()
+            .map(|z| containment_margin(z, &p.input_set))
+            .fold(f64::INFINITY, f64::min);
+        let early = o.feedback.sigma * (-first).max(0.0);
+        let csize_end = csize(&full.closed_loop.end, &p.target);
+        assert!(early > 0.0, "the first interval violates U ({first})");
+        assert!(full.cost >= csize_end + early);
+        assert!(eval.evaluate(&q, &r, early, &cancel).unwrap().is_none());
+        let kept = eval
+            .evaluate(&q, &r, early * (1.0 + 1e-9), &cancel)
+            .unwrap()
+            .unwrap();
+        assert_eq!(kept.cost, full.cost);
+        assert_eq!(kept.margins, full.margins);
+    }
 }
