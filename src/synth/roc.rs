@@ -63,8 +63,8 @@ pub struct WeightSearchSettings {
     /// Opportunistic polls (default false): the neighbours are evaluated in rounds of
     /// `threads`, the last accepted move first, and the poll stops after the first round with
     /// an acceptable neighbour (the best of that round is taken). `false`: every neighbour,
-    /// the best taken. Fewer closed loops per poll, but a worse path on the space
-    /// rendezvous (api/problem.md), so it is opt-in.
+    /// the best taken. Fewer closed loops per poll and another path: much worse on the
+    /// space rendezvous, much better on the car (api/problem.md), so it is opt-in.
     pub opportunistic: bool,
 }
 
