@@ -665,6 +665,12 @@ fn compass_search(
         let margin = (s.tolerance * cost_before.abs()).max(1e-9 * cost_before.abs().max(1.0));
         let improves =
             |c: f64| c < cost_before - margin || (!cost_before.is_finite() && c.is_finite());
+        // Neighbours at or above this cost cannot be accepted: their closed loops may stop early.
+        let bound = if cost_before.is_finite() {
+            cost_before - margin
+        } else {
+            f64::INFINITY
+        };
         let batch = if s.opportunistic {
             threads.max(1)
         } else {
@@ -676,11 +682,6 @@ fn compass_search(
             let end = (polled + batch)
                 .min(polls.len())
                 .min(polled + s.max_evaluations - evaluations);
-            let bound = if cost_before.is_finite() {
-                cost_before - margin
-            } else {
-                f64::INFINITY
-            };
             let results = evaluate_all(eval, &polls[polled..end], bound, threads, hooks.cancel);
             if hooks.cancel.is_cancelled() {
                 return Err(GscError::Cancelled { step: 0 });
