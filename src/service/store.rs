@@ -186,6 +186,39 @@ macro_rules! primitive_columns {
     };
 }
 
+/// The schema migrations in `migrations/`, embedded in the binary. Written out instead of
+/// `sqlx::migrate!` so that sqlx's macro crate (which compiles a second SQLite driver for the
+/// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
+/// those `migrate!` gives, so stores created by either accept the other. A test checks this list
+/// against sqlx's own reading of the directory.
+const MIGRATIONS: [(i64, &str, &str); 2] = [
+    (1, "init", include_str!("../../migrations/0001_init.sql")),
+    (
+        2,
+        "reach results",
+        include_str!("../../migrations/0002_reach_results.sql"),
+    ),
+];
+
+fn migrator() -> sqlx::migrate::Migrator {
+    use sqlx::SqlSafeStr;
+    use sqlx::migrate::{Migration, MigrationType, Migrator};
+    Migrator::with_migrations(
+        MIGRATIONS
+            .iter()
+            .map(|&(version, description, sql)| {
+                Migration::new(
+                    version,
+                    description.into(),
+                    MigrationType::Simple,
+                    sql.into_sql_str(),
+                    false,
+                )
+            })
+            .collect(),
+    )
+}
+
 impl Store {
     /// Opens (creating if needed) `dir/reachsynth.db` and applies the migrations.
     pub async fn open(dir: &Path) -> StoreResult<Store> {
@@ -210,7 +243,7 @@ impl Store {
             .max_connections(max)
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
+        migrator().run(&pool).await?;
         Ok(Store { pool })
     }
 
@@ -702,6 +735,28 @@ mod tests {
             .build()
             .unwrap()
             .block_on(f)
+    }
+
+    /// The embedded migrations are exactly what sqlx resolves from `migrations/` (what
+    /// `sqlx::migrate!` would embed): same versions, descriptions, types and checksums, so a
+    /// new file there cannot be forgotten here.
+    #[test]
+    fn embedded_migrations_match_the_directory() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations");
+        let from_dir = block_on(sqlx::migrate::Migrator::new(dir)).unwrap();
+        let key = |m: &sqlx::migrate::Migration| {
+            (
+                m.version,
+                m.description.to_string(),
+                m.migration_type,
+                m.checksum.to_vec(),
+                m.no_tx,
+            )
+        };
+        let embedded: Vec<_> = migrator().iter().map(key).collect();
+        let expected: Vec<_> = from_dir.iter().map(key).collect();
+        assert_eq!(embedded.len(), 2);
+        assert_eq!(embedded, expected);
     }
 
     /// Claims are atomic and ordered by priority then submission; recovery re-queues a job
