@@ -499,6 +499,56 @@ mod tests {
         assert!((max_norm_sq_sdp(z.generators()).unwrap() - 37.0).abs() < 1e-6);
     }
 
+    /// Soundness of the SDP-based conversions on seeded random sets (the `sdp` CI stage runs
+    /// only the unit tests): the Lemma 4.1 outer ellipsoid contains sampled vertices (also
+    /// through `Auto` above [`AUTO_EXACT_MAX_NORM`] generators), the inner zonotope of an
+    /// ellipsoid has its sampled vertices inside, and the MVIE-framed parallelotope of an
+    /// H-polytope (Prop. 4.3) contains the polytope's vertices.
+    #[cfg(feature = "sdp")]
+    #[test]
+    fn sdp_conversions_are_sound_on_random_sets() {
+        let mut rng = SplitMix64::new(20261216);
+        for case in 0..24 {
+            let n = 1 + case % 3;
+            let m = if case % 6 == 5 {
+                AUTO_EXACT_MAX_NORM + 2
+            } else {
+                n + rng.below(5)
+            };
+            let g = DMatrix::from_fn(n, m, |_, _| 2.0 * rng.unit());
+            let z = Zonotope::new(DVector::from_fn(n, |_, _| rng.unit()), g).unwrap();
+            if (z.generators() * z.generators().transpose()).determinant() < 1e-3 {
+                continue;
+            }
+            for method in [MaxNormBound::Sdp, MaxNormBound::Auto] {
+                let outer = z.to_ellipsoid_outer(method).unwrap();
+                for x in z.sample_vertices(&mut rng, 16) {
+                    assert!(outer.contains_point(&x).unwrap(), "{method:?} misses {x}");
+                }
+            }
+            let e = z.to_ellipsoid_outer(MaxNormBound::Sdp).unwrap();
+            let inner = e
+                .to_zonotope_inner(n + 2, MaxNormBound::Sdp, case as u64)
+                .unwrap();
+            for x in inner.sample_vertices(&mut rng, 16) {
+                assert!(
+                    e.contains_point(&x).unwrap(),
+                    "inner zonotope vertex {x} outside"
+                );
+            }
+            let p = HPolytope::from_zonotope(&z)
+                .unwrap()
+                .to_parallelotope()
+                .unwrap();
+            for x in z.sample_vertices(&mut rng, 16) {
+                assert!(
+                    p.factor_norm_of(&x).unwrap() <= 1.0 + 1e-7,
+                    "parallelotope misses {x}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn t3_ellipsoids() {
         let z = t3();
