@@ -520,13 +520,13 @@ mod tests {
             if (z.generators() * z.generators().transpose()).determinant() < 1e-3 {
                 continue;
             }
-            for method in [MaxNormBound::Sdp, MaxNormBound::Auto] {
-                let outer = z.to_ellipsoid_outer(method).unwrap();
+            let e = z.to_ellipsoid_outer(MaxNormBound::Sdp).unwrap();
+            let auto = z.to_ellipsoid_outer(MaxNormBound::Auto).unwrap();
+            for (method, outer) in [(MaxNormBound::Sdp, &e), (MaxNormBound::Auto, &auto)] {
                 for x in z.sample_vertices(&mut rng, 16) {
                     assert!(outer.contains_point(&x).unwrap(), "{method:?} misses {x}");
                 }
             }
-            let e = z.to_ellipsoid_outer(MaxNormBound::Sdp).unwrap();
             let inner = e
                 .to_zonotope_inner(n + 2, MaxNormBound::Sdp, case as u64)
                 .unwrap();
