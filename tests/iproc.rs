@@ -57,7 +57,50 @@ fn check_history(doc: &ControllerDocument) {
                 assert!(it.cost_after.unwrap() >= cost);
             }
             IterationOutcome::ModelFailed | IterationOutcome::Stationary => assert!(!it.accepted),
+            IterationOutcome::AcceptedPoll | IterationOutcome::RejectedPoll => {
+                // A poll follows a stop of the model, moves one weight by ±h (clamped) at the
+                // anchor's P, keeps the radii, and is accepted exactly when a probe is below J̄.
+                let prev = &h.iterations[k - 1];
+                assert!(matches!(
+                    prev.outcome,
+                    IterationOutcome::Stationary
+                        | IterationOutcome::Accepted
+                        | IterationOutcome::Rejected
+                ));
+                assert_eq!((it.next_gamma, it.next_eta), (it.gamma, it.eta));
+                let poll = it.poll.as_ref().unwrap();
+                assert_eq!(poll.step, o.poll_step);
+                assert_eq!(poll.costs.len(), poll.probes);
+                assert_eq!(
+                    poll.costs.iter().filter(|c| c.cost.is_none()).count(),
+                    poll.failed
+                );
+                for c in &poll.costs {
+                    assert!(
+                        c.step.abs() >= o.poll_step / 8.0
+                            && c.step.abs() <= o.poll_step * (1.0 + 1e-12)
+                    );
+                }
+                let best = poll
+                    .costs
+                    .iter()
+                    .filter_map(|c| c.cost)
+                    .fold(f64::INFINITY, f64::min);
+                assert_eq!(it.accepted, best < cost, "{it:?}");
+                assert_eq!(it.accepted, it.outcome == IterationOutcome::AcceptedPoll);
+                if it.accepted {
+                    assert_eq!(it.cost_after, Some(best));
+                    cost = best;
+                }
+            }
         }
+        assert_eq!(
+            it.poll.is_some(),
+            matches!(
+                it.outcome,
+                IterationOutcome::AcceptedPoll | IterationOutcome::RejectedPoll
+            )
+        );
         if let Some(m) = it.model_cost_before {
             assert!(
                 (m - it.cost_before).abs() <= 1e-9 * it.cost_before.abs(),
@@ -73,7 +116,25 @@ fn check_history(doc: &ControllerDocument) {
         radii = (it.next_gamma, it.next_eta);
     }
     assert_eq!(h.cost, cost);
-    let last = h.iterations.last().unwrap();
+    // A stop waits for the weight poll; a poll without a better probe ends the loop.
+    let polls = h
+        .iterations
+        .iter()
+        .filter(|it| it.outcome == IterationOutcome::RejectedPoll)
+        .count();
+    assert!(polls <= 1);
+    if polls == 1 {
+        assert_eq!(
+            h.iterations.last().unwrap().outcome,
+            IterationOutcome::RejectedPoll
+        );
+    }
+    let last = h
+        .iterations
+        .iter()
+        .rev()
+        .find(|it| it.outcome != IterationOutcome::RejectedPoll)
+        .unwrap();
     match h.status.as_str() {
         "converged" => {
             assert_eq!(last.outcome, IterationOutcome::Accepted);
@@ -164,16 +225,29 @@ fn recompute_final_set(doc: &ControllerDocument, w_half: &[f64]) {
     assert!((cl.end.generators() - stored.generators()).amax() < 1e-9);
 }
 
-/// Thesis Table 6.4, two tanks: iPROC is valid and below the thesis' iPROC csize 0.17, its
-/// history obeys Alg. 6, the gains are those of the verified set, and 200 simulated runs stay
-/// in the sets and U.
+/// Thesis Table 6.4, two tanks (with the weight poll before the stop): iPROC is valid and
+/// below the thesis' iPROC csize 0.17, its history obeys Alg. 6, the gains are those of the
+/// verified set, and 200 simulated runs stay in the sets and U.
 #[test]
 fn two_tanks_end_to_end() {
-    let p = example_problem("tanks2_iproc");
+    let p = with_options(
+        example_problem("tanks2_iproc"),
+        serde_json::json!({"iproc": {"poll_max_weights": 8}}),
+    );
     let doc = synthesize(&p).unwrap();
     assert_eq!(doc.controller.kind, "iproc");
     assert!(doc.checks.valid, "{:?}", doc.checks);
     check_history(&doc);
+    let polls = &doc
+        .metrics
+        .feedback_trust_region
+        .as_ref()
+        .unwrap()
+        .iterations;
+    assert!(
+        polls.iter().any(|it| it.poll.is_some()),
+        "no poll before the stop"
+    );
     assert!(doc.metrics.csize < 0.17, "csize {}", doc.metrics.csize);
     let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
     assert!(h.cost < h.initial_cost);
@@ -209,6 +283,14 @@ fn iproc_options_are_validated() {
         (
             serde_json::json!({"iproc": {"shrink": 0.6}}),
             "options.iproc.shrink",
+        ),
+        (
+            serde_json::json!({"iproc": {"poll_step": 0.0}}),
+            "options.iproc.poll_step",
+        ),
+        (
+            serde_json::json!({"iproc": {"poll_max_weights": 65}}),
+            "options.iproc.poll_max_weights",
         ),
         (
             serde_json::json!({"feedback_weights": {"max_evaluations": 3}}),

@@ -101,8 +101,16 @@ pub struct IprocSettings {
     /// the total dependence). At n = 16 tanks 1e-8 keeps ≈ 1/3 of the objective's epigraph
     /// variables; 0 keeps them all.
     pub model_drop_tolerance: f64,
-    /// Threads for the two closed loops of an iteration; 0 = the machine's cores (at most 2
-    /// are used).
+    /// The weight poll before a stop (reachsynth; the thesis stops): when the loop would end
+    /// as "converged" or "stationary", verified closed loops at `(P̄, θ̄ ± h e_i)`, one per
+    /// weight coordinate and sign (clamped to the bounds), `h = poll_step` decades. If one is
+    /// below J̄ it becomes the iterate (outcome `accepted_poll`) and the loop goes on; every
+    /// probe also feeds the θ-secants. Only when `n_x − 1 + n_u ≤ poll_max_weights`;
+    /// 0 disables the poll.
+    pub poll_max_weights: usize,
+    pub poll_step: f64,
+    /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
+    /// probes of a weight poll (up to one per probe); 0 = the machine's cores.
     pub threads: usize,
 }
 
@@ -123,6 +131,8 @@ impl Default for IprocSettings {
             separate_errors: true,
             deviation_secants: true,
             model_drop_tolerance: 1e-8,
+            poll_max_weights: 0,
+            poll_step: 0.25,
             threads: 0,
         }
     }
@@ -158,6 +168,12 @@ impl IprocSettings {
         if self.threads > 256 {
             return bad("threads", "at most 256");
         }
+        if self.poll_max_weights > 64 {
+            return bad("poll_max_weights", "at most 64 (2 closed loops per weight)");
+        }
+        if !(self.poll_step > 0.0 && self.poll_step <= 6.0) {
+            return bad("poll_step", "must be in (0, 6] decades");
+        }
         for (name, v) in [
             ("initial_gamma", self.initial_gamma),
             ("initial_eta", self.initial_eta),
@@ -184,12 +200,17 @@ impl IprocSettings {
 
     /// Threads used for the closed loops of one iteration (1 or 2).
     pub fn thread_count(&self) -> usize {
+        self.poll_thread_count().min(2)
+    }
+
+    /// Threads used for the probes of a weight poll.
+    pub fn poll_thread_count(&self) -> usize {
         let n = if self.threads > 0 {
             self.threads
         } else {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         };
-        n.clamp(1, 2)
+        n.max(1)
     }
 }
 
@@ -247,8 +268,32 @@ pub struct IprocIteration {
     /// The weights of the candidate ẑ.
     pub q: Vec<f64>,
     pub r: Vec<f64>,
+    /// A weight poll's step in decades and its closed loops (run, failed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poll: Option<PollRecord>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+}
+
+/// What a weight poll ran.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PollRecord {
+    /// `h` in decades.
+    pub step: f64,
+    /// Closed loops run and failed.
+    pub probes: usize,
+    pub failed: usize,
+    /// Per probe: the weight coordinate moved (0-based in `(q₂, …, q_n, r₁, …)`), its
+    /// signed step in decades (clamped to the bounds), and J (`None`: failed).
+    pub costs: Vec<PollProbe>,
+}
+
+/// One probe of a weight poll.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PollProbe {
+    pub weight: usize,
+    pub step: f64,
+    pub cost: Option<f64>,
 }
 
 /// What became of an iteration's candidate.
@@ -265,8 +310,13 @@ pub enum IterationOutcome {
     ClosedLoopFailed,
     /// The parameterized feedforward set could not be computed: γ is halved.
     ModelFailed,
-    /// The model's minimizer is z̄ itself; the loop stops.
+    /// The model's minimizer is z̄ itself; the loop stops (after the weight poll, if any).
     Stationary,
+    /// A weight poll (`IprocSettings::poll_max_weights`): its best probe `cost_after` is
+    /// below J̄ and is the new iterate.
+    AcceptedPoll,
+    /// A weight poll without a probe below J̄: the loop stops.
+    RejectedPoll,
 }
 
 /// The trust-region record of a run.
@@ -284,6 +334,13 @@ pub struct IprocHistory {
     pub iterations: Vec<IprocIteration>,
     pub seconds_param_reach: f64,
     pub seconds_nlp: f64,
+}
+
+/// The result of [`Context::weight_poll`].
+struct WeightPoll {
+    best: Option<Evaluation>,
+    /// Per probe: θ and J (`None`: the closed loop failed).
+    probes: Vec<(Vec<f64>, Option<f64>)>,
 }
 
 /// Everything shared by the evaluations of a run.
@@ -587,6 +644,82 @@ impl Context<'_> {
             .iter()
             .map(|term| self.term_actual(term.key, &term.dir, parts))
             .collect()
+    }
+
+    /// The probes of a weight poll at `bar` ([`IprocSettings::poll_max_weights`]): the
+    /// neighbours `θ̄ ± h e_i` (clamped to the bounds) with `P̄`, on `threads` threads. Returns
+    /// the best verified probe below J̄ and, per probe, its θ and J (`None`: the closed loop
+    /// failed).
+    fn weight_poll(&self, bar: &Evaluation, threads: usize, cancel: &Cancel) -> WeightPoll {
+        let s = &self.o.settings;
+        let nx = self.nx();
+        let bound = |a: usize| if a < nx - 1 { s.q_bounds } else { s.r_bounds };
+        let lo: Vec<f64> = (0..bar.theta.len()).map(|a| bound(a)[0].log10()).collect();
+        let hi: Vec<f64> = (0..bar.theta.len()).map(|a| bound(a)[1].log10()).collect();
+        // Steps the bounds clamp below h/8 are left out (at a bound they would probe the
+        // iterate's own noise).
+        let points: Vec<Vec<f64>> =
+            super::roc::poll_points(&bar.theta, s.poll_step, &lo, &hi, None)
+                .into_iter()
+                .filter(|y| {
+                    let moved = y.iter().zip(&bar.theta).map(|(a, b)| (a - b).abs());
+                    moved.fold(0.0, f64::max) >= s.poll_step / 8.0
+                })
+                .collect();
+        let threads = threads.clamp(1, points.len().max(1));
+        // Probe k runs on thread k mod threads; each thread keeps only its best evaluation.
+        let run = |t: usize| {
+            let mut best: Option<(usize, Evaluation)> = None;
+            let mut probes = Vec::new();
+            for (k, theta) in points.iter().enumerate() {
+                if k % threads != t {
+                    continue;
+                }
+                match self.evaluate(&bar.p, theta, cancel) {
+                    Ok(e) => {
+                        probes.push((k, Some(e.cost)));
+                        if e.cost < bar.cost && best.as_ref().is_none_or(|(_, b)| e.cost < b.cost) {
+                            best = Some((k, e));
+                        }
+                    }
+                    Err(_) => probes.push((k, None)),
+                }
+            }
+            (best, probes)
+        };
+        let results: Vec<_> = if threads == 1 {
+            vec![run(0)]
+        } else {
+            std::thread::scope(|sc| {
+                let handles: Vec<_> = (0..threads).map(|t| sc.spawn(move || run(t))).collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("no panics in evaluate"))
+                    .collect()
+            })
+        };
+        // The lowest cost, the first probe on ties, and the probes in order: the result does
+        // not depend on the thread count.
+        let mut best: Option<(usize, Evaluation)> = None;
+        let mut probes: Vec<(usize, Option<f64>)> = Vec::new();
+        for (b, p) in results {
+            probes.extend(p);
+            if let Some((k, b)) = b
+                && best
+                    .as_ref()
+                    .is_none_or(|(j, x)| (b.cost, k) < (x.cost, *j))
+            {
+                best = Some((k, b));
+            }
+        }
+        probes.sort_by_key(|(k, _)| *k);
+        WeightPoll {
+            best: best.map(|(_, e)| e),
+            probes: probes
+                .into_iter()
+                .map(|(k, a)| (points[k].clone(), a))
+                .collect(),
+        }
     }
 
     /// `m_d`-substep of a time.
@@ -1427,21 +1560,34 @@ fn hinge(worst: &[f64], b: &DVector<f64>) -> f64 {
         .sum()
 }
 
-/// The model's minimizer: `(M̂, θ̂, J̃(ẑ), NLP iterations, status)`; never worse than the start
-/// `(0, θ̄)`. `None` when cancelled.
-fn minimize(
-    model: &LocalModel,
-    settings: &nlp::NlpSettings,
-    cancel: &Cancel,
-) -> Option<(Vec<f64>, Vec<f64>, f64, f64)> {
+/// The model's minimizer ([`minimize`]): `P = P̄ + 2γm`, θ, J̃ there and at the anchor, and
+/// how the NLP ended.
+struct Minimized {
+    m: Vec<f64>,
+    theta: Vec<f64>,
+    value: f64,
+    start: f64,
+    solver: String,
+}
+
+/// The model's minimizer, never worse than the start `(0, θ̄)` (the start itself when the
+/// NLP found nothing better). `None` when cancelled.
+fn minimize(model: &LocalModel, settings: &nlp::NlpSettings, cancel: &Cancel) -> Option<Minimized> {
     let np = model.p_bar.len();
     let nb = model.nlp.nb();
     let nth = model.nlp.n_theta();
     let zero = vec![0.0; np];
     let start = model.nlp.penalized(&zero, &model.theta_bar);
+    let anchor = |solver: String| Minimized {
+        m: zero.clone(),
+        theta: model.theta_bar.clone(),
+        value: start,
+        start,
+        solver,
+    };
     let z0 = match model.nlp.lift(&zero, &model.theta_bar) {
         Ok(z) => z,
-        Err(_) => return Some((zero, model.theta_bar.clone(), start, start)),
+        Err(e) => return Some(anchor(format!("lift failed: {e}"))),
     };
     let mut monitor = |_: usize, _: f64| !cancel.is_cancelled();
     // The NLP's progress stop compares the merit's fall with `tol · (1 + |merit|)`; J̃ is often
@@ -1452,14 +1598,19 @@ fn minimize(
         progress_tolerance: settings.progress_tolerance * start.abs() / (1.0 + start.abs()),
         ..settings.clone()
     };
-    let candidate = match nlp::solve_monitored(&model.nlp, &z0, &settings, &mut monitor) {
+    let (candidate, solver) = match nlp::solve_monitored(&model.nlp, &z0, &settings, &mut monitor) {
         Err(NlpError::Interrupted { .. }) => return None,
-        Ok(sol) => Some(sol.z),
-        Err(NlpError::IterationLimit { z, .. })
-        | Err(NlpError::NoProgress { z, .. })
-        | Err(NlpError::Stalled { z, .. })
-        | Err(NlpError::Qp { z, .. }) => Some(z),
-        Err(_) => None,
+        Ok(sol) => (Some(sol.z), "converged".to_string()),
+        Err(e) => {
+            let solver = e.to_string();
+            match e {
+                NlpError::IterationLimit { z, .. }
+                | NlpError::NoProgress { z, .. }
+                | NlpError::Stalled { z, .. }
+                | NlpError::Qp { z, .. } => (Some(z), solver),
+                _ => (None, solver),
+            }
+        }
     };
     if let Some(z) = candidate {
         let (lo, hi) = model.nlp.bounds();
@@ -1468,10 +1619,17 @@ fn minimize(
         let theta: Vec<f64> = (nb..nb + nth).map(clamp).collect();
         let value = model.nlp.penalized(&m, &theta);
         if value < start {
-            return Some((m, theta, value, start));
+            return Some(Minimized {
+                m,
+                theta,
+                value,
+                start,
+                solver,
+            });
         }
+        return Some(anchor(format!("{solver}; J̃ not below J̃(z̄)")));
     }
-    Some((zero, model.theta_bar.clone(), start, start))
+    Some(anchor(solver))
 }
 
 /// The context of a run and its initial guess (sec. 6.3.8).
@@ -1621,11 +1779,84 @@ pub fn iproc_with(
     let rule = s.radius_rule();
     let (mut gamma, mut eta) = (s.initial_gamma, s.initial_eta);
     let mut secants = Secants::default();
+    let poll_enabled = s.poll_max_weights > 0 && nx - 1 + nu <= s.poll_max_weights;
+    // A stop ("converged" or "stationary") waiting for the weight poll.
+    let mut pending_stop: Option<&str> = None;
     for iteration in 1..=s.max_iterations {
         if hooks.cancel.is_cancelled() {
             return Err(cancelled());
         }
         let (qh, rh) = weights_of(&bar.theta, nx);
+        if let Some(status) = pending_stop.take() {
+            hooks.report("closed_loop", 0, 1);
+            let clock = std::time::Instant::now();
+            let poll = ctx.weight_poll(&bar, s.poll_thread_count(), hooks.cancel);
+            seconds_reach += clock.elapsed().as_secs_f64();
+            if hooks.cancel.is_cancelled() {
+                return Err(cancelled());
+            }
+            evaluations += poll.probes.len();
+            let failed = poll.probes.iter().filter(|(_, a)| a.is_none()).count();
+            let (q, r) = match &poll.best {
+                Some(b) => weights_of(&b.theta, nx),
+                None => (qh, rh),
+            };
+            let it = IprocIteration {
+                iteration,
+                cost_before: bar.cost,
+                model_cost_before: None,
+                predicted_cost: None,
+                cost_after: poll.best.as_ref().map(|b| b.cost),
+                cost_feedforward_only: None,
+                predicted_decrease: None,
+                actual_decrease: poll.best.as_ref().map(|b| bar.cost - b.cost),
+                gamma,
+                eta,
+                next_gamma: gamma,
+                next_eta: eta,
+                model_errors: None,
+                accepted: poll.best.is_some(),
+                outcome: if poll.best.is_some() {
+                    IterationOutcome::AcceptedPoll
+                } else {
+                    IterationOutcome::RejectedPoll
+                },
+                q: q.iter().cloned().collect(),
+                r: r.iter().cloned().collect(),
+                poll: Some(PollRecord {
+                    step: s.poll_step,
+                    probes: poll.probes.len(),
+                    failed,
+                    costs: poll
+                        .probes
+                        .iter()
+                        .map(|(theta, r)| {
+                            let weight = (0..theta.len())
+                                .find(|&a| theta[a] != bar.theta[a])
+                                .unwrap_or(0);
+                            PollProbe {
+                                weight,
+                                step: theta[weight] - bar.theta[weight],
+                                cost: *r,
+                            }
+                        })
+                        .collect(),
+                }),
+                note: None,
+            };
+            report_iteration(&hooks, &it, poll.best.as_ref().map_or(bar.cost, |b| b.cost));
+            history.iterations.push(it);
+            match poll.best {
+                Some(b) => {
+                    bar = b;
+                    continue;
+                }
+                None => {
+                    history.status = status.into();
+                    break;
+                }
+            }
+        }
         let mut it = IprocIteration {
             iteration,
             cost_before: bar.cost,
@@ -1644,6 +1875,7 @@ pub fn iproc_with(
             outcome: IterationOutcome::Rejected,
             q: qh.iter().cloned().collect(),
             r: rh.iter().cloned().collect(),
+            poll: None,
             note: None,
         };
         hooks.report("parameterized_set", 0, 1);
@@ -1669,8 +1901,13 @@ pub fn iproc_with(
         };
         hooks.report("optimization", 0, 1);
         let clock = std::time::Instant::now();
-        let (m_hat, theta_hat, predicted, start) =
-            minimize(&model, &o.pgsc.nlp, hooks.cancel).ok_or_else(cancelled)?;
+        let Minimized {
+            m: m_hat,
+            theta: theta_hat,
+            value: predicted,
+            start,
+            solver,
+        } = minimize(&model, &o.pgsc.nlp, hooks.cancel).ok_or_else(cancelled)?;
         history.seconds_nlp += clock.elapsed().as_secs_f64();
         let p_hat = model.parameters(&m_hat);
         let (qh, rh) = weights_of(&theta_hat, nx);
@@ -1681,10 +1918,16 @@ pub fn iproc_with(
         it.predicted_decrease = Some(delta);
         it.model_cost_before = Some(start);
         if p_hat == bar.p && theta_hat == bar.theta {
-            it.note = Some("the model's minimizer is the current iterate".into());
+            it.note = Some(format!(
+                "the model's minimizer is the current iterate (NLP: {solver})"
+            ));
             it.outcome = IterationOutcome::Stationary;
             report_iteration(&hooks, &it, bar.cost);
             history.iterations.push(it);
+            if poll_enabled {
+                pending_stop = Some("stationary");
+                continue;
+            }
             history.status = "stationary".into();
             break;
         }
@@ -1823,20 +2066,31 @@ pub fn iproc_with(
         let it_accepted = it.accepted;
         report_iteration(&hooks, &it, bar.cost);
         history.iterations.push(it);
-        if converged {
-            history.status = "converged".into();
-            break;
-        }
         // A step predicted below µ·J̄ ends the loop unless it was accepted: then µ decides
         // (a verified gain larger than predicted is worth another iteration).
-        if stationary && !it_accepted {
-            history.status = "stationary".into();
+        let stop = if converged {
+            Some("converged")
+        } else if stationary && !it_accepted {
+            Some("stationary")
+        } else {
+            None
+        };
+        if let Some(status) = stop {
+            if poll_enabled {
+                pending_stop = Some(status);
+                continue;
+            }
+            history.status = status.into();
             break;
         }
         if gamma < 1e-6 && eta < 1e-6 {
             history.status = "radius".into();
             break;
         }
+    }
+    if let Some(status) = pending_stop {
+        // The stop came on the last iteration: no poll.
+        history.status = status.into();
     }
     history.cost = bar.cost;
     let (q, r) = weights_of(&bar.theta, nx);
@@ -1914,6 +2168,56 @@ mod tests {
         match prepared.algorithm {
             Prepared::Iproc(o) => (prepared.problem, *o),
             _ => unreachable!("an iPROC problem"),
+        }
+    }
+
+    /// The weight poll runs the clamped `θ̄ ± h e_i` at `P̄` (steps clamped below h/8 left
+    /// out), each probe's J is the verified cost at its weights, the best is the lowest probe
+    /// below J̄, and none of it depends on the thread count.
+    #[test]
+    fn weight_poll_probes_the_clamped_neighbours() {
+        let (p, mut o) = two_tanks();
+        o.settings.poll_step = 0.5;
+        let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let ctx = &st.ctx;
+        let cancel = Cancel::new();
+        // Slow gains (small q₂, large r₁). q₂ 0.04 decades above its lower bound: −h is
+        // clamped to 0.04 < h/8, left out; r₁ 0.2 below its upper bound: +h is clamped to +0.2,
+        // kept.
+        let theta0 = vec![
+            o.settings.q_bounds[0].log10() + 0.04,
+            o.settings.r_bounds[1].log10() - 0.2,
+        ];
+        let bar = ctx.evaluate(&st.p0, &theta0, &cancel).unwrap();
+        let one = ctx.weight_poll(&bar, 1, &cancel);
+        let two = ctx.weight_poll(&bar, 2, &cancel);
+        let expected = [
+            vec![theta0[0] + 0.5, theta0[1]],
+            vec![theta0[0], theta0[1] + 0.2],
+            vec![theta0[0], theta0[1] - 0.5],
+        ];
+        assert_eq!(one.probes.len(), 3);
+        for ((theta, cost), want) in one.probes.iter().zip(&expected) {
+            for (a, b) in theta.iter().zip(want) {
+                assert!((a - b).abs() < 1e-12, "{theta:?} vs {want:?}");
+            }
+            let direct = ctx.evaluate(&bar.p, theta, &cancel).ok().map(|e| e.cost);
+            assert_eq!(*cost, direct);
+        }
+        assert_eq!(one.probes, two.probes);
+        let lowest = one
+            .probes
+            .iter()
+            .filter_map(|(_, c)| *c)
+            .fold(f64::INFINITY, f64::min);
+        match (&one.best, &two.best) {
+            (Some(a), Some(b)) => {
+                assert_eq!(a.cost, lowest);
+                assert!(a.cost < bar.cost);
+                assert_eq!((&a.theta, a.cost), (&b.theta, b.cost));
+            }
+            (None, None) => assert!(lowest >= bar.cost),
+            _ => panic!("the thread count changed the poll"),
         }
     }
 

@@ -546,7 +546,7 @@ fn evaluate_all(
 /// The neighbours of `x` at `step` (clamped to `[lo, hi]`, duplicates and `x` itself left
 /// out), coordinate by coordinate, `+` before `−`; the last accepted move first and its
 /// reverse (back towards the previous incumbent) last.
-fn poll_points(
+pub(super) fn poll_points(
     x: &[f64],
     step: f64,
     lo: &[f64],
