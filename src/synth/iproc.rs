@@ -104,9 +104,10 @@ pub struct IprocSettings {
     /// The weight poll before a stop (reachsynth; the thesis stops): when the loop would end
     /// as "converged" or "stationary", verified closed loops at `(P̄, θ̄ ± h e_i)`, one per
     /// weight coordinate and sign (clamped to the bounds), `h = poll_step` decades. If one is
-    /// below J̄ it becomes the iterate (outcome `accepted_poll`) and the loop goes on; every
-    /// probe also feeds the θ-secants. Only when `n_x − 1 + n_u ≤ poll_max_weights`;
-    /// 0 disables the poll.
+    /// below J̄ it becomes the iterate (outcome `accepted_poll`) and the loop goes on. Only
+    /// when `n_x − 1 + n_u ≤ poll_max_weights`; 0 (the default) disables the poll. The probes
+    /// do not update the secants: on four tanks and the car, central or one-sided θ-secants
+    /// from them made the next models worse (car 0.1190 against 0.1127 without).
     pub poll_max_weights: usize,
     pub poll_step: f64,
     /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
