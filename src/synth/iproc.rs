@@ -106,8 +106,9 @@ pub struct IprocSettings {
     /// weight coordinate and sign (clamped to the bounds), `h = poll_step` decades. If one is
     /// below J̄ it becomes the iterate (outcome `accepted_poll`) and the loop goes on. Only
     /// when `n_x − 1 + n_u ≤ poll_max_weights`; 0 (the default) disables the poll. The probes
-    /// do not update the secants: on four tanks and the car, central or one-sided θ-secants
-    /// from them made the next models worse (car 0.1190 against 0.1127 without).
+    /// do not update the secants: on the car, θ-secants from them ended at csize 0.1190
+    /// (central differences) and 0.1129 (one-sided), against 0.1127 without; on four tanks
+    /// they changed nothing.
     pub poll_max_weights: usize,
     pub poll_step: f64,
     /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
