@@ -18,7 +18,8 @@
 //!   (their `P`-dependence through `A(P), B(P)` is dropped: derivatives in θ only).
 //! - **Secants.** Each deviation term gets `g·(P − P̄) + h·(θ − θ̄)`, `g`, `h` from Broyden's
 //!   update on the verified runs (`deviation_secants`): `g` from the run at `(P̂, θ̄)`, `h` from
-//!   the change between the runs at `ẑ` and `(P̂, θ̄)`. On the car, re-linearizing the shapes
+//!   the change between the runs at `ẑ` and `(P̂, θ̄)`; without a run at `(P̂, θ̄)`, both from
+//!   the run at `ẑ` ([`update_joint_secants`]). On the car, re-linearizing the shapes
 //!   along `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified
 //!   ones move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
 //!   feedforward spread, zonotope reductions), so it is measured rather than derived.
@@ -1080,6 +1081,49 @@ fn update_secants(
     Ok(())
 }
 
+/// Broyden's update of the `P`- and θ-slopes together from one verified run at `(P, θ)`
+/// (when there is no run at `(P, θ̄)` to tell them apart): the model becomes exact at the run,
+/// the correction split along `(ΔP, Δθ)` (least change), unchanged across it. With `Δθ = 0`
+/// this is [`update_secants`]. (Giving the whole error to `P`, as before, made the next model
+/// on four tanks predict J̃ = −290 for a verified 1.5 once the weights moved without a model
+/// step.)
+fn update_joint_secants(
+    secants: &mut Secants,
+    model: &IprocNlp,
+    (p_bar, theta_bar): (&[f64], &[f64]),
+    (p, theta, actual): (&[f64], &[f64], &[Option<f64>]),
+) -> Result<(), String> {
+    let dp = DVector::from_iterator(p_bar.len(), p.iter().zip(p_bar).map(|(p, pb)| p - pb));
+    let dtheta =
+        DVector::from_iterator(theta.len(), theta.iter().zip(theta_bar).map(|(a, b)| a - b));
+    let norm2 = dp.norm_squared() + dtheta.norm_squared();
+    if norm2 == 0.0 {
+        return Ok(());
+    }
+    let predicted = model.term_values(theta)?.values;
+    for ((term, actual), predicted) in model.rows.terms.iter().zip(actual).zip(&predicted) {
+        if let Some(actual) = actual {
+            let gp = secants
+                .p
+                .entry(term.key)
+                .or_insert_with(|| DVector::zeros(dp.len()));
+            let mut error = actual - predicted - gp.dot(&dp);
+            let gt = secants
+                .theta
+                .entry(term.key)
+                .or_insert_with(|| DVector::zeros(dtheta.len()));
+            error -= gt.dot(&dtheta);
+            gt.axpy(error / norm2, &dtheta, 1.0);
+            secants
+                .p
+                .get_mut(&term.key)
+                .expect("inserted above")
+                .axpy(error / norm2, &dp, 1.0);
+        }
+    }
+    Ok(())
+}
+
 /// Broyden's update of the θ-slopes from the verified terms of the runs at `(P̂, θ̂)` and
 /// `(P̂, θ̄)`: their change against the shapes' change `ρ̃(θ̂) − ρ̃(θ̄)` (the `P`-parts cancel).
 fn update_theta_secants(
@@ -2014,7 +2058,8 @@ pub fn iproc_with(
             deviation_eta: e_de,
         });
         if s.deviation_secants {
-            // P from the P-only run if there is one (at θ̄), else from ẑ's; θ from the pair.
+            // P from the P-only run if there is one (at θ̄) and θ from the pair; else both
+            // from ẑ's run.
             let at_hat = ctx.term_actuals(&model.nlp, &hat.parts);
             let updated = match &extra {
                 Some(Ok(x)) => {
@@ -2035,12 +2080,11 @@ pub fn iproc_with(
                         )
                     })
                 }
-                _ => update_secants(
+                _ => update_joint_secants(
                     &mut secants,
                     &model.nlp,
-                    &bar.p,
-                    (&hat.p, &at_hat),
-                    &theta_hat,
+                    (&bar.p, &bar.theta),
+                    (&hat.p, &theta_hat, &at_hat),
                 ),
             };
             updated.map_err(GscError::Invalid)?;
@@ -2350,6 +2394,81 @@ mod tests {
         );
         // Both secants vanish at the anchor.
         let j0 = both.nlp.penalized(&vec![0.0; np], &theta);
+        assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
+    }
+
+    /// The joint update from one run at `(P̂, θ̂)` makes the model exact there, adds nothing
+    /// across `(ΔP, Δθ)` nor at the anchor, and splits the correction by the step's parts.
+    #[test]
+    fn joint_secants_reproduce_the_run_and_nothing_across_it() {
+        let (p, o) = two_tanks();
+        let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let ctx = &st.ctx;
+        let theta = vec![0.1, 0.2];
+        let cancel = Cancel::new();
+        let bar = ctx.evaluate(&st.p0, &theta, &cancel).unwrap();
+        let (gamma, eta) = (0.25, 0.5);
+        let plain = ctx
+            .build_model(&bar, gamma, eta, &Secants::default())
+            .unwrap();
+        let np = bar.p.len();
+        let mut rng = crate::rng::SplitMix64::new(13);
+        let m: Vec<f64> = (0..np).map(|_| rng.uniform_in(-0.05, 0.05)).collect();
+        let theta_hat = vec![-0.1, 0.45];
+        let run = ctx
+            .evaluate(&plain.parameters(&m), &theta_hat, &cancel)
+            .unwrap();
+        let m: Vec<f64> = run
+            .p
+            .iter()
+            .zip(&bar.p)
+            .map(|(p, pb)| (p - pb) / plain.scale)
+            .collect();
+        let mut secants = Secants::default();
+        let at_run = ctx.term_actuals(&plain.nlp, &run.parts);
+        update_joint_secants(
+            &mut secants,
+            &plain.nlp,
+            (&bar.p, &theta),
+            (&run.p, &theta_hat, &at_run),
+        )
+        .unwrap();
+        let learned = ctx.build_model(&bar, gamma, eta, &secants).unwrap();
+        let before = plain.nlp.terms_at(&m, &theta_hat).unwrap().values;
+        let after = learned.nlp.terms_at(&m, &theta_hat).unwrap().values;
+        let dp = DVector::from_iterator(np, run.p.iter().zip(&bar.p).map(|(a, b)| a - b));
+        let dt = DVector::from_iterator(2, theta_hat.iter().zip(&theta).map(|(a, b)| a - b));
+        let mut moved = 0;
+        for (t, term) in learned.nlp.rows.terms.iter().enumerate() {
+            let actual = ctx.term_actual(term.key, &term.dir, &run.parts).unwrap();
+            assert!(
+                (after[t] - actual).abs() <= 1e-9 * (1.0 + actual.abs()),
+                "{:?}: model {} after the update, verified {actual}",
+                term.key,
+                after[t]
+            );
+            if (before[t] - actual).abs() > 1e-6 * (1.0 + actual.abs()) {
+                moved += 1;
+                // The split: g_P ∥ ΔP, g_θ ∥ Δθ, with the same factor.
+                let (gp, gt) = (&secants.p[&term.key], &secants.theta[&term.key]);
+                let c = gt.dot(&dt) / dt.norm_squared();
+                assert!((gp - &dp * c).amax() <= 1e-12 * (1.0 + gp.amax()));
+                assert!((gt - &dt * c).amax() <= 1e-12 * (1.0 + gt.amax()));
+            }
+        }
+        assert!(moved > 0);
+        // Across the step (P moved across ΔP, θ across Δθ) nothing is added.
+        let dm = DVector::from_column_slice(&m);
+        let mut across = DVector::from_fn(np, |_, _| rng.uniform_in(-0.3, 0.3));
+        across -= &dm * (across.dot(&dm) / dm.norm_squared());
+        let a: Vec<f64> = across.iter().cloned().collect();
+        let theta_across = vec![theta[0] + 0.05 * dt[1], theta[1] - 0.05 * dt[0]];
+        let before = plain.nlp.terms_at(&a, &theta_across).unwrap().values;
+        let after = learned.nlp.terms_at(&a, &theta_across).unwrap().values;
+        for (x, y) in before.iter().zip(&after) {
+            assert!((x - y).abs() <= 1e-9 * (1.0 + x.abs()));
+        }
+        let j0 = learned.nlp.penalized(&vec![0.0; np], &theta);
         assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
     }
 
