@@ -201,6 +201,16 @@ impl IprocSettings {
         }
     }
 
+    /// `[log₁₀ lo, log₁₀ hi]` of weight coordinate `a` of θ = (q₂, …, q_{n_x}, r₁, …).
+    fn log_bounds(&self, a: usize, nx: usize) -> [f64; 2] {
+        let b = if a < nx - 1 {
+            self.q_bounds
+        } else {
+            self.r_bounds
+        };
+        b.map(f64::log10)
+    }
+
     /// Threads used for the closed loops of one iteration (1 or 2).
     pub fn thread_count(&self) -> usize {
         self.poll_thread_count().min(2)
@@ -656,9 +666,12 @@ impl Context<'_> {
     fn weight_poll(&self, bar: &Evaluation, threads: usize, cancel: &Cancel) -> WeightPoll {
         let s = &self.o.settings;
         let nx = self.nx();
-        let bound = |a: usize| if a < nx - 1 { s.q_bounds } else { s.r_bounds };
-        let lo: Vec<f64> = (0..bar.theta.len()).map(|a| bound(a)[0].log10()).collect();
-        let hi: Vec<f64> = (0..bar.theta.len()).map(|a| bound(a)[1].log10()).collect();
+        let lo: Vec<f64> = (0..bar.theta.len())
+            .map(|a| s.log_bounds(a, nx)[0])
+            .collect();
+        let hi: Vec<f64> = (0..bar.theta.len())
+            .map(|a| s.log_bounds(a, nx)[1])
+            .collect();
         // Steps the bounds clamp below h/8 are left out (at a bound they would probe the
         // iterate's own noise).
         let points: Vec<Vec<f64>> =
@@ -975,8 +988,7 @@ impl Context<'_> {
             .iter()
             .enumerate()
             .map(|(a, &v)| {
-                let [lo, hi] = if a < nx - 1 { s.q_bounds } else { s.r_bounds };
-                let (lo, hi) = (lo.log10(), hi.log10());
+                let [lo, hi] = s.log_bounds(a, nx);
                 let w = eta * (hi - lo);
                 ((v - w).max(lo), (v + w).min(hi))
             })
@@ -2307,17 +2319,7 @@ mod tests {
         let np = bar.p.len();
         // A step of the feedforward parameters only (θ̄ kept), as the second run of Alg. 6.
         let mut rng = crate::rng::SplitMix64::new(11);
-        let m: Vec<f64> = (0..np).map(|_| rng.uniform_in(-0.05, 0.05)).collect();
-        let run = ctx
-            .evaluate(&plain.parameters(&m), &theta, &cancel)
-            .unwrap();
-        // The step as taken (P is clamped to [−1, 1]).
-        let m: Vec<f64> = run
-            .p
-            .iter()
-            .zip(&bar.p)
-            .map(|(p, pb)| (p - pb) / plain.scale)
-            .collect();
+        let (run, m) = random_step_run(ctx, &bar, &plain, &mut rng, &theta);
         let mut secants = Secants::default();
         let at_run = ctx.term_actuals(&plain.nlp, &run.parts);
         update_secants(&mut secants, &plain.nlp, &bar.p, (&run.p, &at_run), &theta).unwrap();
@@ -2397,6 +2399,30 @@ mod tests {
         assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
     }
 
+    /// The verified run at a random feedforward step `|m_i| ≤ 0.05` of `plain` with weights
+    /// `theta`, and the step as taken (`P` is clamped to [−1, 1]).
+    fn random_step_run(
+        ctx: &Context,
+        bar: &Evaluation,
+        plain: &LocalModel,
+        rng: &mut crate::rng::SplitMix64,
+        theta: &[f64],
+    ) -> (Evaluation, Vec<f64>) {
+        let m: Vec<f64> = (0..bar.p.len())
+            .map(|_| rng.uniform_in(-0.05, 0.05))
+            .collect();
+        let run = ctx
+            .evaluate(&plain.parameters(&m), theta, &Cancel::new())
+            .unwrap();
+        let taken = run
+            .p
+            .iter()
+            .zip(&bar.p)
+            .map(|(p, pb)| (p - pb) / plain.scale)
+            .collect();
+        (run, taken)
+    }
+
     /// The joint update from one run at `(P̂, θ̂)` makes the model exact there, adds nothing
     /// across `(ΔP, Δθ)` nor at the anchor, and splits the correction by the step's parts.
     #[test]
@@ -2413,17 +2439,8 @@ mod tests {
             .unwrap();
         let np = bar.p.len();
         let mut rng = crate::rng::SplitMix64::new(13);
-        let m: Vec<f64> = (0..np).map(|_| rng.uniform_in(-0.05, 0.05)).collect();
         let theta_hat = vec![-0.1, 0.45];
-        let run = ctx
-            .evaluate(&plain.parameters(&m), &theta_hat, &cancel)
-            .unwrap();
-        let m: Vec<f64> = run
-            .p
-            .iter()
-            .zip(&bar.p)
-            .map(|(p, pb)| (p - pb) / plain.scale)
-            .collect();
+        let (run, m) = random_step_run(ctx, &bar, &plain, &mut rng, &theta_hat);
         let mut secants = Secants::default();
         let at_run = ctx.term_actuals(&plain.nlp, &run.parts);
         update_joint_secants(
