@@ -305,6 +305,13 @@ fn iproc_options_are_validated() {
     for (options, field) in cases {
         assert_eq!(field_of(&with_options(base.clone(), options)), field);
     }
+    // The zonotope deviation model is bounded: 3 substeps · 1000 · 1 generator of W > 2000.
+    let mut fine = with_options(
+        base.clone(),
+        serde_json::json!({"iproc": {"deviation_shape": "zonotope", "deviation_substeps": 1000}}),
+    );
+    fine.substeps = 3;
+    assert_eq!(field_of(&fine), "options.iproc.deviation_shape");
     let mut two_steps = base.clone();
     two_steps.steps = 2;
     assert_eq!(field_of(&two_steps), "steps");
@@ -314,12 +321,13 @@ fn iproc_options_are_validated() {
 }
 
 /// Thesis Table 6.1, space rendezvous (w an acceleration, api/models.md): iPROC is valid and
-/// below the thesis' iPROC csize 0.15 (ours 0.082 with 800 reach steps per substep), its
-/// history obeys Alg. 6, and 200 simulated runs stay in the sets and U. About 70 s in
-/// release (synthesis 40 s); run with
+/// below the thesis' iPROC csize 0.15 (ours 0.071 with 800 reach steps per substep and the
+/// zonotope deviation model, 0.082 with the ellipsoid), its history obeys Alg. 6, and 200
+/// simulated runs stay in the sets and U. About 5 min in release on a 2-core 2.6 GHz machine
+/// (synthesis 4.7 min); run with
 /// `cargo test --release --test iproc -- --ignored` (`reachsynth bench synth` runs it too).
 #[test]
-#[ignore = "release only: ~70 s optimized, minutes in debug"]
+#[ignore = "release only: ~5 min optimized, far longer in debug"]
 fn space_rendezvous_benchmark_is_verified() {
     let p = example_problem("space_rendezvous_iproc");
     let doc = synthesize(&p).unwrap();

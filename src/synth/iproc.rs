@@ -5,7 +5,8 @@
 //! from a verified closed-loop reachable set on `[x; x_ff; u_ff]` ([`feedback_closed_loop`]);
 //! the local model `J̃` (6.50)–(6.52) is smooth: the feedforward part is iPGSC's anchored
 //! parameterized set (5.44) of the undisturbed system, the deviation part the anchored,
-//! χ-scaled ellipsoidal supports (6.43) of [`DeviationModel`].
+//! χ-scaled ellipsoidal supports (6.43) of [`DeviationModel`] (or, with `deviation_shape`
+//! `zonotope`, the χ-scaled supports of its linear deviation zonotopes).
 //!
 //! Choices where the thesis is silent or where reachsynth differs (all in api/problem.md):
 //! - **Weights in log space.** `q_i = 10^{θ_i}`, `r_i = 10^{θ_{n_x−1+i}}` (`q₁ = 1`), and the
@@ -63,6 +64,14 @@ use crate::reach::lin::InputSet;
 use crate::sets::conversions::MaxNormBound;
 use crate::sets::{HPolytope, Zonotope};
 
+/// The sets of iPROC's deviation model ([`IprocSettings::deviation_shape`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviationShape {
+    Ellipsoid,
+    Zonotope,
+}
+
 /// Settings of Alg. 6 (defaults in api/problem.md, echoed in the document).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -76,6 +85,13 @@ pub struct IprocSettings {
     pub tolerance: f64,
     /// m_d, linearization substeps of the deviation model per controller interval.
     pub deviation_substeps: usize,
+    /// The sets whose support functions model the deviation terms: `ellipsoid` (thesis
+    /// sec. 6.3.4, `√(lᵀ D l)`, the default) or `zonotope` (reachsynth: the linear deviation
+    /// zonotopes, [`DeviationModel::zonotope_supports`]); both χ-scaled to the verified term
+    /// at θ̄. Measured (api/problem.md): the space rendezvous 0.0824 → 0.0708 (ROC: 0.0730),
+    /// tanks 2 and 8 unchanged, tanks 4 and 6 slightly worse, the car invalid (its first,
+    /// six-decade weight step goes to another basin).
+    pub deviation_shape: DeviationShape,
     /// γ and η of the first iteration (Alg. 6: 1 and 1, the default). On two to eight tanks
     /// the weight steps at η = 1 and 1/4 are rejected (model errors 10²–10³ times the cost);
     /// η = 1/16 saves those two iterations there, but on the car, whose initial guess violates
@@ -125,6 +141,7 @@ impl Default for IprocSettings {
             max_iterations: 20,
             tolerance: 1e-2,
             deviation_substeps: 5,
+            deviation_shape: DeviationShape::Ellipsoid,
             initial_gamma: 1.0,
             initial_eta: 1.0,
             growth: 2.0,
@@ -211,6 +228,29 @@ impl IprocSettings {
         b.map(f64::log10)
     }
 
+    /// The zonotope deviation model's generators, `substeps · m_d · generators of W`, are at
+    /// most [`MAX_MODEL_GENERATORS`] (its cost grows with their square).
+    pub fn validate_for(
+        &self,
+        substeps: usize,
+        w_generators: usize,
+    ) -> Result<(), (String, String)> {
+        let n = substeps
+            .saturating_mul(self.deviation_substeps)
+            .saturating_mul(w_generators);
+        if self.deviation_shape == DeviationShape::Zonotope && n > MAX_MODEL_GENERATORS {
+            return Err((
+                "deviation_shape".into(),
+                format!(
+                    "the zonotope model would have {n} generators (substeps · \
+                     deviation_substeps · generators of W), more than {MAX_MODEL_GENERATORS}; \
+                     use \"ellipsoid\" or fewer deviation_substeps"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Threads used for the closed loops of one iteration (1 or 2).
     pub fn thread_count(&self) -> usize {
         self.poll_thread_count().min(2)
@@ -226,6 +266,9 @@ impl IprocSettings {
         n.max(1)
     }
 }
+
+/// Bound on the generators of the zonotope deviation model ([`IprocSettings::validate_for`]).
+pub const MAX_MODEL_GENERATORS: usize = 2000;
 
 /// Options of iPROC.
 #[derive(Debug, Clone)]
@@ -770,6 +813,7 @@ impl Context<'_> {
             gain_systems: bar.systems.clone(),
             substeps,
             w_shape: self.w_shape.clone(),
+            w_generators: self.setup.w.generators.clone(),
             delta: self.tc / md as f64,
         })
     }
@@ -818,19 +862,12 @@ impl Context<'_> {
         };
         let ff_end = anchor(cl.point_states.last().expect("≥ 1 step"), &d.step_ends[0])?;
         let deviation = self.deviation_model(bar)?;
-        let (q, r) = weights_of(&bar.theta, nx);
-        let shapes = deviation.shapes(&q, &r, false)?;
         let regularization = 1e-12 * self.w_shape.trace().max(1.0);
         let mut rows = ModelRows::default();
         let mut slopes = Vec::new();
         let mut theta_slopes = Vec::new();
+        // χ and ρ̄ are set once every term is known (`raw_supports` at θ̄).
         let mut add_term = |key: TermKey, substep: usize, dir: DVector<f64>, anchor: f64| {
-            let shape = if key.is_input() {
-                &shapes.input[substep]
-            } else {
-                &shapes.state[substep]
-            };
-            let (rho_bar, _) = support_with_gradient(shape, &[], &dir, regularization);
             // ρ̃ += g·(P − P̄) + h·(θ − θ̄) = (2γ g)·M + h·(θ − θ̄).
             slopes.push(secants.p.get(&key).map(|g| g * scale));
             theta_slopes.push(secants.theta.get(&key).cloned());
@@ -839,8 +876,8 @@ impl Context<'_> {
                 substep,
                 dir,
                 anchor,
-                chi: anchor / rho_bar,
-                rho_bar,
+                chi: f64::NAN,
+                rho_bar: f64::NAN,
             });
             rows.terms.len() - 1
         };
@@ -993,6 +1030,19 @@ impl Context<'_> {
                 ((v - w).max(lo), (v + w).min(hi))
             })
             .unzip();
+        let shape = s.deviation_shape;
+        let (raw, _) = raw_supports(
+            &deviation,
+            shape,
+            &bar.theta,
+            &rows.terms,
+            regularization,
+            false,
+        )?;
+        for (t, (rho_bar, _)) in rows.terms.iter_mut().zip(raw) {
+            t.rho_bar = rho_bar;
+            t.chi = t.anchor / rho_bar;
+        }
         rows.objective = objective_terms;
         rows.input = u_rows;
         rows.state = x_rows;
@@ -1000,6 +1050,7 @@ impl Context<'_> {
         let nlp = IprocNlp {
             base,
             deviation,
+            shape,
             rows,
             row_terms,
             regularization,
@@ -1176,6 +1227,57 @@ fn broyden(
     g.axpy(error / norm2, d, 1.0);
 }
 
+/// The supports `ρ(θ)` of the terms' model sets and, with `with_derivatives`, their
+/// gradients in the weights `(q₂ … r_{n_u})` (not log θ), with the gains and their
+/// derivatives (empty without).
+#[allow(clippy::type_complexity)]
+fn raw_supports(
+    deviation: &DeviationModel,
+    shape: DeviationShape,
+    theta: &[f64],
+    terms: &[SmoothTerm],
+    regularization: f64,
+    with_derivatives: bool,
+) -> Result<
+    (
+        Vec<(f64, Vec<f64>)>,
+        (Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>),
+    ),
+    String,
+> {
+    let nx = deviation.substeps.first().map_or(0, |s| s.a.nrows());
+    let (q, r) = weights_of(theta, nx);
+    match shape {
+        DeviationShape::Ellipsoid => {
+            let shapes = deviation.shapes(&q, &r, with_derivatives)?;
+            let raw = terms
+                .iter()
+                .map(|t| {
+                    let (d, dd): (_, &[DMatrix<f64>]) = match (t.key.is_input(), with_derivatives) {
+                        (true, true) => (&shapes.input[t.substep], &shapes.d_input[t.substep]),
+                        (true, false) => (&shapes.input[t.substep], &[]),
+                        (false, true) => (&shapes.state[t.substep], &shapes.d_state[t.substep]),
+                        (false, false) => (&shapes.state[t.substep], &[]),
+                    };
+                    support_with_gradient(d, dd, &t.dir, regularization)
+                })
+                .collect();
+            Ok((raw, (shapes.gains, shapes.d_gains)))
+        }
+        DeviationShape::Zonotope => {
+            let (gains, d_gains) = deviation.gains(&q, &r, with_derivatives)?;
+            let queries: Vec<_> = terms
+                .iter()
+                .map(|t| (t.substep, t.key.is_input(), t.dir.clone()))
+                .collect();
+            // |·| smoothed on the scale of the ellipsoid's regularization.
+            let raw =
+                deviation.zonotope_supports(&gains, &d_gains, &queries, regularization.sqrt())?;
+            Ok((raw, (gains, d_gains)))
+        }
+    }
+}
+
 /// A constraint row of the model: H-row `row` at `m_d`-substep `substep` of interval
 /// `interval`, with its deviation term.
 #[derive(Debug, Clone)]
@@ -1210,6 +1312,7 @@ struct TermValues {
 struct IprocNlp {
     base: ControllerNlp,
     deviation: DeviationModel,
+    shape: DeviationShape,
     rows: ModelRows,
     /// (constraint row of `base`, term).
     row_terms: Vec<(usize, usize)>,
@@ -1267,18 +1370,19 @@ impl IprocNlp {
             return Ok(v.clone());
         }
         let (q, r) = weights_of(theta, self.nx);
-        let shapes = self.deviation.shapes(&q, &r, true)?;
+        let (raw, (gains, d_gains)) = raw_supports(
+            &self.deviation,
+            self.shape,
+            theta,
+            &self.rows.terms,
+            self.regularization,
+            true,
+        )?;
         let w: Vec<f64> = q.iter().skip(1).chain(r.iter()).cloned().collect();
         let ln10 = std::f64::consts::LN_10;
         let mut values = Vec::with_capacity(self.rows.terms.len());
         let mut gradients = Vec::with_capacity(self.rows.terms.len());
-        for t in &self.rows.terms {
-            let (shape, d_shape) = if t.key.is_input() {
-                (&shapes.input[t.substep], &shapes.d_input[t.substep])
-            } else {
-                (&shapes.state[t.substep], &shapes.d_state[t.substep])
-            };
-            let (rho, grad) = support_with_gradient(shape, d_shape, &t.dir, self.regularization);
+        for (t, (rho, grad)) in self.rows.terms.iter().zip(raw) {
             values.push(t.anchor + t.chi * (rho - t.rho_bar));
             gradients.push(
                 grad.iter()
@@ -1289,8 +1393,8 @@ impl IprocNlp {
         }
         // The reach-step budget per interval and row of A_cl (see `step_budget`).
         for (j, (a, b)) in self.deviation.gain_systems.iter().enumerate() {
-            let a_cl = a + b * &shapes.gains[j];
-            let d_a_cl: Vec<DMatrix<f64>> = shapes.d_gains[j].iter().map(|dk| b * dk).collect();
+            let a_cl = a + b * &gains[j];
+            let d_a_cl: Vec<DMatrix<f64>> = d_gains[j].iter().map(|dk| b * dk).collect();
             for i in 0..self.nx {
                 let mut value = -self.step_budget;
                 let mut grad = vec![0.0; w.len()];
@@ -2502,7 +2606,18 @@ mod tests {
     /// chain rule into log-weights — and its θ-Hessian agree with central differences.
     #[test]
     fn model_equals_cost_at_the_anchor_and_derivatives_match_differences() {
-        let (p, o) = two_tanks();
+        check_model(DeviationShape::Ellipsoid);
+    }
+
+    /// The same with the zonotope deviation model.
+    #[test]
+    fn zonotope_model_equals_cost_at_the_anchor_and_derivatives_match_differences() {
+        check_model(DeviationShape::Zonotope);
+    }
+
+    fn check_model(shape: DeviationShape) {
+        let (p, mut o) = two_tanks();
+        o.settings.deviation_shape = shape;
         let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
         let ctx = &st.ctx;
         let theta0 = vec![0.1, 0.2];

@@ -635,6 +635,10 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if p.algorithm == SynthAlgorithm::Iproc {
         o.iproc
             .validate()
+            .and_then(|()| {
+                let w_generators = w.as_ref().map_or(0, |w| w.generators().ncols());
+                o.iproc.validate_for(p.substeps, w_generators)
+            })
             .map_err(|(f, m)| field(&format!("options.iproc.{f}"), m))?;
         if o.zeta != 0.0 {
             return Err(field(
