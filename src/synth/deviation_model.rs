@@ -45,6 +45,10 @@ pub struct DeviationModel {
     pub delta: f64,
 }
 
+/// `K^{(j)}` of every interval and `∂K^{(j)}/∂θ_a` (`[interval][θ_a]`, empty without
+/// derivatives).
+pub type Gains = (Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>);
+
 /// Shapes at the end of every substep, with derivatives `[substep][θ_a]` when requested.
 #[derive(Debug, Clone)]
 pub struct DeviationShapes {
@@ -143,13 +147,12 @@ impl DeviationModel {
 impl DeviationModel {
     /// The LQR gains `K^{(j)}` of every interval for `Q = diag(q)`, `R = diag(r)` (`q[0]` must
     /// be 1) and, when requested, `∂K^{(j)}/∂θ_a` (`[interval][θ_a]`, else empty).
-    #[allow(clippy::type_complexity)]
     pub fn gains(
         &self,
         q: &DVector<f64>,
         r: &DVector<f64>,
         with_derivatives: bool,
-    ) -> Result<(Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>), String> {
+    ) -> Result<Gains, String> {
         let (a0, b0) = self
             .gain_systems
             .first()

@@ -1031,7 +1031,7 @@ impl Context<'_> {
             })
             .unzip();
         let shape = s.deviation_shape;
-        let (raw, _) = raw_supports(
+        let raw = raw_supports(
             &deviation,
             shape,
             &bar.theta,
@@ -1039,9 +1039,14 @@ impl Context<'_> {
             regularization,
             false,
         )?;
-        for (t, (rho_bar, _)) in rows.terms.iter_mut().zip(raw) {
+        for (t, (rho_bar, _)) in rows.terms.iter_mut().zip(raw.supports) {
             t.rho_bar = rho_bar;
-            t.chi = t.anchor / rho_bar;
+            // A zonotope without generators (no W) has ρ̄ = 0: the term is its anchor.
+            t.chi = if rho_bar > 0.0 {
+                t.anchor / rho_bar
+            } else {
+                0.0
+            };
         }
         rows.objective = objective_terms;
         rows.input = u_rows;
@@ -1227,10 +1232,15 @@ fn broyden(
     g.axpy(error / norm2, d, 1.0);
 }
 
-/// The supports `ρ(θ)` of the terms' model sets and, with `with_derivatives`, their
-/// gradients in the weights `(q₂ … r_{n_u})` (not log θ), with the gains and their
-/// derivatives (empty without).
-#[allow(clippy::type_complexity)]
+/// [`raw_supports`]: per term `ρ(θ)` and its gradient in the weights `(q₂ … r_{n_u})` (not
+/// log θ; empty without derivatives), the gains `K^{(j)}` and `∂K^{(j)}/∂θ_a` (empty without).
+struct RawSupports {
+    supports: Vec<(f64, Vec<f64>)>,
+    gains: Vec<DMatrix<f64>>,
+    d_gains: Vec<Vec<DMatrix<f64>>>,
+}
+
+/// The supports of the terms' model sets, ellipsoids or zonotopes (`shape`), at θ.
 fn raw_supports(
     deviation: &DeviationModel,
     shape: DeviationShape,
@@ -1238,13 +1248,7 @@ fn raw_supports(
     terms: &[SmoothTerm],
     regularization: f64,
     with_derivatives: bool,
-) -> Result<
-    (
-        Vec<(f64, Vec<f64>)>,
-        (Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>),
-    ),
-    String,
-> {
+) -> Result<RawSupports, String> {
     let nx = deviation.substeps.first().map_or(0, |s| s.a.nrows());
     let (q, r) = weights_of(theta, nx);
     match shape {
@@ -1262,7 +1266,11 @@ fn raw_supports(
                     support_with_gradient(d, dd, &t.dir, regularization)
                 })
                 .collect();
-            Ok((raw, (shapes.gains, shapes.d_gains)))
+            Ok(RawSupports {
+                supports: raw,
+                gains: shapes.gains,
+                d_gains: shapes.d_gains,
+            })
         }
         DeviationShape::Zonotope => {
             let (gains, d_gains) = deviation.gains(&q, &r, with_derivatives)?;
@@ -1273,7 +1281,11 @@ fn raw_supports(
             // |·| smoothed on the scale of the ellipsoid's regularization.
             let raw =
                 deviation.zonotope_supports(&gains, &d_gains, &queries, regularization.sqrt())?;
-            Ok((raw, (gains, d_gains)))
+            Ok(RawSupports {
+                supports: raw,
+                gains,
+                d_gains,
+            })
         }
     }
 }
@@ -1370,7 +1382,11 @@ impl IprocNlp {
             return Ok(v.clone());
         }
         let (q, r) = weights_of(theta, self.nx);
-        let (raw, (gains, d_gains)) = raw_supports(
+        let RawSupports {
+            supports: raw,
+            gains,
+            d_gains,
+        } = raw_supports(
             &self.deviation,
             self.shape,
             theta,
