@@ -75,16 +75,8 @@ impl DeviationModel {
         r: &DVector<f64>,
         with_derivatives: bool,
     ) -> Result<DeviationShapes, String> {
-        let (a0, b0) = self
-            .gain_systems
-            .first()
-            .ok_or("the model has no controller intervals")?;
-        let (nx, nu) = (a0.nrows(), b0.ncols());
-        if q.len() != nx || r.len() != nu {
-            return Err(format!("q needs {nx} and r {nu} entries"));
-        }
-        let p = nx - 1 + nu;
         let (gains, dgains) = self.gains(q, r, with_derivatives)?;
+        let (nx, p) = (q.len(), self.num_weights());
         let mut d = DMatrix::<f64>::zeros(nx, nx);
         let mut dd: Vec<DMatrix<f64>> =
             vec![DMatrix::zeros(nx, nx); if with_derivatives { p } else { 0 }];
@@ -142,9 +134,7 @@ impl DeviationModel {
         out.d_gains = dgains;
         Ok(out)
     }
-}
 
-impl DeviationModel {
     /// The LQR gains `K^{(j)}` of every interval for `Q = diag(q)`, `R = diag(r)` (`q[0]` must
     /// be 1) and, when requested, `∂K^{(j)}/∂θ_a` (`[interval][θ_a]`, else empty).
     pub fn gains(
@@ -265,16 +255,15 @@ impl DeviationModel {
                 };
                 let y = lt.transpose() * &g;
                 let rho: f64 = y.iter().map(|&v| smooth(v)).sum();
+                // ∂√(y² + s²)/∂y per generator.
+                let slope: Vec<f64> = y.iter().map(|&v| v / smooth(v)).collect();
                 let grad = (0..p)
                     .map(|a| {
                         let mut dy = lt.transpose() * &dg[a];
                         if *input {
                             dy += l.transpose() * &d_gains[st.interval][a] * &g;
                         }
-                        y.iter()
-                            .zip(dy.iter())
-                            .map(|(&v, &dv)| v / smooth(v) * dv)
-                            .sum()
+                        slope.iter().zip(dy.iter()).map(|(&c, &dv)| c * dv).sum()
                     })
                     .collect();
                 out[i] = (rho, grad);

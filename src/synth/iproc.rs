@@ -1257,13 +1257,14 @@ fn raw_supports(
             let raw = terms
                 .iter()
                 .map(|t| {
-                    let (d, dd): (_, &[DMatrix<f64>]) = match (t.key.is_input(), with_derivatives) {
-                        (true, true) => (&shapes.input[t.substep], &shapes.d_input[t.substep]),
-                        (true, false) => (&shapes.input[t.substep], &[]),
-                        (false, true) => (&shapes.state[t.substep], &shapes.d_state[t.substep]),
-                        (false, false) => (&shapes.state[t.substep], &[]),
+                    let (d, dd) = if t.key.is_input() {
+                        (&shapes.input, &shapes.d_input)
+                    } else {
+                        (&shapes.state, &shapes.d_state)
                     };
-                    support_with_gradient(d, dd, &t.dir, regularization)
+                    // No derivatives: `dd` is empty.
+                    let dd = dd.get(t.substep).map_or(&[][..], Vec::as_slice);
+                    support_with_gradient(&d[t.substep], dd, &t.dir, regularization)
                 })
                 .collect();
             Ok(RawSupports {
