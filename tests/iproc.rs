@@ -8,7 +8,7 @@ use reachsynth::reach::lin::InputSet;
 use reachsynth::synth::feedback::{FeedbackSystem, feedback_closed_loop, tracking_disturbance};
 use reachsynth::synth::gsc::GscOptions;
 use reachsynth::synth::hooks::Cancel;
-use reachsynth::synth::iproc::IterationOutcome;
+use reachsynth::synth::iproc::{IterationOutcome, Phase};
 use reachsynth::synth::polynomial::Template;
 use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
@@ -21,7 +21,9 @@ use problems::{example_problem, with_options};
 /// Alg. 6's invariants on the document's history: J̄ never increases and changes only on
 /// acceptance (to a verified cost below it); γ, η ∈ (0, 1] and carried from one iteration to
 /// the next; a failed closed loop halves both; the result's cost is the last J̄; the loop stops
-/// only by its rules.
+/// only by its rules. With `weight_phases`, the phase changes only at a stop, the weight
+/// phase keeps γ and runs no second closed loop, and the loop ends in a phase without an
+/// accepted step.
 fn check_history(doc: &ControllerDocument) {
     let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
     let mu = doc.problem.options.iproc.tolerance;
@@ -29,8 +31,39 @@ fn check_history(doc: &ControllerDocument) {
     let mut cost = h.initial_cost;
     let o = &doc.problem.options.iproc;
     let mut radii = (o.initial_gamma, o.initial_eta);
+    let phases_on = o.weight_phases;
     for (k, it) in h.iterations.iter().enumerate() {
         assert_eq!(it.iteration, k + 1);
+        let weights = it.phase == Phase::Weights;
+        assert!(phases_on || !weights, "{it:?}");
+        let previous_phase = k
+            .checked_sub(1)
+            .map_or(Phase::Joint, |p| h.iterations[p].phase);
+        if it.phase != previous_phase {
+            // A phase ends where Alg. 6 would stop: a stationary model, an accepted step
+            // below µ, or a rejected step predicted below µ·J̄.
+            let prev = &h.iterations[k - 1];
+            let at_stop = match prev.outcome {
+                IterationOutcome::Stationary => true,
+                IterationOutcome::Accepted => {
+                    reachsynth::synth::trust_region::tol(prev.cost_after.unwrap(), prev.cost_before)
+                        < mu
+                }
+                IterationOutcome::Rejected => {
+                    prev.predicted_decrease.unwrap() < mu * prev.cost_before.abs()
+                }
+                _ => false,
+            };
+            assert!(at_stop, "phase change after {prev:?}");
+        }
+        if weights {
+            // P̂ = P̄: γ is not in play and there is no run at (P̂, Q̄, R̄).
+            assert_eq!(it.next_gamma, it.gamma, "{it:?}");
+            assert!(it.cost_feedforward_only.is_none(), "{it:?}");
+            if let Some(e) = &it.model_errors {
+                assert!(e.deviation_gamma.is_none(), "{it:?}");
+            }
+        }
         assert_eq!(it.cost_before, cost, "{it:?}");
         assert_eq!((it.gamma, it.eta), radii, "{it:?}");
         for r in [it.gamma, it.eta, it.next_gamma, it.next_eta] {
@@ -38,7 +71,8 @@ fn check_history(doc: &ControllerDocument) {
         }
         match it.outcome {
             IterationOutcome::ClosedLoopFailed => {
-                assert_eq!(it.next_gamma, 0.5 * it.gamma);
+                let gamma = if weights { 1.0 } else { 0.5 };
+                assert_eq!(it.next_gamma, gamma * it.gamma);
                 assert_eq!(it.next_eta, 0.5 * it.eta);
                 assert!(!it.accepted && it.cost_after.is_none());
             }
@@ -116,6 +150,20 @@ fn check_history(doc: &ControllerDocument) {
         radii = (it.next_gamma, it.next_eta);
     }
     assert_eq!(h.cost, cost);
+    if phases_on && matches!(h.status.as_str(), "stationary" | "converged") {
+        // The loop ends in a phase (after the first) that accepted nothing.
+        let last_phase = h.iterations.last().unwrap().phase;
+        let start = h
+            .iterations
+            .iter()
+            .rposition(|it| it.phase != last_phase)
+            .expect("the first joint phase always hands over")
+            + 1;
+        assert!(
+            h.iterations[start..].iter().all(|it| !it.accepted),
+            "the loop stopped in a phase with progress"
+        );
+    }
     // A stop waits for the weight poll; a poll without a better probe ends the loop.
     let polls = h
         .iterations
@@ -225,9 +273,9 @@ fn recompute_final_set(doc: &ControllerDocument, w_half: &[f64]) {
     assert!((cl.end.generators() - stored.generators()).amax() < 1e-9);
 }
 
-/// Thesis Table 6.4, two tanks (with the weight poll before the stop): iPROC is valid and
-/// below the thesis' iPROC csize 0.17, its history obeys Alg. 6, the gains are those of the
-/// verified set, and 200 simulated runs stay in the sets and U.
+/// Thesis Table 6.4, two tanks (with weight phases and the weight poll before the stop): iPROC
+/// is valid and below the thesis' iPROC csize 0.17, its history obeys Alg. 6, the gains are
+/// those of the verified set, and 200 simulated runs stay in the sets and U.
 #[test]
 fn two_tanks_end_to_end() {
     let p = with_options(
@@ -247,6 +295,10 @@ fn two_tanks_end_to_end() {
     assert!(
         polls.iter().any(|it| it.poll.is_some()),
         "no poll before the stop"
+    );
+    assert!(
+        polls.iter().any(|it| it.phase == Phase::Weights),
+        "no weight phase after the joint stop"
     );
     assert!(doc.metrics.csize < 0.17, "csize {}", doc.metrics.csize);
     let h = doc.metrics.feedback_trust_region.as_ref().unwrap();

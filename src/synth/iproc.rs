@@ -24,6 +24,10 @@
 //!   along `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified
 //!   ones move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
 //!   feedforward spread, zonotope reductions), so it is measured rather than derived.
+//! - **Weight phases** (`weight_phases`). A stop of the joint model hands over to weight-only
+//!   steps (`P = P̄`, zonotope deviation model, [`Phase::Weights`]) and back, while the
+//!   stopping phase accepted a step: the ellipsoid's θ-slopes can be far off (car: 40× in
+//!   q₂) and the zonotope's joint steps fail on P-dependence no model term carries.
 //! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
 //!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
 //!   deviation anchor; so `J̃(z̄) = J(z̄)` holds exactly (tested).
@@ -70,6 +74,17 @@ use crate::sets::{HPolytope, Zonotope};
 pub enum DeviationShape {
     Ellipsoid,
     Zonotope,
+}
+
+/// Which variables an iteration moves ([`IprocSettings::weight_phases`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// `P` and the weights together (Alg. 6).
+    #[default]
+    Joint,
+    /// The weights only, `P` frozen at `P̄`, on the zonotope deviation model.
+    Weights,
 }
 
 /// Settings of Alg. 6 (defaults in api/problem.md, echoed in the document).
@@ -128,6 +143,16 @@ pub struct IprocSettings {
     /// they changed nothing.
     pub poll_max_weights: usize,
     pub poll_step: f64,
+    /// Alternating phases (reachsynth; the thesis stops): when the joint model stops
+    /// ("converged" or "stationary"), the loop goes on with weight-only steps (`P` frozen at
+    /// `P̄`, only η's box; the deviation terms on the zonotope model when its generators are
+    /// within [`MAX_MODEL_GENERATORS`], else `deviation_shape`), then joint again, and so on,
+    /// the secants restarted at every switch. Each phase ends by Alg. 6's rules; the loop ends
+    /// when a phase ends without an accepted step (then the weight poll, if enabled). On the
+    /// car the ellipsoid's θ-slopes are 40× off in q₂ and the joint model is stationary at
+    /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1055 (ROC
+    /// 0.1116). `false`: Alg. 6's stop.
+    pub weight_phases: bool,
     /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
     /// probes of a weight poll (up to one per probe); 0 = the machine's cores.
     pub threads: usize,
@@ -153,6 +178,7 @@ impl Default for IprocSettings {
             model_drop_tolerance: 1e-8,
             poll_max_weights: 0,
             poll_step: 0.25,
+            weight_phases: true,
             threads: 0,
         }
     }
@@ -321,6 +347,9 @@ pub struct IprocIteration {
     pub model_errors: Option<ModelErrors>,
     pub accepted: bool,
     pub outcome: IterationOutcome,
+    /// The variables the iteration moved (absent in documents before 2026-12-17: joint).
+    #[serde(default)]
+    pub phase: Phase,
     /// The weights of the candidate ẑ.
     pub q: Vec<f64>,
     pub r: Vec<f64>,
@@ -818,13 +847,25 @@ impl Context<'_> {
         })
     }
 
-    /// The trust-region subproblem (6.50) at `bar` with radii `γ`, `η`.
+    /// The deviation model's sets in `phase`: in the weight phase the zonotopes when their
+    /// generators are within [`MAX_MODEL_GENERATORS`].
+    fn shape_in(&self, phase: Phase) -> DeviationShape {
+        let generators = self.mc * self.md * self.setup.w.generators.ncols();
+        match phase {
+            Phase::Weights if generators <= MAX_MODEL_GENERATORS => DeviationShape::Zonotope,
+            _ => self.o.settings.deviation_shape,
+        }
+    }
+
+    /// The trust-region subproblem (6.50) at `bar` with radii `γ`, `η`; in the weight phase
+    /// `P = P̄` (`M = 0`).
     fn build_model(
         &self,
         bar: &Evaluation,
         gamma: f64,
         eta: f64,
         secants: &Secants,
+        phase: Phase,
     ) -> Result<LocalModel, String> {
         let (nx, mc, md) = (self.nx(), self.mc, self.md);
         let po = &self.o.pgsc;
@@ -1017,6 +1058,10 @@ impl Context<'_> {
             .iter()
             .map(|v| ((1.0 - v) / scale).clamp(0.0, 1.0))
             .collect();
+        let (lo, hi) = match phase {
+            Phase::Joint => (lo, hi),
+            Phase::Weights => (vec![0.0; np], vec![0.0; np]),
+        };
         let base = b.finish(self.o.feedback.sigma, Some((lo, hi)));
         // |θ − θ̄| ≤ η·(log₁₀ hi − log₁₀ lo) within the bounds.
         let s = &self.o.settings;
@@ -1030,7 +1075,7 @@ impl Context<'_> {
                 ((v - w).max(lo), (v + w).min(hi))
             })
             .unzip();
-        let shape = s.deviation_shape;
+        let shape = self.shape_in(phase);
         let raw = raw_supports(
             &deviation,
             shape,
@@ -1961,6 +2006,22 @@ pub fn iproc_with(
     let poll_enabled = s.poll_max_weights > 0 && nx - 1 + nu <= s.poll_max_weights;
     // A stop ("converged" or "stationary") waiting for the weight poll.
     let mut pending_stop: Option<&str> = None;
+    let mut phase = Phase::Joint;
+    // An accepted step since the phase began (the first joint phase always hands over).
+    let mut phase_progress = true;
+    // At a stop with `weight_phases`: the other phase takes over when this one made progress.
+    let switch_phase = |phase: &mut Phase, progress: &mut bool, secants: &mut Secants| {
+        if !s.weight_phases || !*progress {
+            return false;
+        }
+        *phase = match *phase {
+            Phase::Joint => Phase::Weights,
+            Phase::Weights => Phase::Joint,
+        };
+        *progress = false;
+        *secants = Secants::default();
+        true
+    };
     for iteration in 1..=s.max_iterations {
         if hooks.cancel.is_cancelled() {
             return Err(cancelled());
@@ -1995,6 +2056,7 @@ pub fn iproc_with(
                 next_eta: eta,
                 model_errors: None,
                 accepted: poll.best.is_some(),
+                phase,
                 outcome: if poll.best.is_some() {
                     IterationOutcome::AcceptedPoll
                 } else {
@@ -2028,6 +2090,7 @@ pub fn iproc_with(
             match poll.best {
                 Some(b) => {
                     bar = b;
+                    phase_progress = true;
                     continue;
                 }
                 None => {
@@ -2051,6 +2114,7 @@ pub fn iproc_with(
             next_eta: eta,
             model_errors: None,
             accepted: false,
+            phase,
             outcome: IterationOutcome::Rejected,
             q: qh.iter().cloned().collect(),
             r: rh.iter().cloned().collect(),
@@ -2059,7 +2123,7 @@ pub fn iproc_with(
         };
         hooks.report("parameterized_set", 0, 1);
         let clock = std::time::Instant::now();
-        let model = ctx.build_model(&bar, gamma, eta, &secants);
+        let model = ctx.build_model(&bar, gamma, eta, &secants, phase);
         history.seconds_param_reach += clock.elapsed().as_secs_f64();
         let model = match model {
             Ok(m) => m,
@@ -2103,6 +2167,9 @@ pub fn iproc_with(
             it.outcome = IterationOutcome::Stationary;
             report_iteration(&hooks, &it, bar.cost);
             history.iterations.push(it);
+            if switch_phase(&mut phase, &mut phase_progress, &mut secants) {
+                continue;
+            }
             if poll_enabled {
                 pending_stop = Some("stationary");
                 continue;
@@ -2111,7 +2178,9 @@ pub fn iproc_with(
             break;
         }
         let stationary = delta < s.tolerance * bar.cost.abs();
-        let extra_needed = s.separate_errors && theta_hat != bar.theta && !stationary;
+        // In the weight phase P̂ = P̄: the run at (P̂, Q̄, R̄) would be z̄'s.
+        let extra_needed =
+            s.separate_errors && phase == Phase::Joint && theta_hat != bar.theta && !stationary;
         hooks.report("closed_loop", 0, 1);
         let clock = std::time::Instant::now();
         let (hat, extra) = if extra_needed && threads >= 2 {
@@ -2133,7 +2202,9 @@ pub fn iproc_with(
         let hat = match hat {
             Ok(h) => h,
             Err(e) => {
-                (gamma, eta) = next_radii(&rule, gamma, eta, None);
+                // In the weight phase only η is in play (P̂ = P̄).
+                let (g, e_next) = next_radii(&rule, gamma, eta, None);
+                (gamma, eta) = (if phase == Phase::Joint { g } else { gamma }, e_next);
                 it.next_gamma = gamma;
                 it.next_eta = eta;
                 it.note = Some(format!("closed loop failed: {e}"));
@@ -2169,6 +2240,7 @@ pub fn iproc_with(
                 it.note = Some(format!("the run at (P̂, Q̄, R̄) failed: {e}"));
                 (None, (j_dx_hat - hat.cost).abs())
             }
+            None if phase == Phase::Weights => (None, (j_dx_hat - hat.cost).abs()),
             None if theta_hat == bar.theta => (Some((j_dx_hat - hat.cost).abs()), 0.0),
             None => {
                 let e = (j_dx_hat - hat.cost).abs();
@@ -2182,7 +2254,8 @@ pub fn iproc_with(
             .min(predicted.abs())
             .max(1e-12 * bar.cost.abs().max(1e-12));
         let e_gamma = e_ff.max(e_dg.unwrap_or(f64::INFINITY));
-        (gamma, eta) = next_radii(&rule, gamma, eta, Some((e_gamma, e_de, scale)));
+        let (g, e_next) = next_radii(&rule, gamma, eta, Some((e_gamma, e_de, scale)));
+        (gamma, eta) = (if phase == Phase::Joint { g } else { gamma }, e_next);
         it.next_gamma = gamma;
         it.next_eta = eta;
         it.model_errors = Some(ModelErrors {
@@ -2234,6 +2307,7 @@ pub fn iproc_with(
         let before = bar.cost;
         let mut converged = false;
         if candidate.cost < bar.cost {
+            phase_progress = true;
             it.accepted = true;
             it.outcome = outcome;
             // µ ends the loop only after an accepted model step (Alg. 6 l. 22): the second
@@ -2254,6 +2328,9 @@ pub fn iproc_with(
         } else {
             None
         };
+        if stop.is_some() && switch_phase(&mut phase, &mut phase_progress, &mut secants) {
+            continue;
+        }
         if let Some(status) = stop {
             if poll_enabled {
                 pending_stop = Some(status);
@@ -2435,7 +2512,7 @@ mod tests {
         let bar = ctx.evaluate(&st.p0, &theta, &cancel).unwrap();
         let gamma = 0.25;
         let plain = ctx
-            .build_model(&bar, gamma, 0.5, &Secants::default())
+            .build_model(&bar, gamma, 0.5, &Secants::default(), Phase::Joint)
             .unwrap();
         let np = bar.p.len();
         // A step of the feedforward parameters only (θ̄ kept), as the second run of Alg. 6.
@@ -2444,7 +2521,9 @@ mod tests {
         let mut secants = Secants::default();
         let at_run = ctx.term_actuals(&plain.nlp, &run.parts);
         update_secants(&mut secants, &plain.nlp, &bar.p, (&run.p, &at_run), &theta).unwrap();
-        let learned = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
+        let learned = ctx
+            .build_model(&bar, gamma, 0.5, &secants, Phase::Joint)
+            .unwrap();
         let before = plain.nlp.terms_at(&m, &theta).unwrap().values;
         let after = learned.nlp.terms_at(&m, &theta).unwrap().values;
         let mut moved = 0;
@@ -2488,7 +2567,9 @@ mod tests {
             (&at_run, &theta),
         )
         .unwrap();
-        let both = ctx.build_model(&bar, gamma, 0.5, &secants).unwrap();
+        let both = ctx
+            .build_model(&bar, gamma, 0.5, &secants, Phase::Joint)
+            .unwrap();
         let at_hat = both.nlp.terms_at(&m, &theta_hat).unwrap().values;
         let at_bar = both.nlp.terms_at(&m, &theta).unwrap().values;
         let plain_change: Vec<f64> = {
@@ -2556,7 +2637,7 @@ mod tests {
         let bar = ctx.evaluate(&st.p0, &theta, &cancel).unwrap();
         let (gamma, eta) = (0.25, 0.5);
         let plain = ctx
-            .build_model(&bar, gamma, eta, &Secants::default())
+            .build_model(&bar, gamma, eta, &Secants::default(), Phase::Joint)
             .unwrap();
         let np = bar.p.len();
         let mut rng = crate::rng::SplitMix64::new(13);
@@ -2571,7 +2652,9 @@ mod tests {
             (&run.p, &theta_hat, &at_run),
         )
         .unwrap();
-        let learned = ctx.build_model(&bar, gamma, eta, &secants).unwrap();
+        let learned = ctx
+            .build_model(&bar, gamma, eta, &secants, Phase::Joint)
+            .unwrap();
         let before = plain.nlp.terms_at(&m, &theta_hat).unwrap().values;
         let after = learned.nlp.terms_at(&m, &theta_hat).unwrap().values;
         let dp = DVector::from_iterator(np, run.p.iter().zip(&bar.p).map(|(a, b)| a - b));
@@ -2632,6 +2715,42 @@ mod tests {
         check_model(DeviationShape::Zonotope);
     }
 
+    /// The weight phase's model: `M` is fixed at 0 by its bounds, the deviation terms are the
+    /// zonotope's (the example's shape is the ellipsoid), it is still exact at the anchor,
+    /// and its minimizer keeps `P̄` and moves only the weights.
+    #[test]
+    fn weight_phase_model_freezes_p_on_the_zonotope_model() {
+        let (p, o) = two_tanks();
+        assert_eq!(o.settings.deviation_shape, DeviationShape::Ellipsoid);
+        let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let ctx = &st.ctx;
+        let bar = ctx.evaluate(&st.p0, &[0.1, 0.2], &Cancel::new()).unwrap();
+        let joint = ctx
+            .build_model(&bar, 0.5, 0.5, &Secants::default(), Phase::Joint)
+            .unwrap();
+        let model = ctx
+            .build_model(&bar, 0.5, 0.5, &Secants::default(), Phase::Weights)
+            .unwrap();
+        assert_eq!(joint.nlp.shape, DeviationShape::Ellipsoid);
+        assert_eq!(model.nlp.shape, DeviationShape::Zonotope);
+        let np = model.p_bar.len();
+        let (lo, hi) = model.nlp.bounds();
+        let (jlo, jhi) = joint.nlp.bounds();
+        assert!((0..np).all(|k| lo[k] == 0.0 && hi[k] == 0.0));
+        assert!((0..np).any(|k| jlo[k] < 0.0 || jhi[k] > 0.0));
+        // The η-box is the same in both phases.
+        let nb = model.nlp.nb();
+        let th = model.nlp.n_theta();
+        assert_eq!(lo[nb..nb + th], jlo[nb..nb + th]);
+        assert_eq!(hi[nb..nb + th], jhi[nb..nb + th]);
+        let j0 = model.nlp.penalized(&vec![0.0; np], &bar.theta);
+        assert!((j0 - bar.cost).abs() <= 1e-9 * bar.cost.abs().max(1.0));
+        let min = minimize(&model, &o.pgsc.nlp, &Cancel::new()).unwrap();
+        assert!(min.m.iter().all(|&m| m == 0.0));
+        assert_eq!(model.parameters(&min.m), bar.p);
+        assert!(min.value <= j0);
+    }
+
     fn check_model(shape: DeviationShape) {
         let (p, mut o) = two_tanks();
         o.settings.deviation_shape = shape;
@@ -2641,7 +2760,7 @@ mod tests {
         let bar = ctx.evaluate(&st.p0, &theta0, &Cancel::new()).unwrap();
         // Secants on every term, so their M-columns are checked too.
         let plain = ctx
-            .build_model(&bar, 0.5, 0.5, &Secants::default())
+            .build_model(&bar, 0.5, 0.5, &Secants::default(), Phase::Joint)
             .unwrap();
         let np = plain.p_bar.len();
         let nth = bar.theta.len();
@@ -2653,7 +2772,9 @@ mod tests {
             secants.p.insert(t.key, g);
             secants.theta.insert(t.key, h);
         }
-        let model = ctx.build_model(&bar, 0.5, 0.5, &secants).unwrap();
+        let model = ctx
+            .build_model(&bar, 0.5, 0.5, &secants, Phase::Joint)
+            .unwrap();
         let nlp = &model.nlp;
         let rows = &nlp.rows;
         assert!(!rows.input.is_empty() && !rows.state.is_empty() && !rows.final_rows.is_empty());
