@@ -150,7 +150,7 @@ pub struct IprocSettings {
     /// the secants restarted at every switch. Each phase ends by Alg. 6's rules; the loop ends
     /// when a phase ends without an accepted step (then the weight poll, if enabled). On the
     /// car the ellipsoid's θ-slopes are 40× off in q₂ and the joint model is stationary at
-    /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1055 (ROC
+    /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1090 (ROC
     /// 0.1116). `false`: Alg. 6's stop.
     pub weight_phases: bool,
     /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
