@@ -96,11 +96,14 @@ pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
 
 /// Select columns by index.
 pub fn select_columns(m: &DMatrix<f64>, idx: &[usize]) -> DMatrix<f64> {
-    let mut out = DMatrix::zeros(m.nrows(), idx.len());
-    for (j, &k) in idx.iter().enumerate() {
-        out.column_mut(j).copy_from(&m.column(k));
+    // Column-major storage: each column is one contiguous copy (no zero fill first).
+    let n = m.nrows();
+    let data = m.as_slice();
+    let mut out = Vec::with_capacity(n * idx.len());
+    for &k in idx {
+        out.extend_from_slice(&data[k * n..(k + 1) * n]);
     }
-    out
+    DMatrix::from_vec(n, idx.len(), out)
 }
 
 /// `Lᵀ Q R` using only the rows and columns of `Q` that hold non-zeros (the Hessians of
@@ -122,10 +125,11 @@ pub fn sandwich(l: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> DMatrix
 /// Horizontal concatenation `[a, b]` (same number of rows).
 pub fn hcat(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     assert_eq!(a.nrows(), b.nrows(), "hcat: row counts differ");
-    let mut out = DMatrix::zeros(a.nrows(), a.ncols() + b.ncols());
-    out.columns_mut(0, a.ncols()).copy_from(a);
-    out.columns_mut(a.ncols(), b.ncols()).copy_from(b);
-    out
+    // Column-major storage: `[a, b]` is `a`'s data followed by `b`'s.
+    let mut out = Vec::with_capacity(a.len() + b.len());
+    out.extend_from_slice(a.as_slice());
+    out.extend_from_slice(b.as_slice());
+    DMatrix::from_vec(a.nrows(), a.ncols() + b.ncols(), out)
 }
 
 /// Block-diagonal `[[a, 0], [0, b]]`.
@@ -139,6 +143,33 @@ pub fn blkdiag(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn column_selection_and_concatenation_by_entry() {
+        let a = DMatrix::from_fn(3, 4, |i, j| (10 * i + j) as f64);
+        let b = DMatrix::from_fn(3, 2, |i, j| -((10 * i + j) as f64) - 1.0);
+        let s = select_columns(&a, &[3, 0, 3]);
+        assert_eq!(s.shape(), (3, 3));
+        for i in 0..3 {
+            assert_eq!(
+                [s[(i, 0)], s[(i, 1)], s[(i, 2)]],
+                [a[(i, 3)], a[(i, 0)], a[(i, 3)]]
+            );
+        }
+        assert_eq!(select_columns(&a, &[]).shape(), (3, 0));
+        let c = hcat(&a, &b);
+        assert_eq!(c.shape(), (3, 6));
+        for i in 0..3 {
+            for j in 0..6 {
+                let want = if j < 4 { a[(i, j)] } else { b[(i, j - 4)] };
+                assert_eq!(c[(i, j)], want);
+            }
+        }
+        assert_eq!(
+            hcat(&DMatrix::zeros(0, 2), &DMatrix::zeros(0, 1)).shape(),
+            (0, 3)
+        );
+    }
 
     #[test]
     fn sandwich_equals_the_dense_product() {

@@ -606,8 +606,13 @@ impl PolyZonotope {
         for k in 0..q {
             len.push((pz.independent.column(k).norm_squared(), h + k));
         }
-        // Longest first; ties: lower index kept.
-        len.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        // Longest first; ties: lower index kept. A total order, so the kept set is exactly
+        // the first `keep_count` of the sorted order: a partition in O(h + q), not a sort.
+        let longest_first =
+            |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+        if keep_count < len.len() {
+            len.select_nth_unstable_by(keep_count, longest_first);
+        }
         let mut kept = vec![false; h + q];
         for x in &len[..keep_count] {
             kept[x.1] = true;
