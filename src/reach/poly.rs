@@ -123,7 +123,8 @@ pub fn reach_poly(
             .reduce(opts.reduction, opts.intermediate_order)?;
         let v_const = v_stat.translate(&f_star)?;
         // Linear step with the set-valued constant input v_const (thesis (2.44)).
-        let v_hull = v_const.to_zonotope().interval_hull();
+        let v_zono = v_const.to_zonotope();
+        let v_hull = v_zono.interval_hull();
         let v_mag = DVector::from_fn(n, |i, _| {
             v_hull.lower()[i].abs().max(v_hull.upper()[i].abs())
         });
@@ -131,7 +132,6 @@ pub fn reach_poly(
             .linear_map(&td.input_sum)?
             .minkowski_sum_zonotope(&box_zonotope(&(&td.remainder * v_mag * r))?)?;
         let hom_tp = delta.linear_map(&td.exp_ar)?.exact_sum(&p_const)?;
-        let v_zono = v_const.to_zonotope();
         let curvature = delta
             .to_zonotope()
             .interval_matrix_map(&td.f)?

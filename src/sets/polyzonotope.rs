@@ -557,18 +557,21 @@ impl PolyZonotope {
     pub fn to_zonotope(&self) -> Zonotope {
         let pz = self.compact();
         let mut center = pz.center.clone();
-        let mut cols: Vec<DVector<f64>> = Vec::new();
-        for k in 0..pz.num_dependent() {
+        // Column-major: the dependent columns (halved for even exponents), then the
+        // independent ones, written once.
+        let (n, h) = (pz.dim(), pz.num_dependent());
+        let mut data = Vec::with_capacity(n * (h + pz.num_independent()));
+        for k in 0..h {
             let g = pz.dependent.column(k);
             if pz.exponents.column(k).iter().all(|&e| e % 2 == 0) {
                 center += g * 0.5;
-                cols.push(g * 0.5);
+                data.extend(g.iter().map(|v| v * 0.5));
             } else {
-                cols.push(g.into_owned());
+                data.extend(g.iter());
             }
         }
-        let mut g = DMatrix::from_fn(pz.dim(), cols.len(), |i, j| cols[j][i]);
-        g = hcat(&g, &pz.independent);
+        data.extend_from_slice(pz.independent.as_slice());
+        let g = DMatrix::from_vec(n, h + pz.num_independent(), data);
         Zonotope::from_parts_unchecked(center, g)
     }
 
