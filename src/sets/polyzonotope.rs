@@ -417,33 +417,49 @@ impl PolyZonotope {
     /// drops zero generators and unused factors (CORA `compact`).
     pub fn compact(&self) -> PolyZonotope {
         let n = self.dim();
+        let p = self.ids.len();
         let mut center = self.center.clone();
-        let mut index: HashMap<Vec<u32>, usize> = HashMap::new();
-        let mut cols: Vec<DVector<f64>> = Vec::new();
-        let mut exps: Vec<Vec<u32>> = Vec::new();
+        // Exponent columns are contiguous (column-major): keyed by slice, no copies. The
+        // merged generators accumulate in first-occurrence order.
+        let exps_all = self.exponents.as_slice();
+        let gens_all = self.dependent.as_slice();
+        let mut index: HashMap<&[u32], usize> = HashMap::new();
+        let mut cols: Vec<f64> = Vec::new();
+        let mut exps: Vec<&[u32]> = Vec::new();
         for k in 0..self.num_dependent() {
-            let e: Vec<u32> = self.exponents.column(k).iter().cloned().collect();
-            let g = self.dependent.column(k);
+            let e = &exps_all[k * p..(k + 1) * p];
+            let g = &gens_all[k * n..(k + 1) * n];
             if e.iter().all(|&x| x == 0) {
-                center += g;
+                for (c, v) in center.iter_mut().zip(g) {
+                    *c += v;
+                }
                 continue;
             }
-            match index.get(&e) {
-                Some(&j) => cols[j] += g,
+            match index.get(e) {
+                Some(&j) => {
+                    for (c, v) in cols[j * n..(j + 1) * n].iter_mut().zip(g) {
+                        *c += v;
+                    }
+                }
                 None => {
-                    index.insert(e.clone(), cols.len());
-                    cols.push(g.into_owned());
+                    index.insert(e, exps.len());
+                    cols.extend_from_slice(g);
                     exps.push(e);
                 }
             }
         }
-        let keep: Vec<usize> = (0..cols.len())
-            .filter(|&j| cols[j].iter().any(|&v| v != 0.0))
+        let col = |j: usize| &cols[j * n..(j + 1) * n];
+        let keep: Vec<usize> = (0..exps.len())
+            .filter(|&j| col(j).iter().any(|&v| v != 0.0))
             .collect();
-        let used_rows: Vec<usize> = (0..self.ids.len())
+        let used_rows: Vec<usize> = (0..p)
             .filter(|&r| keep.iter().any(|&j| exps[j][r] != 0))
             .collect();
-        let dependent = DMatrix::from_fn(n, keep.len(), |i, j| cols[keep[j]][i]);
+        let mut dependent = Vec::with_capacity(n * keep.len());
+        for &j in &keep {
+            dependent.extend_from_slice(col(j));
+        }
+        let dependent = DMatrix::from_vec(n, keep.len(), dependent);
         let exponents = DMatrix::from_fn(used_rows.len(), keep.len(), |r, j| {
             exps[keep[j]][used_rows[r]]
         });
