@@ -97,7 +97,8 @@ pub fn reach_poly(
         } = linearize(model, set.to_zonotope().center(), u, w, r, t)?;
         let hess = model.hessians(&z_star).map_err(eval_err(t))?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
-        let delta = set.translate(&-&x_star)?;
+        // `set` is replaced at the end of the step: moved, not copied.
+        let delta = set.translated(&-&x_star)?;
         // Expansion offset m: the second-order term ½δ(t)ᵀHδ(t) is split at δ₀ + m into a
         // static part ½(δ₀+m)ᵀH(δ₀+m) and a dynamic part in Δ(t) − m. Any m is sound; the
         // thesis takes m = 0. With m ≈ the mid-step drift ½((e^{Ar}−I)c + T f*) the change
@@ -121,7 +122,7 @@ pub fn reach_poly(
         let v_stat = delta_ext
             .quad_map(&half)?
             .reduce(opts.reduction, opts.intermediate_order)?;
-        let v_const = v_stat.translate(&f_star)?;
+        let v_const = v_stat.translated(&f_star)?;
         // Linear step with the set-valued constant input v_const (thesis (2.44)).
         let v_zono = v_const.to_zonotope();
         let v_hull = v_zono.interval_hull();
@@ -231,7 +232,7 @@ pub fn reach_poly(
             .minkowski_sum(&p_unc)?;
         let finish = |p: PolyZonotope, r_err: &Zonotope| -> Result<PolyZonotope, ReachError> {
             Ok(p.minkowski_sum_zonotope(r_err)?
-                .translate(&x_star)?
+                .translated(&x_star)?
                 .reduce(opts.reduction, opts.zonotope_order)?)
         };
         ti.push(finish(hom_ti, &r_err_ti)?);

@@ -191,9 +191,14 @@ impl PolyZonotope {
 
     pub fn translate(&self, v: &DVector<f64>) -> SetResult<PolyZonotope> {
         check_dim("translate", self.dim(), v.len())?;
-        let mut out = self.clone();
-        out.center += v;
-        Ok(out)
+        self.clone().translated(v)
+    }
+
+    /// [`PolyZonotope::translate`] of an owned set, without copying its generators.
+    pub fn translated(mut self, v: &DVector<f64>) -> SetResult<PolyZonotope> {
+        check_dim("translate", self.dim(), v.len())?;
+        self.center += v;
+        Ok(self)
     }
 
     /// Copy of `self` whose ids that also occur in `avoid` are replaced by fresh ones.
