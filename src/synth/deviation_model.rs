@@ -21,6 +21,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::optim::lqr::{ParameterDerivatives, care, gain_derivatives};
 use crate::reach::deviation::{discretize_shape, discretize_shape_derivatives};
+use crate::sets::linalg::hcat;
 
 /// One linearization substep: the interval whose gain it uses and its `(A, B, E)`.
 #[derive(Debug, Clone)]
@@ -230,21 +231,18 @@ impl DeviationModel {
             let (f, df) = crate::optim::expm::exp_frechet_many(&blk, &directions, self.delta);
             let phi = f.view((0, 0), (nx, nx));
             let gamma = f.view((0, nx), (nx, m));
-            let old = g.ncols();
-            let mut next = DMatrix::zeros(nx, old + m);
-            next.view_mut((0, 0), (nx, old)).copy_from(&(phi * &g));
-            next.view_mut((0, old), (nx, m)).copy_from(&gamma);
-            let mut next_d = Vec::with_capacity(p);
-            for (a, dfa) in df.iter().enumerate() {
-                let mut nd = DMatrix::zeros(nx, old + m);
-                nd.view_mut((0, 0), (nx, old))
-                    .copy_from(&(dfa.view((0, 0), (nx, nx)) * &g + phi * &dg[a]));
-                nd.view_mut((0, old), (nx, m))
-                    .copy_from(&dfa.view((0, nx), (nx, m)));
-                next_d.push(nd);
-            }
+            let next = hcat(&(phi * &g), &gamma.into_owned());
+            dg = df
+                .iter()
+                .zip(&dg)
+                .map(|(dfa, dga)| {
+                    hcat(
+                        &(dfa.view((0, 0), (nx, nx)) * &g + phi * dga),
+                        &dfa.view((0, nx), (nx, m)).into_owned(),
+                    )
+                })
+                .collect();
             g = next;
-            dg = next_d;
             for &i in &by_substep[k] {
                 let (_, input, l) = &queries[i];
                 // lᵀ Z (state) or lᵀ K Z (input) and its derivatives.
@@ -318,6 +316,24 @@ mod tests {
         }
     }
 
+    /// `(q, r)` with free weight `a` (q₂ … q_{n_x}, r₁ …) moved by `+h` and by `−h`.
+    fn perturbed(
+        q: &DVector<f64>,
+        r: &DVector<f64>,
+        a: usize,
+        h: f64,
+    ) -> [(DVector<f64>, DVector<f64>); 2] {
+        [h, -h].map(|step| {
+            let (mut q, mut r) = (q.clone(), r.clone());
+            if a < q.len() - 1 {
+                q[a + 1] += step;
+            } else {
+                r[a + 1 - q.len()] += step;
+            }
+            (q, r)
+        })
+    }
+
     /// Every derivative of the state and input shapes (and so of their support functions)
     /// against central differences in each free weight.
     #[test]
@@ -329,14 +345,7 @@ mod tests {
         assert_eq!(m.num_weights(), 4);
         let h = 1e-6;
         for a in 0..4 {
-            let (mut qp, mut rp, mut qm, mut rm) = (q.clone(), r.clone(), q.clone(), r.clone());
-            if a < 2 {
-                qp[a + 1] += h;
-                qm[a + 1] -= h;
-            } else {
-                rp[a - 2] += h;
-                rm[a - 2] -= h;
-            }
+            let [(qp, rp), (qm, rm)] = perturbed(&q, &r, a, h);
             let sp = m.shapes(&qp, &rp, false).unwrap();
             let sm = m.shapes(&qm, &rm, false).unwrap();
             for k in 0..6 {
@@ -437,14 +446,7 @@ mod tests {
         let plain = eval(&q, &r, false);
         let h = 1e-6;
         for a in 0..4 {
-            let (mut qp, mut rp, mut qm, mut rm) = (q.clone(), r.clone(), q.clone(), r.clone());
-            if a < 2 {
-                qp[a + 1] += h;
-                qm[a + 1] -= h;
-            } else {
-                rp[a - 2] += h;
-                rm[a - 2] -= h;
-            }
+            let [(qp, rp), (qm, rm)] = perturbed(&q, &r, a, h);
             let (sp, sm) = (eval(&qp, &rp, false), eval(&qm, &rm, false));
             for i in 0..queries.len() {
                 assert_eq!(at[i].0, plain[i].0);

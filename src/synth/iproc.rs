@@ -2202,9 +2202,7 @@ pub fn iproc_with(
         let hat = match hat {
             Ok(h) => h,
             Err(e) => {
-                // In the weight phase only η is in play (P̂ = P̄).
-                let (g, e_next) = next_radii(&rule, gamma, eta, None);
-                (gamma, eta) = (if phase == Phase::Joint { g } else { gamma }, e_next);
+                (gamma, eta) = next_radii(&rule, phase, gamma, eta, None);
                 it.next_gamma = gamma;
                 it.next_eta = eta;
                 it.note = Some(format!("closed loop failed: {e}"));
@@ -2254,8 +2252,7 @@ pub fn iproc_with(
             .min(predicted.abs())
             .max(1e-12 * bar.cost.abs().max(1e-12));
         let e_gamma = e_ff.max(e_dg.unwrap_or(f64::INFINITY));
-        let (g, e_next) = next_radii(&rule, gamma, eta, Some((e_gamma, e_de, scale)));
-        (gamma, eta) = (if phase == Phase::Joint { g } else { gamma }, e_next);
+        (gamma, eta) = next_radii(&rule, phase, gamma, eta, Some((e_gamma, e_de, scale)));
         it.next_gamma = gamma;
         it.next_eta = eta;
         it.model_errors = Some(ModelErrors {
@@ -2378,19 +2375,24 @@ pub fn iproc_with(
 
 /// `(γ, η)` after an iteration: halved both when the closed loop failed (`None`, Alg. 6
 /// l. 13–17), else `γ ← min(1, v(max(e_ff,γ, e_Δ,γ)) γ)`, `η ← min(1, v(e_Δ,η) η)` (6.55)–(6.56)
-/// for `Some((e_γ, e_η, scale))`.
+/// for `Some((e_γ, e_η, scale))`. In the weight phase `P̂ = P̄`: γ is kept.
 fn next_radii(
     rule: &TrustRegionSettings,
+    phase: Phase,
     gamma: f64,
     eta: f64,
     errors: Option<(f64, f64, f64)>,
 ) -> (f64, f64) {
-    match errors {
+    let (g, e) = match errors {
         None => (0.5 * gamma, 0.5 * eta),
         Some((e_gamma, e_eta, scale)) => (
             (rule.radius_factor(e_gamma, scale) * gamma).min(1.0),
             (rule.radius_factor(e_eta, scale) * eta).min(1.0),
         ),
+    };
+    match phase {
+        Phase::Joint => (g, e),
+        Phase::Weights => (gamma, e),
     }
 }
 
@@ -2482,20 +2484,29 @@ mod tests {
     #[test]
     fn radius_update() {
         let rule = IprocSettings::default().radius_rule();
-        assert_eq!(next_radii(&rule, 0.5, 0.25, None), (0.25, 0.125));
         assert_eq!(
-            next_radii(&rule, 0.5, 0.25, Some((0.0, 0.0, 1.0))),
+            next_radii(&rule, Phase::Joint, 0.5, 0.25, None),
+            (0.25, 0.125)
+        );
+        assert_eq!(
+            next_radii(&rule, Phase::Joint, 0.5, 0.25, Some((0.0, 0.0, 1.0))),
             (1.0, 0.5)
         );
         assert_eq!(
-            next_radii(&rule, 0.3, 0.8, Some((0.0, 0.0, 1.0))),
+            next_radii(&rule, Phase::Joint, 0.3, 0.8, Some((0.0, 0.0, 1.0))),
             (0.6, 1.0)
         );
-        let (g, e) = next_radii(&rule, 0.5, 0.5, Some((1.0, 0.05, 1.0)));
+        let (g, e) = next_radii(&rule, Phase::Joint, 0.5, 0.5, Some((1.0, 0.05, 1.0)));
         assert_eq!(g, 0.5 * 0.25);
         // v(ψ/2) = (c̄ + 1)/2 with ψ = 0.1·scale.
         assert!((e - 0.5 * 1.5).abs() < 1e-15);
-        let (g, _) = next_radii(&rule, 0.5, 0.5, Some((f64::INFINITY, 0.0, 1.0)));
+        let (g, _) = next_radii(
+            &rule,
+            Phase::Joint,
+            0.5,
+            0.5,
+            Some((f64::INFINITY, 0.0, 1.0)),
+        );
         assert_eq!(g, 0.125);
     }
 
