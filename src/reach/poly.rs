@@ -94,7 +94,7 @@ pub fn reach_poly(
             a,
             f_star,
             w_tilde,
-        } = linearize(model, set.to_zonotope().center(), u, w, r, t)?;
+        } = linearize(model, &set.zonotope_center(), u, w, r, t)?;
         let hess = model.hessians(&z_star).map_err(eval_err(t))?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
         // `set` is replaced at the end of the step: moved, not copied.
@@ -105,12 +105,12 @@ pub fn reach_poly(
         // Δ(t) − m is centred, which halves the cross term δᵀH(Δ−m) for drifting sets.
         let eye = DMatrix::<f64>::identity(n, n);
         let offset = ((&td.exp_ar - &eye) * delta.center() + &td.input_sum * &f_star) * 0.5;
-        let delta_mid = delta.translate(&offset)?;
         // Bounded degree keeps the static error's quadratic map from doubling the degree every
         // step (and the exponents from overflowing); the enclosure is an outer approximation.
-        let delta_red = delta_mid
-            .limit_degree(MAX_STATIC_DEGREE)
-            .reduce(opts.reduction, opts.error_order)?;
+        let delta_red = delta
+            .translate(&offset)?
+            .into_limited_degree(MAX_STATIC_DEGREE)
+            .reduced(opts.reduction, opts.error_order)?;
         // Static error ½ sq(Rδ × {0}, H) as a PZ (same factors as Rδ), plus f* as constant input.
         let delta_ext = match &zero_uw {
             Some(z) => {
@@ -121,7 +121,7 @@ pub fn reach_poly(
         let half: Vec<DMatrix<f64>> = hess.iter().map(|h| h * 0.5).collect();
         let v_stat = delta_ext
             .quad_map(&half)?
-            .reduce(opts.reduction, opts.intermediate_order)?;
+            .reduced(opts.reduction, opts.intermediate_order)?;
         let v_const = v_stat.translated(&f_star)?;
         // Linear step with the set-valued constant input v_const (thesis (2.44)).
         let v_zono = v_const.to_zonotope();
@@ -133,8 +133,9 @@ pub fn reach_poly(
             .linear_map(&td.input_sum)?
             .minkowski_sum_zonotope(&box_zonotope(&(&td.remainder * v_mag * r))?)?;
         let hom_tp = delta.linear_map(&td.exp_ar)?.exact_sum(&p_const)?;
-        let curvature = delta
-            .to_zonotope()
+        // Zonotope enclosure of the start set, used twice below.
+        let delta_zono = delta.to_zonotope();
+        let curvature = delta_zono
             .interval_matrix_map(&td.f)?
             .minkowski_sum(&v_zono.interval_matrix_map(&td.f_tilde)?)?;
         let hom_ti = delta.enclose(&hom_tp)?.minkowski_sum_zonotope(&curvature)?;
@@ -171,10 +172,7 @@ pub fn reach_poly(
                 opts.intermediate_order,
             )?;
             // Third-order Lagrange remainder over the box of the time-interval set.
-            let hull = delta
-                .to_zonotope()
-                .minkowski_sum(&change_total)?
-                .interval_hull();
+            let hull = delta_zono.minkowski_sum(&change_total)?.interval_hull();
             let dz = shifted_box(&hull, &ur, &wr);
             let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
             let third = model.third_order_interval(&z_tot).map_err(eval_err(t))?;
@@ -231,9 +229,9 @@ pub fn reach_poly(
             .particular_zero_input(&dyn_error_ti)?
             .minkowski_sum(&p_unc)?;
         let finish = |p: PolyZonotope, r_err: &Zonotope| -> Result<PolyZonotope, ReachError> {
-            Ok(p.minkowski_sum_zonotope(r_err)?
+            Ok(p.into_minkowski_sum_zonotope(r_err)?
                 .translated(&x_star)?
-                .reduce(opts.reduction, opts.zonotope_order)?)
+                .reduced(opts.reduction, opts.zonotope_order)?)
         };
         ti.push(finish(hom_ti, &r_err_ti)?);
         let next = finish(hom_tp, &r_err_tp)?;

@@ -238,6 +238,18 @@ impl PolyZonotope {
         Ok(out)
     }
 
+    /// [`PolyZonotope::minkowski_sum_zonotope`] of an owned set: its independent generators
+    /// are extended in place, not copied.
+    pub fn into_minkowski_sum_zonotope(mut self, z: &Zonotope) -> SetResult<PolyZonotope> {
+        check_dim("minkowski_sum_zonotope", self.dim(), z.dim())?;
+        self.center += z.center();
+        let (q, m) = (self.independent.ncols(), z.num_generators());
+        let independent = std::mem::replace(&mut self.independent, DMatrix::zeros(0, 0));
+        self.independent = independent.resize_horizontally(q + m, 0.0);
+        self.independent.columns_mut(q, m).copy_from(z.generators());
+        Ok(self)
+    }
+
     /// Exact sum `A ⊕ₑ B = {a(α) + b(α)}`: shared ids denote the same factor
     /// (CORA `exactPlus`); `⊆ A ⊕ B`.
     pub fn exact_sum(&self, other: &PolyZonotope) -> SetResult<PolyZonotope> {
@@ -572,6 +584,20 @@ impl PolyZonotope {
         .compact()
     }
 
+    /// [`PolyZonotope::limit_degree`] of an owned set: returned as is when no monomial
+    /// exceeds `max_degree`.
+    pub fn into_limited_degree(self, max_degree: u32) -> PolyZonotope {
+        let low = self
+            .exponents
+            .column_iter()
+            .all(|e| e.iter().map(|&x| x as u64).sum::<u64>() <= max_degree as u64);
+        if low {
+            self
+        } else {
+            self.limit_degree(max_degree)
+        }
+    }
+
     /// Zonotope enclosure (thesis Prop. 4.4): monomials with only even exponents range over
     /// `[0, 1]`, the others over `[−1, 1]`:
     /// `⟨c + ½ΣG(:,I_even), [G(:,I_odd), ½G(:,I_even), G_I]⟩`. Runs [`Self::compact`] first.
@@ -596,6 +622,21 @@ impl PolyZonotope {
         Zonotope::from_parts_unchecked(center, g)
     }
 
+    /// The centre of [`PolyZonotope::to_zonotope`], bit for bit, without building its
+    /// generator matrix when the set is already compact.
+    pub fn zonotope_center(&self) -> DVector<f64> {
+        if !self.is_compact() {
+            return self.to_zonotope().center().clone();
+        }
+        let mut center = self.center.clone();
+        for k in 0..self.num_dependent() {
+            if self.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+                center += self.dependent.column(k) * 0.5;
+            }
+        }
+        center
+    }
+
     /// Box enclosure through the zonotope enclosure (CORA's default `interval`).
     pub fn interval_hull(&self) -> super::IntervalBox {
         self.to_zonotope().interval_hull()
@@ -614,7 +655,25 @@ impl PolyZonotope {
         if order == 0 {
             return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
         }
-        let pz = self.compact();
+        let pz = if self.is_compact() {
+            self.clone()
+        } else {
+            self.compact()
+        };
+        pz.reduce_compact(method, order)
+    }
+
+    /// [`PolyZonotope::reduce`] of an owned set: an already compact set is not copied.
+    pub fn reduced(self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
+        if order == 0 {
+            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
+        }
+        self.into_compact().reduce_compact(method, order)
+    }
+
+    /// The reduction of a compact set (`order ≥ 1`).
+    fn reduce_compact(self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
+        let pz = self;
         let n = pz.dim();
         let (h, q) = (pz.num_dependent(), pz.num_independent());
         if h + q <= n * order {
@@ -650,22 +709,99 @@ impl PolyZonotope {
                 (false, false) => ri.push(idx - h),
             }
         }
-        let removed = PolyZonotope::from_parts(
-            DVector::zeros(n),
-            select_columns(&pz.dependent, &rd),
-            select_columns(&pz.independent, &ri),
-            select_columns_u32(&pz.exponents, &rd),
-            pz.ids.clone(),
-        );
-        let boxed = removed.to_zonotope().reduce_to_parallelotope(method)?;
+        let boxed = match method {
+            ReductionMethod::Girard | ReductionMethod::Combastel => {
+                pz.removed_axis_box(&rd, &ri)?
+            }
+            ReductionMethod::Pca => PolyZonotope::from_parts(
+                DVector::zeros(n),
+                select_columns(&pz.dependent, &rd),
+                select_columns(&pz.independent, &ri),
+                select_columns_u32(&pz.exponents, &rd),
+                pz.ids.clone(),
+            )
+            .to_zonotope()
+            .reduce_to_parallelotope(method)?,
+        };
         let out = PolyZonotope::from_parts(
             &pz.center + boxed.center(),
             select_columns(&pz.dependent, &kd),
             hcat(&select_columns(&pz.independent, &ki), boxed.generators()),
             select_columns_u32(&pz.exponents, &kd),
-            pz.ids.clone(),
+            pz.ids,
         );
-        Ok(out.compact())
+        Ok(out.into_compact())
+    }
+
+    /// The axis-aligned box of the zonotope enclosure (Prop. 4.4) of the dependent columns `rd`
+    /// and independent columns `ri` of a compact set: what
+    /// `to_zonotope().reduce_to_parallelotope(Girard)` of those columns gives, bit for bit (the
+    /// same sums in the same order), without copying the columns. Zero radii give no column.
+    fn removed_axis_box(&self, rd: &[usize], ri: &[usize]) -> SetResult<Zonotope> {
+        let n = self.dim();
+        let mut center = DVector::zeros(n);
+        let mut radius = DVector::<f64>::zeros(n);
+        let dep = self.dependent.as_slice();
+        for &k in rd {
+            let g = &dep[k * n..(k + 1) * n];
+            if self.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+                for ((c, r), v) in center.iter_mut().zip(radius.iter_mut()).zip(g) {
+                    *c += v * 0.5;
+                    *r += (v * 0.5).abs();
+                }
+            } else {
+                for (r, v) in radius.iter_mut().zip(g) {
+                    *r += v.abs();
+                }
+            }
+        }
+        let ind = self.independent.as_slice();
+        for &k in ri {
+            for (r, v) in radius.iter_mut().zip(&ind[k * n..(k + 1) * n]) {
+                *r += v.abs();
+            }
+        }
+        Ok(Zonotope::new(center, DMatrix::from_diagonal(&radius))?.delete_zero_generators())
+    }
+
+    /// Whether [`PolyZonotope::compact`] would return the set unchanged: no constant, zero or
+    /// repeated exponent column, every factor used, no zero independent generator.
+    fn is_compact(&self) -> bool {
+        let p = self.ids.len();
+        let n = self.dim();
+        let exps = self.exponents.as_slice();
+        let mut used = vec![false; p];
+        let mut seen: HashMap<&[u32], ()> = HashMap::with_capacity(self.num_dependent());
+        for k in 0..self.num_dependent() {
+            let e = &exps[k * p..(k + 1) * p];
+            let mut constant = true;
+            for (u, &x) in used.iter_mut().zip(e) {
+                if x != 0 {
+                    *u = true;
+                    constant = false;
+                }
+            }
+            if constant || seen.insert(e, ()).is_some() {
+                return false;
+            }
+        }
+        let nonzero_columns = |m: &DMatrix<f64>| {
+            m.as_slice()
+                .chunks_exact(n.max(1))
+                .all(|c| c.iter().any(|&v| v != 0.0))
+        };
+        used.iter().all(|&u| u)
+            && nonzero_columns(&self.dependent)
+            && nonzero_columns(&self.independent)
+    }
+
+    /// [`PolyZonotope::compact`] of an owned set: an already compact set is returned as is.
+    pub fn into_compact(self) -> PolyZonotope {
+        if self.is_compact() {
+            self
+        } else {
+            self.compact()
+        }
     }
 
     /// Makes the independent generators dependent: they are enclosed by a parallelotope
@@ -973,6 +1109,132 @@ mod tests {
         assert_eq!(q.exponents()[(0, 0)], 2);
         let h = q.interval_hull();
         assert_eq!((h.lower()[0], h.upper()[0]), (0.0, 1.0));
+    }
+
+    /// A random PZ with repeated, constant and even exponent columns, zero generators and an
+    /// unused factor, so that `compact` has everything to do.
+    fn messy(rng: &mut SplitMix64, n: usize, h: usize, q: usize) -> PolyZonotope {
+        let p = 4;
+        let mut e = DMatrix::<u32>::from_fn(p, h, |_, _| rng.below(3) as u32);
+        e.row_mut(p - 1).fill(0);
+        if h > 3 {
+            e.column_mut(1).fill(0);
+            let c0 = e.column(0).clone_owned();
+            e.column_mut(2).copy_from(&c0);
+            e.column_mut(3)
+                .copy_from(&DVector::from_vec(vec![2, 0, 2, 0]));
+        }
+        let mut g = DMatrix::from_fn(n, h, |_, _| rng.uniform_in(-1.0, 1.0));
+        let mut gi = DMatrix::from_fn(n, q, |_, _| rng.uniform_in(-1.0, 1.0) * rng.uniform());
+        if h > 4 {
+            g.column_mut(4).fill(0.0);
+        }
+        if q > 1 {
+            gi.column_mut(1).fill(0.0);
+        }
+        let c = DVector::from_fn(n, |_, _| rng.normal());
+        PolyZonotope::new(c, g, gi, e, fresh_ids(p)).unwrap()
+    }
+
+    /// The reduction as it was before the direct box of the removed columns: the removed
+    /// generators as a PZ, its zonotope enclosure, its parallelotope.
+    fn reduce_through_removed_set(
+        pz: &PolyZonotope,
+        method: ReductionMethod,
+        order: usize,
+    ) -> PolyZonotope {
+        let pz = pz.compact();
+        let n = pz.dim();
+        let (h, q) = (pz.num_dependent(), pz.num_independent());
+        if h + q <= n * order {
+            return pz;
+        }
+        let keep_count = n * (order - 1);
+        let mut len: Vec<(f64, usize)> = (0..h)
+            .map(|k| {
+                let even = pz.exponents.column(k).iter().all(|&e| e % 2 == 0);
+                (
+                    if even { 0.25 } else { 1.0 } * pz.dependent.column(k).norm_squared(),
+                    k,
+                )
+            })
+            .chain((0..q).map(|k| (pz.independent.column(k).norm_squared(), h + k)))
+            .collect();
+        len.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let kept: Vec<usize> = len[..keep_count].iter().map(|x| x.1).collect();
+        let pick = |dep: bool, keep: bool| -> Vec<usize> {
+            (0..h + q)
+                .filter(|&i| (i < h) == dep && kept.contains(&i) == keep)
+                .map(|i| if dep { i } else { i - h })
+                .collect()
+        };
+        let (kd, ki, rd, ri) = (
+            pick(true, true),
+            pick(false, true),
+            pick(true, false),
+            pick(false, false),
+        );
+        let removed = PolyZonotope::from_parts(
+            DVector::zeros(n),
+            select_columns(&pz.dependent, &rd),
+            select_columns(&pz.independent, &ri),
+            select_columns_u32(&pz.exponents, &rd),
+            pz.ids.clone(),
+        );
+        let boxed = removed
+            .to_zonotope()
+            .reduce_to_parallelotope(method)
+            .unwrap();
+        PolyZonotope::from_parts(
+            &pz.center + boxed.center(),
+            select_columns(&pz.dependent, &kd),
+            hcat(&select_columns(&pz.independent, &ki), boxed.generators()),
+            select_columns_u32(&pz.exponents, &kd),
+            pz.ids.clone(),
+        )
+        .compact()
+    }
+
+    #[test]
+    fn owned_and_direct_box_reductions_equal_the_reduction_through_the_removed_set() {
+        let mut rng = SplitMix64::new(7);
+        for (n, h, q, order) in [(3, 12, 40, 2), (2, 9, 3, 3), (4, 30, 200, 5), (3, 6, 0, 1)] {
+            let pz = messy(&mut rng, n, h, q);
+            assert!(!pz.is_compact());
+            let c = pz.compact();
+            assert!(c.is_compact());
+            assert_eq!(c.clone().into_compact(), c);
+            assert_eq!(pz.clone().into_compact(), c);
+            assert_eq!(pz.zonotope_center(), pz.to_zonotope().center().clone());
+            assert_eq!(c.zonotope_center(), c.to_zonotope().center().clone());
+            for method in [
+                ReductionMethod::Girard,
+                ReductionMethod::Combastel,
+                ReductionMethod::Pca,
+            ] {
+                let reference = reduce_through_removed_set(&pz, method, order);
+                // Bit for bit: the same sums in the same order.
+                assert_eq!(pz.reduce(method, order).unwrap(), reference, "{method:?}");
+                assert_eq!(pz.clone().reduced(method, order).unwrap(), reference);
+                assert_eq!(c.reduce(method, order).unwrap(), reference);
+                assert!(reference.num_dependent() + reference.num_independent() <= n * order);
+            }
+        }
+    }
+
+    #[test]
+    fn owned_minkowski_sum_and_degree_limit_equal_the_borrowed_ones() {
+        let mut rng = SplitMix64::new(11);
+        let pz = messy(&mut rng, 3, 10, 5);
+        let z = Zonotope::from_columns(&[1.0, 2.0, 3.0], &[&[1.0, 0.0, 2.0], &[0.5, 0.5, 0.0]])
+            .unwrap();
+        assert_eq!(
+            pz.clone().into_minkowski_sum_zonotope(&z).unwrap(),
+            pz.minkowski_sum_zonotope(&z).unwrap()
+        );
+        for d in [1, 2, 3, 12] {
+            assert_eq!(pz.clone().into_limited_degree(d), pz.limit_degree(d));
+        }
     }
 
     #[test]
