@@ -28,6 +28,13 @@ pub enum Remainder {
 /// Most Taylor terms the automatic increase (to reach ε < 1) may use.
 pub const MAX_TAYLOR_TERMS: usize = 60;
 
+/// Terms `A^k r^{k+1}/(k+1)!` of the particular solution whose entry-wise sum is below this
+/// fraction of the leading term `r·I` are not mapped generator by generator: they join the
+/// remainder interval matrix (reachsynth, not the thesis). At 10⁻¹⁵ the enlargement is below
+/// the rounding of the leading term, and for small `‖A‖r` most of the 20 default terms are
+/// dropped (kinematic car closed loop: 9 of 21 kept), with as many fewer generators to reduce.
+pub const PARTICULAR_TAIL_TOLERANCE: f64 = 1e-15;
+
 /// Per-(A, r, µ) data of the Taylor expansion (CORA `linsys.taylor`).
 #[derive(Debug, Clone)]
 pub struct TaylorData {
@@ -39,6 +46,11 @@ pub struct TaylorData {
     pub input_sum: DMatrix<f64>,
     /// `A^k r^{k+1}/(k+1)!` for k = 0..µ (terms of the particular solution).
     pub input_terms: Vec<DMatrix<f64>>,
+    /// How many of `input_terms` [`TaylorData::particular_zero_input`] maps generator by
+    /// generator (see [`PARTICULAR_TAIL_TOLERANCE`]) …
+    pub particular_terms: usize,
+    /// … and the entry-wise `Σ_{k ≥ particular_terms} |A^k r^{k+1}/(k+1)!|` of the rest.
+    pub particular_tail: DMatrix<f64>,
     /// Entry-wise radius of `I_rem` (all entries φ for the thesis remainder).
     pub remainder: DMatrix<f64>,
     /// Curvature correction F of the homogeneous solution.
@@ -136,6 +148,19 @@ impl TaylorData {
             .map(|k| &powers[k] * (r.powi(k as i32 + 1) / factorial(k + 1)))
             .collect();
         let input_sum = input_terms.iter().fold(DMatrix::zeros(n, n), |s, t| s + t);
+        // Smallest count whose entry-wise tail sum is within the tolerance of `r` (the
+        // leading term r·I); the sum is inflated like the remainder against its rounding.
+        let mut particular_terms = input_terms.len();
+        let mut particular_tail = DMatrix::zeros(n, n);
+        while particular_terms > 1 {
+            let next = &particular_tail + input_terms[particular_terms - 1].abs();
+            if next.max() * (1.0 + 1e-12) > PARTICULAR_TAIL_TOLERANCE * r {
+                break;
+            }
+            particular_tail = next;
+            particular_terms -= 1;
+        }
+        let particular_tail = particular_tail.map(|v| v * (1.0 + 1e-12));
         let alpha = |i: usize| {
             let fi = i as f64;
             (fi.powf(-fi / (fi - 1.0)) - fi.powf(-1.0 / (fi - 1.0))) * r.powi(i as i32)
@@ -152,6 +177,8 @@ impl TaylorData {
             exp_ar: (a * r).exp(),
             input_sum,
             input_terms,
+            particular_terms,
+            particular_tail,
             f: correction(&f_terms, &remainder, n),
             f_tilde: correction(&ft_terms, &(&remainder * r), n),
             remainder,
@@ -159,18 +186,23 @@ impl TaylorData {
     }
 
     /// `P̃(r)` of (2.38) for a set `W̃` containing the origin:
-    /// `⊕_k (A^k r^{k+1}/(k+1)!) W̃ ⊕ I_rem·r·W̃`. Covers the whole interval `[0, r]`.
+    /// `⊕_k (A^k r^{k+1}/(k+1)!) W̃ ⊕ I_rem·r·W̃`. Covers the whole interval `[0, r]`. The
+    /// terms from `K = particular_terms` on enter the interval matrix with the remainder: with
+    /// `R = Σ_{k≥K} |M_k|`, every point `Σ_{k≥K} M_k w_k` (`w_k ∈ W̃ = ⟨c, G⟩`) lies in the box
+    /// of radius `R(|c| + |G|1)`, which is what the interval-matrix map of `[−R, R]` adds.
     pub fn particular_zero_input(&self, w: &Zonotope) -> Result<Zonotope, ReachError> {
         let n = self.exp_ar.nrows();
-        let rho = &self.remainder * self.r;
+        let rho = &self.remainder * self.r + &self.particular_tail;
         let rem = IntervalMatrix::new(-rho.clone(), rho).map_err(crate::sets::SetError::from)?;
-        let tail = w.interval_matrix_map(&rem)?;
+        // The midpoint of `rem` is 0: only the box columns are non-zero.
+        let tail = w.interval_matrix_map(&rem)?.delete_zero_generators();
         // One allocation for all blocks (summing one by one copies the growing matrix each time).
         let m = w.num_generators();
-        let total = m * self.input_terms.len() + tail.num_generators();
+        let terms = &self.input_terms[..self.particular_terms];
+        let total = m * terms.len() + tail.num_generators();
         let mut center = tail.center().clone();
         let mut gens = DMatrix::zeros(n, total);
-        for (k, t) in self.input_terms.iter().enumerate() {
+        for (k, t) in terms.iter().enumerate() {
             center += t * w.center();
             gens.columns_mut(k * m, m).copy_from(&(t * w.generators()));
         }
@@ -391,6 +423,61 @@ mod tests {
             (ti.lower()[0] - 0.797698).abs() < 1e-6 && (ti.upper()[0] - 1.110769).abs() < 1e-6,
             "{ti:?}"
         );
+    }
+
+    /// `P̃(r)` with every Taylor term mapped generator by generator, as (2.38) writes it.
+    fn particular_all_terms(td: &TaylorData, w: &Zonotope) -> Zonotope {
+        let rho = &td.remainder * td.r;
+        let rem = IntervalMatrix::new(-rho.clone(), rho).unwrap();
+        td.input_terms
+            .iter()
+            .fold(w.interval_matrix_map(&rem).unwrap(), |acc, t| {
+                acc.minkowski_sum(&w.linear_map(t).unwrap()).unwrap()
+            })
+    }
+
+    #[test]
+    fn particular_solution_tail_joins_the_remainder_without_loss() {
+        let a = DMatrix::from_row_slice(3, 3, &[-2.0, 1.0, 0.0, -1.0, -3.0, 0.5, 0.0, 0.2, -0.7]);
+        let w = Zonotope::from_columns(
+            &[0.1, -0.2, 0.05],
+            &[&[0.3, 0.0, 0.1], &[0.0, 0.2, -0.1], &[0.05, 0.05, 0.05]],
+        )
+        .unwrap();
+        let mut rng = crate::rng::SplitMix64::new(3);
+        for (r, kept_at_most) in [(0.01, 10), (0.1, 14), (1.0, 21)] {
+            let td = TaylorData::with_remainder(&a, r, 20, Remainder::Elementwise).unwrap();
+            assert_eq!(td.input_terms.len(), 21);
+            assert!(
+                td.particular_terms <= kept_at_most,
+                "r = {r}: {}",
+                td.particular_terms
+            );
+            // The dropped terms are below the tolerance of the leading term r·I …
+            let dropped = td.input_terms[td.particular_terms..]
+                .iter()
+                .fold(DMatrix::zeros(3, 3), |s, t| s + t.abs());
+            assert!(dropped.max() <= PARTICULAR_TAIL_TOLERANCE * r);
+            assert!(
+                td.particular_tail
+                    .iter()
+                    .zip(dropped.iter())
+                    .all(|(t, d)| t >= d)
+            );
+            // … so the support function is the full sum's up to that tolerance, never below.
+            let short = td.particular_zero_input(&w).unwrap();
+            let full = particular_all_terms(&td, &w);
+            assert!(short.num_generators() < full.num_generators() || r == 1.0);
+            for _ in 0..50 {
+                let l = DVector::from_fn(3, |_, _| rng.normal());
+                let (s, f) = (
+                    short.support_function(&l).unwrap(),
+                    full.support_function(&l).unwrap(),
+                );
+                assert!(s >= f - 1e-15 * r, "r = {r}: {s} < {f}");
+                assert!(s <= f + 1e-13 * r * l.norm(), "r = {r}: {s} ≫ {f}");
+            }
+        }
     }
 
     #[test]

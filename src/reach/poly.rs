@@ -9,7 +9,10 @@
 //! * the **dynamic** part — cross terms with the change `Δ(t) = z(t) − z(0)` over the step,
 //!   `½(δz₀ᵀHΔ + ΔᵀHδz₀ + ΔᵀHΔ)`, plus the third-order Lagrange remainder bounded with interval
 //!   third derivatives over the box of the time-interval set — is a time-varying uncertain
-//!   input, iterated with enlargement until its box is contained, exactly as in `lin`.
+//!   input, iterated with enlargement until its box is contained, exactly as in `lin`. The
+//!   two cross terms are one [`QuadTerm::MixedSum`] (shared factors: the thesis' (2.47) sums
+//!   them as independent sets, which is the same set before reduction with twice the
+//!   generators; sharing halves the work and lets the reduction keep twice as much of it).
 //!
 //! `error_order` bounds the PZ entering the quadratic maps, `intermediate_order` the static
 //! error, `zonotope_order` the stored sets.
@@ -163,8 +166,7 @@ pub fn reach_poly(
                 .reduce(opts.reduction, opts.error_order)?;
             let dyn2 = reduced_sum_of_quad_maps(
                 &[
-                    QuadTerm::Mixed(&z_delta, &z_change),
-                    QuadTerm::Mixed(&z_change, &z_delta),
+                    QuadTerm::MixedSum(&z_delta, &z_change),
                     QuadTerm::Square(&z_change),
                 ],
                 &half,

@@ -1,9 +1,10 @@
 //! Sums of quadratic maps of zonotopes, reduced on the fly.
 //!
 //! The dynamic abstraction error of conservative polynomialization (thesis (2.47)) is
-//! `½ sq(Z_δ, Z_Δ, H) ⊕ ½ sq(Z_Δ, Z_δ, H) ⊕ ½ sq(Z_Δ, H)`, reduced right away. With `m`
-//! generators per factor the unreduced sum has ≈ `2.5 m²` generators in `n` dimensions
-//! (n = 66, m = 660 for 32 tanks in the closed loop: ≈ 560 MB), while the reduced result has
+//! `½ sq(Z_δ, Z_Δ, H) ⊕ ½ sq(Z_Δ, Z_δ, H) ⊕ ½ sq(Z_Δ, H)`, reduced right away; the first two
+//! terms are evaluated together with shared factors ([`QuadTerm::MixedSum`]). With `m`
+//! generators per factor the unreduced sum has ≈ `1.5 m²` generators in `n` dimensions
+//! (n = 66, m = 660 for 32 tanks in the closed loop: ≈ 340 MB), while the reduced result has
 //! `n · order`. [`reduced_sum_of_quad_maps`] computes the same result as
 //! `⊕ quad_map(…)` followed by [`Zonotope::reduce`] without the intermediate matrix: one pass
 //! over the generators for the centre and the reduction metric, a selection, and a second
@@ -20,6 +21,11 @@ pub enum QuadTerm<'a> {
     Square(&'a Zonotope),
     /// [`Zonotope::quad_map_mixed`] of the first set with the second.
     Mixed(&'a Zonotope, &'a Zonotope),
+    /// `{lᵀQ_k r + rᵀQ_k l}` over both sets with shared factors: [`Zonotope::quad_map_mixed`]
+    /// for `Q + Qᵀ` (square forms, both sets of their dimension). Its generators are the
+    /// pairwise sums of `Mixed(l, r)`'s and `Mixed(r, l)`'s, so it is contained in their
+    /// Minkowski sum, with half the generators (for symmetric forms: `Mixed(l, r)` doubled).
+    MixedSum(&'a Zonotope, &'a Zonotope),
 }
 
 /// The non-zero entries `(a, b, q_ab)` of each non-zero matrix (CSR by output).
@@ -113,7 +119,9 @@ impl QuadTerm<'_> {
                 let ml = z.num_generators() + 1;
                 (ml - 1) + (ml - 1) * ml / 2
             }
-            QuadTerm::Mixed(l, r) => (l.num_generators() + 1) * (r.num_generators() + 1) - 1,
+            QuadTerm::Mixed(l, r) | QuadTerm::MixedSum(l, r) => {
+                (l.num_generators() + 1) * (r.num_generators() + 1) - 1
+            }
         }
     }
 
@@ -132,7 +140,7 @@ impl QuadTerm<'_> {
                 }
                 (j, j + 1 + q)
             }
-            QuadTerm::Mixed(_, r) => {
+            QuadTerm::Mixed(_, r) | QuadTerm::MixedSum(_, r) => {
                 let mr = r.num_generators() + 1;
                 ((p + 1) / mr, (p + 1) % mr)
             }
@@ -157,6 +165,9 @@ impl QuadTerm<'_> {
             QuadTerm::Mixed(l, r) => {
                 forms.bilinear(extended_column(l, j), extended_column(r, k), out);
             }
+            QuadTerm::MixedSum(l, r) => {
+                forms.symmetrized(extended_column(l, j), extended_column(r, k), out);
+            }
         }
     }
 
@@ -177,6 +188,9 @@ impl QuadTerm<'_> {
             QuadTerm::Mixed(l, r) => {
                 forms.bilinear(extended_column(l, 0), extended_column(r, 0), out);
             }
+            QuadTerm::MixedSum(l, r) => {
+                forms.symmetrized(extended_column(l, 0), extended_column(r, 0), out);
+            }
         }
     }
 
@@ -196,7 +210,7 @@ impl QuadTerm<'_> {
                     }
                 }
             }
-            QuadTerm::Mixed(l, r) => {
+            QuadTerm::Mixed(l, r) | QuadTerm::MixedSum(l, r) => {
                 for j in 0..=l.num_generators() {
                     for k in 0..=r.num_generators() {
                         if j != 0 || k != 0 {
@@ -237,6 +251,10 @@ pub fn reduced_sum_of_quad_maps(
         let (l, r) = match *t {
             QuadTerm::Square(z) => (z, z),
             QuadTerm::Mixed(l, r) => (l, r),
+            QuadTerm::MixedSum(l, r) => {
+                check_dim("quad_map (both sets)", l.dim(), r.dim())?;
+                (l, r)
+            }
         };
         for qi in q {
             check_dim("quad_map (rows)", l.dim(), qi.nrows())?;
@@ -364,6 +382,10 @@ fn materialized(
         let z = match *t {
             QuadTerm::Square(z) => z.quad_map(q)?,
             QuadTerm::Mixed(l, r) => l.quad_map_mixed(r, q)?,
+            QuadTerm::MixedSum(l, r) => {
+                let sym: Vec<DMatrix<f64>> = q.iter().map(|qi| qi + qi.transpose()).collect();
+                l.quad_map_mixed(r, &sym)?
+            }
         };
         sum = Some(match sum {
             None => z,
@@ -411,6 +433,7 @@ mod tests {
             QuadTerm::Mixed(&a, &b),
             QuadTerm::Mixed(&b, &a),
             QuadTerm::Square(&b),
+            QuadTerm::MixedSum(&a, &b),
             QuadTerm::Square(&a),
         ];
         // Symmetric forms only (Hessians) take the 2·lᵀQr shortcut.
@@ -431,6 +454,61 @@ mod tests {
         assert_eq!(z.center()[2], 0.0);
         assert!(z.generators().row(2).iter().all(|&v| v == 0.0));
         assert_eq!(z.num_generators(), 4 * 2 + 3);
+    }
+
+    #[test]
+    fn mixed_sum_shares_the_factors_of_both_mixed_maps() {
+        let (a, b) = (zonotope(3, 4, 5), zonotope(3, 6, 6));
+        let mut q = vec![DMatrix::from_fn(3, 3, |i, j| (i * 3 + j) as f64 * 0.1 - 0.3); 2];
+        q[1] = &q[1] + q[1].transpose();
+        let sum = reduced_sum_of_quad_maps(
+            &[QuadTerm::MixedSum(&a, &b)],
+            &q,
+            ReductionMethod::Girard,
+            100,
+        )
+        .unwrap();
+        let pair = reduced_sum_of_quad_maps(
+            &[QuadTerm::Mixed(&a, &b), QuadTerm::Mixed(&b, &a)],
+            &q,
+            ReductionMethod::Girard,
+            100,
+        )
+        .unwrap();
+        // Unreduced: 5·7 − 1 generators against twice as many.
+        assert_eq!(sum.num_generators(), 34);
+        assert_eq!(pair.num_generators(), 68);
+        let mut state = 17u64;
+        let mut unit = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for _ in 0..200 {
+            // Every value lᵀQr + rᵀQl is inside, and the set is inside the independent pair's.
+            let x = a.center() + a.generators() * DVector::from_fn(4, |_, _| unit().signum());
+            let y = b.center() + b.generators() * DVector::from_fn(6, |_, _| unit());
+            let v = DVector::from_fn(2, |k, _| {
+                (x.transpose() * &q[k] * &y)[0] + (y.transpose() * &q[k] * &x)[0]
+            });
+            let d = DVector::from_fn(2, |_, _| unit());
+            let (rs, rp) = (
+                sum.support_function(&d).unwrap(),
+                pair.support_function(&d).unwrap(),
+            );
+            assert!(d.dot(&v) <= rs + 1e-12, "{} > {rs}", d.dot(&v));
+            assert!(rs <= rp + 1e-12);
+        }
+        // Forms of the wrong shape, sets of different dimensions: errors.
+        let c = zonotope(2, 2, 9);
+        assert!(
+            reduced_sum_of_quad_maps(
+                &[QuadTerm::MixedSum(&a, &c)],
+                &q,
+                ReductionMethod::Girard,
+                2
+            )
+            .is_err()
+        );
     }
 
     #[test]
