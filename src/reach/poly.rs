@@ -52,6 +52,30 @@ fn extend(z: &Zonotope, tail: &Option<Zonotope>) -> Zonotope {
     }
 }
 
+/// Coordinates with a non-zero entry in some (symmetric) Hessian, ascending.
+fn active_coordinates(hessians: &[DMatrix<f64>]) -> Vec<usize> {
+    let dim = hessians.first().map_or(0, |h| h.nrows());
+    (0..dim)
+        .filter(|&i| {
+            hessians
+                .iter()
+                .any(|h| h.row(i).iter().chain(h.column(i).iter()).any(|&v| v != 0.0))
+        })
+        .collect()
+}
+
+/// The projection of `z` onto the coordinates `rows` (a 1-dimensional point at 0 when there
+/// are none, never used then).
+fn project(z: &Zonotope, rows: &[usize]) -> Zonotope {
+    if rows.is_empty() {
+        return Zonotope::from_parts_unchecked(DVector::zeros(1), DMatrix::zeros(1, 0));
+    }
+    Zonotope::from_parts_unchecked(
+        z.center().select_rows(rows),
+        z.generators().select_rows(rows),
+    )
+}
+
 /// Reachable sets over `steps` steps: (time-interval sets, time-point sets), as zonotope
 /// enclosures of the internal PZs (the PZs themselves are returned too).
 #[allow(clippy::type_complexity)]
@@ -153,26 +177,41 @@ pub fn reach_poly(
             .enclose(&change_tp)?
             .minkowski_sum(&curvature)?
             .minkowski_sum(&p_unc)?;
-        // Dynamic error loop.
-        let z_delta =
-            extend(&delta_red.to_zonotope(), &zero_uw).reduce(opts.reduction, opts.error_order)?;
+        // Dynamic error loop. The quadratic forms read only the coordinates some Hessian
+        // entry touches: the factors enter as their projections there, reduced in that
+        // subspace (reachsynth, not the thesis: the same quadratic-map values with
+        // `error_order·|S|` instead of `error_order·(n + n_u + n_w)` generators per factor).
+        let active = active_coordinates(&half);
+        let half_active: Vec<DMatrix<f64>> = half
+            .iter()
+            .map(|h| h.select_rows(&active).select_columns(&active))
+            .collect();
+        let z_delta = project(&extend(&delta_red.to_zonotope(), &zero_uw), &active)
+            .reduce(opts.reduction, opts.error_order)?;
         let mut applied = &prev_error * opts.enlargement;
         let mut iterations = 0;
         let true_error = loop {
             iterations += 1;
             let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
             let change_total = change.minkowski_sum(&r_err)?;
-            let z_change = extend(&change_total.translate(&-&offset)?, &uw_box)
-                .reduce(opts.reduction, opts.error_order)?;
-            let dyn2 = reduced_sum_of_quad_maps(
-                &[
-                    QuadTerm::MixedSum(&z_delta, &z_change),
-                    QuadTerm::Square(&z_change),
-                ],
-                &half,
-                opts.reduction,
-                opts.intermediate_order,
-            )?;
+            let z_change = project(
+                &extend(&change_total.translate(&-&offset)?, &uw_box),
+                &active,
+            )
+            .reduce(opts.reduction, opts.error_order)?;
+            let dyn2 = if active.is_empty() {
+                Zonotope::point(DVector::zeros(n))?
+            } else {
+                reduced_sum_of_quad_maps(
+                    &[
+                        QuadTerm::MixedSum(&z_delta, &z_change),
+                        QuadTerm::Square(&z_change),
+                    ],
+                    &half_active,
+                    opts.reduction,
+                    opts.intermediate_order,
+                )?
+            };
             // Third-order Lagrange remainder over the box of the time-interval set.
             let hull = delta_zono.minkowski_sum(&change_total)?.interval_hull();
             let dz = shifted_box(&hull, &ur, &wr);
@@ -242,4 +281,57 @@ pub fn reach_poly(
         prev_error = true_error;
     }
     Ok((ti, tp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quadratic_maps_of_the_projection_onto_the_active_coordinates_are_the_same() {
+        // Forms touching coordinates 1 and 3 of 5 (symmetric, as Hessians).
+        let mut h = vec![DMatrix::zeros(5, 5); 3];
+        h[0][(1, 1)] = 0.7;
+        h[0][(1, 3)] = -0.2;
+        h[0][(3, 1)] = -0.2;
+        h[2][(3, 3)] = 1.5;
+        let active = active_coordinates(&h);
+        assert_eq!(active, vec![1, 3]);
+        let sub: Vec<DMatrix<f64>> = h
+            .iter()
+            .map(|m| m.select_rows(&active).select_columns(&active))
+            .collect();
+        let mut x = 0.3_f64;
+        let mut next = || {
+            x = (x * 7.31 + 0.17).fract();
+            x - 0.5
+        };
+        let a = Zonotope::new(
+            DVector::from_fn(5, |_, _| next()),
+            DMatrix::from_fn(5, 6, |_, _| next()),
+        )
+        .unwrap();
+        let b = Zonotope::new(
+            DVector::from_fn(5, |_, _| next()),
+            DMatrix::from_fn(5, 4, |_, _| next()),
+        )
+        .unwrap();
+        let terms = |l: &Zonotope, r: &Zonotope, q: &[DMatrix<f64>]| {
+            reduced_sum_of_quad_maps(
+                &[QuadTerm::MixedSum(l, r), QuadTerm::Square(r)],
+                q,
+                ReductionMethod::Girard,
+                1000,
+            )
+            .unwrap()
+        };
+        let full = terms(&a, &b, &h);
+        let (pa, pb) = (project(&a, &active), project(&b, &active));
+        assert_eq!(pa.dim(), 2);
+        let projected = terms(&pa, &pb, &sub);
+        assert_eq!(projected.center(), full.center());
+        assert_eq!(projected.generators(), full.generators());
+        // No active coordinate: nothing to project (the caller skips the map).
+        assert!(active_coordinates(&[DMatrix::zeros(3, 3)]).is_empty());
+    }
 }
