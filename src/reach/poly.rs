@@ -14,8 +14,9 @@
 //!   them as independent sets, which is the same set before reduction with twice the
 //!   generators; sharing halves the work and lets the reduction keep twice as much of it).
 //!
-//! `error_order` bounds the PZ entering the quadratic maps, `intermediate_order` the static
-//! error, `zonotope_order` the stored sets.
+//! `error_order` bounds the PZ entering the quadratic maps (for the dynamic error: counted in
+//! the coordinates the Hessians touch, onto which its factors are projected),
+//! `intermediate_order` the static error, `zonotope_order` the stored sets.
 
 use nalgebra::{DMatrix, DVector};
 
