@@ -8,7 +8,7 @@
 //! fresh ids from a process-wide counter ([`fresh_ids`]); every constructor registers the ids
 //! it is given so fresh ids never collide with them. Independent factors have no identity.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::{DMatrix, DVector};
@@ -553,15 +553,8 @@ impl PolyZonotope {
     /// whose generators become independent: an outer approximation that bounds the degree
     /// growth of repeated quadratic maps.
     pub fn limit_degree(&self, max_degree: u32) -> PolyZonotope {
-        let degree = |k: usize| {
-            self.exponents
-                .column(k)
-                .iter()
-                .map(|&e| e as u64)
-                .sum::<u64>()
-        };
         let (low, high): (Vec<usize>, Vec<usize>) =
-            (0..self.num_dependent()).partition(|&k| degree(k) <= max_degree as u64);
+            (0..self.num_dependent()).partition(|&k| self.monomial_degree(k) <= max_degree as u64);
         if high.is_empty() {
             return self.clone();
         }
@@ -587,11 +580,7 @@ impl PolyZonotope {
     /// [`PolyZonotope::limit_degree`] of an owned set: returned as is when no monomial
     /// exceeds `max_degree`.
     pub fn into_limited_degree(self, max_degree: u32) -> PolyZonotope {
-        let low = self
-            .exponents
-            .column_iter()
-            .all(|e| e.iter().map(|&x| x as u64).sum::<u64>() <= max_degree as u64);
-        if low {
+        if (0..self.num_dependent()).all(|k| self.monomial_degree(k) <= max_degree as u64) {
             self
         } else {
             self.limit_degree(max_degree)
@@ -610,7 +599,7 @@ impl PolyZonotope {
         let mut data = Vec::with_capacity(n * (h + pz.num_independent()));
         for k in 0..h {
             let g = pz.dependent.column(k);
-            if pz.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+            if pz.even_monomial(k) {
                 center += g * 0.5;
                 data.extend(g.iter().map(|v| v * 0.5));
             } else {
@@ -630,7 +619,7 @@ impl PolyZonotope {
         }
         let mut center = self.center.clone();
         for k in 0..self.num_dependent() {
-            if self.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+            if self.even_monomial(k) {
                 center += self.dependent.column(k) * 0.5;
             }
         }
@@ -648,13 +637,21 @@ impl PolyZonotope {
         self.to_zonotope().support_function(l)
     }
 
+    /// Whether dependent generator `k`'s monomial has only even exponents (it then ranges
+    /// over `[0, 1]`, Prop. 4.4).
+    fn even_monomial(&self, k: usize) -> bool {
+        self.exponents.column(k).iter().all(|&e| e % 2 == 0)
+    }
+
+    /// Total degree of dependent generator `k`'s monomial.
+    fn monomial_degree(&self, k: usize) -> u64 {
+        self.exponents.column(k).iter().map(|&e| e as u64).sum()
+    }
+
     /// Order reduction ([61, Prop. 16], CORA `reduce`, spec §8.4): keeps the `n·o − n` longest
     /// generators (even-exponent dependent generators counted at half length), encloses the rest
     /// by a zonotope reduced to a parallelotope with `method`, adds it as independent generators.
     pub fn reduce(&self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
-        if order == 0 {
-            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
-        }
         let pz = if self.is_compact() {
             self.clone()
         } else {
@@ -665,14 +662,14 @@ impl PolyZonotope {
 
     /// [`PolyZonotope::reduce`] of an owned set: an already compact set is not copied.
     pub fn reduced(self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
-        if order == 0 {
-            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
-        }
         self.into_compact().reduce_compact(method, order)
     }
 
-    /// The reduction of a compact set (`order ≥ 1`).
+    /// The reduction of a compact set.
     fn reduce_compact(self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
+        if order == 0 {
+            return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
+        }
         let pz = self;
         let n = pz.dim();
         let (h, q) = (pz.num_dependent(), pz.num_independent());
@@ -682,9 +679,11 @@ impl PolyZonotope {
         let keep_count = n * (order - 1);
         let mut len: Vec<(f64, usize)> = Vec::with_capacity(h + q);
         for k in 0..h {
-            let even = pz.exponents.column(k).iter().all(|&e| e % 2 == 0);
             let g = pz.dependent.column(k);
-            len.push((if even { 0.25 } else { 1.0 } * g.norm_squared(), k));
+            len.push((
+                if pz.even_monomial(k) { 0.25 } else { 1.0 } * g.norm_squared(),
+                k,
+            ));
         }
         for k in 0..q {
             len.push((pz.independent.column(k).norm_squared(), h + k));
@@ -744,7 +743,7 @@ impl PolyZonotope {
         let dep = self.dependent.as_slice();
         for &k in rd {
             let g = &dep[k * n..(k + 1) * n];
-            if self.exponents.column(k).iter().all(|&e| e % 2 == 0) {
+            if self.even_monomial(k) {
                 for ((c, r), v) in center.iter_mut().zip(radius.iter_mut()).zip(g) {
                     *c += v * 0.5;
                     *r += (v * 0.5).abs();
@@ -771,7 +770,7 @@ impl PolyZonotope {
         let n = self.dim();
         let exps = self.exponents.as_slice();
         let mut used = vec![false; p];
-        let mut seen: HashMap<&[u32], ()> = HashMap::with_capacity(self.num_dependent());
+        let mut seen: HashSet<&[u32]> = HashSet::with_capacity(self.num_dependent());
         for k in 0..self.num_dependent() {
             let e = &exps[k * p..(k + 1) * p];
             let mut constant = true;
@@ -781,7 +780,7 @@ impl PolyZonotope {
                     constant = false;
                 }
             }
-            if constant || seen.insert(e, ()).is_some() {
+            if constant || !seen.insert(e) {
                 return false;
             }
         }
