@@ -264,16 +264,16 @@ pub fn reach_poly(
             ),
         )?
         .delete_zero_generators();
-        let r_err_tp = td
-            .particular_zero_input(&dyn_error)?
-            .minkowski_sum(&p_unc)?;
-        let r_err_ti = td
-            .particular_zero_input(&dyn_error_ti)?
-            .minkowski_sum(&p_unc)?;
+        let r_err_tp = td.particular_zero_input(&dyn_error)?;
+        let r_err_ti = td.particular_zero_input(&dyn_error_ti)?;
+        // (hom ⊕ r_err ⊕ p_unc) + x*, reduced without building the sum.
         let finish = |p: PolyZonotope, r_err: &Zonotope| -> Result<PolyZonotope, ReachError> {
-            Ok(p.into_minkowski_sum_zonotope(r_err)?
-                .translated(&x_star)?
-                .reduced(opts.reduction, opts.zonotope_order)?)
+            Ok(p.into_reduced_sum_with_zonotopes(
+                &[r_err, &p_unc],
+                &x_star,
+                opts.reduction,
+                opts.zonotope_order,
+            )?)
         };
         ti.push(finish(hom_ti, &r_err_ti)?);
         let next = finish(hom_tp, &r_err_tp)?;

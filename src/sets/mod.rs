@@ -75,15 +75,58 @@ pub(crate) fn check_dim(op: &'static str, expected: usize, got: usize) -> SetRes
     }
 }
 
+/// [`check_finite`] of contiguous storage (`DMatrix::as_slice`): the same test, but over a
+/// slice it vectorizes (nalgebra's iterators are strided and do not). Reach sets check
+/// thousands of generators per step: on the car this was 6 % of a closed loop.
+pub(crate) fn check_finite_slice(field: &str, values: &[f64]) -> SetResult<()> {
+    check_finite(field, values.iter())
+}
+
 pub(crate) fn check_finite<'a>(
     field: &str,
     values: impl IntoIterator<Item = &'a f64>,
 ) -> SetResult<()> {
-    if values.into_iter().all(|v| v.is_finite()) {
+    // No early exit: the branch-free exponent test over every entry vectorizes, and the
+    // sets checked here are almost always finite.
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    let non_finite = values
+        .into_iter()
+        .fold(false, |bad, v| bad | (v.to_bits() & EXPONENT == EXPONENT));
+    if !non_finite {
         Ok(())
     } else {
         Err(SetError::NonFinite {
             field: field.to_string(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_finite_rejects_exactly_nan_and_infinities() {
+        let fine = [
+            0.0,
+            -0.0,
+            1.5,
+            -f64::MAX,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+        ];
+        assert!(check_finite("x", fine.iter()).is_ok());
+        for bad in [f64::NAN, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for at in 0..=fine.len() {
+                let mut v = fine.to_vec();
+                v.insert(at, bad);
+                assert!(matches!(
+                    check_finite("x", v.iter()),
+                    Err(SetError::NonFinite { field }) if field == "x"
+                ));
+            }
+        }
+        assert!(check_finite("x", [].iter()).is_ok());
     }
 }

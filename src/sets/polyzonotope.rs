@@ -11,10 +11,12 @@
 use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, DVectorView};
 
 use super::linalg::{blkdiag, hcat, sandwich, select_columns};
-use super::{ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite};
+use super::{
+    ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite, check_finite_slice,
+};
 use crate::rng::SplitMix64;
 
 /// Largest exponent accepted from untrusted data.
@@ -72,9 +74,9 @@ impl PolyZonotope {
             ids.len(),
             exponents.nrows(),
         )?;
-        check_finite("center", center.iter())?;
-        check_finite("generators", dependent.iter())?;
-        check_finite("independent", independent.iter())?;
+        check_finite_slice("center", center.as_slice())?;
+        check_finite_slice("generators", dependent.as_slice())?;
+        check_finite_slice("independent", independent.as_slice())?;
         if let Some(e) = exponents.iter().find(|&&e| e > MAX_EXPONENT) {
             return Err(SetError::Invalid(format!(
                 "exponent {e} exceeds the cap {MAX_EXPONENT}"
@@ -667,14 +669,95 @@ impl PolyZonotope {
 
     /// The reduction of a compact set.
     fn reduce_compact(self, method: ReductionMethod, order: usize) -> SetResult<PolyZonotope> {
+        self.reduce_compact_with(&[], method, order)
+    }
+
+    /// `(self ⊕ Z₁ ⊕ … ⊕ Z_k + v).reduce(method, order)` for zonotopes `zs`: the same set, bit
+    /// for bit, as [`PolyZonotope::into_minkowski_sum_zonotope`] of `Z₁ ⊕ … ⊕ Z_k`
+    /// ([`Zonotope::minkowski_sum`] in that order), [`PolyZonotope::translated`] by `v` and
+    /// [`PolyZonotope::reduced`], but without building the sum: the zonotopes' generators (often
+    /// thousands: the particular solution of the dynamic error) are ranked and boxed where
+    /// they are, and only the kept ones are copied.
+    pub fn into_reduced_sum_with_zonotopes(
+        mut self,
+        zs: &[&Zonotope],
+        v: &DVector<f64>,
+        method: ReductionMethod,
+        order: usize,
+    ) -> SetResult<PolyZonotope> {
+        for z in zs {
+            check_dim("minkowski_sum_zonotope", self.dim(), z.dim())?;
+        }
+        check_dim("translate", self.dim(), v.len())?;
+        let Some((first, rest)) = zs.split_first() else {
+            return self.translated(v)?.reduced(method, order);
+        };
+        if method == ReductionMethod::Pca || !self.is_compact() {
+            let mut sum = (*first).clone();
+            for z in rest {
+                sum = sum.minkowski_sum(z)?;
+            }
+            return self
+                .into_minkowski_sum_zonotope(&sum)?
+                .translated(v)?
+                .reduced(method, order);
+        }
+        // The centre in the order of the materialized path.
+        let mut z_center = first.center().clone();
+        for z in rest {
+            z_center = &z_center + z.center();
+            check_finite("center", z_center.iter())?;
+        }
+        self.center += &z_center;
+        self.center += v;
+        let blocks: Vec<&DMatrix<f64>> = zs.iter().map(|z| z.generators()).collect();
+        self.reduce_compact_with(&blocks, method, order)
+    }
+
+    /// [`PolyZonotope::reduce_compact`] of `self` with the columns of `blocks` appended to its
+    /// independent generators (zero columns left out, as [`PolyZonotope::compact`] does):
+    /// the sums and the ranking run over the columns where they are.
+    fn reduce_compact_with(
+        self,
+        blocks: &[&DMatrix<f64>],
+        method: ReductionMethod,
+        order: usize,
+    ) -> SetResult<PolyZonotope> {
         if order == 0 {
             return Err(SetError::Invalid("reduction order must be ≥ 1".into()));
         }
         let pz = self;
         let n = pz.dim();
-        let (h, q) = (pz.num_dependent(), pz.num_independent());
+        let mut ind: Vec<&[f64]> = pz.independent.as_slice().chunks_exact(n).collect();
+        for b in blocks {
+            ind.extend(
+                b.as_slice()
+                    .chunks_exact(n)
+                    .filter(|c| c.iter().any(|&v| v != 0.0)),
+            );
+        }
+        let gather = |cols: &mut dyn Iterator<Item = &[f64]>| -> DMatrix<f64> {
+            let mut data = Vec::new();
+            let mut count = 0;
+            for c in cols {
+                data.extend_from_slice(c);
+                count += 1;
+            }
+            DMatrix::from_vec(n, count, data)
+        };
+        let (h, q) = (pz.num_dependent(), ind.len());
         if h + q <= n * order {
-            return Ok(pz);
+            if blocks.is_empty() {
+                return Ok(pz);
+            }
+            let independent = gather(&mut ind.iter().copied());
+            return Ok(PolyZonotope::from_parts(
+                pz.center,
+                pz.dependent,
+                independent,
+                pz.exponents,
+                pz.ids,
+            ));
         }
         let keep_count = n * (order - 1);
         let mut len: Vec<(f64, usize)> = Vec::with_capacity(h + q);
@@ -685,8 +768,9 @@ impl PolyZonotope {
                 k,
             ));
         }
-        for k in 0..q {
-            len.push((pz.independent.column(k).norm_squared(), h + k));
+        for (k, c) in ind.iter().enumerate() {
+            // nalgebra's norm (not a plain sum): the same rounding as a column of a matrix.
+            len.push((DVectorView::from_slice(c, n).norm_squared(), h + k));
         }
         // Longest first; ties: lower index kept. A total order, so the kept set is exactly
         // the first `keep_count` of the sorted order: a partition in O(h + q), not a sort.
@@ -710,33 +794,38 @@ impl PolyZonotope {
         }
         let boxed = match method {
             ReductionMethod::Girard | ReductionMethod::Combastel => {
-                pz.removed_axis_box(&rd, &ri)?
+                pz.removed_axis_box(&rd, ri.iter().map(|&k| ind[k]))?
             }
             ReductionMethod::Pca => PolyZonotope::from_parts(
                 DVector::zeros(n),
                 select_columns(&pz.dependent, &rd),
-                select_columns(&pz.independent, &ri),
+                gather(&mut ri.iter().map(|&k| ind[k])),
                 select_columns_u32(&pz.exponents, &rd),
                 pz.ids.clone(),
             )
             .to_zonotope()
             .reduce_to_parallelotope(method)?,
         };
+        let kept_independent = gather(&mut ki.iter().map(|&k| ind[k]));
         let out = PolyZonotope::from_parts(
             &pz.center + boxed.center(),
             select_columns(&pz.dependent, &kd),
-            hcat(&select_columns(&pz.independent, &ki), boxed.generators()),
+            hcat(&kept_independent, boxed.generators()),
             select_columns_u32(&pz.exponents, &kd),
-            pz.ids,
+            pz.ids.clone(),
         );
         Ok(out.into_compact())
     }
 
     /// The axis-aligned box of the zonotope enclosure (Prop. 4.4) of the dependent columns `rd`
-    /// and independent columns `ri` of a compact set: what
+    /// and the independent columns `ri` of a compact set: what
     /// `to_zonotope().reduce_to_parallelotope(Girard)` of those columns gives, bit for bit (the
     /// same sums in the same order), without copying the columns. Zero radii give no column.
-    fn removed_axis_box(&self, rd: &[usize], ri: &[usize]) -> SetResult<Zonotope> {
+    fn removed_axis_box<'c>(
+        &self,
+        rd: &[usize],
+        ri: impl Iterator<Item = &'c [f64]>,
+    ) -> SetResult<Zonotope> {
         let n = self.dim();
         let mut center = DVector::zeros(n);
         let mut radius = DVector::<f64>::zeros(n);
@@ -754,9 +843,8 @@ impl PolyZonotope {
                 }
             }
         }
-        let ind = self.independent.as_slice();
-        for &k in ri {
-            for (r, v) in radius.iter_mut().zip(&ind[k * n..(k + 1) * n]) {
+        for col in ri {
+            for (r, v) in radius.iter_mut().zip(col) {
                 *r += v.abs();
             }
         }
@@ -1234,6 +1322,73 @@ mod tests {
         for d in [1, 2, 3, 12] {
             assert_eq!(pz.clone().into_limited_degree(d), pz.limit_degree(d));
         }
+    }
+
+    #[test]
+    fn reduced_sum_with_zonotopes_equals_the_materialized_sum_bit_for_bit() {
+        let mut rng = SplitMix64::new(23);
+        let n = 3;
+        let zonotope = |rng: &mut SplitMix64, m: usize, zero_at: Option<usize>| {
+            let mut g = DMatrix::from_fn(n, m, |_, _| rng.uniform_in(-1.0, 1.0) * rng.uniform());
+            if let Some(k) = zero_at {
+                g.column_mut(k).fill(0.0);
+            }
+            Zonotope::new(DVector::from_fn(n, |_, _| rng.normal()), g).unwrap()
+        };
+        let v = DVector::from_fn(n, |_, _| rng.normal());
+        for (h, q, m1, m2) in [(10, 5, 40, 7), (10, 5, 1, 1), (2, 1, 3, 0), (0, 4, 60, 2)] {
+            let messy_pz = messy(&mut rng, n, h, q);
+            let z1 = zonotope(&mut rng, m1, Some(0));
+            let z2 = zonotope(&mut rng, m2, None);
+            // A compact operand (the fused path) and a non-compact one (the fallback).
+            for pz in [messy_pz.compact(), messy_pz.clone()] {
+                for method in [
+                    ReductionMethod::Girard,
+                    ReductionMethod::Combastel,
+                    ReductionMethod::Pca,
+                ] {
+                    for order in [1, 2, 5, 100] {
+                        let sum = z1.minkowski_sum(&z2).unwrap();
+                        let expected = pz
+                            .clone()
+                            .into_minkowski_sum_zonotope(&sum)
+                            .unwrap()
+                            .translated(&v)
+                            .unwrap()
+                            .reduced(method, order)
+                            .unwrap();
+                        let fused = pz
+                            .clone()
+                            .into_reduced_sum_with_zonotopes(&[&z1, &z2], &v, method, order)
+                            .unwrap();
+                        assert_eq!(fused, expected, "h {h} q {q} m {m1} {method:?} {order}");
+                        let single = pz
+                            .clone()
+                            .into_reduced_sum_with_zonotopes(&[&z1], &v, method, order)
+                            .unwrap();
+                        let expected_single = pz
+                            .clone()
+                            .into_minkowski_sum_zonotope(&z1)
+                            .unwrap()
+                            .translated(&v)
+                            .unwrap()
+                            .reduced(method, order)
+                            .unwrap();
+                        assert_eq!(single, expected_single);
+                    }
+                }
+            }
+        }
+        let pz = messy(&mut rng, n, 4, 2);
+        assert!(
+            pz.into_reduced_sum_with_zonotopes(
+                &[&zonotope(&mut rng, 2, None)],
+                &v.rows(0, 2).into_owned(),
+                ReductionMethod::Girard,
+                2
+            )
+            .is_err()
+        );
     }
 
     #[test]

@@ -12,7 +12,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite};
+use super::{
+    ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite, check_finite_slice,
+};
 
 /// One quadratic map of [`reduced_sum_of_quad_maps`].
 #[derive(Debug, Clone, Copy)]
@@ -358,9 +360,9 @@ pub fn reduced_sum_of_quad_maps(
     for (&row, v) in forms.outputs.iter().zip(&center) {
         c[row] = *v;
     }
-    check_finite("center", c.iter())?;
-    check_finite("quadratic map generators", out_kept.iter())?;
-    check_finite("reduced generators", radius.iter())?;
+    check_finite_slice("center", c.as_slice())?;
+    check_finite_slice("quadratic map generators", out_kept.as_slice())?;
+    check_finite_slice("reduced generators", radius.as_slice())?;
     let box_rows: Vec<usize> = (0..n).filter(|&i| radius[i] != 0.0).collect();
     let mut out = DMatrix::zeros(n, kept.len() + box_rows.len());
     out.columns_mut(0, kept.len()).copy_from(&out_kept);

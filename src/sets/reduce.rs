@@ -97,7 +97,7 @@ impl Zonotope {
             out.column_mut(kept.len() + j).copy_from(&g_box.column(k));
         }
         // Kept columns are the input's (finite); only the box sums can overflow.
-        super::check_finite("reduced generators", g_box.iter())?;
+        super::check_finite_slice("reduced generators", g_box.as_slice())?;
         Ok(Zonotope::from_parts_unchecked(self.center().clone(), out))
     }
 

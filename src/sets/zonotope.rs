@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::interval::IntervalMatrix;
 use super::linalg::{abs_row_sums, blkdiag, hcat, sandwich, select_columns};
-use super::{IntervalBox, SetError, SetResult, check_dim, check_finite};
+use super::{IntervalBox, SetError, SetResult, check_dim, check_finite, check_finite_slice};
 
 /// Most generators for which sign enumeration (2ᵐ points) is allowed.
 pub const MAX_ENUMERATION_GENERATORS: usize = 24;
@@ -28,8 +28,8 @@ impl Zonotope {
             center.len(),
             generators.nrows(),
         )?;
-        check_finite("center", center.iter())?;
-        check_finite("generators", generators.iter())?;
+        check_finite_slice("center", center.as_slice())?;
+        check_finite_slice("generators", generators.as_slice())?;
         Ok(Zonotope { center, generators })
     }
 
