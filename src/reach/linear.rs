@@ -195,7 +195,7 @@ impl TaylorData {
         let rho = &self.remainder * self.r + &self.particular_tail;
         let rem = IntervalMatrix::new(-rho.clone(), rho).map_err(crate::sets::SetError::from)?;
         // The midpoint of `rem` is 0: only the box columns are non-zero.
-        let tail = w.interval_matrix_map(&rem)?.delete_zero_generators();
+        let tail = w.interval_matrix_map(&rem)?.without_zero_generators();
         // One allocation for all blocks (summing one by one copies the growing matrix each time).
         let m = w.num_generators();
         let terms = &self.input_terms[..self.particular_terms];

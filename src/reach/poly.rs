@@ -263,7 +263,7 @@ pub fn reach_poly(
                 &DMatrix::from_column_slice(n, 1, c_dyn.as_slice()),
             ),
         )?
-        .delete_zero_generators();
+        .without_zero_generators();
         let r_err_tp = td.particular_zero_input(&dyn_error)?;
         let r_err_ti = td.particular_zero_input(&dyn_error_ti)?;
         // (hom ⊕ r_err ⊕ p_unc) + x*, reduced without building the sum.

@@ -85,13 +85,17 @@ pub fn tol(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 
 /// Row-wise `|M|·1` (accumulated column by column, in storage order).
 pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
-    let mut out = DVector::zeros(m.nrows());
-    for c in m.column_iter() {
-        for (o, x) in out.iter_mut().zip(c.iter()) {
-            *o += x.abs();
+    // Over slices: nalgebra's strided iterators do not vectorize.
+    let n = m.nrows();
+    let mut out = vec![0.0; n];
+    if n > 0 {
+        for c in m.as_slice().chunks_exact(n) {
+            for (o, x) in out.iter_mut().zip(c) {
+                *o += x.abs();
+            }
         }
     }
-    out
+    DVector::from_vec(out)
 }
 
 /// Select columns by index.

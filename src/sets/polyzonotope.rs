@@ -827,8 +827,9 @@ impl PolyZonotope {
         ri: impl Iterator<Item = &'c [f64]>,
     ) -> SetResult<Zonotope> {
         let n = self.dim();
-        let mut center = DVector::zeros(n);
-        let mut radius = DVector::<f64>::zeros(n);
+        // Over slices: nalgebra's strided iterators do not vectorize.
+        let mut center = vec![0.0; n];
+        let mut radius = vec![0.0f64; n];
         let dep = self.dependent.as_slice();
         for &k in rd {
             let g = &dep[k * n..(k + 1) * n];
@@ -848,7 +849,11 @@ impl PolyZonotope {
                 *r += v.abs();
             }
         }
-        Ok(Zonotope::new(center, DMatrix::from_diagonal(&radius))?.delete_zero_generators())
+        let radius = DVector::from_vec(radius);
+        Ok(
+            Zonotope::new(DVector::from_vec(center), DMatrix::from_diagonal(&radius))?
+                .without_zero_generators(),
+        )
     }
 
     /// Whether [`PolyZonotope::compact`] would return the set unchanged: no constant, zero or

@@ -76,13 +76,14 @@ impl Zonotope {
             .collect();
         let g_box = match method {
             ReductionMethod::Girard | ReductionMethod::Combastel => {
-                let mut r = DVector::zeros(n);
+                // Over a slice: nalgebra's strided iterators do not vectorize.
+                let mut r = vec![0.0; n];
                 for &k in &removed {
                     for (ri, x) in r.iter_mut().zip(col(k)) {
                         *ri += x.abs();
                     }
                 }
-                DMatrix::from_diagonal(&r)
+                DMatrix::from_diagonal(&DVector::from_vec(r))
             }
             ReductionMethod::Pca => pca_box(&select_columns(g, &removed)),
         };
@@ -109,7 +110,7 @@ impl Zonotope {
             ReductionMethod::Girard | ReductionMethod::Combastel => axis_box(z.generators()),
             ReductionMethod::Pca => pca_box(z.generators()),
         };
-        Ok(Zonotope::new(z.center().clone(), g_box)?.delete_zero_generators())
+        Ok(Zonotope::new(z.center().clone(), g_box)?.without_zero_generators())
     }
 }
 

@@ -148,7 +148,7 @@ impl Zonotope {
         let g = hcat(&hcat(&hcat(&plus, &diff), &minus), &rest);
         Ok(
             Zonotope::new(a.center.zip_map(&b.center, |x, y| 0.5 * x + 0.5 * y), g)?
-                .delete_zero_generators(),
+                .without_zero_generators(),
         )
     }
 
@@ -228,7 +228,7 @@ impl Zonotope {
                 }
             }
         }
-        let z = Zonotope::new(c, g)?.delete_zero_generators();
+        let z = Zonotope::new(c, g)?.without_zero_generators();
         // If only one output is non-zero, all generators act on the same coordinate: collapse
         // them into one (exact for a 1-D image, as in CORA).
         if nz.iter().filter(|&&b| b).count() <= 1 {
@@ -368,13 +368,26 @@ impl Zonotope {
 
     /// Removes all-zero generators.
     pub fn delete_zero_generators(&self) -> Zonotope {
-        let keep: Vec<usize> = (0..self.num_generators())
-            .filter(|&j| self.generators.column(j).iter().any(|&v| v != 0.0))
+        self.clone().without_zero_generators()
+    }
+
+    /// [`Zonotope::delete_zero_generators`] of an owned zonotope: nothing is copied when no
+    /// generator is zero.
+    pub fn without_zero_generators(self) -> Zonotope {
+        let n = self.dim();
+        let keep: Vec<usize> = self
+            .generators
+            .as_slice()
+            .chunks_exact(n)
+            .enumerate()
+            .filter(|(_, c)| c.iter().any(|&v| v != 0.0))
+            .map(|(j, _)| j)
             .collect();
         if keep.len() == self.num_generators() {
-            return self.clone();
+            return self;
         }
-        Zonotope::from_parts_unchecked(self.center.clone(), select_columns(&self.generators, &keep))
+        let generators = select_columns(&self.generators, &keep);
+        Zonotope::from_parts_unchecked(self.center, generators)
     }
 
     /// Merges parallel generators (`|cos ∠(gᵢ, gⱼ)| ≥ 1 − tol`) into one: `g + sign(gᵀh) h`.
