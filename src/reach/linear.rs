@@ -204,7 +204,8 @@ impl TaylorData {
         let mut gens = DMatrix::zeros(n, total);
         for (k, t) in terms.iter().enumerate() {
             center += t * w.center();
-            gens.columns_mut(k * m, m).copy_from(&(t * w.generators()));
+            // In place: the same product as `t * G` (nalgebra's `Mul` is this gemm).
+            gens.columns_mut(k * m, m).gemm(1.0, t, w.generators(), 0.0);
         }
         gens.columns_mut(total - tail.num_generators(), tail.num_generators())
             .copy_from(tail.generators());

@@ -214,7 +214,7 @@ pub fn reach_poly(
                 )?
             };
             // Third-order Lagrange remainder over the box of the time-interval set.
-            let hull = delta_zono.minkowski_sum(&change_total)?.interval_hull();
+            let hull = delta_zono.interval_hull_of_sum(&change_total)?;
             let dz = shifted_box(&hull, &ur, &wr);
             let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
             let third = model.third_order_interval(&z_tot).map_err(eval_err(t))?;

@@ -98,6 +98,22 @@ pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
     DVector::from_vec(out)
 }
 
+/// [`abs_row_sums`] of `[A, B]` from `abs_row_sums(A)` = `acc`, bit for bit (the same sums in
+/// the same order), without building `[A, B]`.
+pub fn abs_row_sums_continued(mut acc: DVector<f64>, b: &DMatrix<f64>) -> DVector<f64> {
+    let n = b.nrows();
+    debug_assert_eq!(acc.len(), n);
+    if n > 0 {
+        let out = acc.as_mut_slice();
+        for c in b.as_slice().chunks_exact(n) {
+            for (o, x) in out.iter_mut().zip(c) {
+                *o += x.abs();
+            }
+        }
+    }
+    acc
+}
+
 /// Select columns by index.
 pub fn select_columns(m: &DMatrix<f64>, idx: &[usize]) -> DMatrix<f64> {
     // Column-major storage: each column is one contiguous copy (no zero fill first).

@@ -265,7 +265,7 @@ impl PolyZonotope {
             hcat_u32(&ea, &eb),
             ids,
         )
-        .compact())
+        .into_compact())
     }
 
     /// Cartesian product with independent operands (clashing ids of `other` renamed).
@@ -298,7 +298,7 @@ impl PolyZonotope {
             hcat_u32(&ea, &eb),
             ids,
         )
-        .compact()
+        .into_compact()
     }
 
     /// Quadratic map `{x | xᵢ = sᵀQ⁽ⁱ⁾s, s ∈ PZ}` (thesis Def. 2.14, [61, Prop. 12]). Exact when
@@ -418,7 +418,7 @@ impl PolyZonotope {
         for z in extra {
             out = out.minkowski_sum_zonotope(&z)?;
         }
-        Ok(out.compact())
+        Ok(out.into_compact())
     }
 
     /// Zonotope enclosure of the dependent part `{c + Σ G α^E}` (Prop. 4.4 without G_I).
@@ -548,7 +548,7 @@ impl PolyZonotope {
             e,
             [ids, vec![lambda]].concat(),
         );
-        Ok(out.compact())
+        Ok(out.into_compact())
     }
 
     /// Encloses every monomial of total degree above `max_degree` by a zonotope (Prop. 4.4)
@@ -576,7 +576,7 @@ impl PolyZonotope {
             select_columns_u32(&self.exponents, &low),
             self.ids.clone(),
         )
-        .compact()
+        .into_compact()
     }
 
     /// [`PolyZonotope::limit_degree`] of an owned set: returned as is when no monomial
@@ -593,7 +593,13 @@ impl PolyZonotope {
     /// `[0, 1]`, the others over `[−1, 1]`:
     /// `⟨c + ½ΣG(:,I_even), [G(:,I_odd), ½G(:,I_even), G_I]⟩`. Runs [`Self::compact`] first.
     pub fn to_zonotope(&self) -> Zonotope {
-        let pz = self.compact();
+        let compacted;
+        let pz = if self.is_compact() {
+            self
+        } else {
+            compacted = self.compact();
+            &compacted
+        };
         let mut center = pz.center.clone();
         // Column-major: the dependent columns (halved for even exponents), then the
         // independent ones, written once.
@@ -1000,7 +1006,7 @@ impl PolyZonotope {
             e,
             self.ids.clone(),
         )
-        .compact())
+        .into_compact())
     }
 
     /// The point for dependent factors `alpha` (in `ids` order) and independent factors `xi`.

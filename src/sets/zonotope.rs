@@ -3,7 +3,9 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::interval::IntervalMatrix;
-use super::linalg::{abs_row_sums, blkdiag, hcat, sandwich, select_columns};
+use super::linalg::{
+    abs_row_sums, abs_row_sums_continued, blkdiag, hcat, sandwich, select_columns,
+};
 use super::{IntervalBox, SetError, SetResult, check_dim, check_finite, check_finite_slice};
 
 /// Most generators for which sign enumeration (2ᵐ points) is allowed.
@@ -274,6 +276,15 @@ impl Zonotope {
         IntervalBox::enclosing(&self.center - &r, &self.center + &r)
     }
 
+    /// `self.minkowski_sum(other)?.interval_hull()`, bit for bit, without building the sum.
+    pub fn interval_hull_of_sum(&self, other: &Zonotope) -> SetResult<IntervalBox> {
+        check_dim("minkowski_sum", self.dim(), other.dim())?;
+        let center = &self.center + &other.center;
+        check_finite("center", center.iter())?;
+        let r = abs_row_sums_continued(abs_row_sums(&self.generators), &other.generators);
+        Ok(IntervalBox::enclosing(&center - &r, &center + &r))
+    }
+
     /// `ρ_Z(l) = lᵀc + ‖Gᵀl‖₁` (thesis (2.30)).
     pub fn support_function(&self, l: &DVector<f64>) -> SetResult<f64> {
         check_dim("support_function", self.dim(), l.len())?;
@@ -540,6 +551,36 @@ mod tests {
         assert!(Zonotope::from_rows(&[f64::NAN, 0.0], 2, 1, &[1.0, 2.0]).is_err());
         assert!(Zonotope::from_columns(&[], &[]).is_err());
         assert!(Zonotope::from_columns(&[0.0, 0.0], &[&[1.0]]).is_err());
+    }
+
+    #[test]
+    fn hull_of_a_sum_equals_the_hull_of_the_built_sum_bit_for_bit() {
+        let mut x = 0.37_f64;
+        let mut next = || {
+            x = (x * 9.17 + 0.31).fract();
+            (x - 0.5) * 10f64.powi((x * 7.0) as i32 - 3)
+        };
+        for (m1, m2) in [(5, 300), (0, 4), (7, 0), (40, 41)] {
+            let a = Zonotope::new(
+                DVector::from_fn(6, |_, _| next()),
+                DMatrix::from_fn(6, m1, |_, _| next()),
+            )
+            .unwrap();
+            let b = Zonotope::new(
+                DVector::from_fn(6, |_, _| next()),
+                DMatrix::from_fn(6, m2, |_, _| next()),
+            )
+            .unwrap();
+            assert_eq!(
+                a.interval_hull_of_sum(&b).unwrap(),
+                a.minkowski_sum(&b).unwrap().interval_hull()
+            );
+        }
+        assert!(
+            ex24()
+                .interval_hull_of_sum(&Zonotope::point(DVector::zeros(3)).unwrap())
+                .is_err()
+        );
     }
 
     #[test]
