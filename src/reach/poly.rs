@@ -46,6 +46,7 @@ pub struct PolyOptions {
 }
 
 /// `Z × tail` (`Z` itself when the model has no inputs or disturbances).
+#[cfg(test)]
 fn extend(z: &Zonotope, tail: &Option<Zonotope>) -> Zonotope {
     match tail {
         Some(t) => z.cartesian_product(t),
@@ -67,6 +68,7 @@ fn active_coordinates(hessians: &[DMatrix<f64>]) -> Vec<usize> {
 
 /// The projection of `z` onto the coordinates `rows` (a 1-dimensional point at 0 when there
 /// are none, never used then).
+#[cfg(test)]
 fn project(z: &Zonotope, rows: &[usize]) -> Zonotope {
     if rows.is_empty() {
         return Zonotope::from_parts_unchecked(DVector::zeros(1), DMatrix::zeros(1, 0));
@@ -75,6 +77,60 @@ fn project(z: &Zonotope, rows: &[usize]) -> Zonotope {
         z.center().select_rows(rows),
         z.generators().select_rows(rows),
     )
+}
+
+/// `project(&extend(&z.translate(shift)?, tail), rows)`, bit for bit, without building the
+/// translated and extended sets (`z` has hundreds to thousands of generators, `rows` few).
+fn project_extended(
+    z: &Zonotope,
+    shift: Option<&DVector<f64>>,
+    tail: &Option<Zonotope>,
+    rows: &[usize],
+) -> Result<Zonotope, ReachError> {
+    let n = z.dim();
+    let center = match shift {
+        Some(v) => {
+            if v.len() != n {
+                return Err(ReachError::Invalid("shift dimension".into()));
+            }
+            let c = z.center() + v;
+            if c.iter().any(|x| !x.is_finite()) {
+                return Err(crate::sets::SetError::NonFinite {
+                    field: "center".into(),
+                }
+                .into());
+            }
+            c
+        }
+        None => z.center().clone(),
+    };
+    if rows.is_empty() {
+        return Ok(Zonotope::from_parts_unchecked(
+            DVector::zeros(1),
+            DMatrix::zeros(1, 0),
+        ));
+    }
+    let mz = z.num_generators();
+    let mt = tail.as_ref().map_or(0, |t| t.num_generators());
+    let mut c = DVector::zeros(rows.len());
+    let mut g = DMatrix::zeros(rows.len(), mz + mt);
+    for (r, &i) in rows.iter().enumerate() {
+        if i < n {
+            c[r] = center[i];
+            for k in 0..mz {
+                g[(r, k)] = z.generators()[(i, k)];
+            }
+        } else {
+            let t = tail
+                .as_ref()
+                .ok_or_else(|| ReachError::Invalid("row beyond the set without a tail".into()))?;
+            c[r] = t.center()[i - n];
+            for k in 0..mt {
+                g[(r, mz + k)] = t.generators()[(i - n, k)];
+            }
+        }
+    }
+    Ok(Zonotope::from_parts_unchecked(c, g))
 }
 
 /// Reachable sets over `steps` steps: (time-interval sets, time-point sets), as zonotope
@@ -187,19 +243,17 @@ pub fn reach_poly(
             .iter()
             .map(|h| h.select_rows(&active).select_columns(&active))
             .collect();
-        let z_delta = project(&extend(&delta_red.to_zonotope(), &zero_uw), &active)
+        let z_delta = project_extended(&delta_red.to_zonotope(), None, &zero_uw, &active)?
             .reduce(opts.reduction, opts.error_order)?;
+        let neg_offset = -&offset;
         let mut applied = &prev_error * opts.enlargement;
         let mut iterations = 0;
         let true_error = loop {
             iterations += 1;
             let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
             let change_total = change.minkowski_sum(&r_err)?;
-            let z_change = project(
-                &extend(&change_total.translate(&-&offset)?, &uw_box),
-                &active,
-            )
-            .reduce(opts.reduction, opts.error_order)?;
+            let z_change = project_extended(&change_total, Some(&neg_offset), &uw_box, &active)?
+                .reduce(opts.reduction, opts.error_order)?;
             let dyn2 = if active.is_empty() {
                 Zonotope::point(DVector::zeros(n))?
             } else {
@@ -287,6 +341,37 @@ pub fn reach_poly(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn projecting_the_extended_set_directly_equals_the_built_sets_bit_for_bit() {
+        let mut x = 0.61_f64;
+        let mut next = || {
+            x = (x * 5.93 + 0.29).fract();
+            x - 0.5
+        };
+        let z = Zonotope::new(
+            DVector::from_fn(4, |_, _| next()),
+            DMatrix::from_fn(4, 9, |_, _| next()),
+        )
+        .unwrap();
+        let tail = Some(
+            Zonotope::new(
+                DVector::from_fn(2, |_, _| next()),
+                DMatrix::from_fn(2, 2, |_, _| next()),
+            )
+            .unwrap(),
+        );
+        let shift = DVector::from_fn(4, |_, _| next());
+        for rows in [vec![], vec![1], vec![0, 2, 3], vec![1, 4, 5], vec![5]] {
+            let built = project(&extend(&z.translate(&shift).unwrap(), &tail), &rows);
+            let direct = project_extended(&z, Some(&shift), &tail, &rows).unwrap();
+            assert_eq!(direct, built, "rows {rows:?}");
+            let built = project(&extend(&z, &tail), &rows);
+            assert_eq!(project_extended(&z, None, &tail, &rows).unwrap(), built);
+        }
+        assert!(project_extended(&z, None, &None, &[4]).is_err());
+        assert!(project_extended(&z, Some(&DVector::zeros(3)), &tail, &[0]).is_err());
+    }
 
     #[test]
     fn quadratic_maps_of_the_projection_onto_the_active_coordinates_are_the_same() {

@@ -698,7 +698,7 @@ impl PolyZonotope {
         let Some((first, rest)) = zs.split_first() else {
             return self.translated(v)?.reduced(method, order);
         };
-        if method == ReductionMethod::Pca || !self.is_compact() {
+        if !self.is_compact() {
             let mut sum = (*first).clone();
             for z in rest {
                 sum = sum.minkowski_sum(z)?;
