@@ -91,7 +91,10 @@ fn project_extended(
     let center = match shift {
         Some(v) => {
             if v.len() != n {
-                return Err(ReachError::Invalid("shift dimension".into()));
+                return Err(ReachError::Invalid(format!(
+                    "project_extended: a shift of dimension {} for a set of dimension {n}",
+                    v.len()
+                )));
             }
             let c = z.center() + v;
             if c.iter().any(|x| !x.is_finite()) {
@@ -121,9 +124,11 @@ fn project_extended(
                 g[(r, k)] = z.generators()[(i, k)];
             }
         } else {
-            let t = tail
-                .as_ref()
-                .ok_or_else(|| ReachError::Invalid("row beyond the set without a tail".into()))?;
+            let t = tail.as_ref().ok_or_else(|| {
+                ReachError::Invalid(format!(
+                    "project_extended: row {i} beyond a set of dimension {n} without a tail"
+                ))
+            })?;
             c[r] = t.center()[i - n];
             for k in 0..mt {
                 g[(r, mz + k)] = t.generators()[(i - n, k)];
