@@ -97,12 +97,7 @@ fn project_extended(
                 )));
             }
             let c = z.center() + v;
-            if c.iter().any(|x| !x.is_finite()) {
-                return Err(crate::sets::SetError::NonFinite {
-                    field: "center".into(),
-                }
-                .into());
-            }
+            crate::sets::check_finite_slice("center", c.as_slice())?;
             c
         }
         None => z.center().clone(),
@@ -347,6 +342,15 @@ pub fn reach_poly(
 mod tests {
     use super::*;
 
+    /// `⟨c, G⟩` with `n` rows and `m` generators, entries from `next` (centre first).
+    fn zonotope_of(next: &mut impl FnMut() -> f64, n: usize, m: usize) -> Zonotope {
+        Zonotope::new(
+            DVector::from_fn(n, |_, _| next()),
+            DMatrix::from_fn(n, m, |_, _| next()),
+        )
+        .unwrap()
+    }
+
     #[test]
     fn projecting_the_extended_set_directly_equals_the_built_sets_bit_for_bit() {
         let mut x = 0.61_f64;
@@ -354,18 +358,8 @@ mod tests {
             x = (x * 5.93 + 0.29).fract();
             x - 0.5
         };
-        let z = Zonotope::new(
-            DVector::from_fn(4, |_, _| next()),
-            DMatrix::from_fn(4, 9, |_, _| next()),
-        )
-        .unwrap();
-        let tail = Some(
-            Zonotope::new(
-                DVector::from_fn(2, |_, _| next()),
-                DMatrix::from_fn(2, 2, |_, _| next()),
-            )
-            .unwrap(),
-        );
+        let z = zonotope_of(&mut next, 4, 9);
+        let tail = Some(zonotope_of(&mut next, 2, 2));
         let shift = DVector::from_fn(4, |_, _| next());
         for rows in [vec![], vec![1], vec![0, 2, 3], vec![1, 4, 5], vec![5]] {
             let built = project(&extend(&z.translate(&shift).unwrap(), &tail), &rows);
@@ -397,16 +391,8 @@ mod tests {
             x = (x * 7.31 + 0.17).fract();
             x - 0.5
         };
-        let a = Zonotope::new(
-            DVector::from_fn(5, |_, _| next()),
-            DMatrix::from_fn(5, 6, |_, _| next()),
-        )
-        .unwrap();
-        let b = Zonotope::new(
-            DVector::from_fn(5, |_, _| next()),
-            DMatrix::from_fn(5, 4, |_, _| next()),
-        )
-        .unwrap();
+        let a = zonotope_of(&mut next, 5, 6);
+        let b = zonotope_of(&mut next, 5, 4);
         let terms = |l: &Zonotope, r: &Zonotope, q: &[DMatrix<f64>]| {
             reduced_sum_of_quad_maps(
                 &[QuadTerm::MixedSum(l, r), QuadTerm::Square(r)],

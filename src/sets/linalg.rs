@@ -85,17 +85,7 @@ pub fn tol(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 
 /// Row-wise `|M|·1` (accumulated column by column, in storage order).
 pub fn abs_row_sums(m: &DMatrix<f64>) -> DVector<f64> {
-    // Over slices: nalgebra's strided iterators do not vectorize.
-    let n = m.nrows();
-    let mut out = vec![0.0; n];
-    if n > 0 {
-        for c in m.as_slice().chunks_exact(n) {
-            for (o, x) in out.iter_mut().zip(c) {
-                *o += x.abs();
-            }
-        }
-    }
-    DVector::from_vec(out)
+    abs_row_sums_continued(DVector::zeros(m.nrows()), m)
 }
 
 /// [`abs_row_sums`] of `[A, B]` from `abs_row_sums(A)` = `acc`, bit for bit (the same sums in
@@ -104,14 +94,30 @@ pub fn abs_row_sums_continued(mut acc: DVector<f64>, b: &DMatrix<f64>) -> DVecto
     let n = b.nrows();
     debug_assert_eq!(acc.len(), n);
     if n > 0 {
-        let out = acc.as_mut_slice();
         for c in b.as_slice().chunks_exact(n) {
-            for (o, x) in out.iter_mut().zip(c) {
-                *o += x.abs();
-            }
+            add_abs(acc.as_mut_slice(), c);
         }
     }
     acc
+}
+
+/// `acc += |col|` entry by entry. Generator loops run over slices (`as_slice()` chunks):
+/// nalgebra's strided iterators do not vectorize.
+pub fn add_abs(acc: &mut [f64], col: &[f64]) {
+    for (a, x) in acc.iter_mut().zip(col) {
+        *a += x.abs();
+    }
+}
+
+/// The matrix whose columns are `cols` (each of `n` entries), in order.
+pub fn from_columns<'c>(n: usize, cols: impl IntoIterator<Item = &'c [f64]>) -> DMatrix<f64> {
+    let mut data = Vec::new();
+    for c in cols {
+        debug_assert_eq!(c.len(), n);
+        data.extend_from_slice(c);
+    }
+    let count = data.len().checked_div(n).unwrap_or(0);
+    DMatrix::from_vec(n, count, data)
 }
 
 /// Select columns by index.

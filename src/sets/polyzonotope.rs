@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::{DMatrix, DVector, DVectorView};
 
-use super::linalg::{blkdiag, hcat, sandwich, select_columns};
+use super::linalg::{add_abs, blkdiag, from_columns, hcat, sandwich, select_columns};
 use super::{
     ReductionMethod, SetError, SetResult, Zonotope, check_dim, check_finite, check_finite_slice,
 };
@@ -742,21 +742,12 @@ impl PolyZonotope {
                     .filter(|c| c.iter().any(|&v| v != 0.0)),
             );
         }
-        let gather = |cols: &mut dyn Iterator<Item = &[f64]>| -> DMatrix<f64> {
-            let mut data = Vec::new();
-            let mut count = 0;
-            for c in cols {
-                data.extend_from_slice(c);
-                count += 1;
-            }
-            DMatrix::from_vec(n, count, data)
-        };
         let (h, q) = (pz.num_dependent(), ind.len());
         if h + q <= n * order {
             if blocks.is_empty() {
                 return Ok(pz);
             }
-            let independent = gather(&mut ind.iter().copied());
+            let independent = from_columns(n, ind.iter().copied());
             return Ok(PolyZonotope::from_parts(
                 pz.center,
                 pz.dependent,
@@ -805,14 +796,14 @@ impl PolyZonotope {
             ReductionMethod::Pca => PolyZonotope::from_parts(
                 DVector::zeros(n),
                 select_columns(&pz.dependent, &rd),
-                gather(&mut ri.iter().map(|&k| ind[k])),
+                from_columns(n, ri.iter().map(|&k| ind[k])),
                 select_columns_u32(&pz.exponents, &rd),
                 pz.ids.clone(),
             )
             .to_zonotope()
             .reduce_to_parallelotope(method)?,
         };
-        let kept_independent = gather(&mut ki.iter().map(|&k| ind[k]));
+        let kept_independent = from_columns(n, ki.iter().map(|&k| ind[k]));
         let out = PolyZonotope::from_parts(
             &pz.center + boxed.center(),
             select_columns(&pz.dependent, &kd),
@@ -833,7 +824,6 @@ impl PolyZonotope {
         ri: impl Iterator<Item = &'c [f64]>,
     ) -> SetResult<Zonotope> {
         let n = self.dim();
-        // Over slices: nalgebra's strided iterators do not vectorize.
         let mut center = vec![0.0; n];
         let mut radius = vec![0.0f64; n];
         let dep = self.dependent.as_slice();
@@ -845,15 +835,11 @@ impl PolyZonotope {
                     *r += (v * 0.5).abs();
                 }
             } else {
-                for (r, v) in radius.iter_mut().zip(g) {
-                    *r += v.abs();
-                }
+                add_abs(&mut radius, g);
             }
         }
         for col in ri {
-            for (r, v) in radius.iter_mut().zip(col) {
-                *r += v.abs();
-            }
+            add_abs(&mut radius, col);
         }
         let radius = DVector::from_vec(radius);
         Ok(

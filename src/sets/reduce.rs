@@ -76,12 +76,9 @@ impl Zonotope {
             .collect();
         let g_box = match method {
             ReductionMethod::Girard | ReductionMethod::Combastel => {
-                // Over a slice: nalgebra's strided iterators do not vectorize.
                 let mut r = vec![0.0; n];
                 for &k in &removed {
-                    for (ri, x) in r.iter_mut().zip(col(k)) {
-                        *ri += x.abs();
-                    }
+                    super::linalg::add_abs(&mut r, col(k));
                 }
                 DMatrix::from_diagonal(&DVector::from_vec(r))
             }

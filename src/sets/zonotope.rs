@@ -379,26 +379,33 @@ impl Zonotope {
 
     /// Removes all-zero generators.
     pub fn delete_zero_generators(&self) -> Zonotope {
-        self.clone().without_zero_generators()
+        let keep = self.nonzero_generators();
+        if keep.len() == self.num_generators() {
+            return self.clone();
+        }
+        Zonotope::from_parts_unchecked(self.center.clone(), select_columns(&self.generators, &keep))
     }
 
     /// [`Zonotope::delete_zero_generators`] of an owned zonotope: nothing is copied when no
     /// generator is zero.
     pub fn without_zero_generators(self) -> Zonotope {
-        let n = self.dim();
-        let keep: Vec<usize> = self
-            .generators
-            .as_slice()
-            .chunks_exact(n)
-            .enumerate()
-            .filter(|(_, c)| c.iter().any(|&v| v != 0.0))
-            .map(|(j, _)| j)
-            .collect();
+        let keep = self.nonzero_generators();
         if keep.len() == self.num_generators() {
             return self;
         }
         let generators = select_columns(&self.generators, &keep);
         Zonotope::from_parts_unchecked(self.center, generators)
+    }
+
+    /// Indices of the generators with a non-zero entry.
+    fn nonzero_generators(&self) -> Vec<usize> {
+        self.generators
+            .as_slice()
+            .chunks_exact(self.dim())
+            .enumerate()
+            .filter(|(_, c)| c.iter().any(|&v| v != 0.0))
+            .map(|(j, _)| j)
+            .collect()
     }
 
     /// Merges parallel generators (`|cos ∠(gᵢ, gⱼ)| ≥ 1 − tol`) into one: `g + sign(gᵀh) h`.
