@@ -20,7 +20,7 @@ use problems::{example_problem, with_options};
 
 /// Alg. 6's invariants on the document's history: J̄ never increases and changes only on
 /// acceptance (to a verified cost below it); γ, η ∈ (0, 1] and carried from one iteration to
-/// the next; a failed closed loop halves both; the result's cost is the last J̄; the loop stops
+/// the next (at a phase change: the radii that phase ended with); a failed closed loop halves both; the result's cost is the last J̄; the loop stops
 /// only by its rules. With `weight_phases`, the phase changes only at a stop, the weight
 /// phase keeps γ and runs no second closed loop, and the loop ends in a phase without an
 /// accepted step.
@@ -32,6 +32,8 @@ fn check_history(doc: &ControllerDocument) {
     let o = &doc.problem.options.iproc;
     let mut radii = (o.initial_gamma, o.initial_eta);
     let phases_on = o.weight_phases;
+    // The radii each phase ended with, joint and weights.
+    let mut ended: [Option<(f64, f64)>; 2] = [None, None];
     for (k, it) in h.iterations.iter().enumerate() {
         assert_eq!(it.iteration, k + 1);
         let weights = it.phase == Phase::Weights;
@@ -55,6 +57,14 @@ fn check_history(doc: &ControllerDocument) {
                 _ => false,
             };
             assert!(at_stop, "phase change after {prev:?}");
+            // The phase resumes with the radii it ended with (the weight phase: its η).
+            let slot = |p: Phase| usize::from(p == Phase::Weights);
+            ended[slot(previous_phase)] = Some(radii);
+            match (it.phase, ended[slot(it.phase)]) {
+                (Phase::Joint, Some(r)) => radii = r,
+                (Phase::Weights, Some((_, e))) => radii.1 = e,
+                (_, None) => {}
+            }
         }
         if weights {
             // P̂ = P̄: γ is not in play and there is no run at (P̂, Q̄, R̄).
@@ -387,6 +397,27 @@ fn space_rendezvous_benchmark_is_verified() {
     check_history(&doc);
     assert!(doc.metrics.csize < 0.15, "csize {}", doc.metrics.csize);
     let report = verify(&doc, 200, 11).unwrap();
+    assert!(report.violations.is_empty(), "{:?}", report.violations);
+    assert!(report.worst_input_violation <= 0.0);
+}
+
+/// Thesis Table 6.2, kinematic car: iPROC is valid and below the thesis' iPROC csize 0.13
+/// (ours 0.1014 with the example's weight poll), its history obeys Alg. 6 (the car's phases
+/// resume and its polls run in rounds, so this checks the restored radii and the polls), and
+/// 200 simulated runs stay in the sets and U. About 4 min in release; run with
+/// `cargo test --release --test iproc -- --ignored`.
+#[test]
+#[ignore = "release only: ~4 min optimized, far longer in debug"]
+fn kinematic_car_benchmark_is_verified() {
+    let p = example_problem("kinematic_car_iproc");
+    let doc = synthesize(&p).unwrap();
+    assert!(doc.checks.valid, "{:?}", doc.checks);
+    check_history(&doc);
+    let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
+    assert!(h.iterations.iter().any(|it| it.phase == Phase::Weights));
+    assert!(h.iterations.iter().any(|it| it.poll.is_some()));
+    assert!(doc.metrics.csize < 0.13, "csize {}", doc.metrics.csize);
+    let report = verify(&doc, 200, 12).unwrap();
     assert!(report.violations.is_empty(), "{:?}", report.violations);
     assert!(report.worst_input_violation <= 0.0);
 }

@@ -135,19 +135,27 @@ pub struct IprocSettings {
     pub model_drop_tolerance: f64,
     /// The weight poll before a stop (reachsynth; the thesis stops): when the loop would end
     /// as "converged" or "stationary", verified closed loops at `(P̄, θ̄ ± h e_i)`, one per
-    /// weight coordinate and sign (clamped to the bounds), `h = poll_step` decades. If one is
-    /// below J̄ it becomes the iterate (outcome `accepted_poll`) and the loop goes on. Only
+    /// weight coordinate and sign (clamped to the bounds), `h = poll_step` decades, in rounds
+    /// of `poll_round`. The lowest probe below J̄ becomes the iterate (outcome
+    /// `accepted_poll`) and the loop goes on. Only
     /// when `n_x − 1 + n_u ≤ poll_max_weights`; 0 (the default) disables the poll. The probes
     /// do not update the secants: on the car, θ-secants from them ended at csize 0.1190
     /// (central differences) and 0.1129 (one-sided), against 0.1127 without; on four tanks
     /// they changed nothing.
     pub poll_max_weights: usize,
     pub poll_step: f64,
+    /// Probes per round of the poll (reachsynth): the rounds run in order and the poll ends
+    /// after the first round with a probe below `J̄` (its lowest is taken); 0: one round of
+    /// every probe. A fixed size, not the thread count, so the result does not depend on the
+    /// machine. Car (`poll_max_weights` 8): rounds of 2 reach csize 0.1014 in 35 closed loops,
+    /// one round of all 0.1040 in 43, at twice the time.
+    pub poll_round: usize,
     /// Alternating phases (reachsynth; the thesis stops): when the joint model stops
     /// ("converged" or "stationary"), the loop goes on with weight-only steps (`P` frozen at
     /// `P̄`, only η's box; the deviation terms on the zonotope model when its generators are
     /// within [`MAX_MODEL_GENERATORS`], else `deviation_shape`), then joint again, and so on,
-    /// the secants restarted at every switch. Each phase ends by Alg. 6's rules; the loop ends
+    /// the secants restarted and the radii the phase ended with restored at every switch
+    /// ([`PhaseRadii`]). Each phase ends by Alg. 6's rules; the loop ends
     /// when a phase ends without an accepted step (then the weight poll, if enabled). On the
     /// car the ellipsoid's θ-slopes are 40× off in q₂ and the joint model is stationary at
     /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1090 (ROC
@@ -178,6 +186,7 @@ impl Default for IprocSettings {
             model_drop_tolerance: 1e-8,
             poll_max_weights: 0,
             poll_step: 0.25,
+            poll_round: 2,
             weight_phases: true,
             threads: 0,
         }
@@ -216,6 +225,9 @@ impl IprocSettings {
         }
         if self.poll_max_weights > 64 {
             return bad("poll_max_weights", "at most 64 (2 closed loops per weight)");
+        }
+        if self.poll_round > 128 {
+            return bad("poll_round", "at most 128 probes (0: all in one round)");
         }
         if !(self.poll_step > 0.0 && self.poll_step <= 6.0) {
             return bad("poll_step", "must be in (0, 6] decades");
@@ -755,12 +767,13 @@ impl Context<'_> {
                 })
                 .collect();
         let threads = threads.clamp(1, points.len().max(1));
-        // Probe k runs on thread k mod threads; each thread keeps only its best evaluation.
-        let run = |t: usize| {
+        // Probe k of round `lo..hi` runs on thread k mod threads; each thread keeps only its
+        // best evaluation.
+        let run = |t: usize, lo: usize, hi: usize| {
             let mut best: Option<(usize, Evaluation)> = None;
             let mut probes = Vec::new();
             for (k, theta) in points.iter().enumerate() {
-                if k % threads != t {
+                if k % threads != t || k < lo || k >= hi {
                     continue;
                 }
                 match self.evaluate(&bar.p, theta, cancel) {
@@ -775,17 +788,35 @@ impl Context<'_> {
             }
             (best, probes)
         };
-        let results: Vec<_> = if threads == 1 {
-            vec![run(0)]
-        } else {
-            std::thread::scope(|sc| {
-                let handles: Vec<_> = (0..threads).map(|t| sc.spawn(move || run(t))).collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().expect("no panics in evaluate"))
-                    .collect()
-            })
+        // Rounds of `poll_round` probes (0: one round), each over the threads.
+        let round = match s.poll_round {
+            0 => points.len().max(1),
+            n => n,
         };
+        let mut results: Vec<_> = Vec::new();
+        let mut lo = 0;
+        while lo < points.len() {
+            let hi = (lo + round).min(points.len());
+            let round_results: Vec<_> = if threads == 1 {
+                vec![run(0, lo, hi)]
+            } else {
+                std::thread::scope(|sc| {
+                    let handles: Vec<_> = (0..threads)
+                        .map(|t| sc.spawn(move || run(t, lo, hi)))
+                        .collect();
+                    handles
+                        .into_iter()
+                        .map(|h| h.join().expect("no panics in evaluate"))
+                        .collect()
+                })
+            };
+            let found = round_results.iter().any(|(b, _)| b.is_some());
+            results.extend(round_results);
+            lo = hi;
+            if found || cancel.is_cancelled() {
+                break;
+            }
+        }
         // The lowest cost, the first probe on ties, and the probes in order: the result does
         // not depend on the thread count.
         let mut best: Option<(usize, Evaluation)> = None;
@@ -2009,15 +2040,18 @@ pub fn iproc_with(
     let mut phase = Phase::Joint;
     // An accepted step since the phase began (the first joint phase always hands over).
     let mut phase_progress = true;
-    // At a stop with `weight_phases`: the other phase takes over when this one made progress.
-    let switch_phase = |phase: &mut Phase, progress: &mut bool, secants: &mut Secants| {
+    // At a stop with `weight_phases`: the other phase takes over when this one made progress,
+    // with the radii it ended with (the first weight phase with the joint phase's).
+    let mut phase_radii = PhaseRadii::default();
+    let mut switch_phase = |phase: &mut Phase,
+                            progress: &mut bool,
+                            secants: &mut Secants,
+                            gamma: &mut f64,
+                            eta: &mut f64| {
         if !s.weight_phases || !*progress {
             return false;
         }
-        *phase = match *phase {
-            Phase::Joint => Phase::Weights,
-            Phase::Weights => Phase::Joint,
-        };
+        *phase = phase_radii.switch(*phase, gamma, eta);
         *progress = false;
         *secants = Secants::default();
         true
@@ -2167,7 +2201,13 @@ pub fn iproc_with(
             it.outcome = IterationOutcome::Stationary;
             report_iteration(&hooks, &it, bar.cost);
             history.iterations.push(it);
-            if switch_phase(&mut phase, &mut phase_progress, &mut secants) {
+            if switch_phase(
+                &mut phase,
+                &mut phase_progress,
+                &mut secants,
+                &mut gamma,
+                &mut eta,
+            ) {
                 continue;
             }
             if poll_enabled {
@@ -2325,7 +2365,15 @@ pub fn iproc_with(
         } else {
             None
         };
-        if stop.is_some() && switch_phase(&mut phase, &mut phase_progress, &mut secants) {
+        if stop.is_some()
+            && switch_phase(
+                &mut phase,
+                &mut phase_progress,
+                &mut secants,
+                &mut gamma,
+                &mut eta,
+            )
+        {
             continue;
         }
         if let Some(status) = stop {
@@ -2371,6 +2419,36 @@ pub fn iproc_with(
         seconds_reach,
     };
     Ok((result, history))
+}
+
+/// The radii each phase ended with ([`IprocSettings::weight_phases`]). A phase resumes with
+/// its own `(γ, η)`: they measure how far that phase's model was trusted, and the other
+/// model's rejected steps say nothing about it (car: the joint phase's rejections left
+/// η = 2.6e-4, at which the weight phase stopped at once, csize 0.1170; resumed at its own
+/// η = 0.067, 0.1129). The first weight phase starts from the joint phase's radii.
+#[derive(Debug, Default)]
+struct PhaseRadii {
+    joint: Option<(f64, f64)>,
+    weights: Option<(f64, f64)>,
+}
+
+impl PhaseRadii {
+    /// Leaves `phase` with radii `(γ, η)`: returns the other phase and sets its radii (the
+    /// weight phase's γ is the joint phase's: `P` is frozen).
+    fn switch(&mut self, phase: Phase, gamma: &mut f64, eta: &mut f64) -> Phase {
+        let (left, next) = match phase {
+            Phase::Joint => (&mut self.joint, Phase::Weights),
+            Phase::Weights => (&mut self.weights, Phase::Joint),
+        };
+        *left = Some((*gamma, *eta));
+        match (next, self.joint, self.weights) {
+            (Phase::Joint, Some((g, e)), _) => (*gamma, *eta) = (g, e),
+            // γ is not used there (and kept, as in `next_radii`).
+            (Phase::Weights, _, Some((_, e))) => *eta = e,
+            _ => {}
+        }
+        next
+    }
 }
 
 /// `(γ, η)` after an iteration: halved both when the closed loop failed (`None`, Alg. 6
@@ -2436,6 +2514,7 @@ mod tests {
     fn weight_poll_probes_the_clamped_neighbours() {
         let (p, mut o) = two_tanks();
         o.settings.poll_step = 0.5;
+        o.settings.poll_round = 0;
         let st = no_hooks(|h| start(&p, &o, &h)).unwrap();
         let ctx = &st.ctx;
         let cancel = Cancel::new();
@@ -2477,6 +2556,79 @@ mod tests {
             (None, None) => assert!(lowest >= bar.cost),
             _ => panic!("the thread count changed the poll"),
         }
+    }
+
+    /// In rounds of one probe the poll is the full poll up to its first probe below J̄, which
+    /// it takes, the same on one and two threads.
+    #[test]
+    fn weight_poll_in_rounds_stops_at_the_first_round_below_the_cost() {
+        let (p, mut o) = two_tanks();
+        o.settings.poll_step = 0.5;
+        o.settings.poll_round = 0;
+        let mut o_rounds = o.clone();
+        o_rounds.settings.poll_round = 1;
+        let full_start = no_hooks(|h| start(&p, &o, &h)).unwrap();
+        let round_start = no_hooks(|h| start(&p, &o_rounds, &h)).unwrap();
+        let cancel = Cancel::new();
+        // At q₂ = r₁ = 10 the full poll's probes are: over the step cap, J 0.18, J 0.25, over
+        // the cap (J̄ 0.15). With J̄ raised to 0.2 the first probe below it is the second.
+        let theta0 = vec![1.0, 1.0];
+        let mut bar = full_start
+            .ctx
+            .evaluate(&full_start.p0, &theta0, &cancel)
+            .unwrap();
+        bar.cost = 0.2;
+        let full = full_start.ctx.weight_poll(&bar, 1, &cancel);
+        let one = round_start.ctx.weight_poll(&bar, 1, &cancel);
+        let two = round_start.ctx.weight_poll(&bar, 2, &cancel);
+        assert_eq!(one.probes, two.probes);
+        let first_below = full
+            .probes
+            .iter()
+            .position(|(_, c)| c.is_some_and(|c| c < bar.cost));
+        assert_eq!(first_below, Some(1), "{:?}", full.probes);
+        // Rounds of one: the failed probe, then the second, taken.
+        assert_eq!(one.probes, full.probes[..2]);
+        let (a, b) = (one.best.unwrap(), two.best.unwrap());
+        assert_eq!(Some(a.cost), full.probes[1].1);
+        assert_eq!((&a.theta, a.cost), (&b.theta, b.cost));
+        // The full poll takes the lowest below J̄ of all.
+        assert_eq!(full.best.unwrap().cost, full.probes[1].1.unwrap());
+    }
+
+    /// Each phase resumes with the radii it ended with; the first weight phase starts from the
+    /// joint phase's; the weight phase's γ is the joint phase's.
+    #[test]
+    fn phases_resume_with_their_own_radii() {
+        let mut radii = PhaseRadii::default();
+        let (mut gamma, mut eta) = (0.3, 0.1);
+        // First hand-over: nothing saved for the weight phase, the radii stay.
+        assert_eq!(
+            radii.switch(Phase::Joint, &mut gamma, &mut eta),
+            Phase::Weights
+        );
+        assert_eq!((gamma, eta), (0.3, 0.1));
+        // The weight phase grows η to 0.4 (γ kept) and hands back: the joint phase's own radii.
+        eta = 0.4;
+        assert_eq!(
+            radii.switch(Phase::Weights, &mut gamma, &mut eta),
+            Phase::Joint
+        );
+        assert_eq!((gamma, eta), (0.3, 0.1));
+        // Rejections in the joint phase shrink both; the weight phase resumes at its η = 0.4.
+        (gamma, eta) = (0.005, 0.001);
+        assert_eq!(
+            radii.switch(Phase::Joint, &mut gamma, &mut eta),
+            Phase::Weights
+        );
+        assert_eq!((gamma, eta), (0.005, 0.4));
+        // And the joint phase at its shrunken radii.
+        eta = 0.2;
+        assert_eq!(
+            radii.switch(Phase::Weights, &mut gamma, &mut eta),
+            Phase::Joint
+        );
+        assert_eq!((gamma, eta), (0.005, 0.001));
     }
 
     /// Thm. 6.1's update: a failed run halves both radii; exact errors grow them by c̄ (up to
