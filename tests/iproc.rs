@@ -391,14 +391,24 @@ fn iproc_options_are_validated() {
 #[test]
 #[ignore = "release only: ~5 min optimized, far longer in debug"]
 fn space_rendezvous_benchmark_is_verified() {
-    let p = example_problem("space_rendezvous_iproc");
-    let doc = synthesize(&p).unwrap();
+    benchmark_is_verified("space_rendezvous_iproc", 0.15, 11);
+}
+
+/// An example's iPROC result: valid, its history obeying Alg. 6, csize below `thesis_csize`,
+/// and `verify` with 200 samples (seed `seed`) finding no violation.
+fn benchmark_is_verified(example: &str, thesis_csize: f64, seed: u64) -> ControllerDocument {
+    let doc = synthesize(&example_problem(example)).unwrap();
     assert!(doc.checks.valid, "{:?}", doc.checks);
     check_history(&doc);
-    assert!(doc.metrics.csize < 0.15, "csize {}", doc.metrics.csize);
-    let report = verify(&doc, 200, 11).unwrap();
+    assert!(
+        doc.metrics.csize < thesis_csize,
+        "csize {}",
+        doc.metrics.csize
+    );
+    let report = verify(&doc, 200, seed).unwrap();
     assert!(report.violations.is_empty(), "{:?}", report.violations);
     assert!(report.worst_input_violation <= 0.0);
+    doc
 }
 
 /// Thesis Table 6.2, kinematic car: iPROC is valid and below the thesis' iPROC csize 0.13
@@ -409,15 +419,8 @@ fn space_rendezvous_benchmark_is_verified() {
 #[test]
 #[ignore = "release only: ~4 min optimized, far longer in debug"]
 fn kinematic_car_benchmark_is_verified() {
-    let p = example_problem("kinematic_car_iproc");
-    let doc = synthesize(&p).unwrap();
-    assert!(doc.checks.valid, "{:?}", doc.checks);
-    check_history(&doc);
+    let doc = benchmark_is_verified("kinematic_car_iproc", 0.13, 12);
     let h = doc.metrics.feedback_trust_region.as_ref().unwrap();
     assert!(h.iterations.iter().any(|it| it.phase == Phase::Weights));
     assert!(h.iterations.iter().any(|it| it.poll.is_some()));
-    assert!(doc.metrics.csize < 0.13, "csize {}", doc.metrics.csize);
-    let report = verify(&doc, 200, 12).unwrap();
-    assert!(report.violations.is_empty(), "{:?}", report.violations);
-    assert!(report.worst_input_violation <= 0.0);
 }

@@ -2601,34 +2601,21 @@ mod tests {
     #[test]
     fn phases_resume_with_their_own_radii() {
         let mut radii = PhaseRadii::default();
-        let (mut gamma, mut eta) = (0.3, 0.1);
-        // First hand-over: nothing saved for the weight phase, the radii stay.
-        assert_eq!(
-            radii.switch(Phase::Joint, &mut gamma, &mut eta),
-            Phase::Weights
-        );
-        assert_eq!((gamma, eta), (0.3, 0.1));
-        // The weight phase grows η to 0.4 (γ kept) and hands back: the joint phase's own radii.
-        eta = 0.4;
-        assert_eq!(
-            radii.switch(Phase::Weights, &mut gamma, &mut eta),
-            Phase::Joint
-        );
-        assert_eq!((gamma, eta), (0.3, 0.1));
-        // Rejections in the joint phase shrink both; the weight phase resumes at its η = 0.4.
-        (gamma, eta) = (0.005, 0.001);
-        assert_eq!(
-            radii.switch(Phase::Joint, &mut gamma, &mut eta),
-            Phase::Weights
-        );
-        assert_eq!((gamma, eta), (0.005, 0.4));
-        // And the joint phase at its shrunken radii.
-        eta = 0.2;
-        assert_eq!(
-            radii.switch(Phase::Weights, &mut gamma, &mut eta),
-            Phase::Joint
-        );
-        assert_eq!((gamma, eta), (0.005, 0.001));
+        // (phase left, its radii at the switch, the phase entered and its radii).
+        let switches = [
+            // First hand-over: nothing saved for the weight phase, the radii stay.
+            (Phase::Joint, (0.3, 0.1), Phase::Weights, (0.3, 0.1)),
+            // The weight phase grew η to 0.4 (γ kept): the joint phase's own radii.
+            (Phase::Weights, (0.3, 0.4), Phase::Joint, (0.3, 0.1)),
+            // Rejections in the joint phase shrank both; the weight phase resumes at η = 0.4.
+            (Phase::Joint, (0.005, 0.001), Phase::Weights, (0.005, 0.4)),
+            // And the joint phase at its shrunken radii.
+            (Phase::Weights, (0.005, 0.2), Phase::Joint, (0.005, 0.001)),
+        ];
+        for (left, (mut gamma, mut eta), entered, resumed) in switches {
+            assert_eq!(radii.switch(left, &mut gamma, &mut eta), entered);
+            assert_eq!((gamma, eta), resumed, "entering {entered:?}");
+        }
     }
 
     /// Thm. 6.1's update: a failed run halves both radii; exact errors grow them by c̄ (up to
