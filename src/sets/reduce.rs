@@ -109,6 +109,31 @@ impl Zonotope {
         };
         Ok(Zonotope::new(z.center().clone(), g_box)?.without_zero_generators())
     }
+
+    /// A parallelotope enclosure with exactly `n` linearly independent generators, so that its
+    /// factors `β = G⁻¹(x − c)` exist (the thesis' controllers, (5.5) and (6.5), need `G⁻¹`):
+    /// the axis-aligned box `diag(r)` of Girard's [`Zonotope::reduce_to_parallelotope`] with
+    /// every radius raised to at least `min_relative_radius · max(1, |c_i|)`.
+    ///
+    /// For a full-dimensional set whose radii all exceed the floor this is exactly the Girard
+    /// parallelotope (the same matrix, columns in axis order). For a point, a flat zonotope or
+    /// an interval of zero width it is a thin box around the set: a superset, so whatever is
+    /// verified for it holds for the set. `min_relative_radius` must be positive and finite.
+    pub fn reduce_to_full_parallelotope(&self, min_relative_radius: f64) -> SetResult<Zonotope> {
+        if !(min_relative_radius > 0.0 && min_relative_radius.is_finite()) {
+            return Err(SetError::Invalid(
+                "the relative radius floor must be positive and finite".into(),
+            ));
+        }
+        let mut r = abs_row_sums(self.generators());
+        for (i, ri) in r.iter_mut().enumerate() {
+            let floor = min_relative_radius * self.center()[i].abs().max(1.0);
+            if !(*ri >= floor) {
+                *ri = floor;
+            }
+        }
+        Zonotope::new(self.center().clone(), DMatrix::from_diagonal(&r))
+    }
 }
 
 /// `diag(|G|1)`.

@@ -24,6 +24,22 @@ use crate::reach::lin::{InputSet, LinOptions, reach_lin};
 use crate::reach::poly::{PolyOptions, reach_poly};
 use crate::sets::{HPolytope, PolyZonotope, ReductionMethod, Zonotope};
 
+/// Radius floor of the feedback steps' parallelotopes, relative to `max(1, |c_i|)`
+/// ([`step_parallelotope`]).
+pub const MIN_RELATIVE_RADIUS: f64 = 1e-6;
+
+/// The parallelotope `X̄(i) = ⟨c, G⟩` whose factors `β = G⁻¹(x − c)` a feedback step's law
+/// uses (spec A-15): Girard's axis-aligned box of `R̄(i)`, with radii below
+/// [`MIN_RELATIVE_RADIUS`]` · max(1, |c_i|)` raised to it
+/// ([`Zonotope::reduce_to_full_parallelotope`]). The thesis assumes a full-dimensional `R̄(i)`;
+/// for a point, a flat set or an interval of zero width (one measured state, say) `G` would be
+/// singular, so the step works on a thin box around it instead: a superset, so the verified
+/// sets hold for the original, and identical to the thesis' parallelotope for every set whose
+/// radii exceed the floor.
+pub fn step_parallelotope(z: &Zonotope) -> Result<Zonotope, crate::sets::SetError> {
+    z.reduce_to_full_parallelotope(MIN_RELATIVE_RADIUS)
+}
+
 /// `x⁺ = c_d + A_d x + B_d u` of one substep (thesis (5.5)).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscreteAffine {
@@ -1089,12 +1105,10 @@ pub fn gsc_with(p: &GscProblem, o: &GscOptions, hooks: Hooks) -> Result<GscResul
             return Err(GscError::Cancelled { step: i });
         }
         hooks.report("optimization", i, p.steps);
-        rbar = rbar
-            .reduce_to_parallelotope(ReductionMethod::Girard)
-            .map_err(|e| GscError::Reach {
-                step: i,
-                source: e.into(),
-            })?;
+        rbar = step_parallelotope(&rbar).map_err(|e| GscError::Reach {
+            step: i,
+            source: e.into(),
+        })?;
         let h = o.horizon.unwrap_or(1).min(p.steps - i).max(1);
         let weights = Setup::weights(o, h)?;
         let targets: Vec<DVector<f64>> = (1..=h)

@@ -34,7 +34,7 @@ use super::trust_region::{
     trust_region,
 };
 use crate::reach::ReachError;
-use crate::sets::{HPolytope, PolyZonotope, ReductionMethod, Zonotope};
+use crate::sets::{HPolytope, PolyZonotope, Zonotope};
 
 /// Options of iPGSC.
 #[derive(Debug, Clone, PartialEq)]
@@ -369,9 +369,7 @@ pub fn ipgsc_with(
         if hooks.cancel.is_cancelled() {
             return Err(GscError::Cancelled { step: i });
         }
-        rbar = rbar
-            .reduce_to_parallelotope(ReductionMethod::Girard)
-            .map_err(|e| reach_err(e.into()))?;
+        rbar = super::gsc::step_parallelotope(&rbar).map_err(|e| reach_err(e.into()))?;
         let remaining = (p.steps - i) * p.substeps;
         if i > 0 {
             let clock = std::time::Instant::now();

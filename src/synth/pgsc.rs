@@ -31,7 +31,7 @@ use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
 use crate::reach::ReachError;
 use crate::sets::polyzonotope::fresh_ids;
-use crate::sets::{HPolytope, PolyZonotope, ReductionMethod, Zonotope};
+use crate::sets::{HPolytope, PolyZonotope, Zonotope};
 
 /// Options of PGSC beyond those it shares with GSC.
 #[derive(Debug, Clone, PartialEq)]
@@ -1011,9 +1011,7 @@ pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscRes
         if hooks.cancel.is_cancelled() {
             return Err(GscError::Cancelled { step: i });
         }
-        rbar = rbar
-            .reduce_to_parallelotope(ReductionMethod::Girard)
-            .map_err(|e| reach_err(e.into()))?;
+        rbar = super::gsc::step_parallelotope(&rbar).map_err(|e| reach_err(e.into()))?;
         let remaining = (p.steps - i) * p.substeps;
         if i > 0 {
             // Recompute the reference from the centre of X̄(i) (spec §5.2), warm-started with

@@ -33,7 +33,7 @@ use super::gsc::{
 use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
 use super::polynomial::{Template, template_exponents};
 use super::reference::ReferenceTrajectory;
-use crate::sets::{HPolytope, ReductionMethod, Zonotope};
+use crate::sets::{HPolytope, Zonotope};
 
 /// Settings of the weight search (defaults in api/problem.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -399,9 +399,7 @@ pub(crate) fn feedforward_guess(
     let lin = setup.linearize(&reference, mc)?;
     let seconds_reference = clock.elapsed().as_secs_f64();
     let clock = std::time::Instant::now();
-    let x0 = p
-        .initial_set
-        .reduce_to_parallelotope(ReductionMethod::Girard)
+    let x0 = super::gsc::step_parallelotope(&p.initial_set)
         .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
     hooks.report("initial_guess", 0, 1);
     let lp = solve_gsc_lp(&GscLp {
