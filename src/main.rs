@@ -638,33 +638,24 @@ fn load_controller(
     Ok(doc)
 }
 
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ControlRequest {
-    t: f64,
-    x_step: Vec<f64>,
-    /// The current state (ROC, iPROC; piecewise-constant laws ignore it).
-    #[serde(default)]
-    x: Option<Vec<f64>>,
-}
-
+/// One answer line of `reachsynth control`: the input with its certificate margins, or
+/// `{"error": {"field", "message"}}` (api/controller.md).
 fn control_answer(
-    law: &reachsynth::synth::problem::OnlineLaw,
-    v: serde_json::Value,
+    law: &reachsynth::synth::certified::CertifiedLaw,
+    v: &serde_json::Value,
 ) -> serde_json::Value {
-    match serde_json::from_value::<ControlRequest>(v) {
-        Ok(r) => match law.control(r.t, &r.x_step, r.x.as_deref()) {
-            Ok(u) => serde_json::json!({ "u": u }),
-            Err(e) => serde_json::json!({ "error": e }),
-        },
-        Err(e) => serde_json::json!({ "error": format!("request: {e}") }),
+    use reachsynth::synth::certified::ControlRequest;
+    match ControlRequest::from_json(v).and_then(|r| law.answer(&r)) {
+        Ok(a) => serde_json::to_value(a).expect("answers serialize"),
+        Err(e) => serde_json::json!({ "error": e }),
     }
 }
 
 /// Streams answers: one line per request line, flushed, so a simulator can drive the law.
 fn control_loop(doc: reachsynth::synth::problem::ControllerDocument) -> Result<String, String> {
     use std::io::{BufRead, Write};
-    let law = reachsynth::synth::problem::OnlineLaw::new(std::sync::Arc::new(doc))?;
+    let law = reachsynth::synth::certified::CertifiedLaw::new(std::sync::Arc::new(doc))
+        .map_err(|e| e.to_string())?;
     let doc = &law;
     let stdin = std::io::stdin();
     let mut stdout = std::io::stdout().lock();
@@ -677,17 +668,19 @@ fn control_loop(doc: reachsynth::synth::problem::ControllerDocument) -> Result<S
             writeln!(
                 stdout,
                 "{}",
-                serde_json::json!({"error": "request longer than 10 MB"})
+                serde_json::json!({"error": {"field": "body", "message": "request longer than 10 MB"}})
             )
             .map_err(|e| e.to_string())?;
             continue;
         }
         let answer = match serde_json::from_str::<serde_json::Value>(&line) {
-            Ok(serde_json::Value::Array(items)) => serde_json::Value::Array(
-                items.into_iter().map(|v| control_answer(doc, v)).collect(),
-            ),
-            Ok(v) => control_answer(doc, v),
-            Err(e) => serde_json::json!({ "error": format!("invalid JSON: {e}") }),
+            Ok(serde_json::Value::Array(items)) => {
+                serde_json::Value::Array(items.iter().map(|v| control_answer(doc, v)).collect())
+            }
+            Ok(v) => control_answer(doc, &v),
+            Err(e) => {
+                serde_json::json!({ "error": {"field": "body", "message": format!("invalid JSON: {e}")} })
+            }
         };
         writeln!(stdout, "{answer}").map_err(|e| e.to_string())?;
         stdout.flush().map_err(|e| e.to_string())?;

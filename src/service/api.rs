@@ -13,10 +13,11 @@ use nalgebra::DVector;
 use serde_json::{Value, json};
 
 use super::jobs::{WorkerPool, new_id};
-use super::store::{STATUSES, Store, StoredSet};
+use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, StoredSet};
 use crate::reach::{ReachError, ReachProblem, validate as validate_reach};
 use crate::sets::Set;
-use crate::synth::problem::{ControllerDocument, OnlineLaw, SynthError, SynthesisProblem, prepare};
+use crate::synth::certified::{CertifiedLaw, CertifiedLawError, ControlRequest};
+use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, prepare};
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -25,7 +26,7 @@ pub struct AppState {
     pub pool: Arc<WorkerPool>,
     pub metrics: Arc<super::metrics::Metrics>,
     /// Parsed controller documents by primitive id (primitives never change once stored).
-    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<OnlineLaw>>>>,
+    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<CertifiedLaw>>>>,
     /// Parsed initial sets with their box hulls by primitive id, for `contains_state`.
     pub initial_sets: Arc<std::sync::Mutex<HashMap<String, Arc<IndexedSet>>>>,
 }
@@ -100,6 +101,10 @@ impl ApiError {
     }
     fn invalid(field: &str, message: impl Into<String>) -> ApiError {
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, Some(field), message)
+    }
+    /// 400: a query parameter that is unknown or ill-formed.
+    fn bad_parameter(field: &str, message: impl Into<String>) -> ApiError {
+        ApiError::new(StatusCode::BAD_REQUEST, Some(field), message)
     }
     fn not_found(what: &str, id: &str) -> ApiError {
         ApiError::new(
@@ -329,10 +334,31 @@ pub fn router(state: AppState, max_body_bytes: usize) -> Router {
         .with_state(state)
 }
 
+/// `/healthz`: `status` and the workers' state.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// `ok`, or `unavailable` when no worker is alive.
+    status: String,
+    #[serde(flatten)]
+    workers: super::jobs::WorkerHealth,
+}
+
 #[utoipa::path(get, path = "/healthz", tag = "operations",
-    responses((status = 200, description = "The service is up", body = Object)))]
-async fn healthz() -> Json<Value> {
-    Json(json!({"status": "ok"}))
+    responses((status = 200, description = "The service is up and at least one worker is alive", body = Health),
+        (status = 503, description = "No worker is alive", body = Health)))]
+async fn healthz(State(s): State<AppState>) -> Response {
+    let workers = s.pool.health();
+    let up = workers.alive > 0;
+    let body = Health {
+        status: if up { "ok" } else { "unavailable" }.into(),
+        workers,
+    };
+    let code = if up {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (code, Json(body)).into_response()
 }
 
 /// Prometheus text format: jobs by status, queue depth, busy workers, stored primitives.
@@ -340,11 +366,12 @@ async fn healthz() -> Json<Value> {
     responses((status = 200, description = "Prometheus text format", body = String, content_type = "text/plain")))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     let mut out = String::from("# TYPE reachsynth_jobs gauge\n");
-    for status in STATUSES {
-        let n = s.store.count("jobs", Some(status)).await?;
+    for status in JobStatus::ALL {
+        let n = s.store.count_jobs(Some(status)).await?;
+        let status = status.as_str();
         out.push_str(&format!("reachsynth_jobs{{status=\"{status}\"}} {n}\n"));
     }
-    let queued = s.store.count("jobs", Some("queued")).await?;
+    let queued = s.store.count_jobs(Some(JobStatus::Queued)).await?;
     out.push_str(&format!(
         "# TYPE reachsynth_queue_depth gauge\nreachsynth_queue_depth {queued}\n"
     ));
@@ -352,7 +379,7 @@ async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
         "# TYPE reachsynth_workers_busy gauge\nreachsynth_workers_busy {}\n",
         s.pool.running_count()
     ));
-    let prims = s.store.count("primitives", None).await?;
+    let prims = s.store.count_primitives().await?;
     out.push_str(&format!(
         "# TYPE reachsynth_primitives gauge\nreachsynth_primitives {prims}\n"
     ));
@@ -422,16 +449,16 @@ async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Respons
             .ok_or_else(|| ApiError::invalid("priority", "an integer in -1000..=1000"))?,
     };
     let kind = match m.remove("kind") {
-        None => "synthesis",
-        Some(Value::String(k)) if k == "synthesis" => "synthesis",
-        Some(Value::String(k)) if k == "reach" => "reach",
+        None => JobKind::Synthesis,
+        Some(Value::String(k)) if k == "synthesis" => JobKind::Synthesis,
+        Some(Value::String(k)) if k == "reach" => JobKind::Reach,
         Some(_) => return Err(ApiError::invalid("kind", "\"synthesis\" or \"reach\"")),
     };
     let parse_error = |e: serde_json::Error| {
         let msg = e.to_string();
         ApiError::invalid(serde_field(&msg).as_deref().unwrap_or("problem"), msg)
     };
-    let text = if kind == "reach" {
+    let text = if kind == JobKind::Reach {
         let problem: ReachProblem =
             serde_json::from_value(Value::Object(m)).map_err(parse_error)?;
         let plan = validate_reach(&problem).map_err(|e| match e {
@@ -464,7 +491,7 @@ async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Respons
         .insert_job(&id, kind, name.as_deref(), &tags, priority, &text)
         .await?;
     s.pool.notify();
-    tracing::info!(job = id.as_str(), kind, "queued");
+    tracing::info!(job = id.as_str(), kind = kind.as_str(), "queued");
     Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
 }
 
@@ -474,7 +501,7 @@ fn job_json(job: &super::store::JobRecord) -> Value {
     if let Some(p) = &job.primitive_id {
         links["primitive"] = json!(format!("/v1/primitives/{p}"));
     }
-    if job.kind == "reach" && job.status == "succeeded" {
+    if job.kind == JobKind::Reach && job.status == JobStatus::Succeeded {
         links["result"] = json!(format!("/v1/jobs/{}/result", job.id));
     }
     v["links"] = links;
@@ -503,7 +530,7 @@ async fn job_result(
         .job(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    if job.kind != "reach" {
+    if job.kind != JobKind::Reach {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             None,
@@ -514,7 +541,7 @@ async fn job_result(
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             None,
-            format!("job {id} is {}; it has no result", job.status),
+            format!("job {id} is {}; it has no result", job.status.as_str()),
         ));
     };
     let stored = |text: &str| -> ApiResult<Value> {
@@ -552,13 +579,13 @@ impl SetWindow {
                     .parse::<f64>()
                     .ok()
                     .filter(|v| !v.is_nan())
-                    .ok_or_else(|| ApiError::invalid(f, "a number")),
+                    .ok_or_else(|| ApiError::bad_parameter(f, "a number")),
                 None => Ok(default),
             }
         };
         let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
         if from > to {
-            return Err(ApiError::invalid("from", "must not exceed `to`"));
+            return Err(ApiError::bad_parameter("from", "must not exceed `to`"));
         }
         let dims = match q.get("dims") {
             Some(t) => Some(
@@ -567,7 +594,9 @@ impl SetWindow {
                     .collect::<Result<Vec<_>, _>>()
                     .ok()
                     .filter(|d| !d.is_empty() && d.len() <= 64)
-                    .ok_or_else(|| ApiError::invalid("dims", "comma-separated state indices"))?,
+                    .ok_or_else(|| {
+                        ApiError::bad_parameter("dims", "comma-separated state indices")
+                    })?,
             ),
             None => None,
         };
@@ -593,7 +622,7 @@ impl SetWindow {
                     .map_err(|e| internal(format!("stored set: {e}")))?;
                 let set = set
                     .project(dims)
-                    .map_err(|e| ApiError::invalid("dims", e.to_string()))?;
+                    .map_err(|e| ApiError::bad_parameter("dims", e.to_string()))?;
                 let hull = set.interval_hull().map_err(|e| internal(e.to_string()))?;
                 Ok(json!({"t": t, "set": set, "interval_hull": Set::Interval(hull)}))
             })
@@ -614,19 +643,18 @@ async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult
 }
 
 fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
-    let cursor =
-        match q.get("cursor") {
-            Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
-                ApiError::invalid("cursor", "the `next_cursor` of a previous page")
-            })?,
-            None => 0,
-        };
+    let cursor = match q.get("cursor") {
+        Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
+            ApiError::bad_parameter("cursor", "the `next_cursor` of a previous page")
+        })?,
+        None => 0,
+    };
     let limit = match q.get("limit") {
         Some(l) => l
             .parse::<i64>()
             .ok()
             .filter(|l| (1..=500).contains(l))
-            .ok_or_else(|| ApiError::invalid("limit", "an integer in 1..=500"))?,
+            .ok_or_else(|| ApiError::bad_parameter("limit", "an integer in 1..=500"))?,
         None => 50,
     };
     Ok((cursor, limit))
@@ -643,12 +671,16 @@ async fn list_jobs(
     State(s): State<AppState>,
     Query(q): Query<HashMap<String, String>>,
 ) -> ApiResult<Json<Value>> {
-    let status = q.get("status").map(String::as_str);
-    if let Some(st) = status
-        && !STATUSES.contains(&st)
-    {
-        return Err(ApiError::invalid("status", format!("one of {STATUSES:?}")));
-    }
+    known_parameters(&q, &["status", "limit", "cursor"])?;
+    let status = match q.get("status") {
+        Some(st) => Some(JobStatus::parse(st).ok_or_else(|| {
+            ApiError::bad_parameter(
+                "status",
+                "one of queued, running, succeeded, failed, cancelled",
+            )
+        })?),
+        None => None,
+    };
     let (cursor, limit) = cursor_and_limit(&q)?;
     let jobs = s.store.jobs(status, cursor, limit).await?;
     let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string()));
@@ -670,7 +702,7 @@ async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiRes
         .cancel(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    if job.status == "running" {
+    if job.status == JobStatus::Running {
         s.pool.cancel_running(&id);
     }
     Ok(Json(job_json(&job)))
@@ -680,8 +712,162 @@ fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
     let v: Result<Vec<f64>, _> = text.split(',').map(|x| x.trim().parse::<f64>()).collect();
     v.ok()
         .filter(|v| !v.is_empty() && v.len() <= 1000 && v.iter().all(|x| x.is_finite()))
-        .ok_or_else(|| ApiError::invalid(field, "comma-separated finite numbers"))
+        .ok_or_else(|| {
+            ApiError::bad_parameter(field, "comma-separated finite numbers (at most 1000)")
+        })
 }
+
+/// 400 naming the first query parameter not in `known`.
+fn known_parameters(q: &HashMap<String, String>, known: &[&str]) -> ApiResult<()> {
+    let mut unknown: Vec<&String> = q.keys().filter(|k| !known.contains(&k.as_str())).collect();
+    unknown.sort();
+    match unknown.first() {
+        Some(k) => Err(ApiError::bad_parameter(
+            k,
+            format!(
+                "unknown query parameter; this route takes {}",
+                known.join(", ")
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// An RFC 3339 UTC timestamp as stored (`YYYY-MM-DDTHH:MM:SS[.fff]Z`) or a date
+/// (`YYYY-MM-DD`, its midnight), normalized so that stored timestamps compare as text.
+fn parse_timestamp(field: &str, text: &str) -> ApiResult<String> {
+    let b = text.as_bytes();
+    let digits =
+        |r: std::ops::Range<usize>| r.clone().all(|i| b.get(i).is_some_and(u8::is_ascii_digit));
+    let date_ok = b.len() >= 10
+        && digits(0..4)
+        && b[4] == b'-'
+        && digits(5..7)
+        && b[7] == b'-'
+        && digits(8..10);
+    let bad = || {
+        ApiError::bad_parameter(
+            field,
+            "an RFC 3339 UTC time (2026-12-20T14:00:00Z) or a date (2026-12-20)",
+        )
+    };
+    if !date_ok {
+        return Err(bad());
+    }
+    if b.len() == 10 {
+        return Ok(format!("{text}T00:00:00.000Z"));
+    }
+    let time_ok = b.len() >= 20
+        && b[10] == b'T'
+        && digits(11..13)
+        && b[13] == b':'
+        && digits(14..16)
+        && b[16] == b':'
+        && digits(17..19)
+        && b[b.len() - 1] == b'Z';
+    if !time_ok {
+        return Err(bad());
+    }
+    let fraction = &text[19..text.len() - 1];
+    let millis = match fraction.strip_prefix('.') {
+        None if fraction.is_empty() => "000".to_string(),
+        Some(f) if !f.is_empty() && f.len() <= 9 && f.bytes().all(|c| c.is_ascii_digit()) => {
+            format!("{:0<3}", &f[..f.len().min(3)])
+        }
+        _ => return Err(bad()),
+    };
+    Ok(format!("{}.{millis}Z", &text[..19]))
+}
+
+/// The filter of `GET /v1/primitives` (`valid` defaults to `true`: planners see only
+/// verified controllers).
+fn primitive_filter(q: &HashMap<String, String>) -> ApiResult<PrimitiveFilter> {
+    let number = |f: &str| -> ApiResult<Option<f64>> {
+        q.get(f)
+            .map(|t| {
+                t.parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| ApiError::bad_parameter(f, "a finite number"))
+            })
+            .transpose()
+    };
+    let valid = match q.get("valid").map(String::as_str) {
+        None | Some("true") => Some(true),
+        Some("false") => Some(false),
+        Some("any") => None,
+        Some(_) => {
+            return Err(ApiError::bad_parameter(
+                "valid",
+                "true (default), false or any",
+            ));
+        }
+    };
+    let algorithm = match q.get("algorithm") {
+        Some(a) if ["gsc", "pgsc", "ipgsc", "roc", "iproc"].contains(&a.as_str()) => {
+            Some(a.clone())
+        }
+        Some(_) => {
+            return Err(ApiError::bad_parameter(
+                "algorithm",
+                "one of gsc, pgsc, ipgsc, roc, iproc",
+            ));
+        }
+        None => None,
+    };
+    if let Some(m) = q.get("model")
+        && m != "custom"
+        && !crate::dynamics::library::BUILTINS.contains(&m.as_str())
+    {
+        return Err(ApiError::bad_parameter(
+            "model",
+            format!(
+                "a built-in model ({}) or custom",
+                crate::dynamics::library::BUILTINS.join(", ")
+            ),
+        ));
+    }
+    let f = PrimitiveFilter {
+        model: q.get("model").cloned(),
+        tag: q.get("tag").cloned(),
+        algorithm,
+        valid,
+        csize_min: number("csize_min")?,
+        csize_max: number("csize_max")?,
+        created_after: q
+            .get("created_after")
+            .map(|t| parse_timestamp("created_after", t))
+            .transpose()?,
+        created_before: q
+            .get("created_before")
+            .map(|t| parse_timestamp("created_before", t))
+            .transpose()?,
+    };
+    if let (Some(a), Some(b)) = (f.csize_min, f.csize_max)
+        && a > b
+    {
+        return Err(ApiError::bad_parameter(
+            "csize_min",
+            "must not exceed csize_max",
+        ));
+    }
+    Ok(f)
+}
+
+/// The query parameters of `GET /v1/primitives`.
+const PRIMITIVE_PARAMETERS: [&str; 11] = [
+    "model",
+    "tag",
+    "algorithm",
+    "valid",
+    "csize_min",
+    "csize_max",
+    "created_after",
+    "created_before",
+    "contains_state",
+    "limit",
+    "cursor",
+];
 
 /// `GET /v1/primitives?model=&tag=&contains_state=x1,x2,…&limit=&cursor=`.
 #[utoipa::path(get, path = "/v1/primitives", tag = "primitives",
@@ -696,17 +882,15 @@ async fn list_primitives(
     State(s): State<AppState>,
     Query(q): Query<HashMap<String, String>>,
 ) -> ApiResult<Json<Value>> {
+    known_parameters(&q, &PRIMITIVE_PARAMETERS)?;
     let (cursor, limit) = cursor_and_limit(&q)?;
     let state = q
         .get("contains_state")
         .map(|t| parse_vector("contains_state", t))
         .transpose()?;
-    let (model, tag) = (
-        q.get("model").map(String::as_str),
-        q.get("tag").map(String::as_str),
-    );
+    let filter = primitive_filter(&q)?;
     let Some(x) = state else {
-        let out = s.store.primitives(model, tag, cursor, limit).await?;
+        let out = s.store.primitives(&filter, cursor, limit).await?;
         let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
         return Ok(primitive_page(&out, next.flatten()));
     };
@@ -718,7 +902,7 @@ async fn list_primitives(
     // start at `limit` rows (dense matches need no more) and double up to 500 (sparse ones).
     let mut page_size = limit;
     while ids.len() < limit as usize {
-        let page = s.store.initial_sets(model, tag, next, page_size).await?;
+        let page = s.store.initial_sets(&filter, next, page_size).await?;
         page_size = (page_size * 2).min(500);
         if page.is_empty() {
             exhausted = true;
@@ -767,6 +951,15 @@ fn primitive_page(
         })
         .collect();
     Json(json!({"primitives": items, "next_cursor": next_cursor}))
+}
+
+/// 409 for a primitive whose controller failed its checks (stored by an earlier version).
+fn not_valid(id: &str) -> ApiError {
+    ApiError::new(
+        StatusCode::CONFLICT,
+        None,
+        format!("primitive {id} failed its checks (valid: false); it is not served to planners"),
+    )
 }
 
 fn internal(message: impl Into<String>) -> ApiError {
@@ -835,20 +1028,23 @@ async fn get_primitive(State(s): State<AppState>, Path(id): Path<String>) -> Api
 /// [`LAW_CACHE`] entries, emptied when full.
 const LAW_CACHE: usize = 256;
 
-async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<OnlineLaw>> {
-    if let Some(d) = s.laws.lock().expect("law cache").get(id) {
+async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<CertifiedLaw>> {
+    if let Some(d) = s.laws.lock().unwrap_or_else(|p| p.into_inner()).get(id) {
         return Ok(Arc::clone(d));
     }
-    let (_, doc) = s
-        .store
-        .primitive(id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("primitive", id))?;
+    // The whole document: continuous laws check states against the time-interval sets.
+    let (meta, doc) = document_text(s, id).await?;
+    if !meta.valid {
+        return Err(not_valid(id));
+    }
     let doc: Arc<ControllerDocument> = Arc::new(
         serde_json::from_str(&doc).map_err(|e| internal(format!("stored document: {e}")))?,
     );
-    let law = Arc::new(OnlineLaw::new(doc).map_err(|e| internal(format!("stored document: {e}")))?);
-    let mut cache = s.laws.lock().expect("law cache");
+    let law = Arc::new(CertifiedLaw::new(doc).map_err(|e| match e {
+        CertifiedLawError::NotValid => not_valid(id),
+        CertifiedLawError::Document(m) => internal(format!("stored document: {m}")),
+    })?);
+    let mut cache = s.laws.lock().unwrap_or_else(|p| p.into_inner());
     if cache.len() >= LAW_CACHE {
         cache.clear();
     }
@@ -889,7 +1085,7 @@ async fn control(
     State(s): State<AppState>,
     Path(id): Path<String>,
     body: Bytes,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Response> {
     let request: Value = serde_json::from_slice(&body).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
@@ -897,33 +1093,30 @@ async fn control(
             format!("invalid JSON: {e}"),
         )
     })?;
-    let doc = controller_law(&s, &id).await?;
-    let answer = |r: &Value| -> Value {
-        let t = r.get("t").and_then(Value::as_f64);
-        let x_step: Option<Vec<f64>> = r
-            .get("x_step")
-            .and_then(|v| serde_json::from_value(v.clone()).ok());
-        let x: Option<Vec<f64>> = r
-            .get("x")
-            .and_then(|v| serde_json::from_value(v.clone()).ok());
-        match (t, x_step) {
-            (Some(t), Some(x_step)) => match doc.control(t, &x_step, x.as_deref()) {
-                Ok(u) => json!({"u": u}),
-                Err(e) => json!({"error": e}),
-            },
-            (None, _) => json!({"error": "t: a number is required"}),
-            (_, None) => json!({"error": "x_step: an array of numbers is required"}),
+    let law = controller_law(&s, &id).await?;
+    let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
+    let element = |r: &Value| -> Value {
+        match answer(r) {
+            Ok(a) => serde_json::to_value(a).expect("answers serialize"),
+            Err(e) => json!({"error": e}),
         }
     };
     match &request {
         Value::Array(rs) if rs.len() <= 10_000 => {
-            Ok(Json(Value::Array(rs.iter().map(answer).collect())))
+            Ok(Json(Value::Array(rs.iter().map(element).collect())).into_response())
         }
         Value::Array(_) => Err(ApiError::invalid(
             "body",
             "at most 10000 requests per batch",
         )),
-        Value::Object(_) => Ok(Json(answer(&request))),
+        Value::Object(_) => match answer(&request) {
+            Ok(a) => Ok(Json(a).into_response()),
+            Err(e) => Err(ApiError {
+                status: StatusCode::UNPROCESSABLE_ENTITY,
+                field: e.field,
+                message: e.message,
+            }),
+        },
         _ => Err(ApiError::new(
             StatusCode::BAD_REQUEST,
             Some("body"),
@@ -944,7 +1137,10 @@ async fn successors(State(s): State<AppState>, Path(id): Path<String>) -> ApiRes
         .primitive(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("primitive", &id))?;
-    let generation = s.store.count("primitives", None).await?;
+    if !meta.valid {
+        return Err(not_valid(&id));
+    }
+    let generation = s.store.count_primitives().await?;
     let ids = match s.store.cached_successors(&id, generation).await? {
         Some(ids) => ids,
         None => {
@@ -969,10 +1165,12 @@ async fn successors(State(s): State<AppState>, Path(id): Path<String>) -> ApiRes
             let mut candidates: Vec<(String, Set)> = Vec::new();
             let mut cursor = 0;
             loop {
-                let page = s
-                    .store
-                    .primitives(Some(&meta.model), None, cursor, 500)
-                    .await?;
+                let filter = PrimitiveFilter {
+                    model: Some(meta.model.clone()),
+                    valid: Some(true),
+                    ..PrimitiveFilter::default()
+                };
+                let page = s.store.primitives(&filter, cursor, 500).await?;
                 let Some(last) = page.last() else { break };
                 cursor = last.seq;
                 for p in page {

@@ -3,14 +3,15 @@
 //! result; a watchdog enforces the per-job wall-time limit.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::runtime::Handle;
 use tracing::{error, info, info_span, warn};
 
-use super::store::{ClaimedJob, Store, StoredSet};
+use super::store::{ClaimedJob, JobKind, JobStatus, Store, StoredSet};
 use crate::reach::{ReachError, ReachProblem, ReachResult, reach_monitored};
 use crate::synth::hooks::{Cancel, Hooks, Progress, ProgressReport};
 use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, synthesize_with};
@@ -20,15 +21,86 @@ use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, sy
 pub const MAX_REACH_RESULT_BYTES: usize = 256 << 20;
 
 /// What a job produced.
-enum Outcome {
+pub enum Outcome {
     Primitive(Box<ControllerDocument>),
     Reach(Box<ReachResult>),
 }
 
 /// Why a job produced nothing.
-enum JobError {
+pub enum JobError {
     Cancelled,
     Failed(String),
+}
+
+/// Computes a claimed job's outcome (the default is [`run_job`]); tests inject others.
+pub type JobRunner =
+    dyn Fn(&ClaimedJob, &dyn Progress, &Cancel) -> Result<Outcome, JobError> + Send + Sync;
+
+/// The text of a panic's payload.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into())
+}
+
+/// Runs `f`, turning a panic into [`JobError::Failed`] with a message saying so.
+fn catching_panics(f: impl FnOnce() -> Result<Outcome, JobError>) -> Result<Outcome, JobError> {
+    std::panic::catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        Err(JobError::Failed(format!(
+            "internal error: the computation stopped unexpectedly ({}); this is a bug in \
+             reachsynth, please report it with the submitted problem",
+            panic_message(payload.as_ref())
+        )))
+    })
+}
+
+/// The computation of a job by kind: `synthesis` (`synthesize_with`) or `reach`
+/// (`reach_monitored`).
+pub fn run_job(
+    job: &ClaimedJob,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Outcome, JobError> {
+    match job.kind {
+        JobKind::Reach => run_reach(job, progress, cancel),
+        JobKind::Synthesis => serde_json::from_str::<SynthesisProblem>(&job.problem)
+            .map_err(|e| JobError::Failed(format!("stored problem: {e}")))
+            .and_then(|p| {
+                let hooks = Hooks { progress, cancel };
+                Ok(Outcome::Primitive(Box::new(synthesize_with(&p, hooks)?)))
+            }),
+    }
+}
+
+/// A reachability job: progress "reach", step k of steps (stored at most every
+/// [`PROGRESS_INTERVAL`]); the cancellation token is polled before every step.
+fn run_reach(
+    job: &ClaimedJob,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Outcome, JobError> {
+    let p: ReachProblem = serde_json::from_str(&job.problem)
+        .map_err(|e| JobError::Failed(format!("stored problem: {e}")))?;
+    let last = Mutex::new(None::<Instant>);
+    let monitor = |k: usize, steps: usize| {
+        let mut last = last.lock().unwrap_or_else(|p| p.into_inner());
+        if last.is_none_or(|t| t.elapsed() >= PROGRESS_INTERVAL) {
+            *last = Some(Instant::now());
+            progress.report(&ProgressReport {
+                phase: "reach".into(),
+                step: k,
+                steps,
+                iteration: None,
+                cost: None,
+                trust_region: None,
+                feedback_trust_region: None,
+            });
+        }
+        cancel.is_cancelled()
+    };
+    Ok(Outcome::Reach(Box::new(reach_monitored(&p, &monitor)?)))
 }
 
 impl From<SynthError> for JobError {
@@ -82,11 +154,40 @@ fn reach_rows(r: &ReachResult) -> Result<Vec<StoredSet>, String> {
     Ok(rows)
 }
 
+/// Why a running job was stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopReason {
+    Cancelled,
+    TimeLimit,
+}
+
 /// A job being run: its token, start time, and why it was stopped (if it was).
 struct Running {
     cancel: Cancel,
     started: Instant,
-    reason: Option<&'static str>,
+    reason: Option<StopReason>,
+}
+
+/// What `/healthz` reports of the workers.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct WorkerHealth {
+    /// Worker threads started.
+    pub workers: usize,
+    /// Worker threads alive (a worker survives every job; fewer than `workers` means a bug).
+    pub alive: usize,
+    /// Workers running a job.
+    pub busy: usize,
+    /// Age of the oldest running job, seconds.
+    pub oldest_running_seconds: Option<f64>,
+}
+
+/// Counts a worker alive while it exists (also when its thread unwinds).
+struct AliveGuard<'a>(&'a AtomicUsize);
+
+impl Drop for AliveGuard<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 /// Shared by the API (wake-ups, cancellation) and the workers.
@@ -98,10 +199,18 @@ pub struct WorkerPool {
     shutdown: AtomicBool,
     time_limit: Duration,
     metrics: Arc<super::metrics::Metrics>,
+    runner: Arc<JobRunner>,
+    started_workers: AtomicUsize,
+    alive_workers: AtomicUsize,
 }
 
 /// Stores progress at most this often per job.
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
+
+/// Locks a mutex even if a thread panicked while holding it (the data are plain maps).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 struct JobProgress<'a> {
     pool: &'a WorkerPool,
@@ -112,7 +221,7 @@ struct JobProgress<'a> {
 
 impl Progress for JobProgress<'_> {
     fn report(&self, r: &ProgressReport) {
-        let mut last = self.last.lock().expect("progress lock");
+        let mut last = lock(&self.last);
         // Phase changes are always stored; solver iterations at most every PROGRESS_INTERVAL.
         if r.iteration.is_some() && last.is_some_and(|t| t.elapsed() < PROGRESS_INTERVAL) {
             return;
@@ -137,6 +246,17 @@ impl WorkerPool {
         time_limit: Duration,
         metrics: Arc<super::metrics::Metrics>,
     ) -> Arc<WorkerPool> {
+        Self::with_runner(store, handle, time_limit, metrics, Arc::new(run_job))
+    }
+
+    /// A pool whose jobs are computed by `runner` instead of [`run_job`].
+    pub fn with_runner(
+        store: Store,
+        handle: Handle,
+        time_limit: Duration,
+        metrics: Arc<super::metrics::Metrics>,
+        runner: Arc<JobRunner>,
+    ) -> Arc<WorkerPool> {
         Arc::new(WorkerPool {
             store,
             handle,
@@ -145,12 +265,17 @@ impl WorkerPool {
             shutdown: AtomicBool::new(false),
             time_limit,
             metrics,
+            runner,
+            started_workers: AtomicUsize::new(0),
+            alive_workers: AtomicUsize::new(0),
         })
     }
 
     /// Starts `n` worker threads and the watchdog.
     pub fn start(self: &Arc<Self>, n: usize) -> Vec<std::thread::JoinHandle<()>> {
         let mut threads = Vec::new();
+        self.started_workers.fetch_add(n, Ordering::SeqCst);
+        self.alive_workers.fetch_add(n, Ordering::SeqCst);
         for k in 0..n {
             let pool = Arc::clone(self);
             threads.push(
@@ -173,23 +298,37 @@ impl WorkerPool {
     /// A job was queued.
     pub fn notify(&self) {
         let (m, c) = &self.wake;
-        *m.lock().expect("wake lock") += 1;
+        *lock(m) += 1;
         c.notify_all();
     }
 
     pub fn stop(&self) {
         self.shutdown.store(true, Ordering::SeqCst);
-        for r in self.running.lock().expect("running lock").values() {
+        for r in lock(&self.running).values() {
             r.cancel.cancel();
         }
         self.notify();
     }
 
+    /// Workers started, alive and busy, and the age of the oldest running job.
+    pub fn health(&self) -> WorkerHealth {
+        let running = lock(&self.running);
+        WorkerHealth {
+            workers: self.started_workers.load(Ordering::SeqCst),
+            alive: self.alive_workers.load(Ordering::SeqCst),
+            busy: running.len(),
+            oldest_running_seconds: running
+                .values()
+                .map(|r| r.started.elapsed().as_secs_f64())
+                .reduce(f64::max),
+        }
+    }
+
     /// Stops a running job at its next check point; `false` if it is not running here.
     pub fn cancel_running(&self, id: &str) -> bool {
-        match self.running.lock().expect("running lock").get_mut(id) {
+        match lock(&self.running).get_mut(id) {
             Some(r) => {
-                r.reason.get_or_insert("cancelled");
+                r.reason.get_or_insert(StopReason::Cancelled);
                 r.cancel.cancel();
                 true
             }
@@ -198,25 +337,30 @@ impl WorkerPool {
     }
 
     pub fn running_count(&self) -> usize {
-        self.running.lock().expect("running lock").len()
+        lock(&self.running).len()
     }
 
     fn watchdog(&self) {
         while !self.shutdown.load(Ordering::SeqCst) {
-            for (id, r) in self.running.lock().expect("running lock").iter_mut() {
-                if r.started.elapsed() > self.time_limit && r.reason.is_none() {
-                    warn!(job = id.as_str(), "wall-time limit reached; stopping");
-                    r.reason = Some("time limit");
-                    r.cancel.cancel();
-                }
-                // A cancellation requested through another process's API (shared database).
-                if r.reason.is_none()
-                    && self
-                        .handle
+            let ids: Vec<String> = lock(&self.running).keys().cloned().collect();
+            // A cancellation requested through another process's API (shared database), read
+            // without holding the lock.
+            let requested: Vec<String> = ids
+                .into_iter()
+                .filter(|id| {
+                    self.handle
                         .block_on(self.store.cancel_requested(id))
                         .unwrap_or(false)
-                {
-                    r.reason = Some("cancelled");
+                })
+                .collect();
+            for (id, r) in lock(&self.running).iter_mut() {
+                if r.started.elapsed() > self.time_limit && r.reason.is_none() {
+                    warn!(job = id.as_str(), "wall-time limit reached; stopping");
+                    r.reason = Some(StopReason::TimeLimit);
+                    r.cancel.cancel();
+                }
+                if r.reason.is_none() && requested.contains(id) {
+                    r.reason = Some(StopReason::Cancelled);
                     r.cancel.cancel();
                 }
             }
@@ -225,13 +369,26 @@ impl WorkerPool {
     }
 
     fn worker_loop(&self) {
+        let _alive = AliveGuard(&self.alive_workers);
         while !self.shutdown.load(Ordering::SeqCst) {
-            let seen = *self.wake.0.lock().expect("wake lock");
+            let seen = *lock(&self.wake.0);
             match self.handle.block_on(self.store.claim()) {
-                Ok(Some(job)) => self.run(job),
+                Ok(Some(job)) => {
+                    // `run` catches the job's panics; this catches its own (storing), so that
+                    // nothing ends the worker.
+                    let id = job.id.clone();
+                    if let Err(p) = std::panic::catch_unwind(AssertUnwindSafe(|| self.run(job))) {
+                        error!(
+                            job = id.as_str(),
+                            "worker error: {}",
+                            panic_message(p.as_ref())
+                        );
+                        lock(&self.running).remove(&id);
+                    }
+                }
                 Ok(None) => {
                     let (m, c) = &self.wake;
-                    let guard = m.lock().expect("wake lock");
+                    let guard = lock(m);
                     if *guard == seen {
                         let _ = c.wait_timeout(guard, Duration::from_secs(1));
                     }
@@ -255,7 +412,7 @@ impl WorkerPool {
         info!("started");
         let cancel = Cancel::new();
         let started = Instant::now();
-        self.running.lock().expect("running lock").insert(
+        lock(&self.running).insert(
             job.id.clone(),
             Running {
                 cancel: cancel.clone(),
@@ -269,24 +426,8 @@ impl WorkerPool {
             started,
             last: Mutex::new(None),
         };
-        let outcome = match job.kind.as_str() {
-            "reach" => Self::run_reach(&job, &progress, &cancel),
-            _ => serde_json::from_str::<SynthesisProblem>(&job.problem)
-                .map_err(|e| JobError::Failed(format!("stored problem: {e}")))
-                .and_then(|p| {
-                    let hooks = Hooks {
-                        progress: &progress,
-                        cancel: &cancel,
-                    };
-                    Ok(Outcome::Primitive(Box::new(synthesize_with(&p, hooks)?)))
-                }),
-        };
-        let reason = self
-            .running
-            .lock()
-            .expect("running lock")
-            .remove(&job.id)
-            .and_then(|r| r.reason);
+        let outcome = catching_panics(|| (self.runner)(&job, &progress, &cancel));
+        let reason = lock(&self.running).remove(&job.id).and_then(|r| r.reason);
         let seconds = started.elapsed().as_secs_f64();
         let outcome = outcome.and_then(|o| match o {
             Outcome::Reach(r) => reach_rows(&r)
@@ -295,6 +436,22 @@ impl WorkerPool {
             other => Ok((other, Vec::new())),
         });
         let stored = match outcome {
+            Ok((Outcome::Primitive(doc), _)) if !doc.checks.valid => {
+                // Never stored as a primitive: the job fails with the checks and margins.
+                self.metrics.observe_job("failed", started.elapsed());
+                let message = format!(
+                    "the controller failed its checks ({}); no primitive was stored",
+                    doc.checks.failures()
+                );
+                info!(seconds, csize = doc.metrics.csize, "failed: {message}");
+                let checks = serde_json::to_string(&doc.checks).expect("checks serialize");
+                self.handle.block_on(self.store.finish_without_primitive(
+                    &job.id,
+                    JobStatus::Failed,
+                    Some(&message),
+                    Some(&checks),
+                ))
+            }
             Ok((Outcome::Primitive(doc), _)) => {
                 let primitive_id = new_id("p");
                 self.metrics.observe_job("succeeded", started.elapsed());
@@ -323,28 +480,32 @@ impl WorkerPool {
                         .finish_with_reach_result(&job.id, &stats, &options, &rows),
                 )
             }
-            Err(JobError::Cancelled) if self.shutdown.load(Ordering::SeqCst) => {
-                // Left `running`: re-queued by the recovery at the next start.
-                info!(seconds, "interrupted by shutdown");
-                Ok(())
+            Err(JobError::Cancelled)
+                if reason.is_none() && self.shutdown.load(Ordering::SeqCst) =>
+            {
+                // Handed back to the queue without counting the attempt.
+                info!(seconds, "interrupted by shutdown; queued again");
+                self.handle
+                    .block_on(self.store.requeue_interrupted(&job.id))
             }
             Err(JobError::Cancelled) => {
                 let (status, error) = match reason {
-                    Some("time limit") => (
-                        "failed",
+                    Some(StopReason::TimeLimit) => (
+                        JobStatus::Failed,
                         Some(format!(
-                            "wall-time limit of {} s reached",
+                            "the wall-time limit of {} s was reached",
                             self.time_limit.as_secs_f64()
                         )),
                     ),
-                    _ => ("cancelled", None),
+                    _ => (JobStatus::Cancelled, None),
                 };
-                self.metrics.observe_job(status, started.elapsed());
-                info!(seconds, status, "stopped");
+                self.metrics.observe_job(status.as_str(), started.elapsed());
+                info!(seconds, status = status.as_str(), "stopped");
                 self.handle.block_on(self.store.finish_without_primitive(
                     &job.id,
                     status,
                     error.as_deref(),
+                    None,
                 ))
             }
             Err(JobError::Failed(e)) => {
@@ -352,43 +513,15 @@ impl WorkerPool {
                 info!(seconds, "failed: {e}");
                 self.handle.block_on(self.store.finish_without_primitive(
                     &job.id,
-                    "failed",
+                    JobStatus::Failed,
                     Some(&e),
+                    None,
                 ))
             }
         };
         if let Err(e) = stored {
             error!("storing the result failed: {e}");
         }
-    }
-
-    /// A reachability job: progress "reach", step k of steps (stored at most every
-    /// [`PROGRESS_INTERVAL`]); the cancellation token is polled before every step.
-    fn run_reach(
-        job: &ClaimedJob,
-        progress: &JobProgress,
-        cancel: &Cancel,
-    ) -> Result<Outcome, JobError> {
-        let p: ReachProblem = serde_json::from_str(&job.problem)
-            .map_err(|e| JobError::Failed(format!("stored problem: {e}")))?;
-        let last = Mutex::new(None::<Instant>);
-        let monitor = |k: usize, steps: usize| {
-            let mut last = last.lock().expect("monitor lock");
-            if last.is_none_or(|t| t.elapsed() >= PROGRESS_INTERVAL) {
-                *last = Some(Instant::now());
-                progress.report(&ProgressReport {
-                    phase: "reach".into(),
-                    step: k,
-                    steps,
-                    iteration: None,
-                    cost: None,
-                    trust_region: None,
-                    feedback_trust_region: None,
-                });
-            }
-            cancel.is_cancelled()
-        };
-        Ok(Outcome::Reach(Box::new(reach_monitored(&p, &monitor)?)))
     }
 }
 
@@ -407,4 +540,73 @@ pub fn new_id(prefix: &str) -> String {
         k & 0xffff,
         rng.next_u64() as u32
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A job whose computation panics fails with an error saying so; the worker survives and
+    /// runs the next job; `/healthz`'s numbers see it alive.
+    #[test]
+    fn a_panicking_job_fails_and_the_worker_goes_on() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let store = rt.block_on(Store::in_memory()).unwrap();
+        for id in ["a", "b"] {
+            rt.block_on(store.insert_job(id, JobKind::Synthesis, None, &[], 0, "{}"))
+                .unwrap();
+        }
+        let runner: Arc<JobRunner> = Arc::new(|job: &ClaimedJob, _: &dyn Progress, _: &Cancel| {
+            if job.id == "a" {
+                panic!("injected failure in job a");
+            }
+            Err(JobError::Failed("job b ran".into()))
+        });
+        let pool = WorkerPool::with_runner(
+            store.clone(),
+            rt.handle().clone(),
+            Duration::from_secs(60),
+            Arc::default(),
+            runner,
+        );
+        let threads = pool.start(1);
+        let done = |id: &str| {
+            let start = Instant::now();
+            loop {
+                let j = rt.block_on(store.job(id)).unwrap().unwrap();
+                if j.status.is_final() {
+                    return j;
+                }
+                assert!(
+                    start.elapsed() < Duration::from_secs(20),
+                    "{id} stuck: {j:?}"
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        };
+        let a = done("a");
+        assert_eq!(a.status, JobStatus::Failed);
+        let message = a.error.unwrap();
+        assert!(
+            message.starts_with("internal error") && message.contains("injected failure in job a"),
+            "{message}"
+        );
+        let b = done("b");
+        assert_eq!(
+            (b.status, b.error.as_deref()),
+            (JobStatus::Failed, Some("job b ran"))
+        );
+        let h = pool.health();
+        assert_eq!((h.workers, h.alive, h.busy), (1, 1, 0));
+        assert_eq!(h.oldest_running_seconds, None);
+        pool.stop();
+        for t in threads {
+            t.join().unwrap();
+        }
+        assert_eq!(pool.health().alive, 0);
+    }
 }

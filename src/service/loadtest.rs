@@ -109,7 +109,14 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
     for k in 0..count {
         let job = format!("j-seed-{k}");
         store
-            .insert_job(&job, "synthesis", None, &[], -1000, &text)
+            .insert_job(
+                &job,
+                super::store::JobKind::Synthesis,
+                None,
+                &[],
+                -1000,
+                &text,
+            )
             .await
             .map_err(|e| e.to_string())?;
         let claimed = store.claim().await.map_err(|e| e.to_string())?;

@@ -16,6 +16,7 @@ use tracing::info;
 /// Runs the service until Ctrl-C / SIGTERM: opens the store, re-queues jobs of a dead process,
 /// starts the workers, serves the API. Prints `listening on ADDR` to stderr once bound.
 pub async fn serve(config: config::Config) -> Result<(), String> {
+    let _lock = store::DataDirLock::acquire(&config.data_dir)?;
     let store = store::Store::open(&config.data_dir)
         .await
         .map_err(|e| format!("database in {}: {e}", config.data_dir.display()))?;
@@ -37,7 +38,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
     let threads = pool.start(workers);
     let app = api::router(
         api::AppState {
-            store,
+            store: store.clone(),
             pool: Arc::clone(&pool),
             metrics,
             laws: Default::default(),
@@ -63,6 +64,11 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
         }
     })
     .await;
+    store
+        .close()
+        .await
+        .map_err(|e| format!("checkpoint of {}: {e}", config.data_dir.display()))?;
+    info!("stopped");
     Ok(())
 }
 

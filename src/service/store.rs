@@ -13,15 +13,80 @@ use crate::synth::problem::ControllerDocument;
 
 pub type StoreResult<T> = Result<T, sqlx::Error>;
 
-/// Job states.
-pub const STATUSES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
+/// What a job computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobKind {
+    /// A reach-avoid synthesis (api/problem.md); its result is a primitive.
+    Synthesis,
+    /// A reachability analysis (api/reach.md); its result is stored sets.
+    Reach,
+}
+
+impl JobKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::Synthesis => "synthesis",
+            JobKind::Reach => "reach",
+        }
+    }
+    /// The stored text; anything unknown (a newer schema) reads as a synthesis job.
+    fn from_stored(text: &str) -> JobKind {
+        match text {
+            "reach" => JobKind::Reach,
+            _ => JobKind::Synthesis,
+        }
+    }
+}
+
+/// Job states: `queued → running → succeeded | failed | cancelled` (a running job is queued
+/// again when its process stops).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub const ALL: [JobStatus; 5] = [
+        JobStatus::Queued,
+        JobStatus::Running,
+        JobStatus::Succeeded,
+        JobStatus::Failed,
+        JobStatus::Cancelled,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+    /// `queued`, `running`, … (the stored and answered names).
+    pub fn parse(text: &str) -> Option<JobStatus> {
+        JobStatus::ALL.into_iter().find(|s| s.as_str() == text)
+    }
+    /// Whether the job has ended.
+    pub fn is_final(self) -> bool {
+        matches!(
+            self,
+            JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled
+        )
+    }
+}
 
 /// A job as answered by the API.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobRecord {
     pub id: String,
-    pub kind: String,
-    pub status: String,
+    pub kind: JobKind,
+    pub status: JobStatus,
     pub name: Option<String>,
     pub tags: Vec<String>,
     pub priority: i64,
@@ -33,6 +98,10 @@ pub struct JobRecord {
     #[schema(value_type = Option<Object>)]
     pub progress: Option<serde_json::Value>,
     pub error: Option<String>,
+    /// A synthesis whose controller failed its checks: the checks with their margins
+    /// (api/controller.md `checks`).
+    #[schema(value_type = Option<Object>)]
+    pub checks: Option<serde_json::Value>,
     pub primitive_id: Option<String>,
     #[serde(skip)]
     pub seq: i64,
@@ -65,8 +134,7 @@ pub struct PrimitiveRecord {
 #[derive(Debug, Clone)]
 pub struct ClaimedJob {
     pub id: String,
-    /// "synthesis" or "reach".
-    pub kind: String,
+    pub kind: JobKind,
     pub problem: String,
     pub name: Option<String>,
     pub tags: Vec<String>,
@@ -83,6 +151,55 @@ pub struct StoredSet {
     pub t1: f64,
     pub set_json: String,
     pub hull_json: String,
+}
+
+/// Which primitives a listing returns; `None` fields do not filter.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PrimitiveFilter {
+    /// Built-in model name or `custom`.
+    pub model: Option<String>,
+    pub tag: Option<String>,
+    /// `gsc`, `pgsc`, `ipgsc`, `roc`, `iproc`.
+    pub algorithm: Option<String>,
+    pub valid: Option<bool>,
+    pub csize_min: Option<f64>,
+    pub csize_max: Option<f64>,
+    /// RFC 3339 UTC timestamps as stored (`created_at ≥ created_after`, `< created_before`).
+    pub created_after: Option<String>,
+    pub created_before: Option<String>,
+}
+
+/// The WHERE clause of [`PrimitiveFilter`], binds in the order of [`PrimitiveFilter::bind`].
+const PRIMITIVE_FILTER: &str = "seq > ? AND (? IS NULL OR model = ?) \
+     AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
+     AND (? IS NULL OR algorithm = ?) AND (? IS NULL OR valid = ?) \
+     AND (? IS NULL OR csize >= ?) AND (? IS NULL OR csize <= ?) \
+     AND (? IS NULL OR created_at >= ?) AND (? IS NULL OR created_at < ?)";
+
+type SqliteQuery<'q> = sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>;
+
+impl PrimitiveFilter {
+    /// Binds the cursor and the filter to a query over [`PRIMITIVE_FILTER`].
+    fn bind<'q>(&'q self, q: SqliteQuery<'q>, after_seq: i64) -> SqliteQuery<'q> {
+        let valid = self.valid.map(i64::from);
+        q.bind(after_seq)
+            .bind(self.model.as_deref())
+            .bind(self.model.as_deref())
+            .bind(self.tag.as_deref())
+            .bind(self.tag.as_deref())
+            .bind(self.algorithm.as_deref())
+            .bind(self.algorithm.as_deref())
+            .bind(valid)
+            .bind(valid)
+            .bind(self.csize_min)
+            .bind(self.csize_min)
+            .bind(self.csize_max)
+            .bind(self.csize_max)
+            .bind(self.created_after.as_deref())
+            .bind(self.created_after.as_deref())
+            .bind(self.created_before.as_deref())
+            .bind(self.created_before.as_deref())
+    }
 }
 
 #[derive(Clone)]
@@ -123,8 +240,8 @@ fn tags_of(text: &str) -> Vec<String> {
 fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
     JobRecord {
         id: r.get("id"),
-        kind: r.get("kind"),
-        status: r.get("status"),
+        kind: JobKind::from_stored(&r.get::<String, _>("kind")),
+        status: JobStatus::parse(&r.get::<String, _>("status")).unwrap_or(JobStatus::Failed),
         name: r.get("name"),
         tags: tags_of(&r.get::<String, _>("tags")),
         priority: r.get("priority"),
@@ -136,6 +253,9 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
             .get::<Option<String>, _>("progress")
             .and_then(|p| serde_json::from_str(&p).ok()),
         error: r.get("error"),
+        checks: r
+            .get::<Option<String>, _>("checks")
+            .and_then(|p| serde_json::from_str(&p).ok()),
         primitive_id: r.get("primitive_id"),
         seq: r.get("seq"),
     }
@@ -176,7 +296,7 @@ fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
 macro_rules! job_columns {
     () => {
         "id, seq, kind, status, name, tags, priority, created_at, started_at, finished_at, \
-         attempts, progress, error, primitive_id"
+         attempts, progress, error, checks, primitive_id"
     };
 }
 macro_rules! primitive_columns {
@@ -191,12 +311,17 @@ macro_rules! primitive_columns {
 /// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
 /// those `migrate!` gives, so stores created by either accept the other. A test checks this list
 /// against sqlx's own reading of the directory.
-const MIGRATIONS: [(i64, &str, &str); 2] = [
+const MIGRATIONS: [(i64, &str, &str); 3] = [
     (1, "init", include_str!("../../migrations/0001_init.sql")),
     (
         2,
         "reach results",
         include_str!("../../migrations/0002_reach_results.sql"),
+    ),
+    (
+        3,
+        "job checks",
+        include_str!("../../migrations/0003_job_checks.sql"),
     ),
 ];
 
@@ -219,8 +344,62 @@ fn migrator() -> sqlx::migrate::Migrator {
     )
 }
 
+/// Exclusive ownership of a data directory by one process: an OS lock on
+/// `dir/reachsynth.lock` (released when the process ends, also by `kill -9`), which holds the
+/// owner's process id.
+#[derive(Debug)]
+pub struct DataDirLock {
+    _file: std::fs::File,
+    pub path: std::path::PathBuf,
+}
+
+impl DataDirLock {
+    /// Takes the lock, or explains who holds it.
+    pub fn acquire(dir: &Path) -> Result<DataDirLock, String> {
+        use std::io::{Read, Seek, Write};
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create the data directory {}: {e}", dir.display()))?;
+        let path = dir.join("reachsynth.lock");
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| format!("cannot open the lock file {}: {e}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut owner = String::new();
+                let _ = file.read_to_string(&mut owner);
+                let owner = owner.trim();
+                return Err(format!(
+                    "the data directory {} is in use by another reachsynth process{} (lock file {}); \
+                     stop it or choose another --data-dir",
+                    dir.display(),
+                    if owner.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (pid {owner})")
+                    },
+                    path.display()
+                ));
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(format!("cannot lock {}: {e}", path.display()));
+            }
+        }
+        let _ = file.set_len(0);
+        let _ = file.rewind();
+        let _ = writeln!(file, "{}", std::process::id());
+        let _ = file.flush();
+        Ok(DataDirLock { _file: file, path })
+    }
+}
+
 impl Store {
-    /// Opens (creating if needed) `dir/reachsynth.db` and applies the migrations.
+    /// Opens (creating if needed) `dir/reachsynth.db`, refuses a database that fails SQLite's
+    /// `PRAGMA quick_check`, and applies the migrations.
     pub async fn open(dir: &Path) -> StoreResult<Store> {
         std::fs::create_dir_all(dir).map_err(sqlx::Error::Io)?;
         let options = SqliteConnectOptions::new()
@@ -229,7 +408,29 @@ impl Store {
             .journal_mode(SqliteJournalMode::Wal)
             .foreign_keys(true)
             .busy_timeout(std::time::Duration::from_secs(10));
-        Self::with_options(options, 4).await
+        let store = Self::with_options(options, 4).await?;
+        let report: Vec<String> = sqlx::query_scalar("PRAGMA quick_check")
+            .fetch_all(&store.pool)
+            .await?;
+        if report != ["ok"] {
+            return Err(sqlx::Error::Protocol(format!(
+                "the database {} is corrupt (PRAGMA quick_check: {}); restore a backup \
+                 (reachsynth backup) or move the file away",
+                dir.join("reachsynth.db").display(),
+                report.join("; ")
+            )));
+        }
+        Ok(store)
+    }
+
+    /// Writes the write-ahead log into the database file (so that `reachsynth.db` alone holds
+    /// everything) and closes the connections.
+    pub async fn close(&self) -> StoreResult<()> {
+        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
+            .execute(&self.pool)
+            .await?;
+        self.pool.close().await;
+        Ok(())
     }
 
     /// An in-memory store (one connection: each connection would get its own database).
@@ -251,7 +452,7 @@ impl Store {
     pub async fn insert_job(
         &self,
         id: &str,
-        kind: &str,
+        kind: JobKind,
         name: Option<&str>,
         tags: &[String],
         priority: i64,
@@ -265,7 +466,7 @@ impl Store {
             job_columns!()
         ))
         .bind(id)
-        .bind(kind)
+        .bind(kind.as_str())
         .bind(name)
         .bind(serde_json::to_string(tags).unwrap_or_else(|_| "[]".into()))
         .bind(priority)
@@ -291,7 +492,7 @@ impl Store {
     /// Jobs in submission order after the cursor `after_seq`, optionally of one status.
     pub async fn jobs(
         &self,
-        status: Option<&str>,
+        status: Option<JobStatus>,
         after_seq: i64,
         limit: i64,
     ) -> StoreResult<Vec<JobRecord>> {
@@ -301,18 +502,20 @@ impl Store {
             " FROM jobs WHERE seq > ? AND (? IS NULL OR status = ?) ORDER BY seq LIMIT ?"
         ))
         .bind(after_seq)
-        .bind(status)
-        .bind(status)
+        .bind(status.map(JobStatus::as_str))
+        .bind(status.map(JobStatus::as_str))
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
         Ok(rows.iter().map(job_from_row).collect())
     }
 
-    /// Atomically takes the highest-priority, oldest queued job and marks it running.
+    /// Atomically takes the highest-priority, oldest queued job and marks it running;
+    /// `started_at` keeps the first start, `attempts` counts the starts.
     pub async fn claim(&self) -> StoreResult<Option<ClaimedJob>> {
         let row = sqlx::query(
-            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1 \
+            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+             attempts = attempts + 1 \
              WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
                          ORDER BY priority DESC, seq LIMIT 1) \
              RETURNING id, kind, problem, name, tags, attempts",
@@ -322,7 +525,7 @@ impl Store {
         .await?;
         Ok(row.map(|r| ClaimedJob {
             id: r.get("id"),
-            kind: r.get("kind"),
+            kind: JobKind::from_stored(&r.get::<String, _>("kind")),
             problem: r.get("problem"),
             name: r.get("name"),
             tags: tags_of(&r.get::<String, _>("tags")),
@@ -339,18 +542,37 @@ impl Store {
         Ok(())
     }
 
-    /// Ends a running job as `failed` or `cancelled`.
+    /// Ends a running job as `failed` or `cancelled`, with an error and, for a controller that
+    /// failed its checks, the checks (JSON).
     pub async fn finish_without_primitive(
         &self,
         id: &str,
-        status: &str,
+        status: JobStatus,
         error: Option<&str>,
+        checks: Option<&str>,
     ) -> StoreResult<()> {
         sqlx::query(
-            "UPDATE jobs SET status = ?, error = ?, finished_at = ? WHERE id = ? AND status = 'running'",
+            "UPDATE jobs SET status = ?, error = ?, checks = ?, finished_at = ? \
+             WHERE id = ? AND status = 'running'",
         )
-        .bind(status)
+        .bind(status.as_str())
         .bind(error)
+        .bind(checks)
+        .bind(now_rfc3339())
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Hands a running job interrupted by a graceful shutdown back to the queue; the start does
+    /// not count as an attempt (`started_at` keeps the first start).
+    pub async fn requeue_interrupted(&self, id: &str) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
+             finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END, \
+             attempts = MAX(attempts - 1, 0), progress = NULL WHERE id = ? AND status = 'running'",
+        )
         .bind(now_rfc3339())
         .bind(id)
         .execute(&self.pool)
@@ -523,54 +745,45 @@ impl Store {
         Ok(row.map(|r| (primitive_from_row(&r), r.get("document"))))
     }
 
-    /// Primitives after the cursor, optionally of one model and carrying one tag.
+    /// Primitives after the cursor that pass `filter`, in `seq` order.
     pub async fn primitives(
         &self,
-        model: Option<&str>,
-        tag: Option<&str>,
+        filter: &PrimitiveFilter,
         after_seq: i64,
         limit: i64,
     ) -> StoreResult<Vec<PrimitiveRecord>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            primitive_columns!(),
-            " FROM primitives WHERE seq > ? AND (? IS NULL OR model = ?) \
-             AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
-             ORDER BY seq LIMIT ?"
-        ))
-        .bind(after_seq)
-        .bind(model)
-        .bind(model)
-        .bind(tag)
-        .bind(tag)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let sql = format!(
+            concat!(
+                "SELECT ",
+                primitive_columns!(),
+                " FROM primitives WHERE {} ORDER BY seq LIMIT ?"
+            ),
+            PRIMITIVE_FILTER
+        );
+        let rows = filter
+            .bind(sqlx::query(sqlx::AssertSqlSafe(sql)), after_seq)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows.iter().map(primitive_from_row).collect())
     }
 
-    /// `(seq, id, initial_set JSON)` of the primitives after the cursor (filters as
-    /// [`Store::primitives`]): the slim scan behind `contains_state`.
+    /// `(seq, id, initial_set JSON)` of the primitives after the cursor that pass `filter`:
+    /// the slim scan behind `contains_state`.
     pub async fn initial_sets(
         &self,
-        model: Option<&str>,
-        tag: Option<&str>,
+        filter: &PrimitiveFilter,
         after_seq: i64,
         limit: i64,
     ) -> StoreResult<Vec<(i64, String, String)>> {
-        let rows = sqlx::query(
-            "SELECT seq, id, initial_set FROM primitives WHERE seq > ? AND (? IS NULL OR model = ?) \
-             AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
-             ORDER BY seq LIMIT ?",
-        )
-        .bind(after_seq)
-        .bind(model)
-        .bind(model)
-        .bind(tag)
-        .bind(tag)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let sql = format!(
+            "SELECT seq, id, initial_set FROM primitives WHERE {PRIMITIVE_FILTER} ORDER BY seq LIMIT ?"
+        );
+        let rows = filter
+            .bind(sqlx::query(sqlx::AssertSqlSafe(sql)), after_seq)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows
             .iter()
             .map(|r| (r.get("seq"), r.get("id"), r.get("initial_set")))
@@ -649,13 +862,20 @@ impl Store {
         Ok(())
     }
 
-    pub async fn count(&self, table: &str, status: Option<&str>) -> StoreResult<i64> {
-        let sql = match (table, status) {
-            ("jobs", Some(_)) => "SELECT COUNT(*) FROM jobs WHERE status = ?",
-            ("jobs", None) => "SELECT COUNT(*) FROM jobs WHERE ? IS NULL",
-            _ => "SELECT COUNT(*) FROM primitives WHERE ? IS NULL",
-        };
-        let row = sqlx::query(sql).bind(status).fetch_one(&self.pool).await?;
+    /// Jobs of one status (all jobs for `None`).
+    pub async fn count_jobs(&self, status: Option<JobStatus>) -> StoreResult<i64> {
+        let row = sqlx::query("SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR status = ?")
+            .bind(status.map(JobStatus::as_str))
+            .bind(status.map(JobStatus::as_str))
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(row.get(0))
+    }
+
+    pub async fn count_primitives(&self) -> StoreResult<i64> {
+        let row = sqlx::query("SELECT COUNT(*) FROM primitives")
+            .fetch_one(&self.pool)
+            .await?;
         Ok(row.get(0))
     }
 }
@@ -755,7 +975,7 @@ mod tests {
         };
         let embedded: Vec<_> = migrator().iter().map(key).collect();
         let expected: Vec<_> = from_dir.iter().map(key).collect();
-        assert_eq!(embedded.len(), 2);
+        assert_eq!(embedded.len(), 3);
         assert_eq!(embedded, expected);
     }
 
@@ -765,27 +985,34 @@ mod tests {
     fn claim_order_and_recovery_with_attempt_cap() {
         block_on(async {
             let s = Store::in_memory().await.unwrap();
-            s.insert_job("a", "synthesis", None, &[], 0, "{}")
+            s.insert_job("a", JobKind::Synthesis, None, &[], 0, "{}")
                 .await
                 .unwrap();
-            s.insert_job("b", "synthesis", Some("high"), &["x".into()], 5, "{}")
-                .await
-                .unwrap();
+            s.insert_job(
+                "b",
+                JobKind::Synthesis,
+                Some("high"),
+                &["x".into()],
+                5,
+                "{}",
+            )
+            .await
+            .unwrap();
             assert_eq!(s.claim().await.unwrap().unwrap().id, "b");
             assert_eq!(s.claim().await.unwrap().unwrap().id, "a");
             assert!(s.claim().await.unwrap().is_none());
             // Both were running when "the process died".
             assert_eq!(s.recover(2).await.unwrap(), (2, 0));
-            assert_eq!(s.job("a").await.unwrap().unwrap().status, "queued");
+            assert_eq!(s.job("a").await.unwrap().unwrap().status, JobStatus::Queued);
             let again = s.claim().await.unwrap().unwrap();
             assert_eq!((again.id.as_str(), again.attempts), ("b", 2));
             assert_eq!(s.recover(2).await.unwrap(), (0, 1));
             let b = s.job("b").await.unwrap().unwrap();
-            assert_eq!(b.status, "failed");
+            assert_eq!(b.status, JobStatus::Failed);
             assert!(b.error.unwrap().contains("2 times"));
             // Cancelling: a queued job is cancelled at once and never claimed.
             let a = s.cancel("a").await.unwrap().unwrap();
-            assert_eq!(a.status, "cancelled");
+            assert_eq!(a.status, JobStatus::Cancelled);
             assert!(s.claim().await.unwrap().is_none());
             assert!(s.cancel("nope").await.unwrap().is_none());
         });

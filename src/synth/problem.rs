@@ -235,6 +235,25 @@ impl Checks {
             valid,
         }
     }
+
+    /// The failed checks as a sentence fragment: `"the final set is missed by 0.0776"`, joined
+    /// by `"; "` (empty when all are satisfied). Margins are those of Prop. 4.6 (support
+    /// function excess over the constraint, `< 0` when violated).
+    pub fn failures(&self) -> String {
+        let mut out = Vec::new();
+        for (check, what) in [
+            (Some(&self.input), "the input set U"),
+            (self.state.as_ref(), "the state constraints X"),
+            (self.final_set.as_ref(), "the final set"),
+        ] {
+            if let Some(c) = check
+                && !c.satisfied
+            {
+                out.push(format!("{what} is missed by {:.6}", -c.margin));
+            }
+        }
+        out.join("; ")
+    }
 }
 
 /// One feedback step of a controller (spec §11.3).
@@ -379,7 +398,7 @@ fn field(field: &str, message: impl Into<String>) -> SynthError {
     }
 }
 
-fn as_polytope(name: &str, s: &Set) -> Result<HPolytope, SynthError> {
+pub(crate) fn as_polytope(name: &str, s: &Set) -> Result<HPolytope, SynthError> {
     match s {
         Set::Interval(b) => Ok(HPolytope::from_box(b)),
         Set::Zonotope(z) => HPolytope::from_zonotope(z).map_err(|e| field(name, e.to_string())),
