@@ -203,7 +203,35 @@ fn round_trip_submit_poll_fetch_control_sets() {
     assert_eq!(code, 200);
     let u = doc.control(0.3, &[1.5, 2.2], None).unwrap();
     assert!((answers[0]["u"][0].as_f64().unwrap() - u[0]).abs() < 1e-12);
-    assert!(answers[1]["error"].as_str().unwrap().contains("outside"));
+    // The certificate: x_step in feedback step 0's parallelotope ⟨(1.4, 2.4), 0.6·I⟩, so the
+    // margin is 1 − ‖(0.1, −0.2)/0.6‖∞ = 2/3.
+    assert_eq!(answers[0]["in_verified_set"], true);
+    assert_eq!(answers[0]["step"], 0);
+    assert!(
+        (answers[0]["margin"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-9,
+        "{answers}"
+    );
+    assert_eq!(answers[1]["error"]["field"], "t", "{answers}");
+    assert!(answers[1].get("u").is_none());
+    // Outside the certificate: an error naming the field, never an input (U = [−2, 2]). The
+    // last is a state in X̄(0) but not in the verified set of step 1, where t = 0.9 lies.
+    for (request, field) in [
+        (json!({"t": 0.1, "x_step": [100.0, 100.0]}), "x_step"),
+        (json!({"t": 0.1, "x_step": [1e308, 2.4]}), "x_step"),
+        (json!({"t": 0.1, "x_step": [1.4]}), "x_step"),
+        (json!({"t": -0.5, "x_step": [1.4, 2.4]}), "t"),
+        (json!({"t": "0.1", "x_step": [1.4, 2.4]}), "t"),
+        (json!({"t": 0.1, "x_step": [1.4, 2.4], "y": 1}), "y"),
+        (json!({"t": 0.9, "x_step": [1.4, 2.4]}), "x_step"),
+    ] {
+        let (code, e) = server.post(&format!("/v1/primitives/{pid}/control"), &request);
+        assert_eq!(code, 422, "{request}: {e}");
+        assert_eq!(e["error"]["field"], field, "{request}: {e}");
+        let (code, batch) =
+            server.post(&format!("/v1/primitives/{pid}/control"), &json!([request]));
+        assert_eq!(code, 200);
+        assert_eq!(batch[0]["error"]["field"], field, "{request}: {batch}");
+    }
     // Reachable sets in a window, projected.
     let (code, sets) = server.get(&format!(
         "/v1/primitives/{pid}/reachable-sets?from=0.2&to=0.3&dims=1"
@@ -217,7 +245,7 @@ fn round_trip_submit_poll_fetch_control_sets() {
         assert_eq!(s["set"]["center"].as_array().unwrap().len(), 1);
     }
     let (code, err) = server.get(&format!("/v1/primitives/{pid}/reachable-sets?dims=7"));
-    assert_eq!(code, 422);
+    assert_eq!(code, 400);
     assert_eq!(err["error"]["field"], "dims");
     let (code, metrics) = server.get("/metrics");
     assert_eq!(code, 200);
@@ -296,7 +324,7 @@ fn reach_jobs_round_trip_and_cancel() {
     let head = server.head("/healthz", "");
     assert!(head.contains("x-request-id: r-"), "{head}");
     let (code, e) = server.get(&format!("/v1/jobs/{id}/result?dims=2"));
-    assert_eq!(code, 422);
+    assert_eq!(code, 400);
     assert_eq!(e["error"]["field"], "dims");
     // A long run (10⁵ steps): progress while running, then cancelled; no result.
     let mut long = body.clone();
@@ -426,19 +454,29 @@ fn continuous_law_job(algorithm: &str, options: Value) -> Value {
         &format!("/v1/primitives/{prim_id}/control"),
         &json!([
             {"t": 80.0, "x_step": x_step, "x": [10.0, 10.0]},
-            {"t": 80.0, "x_step": x_step, "x": [10.1, 9.8]},
+            // A state near x_ff inside the verified set of t = 80 (factor norm ≈ 0.3).
+            {"t": 80.0, "x_step": x_step, "x": [10.02, 9.96]},
             {"t": 80.0, "x_step": x_step}
         ]),
     );
     assert_eq!(code, 200, "{answers}");
     let u0 = answers[0]["u"][0].as_f64().unwrap();
-    let u1 = answers[1]["u"][0].as_f64().unwrap();
-    let want = u0 + k1 * 0.1 + k2 * -0.2;
+    let u1 = answers[1]["u"][0]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{answers}"));
+    let want = u0 + k1 * 0.02 + k2 * -0.04;
     assert!((u1 - want).abs() < 1e-9, "{u1} vs {want}");
-    assert!(
-        answers[2]["error"].as_str().unwrap().starts_with("x:"),
-        "{answers}"
+    assert_eq!(answers[2]["error"]["field"], "x", "{answers}");
+    assert_eq!(answers[0]["in_verified_set"], true, "{answers}");
+    assert!(answers[0]["x_margin"].as_f64().unwrap() >= 0.0, "{answers}");
+    // A current state outside the verified set of its time gets no input: (10.1, 9.8) lies
+    // at factor norm ≈ 1.5 of the set at t = 80.
+    let (code, e) = server.post(
+        &format!("/v1/primitives/{prim_id}/control"),
+        &json!({"t": 80.0, "x_step": x_step, "x": [10.1, 9.8]}),
     );
+    assert_eq!(code, 422, "{e}");
+    assert_eq!(e["error"]["field"], "x", "{e}");
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
     doc
@@ -597,7 +635,7 @@ fn bad_input_gets_field_naming_errors_and_stores_nothing() {
         ),
     }
     let (code, e) = server.get("/v1/jobs?status=bogus");
-    assert_eq!(code, 422);
+    assert_eq!(code, 400);
     assert_eq!(e["error"]["field"], "status");
     assert_eq!(server.get("/v1/jobs/j-nothing").0, 404);
     let (_, jobs) = server.get("/v1/jobs");
@@ -798,6 +836,199 @@ fn the_wall_time_limit_stops_a_job() {
         job["error"].as_str().unwrap().contains("wall-time limit"),
         "{job}"
     );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 29's first repro: a point initial set (one measured state) used to panic the worker
+/// and stall the queue. Now it succeeds, the primitive is valid, the law answers at that state
+/// and the next job runs; `/healthz` reports the worker alive.
+#[test]
+fn a_point_initial_set_is_an_ordinary_job() {
+    let dir = temp_dir("point");
+    let server = Server::start(&dir, 1);
+    let mut point = example("vanderpol_gsc.json");
+    point["initial_set"] = json!({"type": "interval", "lower": [1.4, 2.4], "upper": [1.4, 2.4]});
+    let mut flat = example("vanderpol_gsc.json");
+    flat["initial_set"] =
+        json!({"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.6, 0.0]]});
+    let ids: Vec<String> = [point, flat]
+        .iter()
+        .map(|p| {
+            let (code, job) = server.post("/v1/jobs", p);
+            assert_eq!(code, 202, "{job}");
+            job["id"].as_str().unwrap().to_string()
+        })
+        .collect();
+    for id in &ids {
+        let job = server.wait_for(
+            id,
+            |s| s != "queued" && s != "running",
+            Duration::from_secs(120),
+        );
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(job["attempts"], 1);
+    }
+    let (_, job) = server.get(&format!("/v1/jobs/{}", ids[0]));
+    let pid = job["primitive_id"].as_str().unwrap();
+    let (code, a) = server.post(
+        &format!("/v1/primitives/{pid}/control"),
+        &json!({"t": 0.0, "x_step": [1.4, 2.4]}),
+    );
+    assert_eq!(code, 200, "{a}");
+    let u = a["u"][0].as_f64().unwrap();
+    assert!((-2.0..=2.0).contains(&u), "{a}");
+    assert!((a["margin"].as_f64().unwrap() - 1.0).abs() < 1e-9, "{a}");
+    let (_, list) = server.get("/v1/primitives?contains_state=1.4,2.4");
+    assert_eq!(list["primitives"].as_array().unwrap().len(), 2, "{list}");
+    let (code, h) = server.get("/healthz");
+    assert_eq!(code, 200);
+    assert_eq!(h["status"], "ok");
+    assert_eq!(
+        (
+            h["workers"].as_u64(),
+            h["alive"].as_u64(),
+            h["busy"].as_u64()
+        ),
+        (Some(1), Some(1), Some(0)),
+        "{h}"
+    );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A controller that misses its final set is never a primitive: the job fails with the checks
+/// and their margins, nothing is listed or served; listing filters and their 400s.
+#[test]
+fn unverified_controllers_are_never_served() {
+    let dir = temp_dir("invalid");
+    let server = Server::start(&dir, 1);
+    let mut p = example("vanderpol_gsc.json");
+    let t = p["target"].clone();
+    p["final_set"] = json!({"type": "interval", "lower": t, "upper": t});
+    let (_, job) = server.post("/v1/jobs", &p);
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s != "queued" && s != "running",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "failed", "{job}");
+    assert!(job["primitive_id"].is_null());
+    let error = job["error"].as_str().unwrap();
+    assert!(
+        error.contains("failed its checks") && error.contains("final set is missed by"),
+        "{error}"
+    );
+    assert_eq!(job["checks"]["valid"], false, "{job}");
+    assert!(
+        job["checks"]["final_set"]["margin"].as_f64().unwrap() < 0.0,
+        "{job}"
+    );
+    for q in ["", "?valid=false", "?valid=any", "?contains_state=1.4,2.4"] {
+        let (code, list) = server.get(&format!("/v1/primitives{q}"));
+        assert_eq!(code, 200);
+        assert!(
+            list["primitives"].as_array().unwrap().is_empty(),
+            "{q}: {list}"
+        );
+    }
+    // A valid one, then the filters.
+    let (_, job) = server.post("/v1/jobs", &example("vanderpol_gsc.json"));
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s != "queued" && s != "running",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let count = |q: &str| {
+        let (code, list) = server.get(&format!("/v1/primitives?{q}"));
+        assert_eq!(code, 200, "{q}: {list}");
+        list["primitives"].as_array().unwrap().len()
+    };
+    assert_eq!(count("algorithm=gsc"), 1);
+    assert_eq!(count("algorithm=pgsc"), 0);
+    assert_eq!(count("csize_min=1.0&csize_max=1.3"), 1); // csize 1.2063
+    assert_eq!(count("csize_max=1.0"), 0);
+    assert_eq!(count("created_after=2000-01-01"), 1);
+    assert_eq!(count("created_before=2000-01-01T00:00:00Z"), 0);
+    assert_eq!(count("valid=false"), 0);
+    for (q, field) in [
+        ("bogus=1", "bogus"),
+        ("valid=maybe", "valid"),
+        ("algorithm=bogus", "algorithm"),
+        ("model=bogus", "model"),
+        ("csize_min=abc", "csize_min"),
+        ("csize_min=2&csize_max=1", "csize_min"),
+        ("created_after=yesterday", "created_after"),
+        ("contains_state=1,x", "contains_state"),
+        ("limit=0", "limit"),
+    ] {
+        let (code, e) = server.get(&format!("/v1/primitives?{q}"));
+        assert_eq!(code, 400, "{q}: {e}");
+        assert_eq!(e["error"]["field"], field, "{q}: {e}");
+    }
+    let (code, e) = server.get("/v1/jobs?stat=queued");
+    assert_eq!(
+        (code, e["error"]["field"].as_str()),
+        (400, Some("stat")),
+        "{e}"
+    );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// One process per data directory; a graceful stop (SIGTERM) hands the running job back
+/// without counting the attempt, and the restarted service runs it with its first
+/// `started_at`.
+#[test]
+fn one_owner_per_data_directory_and_graceful_restarts_keep_attempts() {
+    let dir = temp_dir("owner");
+    let mut server = Server::start(&dir, 1);
+    // A second server on the same directory refuses to start, naming it and the owner.
+    let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&dir.display().to_string())
+            && stderr.contains(&format!("pid {}", server.child.id())),
+        "{stderr}"
+    );
+    // A long reachability run (10⁵ steps), stopped gracefully three times while it runs.
+    let mut long = reach_example("vanderpol_lin.json");
+    long["kind"] = json!("reach");
+    long["options"]["time_step"] = json!(1e-5);
+    let (_, job) = server.post("/v1/jobs", &long);
+    let id = job["id"].as_str().unwrap().to_string();
+    let running = server.wait_for(&id, |s| s == "running", Duration::from_secs(30));
+    let started_at = running["started_at"].clone();
+    assert!(started_at.is_string(), "{running}");
+    for _ in 0..3 {
+        let pid = server.child.id().to_string();
+        assert!(
+            Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+        assert!(server.child.wait().unwrap().success());
+        drop(server);
+        server = Server::start(&dir, 1);
+        let job = server.wait_for(&id, |s| s == "running", Duration::from_secs(30));
+        assert_eq!(job["attempts"], 1, "{job}");
+        assert_eq!(job["started_at"], started_at, "{job}");
+    }
+    let (code, _) = server.request("DELETE", &format!("/v1/jobs/{id}"), None);
+    assert_eq!(code, 200);
+    let job = server.wait_for(&id, |s| s != "running", Duration::from_secs(30));
+    assert_eq!(job["status"], "cancelled", "{job}");
+    assert_eq!(job["attempts"], 1, "{job}");
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -171,7 +171,7 @@ fn control_streams_answers_and_verify_finds_no_violation() {
     let p: Vec<f64> = serde_json::from_value(step["parameters"][1][0].clone()).unwrap();
     let want = p[0] + p[1] * 0.5 - p[2] * 0.25;
     let request = format!(
-        "{{\"t\": 0.07, \"x_step\": [{}, {}], \"x\": [0, 0]}}\n[{{\"t\": -3, \"x_step\": [0, 0]}}]\n{{\"t\": 0.1}}\n",
+        "{{\"t\": 0.07, \"x_step\": [{}, {}], \"x\": [0, 0]}}\n[{{\"t\": -3, \"x_step\": [0, 0]}}]\n{{\"t\": 0.1}}\n{{\"t\": 0.1, \"x_step\": [100, 100]}}\n",
         x_step[0], x_step[1]
     );
     let (code, out, err) = run(&["control", doc_path.to_str().unwrap()], &request);
@@ -180,14 +180,32 @@ fn control_streams_answers_and_verify_finds_no_violation() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 3);
+    assert_eq!(lines.len(), 4);
     assert!(
         (lines[0]["u"][0].as_f64().unwrap() - want).abs() < 1e-12,
         "{}",
         lines[0]
     );
-    assert!(lines[1][0]["error"].as_str().unwrap().contains("outside"));
-    assert!(lines[2]["error"].as_str().unwrap().contains("x_step"));
+    // β = (0.5, −0.25): margin 1 − ‖β‖∞ = 0.5.
+    assert!(
+        (lines[0]["margin"].as_f64().unwrap() - 0.5).abs() < 1e-9,
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines[0]["in_verified_set"], true);
+    assert_eq!(lines[1][0]["error"]["field"], "t", "{}", lines[1]);
+    assert_eq!(lines[2]["error"]["field"], "x_step", "{}", lines[2]);
+    // Far outside X̄(0): no input (it used to answer thousands with U = [−2, 2]).
+    assert_eq!(lines[3]["error"]["field"], "x_step", "{}", lines[3]);
+    assert!(lines[3].get("u").is_none());
+    // A document whose checks failed is not served.
+    let mut invalid = doc.clone();
+    invalid["checks"]["valid"] = serde_json::json!(false);
+    let invalid_path = dir.join("invalid.json");
+    std::fs::write(&invalid_path, invalid.to_string()).unwrap();
+    let (code, _, err) = run(&["control", invalid_path.to_str().unwrap()], "");
+    assert_ne!(code, 0);
+    assert!(err.contains("failed its checks"), "{err}");
     // Closed-loop simulation against the verified sets.
     let (code, out, err) = run(
         &["verify", doc_path.to_str().unwrap(), "--samples", "200"],

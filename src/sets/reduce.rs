@@ -128,7 +128,7 @@ impl Zonotope {
         let mut r = abs_row_sums(self.generators());
         for (i, ri) in r.iter_mut().enumerate() {
             let floor = min_relative_radius * self.center()[i].abs().max(1.0);
-            if !(*ri >= floor) {
+            if *ri < floor {
                 *ri = floor;
             }
         }

@@ -243,8 +243,10 @@ impl CertifiedLaw {
                     .sum::<f64>()
                     .abs()
             })
+            // A NaN (∞ − ∞ for huge states) is outside, not skipped as `f64::max` would.
+            .map(|b| if b.is_nan() { f64::INFINITY } else { b })
             .fold(0.0, f64::max);
-        if !(factor <= 1.0 + FACTOR_TOL) {
+        if factor > 1.0 + FACTOR_TOL {
             return Err(ControlError::at(
                 "x_step",
                 format!(
@@ -319,6 +321,7 @@ impl CertifiedLaw {
                 Some(u) if u <= 1.0 => u,
                 _ => z.factor_norm_of(&x).unwrap_or(f64::INFINITY),
             };
+            let norm = if norm.is_nan() { f64::INFINITY } else { norm };
             best = Some(best.map_or(1.0 - norm, |b: f64| b.max(1.0 - norm)));
         }
         match best {
