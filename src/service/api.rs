@@ -366,12 +366,15 @@ async fn healthz(State(s): State<AppState>) -> Response {
     responses((status = 200, description = "Prometheus text format", body = String, content_type = "text/plain")))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     let mut out = String::from("# TYPE reachsynth_jobs gauge\n");
+    let mut queued = 0;
     for status in JobStatus::ALL {
         let n = s.store.count_jobs(Some(status)).await?;
+        if status == JobStatus::Queued {
+            queued = n;
+        }
         let status = status.as_str();
         out.push_str(&format!("reachsynth_jobs{{status=\"{status}\"}} {n}\n"));
     }
-    let queued = s.store.count_jobs(Some(JobStatus::Queued)).await?;
     out.push_str(&format!(
         "# TYPE reachsynth_queue_depth gauge\nreachsynth_queue_depth {queued}\n"
     ));
@@ -803,18 +806,19 @@ fn primitive_filter(q: &HashMap<String, String>) -> ApiResult<PrimitiveFilter> {
             ));
         }
     };
-    let algorithm = match q.get("algorithm") {
-        Some(a) if ["gsc", "pgsc", "ipgsc", "roc", "iproc"].contains(&a.as_str()) => {
-            Some(a.clone())
-        }
-        Some(_) => {
-            return Err(ApiError::bad_parameter(
-                "algorithm",
-                "one of gsc, pgsc, ipgsc, roc, iproc",
-            ));
-        }
-        None => None,
-    };
+    // The stored names are `SynthAlgorithm::name()`, its serde names.
+    let algorithm = q
+        .get("algorithm")
+        .map(|a| {
+            serde_json::from_value::<crate::synth::problem::SynthAlgorithm>(Value::String(
+                a.clone(),
+            ))
+            .map(|alg| alg.name().to_string())
+            .map_err(|_| {
+                ApiError::bad_parameter("algorithm", "one of gsc, pgsc, ipgsc, roc, iproc")
+            })
+        })
+        .transpose()?;
     if let Some(m) = q.get("model")
         && m != "custom"
         && !crate::dynamics::library::BUILTINS.contains(&m.as_str())
