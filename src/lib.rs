@@ -8,6 +8,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod dynamics;
+pub mod input;
 pub mod optim;
 pub mod planner;
 pub mod reach;

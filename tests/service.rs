@@ -329,6 +329,8 @@ fn reach_jobs_round_trip_and_cancel() {
     // A long run (10⁵ steps): progress while running, then cancelled; no result.
     let mut long = body.clone();
     long["options"]["time_step"] = json!(1e-5);
+    // Order 2: the result's estimated size stays under the per-job cap.
+    long["options"]["zonotope_order"] = json!(2);
     let (code, job) = server.post("/v1/jobs", &long);
     assert_eq!(code, 202, "{job}");
     let long_id = job["id"].as_str().unwrap().to_string();
@@ -597,7 +599,7 @@ fn bad_input_gets_field_naming_errors_and_stores_nothing() {
                 p["options"]["steps"] = json!(3);
                 p
             },
-            "steps",
+            "options.steps",
         ),
         (
             {
@@ -1003,6 +1005,7 @@ fn one_owner_per_data_directory_and_graceful_restarts_keep_attempts() {
     let mut long = reach_example("vanderpol_lin.json");
     long["kind"] = json!("reach");
     long["options"]["time_step"] = json!(1e-5);
+    long["options"]["zonotope_order"] = json!(2);
     let (_, job) = server.post("/v1/jobs", &long);
     let id = job["id"].as_str().unwrap().to_string();
     let running = server.wait_for(&id, |s| s == "running", Duration::from_secs(30));

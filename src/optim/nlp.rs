@@ -320,7 +320,7 @@ fn kkt(pt: &Point, lambda: &[f64], mu: &[f64], lo: &[f64], hi: &[f64]) -> KktRes
 }
 
 /// Dense BFGS matrices stay below 8 · 4000² B = 128 MB.
-const MAX_BFGS_VARS: usize = 4000;
+pub const MAX_BFGS_VARS: usize = 4000;
 /// Consecutive QP failures after which a solve gives up with [`NlpError::Qp`].
 pub const MAX_QP_FAILURES: usize = 3;
 

@@ -12,8 +12,8 @@ use crate::dynamics::{EvalError, ModelError};
 use crate::sets::SetError;
 
 pub use problem::{
-    Algorithm, ReachOptions, ReachPlan, ReachProblem, ReachResult, TimedSet, reach,
-    reach_monitored, validate,
+    Algorithm, ReachOptions, ReachPlan, ReachProblem, ReachResult, TIME_HORIZON_RANGE, TimedSet,
+    reach, reach_monitored, validate,
 };
 
 /// Errors of a reachability run; every message says which field or which step failed.

@@ -131,6 +131,11 @@ pub struct ReachResult {
     pub options: ReachOptions,
 }
 
+/// Horizons of reachability and synthesis problems, in the model's time units: below, steps
+/// underflow (`5e-324 / 8 = 0`); above, no dynamics of engineering interest stays finite and
+/// the exponential series of a step cannot converge.
+pub const TIME_HORIZON_RANGE: (f64, f64) = (1e-6, 1e6);
+
 /// Most steps of one run.
 pub const MAX_STEPS: usize = 1_000_000;
 
@@ -195,10 +200,14 @@ fn plan(problem: &ReachProblem, model: &dyn Model) -> Result<ReachPlan, ReachErr
         field: f.into(),
         message: m,
     };
-    if !(problem.time_horizon > 0.0 && problem.time_horizon.is_finite()) {
+    let (t_min, t_max) = TIME_HORIZON_RANGE;
+    if !(problem.time_horizon >= t_min && problem.time_horizon <= t_max) {
         return Err(field(
             "time_horizon",
-            format!("must be positive, got {}", problem.time_horizon),
+            format!(
+                "must be in [{t_min:e}, {t_max:e}] (model time units), got {}",
+                problem.time_horizon
+            ),
         ));
     }
     let dt = o.time_step.unwrap_or(problem.time_horizon / 100.0);

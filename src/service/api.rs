@@ -4,20 +4,19 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use axum::body::Bytes;
-use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
 use nalgebra::DVector;
 use serde_json::{Value, json};
 
+use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
 use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, StoredSet};
-use crate::reach::{ReachError, ReachProblem, validate as validate_reach};
 use crate::sets::Set;
 use crate::synth::certified::{CertifiedLaw, CertifiedLawError, ControlRequest};
-use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, prepare};
+use crate::synth::problem::ControllerDocument;
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -92,7 +91,11 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    fn new(status: StatusCode, field: Option<&str>, message: impl Into<String>) -> ApiError {
+    pub(crate) fn new(
+        status: StatusCode,
+        field: Option<&str>,
+        message: impl Into<String>,
+    ) -> ApiError {
         ApiError {
             status,
             field: field.map(str::to_string),
@@ -133,10 +136,6 @@ impl IntoResponse for ApiError {
 }
 
 type ApiResult<T> = Result<T, ApiError>;
-
-/// Most steps of a reachability job (`reachsynth reach` allows 10⁶; stored results are also
-/// bounded in bytes, `jobs::MAX_REACH_RESULT_BYTES`).
-pub const MAX_REACH_JOB_STEPS: usize = 100_000;
 
 /// Per-request span (method, route; the job handlers log the job id inside it) and latency
 /// histogram.
@@ -323,6 +322,7 @@ pub fn router(state: AppState, max_body_bytes: usize) -> Router {
     routes
         .route_layer(axum::middleware::from_fn_with_state(state.clone(), observe))
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
+        .route("/", axum::routing::get(index))
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,
@@ -330,8 +330,31 @@ pub fn router(state: AppState, max_body_bytes: usize) -> Router {
                 "no such route (see /v1/openapi.json)",
             )
         })
+        .method_not_allowed_fallback(|method: axum::http::Method| async move {
+            ApiError::new(
+                StatusCode::METHOD_NOT_ALLOWED,
+                None,
+                format!("this route does not take {method} (see /v1/openapi.json)"),
+            )
+        })
         .layer(DefaultBodyLimit::max(max_body_bytes))
         .with_state(state)
+}
+
+/// `GET /`: where to go from here.
+async fn index() -> Json<Value> {
+    Json(json!({
+        "service": "reachsynth",
+        "version": env!("CARGO_PKG_VERSION"),
+        "links": {
+            "documentation": "/docs",
+            "openapi": "/v1/openapi.json",
+            "jobs": "/v1/jobs",
+            "primitives": "/v1/primitives",
+            "health": "/healthz",
+            "metrics": "/metrics"
+        }
+    }))
 }
 
 /// `/healthz`: `status` and the workers' state.
@@ -390,112 +413,60 @@ async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
 }
 
-/// The field a serde error names (`unknown field `x``, `missing field `y``), if any.
-fn serde_field(message: &str) -> Option<String> {
-    let start = message.find('`')? + 1;
-    let end = start + message[start..].find('`')?;
-    Some(message[start..end].to_string())
-}
-
-fn parse_body(body: &Bytes) -> ApiResult<serde_json::Map<String, Value>> {
-    let v: Value = serde_json::from_slice(body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            Some("body"),
-            format!("invalid JSON: {e}"),
-        )
-    })?;
-    match v {
-        Value::Object(m) => Ok(m),
-        _ => Err(ApiError::new(
-            StatusCode::BAD_REQUEST,
-            Some("body"),
-            "expected a JSON object",
-        )),
+impl From<crate::input::InputError> for ApiError {
+    /// 400 for the body as a whole (not JSON, duplicate keys, not an object), 422 for a member.
+    fn from(e: crate::input::InputError) -> ApiError {
+        let status = if e.field == "body" {
+            StatusCode::BAD_REQUEST
+        } else {
+            StatusCode::UNPROCESSABLE_ENTITY
+        };
+        ApiError {
+            status,
+            field: Some(e.field),
+            message: e.message,
+        }
     }
 }
 
 /// `POST /v1/jobs`: a reach-avoid problem (api/problem.md) plus optional `name`, `tags`,
-/// `priority`; validated before it is stored; 202 with the job.
+/// `priority`, `kind`; checked completely before it is stored (`submission`); 202 with the job
+/// and its `Location`.
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
     request_body(content = Object, content_type = "application/json",
         description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`"),
     responses(
         (status = 202, description = "Stored and queued", body = JobView),
         (status = 400, description = "Not a JSON object", body = ErrorBody),
-        (status = 413, description = "Body larger than max_body_bytes"),
+        (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
+        (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
         (status = 422, description = "Invalid problem; `field` names it", body = ErrorBody)))]
-async fn submit_job(State(s): State<AppState>, body: Bytes) -> ApiResult<Response> {
-    let mut m = parse_body(&body)?;
-    let name = match m.remove("name") {
-        None | Some(Value::Null) => None,
-        Some(Value::String(n)) if n.len() <= 200 => Some(n),
-        Some(_) => return Err(ApiError::invalid("name", "a string of at most 200 bytes")),
-    };
-    let tags: Vec<String> = match m.remove("tags") {
-        None | Some(Value::Null) => Vec::new(),
-        Some(v) => serde_json::from_value::<Vec<String>>(v)
-            .ok()
-            .filter(|t| t.len() <= 32 && t.iter().all(|s| !s.is_empty() && s.len() <= 64))
-            .ok_or_else(|| {
-                ApiError::invalid(
-                    "tags",
-                    "an array of at most 32 non-empty strings (≤ 64 bytes)",
-                )
-            })?,
-    };
-    let priority = match m.remove("priority") {
-        None | Some(Value::Null) => 0,
-        Some(v) => v
-            .as_i64()
-            .filter(|p| (-1000..=1000).contains(p))
-            .ok_or_else(|| ApiError::invalid("priority", "an integer in -1000..=1000"))?,
-    };
-    let kind = match m.remove("kind") {
-        None => JobKind::Synthesis,
-        Some(Value::String(k)) if k == "synthesis" => JobKind::Synthesis,
-        Some(Value::String(k)) if k == "reach" => JobKind::Reach,
-        Some(_) => return Err(ApiError::invalid("kind", "\"synthesis\" or \"reach\"")),
-    };
-    let parse_error = |e: serde_json::Error| {
-        let msg = e.to_string();
-        ApiError::invalid(serde_field(&msg).as_deref().unwrap_or("problem"), msg)
-    };
-    let text = if kind == JobKind::Reach {
-        let problem: ReachProblem =
-            serde_json::from_value(Value::Object(m)).map_err(parse_error)?;
-        let plan = validate_reach(&problem).map_err(|e| match e {
-            ReachError::Field { field, message } => ApiError::invalid(&field, message),
-            ReachError::Model(e) => ApiError::invalid("model", e.to_string()),
-            other => ApiError::invalid("problem", other.to_string()),
-        })?;
-        if plan.steps > MAX_REACH_JOB_STEPS {
-            return Err(ApiError::invalid(
-                "options.time_step",
-                format!(
-                    "{} steps; reachability jobs take at most {MAX_REACH_JOB_STEPS}",
-                    plan.steps
-                ),
-            ));
-        }
-        serde_json::to_string(&problem).expect("problems serialize")
-    } else {
-        let problem: SynthesisProblem =
-            serde_json::from_value(Value::Object(m)).map_err(parse_error)?;
-        prepare(&problem).map_err(|e| match e {
-            SynthError::Field { field, message } => ApiError::invalid(&field, message),
-            other => ApiError::invalid("problem", other.to_string()),
-        })?;
-        serde_json::to_string(&problem).expect("problems serialize")
-    };
+async fn submit_job(State(s): State<AppState>, JsonBody(body): JsonBody) -> ApiResult<Response> {
+    // Off the runtime's threads: the dry run simulates the nominal trajectory.
+    let job = tokio::task::spawn_blocking(move || super::submission::parse_submission(&body))
+        .await
+        .map_err(|e| internal(format!("submission check: {e}")))??;
     let id = new_id("j");
-    let job = s
+    let record = s
         .store
-        .insert_job(&id, kind, name.as_deref(), &tags, priority, &text)
+        .insert_job(
+            &id,
+            job.kind,
+            job.name.as_deref(),
+            &job.tags,
+            job.priority,
+            &job.problem_json,
+        )
         .await?;
     s.pool.notify();
-    tracing::info!(job = id.as_str(), kind = kind.as_str(), "queued");
-    Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
+    tracing::info!(job = id.as_str(), kind = job.kind.as_str(), "queued");
+    let location = format!("/v1/jobs/{id}");
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(job_json(&record)),
+    )
+        .into_response())
 }
 
 fn job_json(job: &super::store::JobRecord) -> Value {
@@ -524,8 +495,8 @@ fn job_json(job: &super::store::JobRecord) -> Value {
         (status = 422, body = ErrorBody)))]
 async fn job_result(
     State(s): State<AppState>,
-    Path(id): Path<String>,
-    Query(q): Query<HashMap<String, String>>,
+    IdPath(id): IdPath,
+    QueryParams(q): QueryParams,
 ) -> ApiResult<Json<Value>> {
     let window = SetWindow::from_query(&q)?;
     let job = s
@@ -636,7 +607,7 @@ impl SetWindow {
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses((status = 200, body = JobView), (status = 404, body = ErrorBody)))]
-async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
     let job = s
         .store
         .job(&id)
@@ -672,7 +643,7 @@ fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
     responses((status = 200, body = JobList), (status = 422, body = ErrorBody)))]
 async fn list_jobs(
     State(s): State<AppState>,
-    Query(q): Query<HashMap<String, String>>,
+    QueryParams(q): QueryParams,
 ) -> ApiResult<Json<Value>> {
     known_parameters(&q, &["status", "limit", "cursor"])?;
     let status = match q.get("status") {
@@ -699,7 +670,7 @@ async fn list_jobs(
     params(("id" = String, Path, description = "Job id")),
     responses((status = 200, description = "The job after the request (a running job stops at its next check point)", body = JobView),
         (status = 404, body = ErrorBody)))]
-async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn cancel_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
     let job = s
         .store
         .cancel(&id)
@@ -884,7 +855,7 @@ const PRIMITIVE_PARAMETERS: [&str; 11] = [
     responses((status = 200, body = PrimitiveList), (status = 422, body = ErrorBody)))]
 async fn list_primitives(
     State(s): State<AppState>,
-    Query(q): Query<HashMap<String, String>>,
+    QueryParams(q): QueryParams,
 ) -> ApiResult<Json<Value>> {
     known_parameters(&q, &PRIMITIVE_PARAMETERS)?;
     let (cursor, limit) = cursor_and_limit(&q)?;
@@ -1017,7 +988,7 @@ async fn document_text(
 #[utoipa::path(get, path = "/v1/primitives/{id}", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
     responses((status = 200, body = PrimitiveView), (status = 404, body = ErrorBody)))]
-async fn get_primitive(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+async fn get_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Response> {
     let (meta, doc) = document_text(&s, &id).await?;
     let meta = serde_json::to_string(&meta).map_err(|e| internal(e.to_string()))?;
     // `{…meta, "document": doc}` without re-parsing the document.
@@ -1066,8 +1037,8 @@ async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<CertifiedLaw>> 
     responses((status = 200, body = ReachableSets), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn reachable_sets(
     State(s): State<AppState>,
-    Path(id): Path<String>,
-    Query(q): Query<HashMap<String, String>>,
+    IdPath(id): IdPath,
+    QueryParams(q): QueryParams,
 ) -> ApiResult<Json<Value>> {
     let window = SetWindow::from_query(&q)?;
     if s.store.primitive(&id).await?.is_none() {
@@ -1087,16 +1058,10 @@ async fn reachable_sets(
         (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
 async fn control(
     State(s): State<AppState>,
-    Path(id): Path<String>,
-    body: Bytes,
+    IdPath(id): IdPath,
+    JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
-    let request: Value = serde_json::from_slice(&body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            Some("body"),
-            format!("invalid JSON: {e}"),
-        )
-    })?;
+    let request: Value = crate::input::parse_value(&body)?;
     let law = controller_law(&s, &id).await?;
     let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
     let element = |r: &Value| -> Value {
@@ -1135,7 +1100,7 @@ async fn control(
 #[utoipa::path(get, path = "/v1/primitives/{id}/successors", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
     responses((status = 200, body = SuccessorList), (status = 404, body = ErrorBody)))]
-async fn successors(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn successors(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
     let (meta, doc) = s
         .store
         .primitive(&id)

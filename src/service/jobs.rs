@@ -20,6 +20,25 @@ use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, sy
 /// error naming the options that shrink it.
 pub const MAX_REACH_RESULT_BYTES: usize = 256 << 20;
 
+/// Bytes of one number in stored set JSON: shortest round-trip `f64` text (up to 24
+/// characters, typically 18–20 for computed values) and its separator.
+const BYTES_PER_NUMBER: f64 = 21.0;
+
+/// The stored size of a reachability result, estimated before it runs: `2·steps + 1` sets
+/// (time-interval and time-point) of `zonotope_order·n` generators each (reduction keeps them
+/// at that order, and reachable sets reach it within a few steps) plus their interval hulls;
+/// polynomial zonotopes (`poly`) carry exponents besides, counted as half as many numbers again.
+pub fn estimated_result_bytes(p: &ReachProblem, plan: &crate::reach::ReachPlan) -> f64 {
+    let n = plan.states as f64;
+    let generators = p.options.zonotope_order as f64 * n;
+    let mut numbers = n * (1.0 + generators) + 2.0 * n;
+    if plan.algorithm == crate::reach::Algorithm::Poly {
+        numbers *= 1.5;
+    }
+    let per_set = numbers * BYTES_PER_NUMBER + 64.0;
+    (2.0 * plan.steps as f64 + 1.0) * per_set
+}
+
 /// What a job produced.
 pub enum Outcome {
     Primitive(Box<ControllerDocument>),

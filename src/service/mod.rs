@@ -1,12 +1,14 @@
 //! The long-running service (`reachsynth serve`): HTTP/JSON API ([`api`]), worker pool
-//! ([`jobs`]), SQLite store ([`store`]), settings ([`config`]).
+//! ([`jobs`]), SQLite store ([`store`]), job bodies ([`submission`]), settings ([`config`]).
 
 pub mod api;
 pub mod config;
+pub mod http;
 pub mod jobs;
 pub mod loadtest;
 pub mod metrics;
 pub mod store;
+pub mod submission;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -52,7 +54,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     eprintln!("listening on {addr}");
     info!(%addr, workers, data_dir = %config.data_dir.display(), "serving");
-    axum::serve(listener, app)
+    axum::serve(http::JsonErrorListener(listener), app)
         .with_graceful_shutdown(shutdown_signal())
         .await
         .map_err(|e| e.to_string())?;

@@ -185,6 +185,29 @@ struct RawEllipsoid {
     shape: Vec<Vec<f64>>,
 }
 
+/// The set types of the format, as tagged in `"type"`.
+const TYPE_NAMES: [&str; 5] = [
+    "interval",
+    "zonotope",
+    "polyzonotope",
+    "hpolytope",
+    "ellipsoid",
+];
+
+/// The member of a set that a validation message of this module is about (`generators`,
+/// `lower[2]`, `version`), if the message is one: they read `<type>: <member> …`.
+pub fn json_member(message: &str) -> Option<&str> {
+    let message = message.strip_prefix("invalid set: ").unwrap_or(message);
+    let (ty, rest) = message.split_once(": ")?;
+    if !TYPE_NAMES.contains(&ty) {
+        return None;
+    }
+    let end = rest
+        .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '[' || c == ']'))
+        .unwrap_or(rest.len());
+    (end > 0).then(|| &rest[..end])
+}
+
 fn err(ty: &str, msg: impl std::fmt::Display) -> SetError {
     SetError::Invalid(format!("{ty}: {msg}"))
 }
@@ -310,9 +333,18 @@ impl TryFrom<RawSet> for Set {
                         ),
                     ));
                 }
+                if let Some(i) = (0..r.lower.len()).find(|&i| r.lower[i] > r.upper[i]) {
+                    return Err(err(
+                        ty,
+                        format!(
+                            "upper[{i}] is below lower[{i}] ({} < {})",
+                            r.upper[i], r.lower[i]
+                        ),
+                    ));
+                }
                 IntervalBox::from_slices(&r.lower, &r.upper)
                     .map(Set::Interval)
-                    .map_err(|e| in_field(ty, "lower/upper", e))
+                    .map_err(|e| in_field(ty, "lower", e))
             }
             RawSet::Zonotope(r) => {
                 let ty = "zonotope";

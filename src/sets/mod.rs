@@ -29,7 +29,7 @@ pub use ellipsoid::Ellipsoid;
 pub use hpolytope::HPolytope;
 pub use interval::{Interval, IntervalError, IntervalMatrix};
 pub use interval_box::IntervalBox;
-pub use json::Set;
+pub use json::{Set, json_member};
 pub use polyzonotope::PolyZonotope;
 pub use reduce::ReductionMethod;
 pub use zonotope::Zonotope;

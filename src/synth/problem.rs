@@ -547,8 +547,12 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if p.target.len() != nx || p.target.iter().any(|v| !v.is_finite()) {
         return Err(field("target", format!("needs {nx} finite entries")));
     }
-    if !(p.time_horizon > 0.0 && p.time_horizon.is_finite()) {
-        return Err(field("time_horizon", "must be positive"));
+    let (t_min, t_max) = crate::reach::TIME_HORIZON_RANGE;
+    if !(p.time_horizon >= t_min && p.time_horizon <= t_max) {
+        return Err(field(
+            "time_horizon",
+            format!("must be in [{t_min:e}, {t_max:e}] (model time units)"),
+        ));
     }
     if p.steps == 0 || p.steps > 1000 {
         return Err(field("steps", "must be in 1..=1000"));
@@ -562,6 +566,78 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     }
     if p.substeps == 0 || p.substeps > 1000 {
         return Err(field("substeps", "must be in 1..=1000"));
+    }
+    // The reference trajectory (5.2) has one shooting interval per substep, with n_x + n_u
+    // variables each, solved with a dense BFGS Hessian.
+    let intervals = p.steps * p.substeps;
+    if intervals > MAX_SUBSTEPS {
+        return Err(field(
+            "substeps",
+            format!("steps·substeps = {intervals}; at most {MAX_SUBSTEPS} substeps in all"),
+        ));
+    }
+    let reference_variables = intervals * (nx + nu);
+    if reference_variables > crate::optim::nlp::MAX_BFGS_VARS {
+        return Err(field(
+            "substeps",
+            format!(
+                "the reference trajectory would have steps·substeps·(n_x + n_u) = \
+                 {reference_variables} variables; its solver takes at most {}: fewer steps or \
+                 substeps",
+                crate::optim::nlp::MAX_BFGS_VARS
+            ),
+        ));
+    }
+    let vector = |name: &str, v: &Option<Vec<f64>>, len: usize, positive: bool| {
+        let Some(v) = v else { return Ok(()) };
+        if v.len() < len {
+            return Err(field(name, format!("needs {len} entries, got {}", v.len())));
+        }
+        match v
+            .iter()
+            .position(|x| !(x.is_finite() && (*x > 0.0 || !positive && *x >= 0.0)))
+        {
+            Some(i) if positive => Err(field(
+                &format!("{name}[{i}]"),
+                "must be positive and finite",
+            )),
+            Some(i) => Err(field(
+                &format!("{name}[{i}]"),
+                "must be non-negative and finite",
+            )),
+            None => Ok(()),
+        }
+    };
+    vector("options.q_ref", &p.options.q_ref, nx, false)?;
+    vector("options.r_ref", &p.options.r_ref, nu, true)?;
+    for (name, v, len) in [
+        ("options.q_ref", &p.options.q_ref, nx),
+        ("options.r_ref", &p.options.r_ref, nu),
+    ] {
+        if v.as_ref().is_some_and(|v| v.len() != len) {
+            return Err(field(name, format!("needs exactly {len} entries")));
+        }
+    }
+    vector(
+        "options.weights",
+        &p.options.weights,
+        p.options.horizon.min(p.steps),
+        false,
+    )?;
+    if !p.options.zeta.is_finite() || p.options.zeta < 0.0 {
+        return Err(field("options.zeta", "must be non-negative and finite"));
+    }
+    if let Some(w) = &w
+        && w.dim() != spec.disturbances.len()
+    {
+        return Err(field(
+            "disturbance_set",
+            format!(
+                "dimension {} ≠ {} disturbances",
+                w.dim(),
+                spec.disturbances.len()
+            ),
+        ));
     }
     let o = &p.options;
     match p.algorithm {
@@ -824,6 +900,82 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         state_set: x_set,
         final_set: xf_set,
     })
+}
+
+/// Most substeps (steps · substeps) of a problem.
+pub const MAX_SUBSTEPS: usize = 10_000;
+
+/// Most integration steps of [`dry_run`]'s nominal simulation; a longer one is inconclusive
+/// and accepted.
+const DRY_RUN_SIMULATION_STEPS: usize = 100_000;
+
+/// What the worker does first, without the optimization: builds the algorithm's set-up (model
+/// compilation, the extended model of `lin` closed loops) and simulates the nominal trajectory
+/// its reference-trajectory solver starts from (x(0) the centre of the initial set, u and w the
+/// centres of their sets' boxes). A problem that fails here would fail in the worker; the
+/// error names the field to change.
+pub fn dry_run(prepared: &PreparedProblem) -> Result<(), SynthError> {
+    let p = &prepared.problem;
+    let (options, factors) = match &prepared.algorithm {
+        Prepared::Gsc(go) => (
+            go,
+            match go.closed_loop {
+                ClosedLoopMethod::Lin => p.initial_set.dim(),
+                ClosedLoopMethod::Poly => 0,
+            },
+        ),
+        Prepared::Pgsc(po) => (&po.gsc, 0),
+        Prepared::Ipgsc(io) => (&io.pgsc.gsc, 0),
+        Prepared::Roc(ro) => (&ro.gsc, 0),
+        Prepared::Iproc(io) => (&io.pgsc.gsc, 0),
+    };
+    super::gsc::Setup::new(p, options, factors).map_err(|e| {
+        let message = e.to_string();
+        let message = message
+            .strip_prefix("invalid problem: ")
+            .unwrap_or(&message);
+        match message.split_once(": ") {
+            Some((name, rest)) if ["model", "input_set", "disturbance_set"].contains(&name) => {
+                field(name, rest)
+            }
+            _ => field("body", message),
+        }
+    })?;
+    let model = ExprModel::from_spec(p.model.clone()).map_err(|e| field("model", e.to_string()))?;
+    let u = p
+        .input_set
+        .interval_hull()
+        .map_err(|e| field("input_set", e.to_string()))?;
+    let u0 = ((u.lower() + u.upper()) * 0.5).as_slice().to_vec();
+    let w0 = p.disturbance_set.as_ref().map_or_else(
+        || vec![0.0; p.model.disturbances.len()],
+        |w| w.center().as_slice().to_vec(),
+    );
+    let settings = IntegratorSettings {
+        max_steps: DRY_RUN_SIMULATION_STEPS,
+        ..IntegratorSettings::default()
+    };
+    let run = crate::dynamics::simulate(
+        &model,
+        p.initial_set.center().as_slice(),
+        &PiecewiseConstant::constant(0.0, u0),
+        &PiecewiseConstant::constant(0.0, w0),
+        0.0,
+        p.time_horizon,
+        &settings,
+    );
+    use crate::dynamics::SimError;
+    match run {
+        Ok(_) | Err(SimError::TooManySteps(_)) | Err(SimError::Invalid(_)) => Ok(()),
+        Err(SimError::Eval { t, .. }) | Err(SimError::StepUnderflow { t }) => Err(field(
+            "time_horizon",
+            format!(
+                "the nominal trajectory (from the centre of initial_set, u and w at the centres \
+                 of their sets) leaves the domain of the dynamics at t = {t:.6e}, before the \
+                 horizon; a shorter time_horizon or other sets are needed"
+            ),
+        )),
+    }
 }
 
 /// ROC's default Ũ = 0.9 U (AROC's default tightening).

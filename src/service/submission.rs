@@ -1,0 +1,143 @@
+//! `POST /v1/jobs` bodies: a problem (api/problem.md or api/reach.md) plus the job's `name`,
+//! `tags`, `priority` and `kind`, checked completely before anything is stored. Everything that
+//! can fail from the problem alone fails here, with the JSON path of the member to change: the
+//! same preparation the worker runs ([`crate::synth::problem::prepare`],
+//! [`crate::reach::validate`]) plus the size of a reachability result.
+
+use serde_json::{Map, Value};
+
+use super::store::JobKind;
+use crate::input::{InputError, from_value, parse_object};
+use crate::reach::{ReachError, ReachProblem, validate as validate_reach};
+use crate::synth::problem::{SynthError, SynthesisProblem, dry_run, prepare};
+
+/// Most steps of a reachability job (`reachsynth reach` allows 10⁶; results are also bounded
+/// in bytes, [`super::jobs::MAX_REACH_RESULT_BYTES`]).
+pub const MAX_REACH_JOB_STEPS: usize = 100_000;
+
+/// Longest job name in bytes.
+pub const MAX_NAME_BYTES: usize = 200;
+/// Most tags of a job, and longest tag in bytes.
+pub const MAX_TAGS: usize = 32;
+pub const MAX_TAG_BYTES: usize = 64;
+/// Job priorities: higher runs first.
+pub const PRIORITIES: std::ops::RangeInclusive<i64> = -1000..=1000;
+
+/// The keys a job body adds to a problem.
+pub const ENVELOPE_KEYS: [&str; 4] = ["name", "tags", "priority", "kind"];
+
+/// A checked submission, ready to store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobSubmission {
+    pub kind: JobKind,
+    pub name: Option<String>,
+    pub tags: Vec<String>,
+    pub priority: i64,
+    /// The problem as stored (canonical JSON, defaults not filled in).
+    pub problem_json: String,
+}
+
+/// Parses and checks a job body; the error's `field` is a JSON path (`body` for the text).
+pub fn parse_submission(body: &[u8]) -> Result<JobSubmission, InputError> {
+    let mut m = parse_object(body)?;
+    let name = match m.remove("name") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(n)) if n.len() <= MAX_NAME_BYTES => Some(n),
+        Some(_) => {
+            return Err(InputError::new(
+                "name",
+                format!("must be a string of at most {MAX_NAME_BYTES} bytes"),
+            ));
+        }
+    };
+    let tags = match m.remove("tags") {
+        None | Some(Value::Null) => Vec::new(),
+        Some(v) => serde_json::from_value::<Vec<String>>(v)
+            .ok()
+            .filter(|t| {
+                t.len() <= MAX_TAGS && t.iter().all(|s| !s.is_empty() && s.len() <= MAX_TAG_BYTES)
+            })
+            .ok_or_else(|| {
+                InputError::new(
+                    "tags",
+                    format!(
+                        "must be an array of at most {MAX_TAGS} non-empty strings of at most \
+                         {MAX_TAG_BYTES} bytes"
+                    ),
+                )
+            })?,
+    };
+    let priority = match m.remove("priority") {
+        None | Some(Value::Null) => 0,
+        Some(v) => v
+            .as_i64()
+            .filter(|p| PRIORITIES.contains(p))
+            .ok_or_else(|| InputError::new("priority", "must be an integer in -1000..=1000"))?,
+    };
+    let kind = match m.remove("kind") {
+        None | Some(Value::Null) => JobKind::Synthesis,
+        Some(Value::String(k)) if k == "synthesis" => JobKind::Synthesis,
+        Some(Value::String(k)) if k == "reach" => JobKind::Reach,
+        Some(_) => {
+            return Err(InputError::new(
+                "kind",
+                "must be \"synthesis\" (the default) or \"reach\"",
+            ));
+        }
+    };
+    let problem_json = match kind {
+        JobKind::Synthesis => check_synthesis(m)?,
+        JobKind::Reach => check_reach(m)?,
+    };
+    Ok(JobSubmission {
+        kind,
+        name,
+        tags,
+        priority,
+        problem_json,
+    })
+}
+
+fn check_synthesis(m: Map<String, Value>) -> Result<String, InputError> {
+    let problem: SynthesisProblem = from_value(Value::Object(m), "")?;
+    prepare(&problem)
+        .and_then(|prepared| dry_run(&prepared))
+        .map_err(|e| match e {
+            SynthError::Field { field, message } => InputError::new(field, message),
+            // `prepare` and `dry_run` name a field for everything they reject; a fallback.
+            other => InputError::new("body", other.to_string()),
+        })?;
+    Ok(serde_json::to_string(&problem).expect("problems serialize"))
+}
+
+fn check_reach(m: Map<String, Value>) -> Result<String, InputError> {
+    let problem: ReachProblem = from_value(Value::Object(m), "")?;
+    let plan = validate_reach(&problem).map_err(|e| match e {
+        ReachError::Field { field, message } => InputError::new(field, message),
+        ReachError::Model(e) => InputError::new("model", e.to_string()),
+        other => InputError::new("body", other.to_string()),
+    })?;
+    if plan.steps > MAX_REACH_JOB_STEPS {
+        return Err(InputError::new(
+            "options.time_step",
+            format!(
+                "gives {} steps; reachability jobs take at most {MAX_REACH_JOB_STEPS} \
+                 (a larger time_step or a shorter time_horizon)",
+                plan.steps
+            ),
+        ));
+    }
+    let bytes = super::jobs::estimated_result_bytes(&problem, &plan);
+    if bytes > super::jobs::MAX_REACH_RESULT_BYTES as f64 {
+        return Err(InputError::new(
+            "options.time_step",
+            format!(
+                "the result would take about {:.0} MiB, more than the {} MiB a job may store; \
+                 use a larger options.time_step or a smaller options.zonotope_order",
+                bytes / (1 << 20) as f64,
+                super::jobs::MAX_REACH_RESULT_BYTES >> 20
+            ),
+        ));
+    }
+    Ok(serde_json::to_string(&problem).expect("problems serialize"))
+}
