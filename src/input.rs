@@ -64,6 +64,40 @@ pub fn from_value<T: DeserializeOwned>(value: Value, prefix: &str) -> Result<T, 
     })
 }
 
+/// The keys a job body (`POST /v1/jobs`, api/service.md) adds to a problem.
+pub const JOB_KEYS: [&str; 4] = ["name", "tags", "priority", "kind"];
+
+/// A problem from a problem file or a job body: the job's keys ([`JOB_KEYS`]) are ignored,
+/// except that a `kind` other than `kind` (`"synthesis"` is the default) is an error naming the
+/// command to use (`commands`: kind → command).
+pub fn problem_document<T: DeserializeOwned>(
+    text: &[u8],
+    kind: &str,
+    commands: &[(&str, &str)],
+) -> Result<T, InputError> {
+    let mut m = parse_object(text)?;
+    match m.get("kind") {
+        None | Some(Value::Null) => {}
+        Some(Value::String(k)) if k == kind => {}
+        Some(other) => {
+            let given = other.as_str().unwrap_or("");
+            let hint = commands
+                .iter()
+                .find(|(k, _)| *k == given)
+                .map(|(_, c)| format!("; run it with `{c}`"))
+                .unwrap_or_default();
+            return Err(InputError::new(
+                "kind",
+                format!("this is a job of kind {other}, not a {kind} problem{hint}"),
+            ));
+        }
+    }
+    for k in JOB_KEYS {
+        m.remove(k);
+    }
+    from_value(Value::Object(m), "")
+}
+
 fn body_error(e: serde_json::Error) -> InputError {
     let message = e.to_string();
     if let Some(rest) = message.strip_prefix(DUPLICATE) {
@@ -320,6 +354,27 @@ mod tests {
         assert_eq!(e.field, "body");
         let e = from_value::<Inner>(serde_json::json!({"order": -1}), "options").unwrap_err();
         assert_eq!(e.field, "options.order");
+    }
+
+    #[test]
+    fn job_bodies_are_problems_with_job_keys() {
+        let commands = [
+            ("reach", "reachsynth reach"),
+            ("synthesis", "reachsynth synth"),
+        ];
+        let body =
+            br#"{"steps": 3, "name": "n", "tags": ["a"], "priority": 5, "kind": "synthesis"}"#;
+        let o: Outer = problem_document(body, "synthesis", &commands).unwrap();
+        assert_eq!(o.steps, 3);
+        let e =
+            problem_document::<Outer>(br#"{"steps": 3, "kind": "reach"}"#, "synthesis", &commands)
+                .unwrap_err();
+        assert_eq!(e.field, "kind");
+        assert!(e.message.contains("reachsynth reach"), "{}", e.message);
+        // Other keys are still checked.
+        let e = problem_document::<Outer>(br#"{"steps": 3, "x": 1}"#, "synthesis", &commands)
+            .unwrap_err();
+        assert_eq!(e.field, "x");
     }
 
     #[test]

@@ -253,7 +253,8 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: reachsynth::synth::problem::SynthesisProblem =
-                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", problem.display()))?;
+                reachsynth::input::problem_document(text.as_bytes(), "synthesis", &JOB_COMMANDS)
+                    .map_err(|e| format!("{}: {e}", problem.display()))?;
             let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| e.to_string())?;
             let json = serde_json::to_string(&doc).expect("documents serialize");
             let summary = format!(
@@ -307,7 +308,8 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Reach { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: ReachProblem =
-                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", problem.display()))?;
+                reachsynth::input::problem_document(text.as_bytes(), "reach", &JOB_COMMANDS)
+                    .map_err(|e| format!("{}: {e}", problem.display()))?;
             let result = reach(&p, &|| false).map_err(|e| e.to_string())?;
             let json = serde_json::to_string(&result).expect("results serialize");
             match out {
@@ -799,6 +801,12 @@ fn tune_allocator() {
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn tune_allocator() {}
+
+/// The command for each job kind: `synth` and `reach` read job bodies too.
+const JOB_COMMANDS: [(&str, &str); 2] = [
+    ("synthesis", "reachsynth synth"),
+    ("reach", "reachsynth reach"),
+];
 
 fn main() -> ExitCode {
     tune_allocator();

@@ -179,6 +179,16 @@ fn round_trip_submit_poll_fetch_control_sets() {
         Duration::from_secs(120),
     );
     assert_eq!(job["status"], "succeeded", "{job}");
+    // Finished: the progress says so, with every step done.
+    assert_eq!(job["progress"]["phase"], "done", "{job}");
+    assert_eq!(job["progress"]["step"], job["progress"]["steps"], "{job}");
+    assert!(job["progress"]["steps"].as_u64().unwrap() >= 1, "{job}");
+    // The submitted problem comes back without the job's own keys.
+    let mut submitted = problem.clone();
+    for k in ["name", "tags"] {
+        submitted.as_object_mut().unwrap().remove(k);
+    }
+    assert_eq!(job["problem"], submitted, "{job}");
     let pid = job["primitive_id"].as_str().unwrap();
     let (code, prim) = server.get(&format!("/v1/primitives/{pid}"));
     assert_eq!(code, 200);
@@ -288,6 +298,8 @@ fn reach_jobs_round_trip_and_cancel() {
         Duration::from_secs(60),
     );
     assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["progress"]["phase"], "done", "{job}");
+    assert_eq!(job["progress"]["step"], job["progress"]["steps"], "{job}");
     assert_eq!(job["links"]["result"], format!("/v1/jobs/{id}/result"));
     assert!(job["primitive_id"].is_null());
     let (code, result) = server.get(&format!("/v1/jobs/{id}/result"));
@@ -347,10 +359,25 @@ fn reach_jobs_round_trip_and_cancel() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(job["progress"]["steps"], 100_000, "{job}");
-    let (code, _) = server.request("DELETE", &format!("/v1/jobs/{long_id}"), None);
-    assert_eq!(code, 200);
-    let j = server.wait_for(&long_id, |s| s != "running", Duration::from_secs(30));
+    let (code, j) = server.request("DELETE", &format!("/v1/jobs/{long_id}"), None);
+    assert_eq!(code, 202, "{j}");
+    assert_eq!(j["status"], "cancelling", "{j}");
+    let j = server.wait_for(
+        &long_id,
+        |s| s != "running" && s != "cancelling",
+        Duration::from_secs(30),
+    );
     assert_eq!(j["status"], "cancelled", "{j}");
+    // Ended: a second DELETE is a conflict.
+    let (code, e) = server.request("DELETE", &format!("/v1/jobs/{long_id}"), None);
+    assert_eq!(code, 409, "{e}");
+    assert!(
+        e["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("cancelled"),
+        "{e}"
+    );
     let (code, e) = server.get(&format!("/v1/jobs/{long_id}/result"));
     assert_eq!(code, 409, "{e}");
     drop(server);
@@ -661,14 +688,23 @@ fn cancelling_queued_and_running_jobs() {
     assert_eq!(code, 200);
     assert_eq!(j["status"], "cancelled");
     // The running one stops at its next check point.
-    let (code, _) = server.request("DELETE", &format!("/v1/jobs/{first}"), None);
-    assert_eq!(code, 200);
-    let j = server.wait_for(&first, |s| s != "running", Duration::from_secs(60));
+    let (code, j) = server.request("DELETE", &format!("/v1/jobs/{first}"), None);
+    assert_eq!(code, 202, "{j}");
+    assert_eq!(j["status"], "cancelling", "{j}");
+    let j = server.wait_for(
+        &first,
+        |s| s != "running" && s != "cancelling",
+        Duration::from_secs(60),
+    );
     assert_eq!(j["status"], "cancelled", "{j}");
     assert!(j["primitive_id"].is_null());
     let j = server.get(&format!("/v1/jobs/{second}")).1;
     assert_eq!(j["status"], "cancelled");
     assert!(j["started_at"].is_null(), "{j}");
+    // The job keeps the problem it was submitted with.
+    assert_eq!(j["problem"], long, "{j}");
+    let (code, e) = server.request("DELETE", &format!("/v1/jobs/{second}"), None);
+    assert_eq!(code, 409, "{e}");
     let (_, prims) = server.get("/v1/primitives");
     assert!(prims["primitives"].as_array().unwrap().is_empty());
     drop(server);
@@ -782,10 +818,14 @@ fn openapi_document_is_current_and_lists_the_served_routes() {
     let committed =
         std::fs::read_to_string(format!("{}/api/openapi.json", env!("CARGO_MANIFEST_DIR")))
             .unwrap();
-    assert_eq!(
-        committed.trim_end(),
-        generated.trim_end(),
-        "api/openapi.json is stale: run `reachsynth openapi > api/openapi.json`"
+    // Not assert_eq!: the documents are long, the first differing line says enough.
+    let first_difference = committed
+        .lines()
+        .zip(generated.lines())
+        .position(|(a, b)| a != b);
+    assert!(
+        committed.trim_end() == generated.trim_end(),
+        "api/openapi.json is stale at line {first_difference:?}: run `reachsynth openapi > api/openapi.json`"
     );
     let dir = temp_dir("openapi");
     let server = Server::start(&dir, 1);
@@ -1028,8 +1068,12 @@ fn one_owner_per_data_directory_and_graceful_restarts_keep_attempts() {
         assert_eq!(job["started_at"], started_at, "{job}");
     }
     let (code, _) = server.request("DELETE", &format!("/v1/jobs/{id}"), None);
-    assert_eq!(code, 200);
-    let job = server.wait_for(&id, |s| s != "running", Duration::from_secs(30));
+    assert_eq!(code, 202);
+    let job = server.wait_for(
+        &id,
+        |s| s != "running" && s != "cancelling",
+        Duration::from_secs(30),
+    );
     assert_eq!(job["status"], "cancelled", "{job}");
     assert_eq!(job["attempts"], 1, "{job}");
     drop(server);

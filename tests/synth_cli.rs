@@ -113,6 +113,29 @@ fn malformed_problems_name_the_field() {
 }
 
 #[test]
+fn a_job_body_is_a_problem() {
+    // The body of `POST /v1/jobs` replays offline: the job's keys are ignored.
+    let body =
+        problem(r#", "name": "vdp", "tags": ["a", "b"], "priority": 7, "kind": "synthesis""#);
+    let (code, out, err) = synth(&body);
+    assert_eq!(code, 0, "{err}");
+    let doc: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(doc["checks"]["valid"], true);
+    assert!(doc["problem"].get("name").is_none());
+    // A reachability job is not a synthesis problem: the error says which command runs it.
+    let (code, _, err) = synth(&problem(r#", "kind": "reach""#));
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("kind") && err.contains("reachsynth reach"),
+        "{err}"
+    );
+    // Duplicate keys are refused rather than resolved silently.
+    let (code, _, err) = synth(&problem(r#", "steps": 3"#));
+    assert_ne!(code, 0);
+    assert!(err.contains("steps appears twice"), "{err}");
+}
+
+#[test]
 fn the_documented_example_problem_parses() {
     let md =
         std::fs::read_to_string(format!("{}/api/problem.md", env!("CARGO_MANIFEST_DIR"))).unwrap();

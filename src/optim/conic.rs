@@ -305,7 +305,15 @@ impl ConicProblem {
                 iterations: sol.iterations,
             }),
             SolverStatus::MaxTime => Err(OptimError::TimeLimit),
-            other => Err(OptimError::Numerical(format!("{other:?}"))),
+            SolverStatus::NumericalError => Err(OptimError::Numerical(
+                "the interior-point solver hit a numerical error".into(),
+            )),
+            SolverStatus::InsufficientProgress => Err(OptimError::Numerical(
+                "the interior-point solver made insufficient progress".into(),
+            )),
+            other => Err(OptimError::Numerical(format!(
+                "the interior-point solver stopped with status {other:?}"
+            ))),
         }
     }
 }

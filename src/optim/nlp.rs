@@ -121,6 +121,16 @@ pub struct KktResiduals {
     pub complementarity: f64,
 }
 
+impl std::fmt::Display for KktResiduals {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "stationarity {:.2e}, feasibility {:.2e}, complementarity {:.2e}",
+            self.stationarity, self.feasibility, self.complementarity
+        )
+    }
+}
+
 /// A (locally) optimal point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NlpSolution {
@@ -148,7 +158,7 @@ pub enum NlpError {
     #[error("locally infeasible: constraint violation {violation:.3e} at the last iterate")]
     LocallyInfeasible { violation: f64, z: Vec<f64> },
     /// The iteration limit, with the last iterate and its residuals.
-    #[error("iteration limit after {iterations} iterations (KKT {kkt:?})")]
+    #[error("iteration limit after {iterations} iterations (KKT residuals: {kkt})")]
     IterationLimit {
         iterations: usize,
         z: Vec<f64>,
@@ -156,7 +166,7 @@ pub enum NlpError {
     },
     /// The trust region collapsed before the KKT tolerance was met (typically inconsistent
     /// derivatives or a tolerance below the problem's noise).
-    #[error("no progress: trust region below {radius:.1e} (KKT {kkt:?})")]
+    #[error("no progress: trust region below {radius:.1e} (KKT residuals: {kkt})")]
     NoProgress {
         radius: f64,
         z: Vec<f64>,
@@ -164,7 +174,7 @@ pub enum NlpError {
     },
     /// The merit stopped improving (see [`NlpSettings::progress_window`]), with the last
     /// iterate and its residuals.
-    #[error("stalled after {iterations} iterations (KKT {kkt:?})")]
+    #[error("stalled after {iterations} iterations (KKT residuals: {kkt})")]
     Stalled {
         iterations: usize,
         z: Vec<f64>,

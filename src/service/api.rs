@@ -613,7 +613,12 @@ async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Jso
         .job(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    Ok(Json(job_json(&job)))
+    let mut view = job_json(&job);
+    if let Some(text) = s.store.job_problem(&id).await? {
+        view["problem"] =
+            serde_json::from_str(&text).map_err(|e| internal(format!("stored problem: {e}")))?;
+    }
+    Ok(Json(view))
 }
 
 fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
@@ -664,22 +669,44 @@ async fn list_jobs(
     })))
 }
 
-/// `DELETE /v1/jobs/{id}`: a queued job never starts; a running job stops at its next check
-/// point.
+/// `DELETE /v1/jobs/{id}`: a queued job is cancelled (200); a running one is asked to stop and
+/// answers `cancelling` (202; it becomes `cancelled` at its next check point); a finished job
+/// is 409.
 #[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, description = "The job after the request (a running job stops at its next check point)", body = JobView),
-        (status = 404, body = ErrorBody)))]
-async fn cancel_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
+    responses((status = 200, description = "The queued job, now cancelled", body = JobView),
+        (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = JobView),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "The job has already ended", body = ErrorBody)))]
+async fn cancel_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Response> {
+    let before = s
+        .store
+        .job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    if before.status.is_final() {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            None,
+            format!(
+                "job {id} has already ended ({}); there is nothing to cancel",
+                before.status.as_str()
+            ),
+        ));
+    }
     let job = s
         .store
         .cancel(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    if job.status == JobStatus::Running {
-        s.pool.cancel_running(&id);
-    }
-    Ok(Json(job_json(&job)))
+    let code = match job.status {
+        JobStatus::Cancelling => {
+            s.pool.cancel_running(&id);
+            StatusCode::ACCEPTED
+        }
+        _ => StatusCode::OK,
+    };
+    Ok((code, Json(job_json(&job))).into_response())
 }
 
 fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {

@@ -39,22 +39,26 @@ impl JobKind {
     }
 }
 
-/// Job states: `queued → running → succeeded | failed | cancelled` (a running job is queued
-/// again when its process stops).
+/// Job states: `queued → running → succeeded | failed | cancelled`; `cancelling` is a running
+/// job asked to stop (it becomes `cancelled` at its next check point, or ends otherwise if it
+/// finishes first; stored as `running` with `cancel_requested`). A running job is queued again
+/// when its process stops.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum JobStatus {
     Queued,
     Running,
+    Cancelling,
     Succeeded,
     Failed,
     Cancelled,
 }
 
 impl JobStatus {
-    pub const ALL: [JobStatus; 5] = [
+    pub const ALL: [JobStatus; 6] = [
         JobStatus::Queued,
         JobStatus::Running,
+        JobStatus::Cancelling,
         JobStatus::Succeeded,
         JobStatus::Failed,
         JobStatus::Cancelled,
@@ -63,6 +67,7 @@ impl JobStatus {
         match self {
             JobStatus::Queued => "queued",
             JobStatus::Running => "running",
+            JobStatus::Cancelling => "cancelling",
             JobStatus::Succeeded => "succeeded",
             JobStatus::Failed => "failed",
             JobStatus::Cancelled => "cancelled",
@@ -293,10 +298,32 @@ fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
     }
 }
 
+/// The progress of a succeeded job (SQL): its last report with `phase` `done` and `step` =
+/// `steps` (a job reports the start of each step, so the last report says `step k−1 of k`).
+macro_rules! final_progress {
+    () => {
+        "json_set(COALESCE(progress, '{}'), '$.phase', 'done', \
+         '$.step', COALESCE(json_extract(progress, '$.steps'), 1), \
+         '$.steps', COALESCE(json_extract(progress, '$.steps'), 1))"
+    };
+}
+
+/// A job's status as answered (SQL): a running job with a cancellation request is
+/// `cancelling`.
+macro_rules! shown_status {
+    () => {
+        "(CASE WHEN status = 'running' AND cancel_requested = 1 THEN 'cancelling' ELSE status END)"
+    };
+}
+
 macro_rules! job_columns {
     () => {
-        "id, seq, kind, status, name, tags, priority, created_at, started_at, finished_at, \
-         attempts, progress, error, checks, primitive_id"
+        concat!(
+            "id, seq, kind, ",
+            shown_status!(),
+            " AS status, name, tags, priority, created_at, started_at, finished_at, \
+             attempts, progress, error, checks, primitive_id"
+        )
     };
 }
 macro_rules! primitive_columns {
@@ -499,7 +526,9 @@ impl Store {
         let rows = sqlx::query(concat!(
             "SELECT ",
             job_columns!(),
-            " FROM jobs WHERE seq > ? AND (? IS NULL OR status = ?) ORDER BY seq LIMIT ?"
+            " FROM jobs WHERE seq > ? AND (? IS NULL OR ",
+            shown_status!(),
+            " = ?) ORDER BY seq LIMIT ?"
         ))
         .bind(after_seq)
         .bind(status.map(JobStatus::as_str))
@@ -571,7 +600,8 @@ impl Store {
         sqlx::query(
             "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
              finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END, \
-             attempts = MAX(attempts - 1, 0), progress = NULL WHERE id = ? AND status = 'running'",
+             attempts = MAX(attempts - 1, 0), progress = NULL \
+             WHERE id = ? AND status = 'running'",
         )
         .bind(now_rfc3339())
         .bind(id)
@@ -590,10 +620,12 @@ impl Store {
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
         insert_primitive(&mut tx, job, primitive_id, doc).await?;
-        sqlx::query(
-            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL \
-             WHERE id = ?",
-        )
+        sqlx::query(concat!(
+            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL, \
+             progress = ",
+            final_progress!(),
+            " WHERE id = ?"
+        ))
         .bind(primitive_id)
         .bind(now_rfc3339())
         .bind(&job.id)
@@ -639,9 +671,11 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         }
-        sqlx::query(
-            "UPDATE jobs SET status = 'succeeded', finished_at = ?, error = NULL WHERE id = ?",
-        )
+        sqlx::query(concat!(
+            "UPDATE jobs SET status = 'succeeded', finished_at = ?, error = NULL, progress = ",
+            final_progress!(),
+            " WHERE id = ?"
+        ))
         .bind(now_rfc3339())
         .bind(job_id)
         .execute(&mut *tx)
@@ -702,6 +736,15 @@ impl Store {
         self.job(id).await
     }
 
+    /// The problem a job was submitted with (its stored JSON text).
+    pub async fn job_problem(&self, id: &str) -> StoreResult<Option<String>> {
+        let row = sqlx::query("SELECT problem FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.get(0)))
+    }
+
     pub async fn cancel_requested(&self, id: &str) -> StoreResult<bool> {
         let row = sqlx::query("SELECT cancel_requested FROM jobs WHERE id = ?")
             .bind(id)
@@ -716,7 +759,7 @@ impl Store {
         let failed = sqlx::query(
             "UPDATE jobs SET status = 'failed', finished_at = ?, \
              error = 'the service stopped while this job ran, ' || attempts || ' times; not retried' \
-             WHERE status = 'running' AND attempts >= ?",
+             WHERE status = 'running' AND cancel_requested = 0 AND attempts >= ?",
         )
         .bind(now_rfc3339())
         .bind(i64::from(max_attempts))
@@ -864,11 +907,15 @@ impl Store {
 
     /// Jobs of one status (all jobs for `None`).
     pub async fn count_jobs(&self, status: Option<JobStatus>) -> StoreResult<i64> {
-        let row = sqlx::query("SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR status = ?")
-            .bind(status.map(JobStatus::as_str))
-            .bind(status.map(JobStatus::as_str))
-            .fetch_one(&self.pool)
-            .await?;
+        let row = sqlx::query(concat!(
+            "SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR ",
+            shown_status!(),
+            " = ?"
+        ))
+        .bind(status.map(JobStatus::as_str))
+        .bind(status.map(JobStatus::as_str))
+        .fetch_one(&self.pool)
+        .await?;
         Ok(row.get(0))
     }
 

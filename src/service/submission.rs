@@ -23,9 +23,6 @@ pub const MAX_TAG_BYTES: usize = 64;
 /// Job priorities: higher runs first.
 pub const PRIORITIES: std::ops::RangeInclusive<i64> = -1000..=1000;
 
-/// The keys a job body adds to a problem.
-pub const ENVELOPE_KEYS: [&str; 4] = ["name", "tags", "priority", "kind"];
-
 /// A checked submission, ready to store.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobSubmission {
@@ -33,7 +30,7 @@ pub struct JobSubmission {
     pub name: Option<String>,
     pub tags: Vec<String>,
     pub priority: i64,
-    /// The problem as stored (canonical JSON, defaults not filled in).
+    /// The problem as submitted (the body without the job's keys), as stored and answered.
     pub problem_json: String,
 }
 
@@ -99,6 +96,7 @@ pub fn parse_submission(body: &[u8]) -> Result<JobSubmission, InputError> {
 }
 
 fn check_synthesis(m: Map<String, Value>) -> Result<String, InputError> {
+    let text = Value::Object(m.clone()).to_string();
     let problem: SynthesisProblem = from_value(Value::Object(m), "")?;
     prepare(&problem)
         .and_then(|prepared| dry_run(&prepared))
@@ -107,10 +105,11 @@ fn check_synthesis(m: Map<String, Value>) -> Result<String, InputError> {
             // `prepare` and `dry_run` name a field for everything they reject; a fallback.
             other => InputError::new("body", other.to_string()),
         })?;
-    Ok(serde_json::to_string(&problem).expect("problems serialize"))
+    Ok(text)
 }
 
 fn check_reach(m: Map<String, Value>) -> Result<String, InputError> {
+    let text = Value::Object(m.clone()).to_string();
     let problem: ReachProblem = from_value(Value::Object(m), "")?;
     let plan = validate_reach(&problem).map_err(|e| match e {
         ReachError::Field { field, message } => InputError::new(field, message),
@@ -139,5 +138,5 @@ fn check_reach(m: Map<String, Value>) -> Result<String, InputError> {
             ),
         ));
     }
-    Ok(serde_json::to_string(&problem).expect("problems serialize"))
+    Ok(text)
 }
