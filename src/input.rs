@@ -172,6 +172,15 @@ fn locate(path: &str, message: &str) -> (String, String) {
             return (field, message.to_string());
         }
     }
+    // An array where a set (an internally tagged object) belongs: serde reads its first
+    // element as the tag; the member is the set itself.
+    if message.contains("expected variant identifier") {
+        let path = path.strip_suffix("[0]").unwrap_or(path);
+        return (
+            path.to_string(),
+            "expected a set: an object with a \"type\" member (api/sets.md)".to_string(),
+        );
+    }
     if let Some(member) = crate::sets::json_member(message) {
         return (join(path, member), message.to_string());
     }

@@ -547,6 +547,7 @@ struct SetWindow {
 
 impl SetWindow {
     fn from_query(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
+        known_parameters(q, &["from", "to", "dims"])?;
         let num = |f: &str, default: f64| -> ApiResult<f64> {
             match q.get(f) {
                 Some(t) => t
@@ -903,6 +904,8 @@ async fn list_primitives(
     // Scans (seq, id, initial set) pages until `limit` matches; parsed sets are cached. Pages
     // start at `limit` rows (dense matches need no more) and double up to 500 (sparse ones).
     let mut page_size = limit;
+    // Dimensions of the scanned sets: a state whose length matches none is a client error.
+    let mut dimensions = std::collections::BTreeSet::new();
     while ids.len() < limit as usize {
         let page = s.store.initial_sets(&filter, next, page_size).await?;
         page_size = (page_size * 2).min(500);
@@ -927,12 +930,30 @@ async fn list_primitives(
                     c
                 }
             };
+            dimensions.insert(indexed.set.dim());
             if indexed.contains(&x) {
                 ids.push(id);
                 if ids.len() == limit as usize {
                     break;
                 }
             }
+        }
+    }
+    if ids.is_empty() && exhausted && cursor == 0 && !dimensions.contains(&x.len()) {
+        if let Some(&first) = dimensions.first() {
+            let dims: Vec<String> = dimensions.iter().map(usize::to_string).collect();
+            return Err(ApiError::bad_parameter(
+                "contains_state",
+                format!(
+                    "has {} values, but the primitives matching the other filters have {}-dimensional initial sets",
+                    x.len(),
+                    if dimensions.len() == 1 {
+                        first.to_string()
+                    } else {
+                        dims.join(", ")
+                    }
+                ),
+            ));
         }
     }
     let out = s.store.primitives_by_id(&ids).await?;

@@ -754,12 +754,15 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             "must be in 1..=10000",
         ));
     }
-    if o.taylor_terms == 0
-        || o.zonotope_order == 0
-        || o.error_order == 0
-        || o.intermediate_order == 0
-    {
-        return Err(field("options", "orders and taylor_terms must be ≥ 1"));
+    for (name, value) in [
+        ("options.taylor_terms", o.taylor_terms),
+        ("options.zonotope_order", o.zonotope_order),
+        ("options.error_order", o.error_order),
+        ("options.intermediate_order", o.intermediate_order),
+    ] {
+        if value == 0 {
+            return Err(field(name, "must be ≥ 1"));
+        }
     }
     let adapted = |name: &str, s: &Option<Set>| -> Result<Option<HPolytope>, SynthError> {
         let h = optional_polytope(name, s)?;

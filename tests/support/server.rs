@@ -1,0 +1,194 @@
+//! A `reachsynth serve` process on an ephemeral port with its own data directory, and a
+//! minimal HTTP/1.1 client for it (one connection per request, `Connection: close`).
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub struct Server {
+    pub child: Child,
+    pub addr: String,
+}
+
+impl Server {
+    pub fn start(dir: &Path, workers: usize) -> Server {
+        Server::start_with(dir, workers, &[])
+    }
+
+    pub fn start_with(dir: &Path, workers: usize, env: &[(&str, &str)]) -> Server {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_reachsynth"));
+        for (k, v) in env {
+            command.env(k, v);
+        }
+        let mut child = command
+            .args(["serve", "--listen", "127.0.0.1:0", "--workers"])
+            .arg(workers.to_string())
+            .arg("--data-dir")
+            .arg(dir)
+            .env("REACHSYNTH_LOG_LEVEL", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let addr = loop {
+            let line = lines.next().expect("server output").unwrap();
+            if let Some(a) = line.strip_prefix("listening on ") {
+                break a.trim().to_string();
+            }
+        };
+        // Keep draining stderr so the server never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        Server { child, addr }
+    }
+
+    pub fn request(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
+        self.try_request(method, path, body).unwrap()
+    }
+
+    /// A request whose connection may be closed by the server before the whole body is sent
+    /// (it rejects oversized bodies with 413 and closes): then the error, if no answer arrived.
+    pub fn try_request(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<&str>,
+    ) -> std::io::Result<(u16, Value)> {
+        let mut s = TcpStream::connect(&self.addr)?;
+        let body = body.unwrap_or("");
+        write!(
+            s,
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+            self.addr,
+            body.len()
+        )?;
+        let write = s.write_all(body.as_bytes());
+        let mut raw = Vec::new();
+        let read = s.read_to_end(&mut raw);
+        if raw.is_empty() {
+            write?;
+            read?;
+        }
+        let text = String::from_utf8(raw).unwrap();
+        let (head, rest) = text.split_once("\r\n\r\n").unwrap();
+        let status: u16 = head.split(' ').nth(1).unwrap().parse().unwrap();
+        let body = if head
+            .to_ascii_lowercase()
+            .contains("transfer-encoding: chunked")
+        {
+            dechunk(rest)
+        } else {
+            rest.to_string()
+        };
+        Ok((
+            status,
+            serde_json::from_str(&body).unwrap_or(Value::String(body)),
+        ))
+    }
+
+    /// The response head of a GET with extra header lines.
+    pub fn head(&self, path: &str, headers: &str) -> String {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: {}\r\n{headers}Connection: close\r\n\r\n",
+            self.addr
+        )
+        .unwrap();
+        let mut raw = Vec::new();
+        s.read_to_end(&mut raw).unwrap();
+        let text = String::from_utf8(raw).unwrap();
+        text.split_once("\r\n\r\n").unwrap().0.to_ascii_lowercase()
+    }
+
+    pub fn get(&self, path: &str) -> (u16, Value) {
+        self.request("GET", path, None)
+    }
+
+    pub fn post(&self, path: &str, body: &Value) -> (u16, Value) {
+        self.request("POST", path, Some(&body.to_string()))
+    }
+
+    /// Polls a job until `done(status)` or the timeout.
+    pub fn wait_for(&self, id: &str, done: impl Fn(&str) -> bool, timeout: Duration) -> Value {
+        let start = Instant::now();
+        loop {
+            let (code, job) = self.get(&format!("/v1/jobs/{id}"));
+            assert_eq!(code, 200, "{job}");
+            if done(job["status"].as_str().unwrap()) {
+                return job;
+            }
+            assert!(start.elapsed() < timeout, "job {id} stuck: {job}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn dechunk(s: &str) -> String {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some((size, tail)) = rest.split_once("\r\n") {
+        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+        if n == 0 {
+            break;
+        }
+        out.push_str(&tail[..n]);
+        rest = &tail[n + 2..];
+    }
+    out
+}
+
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("reachsynth-service-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+pub fn example(name: &str) -> Value {
+    let path = format!("{}/examples/problems/{name}", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A raw exchange: the request bytes as given, the status, lower-cased head and body text.
+pub struct RawAnswer {
+    pub status: u16,
+    pub head: String,
+    pub body: String,
+}
+
+impl Server {
+    /// Sends `request` as is (the caller writes the request line and headers) and reads the
+    /// answer; `None` when the server closed the connection without one.
+    pub fn raw(&self, request: &[u8]) -> Option<RawAnswer> {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        let _ = s.write_all(request);
+        let mut raw = Vec::new();
+        let _ = s.read_to_end(&mut raw);
+        if raw.is_empty() {
+            return None;
+        }
+        let text = String::from_utf8_lossy(&raw).to_string();
+        let (head, rest) = text.split_once("\r\n\r\n")?;
+        let status: u16 = head.split(' ').nth(1)?.parse().ok()?;
+        let head = head.to_ascii_lowercase();
+        let body = if head.contains("transfer-encoding: chunked") {
+            dechunk(rest)
+        } else {
+            rest.to_string()
+        };
+        Some(RawAnswer { status, head, body })
+    }
+}
