@@ -84,6 +84,30 @@ enum Command {
         #[arg(long)]
         workers: Option<usize>,
     },
+    /// Copy the service's database to DEST while it runs (a consistent snapshot, checked
+    /// after writing); prints what the backup holds.
+    Backup {
+        /// The backup file to write (must not exist).
+        dest: PathBuf,
+        /// A TOML file overriding config/default.toml (for `data_dir`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Directory of the SQLite database.
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+    },
+    /// Put a backup in place as the service's database (the service must be stopped; a
+    /// database already there is kept beside it, renamed, never deleted).
+    Restore {
+        /// The backup file (from `reachsynth backup`).
+        src: PathBuf,
+        /// A TOML file overriding config/default.toml (for `data_dir`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Directory of the SQLite database.
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+    },
     /// Print the OpenAPI 3.1 document of the service API (committed as api/openapi.json).
     Openapi,
     /// Release benchmarks that print a table (`reachsynth bench reach`).
@@ -237,6 +261,16 @@ fn run(cli: Cli) -> Result<String, String> {
             data_dir,
             workers,
         } => service_commands::serve(config, listen, data_dir, workers),
+        Command::Backup {
+            dest,
+            config,
+            data_dir,
+        } => service_commands::backup(dest, config, data_dir),
+        Command::Restore {
+            src,
+            config,
+            data_dir,
+        } => service_commands::restore(src, config, data_dir),
         Command::Openapi => service_commands::openapi(),
         Command::Bench {
             suite: BenchSuite::Reach,
@@ -726,6 +760,72 @@ mod service_commands {
         Ok(String::new())
     }
 
+    /// The settings as `serve` resolves them (config/default.toml, `--config`, REACHSYNTH_*,
+    /// flags).
+    fn settings(
+        config: &Option<PathBuf>,
+        data_dir: Option<PathBuf>,
+    ) -> Result<reachsynth::service::config::Config, String> {
+        let file = match config {
+            Some(p) => {
+                Some(std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
+            }
+            None => None,
+        };
+        reachsynth::service::config::Config::load(
+            file.as_deref(),
+            std::env::vars(),
+            reachsynth::service::config::Overrides {
+                data_dir,
+                ..Default::default()
+            },
+        )
+    }
+
+    fn block_on<T>(f: impl std::future::Future<Output = T>) -> Result<T, String> {
+        Ok(tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?
+            .block_on(f))
+    }
+
+    fn summary(verb: &str, s: &reachsynth::service::store::BackupSummary) -> String {
+        format!(
+            "{verb}: {} jobs, {} primitives, {} reachability results (schema version {}), integrity ok",
+            s.jobs, s.primitives, s.reach_results, s.schema_version
+        )
+    }
+
+    pub fn backup(
+        dest: PathBuf,
+        config: Option<PathBuf>,
+        data_dir: Option<PathBuf>,
+    ) -> Result<String, String> {
+        let cfg = settings(&config, data_dir)?;
+        let s = block_on(reachsynth::service::store::Store::backup(
+            &cfg.data_dir,
+            &dest,
+        ))??;
+        Ok(summary(&format!("wrote {}", dest.display()), &s))
+    }
+
+    pub fn restore(
+        src: PathBuf,
+        config: Option<PathBuf>,
+        data_dir: Option<PathBuf>,
+    ) -> Result<String, String> {
+        let cfg = settings(&config, data_dir)?;
+        let s = block_on(reachsynth::service::store::Store::restore(
+            &src,
+            &cfg.data_dir,
+        ))??;
+        Ok(summary(
+            &format!("restored {} into {}", src.display(), cfg.data_dir.display()),
+            &s,
+        ))
+    }
+
     pub fn openapi() -> Result<String, String> {
         reachsynth::service::api::openapi()
             .to_pretty_json()
@@ -773,6 +873,12 @@ mod service_commands {
         Err(MISSING.into())
     }
     pub fn openapi() -> Result<String, String> {
+        Err(MISSING.into())
+    }
+    pub fn backup(_: PathBuf, _: Option<PathBuf>, _: Option<PathBuf>) -> Result<String, String> {
+        Err(MISSING.into())
+    }
+    pub fn restore(_: PathBuf, _: Option<PathBuf>, _: Option<PathBuf>) -> Result<String, String> {
         Err(MISSING.into())
     }
     pub fn bench() -> Result<String, String> {

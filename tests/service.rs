@@ -929,3 +929,112 @@ fn one_owner_per_data_directory_and_graceful_restarts_keep_attempts() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `reachsynth backup` copies the database of a running service; `reachsynth restore` puts it
+/// in place elsewhere (keeping what was there), and a service started on it serves the same
+/// jobs and primitives. A database deleted under its write-ahead log is refused by name.
+#[test]
+fn backup_of_a_running_service_restores_into_a_working_one() {
+    let dir = temp_dir("backup");
+    let server = Server::start(&dir, 1);
+    let (_, job) = server.post("/v1/jobs", &example("vanderpol_gsc.json"));
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(120),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let pid = job["primitive_id"].as_str().unwrap().to_string();
+    let (_, original) = server.get(&format!("/v1/primitives/{pid}"));
+    let backup = dir.with_extension("backup.db");
+    let _ = std::fs::remove_file(&backup);
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let (ok, out, err) = run(&[
+        "backup".as_ref(),
+        backup.as_os_str(),
+        "--data-dir".as_ref(),
+        dir.as_os_str(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("1 jobs, 1 primitives") && out.contains("integrity ok"),
+        "{out}"
+    );
+    // A second backup to the same file is refused, naming it.
+    let (ok, _, err) = run(&[
+        "backup".as_ref(),
+        backup.as_os_str(),
+        "--data-dir".as_ref(),
+        dir.as_os_str(),
+    ]);
+    assert!(!ok && err.contains(&backup.display().to_string()), "{err}");
+    // Restoring into the running service's directory is refused (it owns the directory).
+    let (ok, _, err) = run(&[
+        "restore".as_ref(),
+        backup.as_os_str(),
+        "--data-dir".as_ref(),
+        dir.as_os_str(),
+    ]);
+    assert!(!ok && err.contains("in use"), "{err}");
+    drop(server);
+    // Into a directory with another database: that one is kept beside it.
+    let target = temp_dir("restored");
+    let other = Server::start(&target, 1);
+    drop(other);
+    let (ok, out, err) = run(&[
+        "restore".as_ref(),
+        backup.as_os_str(),
+        "--data-dir".as_ref(),
+        target.as_os_str(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("1 jobs, 1 primitives"), "{out}");
+    let kept = std::fs::read_dir(&target)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("reachsynth.db.before-restore-")
+        })
+        .count();
+    assert!(kept >= 1, "the replaced database was not kept");
+    let restored = Server::start(&target, 1);
+    let (code, prim) = restored.get(&format!("/v1/primitives/{pid}"));
+    assert_eq!(code, 200, "{prim}");
+    assert_eq!(prim, original);
+    let (_, j) = restored.get(&format!("/v1/jobs/{id}"));
+    assert_eq!(j["status"], "succeeded");
+    drop(restored);
+    // A database deleted while its write-ahead log lives on is not silently replaced by an
+    // empty one.
+    let db = target.join("reachsynth.db");
+    std::fs::write(target.join("reachsynth.db-wal"), b"unsaved changes").unwrap();
+    std::fs::remove_file(&db).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(&target)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("write-ahead log") && stderr.contains(&db.display().to_string()),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&target);
+    let _ = std::fs::remove_file(&backup);
+}

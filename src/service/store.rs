@@ -371,6 +371,72 @@ fn migrator() -> sqlx::migrate::Migrator {
     )
 }
 
+/// The database file in a data directory.
+pub const DATABASE_FILE: &str = "reachsynth.db";
+
+/// What a backup holds.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct BackupSummary {
+    pub jobs: i64,
+    pub primitives: i64,
+    pub reach_results: i64,
+    /// The newest migration applied.
+    pub schema_version: i64,
+}
+
+/// Opens `path` read-only, runs `PRAGMA integrity_check` and counts its rows; an error names
+/// the path and what is wrong.
+async fn check_database(path: &Path) -> Result<BackupSummary, String> {
+    if !path.is_file() {
+        return Err(format!("{} is not a file", path.display()));
+    }
+    let options = SqliteConnectOptions::new().filename(path).read_only(true);
+    let pool = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(options)
+        .await
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let bad = |e: sqlx::Error| format!("{} is not a reachsynth database ({e})", path.display());
+    let report: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
+        .fetch_all(&pool)
+        .await
+        .map_err(bad)?;
+    if report != ["ok"] {
+        return Err(format!(
+            "{} is corrupt (PRAGMA integrity_check: {})",
+            path.display(),
+            report.join("; ")
+        ));
+    }
+    let count = |sql: &'static str| {
+        let pool = pool.clone();
+        async move { sqlx::query_scalar::<_, i64>(sql).fetch_one(&pool).await }
+    };
+    let summary = BackupSummary {
+        jobs: count("SELECT COUNT(*) FROM jobs").await.map_err(bad)?,
+        primitives: count("SELECT COUNT(*) FROM primitives")
+            .await
+            .map_err(bad)?,
+        reach_results: count("SELECT COUNT(*) FROM reach_results")
+            .await
+            .map_err(bad)?,
+        schema_version: sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations")
+            .fetch_one(&pool)
+            .await
+            .map_err(bad)?,
+    };
+    pool.close().await;
+    let known = MIGRATIONS.len() as i64;
+    if summary.schema_version > known {
+        return Err(format!(
+            "{} has schema version {}, newer than this reachsynth ({known})",
+            path.display(),
+            summary.schema_version
+        ));
+    }
+    Ok(summary)
+}
+
 /// Exclusive ownership of a data directory by one process: an OS lock on
 /// `dir/reachsynth.lock` (released when the process ends, also by `kill -9`), which holds the
 /// owner's process id.
@@ -429,8 +495,19 @@ impl Store {
     /// `PRAGMA quick_check`, and applies the migrations.
     pub async fn open(dir: &Path) -> StoreResult<Store> {
         std::fs::create_dir_all(dir).map_err(sqlx::Error::Io)?;
+        let db = dir.join(DATABASE_FILE);
+        let wal = dir.join(format!("{DATABASE_FILE}-wal"));
+        if !db.exists() && wal.exists() {
+            return Err(sqlx::Error::Protocol(format!(
+                "{} is missing but its write-ahead log {} exists (the database was deleted or \
+                 moved while it had unsaved changes); restore the database (reachsynth restore) \
+                 or remove the log to start empty",
+                db.display(),
+                wal.display()
+            )));
+        }
         let options = SqliteConnectOptions::new()
-            .filename(dir.join("reachsynth.db"))
+            .filename(&db)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .foreign_keys(true)
@@ -443,11 +520,83 @@ impl Store {
             return Err(sqlx::Error::Protocol(format!(
                 "the database {} is corrupt (PRAGMA quick_check: {}); restore a backup \
                  (reachsynth backup) or move the file away",
-                dir.join("reachsynth.db").display(),
+                db.display(),
                 report.join("; ")
             )));
         }
         Ok(store)
+    }
+
+    /// Copies the database of `dir` to `dest` while it may be in use (`VACUUM INTO`: a
+    /// consistent snapshot of the last committed state, compacted), then checks the copy
+    /// (`PRAGMA integrity_check`) and counts what it holds. `dest` must not exist.
+    pub async fn backup(dir: &Path, dest: &Path) -> Result<BackupSummary, String> {
+        let db = dir.join(DATABASE_FILE);
+        if !db.exists() {
+            return Err(format!("there is no database at {}", db.display()));
+        }
+        if dest.exists() {
+            return Err(format!(
+                "{} exists; a backup is written to a new file",
+                dest.display()
+            ));
+        }
+        let source = SqliteConnectOptions::new()
+            .filename(&db)
+            .read_only(true)
+            .busy_timeout(std::time::Duration::from_secs(10));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(source)
+            .await
+            .map_err(|e| format!("{}: {e}", db.display()))?;
+        let dest_text = dest
+            .to_str()
+            .ok_or_else(|| format!("{}: the path is not valid UTF-8", dest.display()))?;
+        sqlx::query("VACUUM INTO ?")
+            .bind(dest_text)
+            .execute(&pool)
+            .await
+            .map_err(|e| format!("backup of {} to {}: {e}", db.display(), dest.display()))?;
+        pool.close().await;
+        check_database(dest).await
+    }
+
+    /// Puts the backup `src` in place as the database of `dir`, which no process may be using
+    /// (its lock is taken). A database already there is kept beside it, renamed
+    /// `reachsynth.db.before-restore-<time>` (with its `-wal`), never deleted.
+    pub async fn restore(src: &Path, dir: &Path) -> Result<BackupSummary, String> {
+        let summary = check_database(src).await?;
+        let _lock = DataDirLock::acquire(dir)?;
+        let db = dir.join(DATABASE_FILE);
+        let stamp = now_rfc3339().replace([':', '.'], "-");
+        for suffix in ["", "-wal", "-shm"] {
+            let existing = dir.join(format!("{DATABASE_FILE}{suffix}"));
+            if existing.exists() {
+                let kept = dir.join(format!("{DATABASE_FILE}.before-restore-{stamp}{suffix}"));
+                std::fs::rename(&existing, &kept).map_err(|e| {
+                    format!(
+                        "cannot move {} to {}: {e}",
+                        existing.display(),
+                        kept.display()
+                    )
+                })?;
+            }
+        }
+        let partial = dir.join(format!("{DATABASE_FILE}.restoring"));
+        std::fs::copy(src, &partial).map_err(|e| {
+            format!(
+                "cannot copy {} to {}: {e}",
+                src.display(),
+                partial.display()
+            )
+        })?;
+        std::fs::File::open(&partial)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| format!("{}: {e}", partial.display()))?;
+        std::fs::rename(&partial, &db)
+            .map_err(|e| format!("cannot move {} to {}: {e}", partial.display(), db.display()))?;
+        Ok(summary)
     }
 
     /// Writes the write-ahead log into the database file (so that `reachsynth.db` alone holds
