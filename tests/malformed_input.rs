@@ -113,6 +113,16 @@ fn request_of(case: &Value, ids: &[(&str, String)]) -> Vec<u8> {
             b.len()
         ));
     }
+    for (name, value) in case
+        .get("headers")
+        .and_then(Value::as_object)
+        .into_iter()
+        .flatten()
+    {
+        if name != "Content-Type" {
+            head.push_str(&format!("{name}: {}\r\n", value.as_str().unwrap()));
+        }
+    }
     head.push_str("\r\n");
     let mut out = head.into_bytes();
     if let Some(b) = body {

@@ -1038,3 +1038,119 @@ fn backup_of_a_running_service_restores_into_a_working_one() {
     let _ = std::fs::remove_dir_all(&target);
     let _ = std::fs::remove_file(&backup);
 }
+
+/// `Idempotency-Key` makes a repeated submission return the first job; DELETE removes
+/// primitives, reachability results and ended jobs with what they produced.
+#[test]
+fn idempotent_submissions_and_deletion() {
+    let dir = temp_dir("delete");
+    let server = Server::start(&dir, 1);
+    let submit = |body: &Value, key: &str| -> (u16, Value, String) {
+        let text = body.to_string();
+        let answer = server
+            .raw(
+                format!(
+                    "POST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Type: application/json\r\n\
+                     Idempotency-Key: {key}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{text}",
+                    text.len()
+                )
+                .as_bytes(),
+            )
+            .unwrap();
+        (
+            answer.status,
+            serde_json::from_str(&answer.body).unwrap(),
+            answer.head,
+        )
+    };
+    let problem = example("vanderpol_gsc.json");
+    let (code, first, head) = submit(&problem, "order-42");
+    assert_eq!(code, 202, "{first}");
+    let id = first["id"].as_str().unwrap().to_string();
+    assert!(head.contains(&format!("location: /v1/jobs/{id}")), "{head}");
+    // The same request again: the first job, not a second one.
+    let (code, again, _) = submit(&problem, "order-42");
+    assert_eq!(code, 200, "{again}");
+    assert_eq!(again["id"], id.as_str());
+    // The same key with another request is refused; a new key is a new job.
+    let mut other = problem.clone();
+    other["time_horizon"] = json!(0.9);
+    let (code, e, _) = submit(&other, "order-42");
+    assert_eq!(code, 422, "{e}");
+    assert_eq!(e["error"]["field"], "Idempotency-Key");
+    assert!(e["error"]["message"].as_str().unwrap().contains(&id), "{e}");
+    let (code, e, _) = submit(&problem, "a key with spaces");
+    assert_eq!(code, 400, "{e}");
+    assert_eq!(e["error"]["field"], "Idempotency-Key");
+    let (_, jobs) = server.get("/v1/jobs");
+    assert_eq!(jobs["jobs"].as_array().unwrap().len(), 1, "{jobs}");
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(120),
+    );
+    let pid = job["primitive_id"].as_str().unwrap().to_string();
+    let x0 = "contains_state=1.4,2.4";
+    let (_, found) = server.get(&format!("/v1/primitives?{x0}"));
+    assert_eq!(found["primitives"][0]["id"], pid.as_str(), "{found}");
+    // Deleting the primitive: gone from every route, its job stays.
+    let (code, d) = server.request("DELETE", &format!("/v1/primitives/{pid}"), None);
+    assert_eq!(code, 200, "{d}");
+    assert_eq!(d["deleted"]["primitive"], pid.as_str());
+    assert!(d["deleted"]["reachable_sets"].as_u64().unwrap() > 0, "{d}");
+    for path in [
+        format!("/v1/primitives/{pid}"),
+        format!("/v1/primitives/{pid}/reachable-sets"),
+        format!("/v1/primitives/{pid}/successors"),
+    ] {
+        assert_eq!(server.get(&path).0, 404, "{path}");
+    }
+    let (code, _) = server.post(
+        &format!("/v1/primitives/{pid}/control"),
+        &json!({"t": 0, "x_step": [1.4, 2.4]}),
+    );
+    assert_eq!(code, 404);
+    let (_, found) = server.get(&format!("/v1/primitives?{x0}"));
+    assert!(
+        found["primitives"].as_array().unwrap().is_empty(),
+        "{found}"
+    );
+    assert_eq!(
+        server
+            .request("DELETE", &format!("/v1/primitives/{pid}"), None)
+            .0,
+        404
+    );
+    assert_eq!(server.get(&format!("/v1/jobs/{id}")).0, 200);
+    // A reachability job: its result is deleted, then the job itself.
+    let mut reach = reach_example("vanderpol_lin.json");
+    reach["kind"] = json!("reach");
+    let (_, rjob) = server.post("/v1/jobs", &reach);
+    let rid = rjob["id"].as_str().unwrap().to_string();
+    server.wait_for(&rid, |s| s == "succeeded", Duration::from_secs(60));
+    assert_eq!(server.get(&format!("/v1/jobs/{rid}/result")).0, 200);
+    let (code, d) = server.request("DELETE", &format!("/v1/jobs/{rid}/result"), None);
+    assert_eq!(code, 200, "{d}");
+    assert_eq!(server.get(&format!("/v1/jobs/{rid}/result")).0, 409);
+    assert_eq!(
+        server
+            .request("DELETE", &format!("/v1/jobs/{rid}/result"), None)
+            .0,
+        404
+    );
+    let (code, e) = server.request("DELETE", &format!("/v1/jobs/{rid}?purge=maybe"), None);
+    assert_eq!((code, e["error"]["field"].clone()), (400, json!("purge")));
+    for job in [&rid, &id] {
+        let (code, d) = server.request("DELETE", &format!("/v1/jobs/{job}?purge=true"), None);
+        assert_eq!(code, 200, "{d}");
+        assert_eq!(d["deleted"]["job"], job.as_str());
+        assert_eq!(server.get(&format!("/v1/jobs/{job}")).0, 404);
+    }
+    let (_, jobs) = server.get("/v1/jobs");
+    assert!(jobs["jobs"].as_array().unwrap().is_empty(), "{jobs}");
+    let (_, metrics) = server.request("GET", "/metrics", None);
+    let metrics = metrics.as_str().unwrap().to_string();
+    assert!(metrics.contains("reachsynth_primitives 0"), "{metrics}");
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

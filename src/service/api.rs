@@ -13,7 +13,7 @@ use serde_json::{Value, json};
 
 use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
-use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, StoredSet};
+use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, StoredSet, Submitted};
 use crate::sets::Set;
 use crate::synth::certified::{CertifiedLaw, CertifiedLawError, ControlRequest};
 use crate::synth::problem::ControllerDocument;
@@ -28,6 +28,20 @@ pub struct AppState {
     pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<CertifiedLaw>>>>,
     /// Parsed initial sets with their box hulls by primitive id, for `contains_state`.
     pub initial_sets: Arc<std::sync::Mutex<HashMap<String, Arc<IndexedSet>>>>,
+}
+
+impl AppState {
+    /// Drops a deleted primitive from the in-memory caches.
+    fn forget_primitive(&self, id: &str) {
+        self.laws
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(id);
+        self.initial_sets
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(id);
+    }
 }
 
 /// A primitive's initial set with its interval hull: the hull rejects most states of a
@@ -301,9 +315,9 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(submit_job, list_jobs))
         .routes(routes!(get_job, cancel_job))
         .routes(routes!(list_primitives))
-        .routes(routes!(get_primitive))
+        .routes(routes!(get_primitive, delete_primitive))
         .routes(routes!(reachable_sets))
-        .routes(routes!(job_result))
+        .routes(routes!(job_result, delete_job_result))
         .routes(routes!(control))
         .routes(routes!(successors))
         .split_for_parts()
@@ -433,40 +447,109 @@ impl From<crate::input::InputError> for ApiError {
 /// `priority`, `kind`; checked completely before it is stored (`submission`); 202 with the job
 /// and its `Location`.
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    params(("Idempotency-Key" = Option<String>, Header,
+        description = "A client token (1 to 200 printable ASCII characters): the same request with the same key returns the first job")),
     request_body(content = Object, content_type = "application/json",
         description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`"),
     responses(
-        (status = 202, description = "Stored and queued", body = JobView),
-        (status = 400, description = "Not a JSON object", body = ErrorBody),
+        (status = 202, description = "Stored and queued; `Location` is the job", body = JobView),
+        (status = 200, description = "The same request with the same `Idempotency-Key` again: the first job", body = JobView),
+        (status = 400, description = "Not a JSON object, duplicate keys, or a malformed `Idempotency-Key`", body = ErrorBody),
         (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
         (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
-        (status = 422, description = "Invalid problem; `field` names it", body = ErrorBody)))]
-async fn submit_job(State(s): State<AppState>, JsonBody(body): JsonBody) -> ApiResult<Response> {
+        (status = 422, description = "Invalid problem (`field` names it), or an `Idempotency-Key` used for a different request", body = ErrorBody)))]
+async fn submit_job(
+    State(s): State<AppState>,
+    headers: axum::http::HeaderMap,
+    JsonBody(body): JsonBody,
+) -> ApiResult<Response> {
+    let key = idempotency_key(&headers)?;
     // Off the runtime's threads: the dry run simulates the nominal trajectory.
     let job = tokio::task::spawn_blocking(move || super::submission::parse_submission(&body))
         .await
         .map_err(|e| internal(format!("submission check: {e}")))??;
     let id = new_id("j");
-    let record = s
-        .store
-        .insert_job(
-            &id,
-            job.kind,
-            job.name.as_deref(),
-            &job.tags,
-            job.priority,
-            &job.problem_json,
-        )
-        .await?;
-    s.pool.notify();
-    tracing::info!(job = id.as_str(), kind = job.kind.as_str(), "queued");
-    let location = format!("/v1/jobs/{id}");
+    let (code, record) = match key {
+        None => {
+            let record = s
+                .store
+                .insert_job(
+                    &id,
+                    job.kind,
+                    job.name.as_deref(),
+                    &job.tags,
+                    job.priority,
+                    &job.problem_json,
+                )
+                .await?;
+            (StatusCode::ACCEPTED, record)
+        }
+        Some(key) => match s
+            .store
+            .insert_job_once(
+                &key,
+                &id,
+                job.kind,
+                job.name.as_deref(),
+                &job.tags,
+                job.priority,
+                &job.problem_json,
+            )
+            .await?
+        {
+            Submitted::New(record) => (StatusCode::ACCEPTED, record),
+            Submitted::Replayed(record) => (StatusCode::OK, record),
+            Submitted::KeyReused(record) => {
+                return Err(ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    Some("Idempotency-Key"),
+                    format!(
+                        "this key was used for job {} with a different request; use a new key \
+                         for a new job",
+                        record.id
+                    ),
+                ));
+            }
+        },
+    };
+    if code == StatusCode::ACCEPTED {
+        s.pool.notify();
+        tracing::info!(job = record.id.as_str(), kind = job.kind.as_str(), "queued");
+    }
+    let location = format!("/v1/jobs/{}", record.id);
     Ok((
-        StatusCode::ACCEPTED,
+        code,
         [(header::LOCATION, location)],
         Json(job_json(&record)),
     )
         .into_response())
+}
+
+/// Longest `Idempotency-Key`.
+const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
+
+/// The `Idempotency-Key` header, if given: 1 to 200 printable ASCII characters.
+fn idempotency_key(headers: &axum::http::HeaderMap) -> ApiResult<Option<String>> {
+    let Some(v) = headers.get("idempotency-key") else {
+        return Ok(None);
+    };
+    v.to_str()
+        .ok()
+        .filter(|k| {
+            !k.is_empty()
+                && k.len() <= MAX_IDEMPOTENCY_KEY_BYTES
+                && k.bytes().all(|b| b.is_ascii_graphic())
+        })
+        .map(|k| Some(k.to_string()))
+        .ok_or_else(|| {
+            ApiError::new(
+                StatusCode::BAD_REQUEST,
+                Some("Idempotency-Key"),
+                format!(
+                    "must be 1 to {MAX_IDEMPOTENCY_KEY_BYTES} printable ASCII characters without spaces"
+                ),
+            )
+        })
 }
 
 fn job_json(job: &super::store::JobRecord) -> Value {
@@ -671,26 +754,56 @@ async fn list_jobs(
 }
 
 /// `DELETE /v1/jobs/{id}`: a queued job is cancelled (200); a running one is asked to stop and
-/// answers `cancelling` (202; it becomes `cancelled` at its next check point); a finished job
-/// is 409.
+/// answers `cancelling` (202; it becomes `cancelled` at its next check point); an ended job is
+/// 409. With `?purge=true`, an ended job is deleted with what it produced (its primitive and
+/// reachable sets, or its reachability result).
 #[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
-    params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, description = "The queued job, now cancelled", body = JobView),
+    params(("id" = String, Path, description = "Job id"),
+        ("purge" = Option<bool>, Query, description = "`true`: delete an ended job with its primitive or result")),
+    responses((status = 200, description = "The queued job, now cancelled; or, with purge, what was deleted", body = JobView),
         (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = JobView),
+        (status = 400, body = ErrorBody),
         (status = 404, body = ErrorBody),
-        (status = 409, description = "The job has already ended", body = ErrorBody)))]
-async fn cancel_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Response> {
+        (status = 409, description = "Without purge: the job has already ended; with purge: it has not", body = ErrorBody)))]
+async fn cancel_job(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+    QueryParams(q): QueryParams,
+) -> ApiResult<Response> {
+    known_parameters(&q, &["purge"])?;
+    let purge = match q.get("purge").map(String::as_str) {
+        None | Some("false") => false,
+        Some("true") => true,
+        Some(_) => return Err(ApiError::bad_parameter("purge", "true or false")),
+    };
     let before = s
         .store
         .job(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
+    if purge {
+        let Some(primitives) = s.store.purge_job(&id).await? else {
+            return Err(ApiError::new(
+                StatusCode::CONFLICT,
+                None,
+                format!(
+                    "job {id} is {}; only an ended job is purged (DELETE without purge cancels it)",
+                    before.status.as_str()
+                ),
+            ));
+        };
+        for p in &primitives {
+            s.forget_primitive(p);
+        }
+        tracing::info!(job = id.as_str(), primitives = primitives.len(), "purged");
+        return Ok(Json(json!({"deleted": {"job": id, "primitives": primitives}})).into_response());
+    }
     if before.status.is_final() {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             None,
             format!(
-                "job {id} has already ended ({}); there is nothing to cancel",
+                "job {id} has already ended ({}); there is nothing to cancel (?purge=true deletes it)",
                 before.status.as_str()
             ),
         ));
@@ -708,6 +821,48 @@ async fn cancel_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<
         _ => StatusCode::OK,
     };
     Ok((code, Json(job_json(&job))).into_response())
+}
+
+/// `DELETE /v1/jobs/{id}/result`: deletes the stored sets of a reachability job (the job
+/// stays, as history).
+#[utoipa::path(delete, path = "/v1/jobs/{id}/result", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "What was deleted", body = Object),
+        (status = 404, description = "No such job, or it has no result", body = ErrorBody)))]
+async fn delete_job_result(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+) -> ApiResult<Json<Value>> {
+    if s.store.job(&id).await?.is_none() {
+        return Err(ApiError::not_found("job", &id));
+    }
+    if !s.store.delete_reach_result(&id).await? {
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            None,
+            format!("job {id} has no stored result"),
+        ));
+    }
+    Ok(Json(json!({"deleted": {"result": id}})))
+}
+
+/// `DELETE /v1/primitives/{id}`: deletes a primitive with its reachable sets; planners no
+/// longer see it (its job keeps `primitive_id` as history).
+#[utoipa::path(delete, path = "/v1/primitives/{id}", tag = "primitives",
+    params(("id" = String, Path, description = "Primitive id")),
+    responses((status = 200, description = "What was deleted", body = Object),
+        (status = 404, body = ErrorBody)))]
+async fn delete_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
+    let sets = s
+        .store
+        .delete_primitive(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
+    s.forget_primitive(&id);
+    tracing::info!(primitive = id.as_str(), "deleted");
+    Ok(Json(
+        json!({"deleted": {"primitive": id, "reachable_sets": sets}}),
+    ))
 }
 
 fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {

@@ -338,7 +338,7 @@ macro_rules! primitive_columns {
 /// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
 /// those `migrate!` gives, so stores created by either accept the other. A test checks this list
 /// against sqlx's own reading of the directory.
-const MIGRATIONS: [(i64, &str, &str); 3] = [
+const MIGRATIONS: [(i64, &str, &str); 4] = [
     (1, "init", include_str!("../../migrations/0001_init.sql")),
     (
         2,
@@ -349,6 +349,11 @@ const MIGRATIONS: [(i64, &str, &str); 3] = [
         3,
         "job checks",
         include_str!("../../migrations/0003_job_checks.sql"),
+    ),
+    (
+        4,
+        "idempotency keys",
+        include_str!("../../migrations/0004_idempotency_keys.sql"),
     ),
 ];
 
@@ -369,6 +374,17 @@ fn migrator() -> sqlx::migrate::Migrator {
             })
             .collect(),
     )
+}
+
+/// What a submission under an idempotency key did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Submitted {
+    /// The first submission with the key: a new job.
+    New(JobRecord),
+    /// The same request again: the first job.
+    Replayed(JobRecord),
+    /// A different request with a key already used: the job that holds it.
+    KeyReused(JobRecord),
 }
 
 /// The database file in a data directory.
@@ -653,6 +669,73 @@ impl Store {
         Ok(job_from_row(&row))
     }
 
+    /// [`Store::insert_job`] under an idempotency key: the first submission with `key` is
+    /// inserted; a later one gets the first job back, as [`Submitted::Replayed`] when it is the
+    /// same request (kind, name, tags, priority and problem text) and [`Submitted::KeyReused`]
+    /// otherwise.
+    #[allow(clippy::too_many_arguments)]
+    pub async fn insert_job_once(
+        &self,
+        key: &str,
+        id: &str,
+        kind: JobKind,
+        name: Option<&str>,
+        tags: &[String],
+        priority: i64,
+        problem: &str,
+    ) -> StoreResult<Submitted> {
+        let tags_text = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
+        // Two attempts: a concurrent first submission with the same key makes the insert
+        // fail on the unique index; the second attempt finds it.
+        for _ in 0..2 {
+            let existing = sqlx::query(
+                "SELECT id, kind, name, tags, priority, problem FROM jobs WHERE idempotency_key = ?",
+            )
+            .bind(key)
+            .fetch_optional(&self.pool)
+            .await?;
+            if let Some(r) = existing {
+                let same = r.get::<String, _>("kind") == kind.as_str()
+                    && r.get::<Option<String>, _>("name").as_deref() == name
+                    && r.get::<String, _>("tags") == tags_text
+                    && r.get::<i64, _>("priority") == priority
+                    && r.get::<String, _>("problem") == problem;
+                let job_id: String = r.get("id");
+                let job = self.job(&job_id).await?.ok_or(sqlx::Error::RowNotFound)?;
+                return Ok(if same {
+                    Submitted::Replayed(job)
+                } else {
+                    Submitted::KeyReused(job)
+                });
+            }
+            let inserted = sqlx::query(concat!(
+                "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
+                 idempotency_key) \
+                 VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?) \
+                 RETURNING ",
+                job_columns!()
+            ))
+            .bind(id)
+            .bind(kind.as_str())
+            .bind(name)
+            .bind(&tags_text)
+            .bind(priority)
+            .bind(problem)
+            .bind(now_rfc3339())
+            .bind(key)
+            .fetch_one(&self.pool)
+            .await;
+            match inserted {
+                Ok(row) => return Ok(Submitted::New(job_from_row(&row))),
+                Err(sqlx::Error::Database(e)) if e.is_unique_violation() => continue,
+                Err(e) => return Err(e),
+            }
+        }
+        Err(sqlx::Error::Protocol(format!(
+            "idempotency key {key}: neither inserted nor found"
+        )))
+    }
+
     pub async fn job(&self, id: &str) -> StoreResult<Option<JobRecord>> {
         let row = sqlx::query(concat!(
             "SELECT ",
@@ -883,6 +966,100 @@ impl Store {
             .execute(&self.pool)
             .await?;
         self.job(id).await
+    }
+
+    /// Deletes a primitive with its reachable sets (the successor cache is cleared: other
+    /// primitives' lists may name it). Its job keeps `primitive_id` as history. Returns the
+    /// number of reachable sets deleted, or `None` if there was no such primitive.
+    pub async fn delete_primitive(&self, id: &str) -> StoreResult<Option<u64>> {
+        let mut tx = self.pool.begin().await?;
+        let sets = sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        let gone = sqlx::query("DELETE FROM primitives WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if gone == 0 {
+            tx.rollback().await?;
+            return Ok(None);
+        }
+        sqlx::query("DELETE FROM successor_cache")
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(Some(sets))
+    }
+
+    /// Deletes the result of a reachability job (its sets with it); `false` if it had none.
+    pub async fn delete_reach_result(&self, job_id: &str) -> StoreResult<bool> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
+            .bind(job_id)
+            .execute(&mut *tx)
+            .await?;
+        let gone = sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
+            .bind(job_id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        tx.commit().await?;
+        Ok(gone > 0)
+    }
+
+    /// Deletes an ended job with everything it produced (its primitives with their sets, its
+    /// reachability result); returns the deleted primitives' ids, or `None` if the job does
+    /// not exist or has not ended (nothing is deleted then).
+    pub async fn purge_job(&self, id: &str) -> StoreResult<Option<Vec<String>>> {
+        let mut tx = self.pool.begin().await?;
+        let status: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if !status
+            .and_then(|s| JobStatus::parse(&s))
+            .is_some_and(JobStatus::is_final)
+        {
+            tx.rollback().await?;
+            return Ok(None);
+        }
+        let primitives: Vec<String> =
+            sqlx::query_scalar("SELECT id FROM primitives WHERE job_id = ?")
+                .bind(id)
+                .fetch_all(&mut *tx)
+                .await?;
+        for p in &primitives {
+            sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
+                .bind(p)
+                .execute(&mut *tx)
+                .await?;
+        }
+        sqlx::query("DELETE FROM primitives WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM jobs WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        if !primitives.is_empty() {
+            sqlx::query("DELETE FROM successor_cache")
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(Some(primitives))
     }
 
     /// The problem a job was submitted with (its stored JSON text).
