@@ -13,7 +13,8 @@ use serde_json::{Value, json};
 
 use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
-use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, StoredSet, Submitted};
+use super::queries::{QueryError, SetWindow};
+use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, Submitted};
 use crate::sets::Set;
 use crate::synth::certified::{CertifiedLaw, CertifiedLawError, ControlRequest};
 use crate::synth::problem::ControllerDocument;
@@ -129,6 +130,18 @@ impl ApiError {
             None,
             format!("no {what} with id {id}"),
         )
+    }
+}
+
+impl From<QueryError> for ApiError {
+    fn from(e: QueryError) -> ApiError {
+        match e {
+            QueryError::NotFound { what, id } => ApiError::not_found(what, &id),
+            QueryError::Conflict(m) => ApiError::new(StatusCode::CONFLICT, None, m),
+            QueryError::BadParameter { name, message } => ApiError::bad_parameter(name, message),
+            QueryError::Store(e) => e.into(),
+            QueryError::Corrupt(m) => internal(format!("stored data: {m}")),
+        }
     }
 }
 
@@ -580,112 +593,45 @@ async fn job_result(
     State(s): State<AppState>,
     IdPath(id): IdPath,
     QueryParams(q): QueryParams,
-) -> ApiResult<Json<Value>> {
-    let window = SetWindow::from_query(&q)?;
-    let job = s
-        .store
-        .job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
-    if job.kind != JobKind::Reach {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            None,
-            format!("job {id} is a synthesis job; its result is the primitive in links.primitive"),
-        ));
-    }
-    let Some((stats, options)) = s.store.reach_result(&id).await? else {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            None,
-            format!("job {id} is {}; it has no result", job.status.as_str()),
-        ));
-    };
-    let stored = |text: &str| -> ApiResult<Value> {
-        serde_json::from_str(text).map_err(|e| internal(format!("stored result: {e}")))
-    };
-    let interval = s
-        .store
-        .reach_sets(&id, "interval", window.from, window.to)
-        .await?;
-    let point = s
-        .store
-        .reach_sets(&id, "point", window.from, window.to)
-        .await?;
-    Ok(Json(json!({
-        "job_id": id,
-        "time_interval_sets": window.views(&interval)?,
-        "time_point_sets": window.views(&point)?,
-        "stats": stored(&stats)?,
-        "options": stored(&options)?,
-    })))
+) -> ApiResult<Response> {
+    let window = set_window(&q)?;
+    let stream = super::queries::reach_result(&s.store, &id, window).await?;
+    Ok((
+        [(header::CONTENT_TYPE, "application/json")],
+        axum::body::Body::from_stream(stream),
+    )
+        .into_response())
 }
 
 /// The `from`, `to` and `dims` query parameters of the set endpoints.
-struct SetWindow {
-    from: f64,
-    to: f64,
-    dims: Option<Vec<usize>>,
-}
-
-impl SetWindow {
-    fn from_query(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
-        known_parameters(q, &["from", "to", "dims"])?;
-        let num = |f: &str, default: f64| -> ApiResult<f64> {
-            match q.get(f) {
-                Some(t) => t
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| !v.is_nan())
-                    .ok_or_else(|| ApiError::bad_parameter(f, "a number")),
-                None => Ok(default),
-            }
-        };
-        let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
-        if from > to {
-            return Err(ApiError::bad_parameter("from", "must not exceed `to`"));
+fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
+    known_parameters(q, &["from", "to", "dims"])?;
+    let num = |f: &str, default: f64| -> ApiResult<f64> {
+        match q.get(f) {
+            Some(t) => t
+                .parse::<f64>()
+                .ok()
+                .filter(|v| !v.is_nan())
+                .ok_or_else(|| ApiError::bad_parameter(f, "a number")),
+            None => Ok(default),
         }
-        let dims = match q.get("dims") {
-            Some(t) => Some(
-                t.split(',')
-                    .map(|d| d.trim().parse::<usize>())
-                    .collect::<Result<Vec<_>, _>>()
-                    .ok()
-                    .filter(|d| !d.is_empty() && d.len() <= 64)
-                    .ok_or_else(|| {
-                        ApiError::bad_parameter("dims", "comma-separated state indices")
-                    })?,
-            ),
-            None => None,
-        };
-        Ok(SetWindow { from, to, dims })
+    };
+    let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
+    if from > to {
+        return Err(ApiError::bad_parameter("from", "must not exceed `to`"));
     }
-
-    /// `{"t", "set", "interval_hull"}` per stored set, projected onto `dims` if given.
-    fn views(&self, sets: &[StoredSet]) -> ApiResult<Vec<Value>> {
-        sets.iter()
-            .map(|s| {
-                let t = if s.kind == "point" {
-                    json!([s.t0])
-                } else {
-                    json!([s.t0, s.t1])
-                };
-                let Some(dims) = &self.dims else {
-                    let raw = |text: &str| -> ApiResult<Value> {
-                        serde_json::from_str(text).map_err(|e| internal(format!("stored set: {e}")))
-                    };
-                    return Ok(json!({"t": t, "set": raw(&s.set_json)?, "interval_hull": raw(&s.hull_json)?}));
-                };
-                let set: Set = serde_json::from_str(&s.set_json)
-                    .map_err(|e| internal(format!("stored set: {e}")))?;
-                let set = set
-                    .project(dims)
-                    .map_err(|e| ApiError::bad_parameter("dims", e.to_string()))?;
-                let hull = set.interval_hull().map_err(|e| internal(e.to_string()))?;
-                Ok(json!({"t": t, "set": set, "interval_hull": Set::Interval(hull)}))
-            })
-            .collect()
-    }
+    let dims = match q.get("dims") {
+        Some(t) => Some(
+            t.split(',')
+                .map(|d| d.trim().parse::<usize>())
+                .collect::<Result<Vec<_>, _>>()
+                .ok()
+                .filter(|d| !d.is_empty() && d.len() <= 64)
+                .ok_or_else(|| ApiError::bad_parameter("dims", "comma-separated state indices"))?,
+        ),
+        None => None,
+    };
+    Ok(SetWindow { from, to, dims })
 }
 
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
@@ -1242,13 +1188,21 @@ async fn reachable_sets(
     State(s): State<AppState>,
     IdPath(id): IdPath,
     QueryParams(q): QueryParams,
-) -> ApiResult<Json<Value>> {
-    let window = SetWindow::from_query(&q)?;
+) -> ApiResult<Response> {
+    let window = set_window(&q)?;
     if s.store.primitive(&id).await?.is_none() {
         return Err(ApiError::not_found("primitive", &id));
     }
     let sets = s.store.reachable_sets(&id, window.from, window.to).await?;
-    Ok(Json(json!({"time_interval_sets": window.views(&sets)?})))
+    let mut body = String::from("{\"time_interval_sets\":[");
+    for (k, set) in sets.iter().enumerate() {
+        if k > 0 {
+            body.push(',');
+        }
+        body.push_str(&super::queries::set_view_json(set, window.dims.as_deref())?);
+    }
+    body.push_str("]}");
+    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
 }
 
 /// `POST /v1/primitives/{id}/control`: `{"t", "x_step", "x"}` or an array of them (at most

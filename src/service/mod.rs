@@ -7,6 +7,7 @@ pub mod http;
 pub mod jobs;
 pub mod loadtest;
 pub mod metrics;
+pub mod queries;
 pub mod store;
 pub mod submission;
 

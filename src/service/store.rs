@@ -926,30 +926,30 @@ impl Store {
 
     /// Sets of a reachability result of one kind ("interval" or "point") overlapping
     /// `[from, to]`, in time order.
+    /// A page of a reachability job's sets of one kind overlapping `[from, to]`, in index
+    /// order after `after_idx` (−1 for the first page).
     pub async fn reach_sets(
         &self,
         job_id: &str,
-        kind: &str,
-        from: f64,
-        to: f64,
+        kind: &'static str,
+        window: (f64, f64),
+        after_idx: i64,
+        limit: i64,
     ) -> StoreResult<Vec<StoredSet>> {
         let rows = sqlx::query(
             "SELECT kind, idx, t0, t1, set_json, hull_json FROM reach_sets \
-             WHERE job_id = ? AND kind = ? AND t1 >= ? AND t0 <= ? ORDER BY idx",
+             WHERE job_id = ? AND kind = ? AND t1 >= ? AND t0 <= ? AND idx > ? \
+             ORDER BY idx LIMIT ?",
         )
         .bind(job_id)
         .bind(kind)
-        .bind(from)
-        .bind(to)
+        .bind(window.0)
+        .bind(window.1)
+        .bind(after_idx)
+        .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        Ok(rows
-            .iter()
-            .map(|r| {
-                let point = r.get::<String, _>("kind") == "point";
-                stored_set_from_row(r, if point { "point" } else { "interval" })
-            })
-            .collect())
+        Ok(rows.iter().map(|r| stored_set_from_row(r, kind)).collect())
     }
 
     /// Cancels a queued job (it never starts) or flags a running one; returns the job after.
