@@ -97,12 +97,15 @@ impl IndexedSet {
 /// Most cached initial sets (beyond it, sets are parsed per query).
 const INITIAL_SET_CACHE: usize = 100_000;
 
-/// An error answer: status, the offending field (if any), a message.
-#[derive(Debug)]
+/// An error answer: status, the offending field (if any), a message. Server errors carry
+/// their `cause` for the log (the `observe` middleware writes it with the request's span); the
+/// client sees only the message.
+#[derive(Debug, Clone)]
 pub struct ApiError {
     pub status: StatusCode,
     pub field: Option<String>,
     pub message: String,
+    pub cause: Option<String>,
 }
 
 impl ApiError {
@@ -115,6 +118,7 @@ impl ApiError {
             status,
             field: field.map(str::to_string),
             message: message.into(),
+            cause: None,
         }
     }
     fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -147,18 +151,26 @@ impl From<QueryError> for ApiError {
 
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> ApiError {
-        tracing::error!("store: {e}");
-        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, "storage error")
+        ApiError {
+            cause: Some(format!("store: {e}")),
+            ..ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, "storage error")
+        }
     }
 }
 
 impl IntoResponse for ApiError {
+    /// The JSON body; the error itself rides along in the response's extensions for the
+    /// logging middleware.
     fn into_response(self) -> Response {
-        (
-            self.status,
-            Json(json!({"error": {"field": self.field, "message": self.message}})),
-        )
-            .into_response()
+        let body = ErrorBody {
+            error: ErrorDetail {
+                field: self.field.clone(),
+                message: self.message.clone(),
+            },
+        };
+        let mut response = (self.status, Json(body)).into_response();
+        response.extensions_mut().insert(self);
+        response
     }
 }
 
@@ -199,6 +211,25 @@ async fn observe(
         response.headers_mut().insert("x-request-id", v);
     }
     s.metrics.observe_request(&route, &method, start.elapsed());
+    if let Some(e) = response.extensions().get::<ApiError>() {
+        span.in_scope(|| {
+            if e.status.is_server_error() {
+                tracing::error!(
+                    status = e.status.as_u16(),
+                    cause = e.cause.as_deref().unwrap_or(""),
+                    "{}",
+                    e.message
+                );
+            } else {
+                tracing::debug!(
+                    status = e.status.as_u16(),
+                    field = e.field.as_deref(),
+                    "{}",
+                    e.message
+                );
+            }
+        });
+    }
     span.in_scope(|| {
         tracing::debug!(
             status = response.status().as_u16(),
@@ -209,62 +240,105 @@ async fn observe(
     response
 }
 
-/// `{"error": {"field", "message"}}`.
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+/// `{"error": {"field", "message"}}`: the body of every error answer.
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct ErrorBody {
     error: ErrorDetail,
 }
 
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
-    /// The offending field (`body`, a problem field such as `options.horizon`, a query
-    /// parameter), or null.
+    /// The offending member as a JSON path (`steps`, `options.controller_order`,
+    /// `initial_set.generators`), query parameter, header, `id`, `body`, or null.
     field: Option<String>,
     message: String,
 }
 
-/// A job with its links (`self`, and `primitive` once it succeeded).
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
-pub struct JobView {
-    #[schema(inline)]
-    job: super::store::JobRecord,
-    #[schema(value_type = Object)]
-    links: Value,
+/// Links of a job: itself, its primitive once it succeeded, its result (reach jobs).
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct JobLinks {
+    #[serde(rename = "self")]
+    self_: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    primitive: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    result: Option<String>,
 }
 
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+/// A job as answered: its record, links, and (from `GET /v1/jobs/{id}`) the problem as
+/// submitted.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct JobView {
+    #[serde(flatten)]
+    job: super::store::JobRecord,
+    links: JobLinks,
+    /// The body as submitted without the job's keys (single-job answers only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    problem: Option<Value>,
+}
+
+impl JobView {
+    fn new(job: super::store::JobRecord) -> JobView {
+        let links = JobLinks {
+            self_: format!("/v1/jobs/{}", job.id),
+            primitive: job
+                .primitive_id
+                .as_ref()
+                .map(|p| format!("/v1/primitives/{p}")),
+            result: (job.kind == JobKind::Reach && job.status == JobStatus::Succeeded)
+                .then(|| format!("/v1/jobs/{}/result", job.id)),
+        };
+        JobView {
+            job,
+            links,
+            problem: None,
+        }
+    }
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct JobList {
-    jobs: Vec<super::store::JobRecord>,
+    jobs: Vec<JobView>,
     /// Pass as `cursor` for the next page; null on the last page.
     next_cursor: Option<String>,
 }
 
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct SelfLink {
+    #[serde(rename = "self")]
+    self_: String,
+}
+
+/// A primitive's metadata with its link.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct PrimitiveSummary {
+    #[serde(flatten)]
+    meta: super::store::PrimitiveRecord,
+    links: SelfLink,
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveList {
-    primitives: Vec<super::store::PrimitiveRecord>,
+    primitives: Vec<PrimitiveSummary>,
     next_cursor: Option<String>,
 }
 
 /// Metadata (the fields of `PrimitiveRecord`) plus `document`, the controller document of
-/// api/controller.md.
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+/// api/controller.md (stored JSON text, not re-serialized).
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveView {
-    #[schema(inline)]
+    #[serde(flatten)]
     meta: super::store::PrimitiveRecord,
     #[schema(value_type = Object)]
-    document: Value,
+    document: Box<serde_json::value::RawValue>,
 }
 
+/// `{"t", "set", "interval_hull"}`: a set of api/sets.md with its time (`[t0, t1]`, or `[t]`
+/// for a time-point set) and box hull.
 #[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[allow(dead_code)] // written as text by `queries::set_view_json`; this is its schema
 pub struct TimedSetView {
-    /// `[t0, t1]`.
     t: Vec<f64>,
     #[schema(value_type = Object)]
     set: Value,
@@ -273,7 +347,7 @@ pub struct TimedSetView {
 }
 
 #[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[allow(dead_code)] // written as text (stored sets are spliced, not re-serialized)
 pub struct ReachableSets {
     time_interval_sets: Vec<TimedSetView>,
 }
@@ -281,7 +355,7 @@ pub struct ReachableSets {
 /// The result of a reachability job: the format of `reachsynth reach` (api/reach.md) with the
 /// sets restricted to the requested window.
 #[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[allow(dead_code)] // streamed as text by `queries::reach_result`; this is its schema
 pub struct ReachJobResult {
     job_id: String,
     time_interval_sets: Vec<TimedSetView>,
@@ -295,12 +369,15 @@ pub struct ReachJobResult {
     options: Value,
 }
 
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct SuccessorView {
+    id: String,
+    links: SelfLink,
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct SuccessorList {
-    /// `{"id", "links"}` per successor.
-    #[schema(value_type = Vec<Object>)]
-    successors: Vec<Value>,
+    successors: Vec<SuccessorView>,
 }
 
 #[derive(utoipa::OpenApi)]
@@ -449,9 +526,8 @@ impl From<crate::input::InputError> for ApiError {
             StatusCode::UNPROCESSABLE_ENTITY
         };
         ApiError {
-            status,
             field: Some(e.field),
-            message: e.message,
+            ..ApiError::new(status, None, e.message)
         }
     }
 }
@@ -533,7 +609,7 @@ async fn submit_job(
     Ok((
         code,
         [(header::LOCATION, location)],
-        Json(job_json(&record)),
+        Json(JobView::new(record)),
     )
         .into_response())
 }
@@ -565,19 +641,6 @@ fn idempotency_key(headers: &axum::http::HeaderMap) -> ApiResult<Option<String>>
         })
 }
 
-fn job_json(job: &super::store::JobRecord) -> Value {
-    let mut v = serde_json::to_value(job).expect("jobs serialize");
-    let mut links = json!({"self": format!("/v1/jobs/{}", job.id)});
-    if let Some(p) = &job.primitive_id {
-        links["primitive"] = json!(format!("/v1/primitives/{p}"));
-    }
-    if job.kind == JobKind::Reach && job.status == JobStatus::Succeeded {
-        links["result"] = json!(format!("/v1/jobs/{}/result", job.id));
-    }
-    v["links"] = links;
-    v
-}
-
 /// `GET /v1/jobs/{id}/result?from=&to=&dims=`: the result of a succeeded reachability job
 /// (api/reach.md), its sets restricted to a time window and optionally projected.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs",
@@ -586,9 +649,9 @@ fn job_json(job: &super::store::JobRecord) -> Value {
         ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
         ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
         ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
-    responses((status = 200, body = ReachJobResult), (status = 404, body = ErrorBody),
+    responses((status = 200, description = "The answer", body = ReachJobResult), (status = 404, description = "No such resource", body = ErrorBody),
         (status = 409, description = "Not a succeeded reachability job", body = ErrorBody),
-        (status = 422, body = ErrorBody)))]
+        (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn job_result(
     State(s): State<AppState>,
     IdPath(id): IdPath,
@@ -636,17 +699,18 @@ fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
 
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, body = JobView), (status = 404, body = ErrorBody)))]
-async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
+    responses((status = 200, description = "The answer", body = JobView), (status = 404, description = "No such resource", body = ErrorBody)))]
+async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<JobView>> {
     let job = s
         .store
         .job(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    let mut view = job_json(&job);
+    let mut view = JobView::new(job);
     if let Some(text) = s.store.job_problem(&id).await? {
-        view["problem"] =
-            serde_json::from_str(&text).map_err(|e| internal(format!("stored problem: {e}")))?;
+        view.problem = Some(
+            serde_json::from_str(&text).map_err(|e| internal(format!("stored problem: {e}")))?,
+        );
     }
     Ok(Json(view))
 }
@@ -675,11 +739,11 @@ fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
         ("status" = Option<String>, Query, description = "queued, running, succeeded, failed or cancelled"),
         ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
         ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
-    responses((status = 200, body = JobList), (status = 422, body = ErrorBody)))]
+    responses((status = 200, description = "The answer", body = JobList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn list_jobs(
     State(s): State<AppState>,
     QueryParams(q): QueryParams,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<JobList>> {
     known_parameters(&q, &["status", "limit", "cursor"])?;
     let status = match q.get("status") {
         Some(st) => Some(JobStatus::parse(st).ok_or_else(|| {
@@ -693,10 +757,10 @@ async fn list_jobs(
     let (cursor, limit) = cursor_and_limit(&q)?;
     let jobs = s.store.jobs(status, cursor, limit).await?;
     let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string()));
-    Ok(Json(json!({
-        "jobs": jobs.iter().map(job_json).collect::<Vec<_>>(),
-        "next_cursor": next.flatten(),
-    })))
+    Ok(Json(JobList {
+        jobs: jobs.into_iter().map(JobView::new).collect(),
+        next_cursor: next.flatten(),
+    }))
 }
 
 /// `DELETE /v1/jobs/{id}`: a queued job is cancelled (200); a running one is asked to stop and
@@ -708,8 +772,8 @@ async fn list_jobs(
         ("purge" = Option<bool>, Query, description = "`true`: delete an ended job with its primitive or result")),
     responses((status = 200, description = "The queued job, now cancelled; or, with purge, what was deleted", body = JobView),
         (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = JobView),
-        (status = 400, body = ErrorBody),
-        (status = 404, body = ErrorBody),
+        (status = 400, description = "An unknown or ill-formed query parameter, or a malformed body", body = ErrorBody),
+        (status = 404, description = "No such resource", body = ErrorBody),
         (status = 409, description = "Without purge: the job has already ended; with purge: it has not", body = ErrorBody)))]
 async fn cancel_job(
     State(s): State<AppState>,
@@ -766,7 +830,7 @@ async fn cancel_job(
         }
         _ => StatusCode::OK,
     };
-    Ok((code, Json(job_json(&job))).into_response())
+    Ok((code, Json(JobView::new(job))).into_response())
 }
 
 /// `DELETE /v1/jobs/{id}/result`: deletes the stored sets of a reachability job (the job
@@ -797,7 +861,7 @@ async fn delete_job_result(
 #[utoipa::path(delete, path = "/v1/primitives/{id}", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
     responses((status = 200, description = "What was deleted", body = Object),
-        (status = 404, body = ErrorBody)))]
+        (status = 404, description = "No such resource", body = ErrorBody)))]
 async fn delete_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
     let sets = s
         .store
@@ -981,11 +1045,11 @@ const PRIMITIVE_PARAMETERS: [&str; 11] = [
         ("contains_state" = Option<String>, Query, description = "Comma-separated state: only primitives whose initial set contains it"),
         ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
         ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
-    responses((status = 200, body = PrimitiveList), (status = 422, body = ErrorBody)))]
+    responses((status = 200, description = "The answer", body = PrimitiveList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn list_primitives(
     State(s): State<AppState>,
     QueryParams(q): QueryParams,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<PrimitiveList>> {
     known_parameters(&q, &PRIMITIVE_PARAMETERS)?;
     let (cursor, limit) = cursor_and_limit(&q)?;
     let state = q
@@ -996,7 +1060,7 @@ async fn list_primitives(
     let Some(x) = state else {
         let out = s.store.primitives(&filter, cursor, limit).await?;
         let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
-        return Ok(primitive_page(&out, next.flatten()));
+        return Ok(primitive_page(out, next.flatten()));
     };
     let x = DVector::from_column_slice(&x);
     let mut ids = Vec::new();
@@ -1059,22 +1123,26 @@ async fn list_primitives(
     }
     let out = s.store.primitives_by_id(&ids).await?;
     let more = !exhausted && ids.len() == limit as usize;
-    Ok(primitive_page(&out, more.then(|| next.to_string())))
+    Ok(primitive_page(out, more.then(|| next.to_string())))
 }
 
 fn primitive_page(
-    out: &[super::store::PrimitiveRecord],
+    out: Vec<super::store::PrimitiveRecord>,
     next_cursor: Option<String>,
-) -> Json<Value> {
-    let items: Vec<Value> = out
-        .iter()
-        .map(|p| {
-            let mut v = serde_json::to_value(p).expect("primitives serialize");
-            v["links"] = json!({"self": format!("/v1/primitives/{}", p.id)});
-            v
+) -> Json<PrimitiveList> {
+    let primitives = out
+        .into_iter()
+        .map(|meta| PrimitiveSummary {
+            links: SelfLink {
+                self_: format!("/v1/primitives/{}", meta.id),
+            },
+            meta,
         })
         .collect();
-    Json(json!({"primitives": items, "next_cursor": next_cursor}))
+    Json(PrimitiveList {
+        primitives,
+        next_cursor,
+    })
 }
 
 /// 409 for a primitive whose controller failed its checks (stored by an earlier version).
@@ -1087,7 +1155,11 @@ fn not_valid(id: &str) -> ApiError {
 }
 
 fn internal(message: impl Into<String>) -> ApiError {
-    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, message)
+    let message = message.into();
+    ApiError {
+        cause: Some(message.clone()),
+        ..ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, message)
+    }
 }
 
 /// The stored document text with its reachable sets spliced back in (stored JSON is copied,
@@ -1136,16 +1208,15 @@ async fn document_text(
 /// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
 #[utoipa::path(get, path = "/v1/primitives/{id}", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, body = PrimitiveView), (status = 404, body = ErrorBody)))]
-async fn get_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Response> {
+    responses((status = 200, description = "The answer", body = PrimitiveView), (status = 404, description = "No such resource", body = ErrorBody)))]
+async fn get_primitive(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+) -> ApiResult<Json<PrimitiveView>> {
     let (meta, doc) = document_text(&s, &id).await?;
-    let meta = serde_json::to_string(&meta).map_err(|e| internal(e.to_string()))?;
-    // `{…meta, "document": doc}` without re-parsing the document.
-    let head = meta
-        .strip_suffix('}')
-        .ok_or_else(|| internal("metadata is not an object"))?;
-    let body = format!("{head},\"document\":{doc}}}");
-    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+    let document = serde_json::value::RawValue::from_string(doc)
+        .map_err(|e| internal(format!("stored document: {e}")))?;
+    Ok(Json(PrimitiveView { meta, document }))
 }
 
 /// Parsed controller laws of recently used primitives (the law needs no sets); at most
@@ -1183,7 +1254,7 @@ async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<CertifiedLaw>> 
         ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
         ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
         ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
-    responses((status = 200, body = ReachableSets), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+    responses((status = 200, description = "The answer", body = ReachableSets), (status = 404, description = "No such resource", body = ErrorBody), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn reachable_sets(
     State(s): State<AppState>,
     IdPath(id): IdPath,
@@ -1212,7 +1283,7 @@ async fn reachable_sets(
     request_body(content = Object, content_type = "application/json",
         description = "`{\"t\", \"x_step\", \"x\"}` or an array of up to 10000 of them"),
     responses((status = 200, description = "`{\"u\"}` or `{\"error\"}` per request, in the request's shape", body = Object),
-        (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
+        (status = 400, description = "An unknown or ill-formed query parameter, or a malformed body", body = ErrorBody), (status = 404, description = "No such resource", body = ErrorBody)))]
 async fn control(
     State(s): State<AppState>,
     IdPath(id): IdPath,
@@ -1238,9 +1309,8 @@ async fn control(
         Value::Object(_) => match answer(&request) {
             Ok(a) => Ok(Json(a).into_response()),
             Err(e) => Err(ApiError {
-                status: StatusCode::UNPROCESSABLE_ENTITY,
                 field: e.field,
-                message: e.message,
+                ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, None, e.message)
             }),
         },
         _ => Err(ApiError::new(
@@ -1256,8 +1326,11 @@ async fn control(
 /// until a primitive is added.
 #[utoipa::path(get, path = "/v1/primitives/{id}/successors", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, body = SuccessorList), (status = 404, body = ErrorBody)))]
-async fn successors(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
+    responses((status = 200, description = "The answer", body = SuccessorList), (status = 404, description = "No such resource", body = ErrorBody)))]
+async fn successors(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+) -> ApiResult<Json<SuccessorList>> {
     let (meta, doc) = s
         .store
         .primitive(&id)
@@ -1319,9 +1392,14 @@ async fn successors(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<
             ids
         }
     };
-    let items: Vec<Value> = ids
-        .iter()
-        .map(|i| json!({"id": i, "links": {"self": format!("/v1/primitives/{i}")}}))
+    let successors = ids
+        .into_iter()
+        .map(|id| SuccessorView {
+            links: SelfLink {
+                self_: format!("/v1/primitives/{id}"),
+            },
+            id,
+        })
         .collect();
-    Ok(Json(json!({"successors": items})))
+    Ok(Json(SuccessorList { successors }))
 }
