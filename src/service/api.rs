@@ -416,13 +416,46 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
 /// The OpenAPI 3.1 document of the API (served at `/v1/openapi.json`; committed as
 /// `api/openapi.json`).
 pub fn openapi() -> utoipa::openapi::OpenApi {
-    documented_routes().1
+    let mut api = documented_routes().1;
+    with_model_names(&mut api);
+    api
+}
+
+/// The `model` filter's values from the model library (one list, `dynamics::library`).
+fn with_model_names(api: &mut utoipa::openapi::OpenApi) {
+    use utoipa::openapi::{ObjectBuilder, RefOr, Schema, Type};
+    let names: Vec<&str> = crate::dynamics::library::BUILTINS
+        .iter()
+        .copied()
+        .chain(["custom"])
+        .collect();
+    let Some(op) = api
+        .paths
+        .paths
+        .get_mut("/v1/primitives")
+        .and_then(|item| item.get.as_mut())
+    else {
+        return;
+    };
+    for p in op.parameters.iter_mut().flatten() {
+        if let RefOr::T(p) = p
+            && p.name == "model"
+        {
+            p.schema = Some(RefOr::T(Schema::Object(
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .enum_values(Some(names.clone()))
+                    .build(),
+            )));
+        }
+    }
 }
 
 /// The router of `reachsynth serve`: the documented routes, `/v1/openapi.json`, the Swagger UI
 /// at `/docs`, and a JSON 404 for anything else.
 pub fn router(state: AppState, max_body_bytes: usize) -> Router {
-    let (routes, api) = documented_routes();
+    let (routes, mut api) = documented_routes();
+    with_model_names(&mut api);
     routes
         .route_layer(axum::middleware::from_fn_with_state(state.clone(), observe))
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
@@ -647,8 +680,8 @@ fn idempotency_key(headers: &axum::http::HeaderMap) -> ApiResult<Option<String>>
     params(
         ("id" = String, Path, description = "Job id"),
         ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
-        ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
-        ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
+        ("to" = Option<f64>, Query, description = "Window end (default +∞); a window with `to` < `from` holds no set"),
+        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3}(,[0-9]{1,3}){0,63}$", description = "Comma-separated state indices to project onto (each below the state dimension)")),
     responses((status = 200, description = "The answer", body = ReachJobResult), (status = 404, description = "No such resource", body = ErrorBody),
         (status = 409, description = "Not a succeeded reachability job", body = ErrorBody),
         (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
@@ -680,9 +713,6 @@ fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
         }
     };
     let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
-    if from > to {
-        return Err(ApiError::bad_parameter("from", "must not exceed `to`"));
-    }
     let dims = match q.get("dims") {
         Some(t) => Some(
             t.split(',')
@@ -736,9 +766,9 @@ fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
 /// `GET /v1/jobs?status=&limit=&cursor=`.
 #[utoipa::path(get, path = "/v1/jobs", tag = "jobs",
     params(
-        ("status" = Option<String>, Query, description = "queued, running, succeeded, failed or cancelled"),
-        ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
-        ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
+        ("status" = Option<JobStatus>, Query, description = "Only jobs in this state"),
+        ("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "Page size, default 50"),
+        ("cursor" = Option<String>, Query, pattern = "^[0-9]{1,18}$", description = "`next_cursor` of the previous page")),
     responses((status = 200, description = "The answer", body = JobList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn list_jobs(
     State(s): State<AppState>,
@@ -1011,14 +1041,6 @@ fn primitive_filter(q: &HashMap<String, String>) -> ApiResult<PrimitiveFilter> {
             .map(|t| parse_timestamp("created_before", t))
             .transpose()?,
     };
-    if let (Some(a), Some(b)) = (f.csize_min, f.csize_max)
-        && a > b
-    {
-        return Err(ApiError::bad_parameter(
-            "csize_min",
-            "must not exceed csize_max",
-        ));
-    }
     Ok(f)
 }
 
@@ -1040,11 +1062,17 @@ const PRIMITIVE_PARAMETERS: [&str; 11] = [
 /// `GET /v1/primitives?model=&tag=&contains_state=x1,x2,…&limit=&cursor=`.
 #[utoipa::path(get, path = "/v1/primitives", tag = "primitives",
     params(
-        ("model" = Option<String>, Query, description = "Built-in model name or `custom`"),
+        ("model" = Option<String>, Query, description = "Built-in model name or `custom` (the enum is filled in from the model library)"),
         ("tag" = Option<String>, Query, description = "Only primitives carrying this tag"),
-        ("contains_state" = Option<String>, Query, description = "Comma-separated state: only primitives whose initial set contains it"),
-        ("limit" = Option<i64>, Query, description = "1..=500, default 50"),
-        ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page")),
+        ("algorithm" = Option<String>, Query, pattern = "^(gsc|pgsc|ipgsc|roc|iproc)$", description = "Only primitives of this algorithm"),
+        ("valid" = Option<String>, Query, pattern = "^(true|false|any)$", description = "`true` (default): verified controllers only; `false`: failed ones stored by earlier builds; `any`"),
+        ("csize_min" = Option<f64>, Query, description = "Smallest csize (inclusive)"),
+        ("csize_max" = Option<f64>, Query, description = "Largest csize (inclusive)"),
+        ("created_after" = Option<String>, Query, pattern = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}(T[0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?Z)?$", description = "RFC 3339 UTC time or date, inclusive"),
+        ("created_before" = Option<String>, Query, pattern = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}(T[0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?Z)?$", description = "RFC 3339 UTC time or date, exclusive"),
+        ("contains_state" = Option<String>, Query, pattern = r"^-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?(,-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?){0,999}$", description = "Comma-separated state: only primitives whose initial set contains it (its length must be a stored primitive's dimension)"),
+        ("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "Page size, default 50"),
+        ("cursor" = Option<String>, Query, pattern = "^[0-9]{1,18}$", description = "`next_cursor` of the previous page")),
     responses((status = 200, description = "The answer", body = PrimitiveList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn list_primitives(
     State(s): State<AppState>,
@@ -1252,8 +1280,8 @@ async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<CertifiedLaw>> 
     params(
         ("id" = String, Path, description = "Primitive id"),
         ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
-        ("to" = Option<f64>, Query, description = "Window end (default +∞)"),
-        ("dims" = Option<String>, Query, description = "Comma-separated state indices to project onto")),
+        ("to" = Option<f64>, Query, description = "Window end (default +∞); a window with `to` < `from` holds no set"),
+        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3}(,[0-9]{1,3}){0,63}$", description = "Comma-separated state indices to project onto (each below the state dimension)")),
     responses((status = 200, description = "The answer", body = ReachableSets), (status = 404, description = "No such resource", body = ErrorBody), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
 async fn reachable_sets(
     State(s): State<AppState>,

@@ -141,15 +141,16 @@ impl From<ReachError> for JobError {
 }
 
 /// The sets of a reachability result as stored rows, or an error when they exceed
-/// [`MAX_REACH_RESULT_BYTES`].
-fn reach_rows(r: &ReachResult) -> Result<Vec<StoredSet>, String> {
+/// [`MAX_REACH_RESULT_BYTES`]. The sets are moved out of `r` and freed as their rows are made
+/// (the peak is one copy of the result, not two); `stats` and `options` stay.
+fn reach_rows(r: &mut ReachResult) -> Result<Vec<StoredSet>, String> {
     let mut rows = Vec::with_capacity(r.time_interval_sets.len() + r.time_point_sets.len());
     let mut bytes = 0usize;
     for (kind, sets) in [
-        ("interval", &r.time_interval_sets),
-        ("point", &r.time_point_sets),
+        ("interval", std::mem::take(&mut r.time_interval_sets)),
+        ("point", std::mem::take(&mut r.time_point_sets)),
     ] {
-        for (index, s) in sets.iter().enumerate() {
+        for (index, s) in sets.into_iter().enumerate() {
             let set_json = serde_json::to_string(&s.set).map_err(|e| e.to_string())?;
             let hull_json = serde_json::to_string(&s.interval_hull).map_err(|e| e.to_string())?;
             bytes += set_json.len() + hull_json.len();
@@ -171,6 +172,17 @@ fn reach_rows(r: &ReachResult) -> Result<Vec<StoredSet>, String> {
         }
     }
     Ok(rows)
+}
+
+/// Returns the heap a finished job freed to the OS. `main` turns glibc's automatic trimming
+/// off (`M_TRIM_THRESHOLD`) for the speed of the numerics, so without this a large job's peak
+/// would stay resident for the life of the process.
+fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free heap pages to the OS; it is thread-safe.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// Why a running job was stopped.
@@ -404,6 +416,7 @@ impl WorkerPool {
                         );
                         lock(&self.running).remove(&id);
                     }
+                    release_free_memory();
                 }
                 Ok(None) => {
                     let (m, c) = &self.wake;
@@ -449,7 +462,7 @@ impl WorkerPool {
         let reason = lock(&self.running).remove(&job.id).and_then(|r| r.reason);
         let seconds = started.elapsed().as_secs_f64();
         let outcome = outcome.and_then(|o| match o {
-            Outcome::Reach(r) => reach_rows(&r)
+            Outcome::Reach(mut r) => reach_rows(&mut r)
                 .map(|rows| (Outcome::Reach(r), rows))
                 .map_err(JobError::Failed),
             other => Ok((other, Vec::new())),

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Schemathesis (PyPI) against a fresh `reachsynth serve`: every operation of the served OpenAPI
+# document, bounded (EXAMPLES per operation and phase, default 20), all checks: no server
+# error, statuses, content types, headers and bodies as documented, malformed requests
+# rejected, schema-valid requests accepted. The bodies of POST /v1/jobs and /control and the
+# DELETE routes are checked without "positive data acceptance": the schema cannot say what
+# makes a problem or a control request valid beyond its types (dimensions that fit the model,
+# a state inside the certificate, a job that has ended), so a schema-valid body may rightly be
+# 422 or 409; tests/malformed/corpus.json covers those.
+#
+# Usage: tests/schemathesis/run.sh BINARY   (exit status: schemathesis's)
+set -euo pipefail
+binary=${1:?usage: run.sh path/to/reachsynth}
+examples=${EXAMPLES:-20}
+venv=${SCHEMATHESIS_VENV:-${TMPDIR:-/tmp}/reachsynth-schemathesis}
+if [ ! -x "$venv/bin/schemathesis" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet 'schemathesis>=4,<5'
+fi
+data=$(mktemp -d)
+log=$(mktemp)
+"$binary" serve --listen 127.0.0.1:0 --data-dir "$data" --workers 1 2> "$log" &
+server=$!
+trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true; rm -rf "$data" "$log"' EXIT
+for _ in $(seq 100); do
+    addr=$(sed -n 's/^listening on //p' "$log" | head -1)
+    [ -n "$addr" ] && break
+    sleep 0.1
+done
+[ -n "$addr" ] || { cat "$log"; exit 1; }
+base="http://$addr"
+common=(--url "$base" --max-examples "$examples" --workers 2 --phases examples,coverage,fuzzing
+        --seed 20261220 --no-color)
+status=0
+"$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
+    --exclude-path-regex '^/v1/primitives/\{id\}/control$' \
+    --exclude-method DELETE \
+    --exclude-path-regex '^/v1/jobs$' || status=$?
+"$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
+    --exclude-checks positive_data_acceptance \
+    --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\})$' \
+    || status=$?
+exit $status
