@@ -21,8 +21,9 @@ use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, sy
 pub const MAX_REACH_RESULT_BYTES: usize = 256 << 20;
 
 /// Bytes of one number in stored set JSON: shortest round-trip `f64` text (up to 24
-/// characters, typically 18–20 for computed values) and its separator.
-const BYTES_PER_NUMBER: f64 = 21.0;
+/// characters, 17–22 for computed values) and its separator; calibrated against stored
+/// results (`result_size_estimates_track_real_results`).
+const BYTES_PER_NUMBER: f64 = 23.0;
 
 /// The stored size of a reachability result, estimated before it runs: `2·steps + 1` sets
 /// (time-interval and time-point) of `zonotope_order·n` generators each (reduction keeps them
@@ -577,6 +578,53 @@ pub fn new_id(prefix: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The submission-time estimate of a reach result's size against the stored bytes of real
+    /// runs (linear and nonlinear dynamics, low and high orders): never below the actual size
+    /// by more than 5 %, never above it by more than a factor 3 once the sets reach their order.
+    #[test]
+    fn result_size_estimates_track_real_results() {
+        let cases = [
+            (
+                r#""model": "vanderpol", "initial_set": {"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.1, 0], [0, 0.1]]}, "input_set": {"type": "interval", "lower": [-0.2], "upper": [0.2]}"#,
+                "lin",
+                2,
+                2000,
+            ),
+            (
+                r#""model": "vanderpol", "initial_set": {"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.1, 0], [0, 0.1]]}, "input_set": {"type": "interval", "lower": [-0.2], "upper": [0.2]}"#,
+                "lin",
+                20,
+                400,
+            ),
+            (
+                r#""model": {"builtin": "tanks", "n": 4}, "initial_set": {"type": "interval", "lower": [9, 9, 9, 9], "upper": [11, 11, 11, 11]}, "input_set": {"type": "interval", "lower": [0], "upper": [2]}"#,
+                "auto",
+                10,
+                400,
+            ),
+        ];
+        for (sets, algorithm, order, steps) in cases {
+            let text = format!(
+                r#"{{{sets}, "time_horizon": 1.0, "options": {{"algorithm": "{algorithm}", "time_step": {}, "zonotope_order": {order}}}}}"#,
+                1.0 / steps as f64
+            );
+            let p: ReachProblem = serde_json::from_str(&text).unwrap();
+            let plan = crate::reach::validate(&p).unwrap();
+            let estimate = estimated_result_bytes(&p, &plan);
+            let mut r = reach_monitored(&p, &|_, _| false).unwrap();
+            let actual: usize = reach_rows(&mut r)
+                .unwrap()
+                .iter()
+                .map(|s| s.set_json.len() + s.hull_json.len())
+                .sum();
+            let ratio = estimate / actual as f64;
+            assert!(
+                (0.95..=3.0).contains(&ratio),
+                "{algorithm} order {order}: estimate {estimate:.0} B, actual {actual} B"
+            );
+        }
+    }
 
     /// A job whose computation panics fails with an error saying so; the worker survives and
     /// runs the next job; `/healthz`'s numbers see it alive.
