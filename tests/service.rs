@@ -852,7 +852,6 @@ fn unverified_controllers_are_never_served() {
         ("algorithm=bogus", "algorithm"),
         ("model=bogus", "model"),
         ("csize_min=abc", "csize_min"),
-        ("csize_min=2&csize_max=1", "csize_min"),
         ("created_after=yesterday", "created_after"),
         ("contains_state=1,x", "contains_state"),
         ("limit=0", "limit"),
@@ -861,6 +860,10 @@ fn unverified_controllers_are_never_served() {
         assert_eq!(code, 400, "{q}: {e}");
         assert_eq!(e["error"]["field"], field, "{q}: {e}");
     }
+    // An empty range is an empty answer, not an error.
+    let (code, empty) = server.get("/v1/primitives?csize_min=2&csize_max=1&valid=any");
+    assert_eq!(code, 200, "{empty}");
+    assert!(empty["primitives"].as_array().unwrap().is_empty(), "{empty}");
     let (code, e) = server.get("/v1/jobs?stat=queued");
     assert_eq!(
         (code, e["error"]["field"].as_str()),

@@ -8,16 +8,13 @@ use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
-use nalgebra::DVector;
 use serde_json::{Value, json};
 
 use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
-use super::queries::{QueryError, SetWindow};
+use super::queries::{Caches, QueryError, SetWindow};
 use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, Submitted};
-use crate::sets::Set;
-use crate::synth::certified::{CertifiedLaw, CertifiedLawError, ControlRequest};
-use crate::synth::problem::ControllerDocument;
+use crate::synth::certified::ControlRequest;
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -25,77 +22,9 @@ pub struct AppState {
     pub store: Store,
     pub pool: Arc<WorkerPool>,
     pub metrics: Arc<super::metrics::Metrics>,
-    /// Parsed controller documents by primitive id (primitives never change once stored).
-    pub laws: Arc<std::sync::Mutex<HashMap<String, Arc<CertifiedLaw>>>>,
-    /// Parsed initial sets with their box hulls by primitive id, for `contains_state`.
-    pub initial_sets: Arc<std::sync::Mutex<HashMap<String, Arc<IndexedSet>>>>,
+    /// Parsed laws and initial sets of primitives (`queries`).
+    pub caches: Arc<Caches>,
 }
-
-impl AppState {
-    /// Drops a deleted primitive from the in-memory caches.
-    fn forget_primitive(&self, id: &str) {
-        self.laws
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(id);
-        self.initial_sets
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(id);
-    }
-}
-
-/// A primitive's initial set with its interval hull: the hull rejects most states of a
-/// `contains_state` query before the exact test.
-pub struct IndexedSet {
-    set: Set,
-    /// Zonotopes: the cheap sufficient membership tests run before the exact LP.
-    bound: Option<crate::sets::FactorNormBound>,
-    /// The hull of what `Set::contains_point` tests (a PZ's zonotope enclosure), with a margin.
-    hull: Option<(crate::sets::IntervalBox, f64)>,
-}
-
-impl IndexedSet {
-    fn new(set: Set) -> IndexedSet {
-        let hull = match &set {
-            Set::PolyZonotope(p) => Ok(p.to_zonotope().interval_hull()),
-            other => other.interval_hull(),
-        }
-        .ok()
-        .map(|h| {
-            // 1e-6 relative: far looser than the exact tests' tolerances (LP_TOL = 1e-8 on the
-            // factor norm), so the hull never rejects a point they accept.
-            let scale = 1.0 + h.lower().amax().max(h.upper().amax());
-            (h, 1e-6 * scale)
-        });
-        let bound = match &set {
-            Set::Zonotope(z) => Some(crate::sets::FactorNormBound::new(z)),
-            _ => None,
-        };
-        IndexedSet { set, bound, hull }
-    }
-
-    /// Exact containment (the hull test only short-cuts a `false`).
-    fn contains(&self, x: &DVector<f64>) -> bool {
-        if self.set.dim() != x.len() {
-            return false;
-        }
-        if let Some((h, margin)) = &self.hull
-            && !h.contains_point_tol(x, *margin)
-        {
-            return false;
-        }
-        if let (Some(b), Set::Zonotope(z)) = (&self.bound, &self.set)
-            && (b.upper(x).is_some_and(|u| u <= 1.0) || b.shows_inside(z, x, 50))
-        {
-            return true;
-        }
-        self.set.contains_point(x).unwrap_or(false)
-    }
-}
-
-/// Most cached initial sets (beyond it, sets are parsed per query).
-const INITIAL_SET_CACHE: usize = 100_000;
 
 /// An error answer: status, the offending field (if any), a message. Server errors carry
 /// their `cause` for the log (the `observe` middleware writes it with the request's span); the
@@ -142,6 +71,7 @@ impl From<QueryError> for ApiError {
         match e {
             QueryError::NotFound { what, id } => ApiError::not_found(what, &id),
             QueryError::Conflict(m) => ApiError::new(StatusCode::CONFLICT, None, m),
+            e @ QueryError::NotValid(_) => ApiError::new(StatusCode::CONFLICT, None, e.to_string()),
             QueryError::BadParameter { name, message } => ApiError::bad_parameter(name, message),
             QueryError::Store(e) => e.into(),
             QueryError::Corrupt(m) => internal(format!("stored data: {m}")),
@@ -833,7 +763,7 @@ async fn cancel_job(
             ));
         };
         for p in &primitives {
-            s.forget_primitive(p);
+            s.caches.forget(p);
         }
         tracing::info!(job = id.as_str(), primitives = primitives.len(), "purged");
         return Ok(Json(json!({"deleted": {"job": id, "primitives": primitives}})).into_response());
@@ -898,7 +828,7 @@ async fn delete_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiR
         .delete_primitive(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("primitive", &id))?;
-    s.forget_primitive(&id);
+    s.caches.forget(&id);
     tracing::info!(primitive = id.as_str(), "deleted");
     Ok(Json(
         json!({"deleted": {"primitive": id, "reachable_sets": sets}}),
@@ -1090,68 +1020,10 @@ async fn list_primitives(
         let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
         return Ok(primitive_page(out, next.flatten()));
     };
-    let x = DVector::from_column_slice(&x);
-    let mut ids = Vec::new();
-    let mut next = cursor;
-    let mut exhausted = false;
-    // Scans (seq, id, initial set) pages until `limit` matches; parsed sets are cached. Pages
-    // start at `limit` rows (dense matches need no more) and double up to 500 (sparse ones).
-    let mut page_size = limit;
-    // Dimensions of the scanned sets: a state whose length matches none is a client error.
-    let mut dimensions = std::collections::BTreeSet::new();
-    while ids.len() < limit as usize {
-        let page = s.store.initial_sets(&filter, next, page_size).await?;
-        page_size = (page_size * 2).min(500);
-        if page.is_empty() {
-            exhausted = true;
-            break;
-        }
-        for (seq, id, text) in page {
-            next = seq;
-            let cached = s.initial_sets.lock().expect("set cache").get(&id).cloned();
-            let indexed = match cached {
-                Some(c) => c,
-                None => {
-                    let Ok(set) = serde_json::from_str::<Set>(&text) else {
-                        continue;
-                    };
-                    let c = Arc::new(IndexedSet::new(set));
-                    let mut cache = s.initial_sets.lock().expect("set cache");
-                    if cache.len() < INITIAL_SET_CACHE {
-                        cache.insert(id.clone(), Arc::clone(&c));
-                    }
-                    c
-                }
-            };
-            dimensions.insert(indexed.set.dim());
-            if indexed.contains(&x) {
-                ids.push(id);
-                if ids.len() == limit as usize {
-                    break;
-                }
-            }
-        }
-    }
-    if ids.is_empty() && exhausted && cursor == 0 && !dimensions.contains(&x.len()) {
-        if let Some(&first) = dimensions.first() {
-            let dims: Vec<String> = dimensions.iter().map(usize::to_string).collect();
-            return Err(ApiError::bad_parameter(
-                "contains_state",
-                format!(
-                    "has {} values, but the primitives matching the other filters have {}-dimensional initial sets",
-                    x.len(),
-                    if dimensions.len() == 1 {
-                        first.to_string()
-                    } else {
-                        dims.join(", ")
-                    }
-                ),
-            ));
-        }
-    }
-    let out = s.store.primitives_by_id(&ids).await?;
-    let more = !exhausted && ids.len() == limit as usize;
-    Ok(primitive_page(out, more.then(|| next.to_string())))
+    let (out, next) =
+        super::queries::primitives_containing(&s.store, &s.caches, &filter, &x, cursor, limit)
+            .await?;
+    Ok(primitive_page(out, next))
 }
 
 fn primitive_page(
@@ -1173,64 +1045,12 @@ fn primitive_page(
     })
 }
 
-/// 409 for a primitive whose controller failed its checks (stored by an earlier version).
-fn not_valid(id: &str) -> ApiError {
-    ApiError::new(
-        StatusCode::CONFLICT,
-        None,
-        format!("primitive {id} failed its checks (valid: false); it is not served to planners"),
-    )
-}
-
 fn internal(message: impl Into<String>) -> ApiError {
     let message = message.into();
     ApiError {
         cause: Some(message.clone()),
         ..ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, message)
     }
-}
-
-/// The stored document text with its reachable sets spliced back in (stored JSON is copied,
-/// not parsed and re-serialized: documents carry hundreds of sets).
-async fn document_text(
-    s: &AppState,
-    id: &str,
-) -> ApiResult<(super::store::PrimitiveRecord, String)> {
-    let (meta, doc) = s
-        .store
-        .primitive(id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("primitive", id))?;
-    let sets = s
-        .store
-        .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
-        .await?;
-    let mut array = String::with_capacity(
-        sets.iter()
-            .map(|x| x.set_json.len() + x.hull_json.len() + 64)
-            .sum(),
-    );
-    array.push('[');
-    for (k, s) in sets.iter().enumerate() {
-        if k > 0 {
-            array.push(',');
-        }
-        let t = serde_json::to_string(&[s.t0, s.t1]).map_err(|e| internal(e.to_string()))?;
-        array.push_str(&format!(
-            "{{\"t\":{t},\"set\":{},\"interval_hull\":{}}}",
-            s.set_json, s.hull_json
-        ));
-    }
-    array.push(']');
-    // The stored document was written with an empty `time_interval_sets` (store.rs).
-    const EMPTY: &str = "\"time_interval_sets\":[]";
-    if doc.matches(EMPTY).count() != 1 {
-        return Err(internal("stored document without its set placeholder"));
-    }
-    Ok((
-        meta,
-        doc.replacen(EMPTY, &format!("\"time_interval_sets\":{array}"), 1),
-    ))
 }
 
 /// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
@@ -1241,38 +1061,10 @@ async fn get_primitive(
     State(s): State<AppState>,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<PrimitiveView>> {
-    let (meta, doc) = document_text(&s, &id).await?;
+    let (meta, doc) = super::queries::document_text(&s.store, &id).await?;
     let document = serde_json::value::RawValue::from_string(doc)
         .map_err(|e| internal(format!("stored document: {e}")))?;
     Ok(Json(PrimitiveView { meta, document }))
-}
-
-/// Parsed controller laws of recently used primitives (the law needs no sets); at most
-/// [`LAW_CACHE`] entries, emptied when full.
-const LAW_CACHE: usize = 256;
-
-async fn controller_law(s: &AppState, id: &str) -> ApiResult<Arc<CertifiedLaw>> {
-    if let Some(d) = s.laws.lock().unwrap_or_else(|p| p.into_inner()).get(id) {
-        return Ok(Arc::clone(d));
-    }
-    // The whole document: continuous laws check states against the time-interval sets.
-    let (meta, doc) = document_text(s, id).await?;
-    if !meta.valid {
-        return Err(not_valid(id));
-    }
-    let doc: Arc<ControllerDocument> = Arc::new(
-        serde_json::from_str(&doc).map_err(|e| internal(format!("stored document: {e}")))?,
-    );
-    let law = Arc::new(CertifiedLaw::new(doc).map_err(|e| match e {
-        CertifiedLawError::NotValid => not_valid(id),
-        CertifiedLawError::Document(m) => internal(format!("stored document: {m}")),
-    })?);
-    let mut cache = s.laws.lock().unwrap_or_else(|p| p.into_inner());
-    if cache.len() >= LAW_CACHE {
-        cache.clear();
-    }
-    cache.insert(id.to_string(), Arc::clone(&law));
-    Ok(law)
 }
 
 /// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
@@ -1318,7 +1110,7 @@ async fn control(
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
     let request: Value = crate::input::parse_value(&body)?;
-    let law = controller_law(&s, &id).await?;
+    let law = super::queries::controller_law(&s.store, &s.caches, &id).await?;
     let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
     let element = |r: &Value| -> Value {
         match answer(r) {
@@ -1359,67 +1151,7 @@ async fn successors(
     State(s): State<AppState>,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<SuccessorList>> {
-    let (meta, doc) = s
-        .store
-        .primitive(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
-    if !meta.valid {
-        return Err(not_valid(&id));
-    }
-    let generation = s.store.count_primitives().await?;
-    let ids = match s.store.cached_successors(&id, generation).await? {
-        Some(ids) => ids,
-        None => {
-            let doc: ControllerDocument = serde_json::from_str(&doc).map_err(|e| {
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    None,
-                    format!("stored document: {e}"),
-                )
-            })?;
-            let final_set = match &doc.final_set {
-                Set::Zonotope(z) => z.clone(),
-                other => {
-                    return Err(ApiError::new(
-                        StatusCode::INTERNAL_SERVER_ERROR,
-                        None,
-                        format!("final set of type {}", other.type_name()),
-                    ));
-                }
-            };
-            let invariance = doc.problem.invariance.clone().unwrap_or_default();
-            let mut candidates: Vec<(String, Set)> = Vec::new();
-            let mut cursor = 0;
-            loop {
-                let filter = PrimitiveFilter {
-                    model: Some(meta.model.clone()),
-                    valid: Some(true),
-                    ..PrimitiveFilter::default()
-                };
-                let page = s.store.primitives(&filter, cursor, 500).await?;
-                let Some(last) = page.last() else { break };
-                cursor = last.seq;
-                for p in page {
-                    if let Ok(set) = serde_json::from_value::<Set>(p.initial_set) {
-                        candidates.push((p.id, set));
-                    }
-                }
-            }
-            // Containment LPs off the async runtime's threads.
-            let ids = tokio::task::spawn_blocking(move || {
-                crate::planner::successors(
-                    &final_set,
-                    &invariance,
-                    candidates.iter().map(|(i, set)| (i.as_str(), set)),
-                )
-            })
-            .await
-            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()))?;
-            s.store.cache_successors(&id, generation, &ids).await?;
-            ids
-        }
-    };
+    let ids = super::queries::successors(&s.store, &id).await?;
     let successors = ids
         .into_iter()
         .map(|id| SuccessorView {

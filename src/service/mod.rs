@@ -44,8 +44,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
             store: store.clone(),
             pool: Arc::clone(&pool),
             metrics,
-            laws: Default::default(),
-            initial_sets: Default::default(),
+            caches: Default::default(),
         },
         config.max_body_bytes,
     );

@@ -2,11 +2,17 @@
 //! parameters and shape answers), above the store (which runs SQL). Errors are
 //! [`QueryError`]s; the API maps them to statuses.
 
+use std::collections::{BTreeSet, HashMap};
+use std::sync::{Arc, Mutex};
+
 use axum::body::Bytes;
 use futures_util::Stream;
+use nalgebra::DVector;
 
-use super::store::{JobKind, Store, StoredSet};
+use super::store::{JobKind, PrimitiveFilter, PrimitiveRecord, Store, StoredSet};
 use crate::sets::Set;
+use crate::synth::certified::{CertifiedLaw, CertifiedLawError};
+use crate::synth::problem::ControllerDocument;
 
 /// Why a query has no answer.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +25,10 @@ pub enum QueryError {
     /// A query parameter that cannot apply to this resource (a projection index too large).
     #[error("{name}: {message}")]
     BadParameter { name: &'static str, message: String },
+    /// A primitive whose controller failed its checks (stored by an earlier build): it is
+    /// not served to planners.
+    #[error("primitive {0} failed its checks (valid: false); it is not served to planners")]
+    NotValid(String),
     #[error("store: {0}")]
     Store(#[from] sqlx::Error),
     /// Stored data that does not parse (a bug or a damaged database).
@@ -217,4 +227,283 @@ async fn next_chunk(mut c: ResultCursor) -> Option<(Result<Bytes, std::io::Error
             Some((Ok(Bytes::from(out)), c))
         }
     }
+}
+
+/// Parsed controller laws and initial sets of primitives (primitives never change once
+/// stored; a deleted one is forgotten).
+#[derive(Default)]
+pub struct Caches {
+    laws: Mutex<HashMap<String, Arc<CertifiedLaw>>>,
+    initial_sets: Mutex<HashMap<String, Arc<IndexedSet>>>,
+}
+
+impl Caches {
+    /// Drops a deleted primitive.
+    pub fn forget(&self, id: &str) {
+        lock(&self.laws).remove(id);
+        lock(&self.initial_sets).remove(id);
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A primitive's initial set with its interval hull: the hull rejects most states of a
+/// `contains_state` query before the exact test.
+struct IndexedSet {
+    set: Set,
+    /// Zonotopes: the cheap sufficient membership tests run before the exact LP.
+    bound: Option<crate::sets::FactorNormBound>,
+    /// The hull of what `Set::contains_point` tests (a PZ's zonotope enclosure), with a margin.
+    hull: Option<(crate::sets::IntervalBox, f64)>,
+}
+
+impl IndexedSet {
+    fn new(set: Set) -> IndexedSet {
+        let hull = match &set {
+            Set::PolyZonotope(p) => Ok(p.to_zonotope().interval_hull()),
+            other => other.interval_hull(),
+        }
+        .ok()
+        .map(|h| {
+            // 1e-6 relative: far looser than the exact tests' tolerances (LP_TOL = 1e-8 on the
+            // factor norm), so the hull never rejects a point they accept.
+            let scale = 1.0 + h.lower().amax().max(h.upper().amax());
+            (h, 1e-6 * scale)
+        });
+        let bound = match &set {
+            Set::Zonotope(z) => Some(crate::sets::FactorNormBound::new(z)),
+            _ => None,
+        };
+        IndexedSet { set, bound, hull }
+    }
+
+    /// Exact containment (the hull test only short-cuts a `false`).
+    fn contains(&self, x: &DVector<f64>) -> bool {
+        if self.set.dim() != x.len() {
+            return false;
+        }
+        if let Some((h, margin)) = &self.hull
+            && !h.contains_point_tol(x, *margin)
+        {
+            return false;
+        }
+        if let (Some(b), Set::Zonotope(z)) = (&self.bound, &self.set)
+            && (b.upper(x).is_some_and(|u| u <= 1.0) || b.shows_inside(z, x, 50))
+        {
+            return true;
+        }
+        self.set.contains_point(x).unwrap_or(false)
+    }
+}
+
+/// Most cached initial sets (beyond it, sets are parsed per query).
+const INITIAL_SET_CACHE: usize = 100_000;
+
+/// A page of `filter`'s primitives whose initial set contains `x`, from `cursor` on, and the
+/// cursor of the next page. Scans `(seq, id, initial set)` pages until `limit` matches; pages
+/// start at `limit` rows (dense matches need no more) and double up to 500 (sparse ones);
+/// parsed sets are cached. A state whose length matches no scanned set's dimension (on a full
+/// scan) is [`QueryError::BadParameter`].
+pub async fn primitives_containing(
+    store: &Store,
+    caches: &Caches,
+    filter: &PrimitiveFilter,
+    x: &[f64],
+    cursor: i64,
+    limit: i64,
+) -> Result<(Vec<PrimitiveRecord>, Option<String>), QueryError> {
+    let x = DVector::from_column_slice(x);
+    let mut ids = Vec::new();
+    let mut next = cursor;
+    let mut exhausted = false;
+    let mut page_size = limit;
+    let mut dimensions = BTreeSet::new();
+    while ids.len() < limit as usize {
+        let page = store.initial_sets(filter, next, page_size).await?;
+        page_size = (page_size * 2).min(500);
+        if page.is_empty() {
+            exhausted = true;
+            break;
+        }
+        for (seq, id, text) in page {
+            next = seq;
+            let cached = lock(&caches.initial_sets).get(&id).cloned();
+            let indexed = match cached {
+                Some(c) => c,
+                None => {
+                    let Ok(set) = serde_json::from_str::<Set>(&text) else {
+                        continue;
+                    };
+                    let c = Arc::new(IndexedSet::new(set));
+                    let mut cache = lock(&caches.initial_sets);
+                    if cache.len() < INITIAL_SET_CACHE {
+                        cache.insert(id.clone(), Arc::clone(&c));
+                    }
+                    c
+                }
+            };
+            dimensions.insert(indexed.set.dim());
+            if indexed.contains(&x) {
+                ids.push(id);
+                if ids.len() == limit as usize {
+                    break;
+                }
+            }
+        }
+    }
+    if ids.is_empty()
+        && exhausted
+        && cursor == 0
+        && !dimensions.contains(&x.len())
+        && !dimensions.is_empty()
+    {
+        let dims: Vec<String> = dimensions.iter().map(usize::to_string).collect();
+        return Err(QueryError::BadParameter {
+            name: "contains_state",
+            message: format!(
+                "has {} values, but the primitives matching the other filters have {}-dimensional initial sets",
+                x.len(),
+                dims.join(", ")
+            ),
+        });
+    }
+    let out = store.primitives_by_id(&ids).await?;
+    let more = !exhausted && ids.len() == limit as usize;
+    Ok((out, more.then(|| next.to_string())))
+}
+
+/// A primitive's metadata and its stored document text with the reachable sets spliced back
+/// in (stored JSON is copied, not parsed and re-serialized: documents carry hundreds of sets).
+pub async fn document_text(
+    store: &Store,
+    id: &str,
+) -> Result<(PrimitiveRecord, String), QueryError> {
+    let (meta, doc) = store
+        .primitive(id)
+        .await?
+        .ok_or_else(|| QueryError::NotFound {
+            what: "primitive",
+            id: id.to_string(),
+        })?;
+    let sets = store
+        .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
+        .await?;
+    let mut array = String::with_capacity(
+        sets.iter()
+            .map(|x| x.set_json.len() + x.hull_json.len() + 64)
+            .sum(),
+    );
+    array.push('[');
+    for (k, s) in sets.iter().enumerate() {
+        if k > 0 {
+            array.push(',');
+        }
+        array.push_str(&set_view_json(s, None)?);
+    }
+    array.push(']');
+    // The stored document was written with an empty `time_interval_sets` (store.rs).
+    const EMPTY: &str = "\"time_interval_sets\":[]";
+    if doc.matches(EMPTY).count() != 1 {
+        return Err(QueryError::Corrupt(format!(
+            "the document of primitive {id} has no set placeholder"
+        )));
+    }
+    let doc = doc.replacen(EMPTY, &format!("\"time_interval_sets\":{array}"), 1);
+    Ok((meta, doc))
+}
+
+/// Most cached controller laws (the cache is emptied when full).
+const LAW_CACHE: usize = 256;
+
+/// The certified law of a valid primitive (the whole document: continuous laws check states
+/// against the time-interval sets), cached.
+pub async fn controller_law(
+    store: &Store,
+    caches: &Caches,
+    id: &str,
+) -> Result<Arc<CertifiedLaw>, QueryError> {
+    if let Some(d) = lock(&caches.laws).get(id) {
+        return Ok(Arc::clone(d));
+    }
+    let (meta, doc) = document_text(store, id).await?;
+    if !meta.valid {
+        return Err(QueryError::NotValid(id.to_string()));
+    }
+    let doc: Arc<ControllerDocument> = Arc::new(
+        serde_json::from_str(&doc)
+            .map_err(|e| QueryError::Corrupt(format!("document of {id}: {e}")))?,
+    );
+    let law = Arc::new(CertifiedLaw::new(doc).map_err(|e| match e {
+        CertifiedLawError::NotValid => QueryError::NotValid(id.to_string()),
+        CertifiedLawError::Document(m) => QueryError::Corrupt(format!("document of {id}: {m}")),
+    })?);
+    let mut cache = lock(&caches.laws);
+    if cache.len() >= LAW_CACHE {
+        cache.clear();
+    }
+    cache.insert(id.to_string(), Arc::clone(&law));
+    Ok(law)
+}
+
+/// The valid primitives of the same model that may follow primitive `id`
+/// ([`crate::planner::successors`] under its problem's declared invariance), cached in the
+/// store until a primitive is added or deleted.
+pub async fn successors(store: &Store, id: &str) -> Result<Vec<String>, QueryError> {
+    let (meta, doc) = store
+        .primitive(id)
+        .await?
+        .ok_or_else(|| QueryError::NotFound {
+            what: "primitive",
+            id: id.to_string(),
+        })?;
+    if !meta.valid {
+        return Err(QueryError::NotValid(id.to_string()));
+    }
+    let generation = store.count_primitives().await?;
+    if let Some(ids) = store.cached_successors(id, generation).await? {
+        return Ok(ids);
+    }
+    let doc: ControllerDocument = serde_json::from_str(&doc)
+        .map_err(|e| QueryError::Corrupt(format!("document of {id}: {e}")))?;
+    let final_set = match &doc.final_set {
+        Set::Zonotope(z) => z.clone(),
+        other => {
+            return Err(QueryError::Corrupt(format!(
+                "final set of {id} of type {}",
+                other.type_name()
+            )));
+        }
+    };
+    let invariance = doc.problem.invariance.clone().unwrap_or_default();
+    let filter = PrimitiveFilter {
+        model: Some(meta.model.clone()),
+        valid: Some(true),
+        ..PrimitiveFilter::default()
+    };
+    let mut candidates: Vec<(String, Set)> = Vec::new();
+    let mut cursor = 0;
+    loop {
+        let page = store.primitives(&filter, cursor, 500).await?;
+        let Some(last) = page.last() else { break };
+        cursor = last.seq;
+        for p in page {
+            if let Ok(set) = serde_json::from_value::<Set>(p.initial_set) {
+                candidates.push((p.id, set));
+            }
+        }
+    }
+    // Containment LPs off the async runtime's threads.
+    let ids = tokio::task::spawn_blocking(move || {
+        crate::planner::successors(
+            &final_set,
+            &invariance,
+            candidates.iter().map(|(i, set)| (i.as_str(), set)),
+        )
+    })
+    .await
+    .map_err(|e| QueryError::Corrupt(format!("successor search: {e}")))?;
+    store.cache_successors(id, generation, &ids).await?;
+    Ok(ids)
 }
