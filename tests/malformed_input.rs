@@ -243,7 +243,7 @@ fn check_case(
             return;
         }
         let message = &body["error"]["message"];
-        if !message.as_str().is_some_and(|m| !m.is_empty()) {
+        if message.as_str().is_none_or(str::is_empty) {
             failures.push(format!("{name}: no message in {body}"));
         }
         if body["error"]["field"] != case["field"] {

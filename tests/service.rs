@@ -863,7 +863,10 @@ fn unverified_controllers_are_never_served() {
     // An empty range is an empty answer, not an error.
     let (code, empty) = server.get("/v1/primitives?csize_min=2&csize_max=1&valid=any");
     assert_eq!(code, 200, "{empty}");
-    assert!(empty["primitives"].as_array().unwrap().is_empty(), "{empty}");
+    assert!(
+        empty["primitives"].as_array().unwrap().is_empty(),
+        "{empty}"
+    );
     let (code, e) = server.get("/v1/jobs?stat=queued");
     assert_eq!(
         (code, e["error"]["field"].as_str()),

@@ -14,7 +14,7 @@ use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
 use super::queries::{Caches, QueryError, SetWindow};
 use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, Submitted};
-use crate::synth::certified::ControlRequest;
+use crate::synth::certified::{ControlAnswer, ControlError, ControlRequest};
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -297,6 +297,66 @@ pub struct ReachJobResult {
     /// The options of the run, defaults filled in.
     #[schema(value_type = Object)]
     options: Value,
+}
+
+/// `POST /v1/primitives/{id}/control` bodies: one request or a batch of up to 10,000.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)] // read by `ControlRequest::from_json` (member-naming errors); its shape
+pub enum ControlBody {
+    One(ControlRequest),
+    Batch(Vec<ControlRequest>),
+}
+
+/// The answer to a control body, in its shape.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum ControlResponse {
+    One(ControlAnswer),
+    Batch(Vec<ControlElement>),
+}
+
+/// One element of a batch answer: an answer, or why the request at this index got none.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum ControlElement {
+    Answer(ControlAnswer),
+    Refused { error: ControlError },
+}
+
+/// What `DELETE /v1/jobs/{id}?purge=true` deleted.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct DeletedJob {
+    job: String,
+    primitives: Vec<String>,
+}
+
+/// The answer of `DELETE /v1/jobs/{id}`: the job after a cancellation, or what a purge deleted.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum CancelAnswer {
+    Job(JobView),
+    Purged { deleted: DeletedJob },
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct DeletedPrimitive {
+    primitive: String,
+    reachable_sets: u64,
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct PrimitiveDeletion {
+    deleted: DeletedPrimitive,
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct DeletedResult {
+    result: String,
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct ResultDeletion {
+    deleted: DeletedResult,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
@@ -730,8 +790,8 @@ async fn list_jobs(
 #[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
     params(("id" = String, Path, description = "Job id"),
         ("purge" = Option<bool>, Query, description = "`true`: delete an ended job with its primitive or result")),
-    responses((status = 200, description = "The queued job, now cancelled; or, with purge, what was deleted", body = JobView),
-        (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = JobView),
+    responses((status = 200, description = "The queued job, now cancelled; or, with purge, what was deleted", body = CancelAnswer),
+        (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = CancelAnswer),
         (status = 400, description = "An unknown or ill-formed query parameter, or a malformed body", body = ErrorBody),
         (status = 404, description = "No such resource", body = ErrorBody),
         (status = 409, description = "Without purge: the job has already ended; with purge: it has not", body = ErrorBody)))]
@@ -766,7 +826,13 @@ async fn cancel_job(
             s.caches.forget(p);
         }
         tracing::info!(job = id.as_str(), primitives = primitives.len(), "purged");
-        return Ok(Json(json!({"deleted": {"job": id, "primitives": primitives}})).into_response());
+        return Ok(Json(CancelAnswer::Purged {
+            deleted: DeletedJob {
+                job: id,
+                primitives,
+            },
+        })
+        .into_response());
     }
     if before.status.is_final() {
         return Err(ApiError::new(
@@ -790,19 +856,19 @@ async fn cancel_job(
         }
         _ => StatusCode::OK,
     };
-    Ok((code, Json(JobView::new(job))).into_response())
+    Ok((code, Json(CancelAnswer::Job(JobView::new(job)))).into_response())
 }
 
 /// `DELETE /v1/jobs/{id}/result`: deletes the stored sets of a reachability job (the job
 /// stays, as history).
 #[utoipa::path(delete, path = "/v1/jobs/{id}/result", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, description = "What was deleted", body = Object),
+    responses((status = 200, description = "What was deleted", body = ResultDeletion),
         (status = 404, description = "No such job, or it has no result", body = ErrorBody)))]
 async fn delete_job_result(
     State(s): State<AppState>,
     IdPath(id): IdPath,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<ResultDeletion>> {
     if s.store.job(&id).await?.is_none() {
         return Err(ApiError::not_found("job", &id));
     }
@@ -813,16 +879,21 @@ async fn delete_job_result(
             format!("job {id} has no stored result"),
         ));
     }
-    Ok(Json(json!({"deleted": {"result": id}})))
+    Ok(Json(ResultDeletion {
+        deleted: DeletedResult { result: id },
+    }))
 }
 
 /// `DELETE /v1/primitives/{id}`: deletes a primitive with its reachable sets; planners no
 /// longer see it (its job keeps `primitive_id` as history).
 #[utoipa::path(delete, path = "/v1/primitives/{id}", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, description = "What was deleted", body = Object),
+    responses((status = 200, description = "What was deleted", body = PrimitiveDeletion),
         (status = 404, description = "No such resource", body = ErrorBody)))]
-async fn delete_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<Value>> {
+async fn delete_primitive(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+) -> ApiResult<Json<PrimitiveDeletion>> {
     let sets = s
         .store
         .delete_primitive(&id)
@@ -830,9 +901,12 @@ async fn delete_primitive(State(s): State<AppState>, IdPath(id): IdPath) -> ApiR
         .ok_or_else(|| ApiError::not_found("primitive", &id))?;
     s.caches.forget(&id);
     tracing::info!(primitive = id.as_str(), "deleted");
-    Ok(Json(
-        json!({"deleted": {"primitive": id, "reachable_sets": sets}}),
-    ))
+    Ok(Json(PrimitiveDeletion {
+        deleted: DeletedPrimitive {
+            primitive: id,
+            reachable_sets: sets,
+        },
+    }))
 }
 
 fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
@@ -1100,34 +1174,38 @@ async fn reachable_sets(
 /// 10,000); answers `{"u"}` / `{"error"}` in the same shape (api/controller.md).
 #[utoipa::path(post, path = "/v1/primitives/{id}/control", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id")),
-    request_body(content = Object, content_type = "application/json",
+    request_body(content = ControlBody, content_type = "application/json",
         description = "`{\"t\", \"x_step\", \"x\"}` or an array of up to 10000 of them"),
-    responses((status = 200, description = "`{\"u\"}` or `{\"error\"}` per request, in the request's shape", body = Object),
-        (status = 400, description = "An unknown or ill-formed query parameter, or a malformed body", body = ErrorBody), (status = 404, description = "No such resource", body = ErrorBody)))]
+    responses((status = 200, description = "An answer, or for a batch an answer or `{\"error\"}` per request, in the request's shape", body = ControlResponse),
+        (status = 400, description = "A malformed body", body = ErrorBody),
+        (status = 404, description = "No such resource", body = ErrorBody),
+        (status = 409, description = "The primitive failed its checks; it is not served", body = ErrorBody),
+        (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
+        (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
+        (status = 422, description = "A single request outside the certificate or malformed (`field` names the member), or a batch over 10,000", body = ErrorBody)))]
 async fn control(
     State(s): State<AppState>,
     IdPath(id): IdPath,
     JsonBody(body): JsonBody,
-) -> ApiResult<Response> {
+) -> ApiResult<Json<ControlResponse>> {
     let request: Value = crate::input::parse_value(&body)?;
     let law = super::queries::controller_law(&s.store, &s.caches, &id).await?;
     let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
-    let element = |r: &Value| -> Value {
-        match answer(r) {
-            Ok(a) => serde_json::to_value(a).expect("answers serialize"),
-            Err(e) => json!({"error": e}),
-        }
-    };
     match &request {
-        Value::Array(rs) if rs.len() <= 10_000 => {
-            Ok(Json(Value::Array(rs.iter().map(element).collect())).into_response())
-        }
+        Value::Array(rs) if rs.len() <= MAX_CONTROL_BATCH => Ok(Json(ControlResponse::Batch(
+            rs.iter()
+                .map(|r| match answer(r) {
+                    Ok(a) => ControlElement::Answer(a),
+                    Err(error) => ControlElement::Refused { error },
+                })
+                .collect(),
+        ))),
         Value::Array(_) => Err(ApiError::invalid(
             "body",
-            "at most 10000 requests per batch",
+            format!("at most {MAX_CONTROL_BATCH} requests per batch"),
         )),
         Value::Object(_) => match answer(&request) {
-            Ok(a) => Ok(Json(a).into_response()),
+            Ok(a) => Ok(Json(ControlResponse::One(a))),
             Err(e) => Err(ApiError {
                 field: e.field,
                 ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, None, e.message)
@@ -1140,6 +1218,9 @@ async fn control(
         )),
     }
 }
+
+/// Most requests of one control batch.
+const MAX_CONTROL_BATCH: usize = 10_000;
 
 /// `GET /v1/primitives/{id}/successors`: primitives of the same model whose initial set, moved
 /// along the declared invariance of this primitive's problem, contains its final set. Cached

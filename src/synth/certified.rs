@@ -35,6 +35,7 @@ const MAX_STATE_LEN: usize = 100_000;
 /// One request: the time, the state at the start of the current feedback step and, for
 /// continuous laws, the current state.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 pub struct ControlRequest {
     pub t: f64,
     pub x_step: Vec<f64>,
@@ -44,6 +45,7 @@ pub struct ControlRequest {
 /// Why a request gets no input; `field` is the request's member at fault (`t`, `x_step`, `x`),
 /// or `None` when the stored controller itself is at fault.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 pub struct ControlError {
     pub field: Option<String>,
     pub message: String,
@@ -61,6 +63,7 @@ impl ControlError {
 /// An answered request: the input and the margins of the certificate (`≥ 0`; `1` at the centre
 /// of a set, `0` on its boundary, in factor units).
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 pub struct ControlAnswer {
     pub u: Vec<f64>,
     /// The state lies in the verified set of its time (always `true` in an answer: a state

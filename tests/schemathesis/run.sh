@@ -8,7 +8,10 @@
 # a state inside the certificate, a job that has ended), so a schema-valid body may rightly be
 # 422 or 409; tests/malformed/corpus.json covers those.
 #
-# Usage: tests/schemathesis/run.sh BINARY   (exit status: schemathesis's)
+# Then responses.py makes real data (a primitive, a reach result) and checks one real answer
+# of every operation against its documented status, content type and schema.
+#
+# Usage: tests/schemathesis/run.sh BINARY   (exit status: non-zero if any part failed)
 set -euo pipefail
 binary=${1:?usage: run.sh path/to/reachsynth}
 examples=${EXAMPLES:-20}
@@ -40,4 +43,6 @@ status=0
     --exclude-checks positive_data_acceptance \
     --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\})$' \
     || status=$?
+# Real responses with real data: every operation once, bodies validated against the schemas.
+"$venv/bin/python" "$(dirname "$0")/responses.py" "$base" || status=$?
 exit $status
