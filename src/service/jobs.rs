@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
 use tracing::{error, info, info_span, warn};
 
-use super::store::{ClaimedJob, JobKind, JobStatus, Store, StoredSet};
+use super::store::{ClaimedJob, JobKind, JobStatus, PrimitiveRows, Store, StoredSet};
 use crate::reach::{ReachError, ReachProblem, ReachResult, reach_monitored};
 use crate::synth::hooks::{Cancel, Hooks, Progress, ProgressReport};
 use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, synthesize_with};
@@ -173,6 +173,54 @@ fn reach_rows(r: &mut ReachResult) -> Result<Vec<StoredSet>, String> {
         }
     }
     Ok(rows)
+}
+
+/// The stored form of a controller document: its metadata columns, the document without its
+/// reachable sets, one row per set (the store takes rows, not documents).
+pub fn primitive_rows(doc: &ControllerDocument) -> PrimitiveRows {
+    let json = |v: &dyn erased::Ser| v.to_json();
+    let model = match &doc.problem.model {
+        crate::dynamics::ModelRef::Name(n) => n.clone(),
+        crate::dynamics::ModelRef::Builtin(b) => b.builtin.clone(),
+        crate::dynamics::ModelRef::Spec(_) => "custom".into(),
+    };
+    let mut slim = doc.clone();
+    let sets = std::mem::take(&mut slim.time_interval_sets);
+    PrimitiveRows {
+        model,
+        algorithm: doc.problem.algorithm.name().to_string(),
+        csize: doc.metrics.csize,
+        valid: doc.checks.valid,
+        initial_set: json(&doc.problem.initial_set),
+        final_set: json(&doc.final_set),
+        target: json(&doc.problem.target),
+        time_horizon: doc.problem.time_horizon,
+        document: json(&slim),
+        sets: sets
+            .iter()
+            .enumerate()
+            .map(|(index, s)| StoredSet {
+                kind: "interval",
+                index,
+                t0: s.t[0],
+                t1: *s.t.last().unwrap_or(&s.t[0]),
+                set_json: json(&s.set),
+                hull_json: json(&s.interval_hull),
+            })
+            .collect(),
+    }
+}
+
+/// `to_json` for any serializable value behind a trait object.
+mod erased {
+    pub trait Ser {
+        fn to_json(&self) -> String;
+    }
+    impl<T: serde::Serialize> Ser for T {
+        fn to_json(&self) -> String {
+            serde_json::to_string(self).expect("serializable")
+        }
+    }
 }
 
 /// Returns the heap a finished job freed to the OS. `main` turns glibc's automatic trimming
@@ -495,8 +543,11 @@ impl WorkerPool {
                     primitive = primitive_id.as_str(),
                     "succeeded"
                 );
-                self.handle
-                    .block_on(self.store.finish_with_primitive(&job, &primitive_id, &doc))
+                self.handle.block_on(self.store.finish_with_primitive(
+                    &job,
+                    &primitive_id,
+                    &primitive_rows(&doc),
+                ))
             }
             Ok((Outcome::Reach(r), rows)) => {
                 self.metrics.observe_job("succeeded", started.elapsed());

@@ -129,7 +129,7 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
         set["center"][0] = serde_json::json!(c0 + 1.3 * (k % 100) as f64);
         moved.problem.initial_set = serde_json::from_value(set).map_err(|e| e.to_string())?;
         store
-            .finish_with_primitive(&claimed, &id, &moved)
+            .finish_with_primitive(&claimed, &id, &super::jobs::primitive_rows(&moved))
             .await
             .map_err(|e| e.to_string())?;
         ids.push(id);

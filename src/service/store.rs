@@ -9,8 +9,6 @@ use serde::{Deserialize, Serialize};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
 use sqlx::{Row, SqliteConnection};
 
-use crate::synth::problem::ControllerDocument;
-
 pub type StoreResult<T> = Result<T, sqlx::Error>;
 
 /// What a job computes.
@@ -374,6 +372,24 @@ fn migrator() -> sqlx::migrate::Migrator {
             })
             .collect(),
     )
+}
+
+/// A primitive as stored: the columns planners filter on (JSON text for sets and vectors),
+/// the controller document without its reachable sets (its `time_interval_sets` empty, the
+/// placeholder `queries::document_text` fills), and one row per reachable set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrimitiveRows {
+    /// A built-in model's name, or `custom`.
+    pub model: String,
+    pub algorithm: String,
+    pub csize: f64,
+    pub valid: bool,
+    pub initial_set: String,
+    pub final_set: String,
+    pub target: String,
+    pub time_horizon: f64,
+    pub document: String,
+    pub sets: Vec<StoredSet>,
 }
 
 /// What a submission under an idempotency key did.
@@ -848,10 +864,10 @@ impl Store {
         &self,
         job: &ClaimedJob,
         primitive_id: &str,
-        doc: &ControllerDocument,
+        rows: &PrimitiveRows,
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
-        insert_primitive(&mut tx, job, primitive_id, doc).await?;
+        insert_primitive(&mut tx, job, primitive_id, rows).await?;
         sqlx::query(concat!(
             "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL, \
              progress = ",
@@ -1257,17 +1273,8 @@ async fn insert_primitive(
     tx: &mut SqliteConnection,
     job: &ClaimedJob,
     primitive_id: &str,
-    doc: &ControllerDocument,
+    rows: &PrimitiveRows,
 ) -> StoreResult<()> {
-    let model = match &doc.problem.model {
-        crate::dynamics::ModelRef::Name(n) => n.clone(),
-        crate::dynamics::ModelRef::Builtin(b) => b.builtin.clone(),
-        crate::dynamics::ModelRef::Spec(_) => "custom".into(),
-    };
-    // The document is stored without its sets; they live one row each in reachable_sets.
-    let mut slim = doc.clone();
-    slim.time_interval_sets.clear();
-    let json = |v: &dyn erased::Ser| v.to_json();
     sqlx::query(
         "INSERT INTO primitives (id, seq, job_id, name, tags, model, algorithm, csize, valid, \
          initial_set, final_set, target, time_horizon, document, created_at) \
@@ -1277,45 +1284,33 @@ async fn insert_primitive(
     .bind(&job.id)
     .bind(&job.name)
     .bind(serde_json::to_string(&job.tags).unwrap_or_else(|_| "[]".into()))
-    .bind(model)
-    .bind(doc.problem.algorithm.name())
-    .bind(doc.metrics.csize)
-    .bind(i64::from(doc.checks.valid))
-    .bind(json(&doc.problem.initial_set))
-    .bind(json(&doc.final_set))
-    .bind(json(&doc.problem.target))
-    .bind(doc.problem.time_horizon)
-    .bind(json(&slim))
+    .bind(&rows.model)
+    .bind(&rows.algorithm)
+    .bind(rows.csize)
+    .bind(i64::from(rows.valid))
+    .bind(&rows.initial_set)
+    .bind(&rows.final_set)
+    .bind(&rows.target)
+    .bind(rows.time_horizon)
+    .bind(&rows.document)
     .bind(now_rfc3339())
     .execute(&mut *tx)
     .await?;
-    for (k, s) in doc.time_interval_sets.iter().enumerate() {
+    for s in &rows.sets {
         sqlx::query(
             "INSERT INTO reachable_sets (primitive_id, idx, t0, t1, set_json, hull_json) \
              VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(primitive_id)
-        .bind(k as i64)
-        .bind(s.t[0])
-        .bind(*s.t.last().unwrap_or(&s.t[0]))
-        .bind(json(&s.set))
-        .bind(json(&s.interval_hull))
+        .bind(s.index as i64)
+        .bind(s.t0)
+        .bind(s.t1)
+        .bind(&s.set_json)
+        .bind(&s.hull_json)
         .execute(&mut *tx)
         .await?;
     }
     Ok(())
-}
-
-/// `to_json` for any serializable value behind a trait object.
-mod erased {
-    pub trait Ser {
-        fn to_json(&self) -> String;
-    }
-    impl<T: serde::Serialize> Ser for T {
-        fn to_json(&self) -> String {
-            serde_json::to_string(self).expect("serializable")
-        }
-    }
 }
 
 #[cfg(test)]
@@ -1348,7 +1343,7 @@ mod tests {
         };
         let embedded: Vec<_> = migrator().iter().map(key).collect();
         let expected: Vec<_> = from_dir.iter().map(key).collect();
-        assert_eq!(embedded.len(), 3);
+        assert_eq!(embedded.len(), 4);
         assert_eq!(embedded, expected);
     }
 
