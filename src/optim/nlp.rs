@@ -968,6 +968,33 @@ mod tests {
         }
     }
 
+    /// Errors reach people (job errors, CLI messages): residuals are numbers with names, not
+    /// Rust debug output.
+    #[test]
+    fn errors_print_kkt_residuals_in_words() {
+        let kkt = KktResiduals {
+            stationarity: 1.5e-3,
+            feasibility: 2e-9,
+            complementarity: 0.0,
+        };
+        let e = NlpError::IterationLimit {
+            iterations: 200,
+            z: vec![],
+            kkt,
+        };
+        assert_eq!(
+            e.to_string(),
+            "iteration limit after 200 iterations (KKT residuals: stationarity 1.50e-3, \
+             feasibility 2.00e-9, complementarity 0.00e0)"
+        );
+        let e = NlpError::Stalled {
+            iterations: 3,
+            z: vec![],
+            kkt,
+        };
+        assert!(!e.to_string().contains('{'), "{e}");
+    }
+
     #[test]
     fn a_failed_qp_shrinks_the_radius_and_the_solve_recovers() {
         // Every QP with a radius above 0.3 fails: from the default radius 1 two failures

@@ -334,7 +334,7 @@ pub struct DeletedJob {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum CancelAnswer {
-    Job(JobView),
+    Job(Box<JobView>),
     Purged { deleted: DeletedJob },
 }
 
@@ -562,7 +562,19 @@ impl From<crate::input::InputError> for ApiError {
     params(("Idempotency-Key" = Option<String>, Header,
         description = "A client token (1 to 200 printable ASCII characters): the same request with the same key returns the first job")),
     request_body(content = Object, content_type = "application/json",
-        description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`"),
+        description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`",
+        example = json!({
+            "name": "van der pol, thesis Ex. 5.1",
+            "tags": ["example"],
+            "model": "vanderpol",
+            "initial_set": {"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.6, 0], [0, 0.6]]},
+            "input_set": {"type": "interval", "lower": [-2], "upper": [2]},
+            "target": [1.93, -0.47],
+            "time_horizon": 1.0,
+            "steps": 2,
+            "substeps": 4,
+            "algorithm": "gsc"
+        })),
     responses(
         (status = 202, description = "Stored and queued; `Location` is the job", body = JobView),
         (status = 200, description = "The same request with the same `Idempotency-Key` again: the first job", body = JobView),
@@ -856,7 +868,7 @@ async fn cancel_job(
         }
         _ => StatusCode::OK,
     };
-    Ok((code, Json(CancelAnswer::Job(JobView::new(job)))).into_response())
+    Ok((code, Json(CancelAnswer::Job(Box::new(JobView::new(job))))).into_response())
 }
 
 /// `DELETE /v1/jobs/{id}/result`: deletes the stored sets of a reachability job (the job

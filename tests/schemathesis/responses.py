@@ -80,6 +80,11 @@ calls = [
 ]
 covered = set()
 failures = []
+# The documented example body is a job the service accepts (what Swagger UI sends).
+body = spec["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]["application/json"].get("example")
+status, _, raw = call("POST", "/v1/jobs", body)
+if status != 202:
+    failures.append(f"the documented POST /v1/jobs example gets {status}: {raw[:200]}")
 for method, template, path, body, headers in calls:
     status, content_type, raw = call(method.upper(), path, body, headers)
     op = spec["paths"][template][method]

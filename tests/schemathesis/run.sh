@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Schemathesis (PyPI) against a fresh `reachsynth serve`: every operation of the served OpenAPI
+# openapi-spec-validator on api/openapi.json, then Schemathesis (PyPI) against a fresh
+# `reachsynth serve`: every operation of the served OpenAPI
 # document, bounded (EXAMPLES per operation and phase, default 20), all checks: no server
 # error, statuses, content types, headers and bodies as documented, malformed requests
 # rejected, schema-valid requests accepted. The bodies of POST /v1/jobs and /control and the
@@ -16,10 +17,12 @@ set -euo pipefail
 binary=${1:?usage: run.sh path/to/reachsynth}
 examples=${EXAMPLES:-20}
 venv=${SCHEMATHESIS_VENV:-${TMPDIR:-/tmp}/reachsynth-schemathesis}
-if [ ! -x "$venv/bin/schemathesis" ]; then
+if [ ! -x "$venv/bin/schemathesis" ] || [ ! -x "$venv/bin/openapi-spec-validator" ]; then
     python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet 'schemathesis>=4,<5'
+    "$venv/bin/pip" install --quiet 'schemathesis>=4,<5' 'openapi-spec-validator>=0.7'
 fi
+# The committed document is valid OpenAPI 3.1 (a test checks it equals the served one).
+"$venv/bin/openapi-spec-validator" "$(dirname "$0")/../../api/openapi.json"
 data=$(mktemp -d)
 log=$(mktemp)
 "$binary" serve --listen 127.0.0.1:0 --data-dir "$data" --workers 1 2> "$log" &
