@@ -1160,3 +1160,80 @@ fn idempotent_submissions_and_deletion() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Peak and resident memory of the service (Linux `/proc`), in MiB.
+#[cfg(target_os = "linux")]
+fn memory_mib(pid: u32) -> (f64, f64) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let field = |name: &str| -> f64 {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .unwrap()
+            / 1024.0
+    };
+    (field("VmHWM:"), field("VmRSS:"))
+}
+
+/// A 100,000-step reachability job whose result fits the cap runs in bounded memory, gives
+/// its memory back when it ends, and its 200,001 sets download as a stream (three downloads
+/// at once) without the service building them in memory. The run of the same size at
+/// the default order peaked at 3.7 GB and kept it; that one is now refused at submission.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_long_reach_job_runs_and_downloads_in_bounded_memory() {
+    let dir = temp_dir("memory");
+    let server = Server::start(&dir, 1);
+    let pid = server.child.id();
+    let mut long = reach_example("vanderpol_lin.json");
+    long["kind"] = json!("reach");
+    long["options"]["time_step"] = json!(1e-5);
+    let (code, e) = server.post("/v1/jobs", &long);
+    assert_eq!(
+        (code, e["error"]["field"].clone()),
+        (422, json!("options.time_step")),
+        "{e}"
+    );
+    long["options"]["zonotope_order"] = json!(2);
+    let (code, job) = server.post("/v1/jobs", &long);
+    assert_eq!(code, 202, "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    let job = server.wait_for(
+        &id,
+        |s| s == "succeeded" || s == "failed",
+        Duration::from_secs(600),
+    );
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let (peak, resident) = memory_mib(pid);
+    assert!(peak < 1024.0, "peak {peak:.0} MiB");
+    assert!(resident < 400.0, "resident after the job {resident:.0} MiB");
+    let downloads: Vec<_> = (0..3)
+        .map(|_| {
+            let addr = server.addr.clone();
+            let id = id.clone();
+            std::thread::spawn(move || {
+                use std::io::{Read, Write};
+                let mut s = std::net::TcpStream::connect(&addr).unwrap();
+                write!(
+                    s,
+                    "GET /v1/jobs/{id}/result HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n"
+                )
+                .unwrap();
+                let mut bytes = Vec::new();
+                s.read_to_end(&mut bytes).unwrap();
+                bytes.len()
+            })
+        })
+        .collect();
+    let sizes: Vec<usize> = downloads.into_iter().map(|d| d.join().unwrap()).collect();
+    assert!(sizes.iter().all(|&n| n > 50 << 20), "{sizes:?}");
+    let (_, resident) = memory_mib(pid);
+    assert!(
+        resident < 400.0,
+        "resident after three downloads of {} MiB: {resident:.0} MiB",
+        sizes[0] >> 20
+    );
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
