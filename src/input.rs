@@ -9,6 +9,7 @@
 use std::collections::HashSet;
 use std::fmt;
 
+use serde::Serialize;
 use serde::de::{self, DeserializeOwned, DeserializeSeed, MapAccess, SeqAccess, Visitor};
 use serde_json::{Map, Number, Value};
 
@@ -55,13 +56,55 @@ pub fn parse_object(text: &[u8]) -> Result<Map<String, Value>, InputError> {
 
 /// A typed document from a value; the error names the member by its JSON path, prefixed by
 /// `prefix` (e.g. `options` when `value` is the options object; empty at the top).
-pub fn from_value<T: DeserializeOwned>(value: Value, prefix: &str) -> Result<T, InputError> {
-    serde_path_to_error::deserialize(value).map_err(|e| {
+///
+/// serde reads a struct from an array too, field by field in order (`"options": [1]` would
+/// mean `controller_order = 1`); such a document is refused: where the value read back
+/// (serialized) is an object, the input must be one.
+pub fn from_value<T: DeserializeOwned + Serialize>(
+    value: Value,
+    prefix: &str,
+) -> Result<T, InputError> {
+    let positional = value.clone();
+    let typed: T = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = clean_path(&e.path().to_string());
         let message = e.inner().to_string();
         let (field, message) = locate(&path, &message);
         InputError::new(join(prefix, &field), humanize(&message))
-    })
+    })?;
+    if let Ok(read) = serde_json::to_value(&typed)
+        && let Some(path) = array_for_object(&positional, &read, "")
+    {
+        return Err(InputError::new(
+            join(prefix, &path),
+            "expected an object with named members, got an array",
+        ));
+    }
+    Ok(typed)
+}
+
+/// The first path where `input` has an array and `read` (the document read back) an object.
+fn array_for_object(input: &Value, read: &Value, path: &str) -> Option<String> {
+    match (input, read) {
+        (Value::Array(_), Value::Object(_)) => Some(path.to_string()),
+        (Value::Object(a), Value::Object(b)) => a.iter().find_map(|(k, v)| {
+            b.get(k)
+                .and_then(|w| array_for_object(v, w, &join_key(path, k)))
+        }),
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => a
+            .iter()
+            .zip(b)
+            .enumerate()
+            .find_map(|(i, (v, w))| array_for_object(v, w, &format!("{path}[{i}]"))),
+        _ => None,
+    }
+}
+
+fn join_key(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_string()
+    } else {
+        format!("{path}.{key}")
+    }
 }
 
 /// The keys a job body (`POST /v1/jobs`, api/service.md) adds to a problem.
@@ -70,7 +113,7 @@ pub const JOB_KEYS: [&str; 4] = ["name", "tags", "priority", "kind"];
 /// A problem from a problem file or a job body: the job's keys ([`JOB_KEYS`]) are ignored,
 /// except that a `kind` other than `kind` (`"synthesis"` is the default) is an error naming the
 /// command to use (`commands`: kind → command).
-pub fn problem_document<T: DeserializeOwned>(
+pub fn problem_document<T: DeserializeOwned + Serialize>(
     text: &[u8],
     kind: &str,
     commands: &[(&str, &str)],
@@ -304,16 +347,14 @@ impl<'de> Visitor<'de> for PathSeed {
 mod tests {
     use super::*;
 
-    #[derive(serde::Deserialize, Debug)]
+    #[derive(serde::Deserialize, serde::Serialize, Debug)]
     #[serde(deny_unknown_fields)]
-    #[allow(dead_code)]
     struct Inner {
         order: usize,
     }
 
-    #[derive(serde::Deserialize, Debug)]
+    #[derive(serde::Deserialize, serde::Serialize, Debug)]
     #[serde(deny_unknown_fields)]
-    #[allow(dead_code)]
     struct Outer {
         steps: usize,
         #[serde(default)]
@@ -384,6 +425,17 @@ mod tests {
         let e = problem_document::<Outer>(br#"{"steps": 3, "x": 1}"#, "synthesis", &commands)
             .unwrap_err();
         assert_eq!(e.field, "x");
+    }
+
+    #[test]
+    fn arrays_are_not_read_as_objects() {
+        let e = outer(r#"{"steps": 2, "options": [1]}"#).unwrap_err();
+        assert_eq!(e.field, "options");
+        assert!(e.message.contains("got an array"), "{}", e.message);
+        let e = outer(r#"{"steps": 2, "list": [{"order": 1}, [2]]}"#).unwrap_err();
+        assert_eq!(e.field, "list[1]");
+        let o = outer(r#"{"steps": 2, "options": {"order": 3}, "list": [{"order": 1}]}"#).unwrap();
+        assert_eq!(o.options.unwrap().order, 3);
     }
 
     #[test]
