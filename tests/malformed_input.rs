@@ -79,6 +79,14 @@ fn body_of(case: &Value) -> Option<Vec<u8>> {
     if let Some(set) = from.get("set") {
         apply_set(&mut body, set);
     }
+    if let Some(r) = from.get("repeat") {
+        let (outer, inner) = (
+            r["member"][0].as_str().unwrap(),
+            r["member"][1].as_str().unwrap(),
+        );
+        let items = vec![r["element"].clone(); r["count"].as_u64().unwrap() as usize];
+        body[outer][inner] = Value::Array(items);
+    }
     for k in from
         .get("remove")
         .and_then(Value::as_array)
@@ -96,6 +104,14 @@ fn request_of(case: &Value, ids: &[(&str, String)]) -> Vec<u8> {
         return raw.as_str().unwrap().as_bytes().to_vec();
     }
     let mut path = case["path"].as_str().unwrap().to_string();
+    if let Some(r) = case.get("path_repeat") {
+        path.push_str(
+            &r[0]
+                .as_str()
+                .unwrap()
+                .repeat(r[1].as_u64().unwrap() as usize),
+        );
+    }
     for (k, v) in ids {
         path = path.replace(&format!("{{{k}}}"), v);
     }
