@@ -35,7 +35,9 @@ for _ in $(seq 100); do
 done
 [ -n "$addr" ] || { cat "$log"; exit 1; }
 base="http://$addr"
-common=(--url "$base" --max-examples "$examples" --workers 2 --phases examples,coverage,fuzzing
+# One worker: schemathesis' threads can trip a CPython 3.11 bug in concurrent AST compilation
+# ("AST constructor recursion depth mismatch"), a crash of the tool, not a finding.
+common=(--url "$base" --max-examples "$examples" --workers 1 --phases examples,coverage,fuzzing
         --seed 20261220 --no-color)
 status=0
 "$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
