@@ -735,15 +735,8 @@ mod service_commands {
         data_dir: Option<PathBuf>,
         workers: Option<usize>,
     ) -> Result<String, String> {
-        let file = match &config {
-            Some(p) => {
-                Some(std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
-            }
-            None => None,
-        };
-        let cfg = reachsynth::service::config::Config::load(
-            file.as_deref(),
-            std::env::vars(),
+        let cfg = settings(
+            &config,
             reachsynth::service::config::Overrides {
                 listen,
                 data_dir,
@@ -764,7 +757,7 @@ mod service_commands {
     /// flags).
     fn settings(
         config: &Option<PathBuf>,
-        data_dir: Option<PathBuf>,
+        overrides: reachsynth::service::config::Overrides,
     ) -> Result<reachsynth::service::config::Config, String> {
         let file = match config {
             Some(p) => {
@@ -772,9 +765,16 @@ mod service_commands {
             }
             None => None,
         };
-        reachsynth::service::config::Config::load(
-            file.as_deref(),
-            std::env::vars(),
+        reachsynth::service::config::Config::load(file.as_deref(), std::env::vars(), overrides)
+    }
+
+    /// The settings with only `data_dir` overridden (backup, restore).
+    fn data_dir_settings(
+        config: &Option<PathBuf>,
+        data_dir: Option<PathBuf>,
+    ) -> Result<reachsynth::service::config::Config, String> {
+        settings(
+            config,
             reachsynth::service::config::Overrides {
                 data_dir,
                 ..Default::default()
@@ -802,7 +802,7 @@ mod service_commands {
         config: Option<PathBuf>,
         data_dir: Option<PathBuf>,
     ) -> Result<String, String> {
-        let cfg = settings(&config, data_dir)?;
+        let cfg = data_dir_settings(&config, data_dir)?;
         let s = block_on(reachsynth::service::store::Store::backup(
             &cfg.data_dir,
             &dest,
@@ -815,7 +815,7 @@ mod service_commands {
         config: Option<PathBuf>,
         data_dir: Option<PathBuf>,
     ) -> Result<String, String> {
-        let cfg = settings(&config, data_dir)?;
+        let cfg = data_dir_settings(&config, data_dir)?;
         let s = block_on(reachsynth::service::store::Store::restore(
             &src,
             &cfg.data_dir,

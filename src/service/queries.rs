@@ -374,19 +374,27 @@ pub async fn primitives_containing(
     Ok((out, more.then(|| next.to_string())))
 }
 
+/// A primitive's metadata and stored document (without its sets), or `NotFound`.
+async fn stored_primitive(
+    store: &Store,
+    id: &str,
+) -> Result<(PrimitiveRecord, String), QueryError> {
+    store
+        .primitive(id)
+        .await?
+        .ok_or_else(|| QueryError::NotFound {
+            what: "primitive",
+            id: id.to_string(),
+        })
+}
+
 /// A primitive's metadata and its stored document text with the reachable sets spliced back
 /// in (stored JSON is copied, not parsed and re-serialized: documents carry hundreds of sets).
 pub async fn document_text(
     store: &Store,
     id: &str,
 ) -> Result<(PrimitiveRecord, String), QueryError> {
-    let (meta, doc) = store
-        .primitive(id)
-        .await?
-        .ok_or_else(|| QueryError::NotFound {
-            what: "primitive",
-            id: id.to_string(),
-        })?;
+    let (meta, doc) = stored_primitive(store, id).await?;
     let sets = store
         .reachable_sets(id, f64::NEG_INFINITY, f64::INFINITY)
         .await?;
@@ -451,13 +459,7 @@ pub async fn controller_law(
 /// ([`crate::planner::successors`] under its problem's declared invariance), cached in the
 /// store until a primitive is added or deleted.
 pub async fn successors(store: &Store, id: &str) -> Result<Vec<String>, QueryError> {
-    let (meta, doc) = store
-        .primitive(id)
-        .await?
-        .ok_or_else(|| QueryError::NotFound {
-            what: "primitive",
-            id: id.to_string(),
-        })?;
+    let (meta, doc) = stored_primitive(store, id).await?;
     if !meta.valid {
         return Err(QueryError::NotValid(id.to_string()));
     }

@@ -666,23 +666,43 @@ impl Store {
         priority: i64,
         problem: &str,
     ) -> StoreResult<JobRecord> {
-        // RETURNING: the job as inserted (a worker may claim it before a separate read).
-        let row = sqlx::query(concat!(
-            "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?) \
+        let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
+        let row = self
+            .insert_job_row(id, kind, name, &tags, priority, problem, None)
+            .await?;
+        Ok(job_from_row(&row))
+    }
+
+    /// The INSERT of a queued job (`tags` as JSON text), returning the job as inserted (a
+    /// worker may claim it before a separate read).
+    #[allow(clippy::too_many_arguments)]
+    async fn insert_job_row(
+        &self,
+        id: &str,
+        kind: JobKind,
+        name: Option<&str>,
+        tags: &str,
+        priority: i64,
+        problem: &str,
+        idempotency_key: Option<&str>,
+    ) -> StoreResult<sqlx::sqlite::SqliteRow> {
+        sqlx::query(concat!(
+            "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
+             idempotency_key) \
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?) \
              RETURNING ",
             job_columns!()
         ))
         .bind(id)
         .bind(kind.as_str())
         .bind(name)
-        .bind(serde_json::to_string(tags).unwrap_or_else(|_| "[]".into()))
+        .bind(tags)
         .bind(priority)
         .bind(problem)
         .bind(now_rfc3339())
+        .bind(idempotency_key)
         .fetch_one(&self.pool)
-        .await?;
-        Ok(job_from_row(&row))
+        .await
     }
 
     /// [`Store::insert_job`] under an idempotency key: the first submission with `key` is
@@ -724,23 +744,9 @@ impl Store {
                     Submitted::KeyReused(job)
                 });
             }
-            let inserted = sqlx::query(concat!(
-                "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
-                 idempotency_key) \
-                 VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?) \
-                 RETURNING ",
-                job_columns!()
-            ))
-            .bind(id)
-            .bind(kind.as_str())
-            .bind(name)
-            .bind(&tags_text)
-            .bind(priority)
-            .bind(problem)
-            .bind(now_rfc3339())
-            .bind(key)
-            .fetch_one(&self.pool)
-            .await;
+            let inserted = self
+                .insert_job_row(id, kind, name, &tags_text, priority, problem, Some(key))
+                .await;
             match inserted {
                 Ok(row) => return Ok(Submitted::New(job_from_row(&row))),
                 Err(sqlx::Error::Database(e)) if e.is_unique_violation() => continue,
@@ -880,9 +886,7 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         // New primitives can be successors of old ones.
-        sqlx::query("DELETE FROM successor_cache")
-            .execute(&mut *tx)
-            .await?;
+        clear_successor_cache(&mut tx).await?;
         tx.commit().await
     }
 
@@ -989,23 +993,11 @@ impl Store {
     /// number of reachable sets deleted, or `None` if there was no such primitive.
     pub async fn delete_primitive(&self, id: &str) -> StoreResult<Option<u64>> {
         let mut tx = self.pool.begin().await?;
-        let sets = sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        let gone = sqlx::query("DELETE FROM primitives WHERE id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        if gone == 0 {
+        let Some(sets) = delete_primitive_rows(&mut tx, id).await? else {
             tx.rollback().await?;
             return Ok(None);
-        }
-        sqlx::query("DELETE FROM successor_cache")
-            .execute(&mut *tx)
-            .await?;
+        };
+        clear_successor_cache(&mut tx).await?;
         tx.commit().await?;
         Ok(Some(sets))
     }
@@ -1013,17 +1005,9 @@ impl Store {
     /// Deletes the result of a reachability job (its sets with it); `false` if it had none.
     pub async fn delete_reach_result(&self, job_id: &str) -> StoreResult<bool> {
         let mut tx = self.pool.begin().await?;
-        sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
-            .bind(job_id)
-            .execute(&mut *tx)
-            .await?;
-        let gone = sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
-            .bind(job_id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
+        let gone = delete_reach_rows(&mut tx, job_id).await?;
         tx.commit().await?;
-        Ok(gone > 0)
+        Ok(gone)
     }
 
     /// Deletes an ended job with everything it produced (its primitives with their sets, its
@@ -1048,31 +1032,15 @@ impl Store {
                 .fetch_all(&mut *tx)
                 .await?;
         for p in &primitives {
-            sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
-                .bind(p)
-                .execute(&mut *tx)
-                .await?;
+            delete_primitive_rows(&mut tx, p).await?;
         }
-        sqlx::query("DELETE FROM primitives WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
+        delete_reach_rows(&mut tx, id).await?;
         sqlx::query("DELETE FROM jobs WHERE id = ?")
             .bind(id)
             .execute(&mut *tx)
             .await?;
         if !primitives.is_empty() {
-            sqlx::query("DELETE FROM successor_cache")
-                .execute(&mut *tx)
-                .await?;
+            clear_successor_cache(&mut tx).await?;
         }
         tx.commit().await?;
         Ok(Some(primitives))
@@ -1267,6 +1235,44 @@ impl Store {
             .await?;
         Ok(row.get(0))
     }
+}
+
+/// Deletes a primitive and its reachable sets; the number of sets, or `None` if there was no
+/// such primitive.
+async fn delete_primitive_rows(tx: &mut SqliteConnection, id: &str) -> StoreResult<Option<u64>> {
+    let sets = sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
+        .bind(id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+    let gone = sqlx::query("DELETE FROM primitives WHERE id = ?")
+        .bind(id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+    Ok((gone > 0).then_some(sets))
+}
+
+/// Deletes a reachability job's result and its sets; whether there was one.
+async fn delete_reach_rows(tx: &mut SqliteConnection, job_id: &str) -> StoreResult<bool> {
+    sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
+        .bind(job_id)
+        .execute(&mut *tx)
+        .await?;
+    let gone = sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
+        .bind(job_id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+    Ok(gone > 0)
+}
+
+/// Empties the successor cache: stored or deleted primitives change every list.
+async fn clear_successor_cache(tx: &mut SqliteConnection) -> StoreResult<()> {
+    sqlx::query("DELETE FROM successor_cache")
+        .execute(&mut *tx)
+        .await?;
+    Ok(())
 }
 
 async fn insert_primitive(
