@@ -437,6 +437,63 @@ impl ExprPool {
         d
     }
 
+    /// `e` with every variable `z_k` replaced by `replacement(k)` (`None`: kept), rebuilt
+    /// through the simplifying constructors.
+    pub fn substitute(
+        &mut self,
+        e: NodeId,
+        replacement: &dyn Fn(&mut ExprPool, u32) -> Option<NodeId>,
+    ) -> NodeId {
+        let mut memo = HashMap::new();
+        self.substitute_memo(e, replacement, &mut memo)
+    }
+
+    fn substitute_memo(
+        &mut self,
+        e: NodeId,
+        replacement: &dyn Fn(&mut ExprPool, u32) -> Option<NodeId>,
+        memo: &mut HashMap<NodeId, NodeId>,
+    ) -> NodeId {
+        if let Some(&r) = memo.get(&e) {
+            return r;
+        }
+        let mut sub = |pool: &mut ExprPool, a: NodeId| pool.substitute_memo(a, replacement, memo);
+        let r = match self.node(e) {
+            Node::Const(_) => e,
+            Node::Var(k) => replacement(self, k).unwrap_or(e),
+            Node::Add(a, b) => {
+                let (a, b) = (sub(self, a), sub(self, b));
+                self.add(a, b)
+            }
+            Node::Mul(a, b) => {
+                let (a, b) = (sub(self, a), sub(self, b));
+                self.mul(a, b)
+            }
+            Node::Div(a, b) => {
+                let (a, b) = (sub(self, a), sub(self, b));
+                self.div(a, b)
+            }
+            Node::Neg(a) => {
+                let a = sub(self, a);
+                self.neg(a)
+            }
+            Node::PowI(a, n) => {
+                let a = sub(self, a);
+                self.powi(a, n)
+            }
+            Node::PowF(a, p) => {
+                let a = sub(self, a);
+                self.powf(a, f64::from_bits(p))
+            }
+            Node::Func(f, a) => {
+                let a = sub(self, a);
+                self.func(f, a)
+            }
+        };
+        memo.insert(e, r);
+        r
+    }
+
     /// Is `e` affine in all variables (every first derivative constant)?
     pub fn is_affine(&mut self, e: NodeId) -> bool {
         let deps = self.deps[e as usize].clone();

@@ -5,16 +5,19 @@
 pub mod expr;
 pub mod library;
 pub mod model;
+pub mod normal_form;
 pub mod parse;
 pub mod simulate;
+pub mod symmetry;
 pub mod tape;
 
 pub use library::{BUILTINS, BuiltinRef, ModelRef, builtin_spec};
 pub use model::{
-    Dims, EvalError, ExprModel, FeedbackNames, JacobiansXuw, LinearForm, Model, ModelError,
-    ModelSpec, ThirdOrder,
+    Dims, Equations, EvalError, ExprModel, FeedbackNames, JacobiansXuw, LinearForm, Model,
+    ModelError, ModelSpec, ThirdOrder,
 };
 pub use simulate::{
     InputLaw, IntegratorSettings, PiecewiseConstant, Signal, SimError, SimulationRequest,
     SimulationResult, Trajectory, random_piecewise_constant, simulate, uniform_grid,
 };
+pub use symmetry::{Evidence, Invariance, Mirror, Rotation, SymmetryError, SymmetryReport};

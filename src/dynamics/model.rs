@@ -417,9 +417,20 @@ fn check_identifier(field: &str, n: &str) -> Result<(), ModelError> {
     Ok(())
 }
 
-impl ExprModel {
-    /// Validates and compiles a model: names, equation count, parse, all derivatives.
-    pub fn from_spec(spec: ModelSpec) -> Result<ExprModel, ModelError> {
+/// A model's equations parsed into one expression pool: `f[i]` is the node of `ẋᵢ` over the
+/// variables `z = [x; u; w]` (`names`), parameters and definitions substituted.
+#[derive(Debug, Clone)]
+pub struct Equations {
+    pub pool: ExprPool,
+    pub f: Vec<NodeId>,
+    pub dims: Dims,
+    pub names: Vec<String>,
+}
+
+impl ModelSpec {
+    /// Validates names, caps and equation count and parses every equation (no derivatives).
+    pub fn equations(&self) -> Result<Equations, ModelError> {
+        let spec = self;
         if spec.states.is_empty() {
             return Err(invalid("states", "at least one state is needed"));
         }
@@ -532,6 +543,24 @@ impl ExprModel {
                 ),
             ));
         }
+        Ok(Equations {
+            pool,
+            f: f_nodes,
+            dims,
+            names,
+        })
+    }
+}
+
+impl ExprModel {
+    /// Validates and compiles a model: names, equation count, parse, all derivatives.
+    pub fn from_spec(spec: ModelSpec) -> Result<ExprModel, ModelError> {
+        let Equations {
+            mut pool,
+            f: f_nodes,
+            dims,
+            names,
+        } = spec.equations()?;
         // Sparse derivatives: only over the variables each expression depends on.
         let mut jac = Vec::new();
         for (i, &fi) in f_nodes.iter().enumerate() {

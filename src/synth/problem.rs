@@ -196,7 +196,7 @@ pub struct SynthesisProblem {
     pub options: SynthOptions,
     /// Symmetries of the dynamics, for chaining primitives (api/problem.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub invariance: Option<crate::planner::Invariance>,
+    pub invariance: Option<crate::dynamics::Invariance>,
 }
 
 /// A check on the verified sets: `margin` > 0 inside by that much, < 0 violated by that much.
@@ -413,6 +413,140 @@ pub(crate) fn as_polytope(name: &str, s: &Set) -> Result<HPolytope, SynthError> 
     }
 }
 
+/// The declared invariance checked against the model's equations
+/// ([`crate::dynamics::symmetry::check_invariance`], sampled over a box around the problem's
+/// sets) and, for a mirror, the input and disturbance sets checked to be exactly symmetric
+/// (a mirrored primitive is verified for the mirrored sets, which must be the same sets).
+fn check_invariance(
+    p: &SynthesisProblem,
+    spec: &crate::dynamics::ModelSpec,
+    inv: &crate::dynamics::Invariance,
+    x0: &Zonotope,
+    w: Option<&Zonotope>,
+) -> Result<crate::dynamics::SymmetryReport, SynthError> {
+    use crate::dynamics::symmetry::{SampleDomain, check_invariance};
+    let nx = spec.states.len();
+    let mut lower: Vec<f64> = x0.interval_hull().lower().iter().copied().collect();
+    let mut upper: Vec<f64> = x0.interval_hull().upper().iter().copied().collect();
+    let mut widen = |b: &crate::sets::IntervalBox| {
+        for k in 0..nx.min(b.dim()) {
+            lower[k] = lower[k].min(b.lower()[k]);
+            upper[k] = upper[k].max(b.upper()[k]);
+        }
+    };
+    if let Some(Ok(b)) = p.final_set.as_ref().map(|s| s.interval_hull()) {
+        widen(&b);
+    }
+    if p.target.len() == nx {
+        let t = DVector::from_column_slice(&p.target);
+        if let Ok(b) = crate::sets::IntervalBox::new(t.clone(), t) {
+            widen(&b);
+        }
+    }
+    let mut ranges: Vec<(f64, f64)> = lower
+        .iter()
+        .zip(&upper)
+        .map(|(&lo, &hi)| {
+            let r = (hi - lo).max(1.0);
+            (lo - r, hi + r)
+        })
+        .collect();
+    let hull_ranges =
+        |s: Option<Result<crate::sets::IntervalBox, crate::sets::SetError>>, n| match s {
+            Some(Ok(b)) if b.dim() == n => (0..n)
+                .map(|k| (b.lower()[k], b.upper()[k]))
+                .collect::<Vec<_>>(),
+            _ => vec![(-1.0, 1.0); n],
+        };
+    ranges.extend(hull_ranges(
+        Some(p.input_set.interval_hull()),
+        spec.inputs.len(),
+    ));
+    ranges.extend(hull_ranges(
+        w.map(|w| Ok(w.interval_hull())),
+        spec.disturbances.len(),
+    ));
+    let report = check_invariance(spec, inv, &SampleDomain { ranges })
+        .map_err(|e| field(&e.field(), e.to_string()))?;
+    if let Some(m) = &inv.mirror {
+        mirror_symmetric("input_set", &p.input_set, &m.inputs)?;
+        if let Some(s) = &p.disturbance_set {
+            mirror_symmetric("disturbance_set", s, &m.disturbances)?;
+        }
+    }
+    Ok(report)
+}
+
+/// `Ok` if flipping the signs of coordinates `flip` maps `set` exactly onto itself: an interval
+/// with `lower = −upper` there, a zonotope with zero centre there whose mirrored generators are
+/// its generators up to sign and order.
+fn mirror_symmetric(name: &str, set: &Set, flip: &[usize]) -> Result<(), SynthError> {
+    let refuse = |why: String| {
+        field(
+            name,
+            format!("must be symmetric under invariance.mirror: {why}"),
+        )
+    };
+    match set {
+        Set::Interval(b) => {
+            for &k in flip {
+                if b.lower()[k] != -b.upper()[k] {
+                    return Err(refuse(format!(
+                        "[{}, {}] in coordinate {k} is not symmetric about 0",
+                        b.lower()[k],
+                        b.upper()[k]
+                    )));
+                }
+            }
+            Ok(())
+        }
+        Set::Zonotope(z) => {
+            if let Some(&k) = flip.iter().find(|&&k| z.center()[k] != 0.0) {
+                return Err(refuse(format!("centre coordinate {k} is not 0")));
+            }
+            let canonical = |g: Vec<f64>| {
+                let first = g.iter().find(|v| **v != 0.0).copied().unwrap_or(0.0);
+                let g: Vec<f64> = if first < 0.0 {
+                    g.iter().map(|v| -v).collect()
+                } else {
+                    g
+                };
+                // `+ 0.0` folds −0 into +0.
+                g.iter().map(|v| (v + 0.0).to_bits()).collect::<Vec<u64>>()
+            };
+            let mut original: Vec<Vec<u64>> = z
+                .generators()
+                .column_iter()
+                .map(|c| canonical(c.iter().copied().collect()))
+                .collect();
+            let mut mirrored: Vec<Vec<u64>> = z
+                .generators()
+                .column_iter()
+                .map(|c| {
+                    canonical(
+                        c.iter()
+                            .enumerate()
+                            .map(|(i, v)| if flip.contains(&i) { -v } else { *v })
+                            .collect(),
+                    )
+                })
+                .collect();
+            original.sort();
+            mirrored.sort();
+            if original != mirrored {
+                return Err(refuse(
+                    "its mirrored generators are not its generators (up to sign and order)".into(),
+                ));
+            }
+            Ok(())
+        }
+        other => Err(refuse(format!(
+            "a mirror needs an interval or zonotope, got {}",
+            other.type_name()
+        ))),
+    }
+}
+
 fn optional_polytope(name: &str, s: &Option<Set>) -> Result<Option<HPolytope>, SynthError> {
     s.as_ref().map(|s| as_polytope(name, s)).transpose()
 }
@@ -542,7 +676,7 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         }
     }
     if let Some(inv) = &p.invariance {
-        inv.validate(nx).map_err(|e| field("invariance", e))?;
+        check_invariance(p, &spec, inv, &x0, w.as_ref())?;
     }
     if p.target.len() != nx || p.target.iter().any(|v| !v.is_finite()) {
         return Err(field("target", format!("needs {nx} finite entries")));
@@ -1742,4 +1876,76 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The GSC car problem of the successor test with the car's symmetries declared.
+    fn car_problem(model: serde_json::Value) -> serde_json::Value {
+        serde_json::json!({
+            "model": model,
+            "initial_set": {"type": "interval", "lower": [9.6, -0.08, -0.5, -0.5],
+                                                "upper": [10.4, 0.08, 0.5, 0.5]},
+            "input_set": {"type": "interval", "lower": [-9.81, -0.8], "upper": [9.81, 0.8]},
+            "disturbance_set": {"type": "zonotope", "center": [0.5, 0.0],
+                                "generators": [[0.1, 0.0], [0.05, 0.01], [0.0, 0.02], [0.05, -0.01]]},
+            "target": [10.0, 0.3, 9.85, 1.49],
+            "time_horizon": 1.0, "steps": 2, "substeps": 4,
+            "algorithm": "gsc",
+            "invariance": {"translation": [2, 3], "rotation": {"angle": 1, "position": [2, 3]},
+                           "mirror": {"states": [1, 3], "inputs": [1], "disturbances": [1]}},
+        })
+    }
+
+    fn prepared(v: serde_json::Value) -> Result<PreparedProblem, SynthError> {
+        prepare(&serde_json::from_value(v).unwrap())
+    }
+
+    fn field_of(r: Result<PreparedProblem, SynthError>) -> String {
+        match r {
+            Err(SynthError::Field { field, message }) => format!("{field}: {message}"),
+            Err(e) => panic!("not a field error: {e}"),
+            Ok(_) => panic!("accepted"),
+        }
+    }
+
+    #[test]
+    fn declared_symmetries_are_checked_against_the_model() {
+        if let Err(e) = prepared(car_problem("kinematic_car".into())) {
+            panic!("{e}");
+        }
+        let mut spec =
+            serde_json::to_value(crate::dynamics::builtin_spec("kinematic_car", None).unwrap())
+                .unwrap();
+        spec["dynamics"][3] = "v*sin(psi) - 0.2*sy".into();
+        let e = field_of(prepared(car_problem(spec.clone())));
+        assert!(e.starts_with("invariance.translation: "), "{e}");
+        assert!(e.contains("dynamics[3]"), "{e}");
+        spec["dynamics"][3] = "v*sin(psi)".into();
+        spec["dynamics"][1] = "omega + 0.1*omega^2 + w2".into();
+        let e = field_of(prepared(car_problem(spec)));
+        assert!(e.starts_with("invariance.mirror: "), "{e}");
+        assert!(e.contains("dynamics[1]"), "{e}");
+    }
+
+    #[test]
+    fn a_mirror_needs_symmetric_input_and_disturbance_sets() {
+        let mut p = car_problem("kinematic_car".into());
+        p["input_set"]["lower"][1] = (-0.7).into();
+        let e = field_of(prepared(p));
+        assert!(e.starts_with("input_set: must be symmetric"), "{e}");
+        let mut p = car_problem("kinematic_car".into());
+        p["disturbance_set"]["center"][1] = 0.01.into();
+        assert!(field_of(prepared(p)).starts_with("disturbance_set: "));
+        // A zonotope whose mirrored generators are not its own (up to sign): refused.
+        let mut p = car_problem("kinematic_car".into());
+        p["disturbance_set"]["generators"] = serde_json::json!([[0.1, 0.0], [0.05, 0.01]]);
+        assert!(field_of(prepared(p)).starts_with("disturbance_set: "));
+        // The acceleration (not mirrored) may be asymmetric.
+        let mut p = car_problem("kinematic_car".into());
+        p["input_set"]["lower"][0] = (-5.0).into();
+        assert!(prepared(p).is_ok());
+    }
 }
