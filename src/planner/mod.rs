@@ -1,6 +1,11 @@
-//! Maneuver-automaton queries over stored motion primitives (thesis sec. 3.1 remark, Fig. 3.1;
-//! spec §11): which primitive may follow which, under the invariances of the dynamics.
+//! The maneuver automaton over stored motion primitives (thesis sec. 3.1, Fig. 3.1): which
+//! primitive may follow which under the symmetries of the dynamics, the vehicle's occupancy
+//! of the plane, and the geometry both need.
 
+pub mod occupancy;
+pub mod polygon;
 pub mod successors;
 
-pub use successors::{Invariance, Rotation, may_follow, successors};
+pub use occupancy::{Occupancy, Pose, Vehicle, occupancies, occupancy_polygon};
+pub use polygon::{ConvexPolygon, PolygonError};
+pub use successors::{Invariance, Mirror, Rotation, may_follow, successors};

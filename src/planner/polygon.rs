@@ -1,0 +1,287 @@
+//! Convex polygons in the plane: validation of user-given bodies, convex hulls of point
+//! clouds, point containment, and rigid motions enclosed in outward-rounded arithmetic.
+
+use serde::{Deserialize, Serialize};
+
+use crate::sets::Interval;
+
+/// Most vertices a user-given polygon may have.
+pub const MAX_POLYGON_VERTICES: usize = 1000;
+
+/// A convex polygon, vertices counter-clockwise without repetition (a point or a segment are
+/// allowed as degenerate occupancies, never as bodies).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ConvexPolygon {
+    vertices: Vec<[f64; 2]>,
+}
+
+/// Why a polygon was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolygonError {
+    #[error("needs at least 3 vertices, got {0}")]
+    TooFew(usize),
+    #[error("more than {MAX_POLYGON_VERTICES} vertices")]
+    TooMany,
+    #[error("vertex {0} is not finite")]
+    NotFinite(usize),
+    #[error("vertex {0} repeats the previous vertex")]
+    Repeated(usize),
+    #[error(
+        "not convex: the turn at vertex {0} goes the other way (vertices must go round once, counter-clockwise or clockwise)"
+    )]
+    NotConvex(usize),
+    #[error("the vertices lie on one line (zero area)")]
+    Flat,
+}
+
+fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+}
+
+impl ConvexPolygon {
+    /// A user-given convex polygon (a vehicle body, an obstacle): at least 3 finite vertices
+    /// going round once in either direction, every turn the same way (collinear vertices
+    /// allowed), non-zero area. Stored counter-clockwise.
+    pub fn from_vertices(vertices: Vec<[f64; 2]>) -> Result<ConvexPolygon, PolygonError> {
+        let n = vertices.len();
+        if n < 3 {
+            return Err(PolygonError::TooFew(n));
+        }
+        if n > MAX_POLYGON_VERTICES {
+            return Err(PolygonError::TooMany);
+        }
+        if let Some(i) = vertices
+            .iter()
+            .position(|v| !v[0].is_finite() || !v[1].is_finite())
+        {
+            return Err(PolygonError::NotFinite(i));
+        }
+        if let Some(i) = (0..n).find(|&i| vertices[i] == vertices[(i + n - 1) % n]) {
+            return Err(PolygonError::Repeated(i));
+        }
+        let turns: Vec<f64> = (0..n)
+            .map(|i| {
+                cross(
+                    vertices[(i + n - 1) % n],
+                    vertices[i],
+                    vertices[(i + 1) % n],
+                )
+            })
+            .collect();
+        let orientation = match turns.iter().find(|t| **t != 0.0) {
+            Some(t) => t.signum(),
+            None => return Err(PolygonError::Flat),
+        };
+        if let Some(i) = turns.iter().position(|t| t * orientation < 0.0) {
+            return Err(PolygonError::NotConvex(i));
+        }
+        // Every turn the same way is convex only if the boundary goes round once: the edge
+        // directions must turn through 2π in total, not a multiple.
+        let mut total = 0.0;
+        for i in 0..n {
+            let (a, b, c) = (
+                vertices[(i + n - 1) % n],
+                vertices[i],
+                vertices[(i + 1) % n],
+            );
+            let d1 = [b[0] - a[0], b[1] - a[1]];
+            let d2 = [c[0] - b[0], c[1] - b[1]];
+            total += (d1[0] * d2[1] - d1[1] * d2[0]).atan2(d1[0] * d2[0] + d1[1] * d2[1]);
+        }
+        if (total.abs() - 2.0 * std::f64::consts::PI).abs() > 1e-6 {
+            return Err(PolygonError::NotConvex(0));
+        }
+        let mut vertices = vertices;
+        if orientation < 0.0 {
+            vertices.reverse();
+        }
+        Ok(ConvexPolygon { vertices })
+    }
+
+    /// The convex hull of points (Andrew's monotone chain); collinear points dropped. Exact
+    /// orientation decisions are not needed for soundness: a point misjudged as inside lies
+    /// within rounding of the hull's boundary, below the padding callers add.
+    pub fn hull(points: &[[f64; 2]]) -> ConvexPolygon {
+        let mut p: Vec<[f64; 2]> = points.to_vec();
+        p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        p.dedup();
+        if p.len() <= 2 {
+            return ConvexPolygon { vertices: p };
+        }
+        let mut lower: Vec<[f64; 2]> = Vec::new();
+        for &q in &p {
+            while lower.len() >= 2
+                && cross(lower[lower.len() - 2], lower[lower.len() - 1], q) <= 0.0
+            {
+                lower.pop();
+            }
+            lower.push(q);
+        }
+        let mut upper: Vec<[f64; 2]> = Vec::new();
+        for &q in p.iter().rev() {
+            while upper.len() >= 2
+                && cross(upper[upper.len() - 2], upper[upper.len() - 1], q) <= 0.0
+            {
+                upper.pop();
+            }
+            upper.push(q);
+        }
+        lower.pop();
+        upper.pop();
+        lower.extend(upper);
+        ConvexPolygon { vertices: lower }
+    }
+
+    pub fn vertices(&self) -> &[[f64; 2]] {
+        &self.vertices
+    }
+
+    /// Largest absolute coordinate.
+    pub fn max_abs(&self) -> f64 {
+        self.vertices
+            .iter()
+            .map(|v| v[0].abs().max(v[1].abs()))
+            .fold(0.0, f64::max)
+    }
+
+    /// `true` if `p` lies in the polygon or within `tol` of it (closed).
+    pub fn contains(&self, p: [f64; 2], tol: f64) -> bool {
+        let v = &self.vertices;
+        match v.len() {
+            0 => false,
+            1 => (p[0] - v[0][0]).abs() <= tol && (p[1] - v[0][1]).abs() <= tol,
+            _ => {
+                let n = v.len();
+                (0..n).all(|i| {
+                    let (a, b) = (v[i], v[(i + 1) % n]);
+                    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+                    cross(a, b, p) >= -tol * len
+                }) && (n > 2 || {
+                    // A segment: also within its extent.
+                    let (a, b) = (v[0], v[1]);
+                    let t = ((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1]))
+                        / ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2));
+                    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+                    t >= -tol / len && t <= 1.0 + tol / len && cross(a, b, p) <= tol * len
+                })
+            }
+        }
+    }
+
+    /// A superset of `P ⊕ [−ε, ε]²`: every vertex replaced by the four corners of its
+    /// ε-box, then the hull.
+    pub fn padded(&self, eps: f64) -> ConvexPolygon {
+        let pts: Vec<[f64; 2]> = self
+            .vertices
+            .iter()
+            .flat_map(|v| {
+                [
+                    [v[0] - eps, v[1] - eps],
+                    [v[0] + eps, v[1] - eps],
+                    [v[0] + eps, v[1] + eps],
+                    [v[0] - eps, v[1] + eps],
+                ]
+            })
+            .collect();
+        ConvexPolygon::hull(&pts)
+    }
+
+    /// A superset of the image under `p ↦ R(φ)·F·p + d` (`F` = reflection of the listed
+    /// axes, before the rotation): every vertex mapped in outward-rounded interval
+    /// arithmetic, the hull of the corners of the resulting boxes.
+    pub fn moved(&self, phi: f64, shift: [f64; 2], flip: [bool; 2]) -> ConvexPolygon {
+        let (c, s) = (Interval::point(phi).cos(), Interval::point(phi).sin());
+        let mut pts = Vec::with_capacity(4 * self.vertices.len());
+        for v in &self.vertices {
+            let x = Interval::point(if flip[0] { -v[0] } else { v[0] });
+            let y = Interval::point(if flip[1] { -v[1] } else { v[1] });
+            let px = c * x - s * y + Interval::point(shift[0]);
+            let py = s * x + c * y + Interval::point(shift[1]);
+            push_corners(&mut pts, px, py);
+        }
+        ConvexPolygon::hull(&pts)
+    }
+}
+
+/// The four corners of the box `x × y`.
+pub(crate) fn push_corners(pts: &mut Vec<[f64; 2]>, x: Interval, y: Interval) {
+    pts.push([x.lo(), y.lo()]);
+    pts.push([x.hi(), y.lo()]);
+    pts.push([x.hi(), y.hi()]);
+    pts.push([x.lo(), y.hi()]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bodies_must_be_convex_polygons() {
+        let square = vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let p = ConvexPolygon::from_vertices(square.clone()).unwrap();
+        assert_eq!(p.vertices(), &square[..]);
+        // Clockwise input is stored counter-clockwise.
+        let mut cw = square.clone();
+        cw.reverse();
+        assert_eq!(
+            ConvexPolygon::from_vertices(cw).unwrap().vertices(),
+            &square[..]
+        );
+        assert_eq!(
+            ConvexPolygon::from_vertices(vec![[0.0, 0.0], [1.0, 0.0]]),
+            Err(PolygonError::TooFew(2))
+        );
+        let dent = vec![[0.0, 0.0], [2.0, 0.0], [1.0, 0.5], [2.0, 2.0], [0.0, 2.0]];
+        assert!(matches!(
+            ConvexPolygon::from_vertices(dent),
+            Err(PolygonError::NotConvex(_))
+        ));
+        // A pentagram turns the same way at every vertex but goes round twice.
+        let star: Vec<[f64; 2]> = (0..5)
+            .map(|k| {
+                let a = 2.0 * std::f64::consts::PI * (2 * k) as f64 / 5.0;
+                [a.cos(), a.sin()]
+            })
+            .collect();
+        assert!(matches!(
+            ConvexPolygon::from_vertices(star),
+            Err(PolygonError::NotConvex(_))
+        ));
+        assert_eq!(
+            ConvexPolygon::from_vertices(vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]),
+            Err(PolygonError::Flat)
+        );
+        assert_eq!(
+            ConvexPolygon::from_vertices(vec![[0.0, 0.0], [1.0, f64::NAN], [2.0, 2.0]]),
+            Err(PolygonError::NotFinite(1))
+        );
+    }
+
+    #[test]
+    fn hull_and_containment_by_hand() {
+        let pts = [
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [1.0, 1.0],
+            [2.0, 2.0],
+            [0.0, 2.0],
+            [1.0, 0.0],
+        ];
+        let h = ConvexPolygon::hull(&pts);
+        assert_eq!(
+            h.vertices(),
+            &[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
+        );
+        assert!(h.contains([1.0, 1.0], 0.0));
+        assert!(h.contains([2.0, 1.0], 0.0));
+        assert!(!h.contains([2.0 + 1e-9, 1.0], 0.0));
+        assert!(h.contains([2.0 + 1e-9, 1.0], 1e-8));
+        let moved = h.moved(std::f64::consts::FRAC_PI_2, [10.0, 0.0], [false, false]);
+        // (2, 0) ↦ (10, 2); (2, 2) ↦ (8, 2).
+        assert!(moved.contains([10.0, 2.0], 0.0) && moved.contains([8.0, 2.0], 0.0));
+        assert!(!moved.contains([10.5, 1.0], 0.0));
+        let mirrored = h.moved(0.0, [0.0, 0.0], [false, true]);
+        assert!(mirrored.contains([1.0, -1.9], 0.0) && !mirrored.contains([1.0, 1.0], 0.0));
+    }
+}
