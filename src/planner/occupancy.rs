@@ -126,7 +126,8 @@ fn planar_zonotope(set: &Set, vehicle: &Vehicle) -> SetResult<Zonotope> {
 /// A convex polygon containing `{R(ψ) b : ψ ∈ heading, b ∈ body}` (module docs).
 pub fn swept_body(body: &ConvexPolygon, heading: Interval) -> ConvexPolygon {
     let width = heading.hi() - heading.lo();
-    let full_turn = !(width < 2.0 * std::f64::consts::PI);
+    // A non-finite width (an unbounded heading) counts as a full turn.
+    let full_turn = width >= 2.0 * std::f64::consts::PI || !width.is_finite();
     let pieces = if full_turn {
         MAX_PIECES
     } else {
