@@ -2,10 +2,12 @@
 //! primitive may follow which under the symmetries of the dynamics, the vehicle's occupancy
 //! of the plane, and the geometry both need.
 
+pub mod automaton;
 pub mod occupancy;
 pub mod polygon;
 pub mod successors;
 
+pub use automaton::{Automaton, Edge, Placement};
 pub use occupancy::{Occupancy, Pose, Vehicle, occupancies, occupancy_polygon};
 pub use polygon::{ConvexPolygon, PolygonError};
 pub use successors::{Invariance, Mirror, Rotation, may_follow, successors};

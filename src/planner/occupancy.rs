@@ -156,8 +156,9 @@ pub fn swept_body(body: &ConvexPolygon, heading: Interval) -> ConvexPolygon {
             rotated(Interval::point(heading.lo()), Interval::ONE);
             rotated(Interval::point(heading.hi()), Interval::ONE);
         }
+        let base = if full_turn { 0.0 } else { heading.lo() };
         for j in 0..pieces {
-            let theta = heading.lo() + (j as f64 + 0.5) * (span / pieces as f64);
+            let theta = base + (j as f64 + 0.5) * (span / pieces as f64);
             rotated(Interval::point(theta), secant);
         }
     }

@@ -38,6 +38,17 @@ impl Containment {
     }
 }
 
+/// Answer of [`Zonotope::containment_norm_lp`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ContainmentNorm {
+    /// The LP optimum `s`.
+    Norm(f64),
+    /// The LP is infeasible (the inner set is not in the outer set's affine hull, or rounding).
+    Infeasible,
+    /// The outer set is a point: decided exactly.
+    Exact(bool),
+}
+
 fn support_ok(rho: f64, b: f64, terms: f64) -> bool {
     rho <= b + SUPPORT_TOL * (1.0 + b.abs() + terms)
 }
@@ -173,16 +184,29 @@ impl Zonotope {
         if self.refuted_by_samples(outer)? {
             return Ok(Containment::NotContained);
         }
+        match self.containment_norm_lp(outer)? {
+            ContainmentNorm::Norm(s) if s <= 1.0 + LP_TOL => Ok(Containment::Contained),
+            ContainmentNorm::Norm(_) | ContainmentNorm::Infeasible => Ok(Containment::Unknown),
+            ContainmentNorm::Exact(contained) => Ok(if contained {
+                Containment::Contained
+            } else {
+                Containment::NotContained
+            }),
+        }
+    }
+
+    /// The optimum `s = min ‖[Γ, β]‖∞` of Prop. 4.5's LP: `self ⊆ c_o + s·(outer − c_o)`
+    /// whenever the LP is feasible (so `s ≤ 1` proves containment and `1 − s` is a margin
+    /// by which `self` could grow about the outer centre). An outer set without generators
+    /// is answered exactly.
+    pub fn containment_norm_lp(&self, outer: &Zonotope) -> SetResult<ContainmentNorm> {
+        check_dim("containment_norm_lp", self.dim(), outer.dim())?;
         let x = self.delete_zero_generators();
         let y = outer.delete_zero_generators();
         let (n, m, q) = (x.dim(), x.num_generators(), y.num_generators());
         if q == 0 {
             let same = (x.center() - y.center()).amax() <= 1e-12 * (1.0 + y.center().amax());
-            return Ok(if m == 0 && same {
-                Containment::Contained
-            } else {
-                Containment::NotContained
-            });
+            return Ok(ContainmentNorm::Exact(m == 0 && same));
         }
         // Variables: Γ (q×m, column-major: Γ_ij at i + q j), β (q), T (q×m), t (q), s.
         let (g0, b0, t0, tt0) = (0, q * m, q * m + q, 2 * q * m + q);
@@ -221,8 +245,8 @@ impl Zonotope {
             lp.add_le(row, 0.0);
         }
         match lp.solve(&ConicSettings::default()) {
-            Ok(sol) if sol.x[s] <= 1.0 + LP_TOL => Ok(Containment::Contained),
-            Ok(_) | Err(OptimError::Infeasible { .. }) => Ok(Containment::Unknown),
+            Ok(sol) => Ok(ContainmentNorm::Norm(sol.x[s])),
+            Err(OptimError::Infeasible { .. }) => Ok(ContainmentNorm::Infeasible),
             Err(e) => Err(e.into()),
         }
     }
