@@ -107,6 +107,32 @@ impl Set {
         }
     }
 
+    /// The image under the reflection that changes the sign of the coordinates `flip`
+    /// (exact: only signs change).
+    pub fn reflect(&self, flip: &[usize]) -> SetResult<Set> {
+        let n = self.dim();
+        if let Some(&k) = flip.iter().find(|&&k| k >= n) {
+            return Err(SetError::Invalid(format!(
+                "dimension {k} out of range (the set has {n})"
+            )));
+        }
+        let signs = DVector::from_fn(n, |i, _| if flip.contains(&i) { -1.0 } else { 1.0 });
+        let s = DMatrix::from_diagonal(&signs);
+        Ok(match self {
+            Set::Interval(b) => {
+                let (mut lo, mut hi) = (b.lower().clone(), b.upper().clone());
+                for &k in flip {
+                    (lo[k], hi[k]) = (-b.upper()[k], -b.lower()[k]);
+                }
+                Set::Interval(IntervalBox::new(lo, hi)?)
+            }
+            Set::Zonotope(z) => Set::Zonotope(z.linear_map(&s)?),
+            Set::PolyZonotope(z) => Set::PolyZonotope(z.linear_map(&s)?),
+            Set::HPolytope(h) => Set::HPolytope(HPolytope::new(h.a() * &s, h.b().clone())?),
+            Set::Ellipsoid(e) => Set::Ellipsoid(e.linear_map(&s)?),
+        })
+    }
+
     /// Parses and validates a set from JSON text.
     pub fn from_json(text: &str) -> Result<Set, serde_json::Error> {
         serde_json::from_str(text)

@@ -8,6 +8,7 @@ pub mod gsc;
 pub mod hooks;
 pub mod ipgsc;
 pub mod iproc;
+pub mod mirror;
 pub mod pgsc;
 pub mod polynomial;
 pub mod problem;

@@ -375,6 +375,27 @@ pub struct ControllerDocument {
     pub final_set: Set,
     pub checks: Checks,
     pub metrics: Metrics,
+    /// Set when the document was derived from another one by a symmetry, not synthesized.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub derivation: Option<Derivation>,
+}
+
+/// How a controller document was derived from another (api/controller.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Derivation {
+    pub transform: DerivationKind,
+    /// The primitive id of the original, where it is stored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<String>,
+}
+
+/// The symmetry a derived document applies to its original.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DerivationKind {
+    /// `invariance.mirror`: sets mapped by the reflection, the law composed with it.
+    Mirror,
 }
 
 pub const CONTROLLER_FORMAT: &str = "reachsynth-controller";
@@ -1245,6 +1266,7 @@ fn document(
             threads: None,
             feedback_trust_region: None,
         },
+        derivation: None,
     }
 }
 
@@ -1368,6 +1390,7 @@ fn feedback_document(
             threads: Some(r.threads),
             feedback_trust_region: None,
         },
+        derivation: None,
     }
 }
 
