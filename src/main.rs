@@ -144,6 +144,11 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Primitive libraries of a maneuver automaton (api/library.md).
+    Library {
+        #[command(subcommand)]
+        action: LibraryCommand,
+    },
     /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
     /// print the result as JSON.
     Reach {
@@ -152,6 +157,22 @@ enum Command {
         /// Write the result here instead of stdout.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum LibraryCommand {
+    /// Synthesize every member of a library specification on all cores and write one
+    /// self-contained library document (members, mirrors, occupancies, graph).
+    Build {
+        /// Library specification (JSON), `-` for stdin.
+        spec: PathBuf,
+        /// Where to write the library document.
+        #[arg(long)]
+        out: PathBuf,
+        /// Members synthesized at once (default: the number of cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
 }
 
@@ -169,6 +190,45 @@ enum BenchSuite {
 enum OutputFormat {
     Csv,
     Json,
+}
+
+/// `reachsynth library build`: members in parallel, one line per finished member on stderr.
+fn library_build(spec: &PathBuf, out: &PathBuf, threads: Option<usize>) -> Result<String, String> {
+    use reachsynth::planner::library::{build_library, check_library};
+    let text = read_input(spec).map_err(|e| format!("{}: {e}", spec.display()))?;
+    let value = reachsynth::input::parse_value(text.as_bytes())
+        .map_err(|e| format!("{}: {e}", spec.display()))?;
+    let lib = check_library(value).map_err(|e| format!("{}: {e}", spec.display()))?;
+    let threads = threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let total = lib.members.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    eprintln!("{}: {total} members on {threads} threads", lib.spec.name);
+    let doc = build_library(&lib, threads, &|member, result| {
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        let what = match result {
+            Ok(d) if d.checks.valid => format!(
+                "valid, csize {:.4}, {:.1} s",
+                d.metrics.csize, d.metrics.seconds_total
+            ),
+            Ok(d) => format!("invalid: {}", d.checks.failures()),
+            Err(e) => format!("failed: {e}"),
+        };
+        eprintln!("[{k}/{total}] {}: {what}", member.name);
+    })
+    .map_err(|e| e.to_string())?;
+    let json = serde_json::to_string(&doc).expect("library documents serialize");
+    std::fs::write(out, json).map_err(|e| format!("{}: {e}", out.display()))?;
+    let valid = doc.primitives.iter().filter(|p| p.valid).count();
+    Ok(format!(
+        "wrote {} ({} members, {} primitives of which {valid} valid, {} edges; {:.1} s)",
+        out.display(),
+        doc.members.len(),
+        doc.primitives.len(),
+        doc.graph.edges.len(),
+        doc.metrics.seconds_total
+    ))
 }
 
 fn read_input(path: &PathBuf) -> std::io::Result<String> {
@@ -317,6 +377,9 @@ fn run(cli: Cli) -> Result<String, String> {
                 ))
             }
         }
+        Command::Library {
+            action: LibraryCommand::Build { spec, out, threads },
+        } => library_build(&spec, &out, threads),
         Command::Control { controller } => {
             let doc = load_controller(&controller)?;
             control_loop(doc)

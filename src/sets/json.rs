@@ -107,6 +107,18 @@ impl Set {
         }
     }
 
+    /// `S + {v}`.
+    pub fn translate(&self, v: &DVector<f64>) -> SetResult<Set> {
+        super::check_dim("translate", self.dim(), v.len())?;
+        Ok(match self {
+            Set::Interval(b) => Set::Interval(b.translate(v)?),
+            Set::Zonotope(z) => Set::Zonotope(z.translate(v)?),
+            Set::PolyZonotope(z) => Set::PolyZonotope(z.translate(v)?),
+            Set::HPolytope(h) => Set::HPolytope(h.translate(v)?),
+            Set::Ellipsoid(e) => Set::Ellipsoid(e.translate(v)?),
+        })
+    }
+
     /// The image under the reflection that changes the sign of the coordinates `flip`
     /// (exact: only signs change).
     pub fn reflect(&self, flip: &[usize]) -> SetResult<Set> {
