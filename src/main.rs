@@ -83,6 +83,9 @@ enum Command {
         /// Worker threads (0: cores − 1).
         #[arg(long)]
         workers: Option<usize>,
+        /// Import a library document (`reachsynth library build`) before serving; repeatable.
+        #[arg(long = "import")]
+        imports: Vec<PathBuf>,
     },
     /// Copy the service's database to DEST while it runs (a consistent snapshot, checked
     /// after writing); prints what the backup holds.
@@ -320,7 +323,8 @@ fn run(cli: Cli) -> Result<String, String> {
             listen,
             data_dir,
             workers,
-        } => service_commands::serve(config, listen, data_dir, workers),
+            imports,
+        } => service_commands::serve(config, listen, data_dir, workers, imports),
         Command::Backup {
             dest,
             config,
@@ -797,6 +801,7 @@ mod service_commands {
         listen: Option<String>,
         data_dir: Option<PathBuf>,
         workers: Option<usize>,
+        imports: Vec<PathBuf>,
     ) -> Result<String, String> {
         let cfg = settings(
             &config,
@@ -812,7 +817,7 @@ mod service_commands {
             .enable_all()
             .build()
             .map_err(|e| e.to_string())?;
-        runtime.block_on(reachsynth::service::serve(cfg))?;
+        runtime.block_on(reachsynth::service::serve(cfg, &imports))?;
         Ok(String::new())
     }
 
@@ -932,6 +937,7 @@ mod service_commands {
         _: Option<String>,
         _: Option<PathBuf>,
         _: Option<usize>,
+        _: Vec<PathBuf>,
     ) -> Result<String, String> {
         Err(MISSING.into())
     }

@@ -100,6 +100,9 @@ fn fits(inner: &Features, outer: &Features) -> bool {
         .all(|(i, o)| i.0 >= o.0 && i.1 <= o.1)
 }
 
+/// A node checked against the automaton, not yet added.
+pub struct PreparedNode(Node);
+
 struct Node {
     id: String,
     initial: Zonotope,
@@ -172,6 +175,11 @@ impl Automaton {
         }
     }
 
+    /// The state dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
     pub fn invariance(&self) -> &Invariance {
         &self.invariance
     }
@@ -234,6 +242,27 @@ impl Automaton {
     /// Adds a primitive (initial and final set: intervals or zonotopes of the automaton's
     /// dimension) and returns its edges: every A → new and new → B that holds, the loop once.
     pub fn insert(&mut self, id: &str, initial: &Set, final_set: &Set) -> SetResult<Vec<Edge>> {
+        let node = self.prepare(id, initial, final_set)?;
+        let edges = self.edges_of(&node)?;
+        self.add(node);
+        Ok(edges)
+    }
+
+    /// Adds a primitive without computing its edges (loading a stored graph).
+    pub fn insert_without_edges(
+        &mut self,
+        id: &str,
+        initial: &Set,
+        final_set: &Set,
+    ) -> SetResult<()> {
+        let node = self.prepare(id, initial, final_set)?;
+        self.add(node);
+        Ok(())
+    }
+
+    /// A node ready to add: its sets checked and indexed ([`Automaton::edges_of`] gives its
+    /// edges before it is added, [`Automaton::add`] adds it).
+    pub fn prepare(&self, id: &str, initial: &Set, final_set: &Set) -> SetResult<PreparedNode> {
         if self.by_id.contains_key(id) {
             return Err(SetError::Invalid(format!(
                 "primitive {id} is already in the automaton"
@@ -255,7 +284,7 @@ impl Automaton {
             Err(SetError::TooLarge { .. }) => None,
             Err(e) => return Err(e),
         };
-        let node = Node {
+        Ok(PreparedNode(Node {
             id: id.to_string(),
             initial_bound: FactorNormBound::new(&initial),
             outer: widened(&self.outer_features(&initial_box)),
@@ -264,7 +293,12 @@ impl Automaton {
             initial_box,
             initial_facets,
             final_set,
-        };
+        }))
+    }
+
+    /// Adds a prepared node.
+    pub fn add(&mut self, node: PreparedNode) {
+        let node = node.0;
         let key = self.nodes.len() as u32;
         self.initial_tree.insert(Entry {
             key,
@@ -274,9 +308,8 @@ impl Automaton {
             key,
             envelope: envelope(&node.inner),
         });
+        self.by_id.insert(node.id.clone(), key);
         self.nodes.push(Some(node));
-        self.by_id.insert(id.to_string(), key);
-        self.edges_of(key)
     }
 
     /// Removes a primitive; `false` if it was not there.
@@ -296,11 +329,18 @@ impl Automaton {
         true
     }
 
-    /// The edges of node `key` in both directions.
-    fn edges_of(&self, key: u32) -> SetResult<Vec<Edge>> {
-        let node = self.node(key);
+    /// The edges a prepared node would have in both directions (its loop included).
+    pub fn edges_of(&self, node: &PreparedNode) -> SetResult<Vec<Edge>> {
+        let node = &node.0;
         let mut edges = Vec::new();
-        // key → B: B's initial envelope must contain key's final features.
+        if let Some(margin) = self.margin_between(node, node)? {
+            edges.push(Edge {
+                from: node.id.clone(),
+                to: node.id.clone(),
+                margin,
+            });
+        }
+        // node → B: B's initial envelope must contain node's final features.
         let mut successors: Vec<u32> = self
             .initial_tree
             .locate_in_envelope_intersecting(envelope(&node.inner))
@@ -309,21 +349,31 @@ impl Automaton {
             .collect();
         successors.sort_unstable();
         for b in successors {
-            if let Some(margin) = self.margin(key, b)? {
-                edges.push(self.edge(key, b, margin));
+            let nb = self.node(b);
+            if let Some(margin) = self.margin_between(node, nb)? {
+                edges.push(Edge {
+                    from: node.id.clone(),
+                    to: nb.id.clone(),
+                    margin,
+                });
             }
         }
-        // A → key (A ≠ key: the loop was found above): A's final features inside key's.
+        // A → node: A's final features inside node's initial envelope.
         let mut predecessors: Vec<u32> = self
             .final_tree
             .locate_in_envelope(envelope(&node.outer))
             .map(|e| e.key)
-            .filter(|&a| a != key && fits(&self.node(a).inner, &node.outer))
+            .filter(|&a| fits(&self.node(a).inner, &node.outer))
             .collect();
         predecessors.sort_unstable();
         for a in predecessors {
-            if let Some(margin) = self.margin(a, key)? {
-                edges.push(self.edge(a, key, margin));
+            let na = self.node(a);
+            if let Some(margin) = self.margin_between(na, node)? {
+                edges.push(Edge {
+                    from: na.id.clone(),
+                    to: node.id.clone(),
+                    margin,
+                });
             }
         }
         Ok(edges)
@@ -337,9 +387,12 @@ impl Automaton {
         }
     }
 
-    /// The margin `1 − s` of "b may follow a" (module docs), `None` when it does not.
     fn margin(&self, a: u32, b: u32) -> SetResult<Option<f64>> {
-        let (na, nb) = (self.node(a), self.node(b));
+        self.margin_between(self.node(a), self.node(b))
+    }
+
+    /// The margin `1 − s` of "nb may follow na" (module docs), `None` when it does not.
+    fn margin_between(&self, na: &Node, nb: &Node) -> SetResult<Option<f64>> {
         let (m, d) = self
             .invariance
             .aligning_map(nb.initial.center(), na.final_set.center());

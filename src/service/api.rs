@@ -24,6 +24,8 @@ pub struct AppState {
     pub metrics: Arc<super::metrics::Metrics>,
     /// Parsed laws and initial sets of primitives (`queries`).
     pub caches: Arc<Caches>,
+    /// The maneuver automaton of the stored primitives.
+    pub automaton: Arc<super::automaton::Registry>,
 }
 
 /// An error answer: status, the offending field (if any), a message. Server errors carry
@@ -50,14 +52,14 @@ impl ApiError {
             cause: None,
         }
     }
-    fn invalid(field: &str, message: impl Into<String>) -> ApiError {
+    pub(super) fn invalid(field: &str, message: impl Into<String>) -> ApiError {
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, Some(field), message)
     }
     /// 400: a query parameter that is unknown or ill-formed.
-    fn bad_parameter(field: &str, message: impl Into<String>) -> ApiError {
+    pub(super) fn bad_parameter(field: &str, message: impl Into<String>) -> ApiError {
         ApiError::new(StatusCode::BAD_REQUEST, Some(field), message)
     }
-    fn not_found(what: &str, id: &str) -> ApiError {
+    pub(super) fn not_found(what: &str, id: &str) -> ApiError {
         ApiError::new(
             StatusCode::NOT_FOUND,
             None,
@@ -104,7 +106,7 @@ impl IntoResponse for ApiError {
     }
 }
 
-type ApiResult<T> = Result<T, ApiError>;
+pub(super) type ApiResult<T> = Result<T, ApiError>;
 
 /// Per-request span (method, route; the job handlers log the job id inside it) and latency
 /// histogram.
@@ -237,7 +239,7 @@ pub struct JobList {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct SelfLink {
     #[serde(rename = "self")]
-    self_: String,
+    pub(super) self_: String,
 }
 
 /// A primitive's metadata with its link.
@@ -362,6 +364,9 @@ pub struct ResultDeletion {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct SuccessorView {
     id: String,
+    /// The containment margin `1 − s` of the edge (api/library.md): the final set still fits
+    /// if the successor's initial set shrinks about its centre by this fraction.
+    margin: f64,
     links: SelfLink,
 }
 
@@ -379,6 +384,7 @@ pub struct SuccessorList {
     tags(
         (name = "jobs", description = "Synthesis and reachability jobs"),
         (name = "primitives", description = "Stored motion primitives"),
+        (name = "libraries", description = "Primitive libraries of a maneuver automaton (api/library.md)"),
         (name = "operations", description = "Health and metrics")
     )
 )]
@@ -400,6 +406,18 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(job_result, delete_job_result))
         .routes(routes!(control))
         .routes(routes!(successors))
+        .routes(routes!(super::library_api::occupancy))
+        .routes(routes!(
+            super::library_api::submit_library,
+            super::library_api::list_libraries
+        ))
+        .routes(routes!(super::library_api::import_library))
+        .routes(routes!(
+            super::library_api::get_library,
+            super::library_api::delete_library
+        ))
+        .routes(routes!(super::library_api::library_graph))
+        .routes(routes!(super::library_api::library_placements))
         .split_for_parts()
 }
 
@@ -747,7 +765,7 @@ async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Jso
     Ok(Json(view))
 }
 
-fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
+pub(super) fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
     let cursor = match q.get("cursor") {
         Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
             ApiError::bad_parameter("cursor", "the `next_cursor` of a previous page")
@@ -837,6 +855,7 @@ async fn cancel_job(
         for p in &primitives {
             s.caches.forget(p);
         }
+        s.automaton.remove(&primitives);
         tracing::info!(job = id.as_str(), primitives = primitives.len(), "purged");
         return Ok(Json(CancelAnswer::Purged {
             deleted: DeletedJob {
@@ -912,6 +931,7 @@ async fn delete_primitive(
         .await?
         .ok_or_else(|| ApiError::not_found("primitive", &id))?;
     s.caches.forget(&id);
+    s.automaton.remove(std::slice::from_ref(&id));
     tracing::info!(primitive = id.as_str(), "deleted");
     Ok(Json(PrimitiveDeletion {
         deleted: DeletedPrimitive {
@@ -921,7 +941,7 @@ async fn delete_primitive(
     }))
 }
 
-fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
+pub(super) fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
     let v: Result<Vec<f64>, _> = text.split(',').map(|x| x.trim().parse::<f64>()).collect();
     v.ok()
         .filter(|v| !v.is_empty() && v.len() <= 1000 && v.iter().all(|x| x.is_finite()))
@@ -931,7 +951,7 @@ fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
 }
 
 /// 400 naming the first query parameter not in `known`.
-fn known_parameters(q: &HashMap<String, String>, known: &[&str]) -> ApiResult<()> {
+pub(super) fn known_parameters(q: &HashMap<String, String>, known: &[&str]) -> ApiResult<()> {
     let mut unknown: Vec<&String> = q.keys().filter(|k| !known.contains(&k.as_str())).collect();
     unknown.sort();
     match unknown.first() {
@@ -1106,9 +1126,21 @@ async fn list_primitives(
         let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
         return Ok(primitive_page(out, next.flatten()));
     };
-    let (out, next) =
+    // Valid primitives (the default) are in the automaton's index; others are scanned.
+    let (out, next) = if filter.valid == Some(true) {
+        super::queries::valid_primitives_containing(
+            &s.store,
+            &s.automaton,
+            &filter,
+            &x,
+            cursor,
+            limit,
+        )
+        .await?
+    } else {
         super::queries::primitives_containing(&s.store, &s.caches, &filter, &x, cursor, limit)
-            .await?;
+            .await?
+    };
     Ok(primitive_page(out, next))
 }
 
@@ -1131,7 +1163,7 @@ fn primitive_page(
     })
 }
 
-fn internal(message: impl Into<String>) -> ApiError {
+pub(super) fn internal(message: impl Into<String>) -> ApiError {
     let message = message.into();
     ApiError {
         cause: Some(message.clone()),
@@ -1244,14 +1276,15 @@ async fn successors(
     State(s): State<AppState>,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<SuccessorList>> {
-    let ids = super::queries::successors(&s.store, &id).await?;
-    let successors = ids
+    let edges = super::queries::successors(&s.store, &id).await?;
+    let successors = edges
         .into_iter()
-        .map(|id| SuccessorView {
+        .map(|e| SuccessorView {
             links: SelfLink {
-                self_: format!("/v1/primitives/{id}"),
+                self_: format!("/v1/primitives/{}", e.to),
             },
-            id,
+            id: e.to,
+            margin: e.margin,
         })
         .collect();
     Ok(Json(SuccessorList { successors }))

@@ -280,6 +280,8 @@ pub struct WorkerPool {
     time_limit: Duration,
     metrics: Arc<super::metrics::Metrics>,
     runner: Arc<JobRunner>,
+    /// The maneuver automaton primitives land in.
+    automaton: Arc<super::automaton::Registry>,
     started_workers: AtomicUsize,
     alive_workers: AtomicUsize,
 }
@@ -325,8 +327,9 @@ impl WorkerPool {
         handle: Handle,
         time_limit: Duration,
         metrics: Arc<super::metrics::Metrics>,
+        automaton: Arc<super::automaton::Registry>,
     ) -> Arc<WorkerPool> {
-        Self::with_runner(store, handle, time_limit, metrics, Arc::new(run_job))
+        Self::with_runner(store, handle, time_limit, metrics, automaton, Arc::new(run_job))
     }
 
     /// A pool whose jobs are computed by `runner` instead of [`run_job`].
@@ -335,9 +338,11 @@ impl WorkerPool {
         handle: Handle,
         time_limit: Duration,
         metrics: Arc<super::metrics::Metrics>,
+        automaton: Arc<super::automaton::Registry>,
         runner: Arc<JobRunner>,
     ) -> Arc<WorkerPool> {
         Arc::new(WorkerPool {
+            automaton,
             store,
             handle,
             running: Mutex::new(HashMap::new()),
@@ -543,11 +548,26 @@ impl WorkerPool {
                     primitive = primitive_id.as_str(),
                     "succeeded"
                 );
-                self.handle.block_on(self.store.finish_with_primitive(
+                match super::automaton::land_primitive(
+                    &self.store,
+                    &self.handle,
+                    &self.automaton,
                     &job,
                     &primitive_id,
-                    &primitive_rows(&doc),
-                ))
+                    &doc,
+                ) {
+                    Ok(_) => Ok(()),
+                    Err(e) => {
+                        // The job fails rather than leaving a primitive outside the graph.
+                        error!("storing the primitive failed: {e}");
+                        self.handle.block_on(self.store.finish_without_primitive(
+                            &job.id,
+                            JobStatus::Failed,
+                            Some(&format!("storing the primitive failed: {e}")),
+                            None,
+                        ))
+                    }
+                }
             }
             Ok((Outcome::Reach(r), rows)) => {
                 self.metrics.observe_job("succeeded", started.elapsed());
@@ -701,6 +721,7 @@ mod tests {
             store.clone(),
             rt.handle().clone(),
             Duration::from_secs(60),
+            Arc::default(),
             Arc::default(),
             runner,
         );

@@ -2,9 +2,11 @@
 //! ([`jobs`]), SQLite store ([`store`]), job bodies ([`submission`]), settings ([`config`]).
 
 pub mod api;
+pub mod automaton;
 pub mod config;
 pub mod http;
 pub mod jobs;
+pub mod library_api;
 pub mod loadtest;
 pub mod metrics;
 pub mod queries;
@@ -17,8 +19,9 @@ use std::time::Duration;
 use tracing::info;
 
 /// Runs the service until Ctrl-C / SIGTERM: opens the store, re-queues jobs of a dead process,
-/// starts the workers, serves the API. Prints `listening on ADDR` to stderr once bound.
-pub async fn serve(config: config::Config) -> Result<(), String> {
+/// loads the primitive graph, imports the library documents `imports`, starts the workers,
+/// serves the API. Prints `listening on ADDR` to stderr once bound.
+pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Result<(), String> {
     let _lock = store::DataDirLock::acquire(&config.data_dir)?;
     let store = store::Store::open(&config.data_dir)
         .await
@@ -30,12 +33,33 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
     if requeued + failed > 0 {
         info!(requeued, failed, "recovered jobs of a previous process");
     }
+    let automaton = Arc::new(
+        automaton::Registry::load(&store)
+            .await
+            .map_err(|e| format!("loading the primitive graph: {e}"))?,
+    );
+    info!(primitives = automaton.len(), "primitive graph loaded");
+    for path in imports {
+        let text = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let (store, registry) = (store.clone(), Arc::clone(&automaton));
+        let handle = tokio::runtime::Handle::current();
+        let record = tokio::task::spawn_blocking(move || {
+            let value = crate::input::parse_value(&text).map_err(|e| e.to_string())?;
+            automaton::import_library(&store, &handle, &registry, value).map_err(|e| e.to_string())
+        })
+        .await
+        .map_err(|e| e.to_string())?
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+        eprintln!("imported {} as library {}", path.display(), record.id);
+        info!(library = record.id.as_str(), primitives = record.primitives, "library imported");
+    }
     let metrics = Arc::new(metrics::Metrics::default());
     let pool = jobs::WorkerPool::new(
         store.clone(),
         tokio::runtime::Handle::current(),
         Duration::from_secs_f64(config.job_time_limit_seconds),
         Arc::clone(&metrics),
+        Arc::clone(&automaton),
     );
     let workers = config.worker_count();
     let threads = pool.start(workers);
@@ -45,6 +69,7 @@ pub async fn serve(config: config::Config) -> Result<(), String> {
             pool: Arc::clone(&pool),
             metrics,
             caches: Default::default(),
+            automaton,
         },
         config.max_body_bytes,
     );

@@ -374,6 +374,57 @@ pub async fn primitives_containing(
     Ok((out, more.then(|| next.to_string())))
 }
 
+/// A page of `filter`'s valid primitives whose initial set contains `x`, from `cursor` on,
+/// and the cursor of the next page: candidates from the in-memory automaton (its R-trees and
+/// exact tests, [`crate::planner::Automaton::containing`]), then the filter on their records.
+/// A state whose length matches no stored primitive's dimension is
+/// [`QueryError::BadParameter`].
+pub async fn valid_primitives_containing(
+    store: &Store,
+    registry: &Arc<crate::service::automaton::Registry>,
+    filter: &PrimitiveFilter,
+    x: &[f64],
+    cursor: i64,
+    limit: i64,
+) -> Result<(Vec<PrimitiveRecord>, Option<String>), QueryError> {
+    let dims = registry.dims();
+    if !dims.is_empty() && !dims.contains(&x.len()) {
+        let dims: Vec<String> = dims.iter().map(usize::to_string).collect();
+        return Err(QueryError::BadParameter {
+            name: "contains_state",
+            message: format!(
+                "has {} values, but the stored primitives have {}-dimensional initial sets",
+                x.len(),
+                dims.join(", ")
+            ),
+        });
+    }
+    let registry = Arc::clone(registry);
+    let state = x.to_vec();
+    let candidates = tokio::task::spawn_blocking(move || registry.containing(&state))
+        .await
+        .map_err(|e| QueryError::Corrupt(format!("containment search: {e}")))?
+        .map_err(QueryError::Corrupt)?;
+    let candidates: Vec<(i64, String)> =
+        candidates.into_iter().filter(|(seq, _)| *seq > cursor).collect();
+    let mut out = Vec::new();
+    let chunk = (2 * limit).clamp(1, 500) as usize;
+    for (k, page) in candidates.chunks(chunk).enumerate() {
+        let ids: Vec<String> = page.iter().map(|(_, id)| id.clone()).collect();
+        for r in store.primitives_by_id(&ids).await? {
+            if filter.matches(&r) {
+                out.push(r);
+                if out.len() == limit as usize {
+                    let last = out.last().map_or(0, |p| p.seq);
+                    let more = candidates[k * chunk..].iter().any(|(seq, _)| *seq > last);
+                    return Ok((out, more.then(|| last.to_string())));
+                }
+            }
+        }
+    }
+    Ok((out, None))
+}
+
 /// A primitive's metadata and stored document (without its sets), or `NotFound`.
 async fn stored_primitive(
     store: &Store,
@@ -455,57 +506,12 @@ pub async fn controller_law(
     Ok(law)
 }
 
-/// The valid primitives of the same model that may follow primitive `id`
-/// ([`crate::planner::successors`] under its problem's declared invariance), cached in the
-/// store until a primitive is added or deleted.
-pub async fn successors(store: &Store, id: &str) -> Result<Vec<String>, QueryError> {
-    let (meta, doc) = stored_primitive(store, id).await?;
+/// The primitives that may follow primitive `id` with their margins, best first: the stored
+/// edges of its class's graph ([`crate::planner::Automaton`] under the declared invariance).
+pub async fn successors(store: &Store, id: &str) -> Result<Vec<crate::planner::Edge>, QueryError> {
+    let (meta, _) = stored_primitive(store, id).await?;
     if !meta.valid {
         return Err(QueryError::NotValid(id.to_string()));
     }
-    let generation = store.count_primitives().await?;
-    if let Some(ids) = store.cached_successors(id, generation).await? {
-        return Ok(ids);
-    }
-    let doc: ControllerDocument = serde_json::from_str(&doc)
-        .map_err(|e| QueryError::Corrupt(format!("document of {id}: {e}")))?;
-    let final_set = match &doc.final_set {
-        Set::Zonotope(z) => z.clone(),
-        other => {
-            return Err(QueryError::Corrupt(format!(
-                "final set of {id} of type {}",
-                other.type_name()
-            )));
-        }
-    };
-    let invariance = doc.problem.invariance.clone().unwrap_or_default();
-    let filter = PrimitiveFilter {
-        model: Some(meta.model.clone()),
-        valid: Some(true),
-        ..PrimitiveFilter::default()
-    };
-    let mut candidates: Vec<(String, Set)> = Vec::new();
-    let mut cursor = 0;
-    loop {
-        let page = store.primitives(&filter, cursor, 500).await?;
-        let Some(last) = page.last() else { break };
-        cursor = last.seq;
-        for p in page {
-            if let Ok(set) = serde_json::from_value::<Set>(p.initial_set) {
-                candidates.push((p.id, set));
-            }
-        }
-    }
-    // Containment LPs off the async runtime's threads.
-    let ids = tokio::task::spawn_blocking(move || {
-        crate::planner::successors(
-            &final_set,
-            &invariance,
-            candidates.iter().map(|(i, set)| (i.as_str(), set)),
-        )
-    })
-    .await
-    .map_err(|e| QueryError::Corrupt(format!("successor search: {e}")))?;
-    store.cache_successors(id, generation, &ids).await?;
-    Ok(ids)
+    Ok(store.edges_from(id).await?)
 }

@@ -182,6 +182,25 @@ const PRIMITIVE_FILTER: &str = "seq > ? AND (? IS NULL OR model = ?) \
 type SqliteQuery<'q> = sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>;
 
 impl PrimitiveFilter {
+    /// The filter applied to a record in Rust, exactly as [`PRIMITIVE_FILTER`] in SQL (the
+    /// cursor aside; timestamps compare as text, as SQLite's `BINARY` collation does).
+    pub fn matches(&self, p: &PrimitiveRecord) -> bool {
+        self.model.as_ref().is_none_or(|m| *m == p.model)
+            && self.tag.as_ref().is_none_or(|t| p.tags.contains(t))
+            && self.algorithm.as_ref().is_none_or(|a| *a == p.algorithm)
+            && self.valid.is_none_or(|v| v == p.valid)
+            && self.csize_min.is_none_or(|c| p.csize >= c)
+            && self.csize_max.is_none_or(|c| p.csize <= c)
+            && self
+                .created_after
+                .as_ref()
+                .is_none_or(|t| p.created_at.as_str() >= t.as_str())
+            && self
+                .created_before
+                .as_ref()
+                .is_none_or(|t| p.created_at.as_str() < t.as_str())
+    }
+
     /// Binds the cursor and the filter to a query over [`PRIMITIVE_FILTER`].
     fn bind<'q>(&'q self, q: SqliteQuery<'q>, after_seq: i64) -> SqliteQuery<'q> {
         let valid = self.valid.map(i64::from);
@@ -336,7 +355,7 @@ macro_rules! primitive_columns {
 /// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
 /// those `migrate!` gives, so stores created by either accept the other. A test checks this list
 /// against sqlx's own reading of the directory.
-const MIGRATIONS: [(i64, &str, &str); 4] = [
+const MIGRATIONS: [(i64, &str, &str); 5] = [
     (1, "init", include_str!("../../migrations/0001_init.sql")),
     (
         2,
@@ -353,7 +372,18 @@ const MIGRATIONS: [(i64, &str, &str); 4] = [
         "idempotency keys",
         include_str!("../../migrations/0004_idempotency_keys.sql"),
     ),
+    (
+        5,
+        "automaton",
+        include_str!("../../migrations/0005_automaton.sql"),
+    ),
 ];
+
+mod automaton;
+pub use automaton::{
+    GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource, MemberCounts,
+    NewMember, NewPrimitive,
+};
 
 fn migrator() -> sqlx::migrate::Migrator {
     use sqlx::SqlSafeStr;
@@ -885,8 +915,6 @@ impl Store {
         .bind(&job.id)
         .execute(&mut *tx)
         .await?;
-        // New primitives can be successors of old ones.
-        clear_successor_cache(&mut tx).await?;
         tx.commit().await
     }
 
@@ -988,8 +1016,7 @@ impl Store {
         self.job(id).await
     }
 
-    /// Deletes a primitive with its reachable sets (the successor cache is cleared: other
-    /// primitives' lists may name it). Its job keeps `primitive_id` as history. Returns the
+    /// Deletes a primitive with its reachable sets, occupancies and edges. Its job keeps `primitive_id` as history. Returns the
     /// number of reachable sets deleted, or `None` if there was no such primitive.
     pub async fn delete_primitive(&self, id: &str) -> StoreResult<Option<u64>> {
         let mut tx = self.pool.begin().await?;
@@ -997,7 +1024,6 @@ impl Store {
             tx.rollback().await?;
             return Ok(None);
         };
-        clear_successor_cache(&mut tx).await?;
         tx.commit().await?;
         Ok(Some(sets))
     }
@@ -1039,9 +1065,6 @@ impl Store {
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        if !primitives.is_empty() {
-            clear_successor_cache(&mut tx).await?;
-        }
         tx.commit().await?;
         Ok(Some(primitives))
     }
@@ -1179,43 +1202,6 @@ impl Store {
             .collect())
     }
 
-    /// Cached successor ids of a primitive, valid while the number of primitives is
-    /// `generation` (the cache is also cleared whenever a primitive is stored).
-    pub async fn cached_successors(
-        &self,
-        id: &str,
-        generation: i64,
-    ) -> StoreResult<Option<Vec<String>>> {
-        let row = sqlx::query(
-            "SELECT successors FROM successor_cache WHERE primitive_id = ? AND generation = ?",
-        )
-        .bind(id)
-        .bind(generation)
-        .fetch_optional(&self.pool)
-        .await?;
-        Ok(row.and_then(|r| serde_json::from_str(&r.get::<String, _>(0)).ok()))
-    }
-
-    pub async fn cache_successors(
-        &self,
-        id: &str,
-        generation: i64,
-        successors: &[String],
-    ) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO successor_cache (primitive_id, generation, successors) VALUES (?, ?, ?) \
-             ON CONFLICT (primitive_id) DO UPDATE SET generation = excluded.generation, \
-             successors = excluded.successors",
-        )
-        .bind(id)
-        .bind(generation)
-        .bind(serde_json::to_string(successors).unwrap_or_else(|_| "[]".into()))
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
-    /// Jobs of one status (all jobs for `None`).
     pub async fn count_jobs(&self, status: Option<JobStatus>) -> StoreResult<i64> {
         let row = sqlx::query(concat!(
             "SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR ",
@@ -1265,14 +1251,6 @@ async fn delete_reach_rows(tx: &mut SqliteConnection, job_id: &str) -> StoreResu
         .await?
         .rows_affected();
     Ok(gone > 0)
-}
-
-/// Empties the successor cache: stored or deleted primitives change every list.
-async fn clear_successor_cache(tx: &mut SqliteConnection) -> StoreResult<()> {
-    sqlx::query("DELETE FROM successor_cache")
-        .execute(&mut *tx)
-        .await?;
-    Ok(())
 }
 
 async fn insert_primitive(

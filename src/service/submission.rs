@@ -140,3 +140,64 @@ fn check_reach(m: Map<String, Value>) -> Result<String, InputError> {
     }
     Ok(text)
 }
+
+/// A checked library submission, ready to store: the specification, one member job each.
+#[derive(Debug, Clone)]
+pub struct LibrarySubmission {
+    pub name: String,
+    pub model: String,
+    pub spec_json: String,
+    pub members: Vec<super::store::NewMember>,
+    pub tags: Vec<String>,
+    pub priority: i64,
+}
+
+/// Parses and checks a `POST /v1/libraries` body: a library specification (api/library.md)
+/// plus optional `tags` and `priority` for its member jobs; every member problem is prepared
+/// and dry-run like a job ([`crate::planner::library::check_library`]).
+pub fn parse_library_submission(body: &[u8]) -> Result<LibrarySubmission, InputError> {
+    let mut m = parse_object(body)?;
+    let tags = match m.remove("tags") {
+        None | Some(Value::Null) => Vec::new(),
+        Some(v) => serde_json::from_value::<Vec<String>>(v)
+            .ok()
+            .filter(|t| {
+                t.len() <= MAX_TAGS && t.iter().all(|s| !s.is_empty() && s.len() <= MAX_TAG_BYTES)
+            })
+            .ok_or_else(|| {
+                InputError::new(
+                    "tags",
+                    format!(
+                        "must be an array of at most {MAX_TAGS} non-empty strings of at most \
+                         {MAX_TAG_BYTES} bytes"
+                    ),
+                )
+            })?,
+    };
+    let priority = match m.remove("priority") {
+        None | Some(Value::Null) => 0,
+        Some(v) => v
+            .as_i64()
+            .filter(|p| PRIORITIES.contains(p))
+            .ok_or_else(|| InputError::new("priority", "must be an integer in -1000..=1000"))?,
+    };
+    let lib = crate::planner::library::check_library(Value::Object(m))?;
+    let members = lib
+        .members
+        .iter()
+        .map(|member| super::store::NewMember {
+            job_id: super::jobs::new_id("j"),
+            name: member.name.clone(),
+            assignments_json: serde_json::to_string(&member.assignments).expect("serializes"),
+            problem_json: serde_json::to_string(&member.problem).expect("serializes"),
+        })
+        .collect();
+    Ok(LibrarySubmission {
+        name: lib.spec.name.clone(),
+        model: super::automaton::model_name(&lib.spec.template.model),
+        spec_json: serde_json::to_string(&lib.spec).expect("specifications serialize"),
+        members,
+        tags,
+        priority,
+    })
+}

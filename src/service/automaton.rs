@@ -1,0 +1,575 @@
+//! The service's maneuver automaton: every valid stored primitive in an in-memory
+//! [`Automaton`] of its class (model and invariance), kept coherent with the store as
+//! primitives land and are deleted, and the landing of a synthesized primitive (its mirror
+//! image, occupancy and edges stored with it in one transaction).
+//!
+//! Graph updates are serialized by a writer lock and computed against the primitives already
+//! in the automaton (only the new node's edges, never all pairs); readers (`contains_state`,
+//! placements) take a read lock that is held only while the in-memory index answers.
+
+use std::collections::HashMap;
+use std::sync::{Mutex, RwLock};
+
+use nalgebra::DVector;
+use serde::Serialize;
+
+use super::store::{ClaimedJob, NewPrimitive, Store};
+use crate::dynamics::Invariance;
+use crate::planner::library::{LibrarySpec, document_occupancy};
+use crate::planner::{Automaton, Edge, Placement};
+use crate::sets::Set;
+use crate::synth::mirror::mirrored_document;
+use crate::synth::problem::{ControllerDocument, SynthesisProblem};
+
+/// The class of a problem: primitives of one class share a graph. The model reference and
+/// the invariance as JSON (two custom models are one class only if their specifications are
+/// equal).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+struct ClassKey<'a> {
+    model: &'a crate::dynamics::ModelRef,
+    invariance: &'a Invariance,
+    states: usize,
+}
+
+/// The class key (JSON) of a problem, its invariance and state dimension.
+pub fn class_of(p: &SynthesisProblem) -> (String, Invariance, usize) {
+    let invariance = p.invariance.clone().unwrap_or_default();
+    let states = p.target.len();
+    let key = serde_json::to_string(&ClassKey {
+        model: &p.model,
+        invariance: &invariance,
+        states,
+    })
+    .expect("class keys serialize");
+    (key, invariance, states)
+}
+
+#[derive(Default)]
+struct State {
+    classes: HashMap<String, Automaton>,
+    /// id → (seq, class).
+    members: HashMap<String, (i64, String)>,
+}
+
+/// The automata of all classes (module docs).
+#[derive(Default)]
+pub struct Registry {
+    writer: Mutex<()>,
+    state: RwLock<State>,
+}
+
+fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+    l.read().unwrap_or_else(|e| e.into_inner())
+}
+
+fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
+    l.write().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A primitive entering the automaton.
+pub struct Arrival<'a> {
+    pub id: &'a str,
+    pub seq: i64,
+    pub class: &'a str,
+    pub invariance: &'a Invariance,
+    pub states: usize,
+    pub initial_set: &'a Set,
+    pub final_set: &'a Set,
+}
+
+impl Registry {
+    /// Loads every valid stored primitive; primitives stored before the graph existed
+    /// (no class) get their class and edges now.
+    pub async fn load(store: &Store) -> Result<Registry, String> {
+        let registry = Registry::default();
+        let rows = store.graph_rows().await.map_err(|e| e.to_string())?;
+        let mut later = Vec::new();
+        for row in rows.into_iter().filter(|r| r.valid) {
+            let (Ok(initial), Ok(final_set)) = (
+                serde_json::from_str::<Set>(&row.initial_set),
+                serde_json::from_str::<Set>(&row.final_set),
+            ) else {
+                continue;
+            };
+            match row.class {
+                Some(class) => {
+                    let Ok(key) = serde_json::from_str::<serde_json::Value>(&class) else {
+                        continue;
+                    };
+                    let invariance: Invariance =
+                        serde_json::from_value(key["invariance"].clone()).unwrap_or_default();
+                    let states = key["states"].as_u64().unwrap_or(0) as usize;
+                    let mut st = write(&registry.state);
+                    let a = st
+                        .classes
+                        .entry(class.clone())
+                        .or_insert_with(|| Automaton::new(invariance, states));
+                    if a.insert_without_edges(&row.id, &initial, &final_set).is_ok() {
+                        st.members.insert(row.id.clone(), (row.seq, class));
+                    }
+                }
+                None => later.push((row, initial, final_set)),
+            }
+        }
+        for (row, initial, final_set) in later {
+            let Some(doc) = store
+                .primitive_document(&row.id)
+                .await
+                .map_err(|e| e.to_string())?
+            else {
+                continue;
+            };
+            let Ok(doc) = serde_json::from_str::<ControllerDocument>(&doc) else {
+                continue;
+            };
+            let (class, invariance, states) = class_of(&doc.problem);
+            let arrival = Arrival {
+                id: &row.id,
+                seq: row.seq,
+                class: &class,
+                invariance: &invariance,
+                states,
+                initial_set: &initial,
+                final_set: &final_set,
+            };
+            // The graph is loaded before anything is served: store the edges after adding.
+            let edges = registry.land(&[arrival], |_| Ok::<(), String>(()))?;
+            store
+                .set_class_with_edges(&row.id, &class, &edges)
+                .await
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(registry)
+    }
+
+    /// Adds primitives (in order, each getting its edges with those before it), then calls
+    /// `commit` with all their edges; if `commit` fails, the primitives are taken out again.
+    pub fn land<E>(
+        &self,
+        arrivals: &[Arrival<'_>],
+        commit: impl FnOnce(&[Edge]) -> Result<(), E>,
+    ) -> Result<Vec<Edge>, E>
+    where
+        E: From<String>,
+    {
+        let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
+        let mut edges = Vec::new();
+        let mut added = Vec::new();
+        let mut failure = None;
+        for a in arrivals {
+            let prepared = {
+                let st = read(&self.state);
+                match st.classes.get(a.class) {
+                    Some(auto) => auto
+                        .prepare(a.id, a.initial_set, a.final_set)
+                        .and_then(|n| auto.edges_of(&n).map(|e| (n, e))),
+                    None => {
+                        let fresh = Automaton::new(a.invariance.clone(), a.states);
+                        fresh
+                            .prepare(a.id, a.initial_set, a.final_set)
+                            .and_then(|n| fresh.edges_of(&n).map(|e| (n, e)))
+                    }
+                }
+            };
+            match prepared {
+                Ok((node, e)) => {
+                    let mut st = write(&self.state);
+                    st.classes
+                        .entry(a.class.to_string())
+                        .or_insert_with(|| Automaton::new(a.invariance.clone(), a.states))
+                        .add(node);
+                    st.members
+                        .insert(a.id.to_string(), (a.seq, a.class.to_string()));
+                    added.push(a.id.to_string());
+                    edges.extend(e);
+                }
+                Err(e) => {
+                    failure = Some(format!("primitive {}: {e}", a.id));
+                    break;
+                }
+            }
+        }
+        let result = match failure {
+            Some(f) => Err(E::from(f)),
+            None => commit(&edges),
+        };
+        if result.is_err() {
+            self.remove(&added);
+        }
+        result.map(|()| edges)
+    }
+
+    /// Takes deleted primitives out.
+    pub fn remove(&self, ids: &[String]) {
+        let mut st = write(&self.state);
+        for id in ids {
+            if let Some((_, class)) = st.members.remove(id)
+                && let Some(a) = st.classes.get_mut(&class)
+            {
+                a.remove(id);
+            }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        read(&self.state).members.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `(seq, id)` of the primitives whose initial set contains `x`, over every class of
+    /// `x`'s dimension, in storage order.
+    pub fn containing(&self, x: &[f64]) -> Result<Vec<(i64, String)>, String> {
+        let x = DVector::from_column_slice(x);
+        let st = read(&self.state);
+        let mut out = Vec::new();
+        for a in st.classes.values().filter(|a| a.dim() == x.len()) {
+            for id in a.containing(&x).map_err(|e| e.to_string())? {
+                if let Some((seq, _)) = st.members.get(&id) {
+                    out.push((*seq, id));
+                }
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    /// The placements of the primitives of `ids` whose moved initial set contains `x`
+    /// ([`Automaton::placements_containing`]).
+    pub fn placements(&self, ids: &[String], x: &[f64]) -> Result<Vec<Placement>, String> {
+        let x = DVector::from_column_slice(x);
+        let st = read(&self.state);
+        let mut classes: Vec<&String> = ids
+            .iter()
+            .filter_map(|id| st.members.get(id).map(|(_, c)| c))
+            .collect();
+        classes.sort();
+        classes.dedup();
+        let wanted: std::collections::HashSet<&String> = ids.iter().collect();
+        let mut out = Vec::new();
+        for c in classes {
+            let a = &st.classes[c];
+            if a.dim() != x.len() {
+                continue;
+            }
+            out.extend(
+                a.placements_containing(&x)
+                    .map_err(|e| e.to_string())?
+                    .into_iter()
+                    .filter(|p| wanted.contains(&p.id)),
+            );
+        }
+        out.sort_by(|a, b| a.id.cmp(&b.id));
+        Ok(out)
+    }
+
+    /// The state dimensions of the stored primitives.
+    pub fn dims(&self) -> std::collections::BTreeSet<usize> {
+        read(&self.state).classes.values().filter(|a| !a.is_empty()).map(Automaton::dim).collect()
+    }
+
+    /// The invariance of a primitive's class.
+    pub fn invariance_of(&self, id: &str) -> Option<Invariance> {
+        let st = read(&self.state);
+        let (_, class) = st.members.get(id)?;
+        Some(st.classes.get(class)?.invariance().clone())
+    }
+}
+
+/// Stores a valid synthesized primitive as it lands: if its job is a library member, its
+/// occupancy (with the library's vehicle) and, when the library asks for it, its mirror image;
+/// the edges of each in the graph; all in one transaction with the job's status.
+pub fn land_primitive(
+    store: &Store,
+    handle: &tokio::runtime::Handle,
+    registry: &Registry,
+    job: &ClaimedJob,
+    primitive_id: &str,
+    doc: &ControllerDocument,
+) -> Result<Vec<String>, String> {
+    let library = handle
+        .block_on(store.library_of_job(&job.id))
+        .map_err(|e| e.to_string())?;
+    let (library_id, spec) = match library {
+        Some((id, spec)) => {
+            let spec: LibrarySpec = serde_json::from_str(&spec)
+                .map_err(|e| format!("stored library specification: {e}"))?;
+            (Some(id), Some(spec))
+        }
+        None => (None, None),
+    };
+    let mut docs = vec![(primitive_id.to_string(), doc.clone(), None)];
+    if spec.as_ref().is_some_and(|s| s.mirror) {
+        let mirrored = mirrored_document(doc, Some(primitive_id.to_string()))
+            .map_err(|e| format!("mirror image: {e}"))?;
+        docs.push((
+            super::jobs::new_id("p"),
+            mirrored,
+            Some(primitive_id.to_string()),
+        ));
+    }
+    let vehicle = spec.as_ref().and_then(|s| s.vehicle.clone());
+    let body = vehicle
+        .as_ref()
+        .and_then(|v| v.validate(doc.problem.target.len()).ok().flatten());
+    let rows: Vec<_> = docs
+        .iter()
+        .map(|(_, d, _)| super::jobs::primitive_rows(d))
+        .collect();
+    let mut new = Vec::new();
+    let mut classes = Vec::new();
+    for ((id, d, origin), rows) in docs.iter().zip(&rows) {
+        let occupancy = document_occupancy(d, vehicle.as_ref(), body.as_ref())
+            .map_err(|e| format!("occupancy of {id}: {e}"))?;
+        let (class, invariance, states) = class_of(&d.problem);
+        classes.push((class.clone(), invariance, states));
+        new.push(NewPrimitive {
+            id: id.clone(),
+            rows,
+            origin: origin.clone(),
+            library_id: library_id.clone(),
+            class,
+            occupancy,
+        });
+    }
+    let arrivals: Vec<Arrival<'_>> = docs
+        .iter()
+        .zip(&classes)
+        .map(|((id, d, _), (class, invariance, states))| Arrival {
+            id,
+            seq: i64::MAX,
+            class,
+            invariance,
+            states: *states,
+            initial_set: &d.problem.initial_set,
+            final_set: &d.final_set,
+        })
+        .collect();
+    registry.land(&arrivals, |edges| {
+        handle
+            .block_on(store.finish_with_primitives(job, &new, edges))
+            .map_err(|e| e.to_string())
+    })?;
+    // Sequence numbers are assigned by the store: read them back for ordering.
+    let ids: Vec<String> = docs.iter().map(|(id, _, _)| id.clone()).collect();
+    if let Ok(seqs) = handle.block_on(store.primitive_seqs(&ids)) {
+        let mut st = write(&registry.state);
+        for (id, seq) in seqs {
+            if let Some(m) = st.members.get_mut(&id) {
+                m.0 = seq;
+            }
+        }
+    }
+    Ok(ids)
+}
+
+/// Why an import was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ImportError {
+    /// The document is malformed or does not check out (the field named).
+    #[error("{0}")]
+    Input(#[from] crate::input::InputError),
+    #[error("{0}")]
+    Store(String),
+}
+
+/// Samples of the closed-loop simulation every imported primitive must pass.
+pub const IMPORT_VERIFY_SAMPLES: usize = 8;
+
+/// Imports a library document (`reachsynth library build`): the specification is checked
+/// again like a submission; every member's primitive must solve exactly that member's problem,
+/// claim valid checks and pass [`crate::synth::problem::verify`] with
+/// [`IMPORT_VERIFY_SAMPLES`] samples; mirror images, occupancies and edges are recomputed (the
+/// document's are not trusted). The reachable sets themselves are taken from the document.
+/// Everything is stored in one transaction under new ids.
+pub fn import_library(
+    store: &Store,
+    handle: &tokio::runtime::Handle,
+    registry: &Registry,
+    value: serde_json::Value,
+) -> Result<super::store::LibraryRecord, ImportError> {
+    use crate::input::{InputError, from_value};
+    use crate::planner::library::{
+        LIBRARY_FORMAT, LIBRARY_FORMAT_VERSION, LibraryDocument, check_library,
+    };
+    let doc: LibraryDocument = from_value(value, "")?;
+    if doc.format != LIBRARY_FORMAT || doc.version != LIBRARY_FORMAT_VERSION {
+        return Err(InputError::new(
+            "format",
+            format!("expected \"{LIBRARY_FORMAT}\" version {LIBRARY_FORMAT_VERSION}"),
+        )
+        .into());
+    }
+    let spec_value = serde_json::to_value(&doc.spec).expect("specifications serialize");
+    let lib = check_library(spec_value).map_err(|e| {
+        InputError::new(
+            if e.field.is_empty() {
+                "spec".to_string()
+            } else {
+                format!("spec.{}", e.field)
+            },
+            e.message,
+        )
+    })?;
+    if doc.members.len() != lib.members.len() {
+        return Err(InputError::new(
+            "members",
+            format!(
+                "{} members, the specification makes {}",
+                doc.members.len(),
+                lib.members.len()
+            ),
+        )
+        .into());
+    }
+    // The synthesized primitives of valid members (mirrors are recomputed below).
+    let mut originals: Vec<(usize, ControllerDocument)> = Vec::new();
+    for (k, p) in doc.primitives.iter().enumerate() {
+        let field = format!("primitives[{k}]");
+        if !p.valid || p.document.derivation.is_some() {
+            continue;
+        }
+        let Some(member) = lib.members.get(p.member) else {
+            return Err(InputError::new(format!("{field}.member"), "no such member").into());
+        };
+        let same = serde_json::to_value(&p.document.problem).ok()
+            == serde_json::to_value(&member.problem).ok();
+        if !same {
+            return Err(InputError::new(
+                format!("{field}.document.problem"),
+                format!("is not the problem of member {}", p.member),
+            )
+            .into());
+        }
+        if !p.document.checks.valid {
+            return Err(InputError::new(
+                format!("{field}.document.checks"),
+                "the document's checks fail; only valid primitives are imported",
+            )
+            .into());
+        }
+        let report = crate::synth::problem::verify(&p.document, IMPORT_VERIFY_SAMPLES, 1)
+            .map_err(|e| InputError::new(format!("{field}.document"), e))?;
+        if !report.violations.is_empty() {
+            return Err(InputError::new(
+                format!("{field}.document"),
+                format!(
+                    "closed-loop simulation contradicts the verified sets: {}",
+                    report.violations.join("; ")
+                ),
+            )
+            .into());
+        }
+        if originals.iter().any(|(m, _)| *m == p.member) {
+            return Err(InputError::new(
+                format!("{field}.member"),
+                "a second primitive for this member",
+            )
+            .into());
+        }
+        originals.push((p.member, p.document.clone()));
+    }
+    let vehicle = lib.spec.vehicle.clone();
+    let members: Vec<super::store::NewMember> = lib
+        .members
+        .iter()
+        .map(|m| super::store::NewMember {
+            job_id: super::jobs::new_id("j"),
+            name: m.name.clone(),
+            assignments_json: serde_json::to_string(&m.assignments).expect("serializes"),
+            problem_json: serde_json::to_string(&m.problem).expect("serializes"),
+        })
+        .collect();
+    // (member, id, document, origin)
+    let mut docs: Vec<(usize, String, ControllerDocument, Option<String>)> = Vec::new();
+    for (member, d) in originals {
+        let id = super::jobs::new_id("p");
+        if lib.spec.mirror {
+            let m = mirrored_document(&d, Some(id.clone()))
+                .map_err(|e| ImportError::Store(format!("mirror image: {e}")))?;
+            docs.push((member, id.clone(), d, None));
+            docs.push((member, super::jobs::new_id("p"), m, Some(id)));
+        } else {
+            docs.push((member, id, d, None));
+        }
+    }
+    let rows: Vec<_> = docs
+        .iter()
+        .map(|(_, _, d, _)| super::jobs::primitive_rows(d))
+        .collect();
+    let library_id = super::jobs::new_id("l");
+    let mut new = Vec::new();
+    let mut classes = Vec::new();
+    for ((member, id, d, origin), rows) in docs.iter().zip(&rows) {
+        let occupancy = document_occupancy(d, vehicle.as_ref(), lib.body.as_ref())
+            .map_err(|e| ImportError::Store(format!("occupancy of {id}: {e}")))?;
+        let (class, invariance, states) = class_of(&d.problem);
+        classes.push((class.clone(), invariance, states));
+        new.push((
+            *member,
+            NewPrimitive {
+                id: id.clone(),
+                rows,
+                origin: origin.clone(),
+                library_id: Some(library_id.clone()),
+                class,
+                occupancy,
+            },
+        ));
+    }
+    let arrivals: Vec<Arrival<'_>> = docs
+        .iter()
+        .zip(&classes)
+        .map(|((_, id, d, _), (class, invariance, states))| Arrival {
+            id,
+            seq: i64::MAX,
+            class,
+            invariance,
+            states: *states,
+            initial_set: &d.problem.initial_set,
+            final_set: &d.final_set,
+        })
+        .collect();
+    let model = model_name(&lib.spec.template.model);
+    let spec_json = serde_json::to_string(&lib.spec).expect("specifications serialize");
+    let mut record = None;
+    registry
+        .land(&arrivals, |edges| {
+            record = Some(
+                handle
+                    .block_on(store.insert_imported_library(
+                        &library_id,
+                        &lib.spec.name,
+                        &model,
+                        &spec_json,
+                        &members,
+                        &new,
+                        edges,
+                    ))
+                    .map_err(|e| e.to_string())?,
+            );
+            Ok::<(), String>(())
+        })
+        .map_err(ImportError::Store)?;
+    let ids: Vec<String> = docs.iter().map(|(_, id, _, _)| id.clone()).collect();
+    if let Ok(seqs) = handle.block_on(store.primitive_seqs(&ids)) {
+        let mut st = write(&registry.state);
+        for (id, seq) in seqs {
+            if let Some(m) = st.members.get_mut(&id) {
+                m.0 = seq;
+            }
+        }
+    }
+    record.ok_or_else(|| ImportError::Store("the library was not stored".into()))
+}
+
+/// The `model` column of a problem's model: a built-in's name or `custom`.
+pub fn model_name(m: &crate::dynamics::ModelRef) -> String {
+    match m {
+        crate::dynamics::ModelRef::Name(n) => n.clone(),
+        crate::dynamics::ModelRef::Builtin(b) => b.builtin.clone(),
+        crate::dynamics::ModelRef::Spec(_) => "custom".into(),
+    }
+}

@@ -1,0 +1,691 @@
+//! Store of the maneuver automaton: libraries with their member jobs, primitives with their
+//! mirror images and occupancy polygons, and the connectivity graph (migration 0005).
+
+use serde::{Deserialize, Serialize};
+use sqlx::{Row, SqliteConnection};
+
+use super::{
+    ClaimedJob, JobStatus, PrimitiveRows, Store, StoreResult, delete_primitive_rows,
+    insert_primitive, now_rfc3339,
+};
+use crate::planner::{Edge, Occupancy};
+
+/// Where a library came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum LibrarySource {
+    /// Submitted (`POST /v1/libraries`): one job per member.
+    Built,
+    /// Imported from a library document (`POST /v1/libraries/import`).
+    Imported,
+}
+
+impl LibrarySource {
+    fn as_str(self) -> &'static str {
+        match self {
+            LibrarySource::Built => "built",
+            LibrarySource::Imported => "imported",
+        }
+    }
+}
+
+/// Member jobs by status.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct MemberCounts {
+    pub queued: i64,
+    pub running: i64,
+    pub succeeded: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+}
+
+/// A library as answered by the API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LibraryRecord {
+    pub id: String,
+    pub name: String,
+    pub model: String,
+    pub source: LibrarySource,
+    pub members: i64,
+    pub counts: MemberCounts,
+    /// Finished members (succeeded, failed, cancelled) over all members.
+    pub progress: f64,
+    /// Stored primitives of the library (mirror images included).
+    pub primitives: i64,
+    pub created_at: String,
+    #[serde(skip)]
+    pub seq: i64,
+}
+
+/// A member of a library with its job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LibraryMemberRecord {
+    pub index: i64,
+    pub name: String,
+    /// The assignments that made the member (api/library.md).
+    #[schema(value_type = Vec<Object>)]
+    pub assignments: serde_json::Value,
+    pub job_id: String,
+    pub status: JobStatus,
+    pub error: Option<String>,
+    /// The member's primitive and its mirror image, once stored.
+    pub primitives: Vec<String>,
+}
+
+/// A member to store with a new library: its job's id, name and problem.
+#[derive(Debug, Clone)]
+pub struct NewMember {
+    pub job_id: String,
+    pub name: String,
+    pub assignments_json: String,
+    pub problem_json: String,
+}
+
+/// A primitive to store with its place in the automaton.
+#[derive(Debug, Clone)]
+pub struct NewPrimitive<'a> {
+    pub id: String,
+    pub rows: &'a PrimitiveRows,
+    /// Mirror images: the primitive they mirror.
+    pub origin: Option<String>,
+    pub library_id: Option<String>,
+    /// Model and invariance (the graph the primitive belongs to).
+    pub class: String,
+    pub occupancy: Vec<Occupancy>,
+}
+
+/// A primitive as the automaton loads it at start-up.
+#[derive(Debug, Clone)]
+pub struct GraphRow {
+    pub id: String,
+    pub seq: i64,
+    pub valid: bool,
+    /// `None`: stored before the graph existed (the class comes from the document).
+    pub class: Option<String>,
+    pub initial_set: String,
+    pub final_set: String,
+}
+
+/// What deleting a library did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LibraryDeletion {
+    pub id: String,
+    /// Queued member jobs cancelled.
+    pub cancelled_jobs: Vec<String>,
+    /// Running member jobs asked to stop.
+    pub stopping_jobs: Vec<String>,
+    /// Primitives deleted (with their sets, occupancies and edges).
+    pub deleted_primitives: Vec<String>,
+}
+
+macro_rules! library_columns {
+    () => {
+        "l.id, l.seq, l.name, l.model, l.source, l.members, l.created_at, \
+         (SELECT COUNT(*) FROM primitives p WHERE p.library_id = l.id) AS primitives, \
+         (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
+            WHERE m.library_id = l.id AND j.status = 'queued') AS queued, \
+         (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
+            WHERE m.library_id = l.id AND j.status = 'running') AS running, \
+         (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
+            WHERE m.library_id = l.id AND j.status = 'succeeded') AS succeeded, \
+         (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
+            WHERE m.library_id = l.id AND j.status = 'failed') AS failed, \
+         (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
+            WHERE m.library_id = l.id AND j.status = 'cancelled') AS cancelled"
+    };
+}
+
+fn library_from_row(r: &sqlx::sqlite::SqliteRow) -> LibraryRecord {
+    let counts = MemberCounts {
+        queued: r.get("queued"),
+        running: r.get("running"),
+        succeeded: r.get("succeeded"),
+        failed: r.get("failed"),
+        cancelled: r.get("cancelled"),
+    };
+    let members: i64 = r.get("members");
+    let finished = counts.succeeded + counts.failed + counts.cancelled;
+    LibraryRecord {
+        id: r.get("id"),
+        name: r.get("name"),
+        model: r.get("model"),
+        source: if r.get::<String, _>("source") == "imported" {
+            LibrarySource::Imported
+        } else {
+            LibrarySource::Built
+        },
+        members,
+        progress: if members == 0 {
+            1.0
+        } else {
+            finished as f64 / members as f64
+        },
+        counts,
+        primitives: r.get("primitives"),
+        created_at: r.get("created_at"),
+        seq: r.get("seq"),
+    }
+}
+
+async fn insert_library_row(
+    tx: &mut SqliteConnection,
+    id: &str,
+    name: &str,
+    model: &str,
+    spec_json: &str,
+    members: usize,
+    source: LibrarySource,
+) -> StoreResult<()> {
+    sqlx::query(
+        "INSERT INTO libraries (id, seq, name, model, spec, members, source, created_at) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM libraries), ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(id)
+    .bind(name)
+    .bind(model)
+    .bind(spec_json)
+    .bind(members as i64)
+    .bind(source.as_str())
+    .bind(now_rfc3339())
+    .execute(&mut *tx)
+    .await?;
+    Ok(())
+}
+
+async fn insert_member_row(
+    tx: &mut SqliteConnection,
+    library_id: &str,
+    index: usize,
+    m: &NewMember,
+) -> StoreResult<()> {
+    sqlx::query(
+        "INSERT INTO library_members (library_id, idx, name, assignments, job_id) \
+         VALUES (?, ?, ?, ?, ?)",
+    )
+    .bind(library_id)
+    .bind(index as i64)
+    .bind(&m.name)
+    .bind(&m.assignments_json)
+    .bind(&m.job_id)
+    .execute(&mut *tx)
+    .await?;
+    Ok(())
+}
+
+/// A job row for a library member: `queued`, or `succeeded` for imported members.
+async fn insert_member_job(
+    tx: &mut SqliteConnection,
+    m: &NewMember,
+    tags: &str,
+    priority: i64,
+    status: JobStatus,
+) -> StoreResult<()> {
+    let now = now_rfc3339();
+    let finished = (status != JobStatus::Queued).then(|| now.clone());
+    sqlx::query(
+        "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
+         started_at, finished_at) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), 'synthesis', ?, ?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(&m.job_id)
+    .bind(status.as_str())
+    .bind(&m.name)
+    .bind(tags)
+    .bind(priority)
+    .bind(&m.problem_json)
+    .bind(&now)
+    .bind(&finished)
+    .bind(&finished)
+    .execute(&mut *tx)
+    .await?;
+    Ok(())
+}
+
+/// Inserts primitives (with occupancy and automaton columns) and the edges among stored
+/// primitives (edges naming a primitive that is not stored are skipped).
+async fn insert_primitives_and_edges(
+    tx: &mut SqliteConnection,
+    job: &ClaimedJob,
+    primitives: &[NewPrimitive<'_>],
+    edges: &[Edge],
+) -> StoreResult<()> {
+    for p in primitives {
+        insert_primitive(&mut *tx, job, &p.id, p.rows).await?;
+        sqlx::query("UPDATE primitives SET library_id = ?, origin = ?, class = ? WHERE id = ?")
+            .bind(&p.library_id)
+            .bind(&p.origin)
+            .bind(&p.class)
+            .bind(&p.id)
+            .execute(&mut *tx)
+            .await?;
+        for (idx, o) in p.occupancy.iter().enumerate() {
+            sqlx::query(
+                "INSERT INTO occupancies (primitive_id, idx, t0, t1, polygon) VALUES (?, ?, ?, ?, ?)",
+            )
+            .bind(&p.id)
+            .bind(idx as i64)
+            .bind(o.t[0])
+            .bind(o.t[1])
+            .bind(serde_json::to_string(&o.polygon).expect("polygons serialize"))
+            .execute(&mut *tx)
+            .await?;
+        }
+    }
+    insert_edges(tx, edges).await
+}
+
+async fn insert_edges(tx: &mut SqliteConnection, edges: &[Edge]) -> StoreResult<()> {
+    for e in edges {
+        sqlx::query(
+            "INSERT OR REPLACE INTO edges (from_id, to_id, margin) SELECT ?, ?, ? \
+             WHERE EXISTS (SELECT 1 FROM primitives WHERE id = ?) \
+             AND EXISTS (SELECT 1 FROM primitives WHERE id = ?)",
+        )
+        .bind(&e.from)
+        .bind(&e.to)
+        .bind(e.margin)
+        .bind(&e.from)
+        .bind(&e.to)
+        .execute(&mut *tx)
+        .await?;
+    }
+    Ok(())
+}
+
+impl Store {
+    /// Stores a library and one queued job per member, in one transaction.
+    #[allow(clippy::too_many_arguments)]
+    pub async fn insert_library(
+        &self,
+        id: &str,
+        name: &str,
+        model: &str,
+        spec_json: &str,
+        members: &[NewMember],
+        tags: &[String],
+        priority: i64,
+    ) -> StoreResult<LibraryRecord> {
+        let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
+        let mut tx = self.pool.begin().await?;
+        insert_library_row(
+            &mut tx,
+            id,
+            name,
+            model,
+            spec_json,
+            members.len(),
+            LibrarySource::Built,
+        )
+        .await?;
+        for (i, m) in members.iter().enumerate() {
+            insert_member_job(&mut tx, m, &tags, priority, JobStatus::Queued).await?;
+            insert_member_row(&mut tx, id, i, m).await?;
+        }
+        tx.commit().await?;
+        Ok(self
+            .library(id)
+            .await?
+            .expect("the library was just inserted"))
+    }
+
+    /// Stores an imported library: its members as succeeded jobs, their primitives with
+    /// occupancy, and the edges, in one transaction. `primitives[k].0` is the member index.
+    pub async fn insert_imported_library(
+        &self,
+        id: &str,
+        name: &str,
+        model: &str,
+        spec_json: &str,
+        members: &[NewMember],
+        primitives: &[(usize, NewPrimitive<'_>)],
+        edges: &[Edge],
+    ) -> StoreResult<LibraryRecord> {
+        let mut tx = self.pool.begin().await?;
+        insert_library_row(
+            &mut tx,
+            id,
+            name,
+            model,
+            spec_json,
+            members.len(),
+            LibrarySource::Imported,
+        )
+        .await?;
+        for (i, m) in members.iter().enumerate() {
+            insert_member_job(&mut tx, m, "[]", 0, JobStatus::Succeeded).await?;
+            insert_member_row(&mut tx, id, i, m).await?;
+        }
+        for (member, p) in primitives {
+            let m = &members[*member];
+            let job = ClaimedJob {
+                id: m.job_id.clone(),
+                kind: super::JobKind::Synthesis,
+                problem: String::new(),
+                name: Some(m.name.clone()),
+                tags: Vec::new(),
+                attempts: 0,
+            };
+            insert_primitives_and_edges(&mut tx, &job, std::slice::from_ref(p), &[]).await?;
+            sqlx::query("UPDATE jobs SET primitive_id = COALESCE(primitive_id, ?) WHERE id = ?")
+                .bind(&p.id)
+                .bind(&m.job_id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        insert_edges(&mut tx, edges).await?;
+        tx.commit().await?;
+        Ok(self
+            .library(id)
+            .await?
+            .expect("the library was just inserted"))
+    }
+
+    pub async fn library(&self, id: &str) -> StoreResult<Option<LibraryRecord>> {
+        let row = sqlx::query(concat!(
+            "SELECT ",
+            library_columns!(),
+            " FROM libraries l WHERE l.id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.as_ref().map(library_from_row))
+    }
+
+    /// Libraries in creation order after the cursor `after_seq`.
+    pub async fn libraries(&self, after_seq: i64, limit: i64) -> StoreResult<Vec<LibraryRecord>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            library_columns!(),
+            " FROM libraries l WHERE l.seq > ? ORDER BY l.seq LIMIT ?"
+        ))
+        .bind(after_seq)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(library_from_row).collect())
+    }
+
+    /// The stored specification of a library (JSON text).
+    pub async fn library_spec(&self, id: &str) -> StoreResult<Option<String>> {
+        sqlx::query_scalar("SELECT spec FROM libraries WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Members with index `> after` in order, with their jobs' status and primitives.
+    pub async fn library_members(
+        &self,
+        id: &str,
+        after: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<LibraryMemberRecord>> {
+        let rows = sqlx::query(concat!(
+            "SELECT m.idx, m.name, m.assignments, m.job_id, ",
+            "(CASE WHEN j.status = 'running' AND j.cancel_requested = 1 THEN 'cancelling' ELSE j.status END) AS status, ",
+            "j.error, (SELECT json_group_array(p.id) FROM (SELECT id FROM primitives \
+              WHERE job_id = m.job_id ORDER BY seq) p) AS prims \
+             FROM library_members m JOIN jobs j ON j.id = m.job_id \
+             WHERE m.library_id = ? AND m.idx > ? ORDER BY m.idx LIMIT ?"
+        ))
+        .bind(id)
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| LibraryMemberRecord {
+                index: r.get("idx"),
+                name: r.get("name"),
+                assignments: serde_json::from_str(&r.get::<String, _>("assignments"))
+                    .unwrap_or_default(),
+                job_id: r.get("job_id"),
+                status: JobStatus::parse(&r.get::<String, _>("status"))
+                    .unwrap_or(JobStatus::Failed),
+                error: r.get("error"),
+                primitives: serde_json::from_str(&r.get::<String, _>("prims"))
+                    .unwrap_or_default(),
+            })
+            .collect())
+    }
+
+    /// The library a job is a member of: its id and specification.
+    pub async fn library_of_job(&self, job_id: &str) -> StoreResult<Option<(String, String)>> {
+        let row = sqlx::query(
+            "SELECT l.id, l.spec FROM library_members m JOIN libraries l ON l.id = m.library_id \
+             WHERE m.job_id = ?",
+        )
+        .bind(job_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|r| (r.get("id"), r.get("spec"))))
+    }
+
+    /// Cancels the unfinished member jobs of a library and deletes it with its primitives
+    /// (their sets, occupancies and edges); the jobs stay as history. `None` if unknown.
+    pub async fn delete_library(&self, id: &str) -> StoreResult<Option<LibraryDeletion>> {
+        let mut tx = self.pool.begin().await?;
+        let exists: Option<String> = sqlx::query_scalar("SELECT id FROM libraries WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if exists.is_none() {
+            tx.rollback().await?;
+            return Ok(None);
+        }
+        let now = now_rfc3339();
+        let cancelled: Vec<String> = sqlx::query_scalar(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE status = 'queued' AND id IN \
+             (SELECT job_id FROM library_members WHERE library_id = ?) RETURNING id",
+        )
+        .bind(&now)
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?;
+        let stopping: Vec<String> = sqlx::query_scalar(
+            "UPDATE jobs SET cancel_requested = 1 WHERE status = 'running' AND id IN \
+             (SELECT job_id FROM library_members WHERE library_id = ?) RETURNING id",
+        )
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?;
+        let primitives: Vec<String> = sqlx::query_scalar(
+            "SELECT id FROM primitives WHERE library_id = ? OR job_id IN \
+             (SELECT job_id FROM library_members WHERE library_id = ?) ORDER BY seq",
+        )
+        .bind(id)
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?;
+        for p in &primitives {
+            delete_primitive_rows(&mut tx, p).await?;
+        }
+        sqlx::query("DELETE FROM libraries WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        let mut cancelled = cancelled;
+        cancelled.sort();
+        let mut stopping = stopping;
+        stopping.sort();
+        Ok(Some(LibraryDeletion {
+            id: id.to_string(),
+            cancelled_jobs: cancelled,
+            stopping_jobs: stopping,
+            deleted_primitives: primitives,
+        }))
+    }
+
+    /// Stores a job's primitives (a member and its mirror image) with their occupancies and
+    /// the edges, and marks the job succeeded, in one transaction. The job's `primitive_id`
+    /// is the first primitive.
+    pub async fn finish_with_primitives(
+        &self,
+        job: &ClaimedJob,
+        primitives: &[NewPrimitive<'_>],
+        edges: &[Edge],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        insert_primitives_and_edges(&mut tx, job, primitives, edges).await?;
+        sqlx::query(concat!(
+            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL, \
+             progress = ",
+            final_progress!(),
+            " WHERE id = ?"
+        ))
+        .bind(primitives.first().map(|p| p.id.as_str()))
+        .bind(now_rfc3339())
+        .bind(&job.id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await
+    }
+
+    /// Every primitive with what the automaton needs to load it, in storage order.
+    pub async fn graph_rows(&self) -> StoreResult<Vec<GraphRow>> {
+        let rows = sqlx::query(
+            "SELECT id, seq, valid, class, initial_set, final_set FROM primitives ORDER BY seq",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| GraphRow {
+                id: r.get("id"),
+                seq: r.get("seq"),
+                valid: r.get::<i64, _>("valid") != 0,
+                class: r.get("class"),
+                initial_set: r.get("initial_set"),
+                final_set: r.get("final_set"),
+            })
+            .collect())
+    }
+
+    /// Puts a primitive stored before the graph existed into its class, with its edges.
+    pub async fn set_class_with_edges(
+        &self,
+        id: &str,
+        class: &str,
+        edges: &[Edge],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE primitives SET class = ? WHERE id = ?")
+            .bind(class)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        insert_edges(&mut tx, edges).await?;
+        tx.commit().await
+    }
+
+    /// The stored document text of a primitive (without its sets).
+    pub async fn primitive_document(&self, id: &str) -> StoreResult<Option<String>> {
+        sqlx::query_scalar("SELECT document FROM primitives WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Edges leaving a primitive, best margin first.
+    pub async fn edges_from(&self, id: &str) -> StoreResult<Vec<Edge>> {
+        let rows = sqlx::query(
+            "SELECT from_id, to_id, margin FROM edges WHERE from_id = ? ORDER BY margin DESC, to_id",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(edge_from_row).collect())
+    }
+
+    /// The graph of a library: its primitives (in storage order) and the edges among them.
+    pub async fn library_graph(&self, id: &str) -> StoreResult<(Vec<String>, Vec<Edge>)> {
+        let nodes: Vec<String> = sqlx::query_scalar(
+            "SELECT id FROM primitives WHERE library_id = ? AND valid = 1 ORDER BY seq",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        let rows = sqlx::query(
+            "SELECT e.from_id, e.to_id, e.margin FROM edges e \
+             JOIN primitives a ON a.id = e.from_id JOIN primitives b ON b.id = e.to_id \
+             WHERE a.library_id = ? AND b.library_id = ? ORDER BY e.from_id, e.to_id",
+        )
+        .bind(id)
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok((nodes, rows.iter().map(edge_from_row).collect()))
+    }
+
+    /// The occupancy polygons (JSON) of a primitive whose intervals meet `[from, to]`.
+    pub async fn occupancy(
+        &self,
+        id: &str,
+        from: f64,
+        to: f64,
+    ) -> StoreResult<Vec<(f64, f64, String)>> {
+        let rows = sqlx::query(
+            "SELECT t0, t1, polygon FROM occupancies WHERE primitive_id = ? AND t1 >= ? AND t0 <= ? \
+             ORDER BY idx",
+        )
+        .bind(id)
+        .bind(from)
+        .bind(to)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("t0"), r.get("t1"), r.get("polygon")))
+            .collect())
+    }
+
+    /// The library a primitive belongs to and the primitive it mirrors.
+    pub async fn primitive_automaton(
+        &self,
+        id: &str,
+    ) -> StoreResult<Option<(Option<String>, Option<String>)>> {
+        let row = sqlx::query("SELECT library_id, origin FROM primitives WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| (r.get("library_id"), r.get("origin"))))
+    }
+
+    /// Ids and sequence numbers of primitives among `ids` (unknown ids are skipped).
+    pub async fn primitive_seqs(&self, ids: &[String]) -> StoreResult<Vec<(String, i64)>> {
+        let mut out = Vec::new();
+        for chunk in ids.chunks(500) {
+            let placeholders = vec!["?"; chunk.len()].join(",");
+            let sql = format!("SELECT id, seq FROM primitives WHERE id IN ({placeholders})");
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            for id in chunk {
+                q = q.bind(id);
+            }
+            for r in q.fetch_all(&self.pool).await? {
+                out.push((r.get("id"), r.get("seq")));
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn edge_from_row(r: &sqlx::sqlite::SqliteRow) -> Edge {
+    Edge {
+        from: r.get("from_id"),
+        to: r.get("to_id"),
+        margin: r.get("margin"),
+    }
+}
+
+impl Store {
+    /// The stored mirror image of a primitive, if any.
+    pub async fn mirror_of(&self, id: &str) -> StoreResult<Option<String>> {
+        sqlx::query_scalar("SELECT id FROM primitives WHERE origin = ? ORDER BY seq LIMIT 1")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+}
