@@ -104,7 +104,9 @@ impl Registry {
                         .classes
                         .entry(class.clone())
                         .or_insert_with(|| Automaton::new(invariance, states));
-                    if a.insert_without_edges(&row.id, &initial, &final_set).is_ok() {
+                    if a.insert_without_edges(&row.id, &initial, &final_set)
+                        .is_ok()
+                    {
                         st.members.insert(row.id.clone(), (row.seq, class));
                     }
                 }
@@ -267,7 +269,12 @@ impl Registry {
 
     /// The state dimensions of the stored primitives.
     pub fn dims(&self) -> std::collections::BTreeSet<usize> {
-        read(&self.state).classes.values().filter(|a| !a.is_empty()).map(Automaton::dim).collect()
+        read(&self.state)
+            .classes
+            .values()
+            .filter(|a| !a.is_empty())
+            .map(Automaton::dim)
+            .collect()
     }
 
     /// The invariance of a primitive's class.
@@ -434,8 +441,16 @@ pub fn import_library(
         let Some(member) = lib.members.get(p.member) else {
             return Err(InputError::new(format!("{field}.member"), "no such member").into());
         };
-        let same = serde_json::to_value(&p.document.problem).ok()
-            == serde_json::to_value(&member.problem).ok();
+        // The document echoes the options with their defaults filled in; options change how a
+        // controller was found, not what it guarantees, so the comparison leaves them out.
+        let without_options = |p: &SynthesisProblem| {
+            let mut v = serde_json::to_value(p).ok();
+            if let Some(serde_json::Value::Object(m)) = v.as_mut() {
+                m.remove("options");
+            }
+            v
+        };
+        let same = without_options(&p.document.problem) == without_options(&member.problem);
         if !same {
             return Err(InputError::new(
                 format!("{field}.document.problem"),

@@ -329,7 +329,14 @@ impl WorkerPool {
         metrics: Arc<super::metrics::Metrics>,
         automaton: Arc<super::automaton::Registry>,
     ) -> Arc<WorkerPool> {
-        Self::with_runner(store, handle, time_limit, metrics, automaton, Arc::new(run_job))
+        Self::with_runner(
+            store,
+            handle,
+            time_limit,
+            metrics,
+            automaton,
+            Arc::new(run_job),
+        )
     }
 
     /// A pool whose jobs are computed by `runner` instead of [`run_job`].

@@ -120,11 +120,10 @@ pub async fn submit_library(
     State(s): State<AppState>,
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
-    let sub = tokio::task::spawn_blocking(move || {
-        super::submission::parse_library_submission(&body)
-    })
-    .await
-    .map_err(|e| internal(format!("library check: {e}")))??;
+    let sub =
+        tokio::task::spawn_blocking(move || super::submission::parse_library_submission(&body))
+            .await
+            .map_err(|e| internal(format!("library check: {e}")))??;
     let id = super::jobs::new_id("l");
     let record = s
         .store
@@ -139,7 +138,11 @@ pub async fn submit_library(
         )
         .await?;
     s.pool.notify();
-    tracing::info!(library = id.as_str(), members = sub.members.len(), "library queued");
+    tracing::info!(
+        library = id.as_str(),
+        members = sub.members.len(),
+        "library queued"
+    );
     let location = format!("/v1/libraries/{id}");
     Ok((
         StatusCode::ACCEPTED,
@@ -415,8 +418,10 @@ pub async fn occupancy(
             .as_ref()
             .is_some_and(|r| serde_json::json!(r.position) == *position);
         let shifts = position.as_array().is_some_and(|p| {
-            p.iter()
-                .all(|k| k.as_u64().is_some_and(|k| inv.translation.contains(&(k as usize))))
+            p.iter().all(|k| {
+                k.as_u64()
+                    .is_some_and(|k| inv.translation.contains(&(k as usize)))
+            })
         });
         if !shifts || (pose[2] != 0.0 && !rotates) {
             return Err(ApiError::bad_parameter(
@@ -426,7 +431,12 @@ pub async fn occupancy(
         }
     }
     let rows = s.store.occupancy(&source, from, to).await?;
-    if rows.is_empty() && s.store.occupancy(&source, f64::NEG_INFINITY, f64::INFINITY).await?.is_empty() {
+    if rows.is_empty()
+        && s.store
+            .occupancy(&source, f64::NEG_INFINITY, f64::INFINITY)
+            .await?
+            .is_empty()
+    {
         return Err(no_occupancy());
     }
     let mut occupancy = Vec::with_capacity(rows.len());

@@ -51,7 +51,11 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
         .map_err(|e| e.to_string())?
         .map_err(|e| format!("{}: {e}", path.display()))?;
         eprintln!("imported {} as library {}", path.display(), record.id);
-        info!(library = record.id.as_str(), primitives = record.primitives, "library imported");
+        info!(
+            library = record.id.as_str(),
+            primitives = record.primitives,
+            "library imported"
+        );
     }
     let metrics = Arc::new(metrics::Metrics::default());
     let pool = jobs::WorkerPool::new(

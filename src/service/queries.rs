@@ -405,8 +405,10 @@ pub async fn valid_primitives_containing(
         .await
         .map_err(|e| QueryError::Corrupt(format!("containment search: {e}")))?
         .map_err(QueryError::Corrupt)?;
-    let candidates: Vec<(i64, String)> =
-        candidates.into_iter().filter(|(seq, _)| *seq > cursor).collect();
+    let candidates: Vec<(i64, String)> = candidates
+        .into_iter()
+        .filter(|(seq, _)| *seq > cursor)
+        .collect();
     let mut out = Vec::new();
     let chunk = (2 * limit).clamp(1, 500) as usize;
     for (k, page) in candidates.chunks(chunk).enumerate() {

@@ -445,8 +445,7 @@ impl Store {
                 status: JobStatus::parse(&r.get::<String, _>("status"))
                     .unwrap_or(JobStatus::Failed),
                 error: r.get("error"),
-                primitives: serde_json::from_str(&r.get::<String, _>("prims"))
-                    .unwrap_or_default(),
+                primitives: serde_json::from_str(&r.get::<String, _>("prims")).unwrap_or_default(),
             })
             .collect())
     }
