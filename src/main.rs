@@ -187,6 +187,9 @@ enum BenchSuite {
     Synth,
     /// The service under load: 1,000 stored primitives, busy workers, loopback clients.
     Service,
+    /// The maneuver automaton: a car library build, graph updates and `contains_state` at
+    /// 100, 1,000 and 10,000 primitives with busy workers.
+    Automaton,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -344,6 +347,10 @@ fn run(cli: Cli) -> Result<String, String> {
             suite: BenchSuite::Synth,
             only,
         } => bench_synth(only.as_deref()),
+        Command::Bench {
+            suite: BenchSuite::Automaton,
+            ..
+        } => reachsynth::planner::bench::run(),
         Command::Bench {
             suite: BenchSuite::Service,
             ..

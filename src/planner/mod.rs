@@ -3,6 +3,7 @@
 //! of the plane, and the geometry both need.
 
 pub mod automaton;
+pub mod bench;
 pub mod library;
 pub mod occupancy;
 pub mod polygon;

@@ -199,6 +199,12 @@ pub fn run(settings: &LoadSettings) -> Result<String, String> {
             let (p50, p99, rps) = measure(&addr, method, paths, body, count.max(c), c).await?;
             table.push_str(&format!("| {name} | {} | {p50:.2} | {p99:.2} | {rps:.0} |\n", count.max(c)));
         }
+        // A planner's own query, one client at a time (no queueing behind other clients).
+        let (p50, p99, rps) = measure(&addr, "GET", &contains, "", n / 4, 1).await?;
+        table.push_str(&format!(
+            "| GET /v1/primitives?contains_state, 1 client | {} | {p50:.2} | {p99:.2} | {rps:.0} |\n",
+            n / 4
+        ));
         Ok(table)
     });
     let _ = child.kill();

@@ -330,6 +330,7 @@ impl Store {
 
     /// Stores an imported library: its members as succeeded jobs, their primitives with
     /// occupancy, and the edges, in one transaction. `primitives[k].0` is the member index.
+    #[allow(clippy::too_many_arguments)]
     pub async fn insert_imported_library(
         &self,
         id: &str,
