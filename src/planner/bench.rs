@@ -40,7 +40,12 @@ pub fn run() -> Result<String, String> {
         .primitives
         .iter()
         .filter(|p| p.valid)
-        .map(|p| (p.document.problem.initial_set.clone(), p.document.final_set.clone()))
+        .map(|p| {
+            (
+                p.document.problem.initial_set.clone(),
+                p.document.final_set.clone(),
+            )
+        })
         .collect();
     let mut out = format!(
         "kinematic-car library (examples/libraries/kinematic_car.json): {} members, {} primitives \
@@ -68,7 +73,10 @@ pub fn run() -> Result<String, String> {
                 }
             });
         }
-        let result = scale_table(&lib.spec.template.invariance.clone().unwrap_or_default(), &valid);
+        let result = scale_table(
+            &lib.spec.template.invariance.clone().unwrap_or_default(),
+            &valid,
+        );
         stop.store(true, Ordering::Relaxed);
         result
     })?;

@@ -347,13 +347,13 @@ fn parse_time(q: &HashMap<String, String>, name: &str, default: f64) -> ApiResul
 }
 
 /// `GET /v1/primitives/{id}/occupancy?from=&to=&pose=x,y,psi&mirror=true`: the occupancy
-/// polygons of the time intervals meeting `[from, to]`, in the primitive's frame or moved to a
+/// polygons of the time intervals meeting `[from, to]` (none when `from > to`), in the primitive's frame or moved to a
 /// pose (rotated by ψ about the frame origin, then shifted), optionally of the mirror image.
 #[utoipa::path(get, path = "/v1/primitives/{id}/occupancy", tag = "primitives",
     params(("id" = String, Path, description = "Primitive id"),
         ("from" = Option<f64>, Query, description = "Start of the time window (default −∞)"),
         ("to" = Option<f64>, Query, description = "End of the time window (default +∞)"),
-        ("pose" = Option<String>, Query, description = "`x,y,psi`: the pose of the primitive's frame in the world"),
+        ("pose" = Option<String>, Query, pattern = r"^-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?(,-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?){2}$", description = "`x,y,psi`: the pose of the primitive's frame in the world"),
         ("mirror" = Option<bool>, Query, description = "The occupancy of the primitive's mirror image")),
     responses((status = 200, description = "The answer", body = OccupancyAnswer), (status = 400, description = "An unknown or ill-formed query parameter", body = ErrorBody), (status = 404, description = "No such resource", body = ErrorBody), (status = 409, description = "The primitive has no occupancy (no vehicle) or no mirror image", body = ErrorBody)))]
 pub async fn occupancy(
@@ -364,9 +364,6 @@ pub async fn occupancy(
     known_parameters(&q, &["from", "to", "pose", "mirror"])?;
     let from = parse_time(&q, "from", f64::NEG_INFINITY)?;
     let to = parse_time(&q, "to", f64::INFINITY)?;
-    if from > to {
-        return Err(ApiError::bad_parameter("from", "must not exceed `to`"));
-    }
     let pose = match q.get("pose") {
         None => [0.0, 0.0, 0.0],
         Some(t) => {
@@ -430,7 +427,12 @@ pub async fn occupancy(
             ));
         }
     }
-    let rows = s.store.occupancy(&source, from, to).await?;
+    // An empty window (from > to) answers no polygons, as the set windows do.
+    let rows = if from <= to {
+        s.store.occupancy(&source, from, to).await?
+    } else {
+        Vec::new()
+    };
     if rows.is_empty()
         && s.store
             .occupancy(&source, f64::NEG_INFINITY, f64::INFINITY)

@@ -387,17 +387,11 @@ pub async fn valid_primitives_containing(
     cursor: i64,
     limit: i64,
 ) -> Result<(Vec<PrimitiveRecord>, Option<String>), QueryError> {
-    let dims = registry.dims();
-    if !dims.is_empty() && !dims.contains(&x.len()) {
-        let dims: Vec<String> = dims.iter().map(usize::to_string).collect();
-        return Err(QueryError::BadParameter {
-            name: "contains_state",
-            message: format!(
-                "has {} values, but the stored primitives have {}-dimensional initial sets",
-                x.len(),
-                dims.join(", ")
-            ),
-        });
+    if !registry.dims().contains(&x.len()) {
+        // No valid primitive of this dimension: the scan says whether any matches the filter
+        // (then the state's length is the mistake) or none does (an empty page).
+        let caches = Caches::default();
+        return primitives_containing(store, &caches, filter, x, cursor, limit).await;
     }
     let registry = Arc::clone(registry);
     let state = x.to_vec();

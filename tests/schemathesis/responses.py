@@ -53,6 +53,17 @@ primitive = wait(synth_job)["primitive_id"]
 wait(reach_job)
 later = json.loads(call("POST", "/v1/jobs", problem, {"Idempotency-Key": "responses-1"})[2])["id"]
 wait(later)
+# A one-member car library with a vehicle (occupancy) and mirror images.
+library_spec = json.load(open(f"{root}/libraries/kinematic_car.json"))
+library_spec["variations"]["list"] = library_spec["variations"]["list"][1:2]
+library_spec["template"]["options"] = {"reach_steps_per_substep": 4}
+library = json.loads(call("POST", "/v1/libraries", library_spec)[2])["id"]
+for _ in range(1200):
+    if json.loads(call("GET", f"/v1/libraries/{library}")[2])["progress"] >= 1:
+        break
+    time.sleep(0.1)
+members = json.loads(call("GET", f"/v1/libraries/{library}")[2])["member_list"]
+car = members[0]["primitives"][0]
 
 # (method, path template, filled path, body, headers): every operation, valid inputs.
 calls = [
@@ -76,6 +87,16 @@ calls = [
     ("delete", "/v1/jobs/{id}", f"/v1/jobs/{synth_job}", None, None),
     ("delete", "/v1/jobs/{id}/result", f"/v1/jobs/{reach_job}/result", None, None),
     ("delete", "/v1/primitives/{id}", f"/v1/primitives/{primitive}", None, None),
+    ("post", "/v1/libraries", "/v1/libraries", library_spec, None),
+    ("get", "/v1/libraries", "/v1/libraries?limit=5", None, None),
+    ("get", "/v1/libraries/{id}", f"/v1/libraries/{library}?members_limit=2", None, None),
+    ("get", "/v1/libraries/{id}/graph", f"/v1/libraries/{library}/graph", None, None),
+    ("get", "/v1/libraries/{id}/placements", f"/v1/libraries/{library}/placements?state=10,0.5,20,30", None, None),
+    ("get", "/v1/primitives/{id}/occupancy", f"/v1/primitives/{car}/occupancy?from=0&to=0.3&pose=1,2,0.5", None, None),
+    ("get", "/v1/primitives/{id}/occupancy", f"/v1/primitives/{car}/occupancy?mirror=true", None, None),
+    ("get", "/v1/primitives/{id}/successors", f"/v1/primitives/{car}/successors", None, None),
+    ("post", "/v1/libraries/import", "/v1/libraries/import", {"format": "reachsynth-library", "version": 1}, None),
+    ("delete", "/v1/libraries/{id}", f"/v1/libraries/{library}", None, None),
     ("delete", "/v1/jobs/{id}", f"/v1/jobs/{later}?purge=true", None, None),
 ]
 covered = set()

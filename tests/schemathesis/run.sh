@@ -4,8 +4,8 @@
 # document, bounded (EXAMPLES per operation and phase, default 20), all checks: no server
 # error, statuses, content types, headers and bodies as documented, malformed requests
 # rejected, schema-valid requests accepted. The bodies of POST /v1/jobs and /control and the
-# DELETE routes are checked without "positive data acceptance": the schema cannot say what
-# makes a problem or a control request valid beyond its types (dimensions that fit the model,
+# DELETE routes and the library bodies are checked without "positive data acceptance": the
+# schema cannot say what makes a problem, a library or a control request valid beyond its types (dimensions that fit the model,
 # a state inside the certificate, a job that has ended), so a schema-valid body may rightly be
 # 422 or 409; tests/malformed/corpus.json covers those.
 #
@@ -43,10 +43,10 @@ status=0
 "$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
     --exclude-path-regex '^/v1/primitives/\{id\}/control$' \
     --exclude-method DELETE \
-    --exclude-path-regex '^/v1/jobs$' || status=$?
+    --exclude-path-regex '^/v1/(jobs|libraries|libraries/import)$' || status=$?
 "$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
     --exclude-checks positive_data_acceptance \
-    --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\})$' \
+    --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\}|libraries|libraries/import|libraries/\{id\})$' \
     || status=$?
 # Real responses with real data: every operation once, bodies validated against the schemas.
 "$venv/bin/python" "$(dirname "$0")/responses.py" "$base" || status=$?
