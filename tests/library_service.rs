@@ -52,6 +52,9 @@ fn wait_library(server: &Server, id: &str) -> Value {
     }
 }
 
+/// An edge by its ends' (member index, is mirror) and its margin in millionths.
+type EdgeKey = ((u64, bool), (u64, bool), i64);
+
 /// (member index, is mirror) of every primitive id of a library answer.
 fn member_of(lib: &Value) -> std::collections::HashMap<String, (u64, bool)> {
     let mut out = std::collections::HashMap::new();
@@ -86,7 +89,7 @@ fn a_library_built_by_the_service_matches_the_offline_build() {
         let p = offline.primitives.iter().find(|p| p.id == id).unwrap();
         (p.member as u64, p.document.derivation.is_some())
     };
-    let expected: BTreeSet<((u64, bool), (u64, bool), i64)> = offline
+    let expected: BTreeSet<EdgeKey> = offline
         .graph
         .edges
         .iter()
@@ -100,7 +103,7 @@ fn a_library_built_by_the_service_matches_the_offline_build() {
         .collect();
     let (code, graph) = server.get(&format!("/v1/libraries/{id}/graph"));
     assert_eq!(code, 200, "{graph}");
-    let served: BTreeSet<((u64, bool), (u64, bool), i64)> = graph["edges"]
+    let served: BTreeSet<EdgeKey> = graph["edges"]
         .as_array()
         .unwrap()
         .iter()
