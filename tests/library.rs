@@ -253,3 +253,58 @@ fn the_cli_builds_a_library_document() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The whole example library (36 synthesized primitives): the graph built incrementally in
+/// random insertion orders equals the all-pairs graph, edge by edge with equal margins.
+#[test]
+fn the_incremental_graph_of_the_example_library_is_the_all_pairs_graph() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/libraries/kinematic_car.json"
+    ))
+    .unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(&text).unwrap();
+    spec["template"]["options"] = serde_json::json!({"reach_steps_per_substep": 4});
+    let doc = build_library(&check_library(spec).unwrap(), 2, &|_, _| {}).unwrap();
+    assert_eq!(doc.primitives.len(), 36);
+    let inv = doc.spec.template.invariance.clone().unwrap();
+    let key = |e: &Edge| {
+        (
+            e.from.clone(),
+            e.to.clone(),
+            (e.margin * 1e9).round() as i64,
+        )
+    };
+    let mut all_pairs: Option<Vec<(String, String, i64)>> = None;
+    for seed in 0..3u64 {
+        let mut order: Vec<usize> = (0..doc.primitives.len()).collect();
+        let mut rng = SplitMix64::new(40 + seed);
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.next_u64() as usize % (i + 1));
+        }
+        let mut a = Automaton::new(inv.clone(), 4);
+        let mut incremental = Vec::new();
+        for &i in &order {
+            let p = &doc.primitives[i];
+            incremental.extend(
+                a.insert(
+                    &p.id,
+                    &p.document.problem.initial_set,
+                    &p.document.final_set,
+                )
+                .unwrap()
+                .iter()
+                .map(key),
+            );
+        }
+        incremental.sort();
+        let reference = all_pairs.get_or_insert_with(|| {
+            let mut v: Vec<_> = a.all_pairs().unwrap().iter().map(key).collect();
+            v.sort();
+            v
+        });
+        assert_eq!(&incremental, reference, "order {seed}");
+    }
+    let n = all_pairs.unwrap().len();
+    assert!(n > 36 && n < 36 * 36, "{n} edges");
+}
