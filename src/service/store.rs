@@ -1327,7 +1327,7 @@ mod tests {
         };
         let embedded: Vec<_> = migrator().iter().map(key).collect();
         let expected: Vec<_> = from_dir.iter().map(key).collect();
-        assert_eq!(embedded.len(), 4);
+        assert_eq!(embedded.len(), 5);
         assert_eq!(embedded, expected);
     }
 
