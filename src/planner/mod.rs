@@ -5,6 +5,7 @@
 pub mod automaton;
 pub mod bench;
 pub mod library;
+pub mod obstacles;
 pub mod occupancy;
 pub mod polygon;
 pub mod successors;
