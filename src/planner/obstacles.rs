@@ -111,6 +111,183 @@ impl Shape {
     }
 }
 
+/// A pose of a moving obstacle at a time (CommonRoad's state: position and orientation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimedPose {
+    pub time: f64,
+    pub position: [f64; 2],
+    #[serde(default)]
+    pub orientation: f64,
+}
+
+/// A polygon occupied over a closed time interval.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimedPolygon {
+    pub t: [f64; 2],
+    pub polygon: ConvexPolygon,
+}
+
+/// An obstacle: static, moving along sampled poses, or given by its occupancies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Obstacle {
+    /// Always there.
+    Static { shape: Shape },
+    /// `shape` in the obstacle's frame (origin at the pose's position, x along its
+    /// orientation) at the poses of `trajectory` (times strictly increasing). Between two
+    /// samples the position is assumed to move on the segment between them and the
+    /// orientation between the two values (CommonRoad's piecewise-linear reading); outside
+    /// the sampled span the obstacle occupies nothing.
+    Trajectory {
+        shape: Shape,
+        trajectory: Vec<TimedPose>,
+    },
+    /// Explicit (time interval, convex polygon) occupancies.
+    Occupancies { occupancies: Vec<TimedPolygonSpec> },
+}
+
+/// A user-given occupancy of [`Obstacle::Occupancies`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimedPolygonSpec {
+    pub t: [f64; 2],
+    pub polygon: Vec<[f64; 2]>,
+}
+
+/// Most trajectory samples or occupancies of one obstacle.
+pub const MAX_OBSTACLE_SAMPLES: usize = 100_000;
+
+/// Why an obstacle was refused (the member named).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct ObstacleError {
+    pub field: String,
+    pub message: String,
+}
+
+fn obstacle_error(field: impl Into<String>, message: impl ToString) -> ObstacleError {
+    ObstacleError {
+        field: field.into(),
+        message: message.to_string(),
+    }
+}
+
+impl Obstacle {
+    /// The obstacle as timed convex polygons (a static one over `(−∞, ∞)`): for a trajectory,
+    /// on each sample interval the shape swept over the orientation interval
+    /// ([`super::occupancy::swept_body`]) at both end positions, and the hull of the two (the
+    /// segment ⊕ the swept shape), padded like occupancies.
+    pub fn timed_polygons(&self) -> Result<Vec<TimedPolygon>, ObstacleError> {
+        match self {
+            Obstacle::Static { shape } => Ok(vec![TimedPolygon {
+                t: [f64::NEG_INFINITY, f64::INFINITY],
+                polygon: shape
+                    .enclosing_polygon()
+                    .map_err(|e| obstacle_error("shape", e))?,
+            }]),
+            Obstacle::Trajectory { shape, trajectory } => {
+                let local = shape
+                    .enclosing_polygon()
+                    .map_err(|e| obstacle_error("shape", e))?;
+                if trajectory.is_empty() || trajectory.len() > MAX_OBSTACLE_SAMPLES {
+                    return Err(obstacle_error(
+                        "trajectory",
+                        format!("needs 1 to {MAX_OBSTACLE_SAMPLES} poses"),
+                    ));
+                }
+                for (i, p) in trajectory.iter().enumerate() {
+                    if !(p.time.is_finite()
+                        && p.position.iter().all(|v| v.is_finite())
+                        && p.orientation.is_finite())
+                    {
+                        return Err(obstacle_error(format!("trajectory[{i}]"), "not finite"));
+                    }
+                    if i > 0 && p.time <= trajectory[i - 1].time {
+                        return Err(obstacle_error(
+                            format!("trajectory[{i}].time"),
+                            "times must increase strictly",
+                        ));
+                    }
+                }
+                if trajectory.len() == 1 {
+                    let p = trajectory[0];
+                    return Ok(vec![TimedPolygon {
+                        t: [p.time, p.time],
+                        polygon: local.moved(p.orientation, p.position, [false, false]),
+                    }]);
+                }
+                Ok(trajectory
+                    .windows(2)
+                    .map(|w| {
+                        let (a, b) = (w[0], w[1]);
+                        let heading = Interval::new(
+                            a.orientation.min(b.orientation),
+                            a.orientation.max(b.orientation),
+                        )
+                        .expect("ordered finite bounds");
+                        let swept = super::occupancy::swept_body(&local, heading);
+                        let mut pts = Vec::with_capacity(2 * swept.vertices().len());
+                        for p in [a.position, b.position] {
+                            for v in swept.vertices() {
+                                pts.push([p[0] + v[0], p[1] + v[1]]);
+                            }
+                        }
+                        let hull = ConvexPolygon::hull(&pts);
+                        let pad = super::occupancy::PADDING * (1.0 + hull.max_abs());
+                        TimedPolygon {
+                            t: [a.time, b.time],
+                            polygon: hull.padded(pad),
+                        }
+                    })
+                    .collect())
+            }
+            Obstacle::Occupancies { occupancies } => {
+                if occupancies.len() > MAX_OBSTACLE_SAMPLES {
+                    return Err(obstacle_error(
+                        "occupancies",
+                        format!("more than {MAX_OBSTACLE_SAMPLES}"),
+                    ));
+                }
+                occupancies
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| {
+                        if o.t[0].partial_cmp(&o.t[1]).is_none_or(|c| c.is_gt()) {
+                            return Err(obstacle_error(
+                                format!("occupancies[{i}].t"),
+                                "needs start ≤ end",
+                            ));
+                        }
+                        Ok(TimedPolygon {
+                            t: o.t,
+                            polygon: ConvexPolygon::from_vertices(o.polygon.clone()).map_err(
+                                |e| obstacle_error(format!("occupancies[{i}].polygon"), e),
+                            )?,
+                        })
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// The first pair `(i, j)` of a primitive's occupancy `i` and an obstacle polygon `j` that
+/// overlap in time and collide in the plane, if any.
+pub fn first_collision(
+    occupancy: &[TimedPolygon],
+    obstacle: &[TimedPolygon],
+) -> Option<(usize, usize)> {
+    for (i, o) in occupancy.iter().enumerate() {
+        for (j, b) in obstacle.iter().enumerate() {
+            if times_overlap(o.t, b.t) && polygons_collide(&o.polygon, &b.polygon) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
 /// The projection interval `[min, max]` of a polygon onto the direction `n`.
 fn project(p: &ConvexPolygon, n: [f64; 2]) -> (f64, f64) {
     p.vertices()
@@ -244,6 +421,70 @@ mod tests {
             }
             .enclosing_polygon()
             .is_err()
+        );
+    }
+
+    #[test]
+    fn a_moving_obstacle_is_covered_between_its_samples() {
+        // A 4 × 2 rectangle driving and turning: every corner at interpolated poses lies in
+        // the occupancy of its interval.
+        let poses: Vec<TimedPose> = (0..6)
+            .map(|k| TimedPose {
+                time: 0.5 * k as f64,
+                position: [5.0 * k as f64, 0.3 * (k * k) as f64],
+                orientation: 0.1 * k as f64,
+            })
+            .collect();
+        let obstacle = Obstacle::Trajectory {
+            shape: Shape::Rectangle {
+                length: 4.0,
+                width: 2.0,
+                center: [0.0, 0.0],
+                orientation: 0.0,
+            },
+            trajectory: poses.clone(),
+        };
+        let occ = obstacle.timed_polygons().unwrap();
+        assert_eq!(occ.len(), 5);
+        let mut rng = SplitMix64::new(4);
+        for (k, o) in occ.iter().enumerate() {
+            let (a, b) = (poses[k], poses[k + 1]);
+            for _ in 0..200 {
+                let s = rng.uniform();
+                let p = [
+                    a.position[0] + s * (b.position[0] - a.position[0]),
+                    a.position[1] + s * (b.position[1] - a.position[1]),
+                ];
+                let psi = a.orientation + s * (b.orientation - a.orientation);
+                let (sn, cs) = psi.sin_cos();
+                for c in [[2.0, 1.0], [-2.0, 1.0], [-2.0, -1.0], [2.0, -1.0]] {
+                    let q = [p[0] + cs * c[0] - sn * c[1], p[1] + sn * c[0] + cs * c[1]];
+                    assert!(o.polygon.contains(q, 0.0), "{q:?} at interval {k}");
+                }
+            }
+        }
+        // A static box at the obstacle's path collides during [0.5, 1.0], not later.
+        let car = vec![TimedPolygon {
+            t: [0.6, 0.7],
+            polygon: square([7.5, 0.5], 0.5),
+        }];
+        assert_eq!(first_collision(&car, &occ), Some((0, 1)));
+        let later = vec![TimedPolygon {
+            t: [2.6, 2.7],
+            polygon: square([7.5, 0.5], 0.5),
+        }];
+        assert_eq!(first_collision(&later, &occ), None);
+        // Bad obstacles name the member.
+        let bad = Obstacle::Trajectory {
+            shape: Shape::Circle {
+                center: [0.0, 0.0],
+                radius: 1.0,
+            },
+            trajectory: vec![poses[1], poses[0]],
+        };
+        assert_eq!(
+            bad.timed_polygons().unwrap_err().field,
+            "trajectory[1].time"
         );
     }
 
