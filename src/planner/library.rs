@@ -483,7 +483,6 @@ pub fn assemble(
 ) -> Result<LibraryDocument, SetError> {
     let mut members = Vec::new();
     let mut primitives = Vec::new();
-    let mut seconds_occupancy = 0.0;
     for (member, result) in lib.members.iter().zip(results) {
         let mut record = MemberRecord {
             index: member.index,
@@ -511,23 +510,45 @@ pub fn assemble(
                     docs.push((format!("{id}-mirror"), m));
                 }
                 for (pid, d) in docs {
-                    let t = std::time::Instant::now();
-                    let occupancy =
-                        document_occupancy(&d, lib.spec.vehicle.as_ref(), lib.body.as_ref())?;
-                    seconds_occupancy += t.elapsed().as_secs_f64();
                     record.primitives.push(pid.clone());
                     primitives.push(LibraryPrimitive {
                         id: pid,
                         member: member.index,
                         valid,
                         document: d,
-                        occupancy,
+                        occupancy: Vec::new(),
                     });
                 }
             }
         }
         members.push(record);
     }
+    // Occupancies in parallel (each primitive's is independent of the others).
+    let t = std::time::Instant::now();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = primitives.len().div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = primitives
+            .chunks_mut(chunk)
+            .map(|part| {
+                scope.spawn(move || {
+                    for p in part {
+                        p.occupancy = document_occupancy(
+                            &p.document,
+                            lib.spec.vehicle.as_ref(),
+                            lib.body.as_ref(),
+                        )?;
+                    }
+                    Ok::<(), SetError>(())
+                })
+            })
+            .collect();
+        handles.into_iter().try_for_each(|h| {
+            h.join()
+                .unwrap_or_else(|_| Err(SetError::Invalid("occupancy panicked".into())))
+        })
+    })?;
+    let seconds_occupancy = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
     let graph = graph_of(lib, &primitives)?;
     Ok(LibraryDocument {
