@@ -445,9 +445,9 @@ impl Automaton {
         Ok(edges)
     }
 
-    /// Ids of the primitives whose initial set (in their own frame) contains `x`: R-tree
-    /// candidates, the box hull, then the factor-norm bound or the exact LP.
-    pub fn containing(&self, x: &DVector<f64>) -> SetResult<Vec<String>> {
+    /// Keys of the primitives whose initial-set envelope may contain the state `x` (its fixed
+    /// coordinates), in insertion order; an error for a state of the wrong dimension.
+    fn point_candidates(&self, x: &DVector<f64>) -> SetResult<Vec<u32>> {
         if x.len() != self.dim {
             return Err(SetError::Invalid(format!(
                 "state of dimension {}, the automaton {}",
@@ -462,6 +462,13 @@ impl Automaton {
             .map(|e| e.key)
             .collect();
         keys.sort_unstable();
+        Ok(keys)
+    }
+
+    /// Ids of the primitives whose initial set (in their own frame) contains `x`: R-tree
+    /// candidates, the box hull, then the factor-norm bound or the exact LP.
+    pub fn containing(&self, x: &DVector<f64>) -> SetResult<Vec<String>> {
+        let keys = self.point_candidates(x)?;
         let mut out = Vec::new();
         for key in keys {
             let n = self.node(key);
@@ -515,20 +522,7 @@ impl Automaton {
     }
 
     fn containing_aligned_ids(&self, x: &DVector<f64>) -> SetResult<Vec<String>> {
-        if x.len() != self.dim {
-            return Err(SetError::Invalid(format!(
-                "state of dimension {}, the automaton {}",
-                x.len(),
-                self.dim
-            )));
-        }
-        let query = envelope(&self.point_features(x));
-        let mut keys: Vec<u32> = self
-            .initial_tree
-            .locate_in_envelope_intersecting(query)
-            .map(|e| e.key)
-            .collect();
-        keys.sort_unstable();
+        let keys = self.point_candidates(x)?;
         let mut out = Vec::new();
         for key in keys {
             let n = self.node(key);

@@ -34,19 +34,8 @@ pub struct JobSubmission {
     pub problem_json: String,
 }
 
-/// Parses and checks a job body; the error's `field` is a JSON path (`body` for the text).
-pub fn parse_submission(body: &[u8]) -> Result<JobSubmission, InputError> {
-    let mut m = parse_object(body)?;
-    let name = match m.remove("name") {
-        None | Some(Value::Null) => None,
-        Some(Value::String(n)) if n.len() <= MAX_NAME_BYTES => Some(n),
-        Some(_) => {
-            return Err(InputError::new(
-                "name",
-                format!("must be a string of at most {MAX_NAME_BYTES} bytes"),
-            ));
-        }
-    };
+/// Removes and checks the optional `tags` and `priority` keys of a job or library body.
+fn take_tags_and_priority(m: &mut Map<String, Value>) -> Result<(Vec<String>, i64), InputError> {
     let tags = match m.remove("tags") {
         None | Some(Value::Null) => Vec::new(),
         Some(v) => serde_json::from_value::<Vec<String>>(v)
@@ -71,6 +60,23 @@ pub fn parse_submission(body: &[u8]) -> Result<JobSubmission, InputError> {
             .filter(|p| PRIORITIES.contains(p))
             .ok_or_else(|| InputError::new("priority", "must be an integer in -1000..=1000"))?,
     };
+    Ok((tags, priority))
+}
+
+/// Parses and checks a job body; the error's `field` is a JSON path (`body` for the text).
+pub fn parse_submission(body: &[u8]) -> Result<JobSubmission, InputError> {
+    let mut m = parse_object(body)?;
+    let name = match m.remove("name") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(n)) if n.len() <= MAX_NAME_BYTES => Some(n),
+        Some(_) => {
+            return Err(InputError::new(
+                "name",
+                format!("must be a string of at most {MAX_NAME_BYTES} bytes"),
+            ));
+        }
+    };
+    let (tags, priority) = take_tags_and_priority(&mut m)?;
     let kind = match m.remove("kind") {
         None | Some(Value::Null) => JobKind::Synthesis,
         Some(Value::String(k)) if k == "synthesis" => JobKind::Synthesis,
@@ -157,30 +163,7 @@ pub struct LibrarySubmission {
 /// and dry-run like a job ([`crate::planner::library::check_library`]).
 pub fn parse_library_submission(body: &[u8]) -> Result<LibrarySubmission, InputError> {
     let mut m = parse_object(body)?;
-    let tags = match m.remove("tags") {
-        None | Some(Value::Null) => Vec::new(),
-        Some(v) => serde_json::from_value::<Vec<String>>(v)
-            .ok()
-            .filter(|t| {
-                t.len() <= MAX_TAGS && t.iter().all(|s| !s.is_empty() && s.len() <= MAX_TAG_BYTES)
-            })
-            .ok_or_else(|| {
-                InputError::new(
-                    "tags",
-                    format!(
-                        "must be an array of at most {MAX_TAGS} non-empty strings of at most \
-                         {MAX_TAG_BYTES} bytes"
-                    ),
-                )
-            })?,
-    };
-    let priority = match m.remove("priority") {
-        None | Some(Value::Null) => 0,
-        Some(v) => v
-            .as_i64()
-            .filter(|p| PRIORITIES.contains(p))
-            .ok_or_else(|| InputError::new("priority", "must be an integer in -1000..=1000"))?,
-    };
+    let (tags, priority) = take_tags_and_priority(&mut m)?;
     let lib = crate::planner::library::check_library(Value::Object(m))?;
     let members = lib
         .members
