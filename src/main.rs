@@ -152,6 +152,26 @@ enum Command {
         #[command(subcommand)]
         action: LibraryCommand,
     },
+    /// Plan over a library document offline (api/planner.md): search, verify, print the
+    /// answer as JSON. Exits non-zero when there is no plan.
+    Plan {
+        /// Planning request (JSON), `-` for stdin.
+        request: PathBuf,
+        /// Library document (from `reachsynth library build`).
+        #[arg(long)]
+        library: PathBuf,
+        /// Write the answer here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Execute a plan offline: one JSON request per stdin line, `{"t", "x_step", "x"}` in the
+    /// world frame and clock; one answer per line (the active step's input, or an error).
+    PlanControl {
+        /// A plan answer (from `reachsynth plan`).
+        plan: PathBuf,
+        #[arg(long)]
+        library: PathBuf,
+    },
     /// Compute outer approximations of the reachable sets of a problem (api/reach.md) and
     /// print the result as JSON.
     Reach {
@@ -190,6 +210,8 @@ enum BenchSuite {
     /// The maneuver automaton: a car library build, graph updates and `contains_state` at
     /// 100, 1,000 and 10,000 primitives with busy workers.
     Automaton,
+    /// Planning: the take-over and a 120-obstacle road, with and without dominance.
+    Planner,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -235,6 +257,100 @@ fn library_build(spec: &PathBuf, out: &PathBuf, threads: Option<usize>) -> Resul
         doc.graph.edges.len(),
         doc.metrics.seconds_total
     ))
+}
+
+fn load_planning_library(
+    path: &PathBuf,
+) -> Result<reachsynth::planner::plan::PlanningLibrary, String> {
+    let text = read_input(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let doc: reachsynth::planner::library::LibraryDocument =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    reachsynth::planner::plan::PlanningLibrary::from_document(&doc)
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// `reachsynth plan`: the answer on stdout (or `--out`), a summary on stderr.
+fn plan_offline(
+    request: &PathBuf,
+    library: &PathBuf,
+    out: Option<&PathBuf>,
+) -> Result<String, String> {
+    use reachsynth::planner::plan::{PlanStatus, parse_request, solve};
+    let lib = load_planning_library(library)?;
+    let text = read_input(request).map_err(|e| format!("{}: {e}", request.display()))?;
+    let value = reachsynth::input::parse_value(text.as_bytes())
+        .map_err(|e| format!("{}: {e}", request.display()))?;
+    let req = parse_request(value).map_err(|e| format!("{}: {e}", request.display()))?;
+    let answer = solve(&lib, &req).map_err(|e| format!("{}: {e}", request.display()))?;
+    let json = serde_json::to_string(&answer).expect("answers serialize");
+    let s = &answer.stats;
+    let summary = match answer.status {
+        PlanStatus::Found => format!(
+            "verified plan of {} steps, {:.3} s long ({:?}); {} nodes expanded, {} generated, {:.1} ms",
+            answer.steps.len(),
+            answer.duration.unwrap_or(0.0),
+            answer.stop,
+            s.expanded,
+            s.generated,
+            s.seconds * 1e3
+        ),
+        PlanStatus::NoPlan => format!(
+            "no plan: {:?}; {} nodes expanded, {} generated, {:.1} ms",
+            answer.reason,
+            s.expanded,
+            s.generated,
+            s.seconds * 1e3
+        ),
+    };
+    eprintln!("{summary}");
+    let written = match out {
+        Some(path) => {
+            std::fs::write(path, &json).map_err(|e| format!("{}: {e}", path.display()))?;
+            format!("wrote {}", path.display())
+        }
+        None => json,
+    };
+    match answer.status {
+        PlanStatus::Found => Ok(written),
+        PlanStatus::NoPlan => {
+            println!("{written}");
+            Err(summary)
+        }
+    }
+}
+
+/// `reachsynth plan-control`: world-frame control requests on stdin, one answer per line.
+fn plan_control(plan: &PathBuf, library: &PathBuf) -> Result<String, String> {
+    use reachsynth::planner::plan::execute::PlanExecutor;
+    use std::io::{BufRead, Write};
+    let lib = load_planning_library(library)?;
+    let text = read_input(plan).map_err(|e| format!("{}: {e}", plan.display()))?;
+    let answer: reachsynth::planner::plan::PlanAnswer =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", plan.display()))?;
+    let exec =
+        PlanExecutor::from_answer(&lib, &answer).map_err(|e| format!("{}: {e}", plan.display()))?;
+    let stdin = std::io::stdin();
+    let mut stdout = std::io::stdout().lock();
+    for line in stdin.lock().lines() {
+        let line = line.map_err(|e| format!("stdin: {e}"))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let answer = match serde_json::from_str::<serde_json::Value>(&line) {
+            Ok(v) => match reachsynth::synth::certified::ControlRequest::from_json(&v)
+                .and_then(|r| exec.control(&r))
+            {
+                Ok(a) => serde_json::to_value(a).expect("answers serialize"),
+                Err(e) => serde_json::json!({ "error": e }),
+            },
+            Err(e) => {
+                serde_json::json!({ "error": {"field": "body", "message": format!("invalid JSON: {e}")} })
+            }
+        };
+        writeln!(stdout, "{answer}").map_err(|e| e.to_string())?;
+        stdout.flush().map_err(|e| e.to_string())?;
+    }
+    Ok(String::new())
 }
 
 fn read_input(path: &PathBuf) -> std::io::Result<String> {
@@ -352,6 +468,10 @@ fn run(cli: Cli) -> Result<String, String> {
             ..
         } => reachsynth::planner::bench::run(),
         Command::Bench {
+            suite: BenchSuite::Planner,
+            ..
+        } => reachsynth::planner::plan::bench::run(),
+        Command::Bench {
             suite: BenchSuite::Service,
             ..
         } => service_commands::bench(),
@@ -391,6 +511,12 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Library {
             action: LibraryCommand::Build { spec, out, threads },
         } => library_build(&spec, &out, threads),
+        Command::Plan {
+            request,
+            library,
+            out,
+        } => plan_offline(&request, &library, out.as_ref()),
+        Command::PlanControl { plan, library } => plan_control(&plan, &library),
         Command::Control { controller } => {
             let doc = load_controller(&controller)?;
             control_loop(doc)

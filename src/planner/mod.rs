@@ -2,11 +2,13 @@
 //! primitive may follow which under the symmetries of the dynamics, the vehicle's occupancy
 //! of the plane, and the geometry both need.
 
+pub mod area;
 pub mod automaton;
 pub mod bench;
 pub mod library;
 pub mod obstacles;
 pub mod occupancy;
+pub mod plan;
 pub mod polygon;
 pub mod successors;
 

@@ -320,6 +320,11 @@ fn axes(p: &ConvexPolygon) -> Vec<[f64; 2]> {
 /// coordinate axes) shows a gap larger than the tolerance (module docs): a touch is a
 /// collision.
 pub fn polygons_collide(a: &ConvexPolygon, b: &ConvexPolygon) -> bool {
+    polygons_collide_with(a, b, COLLISION_TOL)
+}
+
+/// [`polygons_collide`] with the relative tolerance `tol` in place of [`COLLISION_TOL`].
+pub fn polygons_collide_with(a: &ConvexPolygon, b: &ConvexPolygon, tol: f64) -> bool {
     if a.vertices().is_empty() || b.vertices().is_empty() {
         return false;
     }
@@ -336,7 +341,7 @@ pub fn polygons_collide(a: &ConvexPolygon, b: &ConvexPolygon) -> bool {
         }
         let (alo, ahi) = project(a, n);
         let (blo, bhi) = project(b, n);
-        let tol = COLLISION_TOL * s * len;
+        let tol = tol * s * len;
         if ahi + tol < blo || bhi + tol < alo {
             return false;
         }

@@ -192,15 +192,107 @@ impl ConvexPolygon {
     /// arithmetic, the hull of the corners of the resulting boxes.
     pub fn moved(&self, phi: f64, shift: [f64; 2], flip: [bool; 2]) -> ConvexPolygon {
         let (c, s) = (Interval::point(phi).cos(), Interval::point(phi).sin());
-        let mut pts = Vec::with_capacity(4 * self.vertices.len());
+        self.moved_by(c, s, shift, flip)
+    }
+
+    /// [`ConvexPolygon::moved`] with enclosures `c ∋ cos φ`, `s ∋ sin φ` computed once for
+    /// many polygons. Linear in the vertices: the midpoints `mᵢ` of the vertices' image boxes
+    /// (radius ≤ `r` per axis) keep the polygon's order; scaling them about their centroid `g`
+    /// by `1 + ε` with `ε·h ≥ ρ` (`h` the least distance from `g` to an edge line, `ρ` bounding
+    /// `√2·r` plus the rounding of the scaling) moves every edge out by at least `ρ`, so the
+    /// result contains `conv{mᵢ} ⊕ B(ρ)` and with it the exact image. Degenerate polygons
+    /// (`h = 0`) take the hull of the boxes' corners.
+    pub fn moved_by(
+        &self,
+        c: Interval,
+        s: Interval,
+        shift: [f64; 2],
+        flip: [bool; 2],
+    ) -> ConvexPolygon {
+        let n = self.vertices.len();
+        let mut boxes = Vec::with_capacity(n);
         for v in &self.vertices {
             let x = Interval::point(if flip[0] { -v[0] } else { v[0] });
             let y = Interval::point(if flip[1] { -v[1] } else { v[1] });
             let px = c * x - s * y + Interval::point(shift[0]);
             let py = s * x + c * y + Interval::point(shift[1]);
-            push_corners(&mut pts, px, py);
+            boxes.push((px, py));
         }
-        ConvexPolygon::hull(&pts)
+        let corners = |boxes: &[(Interval, Interval)]| {
+            let mut pts = Vec::with_capacity(4 * boxes.len());
+            for &(px, py) in boxes {
+                push_corners(&mut pts, px, py);
+            }
+            ConvexPolygon::hull(&pts)
+        };
+        if n < 3 {
+            return corners(&boxes);
+        }
+        let mids: Vec<[f64; 2]> = boxes
+            .iter()
+            .map(|(x, y)| [0.5 * (x.lo() + x.hi()), 0.5 * (y.lo() + y.hi())])
+            .collect();
+        let r = boxes
+            .iter()
+            .map(|(x, y)| (x.hi() - x.lo()).max(y.hi() - y.lo()))
+            .fold(0.0, f64::max);
+        let g = mids.iter().fold([0.0, 0.0], |g, m| {
+            [g[0] + m[0] / n as f64, g[1] + m[1] / n as f64]
+        });
+        let mut h = f64::INFINITY;
+        for i in 0..n {
+            let (a, b) = (mids[i], mids[(i + 1) % n]);
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let d = cross(a, b, g) / len;
+            // A reflex turn (rounding) or a zero-length edge: not decided here.
+            if !(d.is_finite()) || d <= 0.0 {
+                h = 0.0;
+                break;
+            }
+            h = h.min(d);
+        }
+        let scale = mids
+            .iter()
+            .map(|m| m[0].abs().max(m[1].abs()))
+            .fold(g[0].abs().max(g[1].abs()), f64::max);
+        // √2·r plus 16 ulps of the scale for the centroid, distances and the scaling.
+        let rho = 2.0 * r + 16.0 * f64::EPSILON * (1.0 + scale);
+        let eps = 2.0 * rho / h;
+        if !(h > 0.0 && eps.is_finite() && eps < 1.0) {
+            return corners(&boxes);
+        }
+        ConvexPolygon {
+            vertices: mids
+                .iter()
+                .map(|m| {
+                    [
+                        g[0] + (1.0 + eps) * (m[0] - g[0]),
+                        g[1] + (1.0 + eps) * (m[1] - g[1]),
+                    ]
+                })
+                .collect(),
+        }
+    }
+}
+
+impl ConvexPolygon {
+    /// The vertices mapped by `p ↦ R p + shift` (`R` the rotation with `cos`, `sin`) in plain
+    /// f64: each vertex within `4·2⁻⁵³·(2|p| + |shift|)` of its exact image, the order kept.
+    /// Not a superset — for filters whose acceptances are re-checked with stricter margins
+    /// (the planner's search; its checker uses [`ConvexPolygon::moved`]).
+    pub fn rotated_approx(&self, cos: f64, sin: f64, shift: [f64; 2]) -> ConvexPolygon {
+        ConvexPolygon {
+            vertices: self
+                .vertices
+                .iter()
+                .map(|v| {
+                    [
+                        cos * v[0] - sin * v[1] + shift[0],
+                        sin * v[0] + cos * v[1] + shift[1],
+                    ]
+                })
+                .collect(),
+        }
     }
 }
 
