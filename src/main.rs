@@ -278,9 +278,10 @@ fn plan_offline(
     use reachsynth::planner::plan::{PlanStatus, parse_request, solve};
     let lib = load_planning_library(library)?;
     let text = read_input(request).map_err(|e| format!("{}: {e}", request.display()))?;
-    let value = reachsynth::input::parse_value(text.as_bytes())
+    let value = reachsynth::input::parse_object(text.as_bytes())
         .map_err(|e| format!("{}: {e}", request.display()))?;
-    let req = parse_request(value).map_err(|e| format!("{}: {e}", request.display()))?;
+    let req = parse_request(serde_json::Value::Object(value))
+        .map_err(|e| format!("{}: {e}", request.display()))?;
     let answer = solve(&lib, &req).map_err(|e| format!("{}: {e}", request.display()))?;
     let json = serde_json::to_string(&answer).expect("answers serialize");
     let s = &answer.stats;

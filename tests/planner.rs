@@ -332,7 +332,7 @@ fn the_executed_takeover_stays_in_its_sets_and_never_touches_the_car() {
                         let a = exec.control(&r).unwrap_or_else(|e| {
                             panic!("step {k}, feedback step {i}: {}", e.message)
                         });
-                        assert_eq!(a.step, k);
+                        assert_eq!(a.plan_step, k);
                         a.control.u
                     })
                     .collect();
@@ -514,7 +514,7 @@ fn the_cli_plans_and_executes_offline() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 2);
-    assert_eq!(lines[0]["step"], 0);
+    assert_eq!(lines[0]["plan_step"], 0);
     assert_eq!(lines[0]["u"].as_array().unwrap().len(), 2);
     assert_eq!(lines[1]["error"]["field"], "t");
     // No plan: a non-zero exit with the reason.

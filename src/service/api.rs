@@ -418,6 +418,9 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         ))
         .routes(routes!(super::library_api::library_graph))
         .routes(routes!(super::library_api::library_placements))
+        .routes(routes!(super::plan_api::plan))
+        .routes(routes!(super::plan_api::get_plan))
+        .routes(routes!(super::plan_api::plan_control))
         .split_for_parts()
 }
 

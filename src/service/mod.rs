@@ -9,6 +9,7 @@ pub mod jobs;
 pub mod library_api;
 pub mod loadtest;
 pub mod metrics;
+pub mod plan_api;
 pub mod queries;
 pub mod store;
 pub mod submission;

@@ -2,6 +2,7 @@
 //! parameters and shape answers), above the store (which runs SQL). Errors are
 //! [`QueryError`]s; the API maps them to statuses.
 
+use crate::planner::plan::PlanningLibrary;
 use std::collections::{BTreeSet, HashMap};
 use std::sync::{Arc, Mutex};
 
@@ -235,6 +236,97 @@ async fn next_chunk(mut c: ResultCursor) -> Option<(Result<Bytes, std::io::Error
 pub struct Caches {
     laws: Mutex<HashMap<String, Arc<CertifiedLaw>>>,
     initial_sets: Mutex<HashMap<String, Arc<IndexedSet>>>,
+    /// Planning libraries by library id, with the graph they were built from.
+    planning: Mutex<HashMap<String, (GraphKey, Arc<PlanningLibrary>)>>,
+}
+
+/// What a cached planning library was built from: its valid primitives and edge count.
+type GraphKey = (Vec<String>, usize);
+
+/// Most planning libraries kept (each holds its primitives' documents).
+const PLANNING_CACHE: usize = 16;
+
+/// The planning library of a stored library (api/planner.md): its valid primitives with
+/// their documents, occupancies and mirror origins, and the stored edges among them; rebuilt
+/// when the library's graph changed since it was cached.
+pub async fn planning_library(
+    store: &Store,
+    caches: &Caches,
+    library_id: &str,
+) -> Result<Arc<PlanningLibrary>, QueryError> {
+    let (nodes, edges) = store.library_graph(library_id).await?;
+    let key: GraphKey = (nodes.clone(), edges.len());
+    if let Some((k, lib)) = lock(&caches.planning).get(library_id)
+        && *k == key
+    {
+        return Ok(Arc::clone(lib));
+    }
+    let spec_text = store
+        .library_spec(library_id)
+        .await?
+        .ok_or_else(|| QueryError::NotFound {
+            what: "library",
+            id: library_id.to_string(),
+        })?;
+    let spec: crate::planner::library::LibrarySpec = serde_json::from_str(&spec_text)
+        .map_err(|e| QueryError::Corrupt(format!("library {library_id}: {e}")))?;
+    let mut raw = Vec::with_capacity(nodes.len());
+    for id in &nodes {
+        let (_, doc) = document_text(store, id).await?;
+        let occupancy = store
+            .occupancy(id, f64::NEG_INFINITY, f64::INFINITY)
+            .await?;
+        raw.push((id.clone(), doc, occupancy));
+    }
+    let name = spec.name.clone();
+    let vehicle = spec.vehicle.clone();
+    let library = library_id.to_string();
+    let lib = tokio::task::spawn_blocking(move || -> Result<PlanningLibrary, QueryError> {
+        let corrupt = |id: &str, e: String| QueryError::Corrupt(format!("primitive {id}: {e}"));
+        let inputs = raw
+            .into_iter()
+            .map(|(id, doc, occupancy)| {
+                let document: crate::synth::problem::ControllerDocument =
+                    serde_json::from_str(&doc).map_err(|e| corrupt(&id, e.to_string()))?;
+                let occupancy = occupancy
+                    .into_iter()
+                    .map(|(t0, t1, polygon)| {
+                        let v: Vec<[f64; 2]> = serde_json::from_str(&polygon)
+                            .map_err(|e| corrupt(&id, e.to_string()))?;
+                        Ok(crate::planner::Occupancy {
+                            t: [t0, t1],
+                            polygon: crate::planner::ConvexPolygon::from_vertices(v)
+                                .map_err(|e| corrupt(&id, e.to_string()))?,
+                        })
+                    })
+                    .collect::<Result<Vec<_>, QueryError>>()?;
+                let mirror_of = match &document.derivation {
+                    Some(d) if d.transform == crate::synth::problem::DerivationKind::Mirror => {
+                        d.from.clone()
+                    }
+                    _ => None,
+                };
+                Ok(crate::planner::plan::PrimitiveInput {
+                    id,
+                    document: Arc::new(document),
+                    occupancy,
+                    mirror_of,
+                })
+            })
+            .collect::<Result<Vec<_>, QueryError>>()?;
+        PlanningLibrary::new(&name, vehicle, inputs, &edges).map_err(|e| {
+            QueryError::Conflict(format!("library {library} cannot be planned over: {e}"))
+        })
+    })
+    .await
+    .map_err(|e| QueryError::Corrupt(format!("planning library: {e}")))??;
+    let lib = Arc::new(lib);
+    let mut cache = lock(&caches.planning);
+    if cache.len() >= PLANNING_CACHE {
+        cache.clear();
+    }
+    cache.insert(library_id.to_string(), (key, Arc::clone(&lib)));
+    Ok(lib)
 }
 
 impl Caches {

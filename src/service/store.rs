@@ -355,7 +355,7 @@ macro_rules! primitive_columns {
 /// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
 /// those `migrate!` gives, so stores created by either accept the other. A test checks this list
 /// against sqlx's own reading of the directory.
-const MIGRATIONS: [(i64, &str, &str); 5] = [
+const MIGRATIONS: [(i64, &str, &str); 6] = [
     (1, "init", include_str!("../../migrations/0001_init.sql")),
     (
         2,
@@ -377,13 +377,16 @@ const MIGRATIONS: [(i64, &str, &str); 5] = [
         "automaton",
         include_str!("../../migrations/0005_automaton.sql"),
     ),
+    (6, "plans", include_str!("../../migrations/0006_plans.sql")),
 ];
 
 mod automaton;
+mod plans;
 pub use automaton::{
     GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource, MemberCounts,
     NewMember, NewPrimitive,
 };
+pub use plans::PlanRecord;
 
 fn migrator() -> sqlx::migrate::Migrator {
     use sqlx::SqlSafeStr;
@@ -1327,7 +1330,7 @@ mod tests {
         };
         let embedded: Vec<_> = migrator().iter().map(key).collect();
         let expected: Vec<_> = from_dir.iter().map(key).collect();
-        assert_eq!(embedded.len(), 5);
+        assert_eq!(embedded.len(), 6);
         assert_eq!(embedded, expected);
     }
 

@@ -64,6 +64,10 @@ for _ in range(1200):
     time.sleep(0.1)
 members = json.loads(call("GET", f"/v1/libraries/{library}")[2])["member_list"]
 car = members[0]["primitives"][0]
+# A one-step plan over it: the right turn from (8 m/s, heading 0, origin).
+plan_request = {"library": library, "start": {"state": [8.0, 0.0, 0.0, 0.0]},
+                "goal": {"states": [2], "set": {"type": "interval", "lower": [5.0], "upper": [12.0]}}}
+plan = json.loads(call("POST", "/v1/plan", plan_request)[2])["id"]
 
 # (method, path template, filled path, body, headers): every operation, valid inputs.
 calls = [
@@ -96,6 +100,11 @@ calls = [
     ("get", "/v1/primitives/{id}/occupancy", f"/v1/primitives/{car}/occupancy?mirror=true", None, None),
     ("get", "/v1/primitives/{id}/successors", f"/v1/primitives/{car}/successors", None, None),
     ("post", "/v1/libraries/import", "/v1/libraries/import", {"format": "reachsynth-library", "version": 1}, None),
+    ("post", "/v1/plan", "/v1/plan", plan_request, None),
+    ("get", "/v1/plans/{id}", f"/v1/plans/{plan}", None, None),
+    ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", {"t": 0.1, "x_step": [8.0, 0.0, 0.0, 0.0]}, None),
+    ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", [{"t": 0.1, "x_step": [8.0, 0.0, 0.0, 0.0]}, {"t": 9.0, "x_step": [8.0, 0.0, 0.0, 0.0]}], None),
+    ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", {"t": 0.1, "x_step": [8.0, 0.0, 0.0, 3.0]}, None),
     ("delete", "/v1/libraries/{id}", f"/v1/libraries/{library}", None, None),
     ("delete", "/v1/jobs/{id}", f"/v1/jobs/{later}?purge=true", None, None),
 ]

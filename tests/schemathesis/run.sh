@@ -41,12 +41,12 @@ common=(--url "$base" --max-examples "$examples" --workers 1 --phases examples,c
         --seed 20261220 --no-color)
 status=0
 "$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
-    --exclude-path-regex '^/v1/primitives/\{id\}/control$' \
     --exclude-method DELETE \
-    --exclude-path-regex '^/v1/(jobs|libraries|libraries/import)$' || status=$?
+    --exclude-path-regex '^/v1/(jobs|libraries|libraries/import|plan|(primitives|plans)/\{id\}/control)$' \
+    || status=$?
 "$venv/bin/schemathesis" --no-color run "$base/v1/openapi.json" "${common[@]}" --checks all \
     --exclude-checks positive_data_acceptance \
-    --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\}|libraries|libraries/import|libraries/\{id\})$' \
+    --include-path-regex '^/v1/(jobs|primitives/\{id\}/control|jobs/\{id\}|jobs/\{id\}/result|primitives/\{id\}|libraries|libraries/import|libraries/\{id\}|plan|plans/\{id\}/control)$' \
     || status=$?
 # Real responses with real data: every operation once, bodies validated against the schemas.
 "$venv/bin/python" "$(dirname "$0")/responses.py" "$base" || status=$?

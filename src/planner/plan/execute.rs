@@ -32,8 +32,9 @@ pub struct ExecutableStep<'a> {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 pub struct PlanControlAnswer {
-    /// The active step (0-based) and its primitive.
-    pub step: usize,
+    /// The active step of the plan (0-based) and its primitive (`step` is the primitive's
+    /// feedback step, as in `/v1/primitives/{id}/control`).
+    pub plan_step: usize,
     pub primitive: String,
     /// The time in the primitive's clock.
     pub local_time: f64,
@@ -105,7 +106,7 @@ pub fn control(
     };
     let control = s.law.answer(&local)?;
     Ok(PlanControlAnswer {
-        step: k,
+        plan_step: k,
         primitive: s.primitive.to_string(),
         local_time: local.t,
         frame_state: local.x.clone().unwrap_or(local.x_step.clone()),
