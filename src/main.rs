@@ -155,11 +155,24 @@ enum Command {
     /// Plan over a library document offline (api/planner.md): search, verify, print the
     /// answer as JSON. Exits non-zero when there is no plan.
     Plan {
-        /// Planning request (JSON), `-` for stdin.
-        request: PathBuf,
+        /// Planning request (JSON), `-` for stdin; or none with `--scenario`.
+        request: Option<PathBuf>,
         /// Library document (from `reachsynth library build`).
         #[arg(long)]
         library: PathBuf,
+        /// A CommonRoad scenario (XML 2020a) instead of a request: its lanelets, obstacles
+        /// and planning problem.
+        #[arg(long, conflicts_with = "request")]
+        scenario: Option<PathBuf>,
+        /// With `--scenario`: the planning problem's id (default: the first).
+        #[arg(long, requires = "scenario")]
+        planning_problem: Option<String>,
+        /// With `--scenario`: the state that is the velocity.
+        #[arg(long, requires = "scenario")]
+        velocity_state: Option<usize>,
+        /// With `--scenario`: the state that is the orientation (default: the vehicle's heading).
+        #[arg(long, requires = "scenario")]
+        orientation_state: Option<usize>,
         /// Write the answer here instead of stdout.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -269,19 +282,60 @@ fn load_planning_library(
         .map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// What `reachsynth plan` plans: a request file or a CommonRoad scenario.
+enum PlanSource {
+    Request(PathBuf),
+    Scenario {
+        path: PathBuf,
+        planning_problem: Option<String>,
+        velocity_state: Option<usize>,
+        orientation_state: Option<usize>,
+    },
+}
+
 /// `reachsynth plan`: the answer on stdout (or `--out`), a summary on stderr.
 fn plan_offline(
-    request: &PathBuf,
+    source: &PlanSource,
     library: &PathBuf,
     out: Option<&PathBuf>,
 ) -> Result<String, String> {
+    use reachsynth::planner::commonroad::{
+        ScenarioPlanRequest, ScenarioSource, request_from_scenario,
+    };
     use reachsynth::planner::plan::{PlanStatus, parse_request, solve};
     let lib = load_planning_library(library)?;
-    let text = read_input(request).map_err(|e| format!("{}: {e}", request.display()))?;
-    let value = reachsynth::input::parse_object(text.as_bytes())
-        .map_err(|e| format!("{}: {e}", request.display()))?;
-    let req = parse_request(serde_json::Value::Object(value))
-        .map_err(|e| format!("{}: {e}", request.display()))?;
+    let (req, request) = match source {
+        PlanSource::Request(request) => {
+            let text = read_input(request).map_err(|e| format!("{}: {e}", request.display()))?;
+            let value = reachsynth::input::parse_object(text.as_bytes())
+                .map_err(|e| format!("{}: {e}", request.display()))?;
+            let req = parse_request(serde_json::Value::Object(value))
+                .map_err(|e| format!("{}: {e}", request.display()))?;
+            (req, request)
+        }
+        PlanSource::Scenario {
+            path,
+            planning_problem,
+            velocity_state,
+            orientation_state,
+        } => {
+            let xml = read_input(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let s = ScenarioPlanRequest {
+                library: None,
+                scenario: ScenarioSource {
+                    xml,
+                    planning_problem: planning_problem.clone(),
+                    velocity_state: *velocity_state,
+                    orientation_state: *orientation_state,
+                },
+                limits: Default::default(),
+                search: Default::default(),
+            };
+            let req = request_from_scenario(&s, &lib)
+                .map_err(|e| format!("{}: {}", path.display(), e.message))?;
+            (req, path)
+        }
+    };
     let answer = solve(&lib, &req).map_err(|e| format!("{}: {e}", request.display()))?;
     let json = serde_json::to_string(&answer).expect("answers serialize");
     let s = &answer.stats;
@@ -515,8 +569,24 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Plan {
             request,
             library,
+            scenario,
+            planning_problem,
+            velocity_state,
+            orientation_state,
             out,
-        } => plan_offline(&request, &library, out.as_ref()),
+        } => {
+            let source = match (request, scenario) {
+                (Some(r), None) => PlanSource::Request(r),
+                (None, Some(path)) => PlanSource::Scenario {
+                    path,
+                    planning_problem,
+                    velocity_state,
+                    orientation_state,
+                },
+                _ => return Err("give a request file or --scenario".into()),
+            };
+            plan_offline(&source, &library, out.as_ref())
+        }
         Command::PlanControl { plan, library } => plan_control(&plan, &library),
         Command::Control { controller } => {
             let doc = load_controller(&controller)?;

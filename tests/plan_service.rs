@@ -136,6 +136,29 @@ fn plans_through_the_service_match_the_offline_planner() {
     );
     assert_eq!(server.get("/v1/plans/p-nope").0, 404);
 
+    // A CommonRoad scenario as a string: the same take-over.
+    let (code, cr) = server.post(
+        "/v1/plan",
+        &json!({"library": library, "scenario": {
+            "xml": include_str!("../examples/automaton/scenarios/takeover.xml"),
+            "velocity_state": 0}}),
+    );
+    assert_eq!(code, 200, "{cr}");
+    assert_eq!(cr["answer"]["status"], "found");
+    assert_eq!(cr["answer"]["verification"]["verified"], true);
+    let (code, e) = server.post(
+        "/v1/plan",
+        &json!({"library": library, "scenario": {"xml": "<commonRoad>", "velocity_state": 0}}),
+    );
+    assert_eq!(
+        (code, e["error"]["field"].as_str()),
+        (422, Some("scenario.xml"))
+    );
+    assert!(
+        e["error"]["message"].as_str().unwrap().contains("line"),
+        "{e}"
+    );
+
     // The library deleted: stored plans stay readable, but are no longer executed.
     assert_eq!(
         server

@@ -5,6 +5,7 @@
 pub mod area;
 pub mod automaton;
 pub mod bench;
+pub mod commonroad;
 pub mod library;
 pub mod obstacles;
 pub mod occupancy;

@@ -14,6 +14,7 @@ use serde_json::Value;
 use super::api::{ApiError, ApiResult, AppState, ErrorBody, internal};
 use super::http::{IdPath, JsonBody};
 use super::store::PlanRecord;
+use crate::planner::commonroad::{ScenarioPlanRequest, request_from_scenario};
 use crate::planner::plan::execute::{PlanControlAnswer, PlanExecutor};
 use crate::planner::plan::{PlanAnswer, PlanFailure, PlanStatus, parse_request, solve};
 use crate::synth::certified::{ControlError, ControlRequest};
@@ -77,11 +78,17 @@ pub(super) fn failure_response(e: PlanFailure) -> ApiError {
     }
 }
 
+/// A request as posted: a planning request, or a CommonRoad scenario.
+enum Incoming {
+    Plain(Box<crate::planner::plan::PlanRequest>),
+    Scenario(ScenarioPlanRequest),
+}
+
 /// `POST /v1/plan`: a planning request over a stored library; the verified plan or the reason
 /// there is none, stored for audit.
 #[utoipa::path(post, path = "/v1/plan", tag = "plans",
     request_body(content = Object, content_type = "application/json",
-        description = "A planning request (api/planner.md) with `library`, the library id"),
+        description = "A planning request (api/planner.md) with `library`, the library id; or `{\"library\", \"scenario\": {\"xml\", \"planning_problem\", \"velocity_state\", \"orientation_state\"}, \"limits\", \"search\"}` with a CommonRoad 2020a scenario"),
     responses(
         (status = 200, description = "Answered (a verified plan, or `no_plan` with the reason); stored", body = PlanView),
         (status = 400, description = "Not a JSON object or duplicate keys", body = ErrorBody),
@@ -91,25 +98,39 @@ pub(super) fn failure_response(e: PlanFailure) -> ApiError {
         (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
         (status = 422, description = "Invalid request (`field` names it)", body = ErrorBody)))]
 pub async fn plan(State(s): State<AppState>, JsonBody(body): JsonBody) -> ApiResult<Response> {
-    let (req, text) = tokio::task::spawn_blocking(move || {
-        let value = Value::Object(crate::input::parse_object(&body)?);
+    let (incoming, text) = tokio::task::spawn_blocking(move || {
+        let object = crate::input::parse_object(&body)?;
+        let scenario = object.contains_key("scenario");
+        let value = Value::Object(object);
         let text = value.to_string();
-        parse_request(value).map(|r| (r, text))
+        let incoming = if scenario {
+            Incoming::Scenario(crate::input::from_value(value, "")?)
+        } else {
+            Incoming::Plain(Box::new(parse_request(value)?))
+        };
+        Ok::<_, crate::input::InputError>((incoming, text))
     })
     .await
     .map_err(|e| internal(format!("plan request: {e}")))??;
-    let library_id = req
-        .library
-        .clone()
-        .ok_or_else(|| ApiError::invalid("library", "the id of the library to plan over"))?;
+    let library_id = match &incoming {
+        Incoming::Plain(r) => r.library.clone(),
+        Incoming::Scenario(r) => r.library.clone(),
+    }
+    .ok_or_else(|| ApiError::invalid("library", "the id of the library to plan over"))?;
     if s.store.library(&library_id).await?.is_none() {
         return Err(ApiError::not_found("library", &library_id));
     }
     let lib = super::queries::planning_library(&s.store, &s.caches, &library_id).await?;
-    let answer = tokio::task::spawn_blocking(move || solve(&lib, &req))
-        .await
-        .map_err(|e| internal(format!("planner: {e}")))?
-        .map_err(failure_response)?;
+    let answer = tokio::task::spawn_blocking(move || {
+        let req = match incoming {
+            Incoming::Plain(r) => *r,
+            Incoming::Scenario(r) => request_from_scenario(&r, &lib).map_err(PlanFailure::Input)?,
+        };
+        solve(&lib, &req)
+    })
+    .await
+    .map_err(|e| internal(format!("planner: {e}")))?
+    .map_err(failure_response)?;
     let json = serde_json::to_string(&answer).map_err(|e| internal(e.to_string()))?;
     let id = super::jobs::new_id("p");
     let record = s
