@@ -28,8 +28,9 @@ fn library(spec: Value) -> Result<(PlanningLibrary, usize, f64), String> {
 }
 
 /// The dense library: the take-over template at speeds 8..16 m/s with straight runs, speed
-/// changes by ±1 and ±2 m/s, lane changes and half lane changes (to the right; mirrors give
-/// the left) and gentle turns.
+/// changes by ±1 and ±2 m/s, lane changes (also with a speed change by ±1 m/s) and half lane
+/// changes (to the right; mirrors give the left) and turns by 0.05, 0.1 and 0.15 rad: 100
+/// members, 200 primitives.
 fn dense_spec() -> Result<Value, String> {
     let mut spec: Value = serde_json::from_str(include_str!(
         "../../../examples/automaton/takeover_library.json"
@@ -52,7 +53,12 @@ fn dense_spec() -> Result<Value, String> {
         }
         list.push(member(v, 0.0, 1.98 * v, -3.5));
         list.push(member(v, 0.0, 1.99 * v, -1.75));
-        for psi in [0.05, 0.1] {
+        for dv in [-1.0, 1.0] {
+            if (8.0..=16.0).contains(&(v + dv)) {
+                list.push(member(v + dv, 0.0, 1.98 * v + dv, -3.5));
+            }
+        }
+        for psi in [0.05, 0.1, 0.15] {
             let r = v / (psi / 2.0);
             let (s, c) = psi.sin_cos();
             list.push(member(v, -psi, r * s, -r * (1.0 - c)));

@@ -155,6 +155,19 @@ impl ObstacleIndex {
     }
 }
 
+/// What a polygon test still has to decide (or, as an answer, what the polygon hit).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Pending {
+    obstacles: bool,
+    area: bool,
+}
+
+impl Pending {
+    fn any(self) -> bool {
+        self.obstacles || self.area
+    }
+}
+
 /// The verdict on a placed primitive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Placed {
@@ -488,7 +501,9 @@ impl Search<'_> {
 
     /// Obstacles and drivable area for a placed primitive, coarse to fine: the hull of its
     /// whole occupancy, then the hulls of its groups, then the polygons of the groups whose
-    /// hull was hit. Only a polygon of the occupancy itself can refuse the primitive.
+    /// hull was hit. Obstacles and area are tracked apart: a level that clears one leaves only
+    /// the other to the finer levels. Only a polygon of the occupancy itself can refuse the
+    /// primitive.
     fn placed(&mut self, primitive: u32, t: &Transform, d: &DVector<f64>, start: f64) -> Placed {
         let lib = self.lib;
         let p = lib.primitive(primitive);
@@ -500,20 +515,25 @@ impl Search<'_> {
         let rot = (cos, sin, shift);
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut verdict = Placed::Free;
-        if self
-            .hit(&hull.polygon, hull.t, rot, start, &mut scratch)
-            .is_some()
-        {
+        let all = Pending {
+            obstacles: !self.problem.obstacles.is_empty(),
+            area: self.problem.search_area.is_some(),
+        };
+        let top = self.hit(&hull.polygon, hull.t, rot, start, all, &mut scratch);
+        if top.any() {
             'groups: for (group, members) in &p.occupancy_groups {
-                if self
-                    .hit(&group.polygon, group.t, rot, start, &mut scratch)
-                    .is_none()
-                {
+                let pending = self.hit(&group.polygon, group.t, rot, start, top, &mut scratch);
+                if !pending.any() {
                     continue;
                 }
                 for o in &p.occupancy[members.clone()] {
-                    if let Some(v) = self.hit(&o.polygon, o.t, rot, start, &mut scratch) {
-                        verdict = v;
+                    let hit = self.hit(&o.polygon, o.t, rot, start, pending, &mut scratch);
+                    if hit.obstacles {
+                        verdict = Placed::Collides;
+                        break 'groups;
+                    }
+                    if hit.area {
+                        verdict = Placed::OutsideArea;
                         break 'groups;
                     }
                 }
@@ -523,35 +543,37 @@ impl Search<'_> {
         verdict
     }
 
-    /// One polygon (in the primitive's frame and clock) moved and tested: `None` when it is
-    /// free of obstacles and inside the drivable area, else what it hits.
+    /// One polygon (in the primitive's frame and clock) moved and tested for what is
+    /// `pending`: what it hits (an obstacle at an overlapping time; leaving the drivable area).
     fn hit(
         &mut self,
         local: &ConvexPolygon,
         t: [f64; 2],
         (cos, sin, shift): (f64, f64, [f64; 2]),
         start: f64,
+        pending: Pending,
         scratch: &mut Vec<u32>,
-    ) -> Option<Placed> {
+    ) -> Pending {
         self.stats.polygon_tests += 1;
         let poly = local.rotated_approx(cos, sin, shift);
         let t = [t[0] + start, t[1] + start];
         let problem = self.problem;
-        self.index.candidates(&poly, t, scratch);
-        if scratch.iter().any(|&i| {
-            let w = &problem.obstacles[i as usize].polygon;
-            times_overlap(t, w.t) && polygons_collide_with(&poly, &w.polygon, SEARCH_COLLISION_TOL)
-        }) {
-            return Some(Placed::Collides);
-        }
-        if problem
-            .search_area
-            .as_ref()
-            .is_some_and(|a| !a.contains(&poly))
-        {
-            return Some(Placed::OutsideArea);
-        }
-        None
+        let obstacles = pending.obstacles && {
+            self.index.candidates(&poly, t, scratch);
+            scratch.iter().any(|&i| {
+                let w = &problem.obstacles[i as usize].polygon;
+                times_overlap(t, w.t)
+                    && polygons_collide_with(&poly, &w.polygon, SEARCH_COLLISION_TOL)
+            })
+        };
+        // After an obstacle hit the area stays pending (not tested here).
+        let area = pending.area
+            && (obstacles
+                || problem
+                    .search_area
+                    .as_ref()
+                    .is_some_and(|a| !a.contains(&poly)));
+        Pending { obstacles, area }
     }
 
     /// The dominance key of a node: its primitive and the cells of its transform (and start
