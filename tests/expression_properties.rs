@@ -71,6 +71,17 @@ proptest! {
         }
         let j = m.jacobian(&z).unwrap();
         let h = m.hessians(&z).unwrap();
+        // Differences at steps of 1e-4 resolve only functions that are nearly linear on that
+        // scale: a point where f, J or H moves by more than a tenth of its size within a step
+        // (sin or cos of exp or of high powers oscillate faster than the step) is not compared.
+        let mut fz = [0.0; 2];
+        m.f_z(&z, &mut fz).unwrap();
+        let size = |v: &mut dyn Iterator<Item = f64>| v.fold(0.0f64, |a, b| a.max(b.abs()));
+        let (fs, js) = (size(&mut fz.iter().copied()), size(&mut j.iter().copied()));
+        let hs = size(&mut h.iter().flat_map(|m| m.iter().copied()));
+        if js * 1e-4 > 0.1 * (1.0 + fs) || hs * 1e-4 > 0.1 * (1.0 + js) {
+            return Ok(());
+        }
         let eval = |z: &[f64]| -> Vec<f64> {
             let mut o = [0.0; 2];
             m.f_z(z, &mut o).unwrap();
@@ -94,9 +105,18 @@ proptest! {
                 // cancel to 0).
                 let magnitude = g(&z).iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 let rounding = 8.0 * f64::EPSILON * magnitude / 5e-5;
-                let (d1, d2) = (d(1e-4), d(5e-5));
+                let (d1, d2, d3) = (d(1e-4), d(5e-5), d(2.5e-5));
                 for e in 0..exact.len() {
-                    if !(d1[e].is_finite() && d2[e].is_finite()) {
+                    if !(d1[e].is_finite() && d2[e].is_finite() && d3[e].is_finite()) {
+                        continue;
+                    }
+                    // Differences resolve only a function that is smooth on the step's scale:
+                    // their errors must shrink as the step halves (by 4 for central
+                    // differences). Where they do not (sin of exp of large arguments
+                    // oscillates faster than the step) two differences can agree by
+                    // aliasing, and the point is not compared.
+                    let floor = 1e-9 * (1.0 + d3[e].abs()) + 4.0 * rounding;
+                    if (d2[e] - d3[e]).abs() > 0.5 * (d1[e] - d2[e]).abs() + floor {
                         continue;
                     }
                     let rich = (4.0 * d2[e] - d1[e]) / 3.0;
