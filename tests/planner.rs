@@ -192,9 +192,15 @@ fn a_corrupted_plan_is_rejected_and_a_buggy_search_never_answers() {
 
 #[test]
 fn dominance_expands_fewer_nodes_for_a_plan_of_the_same_cost() {
+    // The take-over ending between 15 and 17 s, later than it could: many orders of speed
+    // changes and lane changes reach the same poses, and the closed set expands each once.
     let lib = library();
-    let with = solve(&lib, &request(takeover_value())).unwrap();
-    let mut v = takeover_value();
+    let mut late = takeover_value();
+    late["goal"]["time"] = json!([15.0, 17.0]);
+    let with = solve(&lib, &request(late.clone())).unwrap();
+    assert_eq!(with.status, PlanStatus::Found);
+    assert_eq!(with.duration, Some(16.0));
+    let mut v = late;
     v["search"] = json!({"dominance": false});
     let without = solve(&lib, &request(v)).unwrap();
     assert_eq!(without.status, PlanStatus::Found);
@@ -211,6 +217,52 @@ fn dominance_expands_fewer_nodes_for_a_plan_of_the_same_cost() {
         without.stats.expanded
     );
     assert!(with.stats.dominated > 0);
+}
+
+/// The cost-to-go table is admissible: without a closed set (where A* with an admissible
+/// heuristic is optimal) it finds plans exactly as short as the plain distance bound and the
+/// uniform-cost search, on random obstacle fields, and expands no more nodes.
+#[test]
+fn the_cost_to_go_heuristic_keeps_plans_optimal() {
+    let lib = library();
+    let mut rng = SplitMix64::new(57);
+    let (mut found, mut fewer) = (0, 0);
+    for case in 0..10 {
+        let mut v = takeover_value();
+        let obstacles: Vec<Value> = (0..case % 3)
+            .map(|_| {
+                let c = [rng.uniform_in(30.0, 120.0), rng.uniform_in(-1.0, 4.5)];
+                json!({"type": "static", "shape": {"type": "circle", "center": c, "radius": 0.5}})
+            })
+            .collect();
+        v["obstacles"].as_array_mut().unwrap().extend(obstacles);
+        v["limits"] = json!({"max_steps": 8, "time_budget_ms": 60000, "max_nodes": 2000000});
+        let run = |heuristic: &str| {
+            let mut v = v.clone();
+            v["search"] = json!({"dominance": false, "heuristic": heuristic});
+            solve(&lib, &request(v)).unwrap()
+        };
+        let table = run("cost_to_go");
+        let distance = run("distance");
+        assert_eq!(table.status, distance.status, "case {case}");
+        assert_eq!(table.duration, distance.duration, "case {case}");
+        assert!(
+            table.stats.expanded <= distance.stats.expanded,
+            "case {case}"
+        );
+        if table.status == PlanStatus::Found {
+            found += 1;
+            fewer += usize::from(table.stats.expanded < distance.stats.expanded);
+            if case < 2 {
+                let uniform = run("none");
+                assert_eq!(uniform.duration, table.duration, "case {case}");
+            }
+        }
+    }
+    assert!(
+        found >= 5 && fewer >= found / 2,
+        "{found} found, {fewer} with fewer expansions"
+    );
 }
 
 /// Random fields of static and moving obstacles: whatever the search returns passes its

@@ -10,8 +10,8 @@
 //! (traffic signs, intersections, tags, set-based predictions) is ignored. A malformed file
 //! gets an error naming the element and its line.
 //!
-//! Soundness of the conversion: obstacle shapes are moved to their poses in outward-rounded
-//! interval arithmetic ([`ConvexPolygon::moved`]); a goal circle is replaced by an inscribed
+//! Soundness of the conversion: obstacle shapes are moved to their poses by a map that
+//! contains the exact image ([`ConvexPolygon::moved`]); a goal circle is replaced by an inscribed
 //! 32-gon shrunk by `1e-9` relative (a smaller goal is never unsound); a lanelet is split into
 //! the quadrilaterals between consecutive bound points (triangles where a quadrilateral is not
 //! convex), whose union is the lanelet.

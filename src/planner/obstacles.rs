@@ -298,22 +298,52 @@ fn project(p: &ConvexPolygon, n: [f64; 2]) -> (f64, f64) {
         })
 }
 
-/// The edge normals of a polygon (a segment: its normal and its direction; a point: none).
-fn axes(p: &ConvexPolygon) -> Vec<[f64; 2]> {
+/// The edge normals of a polygon, each with a vertex of the edge (a segment: its normal and
+/// its direction; a point: none).
+fn axes(p: &ConvexPolygon) -> impl Iterator<Item = ([f64; 2], [f64; 2])> + '_ {
     let v = p.vertices();
-    match v.len() {
-        0 | 1 => Vec::new(),
-        2 => {
-            let d = [v[1][0] - v[0][0], v[1][1] - v[0][1]];
-            vec![[-d[1], d[0]], d]
-        }
-        n => (0..n)
-            .map(|i| {
-                let (a, b) = (v[i], v[(i + 1) % n]);
-                [b[1] - a[1], a[0] - b[0]]
-            })
-            .collect(),
+    let n = v.len();
+    let segment = (n == 2).then(|| {
+        let d = [v[1][0] - v[0][0], v[1][1] - v[0][1]];
+        [([-d[1], d[0]], v[0]), (d, v[0])]
+    });
+    let edges = (n >= 3)
+        .then_some(0..n)
+        .into_iter()
+        .flatten()
+        .map(move |i| {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            ([b[1] - a[1], a[0] - b[0]], a)
+        });
+    segment.into_iter().flatten().chain(edges)
+}
+
+/// Whether the axis `n` separates `own` (whose edge gave `n`, `on` a vertex of that edge)
+/// from `other` by more than `tol·s·‖n‖`. `on`'s projection lies in `own`'s, so unless it
+/// already clears `other`'s projection by `tol·s·max(|n₀|, |n₁|)` (a lower bound of the
+/// tolerance) the axis cannot separate and `own` is not projected at all: the answer is
+/// that of the full test, computed from the same values.
+fn separates(
+    own: &ConvexPolygon,
+    other: &ConvexPolygon,
+    n: [f64; 2],
+    on: [f64; 2],
+    tol: f64,
+    s: f64,
+) -> bool {
+    let len_lo = n[0].abs().max(n[1].abs());
+    if len_lo == 0.0 {
+        return false;
     }
+    let (olo, ohi) = project(other, n);
+    let e = on[0] * n[0] + on[1] * n[1];
+    let t_lo = tol * s * len_lo;
+    if !(e + t_lo < olo || ohi + t_lo < e) {
+        return false;
+    }
+    let t = tol * s * n[0].hypot(n[1]);
+    let (plo, phi) = project(own, n);
+    phi + t < olo || ohi + t < plo
 }
 
 /// `true` unless a separating axis (an edge normal of either polygon, or for points the
@@ -329,25 +359,25 @@ pub fn polygons_collide_with(a: &ConvexPolygon, b: &ConvexPolygon, tol: f64) -> 
         return false;
     }
     let s = 1.0 + a.max_abs().max(b.max_abs());
-    let mut candidates = axes(a);
-    candidates.extend(axes(b));
-    if candidates.is_empty() {
-        candidates.extend([[1.0, 0.0], [0.0, 1.0]]);
-    }
-    for n in candidates {
-        let len = n[0].hypot(n[1]);
-        if len == 0.0 {
-            continue;
-        }
-        let (alo, ahi) = project(a, n);
-        let (blo, bhi) = project(b, n);
-        let tol = tol * s * len;
-        if ahi + tol < blo || bhi + tol < alo {
-            return false;
+    let mut any = false;
+    for (own, other) in [(a, b), (b, a)] {
+        for (n, on) in axes(own) {
+            any = true;
+            if separates(own, other, n, on, tol, s) {
+                return false;
+            }
         }
     }
-    // Two points or collinear segments with no proper axis: the axes above suffice for
-    // polygons; for two points compare them directly.
+    if !any {
+        // Two points: the coordinate axes.
+        for n in [[1.0, 0.0], [0.0, 1.0]] {
+            let (alo, ahi) = project(a, n);
+            let (blo, bhi) = project(b, n);
+            if ahi + tol * s < blo || bhi + tol * s < alo {
+                return false;
+            }
+        }
+    }
     true
 }
 
@@ -560,5 +590,74 @@ mod tests {
         assert!(hits > 500 && misses > 500, "{hits} {misses}");
         // Collisions reported where geo sees none: only within the tolerance, never here.
         assert_eq!(false_alarms, 0);
+    }
+
+    /// Every axis projected in full (the definition the pruned test must agree with).
+    fn full_separating_axes(a: &ConvexPolygon, b: &ConvexPolygon, tol: f64) -> bool {
+        if a.vertices().is_empty() || b.vertices().is_empty() {
+            return false;
+        }
+        let s = 1.0 + a.max_abs().max(b.max_abs());
+        let mut candidates: Vec<[f64; 2]> = axes(a).chain(axes(b)).map(|(n, _)| n).collect();
+        if candidates.is_empty() {
+            candidates.extend([[1.0, 0.0], [0.0, 1.0]]);
+        }
+        for n in candidates {
+            let len = n[0].hypot(n[1]);
+            if len == 0.0 {
+                continue;
+            }
+            let (alo, ahi) = project(a, n);
+            let (blo, bhi) = project(b, n);
+            let tol = tol * s * len;
+            if ahi + tol < blo || bhi + tol < alo {
+                return false;
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn pruned_axes_give_the_full_tests_answer() {
+        let mut rng = SplitMix64::new(91);
+        let mut agree = [0usize; 2];
+        for k in 0..20_000 {
+            let mut poly = |n: usize, r: f64| {
+                let c = [rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0)];
+                let pts: Vec<[f64; 2]> = (0..n)
+                    .map(|_| {
+                        let t = rng.uniform_in(0.0, std::f64::consts::TAU);
+                        [c[0] + r * t.cos(), c[1] + r * t.sin()]
+                    })
+                    .collect();
+                ConvexPolygon::hull(&pts)
+            };
+            // Points, segments, small and many-sided polygons; near-touching pairs at the
+            // tolerance's scale.
+            let a = poly(1 + k % 40, 1.0);
+            let mut b = poly(1 + (k / 40) % 6, 0.5);
+            if k % 3 == 0 {
+                let gap = [0.0, 1e-13, 1e-12, 3e-12, 1e-9][k % 5];
+                let right = a.vertices().iter().map(|v| v[0]).fold(f64::MIN, f64::max);
+                let left = b.vertices().iter().map(|v| v[0]).fold(f64::MAX, f64::min);
+                let shifted: Vec<[f64; 2]> = b
+                    .vertices()
+                    .iter()
+                    .map(|v| [v[0] - left + right + gap, v[1]])
+                    .collect();
+                b = ConvexPolygon::hull(&shifted);
+            }
+            for tol in [COLLISION_TOL, 1000.0 * COLLISION_TOL] {
+                let full = full_separating_axes(&a, &b, tol);
+                assert_eq!(
+                    polygons_collide_with(&a, &b, tol),
+                    full,
+                    "{a:?} {b:?} {tol}"
+                );
+                assert_eq!(polygons_collide_with(&b, &a, tol), full);
+                agree[full as usize] += 1;
+            }
+        }
+        assert!(agree[0] > 5000 && agree[1] > 5000, "{agree:?}");
     }
 }

@@ -155,8 +155,13 @@ impl ConvexPolygon {
                 let n = v.len();
                 (0..n).all(|i| {
                     let (a, b) = (v[i], v[(i + 1) % n]);
-                    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-                    cross(a, b, p) >= -tol * len
+                    if tol == 0.0 {
+                        // Without a tolerance the edge length does not matter (−0·len = −0).
+                        cross(a, b, p) >= 0.0
+                    } else {
+                        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+                        cross(a, b, p) >= -tol * len
+                    }
                 }) && (n > 2 || {
                     // A segment: also within its extent.
                     let (a, b) = (v[0], v[1]);
@@ -188,20 +193,25 @@ impl ConvexPolygon {
     }
 
     /// A superset of the image under `p ↦ R(φ)·F·p + d` (`F` = reflection of the listed
-    /// axes, before the rotation): every vertex mapped in outward-rounded interval
-    /// arithmetic, the hull of the corners of the resulting boxes.
+    /// axes, before the rotation), with `cos φ` and `sin φ` enclosed in outward-rounded
+    /// interval arithmetic ([`ConvexPolygon::moved_by`]).
     pub fn moved(&self, phi: f64, shift: [f64; 2], flip: [bool; 2]) -> ConvexPolygon {
         let (c, s) = (Interval::point(phi).cos(), Interval::point(phi).sin());
         self.moved_by(c, s, shift, flip)
     }
 
     /// [`ConvexPolygon::moved`] with enclosures `c ∋ cos φ`, `s ∋ sin φ` computed once for
-    /// many polygons. Linear in the vertices: the midpoints `mᵢ` of the vertices' image boxes
-    /// (radius ≤ `r` per axis) keep the polygon's order; scaling them about their centroid `g`
-    /// by `1 + ε` with `ε·h ≥ ρ` (`h` the least distance from `g` to an edge line, `ρ` bounding
-    /// `√2·r` plus the rounding of the scaling) moves every edge out by at least `ρ`, so the
-    /// result contains `conv{mᵢ} ⊕ B(ρ)` and with it the exact image. Degenerate polygons
-    /// (`h = 0`) take the hull of the boxes' corners.
+    /// many polygons. Linear in the vertices: each vertex `p` is mapped in plain f64 with the
+    /// enclosures' midpoints, `m = fl(R̂·F·p + d)`, which lies within
+    /// `e = w·(|p₀| + |p₁|) + 2ε_mach·(|p₀| + |p₁| + |d|_∞)` per axis of the exact image
+    /// (`w` the larger width of `c` and `s`; the rounding of two products and two sums is
+    /// below `γ₃ < 2ε_mach` of the magnitudes, `|ĉ|, |ŝ| ≤ 1`). The points `mᵢ` keep the
+    /// polygon's order; scaling them about their centroid `g` by `1 + ε` with `ε·h ≥ ρ` (`h`
+    /// the least distance from `g` to an edge line, `ρ = 2·max e` bounding `√2·e` plus 16
+    /// ulps of the scale for the rounding of the centroid, the distances and the scaling)
+    /// moves every edge out by at least `ρ`, so the result contains `conv{mᵢ} ⊕ B(ρ)` and
+    /// with it the exact image. Degenerate polygons (`h = 0`) take the hull of the corners
+    /// of the vertices' image boxes in outward-rounded interval arithmetic.
     pub fn moved_by(
         &self,
         c: Interval,
@@ -210,39 +220,28 @@ impl ConvexPolygon {
         flip: [bool; 2],
     ) -> ConvexPolygon {
         let n = self.vertices.len();
-        let mut boxes = Vec::with_capacity(n);
-        for v in &self.vertices {
-            let x = Interval::point(if flip[0] { -v[0] } else { v[0] });
-            let y = Interval::point(if flip[1] { -v[1] } else { v[1] });
-            let px = c * x - s * y + Interval::point(shift[0]);
-            let py = s * x + c * y + Interval::point(shift[1]);
-            boxes.push((px, py));
-        }
-        let corners = |boxes: &[(Interval, Interval)]| {
-            let mut pts = Vec::with_capacity(4 * boxes.len());
-            for &(px, py) in boxes {
-                push_corners(&mut pts, px, py);
-            }
-            ConvexPolygon::hull(&pts)
-        };
         if n < 3 {
-            return corners(&boxes);
+            return self.moved_by_boxes(c, s, shift, flip);
         }
-        let mids: Vec<[f64; 2]> = boxes
-            .iter()
-            .map(|(x, y)| [0.5 * (x.lo() + x.hi()), 0.5 * (y.lo() + y.hi())])
-            .collect();
-        let r = boxes
-            .iter()
-            .map(|(x, y)| (x.hi() - x.lo()).max(y.hi() - y.lo()))
-            .fold(0.0, f64::max);
-        let g = mids.iter().fold([0.0, 0.0], |g, m| {
-            [g[0] + m[0] / n as f64, g[1] + m[1] / n as f64]
-        });
+        let (cm, sm) = (0.5 * (c.lo() + c.hi()), 0.5 * (s.lo() + s.hi()));
+        let w = (c.hi() - c.lo()).max(s.hi() - s.lo());
+        let d_abs = shift[0].abs().max(shift[1].abs());
+        let mut e: f64 = 0.0;
+        let mut mids = Vec::with_capacity(n);
+        let mut g = [0.0, 0.0];
+        for v in &self.vertices {
+            let x = if flip[0] { -v[0] } else { v[0] };
+            let y = if flip[1] { -v[1] } else { v[1] };
+            let m = [cm * x - sm * y + shift[0], sm * x + cm * y + shift[1]];
+            let size = x.abs() + y.abs();
+            e = e.max(w * size + 2.0 * f64::EPSILON * (size + d_abs));
+            g = [g[0] + m[0] / n as f64, g[1] + m[1] / n as f64];
+            mids.push(m);
+        }
         let mut h = f64::INFINITY;
         for i in 0..n {
             let (a, b) = (mids[i], mids[(i + 1) % n]);
-            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let len = ((b[0] - a[0]) * (b[0] - a[0]) + (b[1] - a[1]) * (b[1] - a[1])).sqrt();
             let d = cross(a, b, g) / len;
             // A reflex turn (rounding) or a zero-length edge: not decided here.
             if !(d.is_finite()) || d <= 0.0 {
@@ -255,11 +254,10 @@ impl ConvexPolygon {
             .iter()
             .map(|m| m[0].abs().max(m[1].abs()))
             .fold(g[0].abs().max(g[1].abs()), f64::max);
-        // √2·r plus 16 ulps of the scale for the centroid, distances and the scaling.
-        let rho = 2.0 * r + 16.0 * f64::EPSILON * (1.0 + scale);
+        let rho = 2.0 * e * (1.0 + 4.0 * f64::EPSILON) + 16.0 * f64::EPSILON * (1.0 + scale);
         let eps = 2.0 * rho / h;
         if !(h > 0.0 && eps.is_finite() && eps < 1.0) {
-            return corners(&boxes);
+            return self.moved_by_boxes(c, s, shift, flip);
         }
         ConvexPolygon {
             vertices: mids
@@ -272,6 +270,26 @@ impl ConvexPolygon {
                 })
                 .collect(),
         }
+    }
+
+    /// The hull of the corners of the vertices' image boxes in outward-rounded interval
+    /// arithmetic (a superset of the exact image; sorting makes it `n log n`).
+    fn moved_by_boxes(
+        &self,
+        c: Interval,
+        s: Interval,
+        shift: [f64; 2],
+        flip: [bool; 2],
+    ) -> ConvexPolygon {
+        let mut pts = Vec::with_capacity(4 * self.vertices.len());
+        for v in &self.vertices {
+            let x = Interval::point(if flip[0] { -v[0] } else { v[0] });
+            let y = Interval::point(if flip[1] { -v[1] } else { v[1] });
+            let px = c * x - s * y + Interval::point(shift[0]);
+            let py = s * x + c * y + Interval::point(shift[1]);
+            push_corners(&mut pts, px, py);
+        }
+        ConvexPolygon::hull(&pts)
     }
 }
 
@@ -307,6 +325,75 @@ pub(crate) fn push_corners(pts: &mut Vec<[f64; 2]>, x: Interval, y: Interval) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::SplitMix64;
+
+    /// `moved_by` contains the image of every vertex under every rotation `(C, S)` of the
+    /// enclosures (their corners and midpoints, mapped in f64 — far below the margins when
+    /// the enclosures are wide, a few ulps inside them when they are points), for polygons
+    /// of 3 to 80 vertices far from the origin, flips and shifts; and it is tight: within
+    /// the images' bounding box grown by the enclosures' effect and 1e-9 of the scale.
+    #[test]
+    fn moved_polygons_contain_every_image_and_stay_tight() {
+        let mut rng = SplitMix64::new(404);
+        for k in 0..3000 {
+            let n = 3 + k % 78;
+            let center = [rng.uniform_in(-1e3, 1e3), rng.uniform_in(-1e3, 1e3)];
+            let r = rng.uniform_in(0.05, 5.0);
+            let pts: Vec<[f64; 2]> = (0..n)
+                .map(|i| {
+                    let t =
+                        std::f64::consts::TAU * (i as f64 + rng.uniform_in(0.0, 0.5)) / n as f64;
+                    [center[0] + r * t.cos(), center[1] + r * t.sin()]
+                })
+                .collect();
+            let poly = ConvexPolygon::hull(&pts);
+            let phi = rng.uniform_in(-4.0, 4.0);
+            let w = [0.0, 1e-12, 1e-6][k % 3];
+            let (c, s) = if w == 0.0 {
+                (Interval::point(phi).cos(), Interval::point(phi).sin())
+            } else {
+                (
+                    Interval::new(phi.cos() - w, phi.cos() + 0.5 * w).unwrap(),
+                    Interval::new(phi.sin() - 0.5 * w, phi.sin() + w).unwrap(),
+                )
+            };
+            let shift = [rng.uniform_in(-1e3, 1e3), rng.uniform_in(-1e3, 1e3)];
+            let flip = [k % 5 == 0, k % 7 == 0];
+            let moved = poly.moved_by(c, s, shift, flip);
+            let mut images = Vec::new();
+            for v in poly.vertices() {
+                let x = if flip[0] { -v[0] } else { v[0] };
+                let y = if flip[1] { -v[1] } else { v[1] };
+                for cc in [c.lo(), c.hi(), 0.5 * (c.lo() + c.hi())] {
+                    for ss in [s.lo(), s.hi(), 0.5 * (s.lo() + s.hi())] {
+                        let p = [cc * x - ss * y + shift[0], ss * x + cc * y + shift[1]];
+                        assert!(moved.contains(p, 0.0), "case {k}: {p:?} outside");
+                        images.push(p);
+                    }
+                }
+            }
+            let (lo, hi) = images.iter().fold(
+                ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+                |(lo, hi), p| {
+                    (
+                        [lo[0].min(p[0]), lo[1].min(p[1])],
+                        [hi[0].max(p[0]), hi[1].max(p[1])],
+                    )
+                },
+            );
+            let slack =
+                1e-9 * (1.0 + moved.max_abs()) + 20.0 * w * (r + center[0].abs() + center[1].abs());
+            for v in moved.vertices() {
+                assert!(
+                    v[0] >= lo[0] - slack
+                        && v[0] <= hi[0] + slack
+                        && v[1] >= lo[1] - slack
+                        && v[1] <= hi[1] + slack,
+                    "case {k}: {v:?} far outside the images"
+                );
+            }
+        }
+    }
 
     #[test]
     fn bodies_must_be_convex_polygons() {

@@ -113,6 +113,8 @@ struct Row {
     name: String,
     p50: f64,
     p99: f64,
+    search: f64,
+    check: f64,
     expanded: usize,
     generated: usize,
     steps: usize,
@@ -126,19 +128,32 @@ fn measure(
     runs: usize,
 ) -> Result<Row, String> {
     let mut times = Vec::with_capacity(runs);
+    let mut search = Vec::with_capacity(runs);
+    let mut check = Vec::with_capacity(runs);
     let mut last = None;
     for _ in 0..runs {
         let t = Instant::now();
         let answer = solve(lib, req).map_err(|e| format!("{name}: {e}"))?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        search.push(answer.stats.seconds * 1e3);
+        check.push(
+            answer
+                .verification
+                .as_ref()
+                .map_or(0.0, |v| v.seconds * 1e3),
+        );
         last = Some(answer);
     }
-    times.sort_by(f64::total_cmp);
+    for v in [&mut times, &mut search, &mut check] {
+        v.sort_by(f64::total_cmp);
+    }
     let a = last.ok_or("no run")?;
     Ok(Row {
         name: name.into(),
         p50: percentile(&times, 0.5),
         p99: percentile(&times, 0.99),
+        search: percentile(&search, 0.5),
+        check: percentile(&check, 0.5),
         expanded: a.stats.expanded,
         generated: a.stats.generated,
         steps: if a.status == PlanStatus::Found {
@@ -161,8 +176,8 @@ pub fn run() -> Result<String, String> {
     let mut out = format!(
         "libraries: take-over {} primitives, {takeover_edges} edges (built in {takeover_build:.1} s); \
          dense {} primitives, {dense_edges} edges (built in {dense_build:.1} s)\n\n\
-         | case | closed set | p50 ms | p99 ms | expanded | generated | steps | plan s |\n\
-         |---|---|---|---|---|---|---|---|\n",
+         | case | closed set | p50 ms | p99 ms | search p50 ms | check p50 ms | expanded | generated | steps | plan s |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
         takeover.primitives.len(),
         dense.primitives.len(),
     );
@@ -183,11 +198,13 @@ pub fn run() -> Result<String, String> {
             let runs = if dominance { runs } else { runs.min(5) };
             let r = measure(name, lib, &req, runs)?;
             out.push_str(&format!(
-                "| {} | {} | {:.1} | {:.1} | {} | {} | {} | {:.1} |\n",
+                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.1} |\n",
                 r.name,
                 if dominance { "dominance" } else { "none" },
                 r.p50,
                 r.p99,
+                r.search,
+                r.check,
                 r.expanded,
                 r.generated,
                 r.steps,

@@ -1,5 +1,7 @@
 //! The plan checker: proves a plan from its placements alone, separately from the search (no
-//! stored edge, no index, no shortcut through occupancy hulls). A plan is valid when
+//! stored edge, no search structure, no shortcut through occupancy hulls; obstacle polygons
+//! are found through a bounding-box R-tree it builds itself, which yields exactly the pairs
+//! whose boxes are within the collision tolerance). A plan is valid when
 //! 1. every step names a primitive of the library and a transform of its invariance, and the
 //!    steps follow each other in time (`start_{k+1} = start_k + T_k`);
 //! 2. the start lies in the first moved initial set (a point: the exact membership LP; a set:
@@ -13,6 +15,8 @@
 //!    the plan ends in the goal's time window.
 
 use nalgebra::DVector;
+use rstar::primitives::{GeomWithData, Rectangle};
+use rstar::{AABB, RTree};
 use serde::{Deserialize, Serialize};
 
 use super::{PlanProblem, PlanningLibrary, StartSet, StepPlacement, moved, world_occupancy};
@@ -115,6 +119,18 @@ pub fn check_plan_occupancy(
         obstacle_tests: 0,
         seconds: 0.0,
     };
+    let index = RTree::bulk_load(
+        problem
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let (lo, hi) = bounding_box(&w.polygon.polygon);
+                GeomWithData::new(Rectangle::from_corners(lo, hi), i)
+            })
+            .collect(),
+    );
+    let mut candidates: Vec<usize> = Vec::new();
     let mut occupancies = Vec::with_capacity(steps.len());
     let mut previous_final = None;
     let mut expected_start = problem.start_time;
@@ -178,24 +194,28 @@ pub fn check_plan_occupancy(
         for o in &world {
             report.occupancy_polygons += 1;
             let (lo, hi) = bounding_box(&o.polygon);
-            for w in &problem.obstacles {
+            // Boxes apart by more than the collision tolerance cannot collide.
+            let gap = 1e-9
+                * (1.0
+                    + lo[0]
+                        .abs()
+                        .max(hi[0].abs())
+                        .max(lo[1].abs())
+                        .max(hi[1].abs()));
+            candidates.clear();
+            candidates.extend(
+                index
+                    .locate_in_envelope_intersecting(AABB::from_corners(
+                        [lo[0] - gap, lo[1] - gap],
+                        [hi[0] + gap, hi[1] + gap],
+                    ))
+                    .map(|e| e.data),
+            );
+            // In the obstacles' order, so that the defect names the first one hit.
+            candidates.sort_unstable();
+            for &i in &candidates {
+                let w = &problem.obstacles[i];
                 if !times_overlap(o.t, w.polygon.t) {
-                    continue;
-                }
-                let (wlo, whi) = bounding_box(&w.polygon.polygon);
-                // Boxes apart by more than the collision tolerance cannot collide.
-                let gap = 1e-9
-                    * (1.0
-                        + lo[0]
-                            .abs()
-                            .max(hi[0].abs())
-                            .max(lo[1].abs())
-                            .max(hi[1].abs()));
-                if wlo[0] > hi[0] + gap
-                    || whi[0] < lo[0] - gap
-                    || wlo[1] > hi[1] + gap
-                    || whi[1] < lo[1] - gap
-                {
                     continue;
                 }
                 report.obstacle_tests += 1;

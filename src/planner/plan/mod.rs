@@ -14,14 +14,17 @@
 pub mod bench;
 pub mod check;
 pub mod execute;
+pub mod heuristic;
 pub mod search;
 
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use self::heuristic::CostToGo;
 use super::area::DrivableArea;
 use super::automaton::Edge;
 use super::library::LibraryDocument;
@@ -126,6 +129,23 @@ pub struct SearchSettings {
     pub heading_resolution: f64,
     /// Cell size of the start time (seconds).
     pub time_resolution: f64,
+    /// The lower bound of the remaining duration that orders the search.
+    pub heuristic: HeuristicKind,
+}
+
+/// Which admissible heuristic orders the search (api/planner.md); each is a lower bound of
+/// the remaining duration, combined with the wait for the goal's time window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum HeuristicKind {
+    /// The library's cost-to-go table over the graph, obstacles ignored ([`heuristic`]).
+    #[default]
+    CostToGo,
+    /// The distance to the goal over the library's largest speed.
+    Distance,
+    /// Only the wait for the goal window (a uniform-cost search otherwise).
+    None,
 }
 
 impl Default for SearchSettings {
@@ -135,6 +155,7 @@ impl Default for SearchSettings {
             position_resolution: 0.5,
             heading_resolution: 0.05,
             time_resolution: 0.25,
+            heuristic: HeuristicKind::CostToGo,
         }
     }
 }
@@ -240,7 +261,16 @@ pub struct PlanningLibrary {
     pub dim: usize,
     pub primitives: Vec<PlannerPrimitive>,
     by_id: HashMap<String, u32>,
+    /// Cost-to-go tables by the goal coordinates they measure (at most
+    /// [`COST_TO_GO_TABLES`], the first one made for the rotated position pair).
+    cost_to_go: Arc<Mutex<Vec<CostToGoEntry>>>,
 }
+
+/// A cost-to-go table and the sorted state coordinates it measures.
+type CostToGoEntry = (Vec<usize>, Arc<CostToGo>);
+
+/// Most cost-to-go tables kept per library (one per choice of goal coordinates).
+pub const COST_TO_GO_TABLES: usize = 8;
 
 fn zonotope_of(id: &str, what: &str, s: &Set) -> Result<Zonotope, LibraryError> {
     match s {
@@ -365,14 +395,40 @@ impl PlanningLibrary {
                 ));
             }
         }
-        Ok(PlanningLibrary {
+        let lib = PlanningLibrary {
             name: name.to_string(),
             invariance,
             vehicle,
             dim,
             primitives,
             by_id,
-        })
+            cost_to_go: Arc::default(),
+        };
+        // Goals over positions are the common case: their table is made with the library.
+        if let Some(r) = &lib.invariance.rotation {
+            let mut pair = r.position.to_vec();
+            pair.sort_unstable();
+            lib.cost_to_go(&pair);
+        }
+        Ok(lib)
+    }
+
+    /// The cost-to-go table over the sorted state coordinates `coords` ([`heuristic`]),
+    /// made on first use and kept (the oldest dropped beyond [`COST_TO_GO_TABLES`]).
+    pub fn cost_to_go(&self, coords: &[usize]) -> Arc<CostToGo> {
+        let mut tables = self
+            .cost_to_go
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((_, t)) = tables.iter().find(|(c, _)| c == coords) {
+            return t.clone();
+        }
+        let table = Arc::new(CostToGo::new(self, coords));
+        if tables.len() >= COST_TO_GO_TABLES {
+            tables.remove(1);
+        }
+        tables.push((coords.to_vec(), table.clone()));
+        table
     }
 
     pub fn index_of(&self, id: &str) -> Option<u32> {

@@ -4,19 +4,23 @@
 //! primitive's successors in the stored graph, each placed so that its initial centre lies on
 //! the node's moved final centre in every coordinate the invariance moves (the alignment the
 //! graph's edge test used, so the moved final set lies in the successor's moved initial set).
-//! A successor is kept only if its occupancy is free of every obstacle at overlapping times
-//! and inside the drivable area.
+//! A node is kept only if its occupancy is free of every obstacle at overlapping times and
+//! inside the drivable area — tested lazily, when the node is taken from the open list to be
+//! expanded (most generated nodes never are), and at once for nodes that reach the goal.
 //!
 //! Polygons are moved in plain f64 and tested with stricter margins than the checker's
 //! ([`SEARCH_COLLISION_TOL`], the drivable area grown by half), so a plan the search accepts
 //! passes the checker.
 //!
-//! * **Cost** `g`: the plan's duration. **Heuristic** `h = max(dist/v_max, t_lo − t)`: the
-//!   Euclidean distance from the node's final centre to the goal's box over the goal
-//!   coordinates the invariance moves, over the library's largest speed `v_max` (the largest
-//!   `‖c_f − c_0‖/T` of a primitive over those coordinates — a placed primitive moves the final
-//!   centre by exactly that much), and the time still to wait for the goal window. Both are
-//!   lower bounds of the remaining duration, so `h` is admissible.
+//! * **Cost** `g`: the plan's duration. **Heuristic** `h = max(h_space, t_lo − t)`, both lower
+//!   bounds of the remaining duration, so `h` is admissible: `t_lo − t` the time still to
+//!   wait for the goal window, and `h_space` by [`HeuristicKind`]: the library's cost-to-go
+//!   table at the Euclidean distance from the node's final centre to the goal's box over the
+//!   goal coordinates the invariance moves ([`super::heuristic`]; the default), that distance
+//!   over the library's largest speed `v_max` (the largest `‖c_f − c_0‖/T` of a primitive over
+//!   those coordinates — a placed primitive moves the final centre by exactly that much), or
+//!   0. A node the table marks as a dead end (no path of the graph covers the distance) is
+//!   pruned.
 //! * **Dominance** (optional): a node is skipped when a node of the same primitive in the same
 //!   cell of the discretized transform (and start time, when obstacles move or the goal has a
 //!   time window) was expanded at no larger cost.
@@ -34,7 +38,10 @@ use rstar::primitives::{GeomWithData, Rectangle};
 use rstar::{AABB, RTree};
 use serde::{Deserialize, Serialize};
 
-use super::{PlanProblem, PlanningLibrary, StepPlacement, Transform, moved, start_fits};
+use super::heuristic::CostToGo;
+use super::{
+    HeuristicKind, PlanProblem, PlanningLibrary, StepPlacement, Transform, moved, start_fits,
+};
 use crate::planner::area::bounding_box;
 use crate::planner::obstacles::{COLLISION_TOL, polygons_collide_with, times_overlap};
 use crate::planner::polygon::ConvexPolygon;
@@ -81,11 +88,13 @@ pub struct SearchStats {
     pub generated: usize,
     /// Nodes skipped by the dominance closed set.
     pub dominated: usize,
-    /// Placed primitives refused for a collision with an obstacle.
+    /// Placed primitives refused for a collision with an obstacle (tested when expanded, or
+    /// when generated for nodes that reach the goal).
     pub collisions: usize,
     /// Placed primitives refused for leaving the drivable area.
     pub outside_area: usize,
-    /// Nodes that could not reach the goal within `max_steps` or the goal window.
+    /// Nodes that could not reach the goal within `max_steps` or the goal window, or that
+    /// the cost-to-go table marks as dead ends.
     pub pruned: usize,
     /// Moved polygons tested against obstacles and the drivable area (coarse and fine).
     pub polygon_tests: usize,
@@ -182,6 +191,8 @@ struct Node {
     depth: u32,
     start: f64,
     transform: Transform,
+    /// The plane part of the transform: rotation angle and shift of occupancy polygons.
+    plane: (f64, [f64; 2]),
     /// The moved final centre.
     final_center: DVector<f64>,
 }
@@ -221,7 +232,7 @@ struct Search<'a> {
     index: ObstacleIndex,
     /// Goal coordinates the invariance moves (positions in `goal.states`, state index).
     moved_goal: Vec<(usize, usize)>,
-    v_max: f64,
+    cost_to_go: std::sync::Arc<CostToGo>,
     time_keyed: bool,
     nodes: Vec<Node>,
     open: BinaryHeap<Open>,
@@ -247,31 +258,24 @@ pub fn search(lib: &PlanningLibrary, problem: &PlanProblem) -> Result<SearchOutc
         .filter(|(_, k)| inv.translation.contains(k) || pair.contains(k))
         .map(|(j, &k)| (j, k))
         .collect();
-    // v_max over the moved goal coordinates (the whole rotated pair when one of it is there).
-    let rotated = moved_goal.iter().any(|(_, k)| pair.contains(k));
-    let v_max = lib
-        .primitives
+    // The norm of the heuristic: the moved goal coordinates, the whole rotated pair when one
+    // of it is there.
+    let mut coords: Vec<usize> = moved_goal
         .iter()
-        .map(|p| {
-            let delta = p.final_set.center() - p.initial.center();
-            let mut sq: f64 = moved_goal
-                .iter()
-                .filter(|(_, k)| !pair.contains(k))
-                .map(|&(_, k)| delta[k] * delta[k])
-                .sum();
-            if rotated {
-                sq += pair.iter().map(|&k| delta[k] * delta[k]).sum::<f64>();
-            }
-            // Rounded up: the heuristic stays a lower bound.
-            sq.sqrt() * (1.0 + 1e-12) / p.duration
-        })
-        .fold(0.0, f64::max);
+        .filter(|(_, k)| !pair.contains(k))
+        .map(|&(_, k)| k)
+        .collect();
+    if moved_goal.iter().any(|(_, k)| pair.contains(k)) {
+        coords.extend(&pair);
+    }
+    coords.sort_unstable();
+    let cost_to_go = lib.cost_to_go(&coords);
     let mut s = Search {
         lib,
         problem,
         index: ObstacleIndex::new(problem),
         moved_goal,
-        v_max,
+        cost_to_go,
         time_keyed: problem.dynamic || problem.goal.time.is_some(),
         nodes: Vec::new(),
         open: BinaryHeap::new(),
@@ -309,17 +313,25 @@ impl Search<'_> {
             if self.stats.expanded.is_multiple_of(32) && clock.elapsed() > budget {
                 return Ok(StopReason::TimeBudgetSpent);
             }
-            if self.problem.search.dominance {
+            let key = if self.problem.search.dominance {
                 let key = self.key(top.node);
-                match self.closed.get(&key) {
-                    Some(&g) if g <= top.g + 1e-12 * (1.0 + top.g.abs()) => {
-                        self.stats.dominated += 1;
-                        continue;
-                    }
-                    _ => {
-                        self.closed.insert(key, top.g);
-                    }
+                if let Some(&g) = self.closed.get(&key)
+                    && g <= top.g + 1e-12 * (1.0 + top.g.abs())
+                {
+                    self.stats.dominated += 1;
+                    continue;
                 }
+                Some(key)
+            } else {
+                None
+            };
+            // Obstacles and the drivable area are tested when a node is expanded, not when
+            // it is generated: most generated nodes are never expanded.
+            if !self.free(top.node) {
+                continue;
+            }
+            if let Some(key) = key {
+                self.closed.insert(key, top.g);
             }
             self.stats.expanded += 1;
             if !self.expand(top.node)? {
@@ -402,28 +414,14 @@ impl Search<'_> {
             return Ok(false);
         }
         self.stats.generated += 1;
-        match self.placed(primitive, &transform, d, start) {
-            Placed::Free => {}
-            Placed::Collides => {
-                self.stats.collisions += 1;
-                return Ok(true);
-            }
-            Placed::OutsideArea => {
-                self.stats.outside_area += 1;
-                return Ok(true);
-            }
-        }
         let p = self.lib.primitive(primitive);
         let end = start + p.duration;
         let g = end - self.problem.start_time;
         let final_center = m * p.final_set.center() + d;
-        let h = self.heuristic(&final_center, end);
-        if let Some([_, t_hi]) = self.problem.goal.time
-            && end + h > t_hi + 1e-9 * (1.0 + t_hi.abs())
-        {
-            self.stats.pruned += 1;
-            return Ok(true);
-        }
+        let plane = match &self.lib.vehicle {
+            Some(vehicle) => transform.plane(&self.lib.invariance, vehicle, d),
+            None => (0.0, [0.0, 0.0]),
+        };
         let index = self.nodes.len() as u32;
         let reached = self.reaches_goal(primitive, m, d, &final_center, end)?;
         self.nodes.push(Node {
@@ -432,13 +430,25 @@ impl Search<'_> {
             depth,
             start,
             transform,
+            plane,
             final_center,
         });
         if reached {
-            if self.best.is_none_or(|(_, b)| g < b) {
+            // Plans are rare: tested at once, so that they bound the search.
+            if self.free(index) && self.best.is_none_or(|(_, b)| g < b) {
                 self.best = Some((index, g));
                 self.stats.plans_found += 1;
             }
+            return Ok(true);
+        }
+        let h = self.heuristic(index, end);
+        let beyond_window = self
+            .problem
+            .goal
+            .time
+            .is_some_and(|[_, t_hi]| end + h > t_hi + 1e-9 * (1.0 + t_hi.abs()));
+        if h == f64::INFINITY || beyond_window {
+            self.stats.pruned += 1;
             return Ok(true);
         }
         self.open.push(Open {
@@ -449,22 +459,42 @@ impl Search<'_> {
         Ok(true)
     }
 
-    fn heuristic(&self, c: &DVector<f64>, end: f64) -> f64 {
+    /// Whether node `k`'s placed primitive is free of obstacles and inside the drivable area
+    /// (counted in the stats when not).
+    fn free(&mut self, k: u32) -> bool {
+        match self.placed(k) {
+            Placed::Free => true,
+            Placed::Collides => {
+                self.stats.collisions += 1;
+                false
+            }
+            Placed::OutsideArea => {
+                self.stats.outside_area += 1;
+                false
+            }
+        }
+    }
+
+    /// The admissible heuristic of a node that is not a goal: the cost-to-go table at the
+    /// distance of its final centre to the goal's box, and the wait for the goal window.
+    fn heuristic(&self, k: u32, end: f64) -> f64 {
+        let n = &self.nodes[k as usize];
         let hull = &self.problem.goal.hull;
-        let space = if self.v_max > 0.0 {
-            let sq: f64 = self
-                .moved_goal
-                .iter()
-                .map(|&(j, k)| {
-                    let e = (hull.lower()[j] - c[k])
-                        .max(c[k] - hull.upper()[j])
-                        .max(0.0);
-                    e * e
-                })
-                .sum();
-            sq.sqrt() / self.v_max
-        } else {
-            0.0
+        let sq: f64 = self
+            .moved_goal
+            .iter()
+            .map(|&(j, i)| {
+                let c = n.final_center[i];
+                let e = (hull.lower()[j] - c).max(c - hull.upper()[j]).max(0.0);
+                e * e
+            })
+            .sum();
+        let space = match self.problem.search.heuristic {
+            HeuristicKind::CostToGo => self.cost_to_go.after(n.primitive, sq.sqrt()),
+            HeuristicKind::Distance if self.cost_to_go.v_max() > 0.0 => {
+                sq.sqrt() / self.cost_to_go.v_max()
+            }
+            HeuristicKind::Distance | HeuristicKind::None => 0.0,
         };
         let wait = self
             .problem
@@ -504,13 +534,14 @@ impl Search<'_> {
     /// hull was hit. Obstacles and area are tracked apart: a level that clears one leaves only
     /// the other to the finer levels. Only a polygon of the occupancy itself can refuse the
     /// primitive.
-    fn placed(&mut self, primitive: u32, t: &Transform, d: &DVector<f64>, start: f64) -> Placed {
+    fn placed(&mut self, k: u32) -> Placed {
         let lib = self.lib;
-        let p = lib.primitive(primitive);
-        let (Some(vehicle), Some(hull)) = (&lib.vehicle, &p.occupancy_hull) else {
+        let n = &self.nodes[k as usize];
+        let (start, (phi, shift)) = (n.start, n.plane);
+        let p = lib.primitive(n.primitive);
+        let Some(hull) = &p.occupancy_hull else {
             return Placed::Free;
         };
-        let (phi, shift) = t.plane(&lib.invariance, vehicle, d);
         let (sin, cos) = phi.sin_cos();
         let rot = (cos, sin, shift);
         let mut scratch = std::mem::take(&mut self.scratch);
