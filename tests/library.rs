@@ -4,9 +4,10 @@
 //! graph and the exhaustive containment scan.
 
 use nalgebra::DVector;
-use reachsynth::dynamics::{
-    IntegratorSettings, Model, PiecewiseConstant, random_piecewise_constant, simulate,
-};
+#[path = "support/closed_loop.rs"]
+mod closed_loop;
+use closed_loop::feedback_step;
+use reachsynth::dynamics::Model;
 use reachsynth::planner::library::{LibraryDocument, build_library, check_library};
 use reachsynth::planner::{Automaton, ConvexPolygon, Edge};
 use reachsynth::rng::SplitMix64;
@@ -149,37 +150,15 @@ fn simulated_bodies_lie_in_occupancy(
         for i in 0..c.steps {
             let t0 = i as f64 * c.step_duration;
             let t1 = t0 + c.step_duration;
-            let values: Vec<Vec<f64>> = (0..c.substeps)
-                .map(|j| {
-                    doc.feedforward(t0 + (j as f64 + 0.5) * c.substep_duration, &x)
-                        .unwrap()
-                })
-                .collect();
-            let signal = PiecewiseConstant {
-                times: (0..c.substeps)
-                    .map(|j| t0 + j as f64 * c.substep_duration)
-                    .collect(),
-                values,
-            };
-            let w = random_piecewise_constant(
-                doc.problem.disturbance_set.as_ref().unwrap(),
-                t0,
-                t1,
-                3,
-                0.7,
-                rng,
-            )
-            .unwrap();
-            let tr = simulate(
+            let tr = feedback_step(
                 &model,
+                c,
+                doc.problem.disturbance_set.as_ref().unwrap(),
                 &x,
-                &signal,
-                &w,
                 t0,
-                t1,
-                &IntegratorSettings::default(),
-            )
-            .unwrap();
+                |t| doc.feedforward(t, &x).unwrap(),
+                rng,
+            );
             for k in 0..=40 {
                 let t = t0 + (t1 - t0) * k as f64 / 40.0;
                 let xt = tr.at(t);

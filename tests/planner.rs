@@ -6,9 +6,9 @@
 use std::sync::OnceLock;
 
 use geo::Intersects;
-use reachsynth::dynamics::{
-    IntegratorSettings, PiecewiseConstant, random_piecewise_constant, simulate,
-};
+#[path = "support/closed_loop.rs"]
+mod closed_loop;
+use closed_loop::feedback_step;
 use reachsynth::planner::library::{LibraryDocument, build_library, check_library};
 use reachsynth::planner::plan::check::{DefectKind, check_plan};
 use reachsynth::planner::plan::execute::PlanExecutor;
@@ -373,9 +373,13 @@ fn the_executed_takeover_stays_in_its_sets_and_never_touches_the_car() {
             for i in 0..c.steps {
                 let t0 = step.start_time + i as f64 * c.step_duration;
                 let t1 = t0 + c.step_duration;
-                let values: Vec<Vec<f64>> = (0..c.substeps)
-                    .map(|j| {
-                        let t = t0 + (j as f64 + 0.5) * c.substep_duration;
+                let tr = feedback_step(
+                    &model,
+                    c,
+                    &w_set,
+                    &x,
+                    t0,
+                    |t| {
                         let r = ControlRequest {
                             t,
                             x_step: x.clone(),
@@ -386,25 +390,9 @@ fn the_executed_takeover_stays_in_its_sets_and_never_touches_the_car() {
                         });
                         assert_eq!(a.plan_step, k);
                         a.control.u
-                    })
-                    .collect();
-                let signal = PiecewiseConstant {
-                    times: (0..c.substeps)
-                        .map(|j| t0 + j as f64 * c.substep_duration)
-                        .collect(),
-                    values,
-                };
-                let w = random_piecewise_constant(&w_set, t0, t1, 3, 0.7, &mut rng).unwrap();
-                let tr = simulate(
-                    &model,
-                    &x,
-                    &signal,
-                    &w,
-                    t0,
-                    t1,
-                    &IntegratorSettings::default(),
-                )
-                .unwrap();
+                    },
+                    &mut rng,
+                );
                 for q in 0..=10 {
                     let t = t0 + (t1 - t0) * q as f64 / 10.0;
                     let xt = tr.at(t);

@@ -1238,21 +1238,47 @@ async fn control(
     let request: Value = crate::input::parse_value(&body)?;
     let law = super::queries::controller_law(&s.store, &s.caches, &id).await?;
     let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
-    match &request {
-        Value::Array(rs) if rs.len() <= MAX_CONTROL_BATCH => Ok(Json(ControlResponse::Batch(
-            rs.iter()
-                .map(|r| match answer(r) {
+    Ok(Json(match answer_control_body(&request, answer)? {
+        ControlAnswers::One(a) => ControlResponse::One(a),
+        ControlAnswers::Batch(answers) => ControlResponse::Batch(
+            answers
+                .into_iter()
+                .map(|a| match a {
                     Ok(a) => ControlElement::Answer(a),
                     Err(error) => ControlElement::Refused { error },
                 })
                 .collect(),
-        ))),
+        ),
+    }))
+}
+
+/// Most requests of one control batch.
+pub(super) const MAX_CONTROL_BATCH: usize = 10_000;
+
+/// A control body answered in its shape.
+pub(super) enum ControlAnswers<A> {
+    One(A),
+    /// One result per request, in order.
+    Batch(Vec<Result<A, ControlError>>),
+}
+
+/// Answers a control body: a request object (a refused request is a 422 naming its field)
+/// or an array of at most [`MAX_CONTROL_BATCH`] of them (each answered or refused on its
+/// own); anything else is a 400.
+pub(super) fn answer_control_body<A>(
+    request: &Value,
+    answer: impl Fn(&Value) -> Result<A, ControlError>,
+) -> ApiResult<ControlAnswers<A>> {
+    match request {
+        Value::Array(rs) if rs.len() <= MAX_CONTROL_BATCH => {
+            Ok(ControlAnswers::Batch(rs.iter().map(answer).collect()))
+        }
         Value::Array(_) => Err(ApiError::invalid(
             "body",
             format!("at most {MAX_CONTROL_BATCH} requests per batch"),
         )),
-        Value::Object(_) => match answer(&request) {
-            Ok(a) => Ok(Json(ControlResponse::One(a))),
+        Value::Object(_) => match answer(request) {
+            Ok(a) => Ok(ControlAnswers::One(a)),
             Err(e) => Err(ApiError {
                 field: e.field,
                 ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, None, e.message)
@@ -1265,9 +1291,6 @@ async fn control(
         )),
     }
 }
-
-/// Most requests of one control batch.
-const MAX_CONTROL_BATCH: usize = 10_000;
 
 /// `GET /v1/primitives/{id}/successors`: primitives of the same model whose initial set, moved
 /// along the declared invariance of this primitive's problem, contains its final set. Cached

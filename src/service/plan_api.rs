@@ -11,7 +11,9 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde_json::Value;
 
-use super::api::{ApiError, ApiResult, AppState, ErrorBody, internal};
+use super::api::{
+    ApiError, ApiResult, AppState, ControlAnswers, ErrorBody, answer_control_body, internal,
+};
 use super::http::{IdPath, JsonBody};
 use super::store::PlanRecord;
 use crate::planner::commonroad::{ScenarioPlanRequest, request_from_scenario};
@@ -199,9 +201,6 @@ pub enum PlanControlResponse {
     Batch(Vec<PlanControlElement>),
 }
 
-/// Most requests of one control batch.
-const MAX_CONTROL_BATCH: usize = 10_000;
-
 /// `POST /v1/plans/{id}/control`: the input of the plan's active step at a world-frame state
 /// and world time (`{"t", "x_step", "x"}` or an array of them; api/planner.md).
 #[utoipa::path(post, path = "/v1/plans/{id}/control", tag = "plans",
@@ -255,32 +254,18 @@ pub async fn plan_control(
     })?;
     let exec = Arc::new(exec);
     let answer_one = |r: &Value| ControlRequest::from_json(r).and_then(|r| exec.control(&r));
-    match &request {
-        Value::Array(rs) if rs.len() <= MAX_CONTROL_BATCH => Ok(Json(PlanControlResponse::Batch(
-            rs.iter()
-                .map(|r| match answer_one(r) {
+    Ok(Json(match answer_control_body(&request, answer_one)? {
+        ControlAnswers::One(a) => PlanControlResponse::One(a),
+        ControlAnswers::Batch(answers) => PlanControlResponse::Batch(
+            answers
+                .into_iter()
+                .map(|a| match a {
                     Ok(a) => PlanControlElement::Answer(a),
                     Err(error) => PlanControlElement::Refused { error },
                 })
                 .collect(),
-        ))),
-        Value::Array(_) => Err(ApiError::invalid(
-            "body",
-            format!("at most {MAX_CONTROL_BATCH} requests per batch"),
-        )),
-        Value::Object(_) => match answer_one(&request) {
-            Ok(a) => Ok(Json(PlanControlResponse::One(a))),
-            Err(e) => Err(ApiError {
-                field: e.field,
-                ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, None, e.message)
-            }),
-        },
-        _ => Err(ApiError::new(
-            StatusCode::BAD_REQUEST,
-            Some("body"),
-            "a request object or an array of them",
-        )),
-    }
+        ),
+    }))
 }
 
 #[cfg(test)]

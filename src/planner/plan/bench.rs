@@ -17,14 +17,18 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-fn library(spec: Value) -> Result<(PlanningLibrary, usize, f64), String> {
+/// A library built from its specification: the planning library, its edge count, the build
+/// time and the load time (the planning library with its cost-to-go table).
+fn library(spec: Value) -> Result<(PlanningLibrary, usize, f64, f64), String> {
     let lib = check_library(spec).map_err(|e| e.to_string())?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let start = Instant::now();
     let doc = build_library(&lib, threads, &|_, _| {}).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
+    let start = Instant::now();
     let planning = PlanningLibrary::from_document(&doc).map_err(|e| e.to_string())?;
-    Ok((planning, doc.graph.edges.len(), seconds))
+    let load = start.elapsed().as_secs_f64();
+    Ok((planning, doc.graph.edges.len(), seconds, load))
 }
 
 /// The dense library: the take-over template at speeds 8..16 m/s with straight runs, speed
@@ -171,15 +175,18 @@ pub fn run() -> Result<String, String> {
         "../../../examples/automaton/takeover_library.json"
     ))
     .map_err(|e| e.to_string())?;
-    let (takeover, takeover_edges, takeover_build) = library(takeover_spec)?;
-    let (dense, dense_edges, dense_build) = library(dense_spec()?)?;
+    let (takeover, takeover_edges, takeover_build, takeover_load) = library(takeover_spec)?;
+    let (dense, dense_edges, dense_build, dense_load) = library(dense_spec()?)?;
     let mut out = format!(
-        "libraries: take-over {} primitives, {takeover_edges} edges (built in {takeover_build:.1} s); \
-         dense {} primitives, {dense_edges} edges (built in {dense_build:.1} s)\n\n\
+        "libraries: take-over {} primitives, {takeover_edges} edges (built in {takeover_build:.1} s, \
+         loaded for planning in {:.1} ms); dense {} primitives, {dense_edges} edges (built in \
+         {dense_build:.1} s, loaded in {:.1} ms)\n\n\
          | case | closed set | p50 ms | p99 ms | search p50 ms | check p50 ms | expanded | generated | steps | plan s |\n\
          |---|---|---|---|---|---|---|---|---|---|\n",
         takeover.primitives.len(),
+        takeover_load * 1e3,
         dense.primitives.len(),
+        dense_load * 1e3,
     );
     let takeover_req: Value = serde_json::from_str(include_str!(
         "../../../examples/automaton/takeover_request.json"

@@ -12,6 +12,8 @@
 //!    inputs unchanged (`f(Mx + d, u, w) = M f(x, u, w)`), and a mirror image is a primitive
 //!    of its own whose stored law already maps the input (`u = S_u·u_original(S_x x)`).
 
+use std::sync::Arc;
+
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
@@ -19,13 +21,14 @@ use super::Transform;
 use crate::dynamics::Invariance;
 use crate::synth::certified::{CertifiedLaw, ControlAnswer, ControlError, ControlRequest};
 
-/// One step of a plan as the executor needs it.
-pub struct ExecutableStep<'a> {
-    pub primitive: &'a str,
-    pub transform: &'a Transform,
+/// One step of a plan as the executor needs it: its primitive's law and its placement.
+#[derive(Clone)]
+pub struct ExecutableStep {
+    pub primitive: String,
+    pub transform: Transform,
     pub start_time: f64,
     pub duration: f64,
-    pub law: &'a CertifiedLaw,
+    pub law: Arc<CertifiedLaw>,
 }
 
 /// The answer at a world-frame state.
@@ -64,7 +67,7 @@ pub fn to_frame(m: &DMatrix<f64>, d: &DVector<f64>, x: &[f64]) -> Vec<f64> {
 /// The input of the plan at a world-frame request (module docs).
 pub fn control(
     inv: &Invariance,
-    steps: &[ExecutableStep<'_>],
+    steps: &[ExecutableStep],
     r: &ControlRequest,
 ) -> Result<PlanControlAnswer, ControlError> {
     let spans: Vec<(f64, f64)> = steps.iter().map(|s| (s.start_time, s.duration)).collect();
@@ -86,7 +89,9 @@ pub fn control(
         field: None,
         message: format!("step {k}: {message}"),
     })?;
-    let check = |name: &str, x: &[f64]| -> Result<(), ControlError> {
+    // Checked before the move into the frame (which needs n entries); the law checks the
+    // moved states against its verified sets.
+    let finite_state = |name: &str, x: &[f64]| -> Result<(), ControlError> {
         if x.len() != d.len() || x.iter().any(|v| !v.is_finite()) {
             return Err(ControlError {
                 field: Some(name.into()),
@@ -95,9 +100,9 @@ pub fn control(
         }
         Ok(())
     };
-    check("x_step", &r.x_step)?;
+    finite_state("x_step", &r.x_step)?;
     if let Some(x) = &r.x {
-        check("x", x)?;
+        finite_state("x", x)?;
     }
     let local = ControlRequest {
         t: r.t - s.start_time,
@@ -107,7 +112,7 @@ pub fn control(
     let control = s.law.answer(&local)?;
     Ok(PlanControlAnswer {
         plan_step: k,
-        primitive: s.primitive.to_string(),
+        primitive: s.primitive.clone(),
         local_time: local.t,
         frame_state: local.x.clone().unwrap_or(local.x_step.clone()),
         control,
@@ -117,27 +122,12 @@ pub fn control(
 /// A stored plan ready to answer control requests: each step's certified law and placement.
 pub struct PlanExecutor {
     invariance: Invariance,
-    steps: Vec<(
-        String,
-        super::Transform,
-        f64,
-        f64,
-        std::sync::Arc<CertifiedLaw>,
-    )>,
+    steps: Vec<ExecutableStep>,
 }
 
 impl PlanExecutor {
-    /// From the steps `(primitive, transform, start time, duration, law)` of a plan.
-    pub fn new(
-        invariance: Invariance,
-        steps: Vec<(
-            String,
-            super::Transform,
-            f64,
-            f64,
-            std::sync::Arc<CertifiedLaw>,
-        )>,
-    ) -> PlanExecutor {
+    /// From the steps of a plan, in order.
+    pub fn new(invariance: Invariance, steps: Vec<ExecutableStep>) -> PlanExecutor {
         PlanExecutor { invariance, steps }
     }
 
@@ -157,15 +147,15 @@ impl PlanExecutor {
                     .index_of(&s.primitive)
                     .ok_or_else(|| format!("primitive {} is not in the library", s.primitive))?;
                 let p = lib.primitive(k);
-                let law = CertifiedLaw::new(std::sync::Arc::clone(&p.document))
+                let law = CertifiedLaw::new(Arc::clone(&p.document))
                     .map_err(|e| format!("primitive {}: {e}", s.primitive))?;
-                Ok((
-                    s.primitive.clone(),
-                    s.transform.clone(),
-                    s.start_time,
-                    p.duration,
-                    std::sync::Arc::new(law),
-                ))
+                Ok(ExecutableStep {
+                    primitive: s.primitive.clone(),
+                    transform: s.transform.clone(),
+                    start_time: s.start_time,
+                    duration: p.duration,
+                    law: Arc::new(law),
+                })
             })
             .collect::<Result<Vec<_>, String>>()?;
         Ok(PlanExecutor::new(lib.invariance.clone(), steps))
@@ -173,18 +163,7 @@ impl PlanExecutor {
 
     /// [`control`] over the plan's steps.
     pub fn control(&self, r: &ControlRequest) -> Result<PlanControlAnswer, ControlError> {
-        let steps: Vec<ExecutableStep<'_>> = self
-            .steps
-            .iter()
-            .map(|(id, t, s, d, law)| ExecutableStep {
-                primitive: id,
-                transform: t,
-                start_time: *s,
-                duration: *d,
-                law,
-            })
-            .collect();
-        control(&self.invariance, &steps, r)
+        control(&self.invariance, &self.steps, r)
     }
 }
 

@@ -33,7 +33,7 @@ pub struct CostToGo {
     step: f64,
     /// `B`: bins `0..=B`.
     bins: usize,
-    /// `G₁(q, bδ)` at `q·(B+1) + b`.
+    /// `G₁(q, bδ)` at `b·n + q` (bin-major: the recursion reads the last few bins).
     table: Vec<f64>,
     a_max: f64,
     v_max: f64,
@@ -96,8 +96,7 @@ impl CostToGo {
                 }
             })
             .collect();
-        let width = bins + 1;
-        let mut table = vec![f64::INFINITY; n * width];
+        let mut table = vec![f64::INFINITY; n * (bins + 1)];
         for b in 0..=bins {
             // Successors that move: their remainder lies in a smaller bin (or is 0).
             for q in 0..n {
@@ -110,11 +109,11 @@ impl CostToGo {
                     let rest = if b <= k[r] {
                         0.0
                     } else {
-                        table[r * width + b - k[r]]
+                        table[(b - k[r]) * n + r]
                     };
                     best = best.min(duration[r] + rest);
                 }
-                table[q * width + b] = best;
+                table[b * n + q] = best;
             }
             // Successors that do not move: a fixed point within the bin (durations are
             // positive, so at most n rounds change anything).
@@ -127,9 +126,9 @@ impl CostToGo {
                             if k[r] != 0 {
                                 continue;
                             }
-                            let v = duration[r] + table[r * width + b];
-                            if v < table[q * width + b] {
-                                table[q * width + b] = v;
+                            let v = duration[r] + table[b * n + r];
+                            if v < table[b * n + q] {
+                                table[b * n + q] = v;
                                 changed = true;
                             }
                         }
@@ -157,17 +156,18 @@ impl CostToGo {
     /// A lower bound of the remaining duration after a node of primitive `q` whose final
     /// centre is `dist` from the goal's box (module docs); `∞` when no path covers it.
     pub fn after(&self, q: u32, dist: f64) -> f64 {
-        let row = &self.table[q as usize * (self.bins + 1)..][..self.bins + 1];
+        let n = self.table.len() / (self.bins + 1);
+        let at = |b: usize| self.table[b * n + q as usize];
         if self.step == 0.0 {
-            return if dist > 0.0 { f64::INFINITY } else { row[0] };
+            return if dist > 0.0 { f64::INFINITY } else { at(0) };
         }
         // Rounded down: the bin's lower edge never exceeds dist.
         let b = (dist / self.step * (1.0 - 1e-12)).floor().max(0.0);
         if b <= self.bins as f64 {
-            row[b as usize]
+            at(b as usize)
         } else {
             let beyond = (dist - self.bins as f64 * self.step - self.a_max).max(0.0);
-            row[self.bins] + beyond / self.v_max * (1.0 - 1e-12)
+            at(self.bins) + beyond / self.v_max * (1.0 - 1e-12)
         }
     }
 }
