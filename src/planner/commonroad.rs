@@ -11,8 +11,10 @@
 //! gets an error naming the element and its line.
 //!
 //! Soundness of the conversion: obstacle shapes are moved to their poses by a map that
-//! contains the exact image ([`ConvexPolygon::moved`]); a goal circle is replaced by an inscribed
-//! 32-gon shrunk by `1e-9` relative (a smaller goal is never unsound); a lanelet is split into
+//! contains the exact image ([`ConvexPolygon::moved`]); a goal shape is replaced by a polygon
+//! inside it (a rectangle and a circle pulled in by `1e-9·(1 + |centre| + extent)`, far above
+//! the rounding of their vertices; a circle by the inscribed 32-gon) — a smaller goal is never
+//! unsound; a lanelet is split into
 //! the quadrilaterals between consecutive bound points (triangles where a quadrilateral is not
 //! convex), whose union is the lanelet.
 
@@ -432,12 +434,21 @@ fn half_planes(p: &ConvexPolygon) -> Vec<([f64; 2], f64)> {
         .collect()
 }
 
-/// A convex polygon inside a goal shape: rectangles and polygons exactly, circles by an
-/// inscribed 32-gon shrunk by `1e-9` relative.
+/// A convex polygon inside a goal shape: polygons as given, rectangles by their corners and circles by an
+/// inscribed 32-gon, both pulled in by `1e-9·(1 + |centre| + extent)` (module docs).
 fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
+    // Inside the shape: pulled in by far more than the rounding of the vertices (a few ulps
+    // of the centre and the extent), so a plan ending in the polygon ends in the shape.
+    let inset = |center: &[f64; 2], extent: f64| {
+        1e-9 * (1.0 + center[0].abs().max(center[1].abs()) + extent)
+    };
     match shape {
         Shape::Circle { center, radius } => {
-            let r = radius * (1.0 - 1e-9);
+            // The inscribed 32-gon of the pulled-in circle.
+            let r = radius - inset(center, *radius);
+            if r <= 0.0 {
+                return Err("the goal circle is too small".into());
+            }
             let pts: Vec<[f64; 2]> = (0..32)
                 .map(|k| {
                     let a = 2.0 * std::f64::consts::PI * k as f64 / 32.0;
@@ -452,8 +463,12 @@ fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
             center,
             orientation,
         } => {
+            let e = inset(center, length.max(*width));
+            let (hl, hw) = (length / 2.0 - e, width / 2.0 - e);
+            if hl <= 0.0 || hw <= 0.0 {
+                return Err("the goal rectangle is too small".into());
+            }
             let (s, c) = orientation.sin_cos();
-            let (hl, hw) = (length / 2.0, width / 2.0);
             let pts: Vec<[f64; 2]> = [[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]]
                 .iter()
                 .map(|p| {

@@ -321,7 +321,10 @@ fn check_arrays(
                 format!("{field}[{k}] has {} entries, expected {len}", a.len()),
             ));
         }
-        check_numbers(ty, &format!("{field}[{k}]"), a)?;
+        // The field name is formatted only for an error.
+        if a.iter().any(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS) {
+            check_numbers(ty, &format!("{field}[{k}]"), a)?;
+        }
     }
     Ok(())
 }
