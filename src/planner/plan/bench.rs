@@ -1,6 +1,7 @@
 //! `reachsynth bench planner`: plan latency over libraries already loaded — the take-over of
 //! `examples/automaton/` and a three-lane road with 100 static and 20 moving obstacles over a
-//! synthesized library of at least 200 primitives — with and without the dominance closed set.
+//! synthesized library of at least 200 primitives — with and without the dominance closed set;
+//! also the take-over with a late goal window, where many orders of steps reach the same poses.
 
 use std::time::Instant;
 
@@ -194,8 +195,11 @@ pub fn run() -> Result<String, String> {
     .map_err(|e| e.to_string())?;
     let mut rng = SplitMix64::new(2026);
     let dense_req = dense_request(&mut rng);
+    let mut late_req = takeover_req.clone();
+    late_req["goal"]["time"] = json!([15.0, 17.0]);
     for (name, lib, value, runs) in [
         ("take-over", &takeover, takeover_req, 50),
+        ("take-over ending in [15, 17] s", &takeover, late_req, 20),
         ("3 lanes, 100 static + 20 moving", &dense, dense_req, 20),
     ] {
         for dominance in [true, false] {
