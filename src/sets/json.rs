@@ -322,7 +322,9 @@ fn check_arrays(
             ));
         }
         // The field name is formatted only for an error.
-        if a.iter().any(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS) {
+        if a.iter()
+            .any(|x| !x.is_finite() || x.abs() > Limits::MAX_ABS)
+        {
             check_numbers(ty, &format!("{field}[{k}]"), a)?;
         }
     }
