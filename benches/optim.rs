@@ -1,6 +1,6 @@
 //! Optimization-layer benchmarks: `cargo bench --bench optim` (release profile).
 
-#[path = "../tests/support/hs.rs"]
+#[path = "../tests/suite/support/hs.rs"]
 mod hs;
 
 use divan::{Bencher, black_box};

@@ -3,9 +3,7 @@
 //! controller is verified by closed-loop simulation; degenerate final sets give an honest
 //! `valid: false`, never a panic.
 
-#[path = "support/problems.rs"]
-#[allow(dead_code)]
-mod problems;
+use crate::support::problems;
 
 use problems::example_problem;
 use reachsynth::sets::{Set, Zonotope};

@@ -7,8 +7,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-#[path = "support/server.rs"]
-mod server;
+use crate::support::server;
 use server::{Server, example, temp_dir};
 
 /// The bodies cases are derived from (`body_from.base`).

@@ -9,8 +9,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-#[path = "support/server.rs"]
-mod server;
+use crate::support::server;
 use reachsynth::planner::ConvexPolygon;
 use reachsynth::planner::library::{build_library, check_library};
 use server::{Server, temp_dir};

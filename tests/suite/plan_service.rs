@@ -5,20 +5,24 @@
 
 use serde_json::{Value, json};
 
-#[path = "support/server.rs"]
-mod server;
+use crate::support::server;
 use reachsynth::planner::library::{build_library, check_library};
 use reachsynth::planner::plan::{PlanStatus, PlanningLibrary, parse_request, solve};
 use server::{Server, temp_dir};
 
 fn takeover_request() -> Value {
-    serde_json::from_str(include_str!("../examples/automaton/takeover_request.json")).unwrap()
+    serde_json::from_str(include_str!(
+        "../../examples/automaton/takeover_request.json"
+    ))
+    .unwrap()
 }
 
 #[test]
 fn plans_through_the_service_match_the_offline_planner() {
-    let spec: Value =
-        serde_json::from_str(include_str!("../examples/automaton/takeover_library.json")).unwrap();
+    let spec: Value = serde_json::from_str(include_str!(
+        "../../examples/automaton/takeover_library.json"
+    ))
+    .unwrap();
     let offline = build_library(&check_library(spec).unwrap(), 2, &|_, _| {}).unwrap();
     let dir = temp_dir("plan-service");
     let server = Server::start_with(&dir, 1, &[("REACHSYNTH_MAX_BODY_BYTES", "268435456")]);
@@ -140,7 +144,7 @@ fn plans_through_the_service_match_the_offline_planner() {
     let (code, cr) = server.post(
         "/v1/plan",
         &json!({"library": library, "scenario": {
-            "xml": include_str!("../examples/automaton/scenarios/takeover.xml"),
+            "xml": include_str!("../../examples/automaton/scenarios/takeover.xml"),
             "velocity_state": 0}}),
     );
     assert_eq!(code, 200, "{cr}");

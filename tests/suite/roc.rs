@@ -8,8 +8,7 @@ use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
 
-#[path = "support/problems.rs"]
-mod problems;
+use crate::support::problems;
 use problems::{example_problem, with_options};
 
 /// The search's history: every poll starts from the incumbent, moves only on a decrease by

@@ -13,8 +13,8 @@ use reachsynth::planner::obstacles::{Obstacle, Shape};
 use reachsynth::planner::plan::{Limits, PlanStatus, PlanningLibrary, SearchSettings, solve};
 use reachsynth::sets::Set;
 
-const SHAPES: &str = include_str!("../examples/automaton/scenarios/shapes.xml");
-const TAKEOVER: &str = include_str!("../examples/automaton/scenarios/takeover.xml");
+const SHAPES: &str = include_str!("../../examples/automaton/scenarios/shapes.xml");
+const TAKEOVER: &str = include_str!("../../examples/automaton/scenarios/takeover.xml");
 
 fn polygon_of(o: &Obstacle) -> ConvexPolygon {
     match o {
@@ -203,8 +203,10 @@ fn lanelets_become_a_union_that_holds_a_lane_change() {
 
 #[test]
 fn the_takeover_scenario_is_planned() {
-    let spec: serde_json::Value =
-        serde_json::from_str(include_str!("../examples/automaton/takeover_library.json")).unwrap();
+    let spec: serde_json::Value = serde_json::from_str(include_str!(
+        "../../examples/automaton/takeover_library.json"
+    ))
+    .unwrap();
     let doc = build_library(&check_library(spec).unwrap(), 2, &|_, _| {}).unwrap();
     let lib = PlanningLibrary::from_document(&doc).unwrap();
     let req = ScenarioPlanRequest {

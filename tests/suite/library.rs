@@ -3,10 +3,9 @@
 //! computations — sampled states of the verified sets, closed-loop simulations, the all-pairs
 //! graph and the exhaustive containment scan.
 
-use nalgebra::DVector;
-#[path = "support/closed_loop.rs"]
-mod closed_loop;
+use crate::support::closed_loop;
 use closed_loop::feedback_step;
+use nalgebra::DVector;
 use reachsynth::dynamics::Model;
 use reachsynth::planner::library::{LibraryDocument, build_library, check_library};
 use reachsynth::planner::{Automaton, ConvexPolygon, Edge};

@@ -14,8 +14,7 @@ use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
 
-#[path = "support/problems.rs"]
-mod problems;
+use crate::support::problems;
 use problems::{example_problem, with_options};
 
 /// Alg. 6's invariants on the document's history: J̄ never increases and changes only on

@@ -1,8 +1,7 @@
 //! The NLP solver on standard test problems with published optima (Hock & Schittkowski, "Test
 //! Examples for Nonlinear Programming Codes", 1981), each to 1e-6 relative.
 
-#[path = "support/hs.rs"]
-mod hs;
+use crate::support::hs;
 
 use hs::*;
 use reachsynth::optim::nlp::{NlpError, NlpProblem, NlpSettings, solve};

@@ -5,10 +5,9 @@
 
 use std::sync::OnceLock;
 
-use geo::Intersects;
-#[path = "support/closed_loop.rs"]
-mod closed_loop;
+use crate::support::closed_loop;
 use closed_loop::feedback_step;
+use geo::Intersects;
 use reachsynth::planner::library::{LibraryDocument, build_library, check_library};
 use reachsynth::planner::plan::check::{DefectKind, check_plan};
 use reachsynth::planner::plan::execute::PlanExecutor;
@@ -25,9 +24,10 @@ use serde_json::{Value, json};
 fn library_document() -> &'static LibraryDocument {
     static DOC: OnceLock<LibraryDocument> = OnceLock::new();
     DOC.get_or_init(|| {
-        let spec: Value =
-            serde_json::from_str(include_str!("../examples/automaton/takeover_library.json"))
-                .unwrap();
+        let spec: Value = serde_json::from_str(include_str!(
+            "../../examples/automaton/takeover_library.json"
+        ))
+        .unwrap();
         let lib = check_library(spec).unwrap();
         build_library(&lib, 2, &|_, _| {}).unwrap()
     })
@@ -38,7 +38,10 @@ fn library() -> PlanningLibrary {
 }
 
 fn takeover_value() -> Value {
-    serde_json::from_str(include_str!("../examples/automaton/takeover_request.json")).unwrap()
+    serde_json::from_str(include_str!(
+        "../../examples/automaton/takeover_request.json"
+    ))
+    .unwrap()
 }
 
 fn request(v: Value) -> PlanRequest {
