@@ -33,6 +33,8 @@ pub struct CostToGo {
     step: f64,
     /// `B`: bins `0..=B`.
     bins: usize,
+    /// The number of primitives (the table's row width).
+    primitives: usize,
     /// `G₁(q, bδ)` at `b·n + q` (bin-major: the recursion reads the last few bins).
     table: Vec<f64>,
     a_max: f64,
@@ -142,6 +144,7 @@ impl CostToGo {
         CostToGo {
             step,
             bins,
+            primitives: n,
             table,
             a_max,
             v_max,
@@ -156,8 +159,7 @@ impl CostToGo {
     /// A lower bound of the remaining duration after a node of primitive `q` whose final
     /// centre is `dist` from the goal's box (module docs); `∞` when no path covers it.
     pub fn after(&self, q: u32, dist: f64) -> f64 {
-        let n = self.table.len() / (self.bins + 1);
-        let at = |b: usize| self.table[b * n + q as usize];
+        let at = |b: usize| self.table[b * self.primitives + q as usize];
         if self.step == 0.0 {
             return if dist > 0.0 { f64::INFINITY } else { at(0) };
         }
