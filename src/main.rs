@@ -68,8 +68,9 @@ enum Command {
         #[arg(long, default_value = "csv")]
         format: OutputFormat,
     },
-    /// Run the synthesis service (HTTP/JSON API, worker pool, SQLite store). Settings:
-    /// config/default.toml, then --config FILE, then REACHSYNTH_* variables, then these flags.
+    /// Run the synthesis service (HTTP/JSON API, worker pool, SQLite or PostgreSQL store).
+    /// Settings: config/default.toml, then --config FILE, then REACHSYNTH_* variables, then
+    /// these flags.
     Serve {
         /// A TOML file overriding config/default.toml.
         #[arg(long)]
@@ -80,12 +81,36 @@ enum Command {
         /// Directory of the SQLite database.
         #[arg(long)]
         data_dir: Option<PathBuf>,
-        /// Worker threads (0: cores − 1).
+        /// The database: `postgres://user@host/db`, or empty for SQLite under --data-dir.
         #[arg(long)]
-        workers: Option<usize>,
+        database_url: Option<String>,
+        /// Worker threads: `auto` (cores − 1) or a number; 0 serves the API only.
+        #[arg(long)]
+        workers: Option<String>,
         /// Import a library document (`reachsynth library build`) before serving; repeatable.
         #[arg(long = "import")]
         imports: Vec<PathBuf>,
+    },
+    /// Run synthesis workers without HTTP against the service's database (SQLite under
+    /// --data-dir, shared with `serve` on this machine, or PostgreSQL on any number of
+    /// machines). SIGTERM: stop claiming, finish within shutdown_grace_seconds or hand the jobs
+    /// back.
+    Worker {
+        /// A TOML file overriding config/default.toml.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Directory of the SQLite database.
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+        /// The database: `postgres://user@host/db`, or empty for SQLite under --data-dir.
+        #[arg(long)]
+        database_url: Option<String>,
+        /// Worker threads: `auto` (cores − 1) or a number ≥ 1.
+        #[arg(long)]
+        workers: Option<String>,
+        /// Seconds running jobs may take to finish after SIGTERM before they are handed back.
+        #[arg(long)]
+        grace: Option<f64>,
     },
     /// Copy the service's database to DEST while it runs (a consistent snapshot, checked
     /// after writing); prints what the backup holds.
@@ -496,9 +521,17 @@ fn run(cli: Cli) -> Result<String, String> {
             config,
             listen,
             data_dir,
+            database_url,
             workers,
             imports,
-        } => service_commands::serve(config, listen, data_dir, workers, imports),
+        } => service_commands::serve(config, listen, data_dir, database_url, workers, imports),
+        Command::Worker {
+            config,
+            data_dir,
+            database_url,
+            workers,
+            grace,
+        } => service_commands::worker(config, data_dir, database_url, workers, grace),
         Command::Backup {
             dest,
             config,
@@ -1004,14 +1037,19 @@ mod service_commands {
         config: Option<PathBuf>,
         listen: Option<String>,
         data_dir: Option<PathBuf>,
-        workers: Option<usize>,
+        database_url: Option<String>,
+        workers: Option<String>,
         imports: Vec<PathBuf>,
     ) -> Result<String, String> {
+        let workers = workers
+            .map(|w| w.parse().map_err(|e| format!("--workers: {e}")))
+            .transpose()?;
         let cfg = settings(
             &config,
             reachsynth::service::config::Overrides {
                 listen,
                 data_dir,
+                database_url,
                 workers,
                 ..Default::default()
             },
@@ -1022,6 +1060,35 @@ mod service_commands {
             .build()
             .map_err(|e| e.to_string())?;
         runtime.block_on(reachsynth::service::serve(cfg, &imports))?;
+        Ok(String::new())
+    }
+
+    pub fn worker(
+        config: Option<PathBuf>,
+        data_dir: Option<PathBuf>,
+        database_url: Option<String>,
+        workers: Option<String>,
+        grace: Option<f64>,
+    ) -> Result<String, String> {
+        let workers = workers
+            .map(|w| w.parse().map_err(|e| format!("--workers: {e}")))
+            .transpose()?;
+        let cfg = settings(
+            &config,
+            reachsynth::service::config::Overrides {
+                data_dir,
+                database_url,
+                workers,
+                shutdown_grace_seconds: grace,
+                ..Default::default()
+            },
+        )?;
+        init_logging(&cfg)?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?;
+        runtime.block_on(reachsynth::service::work(cfg))?;
         Ok(String::new())
     }
 
@@ -1136,11 +1203,22 @@ mod service_commands {
 
     const MISSING: &str = "this reachsynth was built without the `service` feature";
 
+    pub fn worker(
+        _: Option<PathBuf>,
+        _: Option<PathBuf>,
+        _: Option<String>,
+        _: Option<String>,
+        _: Option<f64>,
+    ) -> Result<String, String> {
+        Err(MISSING.into())
+    }
+
     pub fn serve(
         _: Option<PathBuf>,
         _: Option<String>,
         _: Option<PathBuf>,
-        _: Option<usize>,
+        _: Option<String>,
+        _: Option<String>,
         _: Vec<PathBuf>,
     ) -> Result<String, String> {
         Err(MISSING.into())

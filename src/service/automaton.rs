@@ -285,9 +285,23 @@ impl Registry {
     }
 }
 
+/// Why a primitive did not land.
+enum LandError {
+    /// The job's worker no longer holds its lease: nothing was stored.
+    LeaseLost,
+    Failed(String),
+}
+
+impl From<String> for LandError {
+    fn from(e: String) -> LandError {
+        LandError::Failed(e)
+    }
+}
+
 /// Stores a valid synthesized primitive as it lands: if its job is a library member, its
 /// occupancy (with the library's vehicle) and, when the library asks for it, its mirror image;
-/// the edges of each in the graph; all in one transaction with the job's status.
+/// the edges of each in the graph; all in one transaction with the job's status. `Ok(None)`,
+/// with nothing stored, if the job's worker no longer holds its lease.
 pub fn land_primitive(
     store: &Store,
     handle: &tokio::runtime::Handle,
@@ -295,7 +309,7 @@ pub fn land_primitive(
     job: &ClaimedJob,
     primitive_id: &str,
     doc: &ControllerDocument,
-) -> Result<Vec<String>, String> {
+) -> Result<Option<Vec<String>>, String> {
     let library = handle
         .block_on(store.library_of_job(&job.id))
         .map_err(|e| e.to_string())?;
@@ -354,11 +368,18 @@ pub fn land_primitive(
             final_set: &d.final_set,
         })
         .collect();
-    registry.land(&arrivals, |edges| {
-        handle
-            .block_on(store.finish_with_primitives(job, &new, edges))
-            .map_err(|e| e.to_string())
-    })?;
+    let landed = registry.land(&arrivals, |edges| {
+        match handle.block_on(store.finish_with_primitives(job, &new, edges)) {
+            Ok(true) => Ok(()),
+            Ok(false) => Err(LandError::LeaseLost),
+            Err(e) => Err(LandError::Failed(e.to_string())),
+        }
+    });
+    match landed {
+        Ok(_) => {}
+        Err(LandError::LeaseLost) => return Ok(None),
+        Err(LandError::Failed(e)) => return Err(e),
+    }
     // Sequence numbers are assigned by the store: read them back for ordering.
     let ids: Vec<String> = docs.iter().map(|(id, _, _)| id.clone()).collect();
     if let Ok(seqs) = handle.block_on(store.primitive_seqs(&ids)) {
@@ -369,7 +390,7 @@ pub fn land_primitive(
             }
         }
     }
-    Ok(ids)
+    Ok(Some(ids))
 }
 
 /// Why an import was refused.
@@ -627,7 +648,11 @@ mod tests {
                     .insert_job(&job, JobKind::Synthesis, None, &[], 0, "{}")
                     .await
                     .unwrap();
-                let claimed = store.claim().await.unwrap().unwrap();
+                let claimed = store
+                    .claim("w-test", std::time::Duration::from_secs(60))
+                    .await
+                    .unwrap()
+                    .unwrap();
                 store
                     .finish_with_primitive(
                         &claimed,

@@ -5,18 +5,71 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-/// Every setting of `reachsynth serve` (documented in `config/default.toml`).
+/// Every setting of `reachsynth serve` and `reachsynth worker` (documented in
+/// `config/default.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     pub listen: String,
     pub data_dir: PathBuf,
-    pub workers: usize,
+    /// Empty: the SQLite database under `data_dir`; `postgres://…`: a PostgreSQL database.
+    pub database_url: String,
+    pub database_max_connections: u32,
+    pub workers: Workers,
     pub job_time_limit_seconds: f64,
     pub max_attempts: u32,
+    pub lease_seconds: f64,
+    pub heartbeat_seconds: f64,
+    pub shutdown_grace_seconds: f64,
     pub max_body_bytes: usize,
     pub log_format: String,
     pub log_level: String,
+}
+
+/// Worker threads of a process: `"auto"` (cores − 1, at least 1) or a count (`0`: none, the
+/// process serves the API only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Workers {
+    Auto,
+    Count(usize),
+}
+
+impl std::str::FromStr for Workers {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Workers, String> {
+        if text == "auto" {
+            return Ok(Workers::Auto);
+        }
+        text.parse()
+            .map(Workers::Count)
+            .map_err(|_| format!("expected \"auto\" or a number of threads, got {text:?}"))
+    }
+}
+
+impl Serialize for Workers {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Workers::Auto => s.serialize_str("auto"),
+            Workers::Count(n) => s.serialize_u64(*n as u64),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Workers {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Workers, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Count(u64),
+            Text(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Count(n) => usize::try_from(n)
+                .map(Workers::Count)
+                .map_err(serde::de::Error::custom),
+            Raw::Text(t) => t.parse().map_err(serde::de::Error::custom),
+        }
+    }
 }
 
 /// The embedded defaults.
@@ -28,9 +81,14 @@ pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 pub struct Overrides {
     pub listen: Option<String>,
     pub data_dir: Option<PathBuf>,
-    pub workers: Option<usize>,
+    pub database_url: Option<String>,
+    pub database_max_connections: Option<u32>,
+    pub workers: Option<Workers>,
     pub job_time_limit_seconds: Option<f64>,
     pub max_attempts: Option<u32>,
+    pub lease_seconds: Option<f64>,
+    pub heartbeat_seconds: Option<f64>,
+    pub shutdown_grace_seconds: Option<f64>,
     pub max_body_bytes: Option<usize>,
     pub log_format: Option<String>,
     pub log_level: Option<String>,
@@ -48,9 +106,14 @@ impl Config {
         set!(
             listen,
             data_dir,
+            database_url,
+            database_max_connections,
             workers,
             job_time_limit_seconds,
             max_attempts,
+            lease_seconds,
+            heartbeat_seconds,
+            shutdown_grace_seconds,
             max_body_bytes,
             log_format,
             log_level
@@ -75,11 +138,17 @@ impl Config {
             };
             let name = name.to_ascii_lowercase();
             let value = match name.as_str() {
-                "workers" | "max_attempts" | "max_body_bytes" => toml::Value::Integer(
-                    v.parse()
-                        .map_err(|_| format!("{k}: expected an integer, got {v:?}"))?,
-                ),
-                "job_time_limit_seconds" => toml::Value::Float(
+                "workers" if v == "auto" => toml::Value::String(v),
+                "workers" | "max_attempts" | "max_body_bytes" | "database_max_connections" => {
+                    toml::Value::Integer(
+                        v.parse()
+                            .map_err(|_| format!("{k}: expected an integer, got {v:?}"))?,
+                    )
+                }
+                "job_time_limit_seconds"
+                | "lease_seconds"
+                | "heartbeat_seconds"
+                | "shutdown_grace_seconds" => toml::Value::Float(
                     v.parse()
                         .map_err(|_| format!("{k}: expected a number, got {v:?}"))?,
                 ),
@@ -101,6 +170,31 @@ impl Config {
         if self.max_attempts == 0 {
             return Err("max_attempts must be ≥ 1".into());
         }
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !positive(self.heartbeat_seconds) {
+            return Err("heartbeat_seconds must be positive".into());
+        }
+        if !(self.lease_seconds.is_finite() && self.lease_seconds >= 3.0 * self.heartbeat_seconds) {
+            return Err(format!(
+                "lease_seconds ({}) must be at least 3 × heartbeat_seconds ({}): a lease must \
+                 outlive a missed heartbeat or two",
+                self.lease_seconds, self.heartbeat_seconds
+            ));
+        }
+        if !(self.shutdown_grace_seconds.is_finite() && self.shutdown_grace_seconds >= 0.0) {
+            return Err("shutdown_grace_seconds must be ≥ 0".into());
+        }
+        if self.database_max_connections == 0 {
+            return Err("database_max_connections must be ≥ 1".into());
+        }
+        if !self.database_url.is_empty()
+            && super::store::Backend::of_url(&self.database_url).is_none()
+        {
+            return Err(format!(
+                "database_url: expected sqlite:… or postgres://…, got {:?}",
+                super::store::redacted_url(&self.database_url)
+            ));
+        }
         if self.max_body_bytes < 1024 {
             return Err("max_body_bytes must be ≥ 1024".into());
         }
@@ -113,15 +207,31 @@ impl Config {
         Ok(())
     }
 
-    /// Worker threads: `workers`, or cores − 1 (at least 1) when 0.
+    /// Worker threads: `workers`, or cores − 1 (at least 1) for `"auto"`.
     pub fn worker_count(&self) -> usize {
-        if self.workers > 0 {
-            return self.workers;
+        match self.workers {
+            Workers::Count(n) => n,
+            Workers::Auto => std::thread::available_parallelism()
+                .map(|n| n.get().saturating_sub(1))
+                .unwrap_or(1)
+                .max(1),
         }
-        std::thread::available_parallelism()
-            .map(|n| n.get().saturating_sub(1))
-            .unwrap_or(1)
-            .max(1)
+    }
+
+    /// `database_url`, `None` when empty (the SQLite file under `data_dir`).
+    pub fn database_url(&self) -> Option<&str> {
+        (!self.database_url.is_empty()).then_some(self.database_url.as_str())
+    }
+
+    /// The worker pool's leases, limits and retries.
+    pub fn pool_settings(&self) -> super::jobs::PoolSettings {
+        use std::time::Duration;
+        super::jobs::PoolSettings {
+            time_limit: Duration::from_secs_f64(self.job_time_limit_seconds),
+            lease: Duration::from_secs_f64(self.lease_seconds),
+            heartbeat: Duration::from_secs_f64(self.heartbeat_seconds),
+            max_attempts: self.max_attempts,
+        }
     }
 }
 
@@ -150,8 +260,45 @@ mod tests {
         .unwrap();
         assert_eq!(
             (c.listen.as_str(), c.workers, c.log_format.as_str()),
-            ("127.0.0.1:9", 5, "json")
+            ("127.0.0.1:9", Workers::Count(5), "json")
         );
+        assert_eq!(Config::defaults().workers, Workers::Auto);
+        let c = Config::load(
+            Some("workers = 0\nlease_seconds = 6.0\nheartbeat_seconds = 2.0"),
+            [(
+                "REACHSYNTH_DATABASE_URL".to_string(),
+                "postgres://u:secret@db:5432/r".to_string(),
+            )]
+            .into_iter(),
+            Overrides::default(),
+        )
+        .unwrap();
+        assert_eq!(c.workers, Workers::Count(0));
+        assert_eq!(c.worker_count(), 0);
+        assert_eq!(c.database_url(), Some("postgres://u:secret@db:5432/r"));
+        let e = Config::load(
+            Some("lease_seconds = 2.0\nheartbeat_seconds = 1.0"),
+            std::iter::empty(),
+            Overrides::default(),
+        );
+        assert!(e.unwrap_err().contains("lease_seconds"));
+        let e = Config::load(
+            None,
+            [(
+                "REACHSYNTH_DATABASE_URL".to_string(),
+                "mysql://u:secret@db/r".to_string(),
+            )]
+            .into_iter(),
+            Overrides::default(),
+        );
+        let e = e.unwrap_err();
+        assert!(e.contains("database_url") && !e.contains("secret"), "{e}");
+        let e = Config::load(
+            Some("workers = \"many\""),
+            std::iter::empty(),
+            Overrides::default(),
+        );
+        assert!(e.unwrap_err().contains("auto"));
         let e = Config::load(Some("bogus = 1"), std::iter::empty(), Overrides::default());
         assert!(e.unwrap_err().contains("bogus"));
         let e = Config::load(

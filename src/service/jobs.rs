@@ -1,6 +1,9 @@
 //! The job queue's workers: dedicated OS threads (not the async runtime's) that claim jobs
 //! from the store, run the synthesis with progress and cancellation hooks, and store the
-//! result; a watchdog enforces the per-job wall-time limit.
+//! result. Claims are leases: a watchdog thread extends the leases of the process's running
+//! jobs every heartbeat (and learns of cancellations requested through any process), stops a
+//! job whose lease was taken away or that exceeds the wall-time limit, and takes back the jobs
+//! of other workers whose leases ended.
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
@@ -239,6 +242,31 @@ fn release_free_memory() {
 enum StopReason {
     Cancelled,
     TimeLimit,
+    /// The job was taken back (its lease ended before a heartbeat renewed it).
+    LeaseLost,
+}
+
+/// Ends the leases of dead processes of this machine, then takes back every expired job
+/// ([`Store::requeue_expired`]); logs what it did.
+pub async fn take_back_expired(
+    store: &Store,
+    max_attempts: u32,
+) -> super::store::StoreResult<super::store::Expired> {
+    let dead = dead_local_workers(&store.lease_holders().await?);
+    if !dead.is_empty() {
+        let n = store.expire_leases_of(&dead).await?;
+        info!(jobs = n, workers = ?dead, "leases of stopped local processes ended");
+    }
+    let e = store.requeue_expired(max_attempts).await?;
+    if e != super::store::Expired::default() {
+        info!(
+            requeued = e.requeued,
+            failed = e.failed,
+            cancelled = e.cancelled,
+            "took back jobs whose lease had ended"
+        );
+    }
+    Ok(e)
 }
 
 /// A job being run: its token, start time, and why it was stopped (if it was).
@@ -246,6 +274,87 @@ struct Running {
     cancel: Cancel,
     started: Instant,
     reason: Option<StopReason>,
+}
+
+/// How the pool leases, limits and retries jobs (`config/default.toml`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoolSettings {
+    /// Wall-time limit of one job.
+    pub time_limit: Duration,
+    /// How long a claim lasts without a heartbeat; a job whose lease ends is taken back.
+    pub lease: Duration,
+    /// How often the pool extends its leases, reads cancellations and takes back expired jobs.
+    pub heartbeat: Duration,
+    /// Starts of a job before a lost lease fails it.
+    pub max_attempts: u32,
+}
+
+impl Default for PoolSettings {
+    fn default() -> PoolSettings {
+        PoolSettings {
+            time_limit: Duration::from_secs(3600),
+            lease: Duration::from_secs(30),
+            heartbeat: Duration::from_secs(1),
+            max_attempts: 3,
+        }
+    }
+}
+
+/// A worker process's identity in the store: `w-<host>-<pid>-<random>` (the host and process
+/// let [`dead_local_workers`] end the leases of a crashed process of this machine at once).
+pub fn new_worker_id() -> String {
+    let id = new_id("w");
+    let random = id.rsplit('-').next().unwrap_or("0");
+    format!("w-{}-{}-{random}", hostname(), std::process::id())
+}
+
+fn hostname() -> String {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+        .unwrap_or_default();
+    let name: String = name
+        .trim()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    if name.is_empty() { "host".into() } else { name }
+}
+
+/// Whether process `pid` of this machine exists (`kill(pid, 0)`); `true` where that cannot be
+/// asked, so that only the lease decides.
+fn process_alive(pid: u32) -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        let Ok(pid) = libc::pid_t::try_from(pid) else {
+            return true;
+        };
+        // SAFETY: signal 0 performs the permission and existence checks only.
+        let r = unsafe { libc::kill(pid, 0) };
+        r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        let _ = pid;
+        true
+    }
+}
+
+/// The lease holders among `holders` that are processes of this machine that no longer exist
+/// (their leases can end now rather than when they expire). A reused process id keeps a dead
+/// worker's lease until it expires, never the reverse.
+pub fn dead_local_workers(holders: &[String]) -> Vec<String> {
+    let host = hostname();
+    holders
+        .iter()
+        .filter(|w| {
+            let mut parts = w.rsplitn(3, '-');
+            let (_random, pid, rest) = (parts.next(), parts.next(), parts.next());
+            let same_host = rest.is_some_and(|r| r.strip_prefix("w-") == Some(host.as_str()));
+            let pid = pid.and_then(|p| p.parse::<u32>().ok());
+            same_host && pid.is_some_and(|p| p != std::process::id() && !process_alive(p))
+        })
+        .cloned()
+        .collect()
 }
 
 /// What `/healthz` reports of the workers.
@@ -274,8 +383,14 @@ impl Drop for AliveGuard<'_> {
 pub struct WorkerPool {
     store: Store,
     handle: Handle,
+    /// This process's identity in the leases it holds.
+    worker_id: String,
+    settings: PoolSettings,
     running: Mutex<HashMap<String, Running>>,
     wake: (Mutex<u64>, Condvar),
+    /// No new claims (a graceful stop has begun).
+    draining: AtomicBool,
+    /// Running jobs are being handed back.
     shutdown: AtomicBool,
     time_limit: Duration,
     metrics: Arc<super::metrics::Metrics>,
@@ -296,7 +411,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 struct JobProgress<'a> {
     pool: &'a WorkerPool,
-    job: &'a str,
+    job: &'a ClaimedJob,
     started: Instant,
     last: Mutex<Option<Instant>>,
 }
@@ -316,7 +431,7 @@ impl Progress for JobProgress<'_> {
             .handle
             .block_on(self.pool.store.set_progress(self.job, &v))
         {
-            warn!(job = self.job, "storing progress failed: {e}");
+            warn!(job = self.job.id.as_str(), "storing progress failed: {e}");
         }
     }
 }
@@ -325,14 +440,14 @@ impl WorkerPool {
     pub fn new(
         store: Store,
         handle: Handle,
-        time_limit: Duration,
+        settings: PoolSettings,
         metrics: Arc<super::metrics::Metrics>,
         automaton: Arc<super::automaton::Registry>,
     ) -> Arc<WorkerPool> {
         Self::with_runner(
             store,
             handle,
-            time_limit,
+            settings,
             metrics,
             automaton,
             Arc::new(run_job),
@@ -343,7 +458,7 @@ impl WorkerPool {
     pub fn with_runner(
         store: Store,
         handle: Handle,
-        time_limit: Duration,
+        settings: PoolSettings,
         metrics: Arc<super::metrics::Metrics>,
         automaton: Arc<super::automaton::Registry>,
         runner: Arc<JobRunner>,
@@ -352,10 +467,13 @@ impl WorkerPool {
             automaton,
             store,
             handle,
+            worker_id: new_worker_id(),
+            settings,
             running: Mutex::new(HashMap::new()),
             wake: (Mutex::new(0), Condvar::new()),
+            draining: AtomicBool::new(false),
             shutdown: AtomicBool::new(false),
-            time_limit,
+            time_limit: settings.time_limit,
             metrics,
             runner,
             started_workers: AtomicUsize::new(0),
@@ -394,12 +512,34 @@ impl WorkerPool {
         c.notify_all();
     }
 
+    /// This process's worker id (as stored in the leases it holds).
+    pub fn worker_id(&self) -> &str {
+        &self.worker_id
+    }
+
+    /// Stops at once: no new claims; running jobs are interrupted and handed back to the queue
+    /// without counting the attempt.
     pub fn stop(&self) {
+        self.draining.store(true, Ordering::SeqCst);
         self.shutdown.store(true, Ordering::SeqCst);
         for r in lock(&self.running).values() {
             r.cancel.cancel();
         }
         self.notify();
+    }
+
+    /// A graceful stop: no new claims; running jobs may finish for up to `grace`, then the
+    /// rest are handed back ([`WorkerPool::stop`]). Returns how many were handed back.
+    pub fn drain(&self, grace: Duration) -> usize {
+        self.draining.store(true, Ordering::SeqCst);
+        self.notify();
+        let deadline = Instant::now() + grace;
+        while self.running_count() > 0 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let left = self.running_count();
+        self.stop();
+        left
     }
 
     /// Workers started, alive and busy, and the age of the oldest running job.
@@ -432,27 +572,21 @@ impl WorkerPool {
         lock(&self.running).len()
     }
 
+    /// Every 200 ms: the wall-time limit. Every heartbeat: extends this process's leases,
+    /// stops the jobs whose cancellation was requested (through any process) or whose lease
+    /// was taken away, ends the leases of dead local processes and takes back expired jobs of
+    /// any worker. It runs until the pool has stopped and its last job has been handed back.
     fn watchdog(&self) {
-        while !self.shutdown.load(Ordering::SeqCst) {
-            let ids: Vec<String> = lock(&self.running).keys().cloned().collect();
-            // A cancellation requested through another process's API (shared database), read
-            // without holding the lock.
-            let requested: Vec<String> = ids
-                .into_iter()
-                .filter(|id| {
-                    self.handle
-                        .block_on(self.store.cancel_requested(id))
-                        .unwrap_or(false)
-                })
-                .collect();
+        let mut last_beat: Option<Instant> = None;
+        while !(self.shutdown.load(Ordering::SeqCst) && self.running_count() == 0) {
+            if last_beat.is_none_or(|t| t.elapsed() >= self.settings.heartbeat) {
+                last_beat = Some(Instant::now());
+                self.beat();
+            }
             for (id, r) in lock(&self.running).iter_mut() {
                 if r.started.elapsed() > self.time_limit && r.reason.is_none() {
                     warn!(job = id.as_str(), "wall-time limit reached; stopping");
                     r.reason = Some(StopReason::TimeLimit);
-                    r.cancel.cancel();
-                }
-                if r.reason.is_none() && requested.contains(id) {
-                    r.reason = Some(StopReason::Cancelled);
                     r.cancel.cancel();
                 }
             }
@@ -460,11 +594,59 @@ impl WorkerPool {
         }
     }
 
+    /// One heartbeat (see [`WorkerPool::watchdog`]); errors are logged and retried at the next.
+    fn beat(&self) {
+        let running: Vec<String> = lock(&self.running).keys().cloned().collect();
+        if !running.is_empty() {
+            match self
+                .handle
+                .block_on(self.store.heartbeat(&self.worker_id, self.settings.lease))
+            {
+                Ok(held) => {
+                    let mut map = lock(&self.running);
+                    for (id, r) in map.iter_mut() {
+                        let lease = held.iter().find(|h| &h.job_id == id);
+                        if r.reason.is_some() {
+                            continue;
+                        }
+                        match lease {
+                            None => {
+                                // Only a job claimed before this heartbeat can have lost it.
+                                if running.contains(id) {
+                                    warn!(job = id.as_str(), "lease lost; stopping the job");
+                                    r.reason = Some(StopReason::LeaseLost);
+                                    r.cancel.cancel();
+                                }
+                            }
+                            Some(h) if h.cancel_requested => {
+                                r.reason = Some(StopReason::Cancelled);
+                                r.cancel.cancel();
+                            }
+                            Some(_) => {}
+                        }
+                    }
+                }
+                Err(e) => warn!("heartbeat failed: {e}"),
+            }
+        }
+        if let Err(e) = self
+            .handle
+            .block_on(take_back_expired(&self.store, self.settings.max_attempts))
+        {
+            warn!("taking back expired jobs failed: {e}");
+        } else {
+            self.notify();
+        }
+    }
+
     fn worker_loop(&self) {
         let _alive = AliveGuard(&self.alive_workers);
-        while !self.shutdown.load(Ordering::SeqCst) {
+        while !self.draining.load(Ordering::SeqCst) {
             let seen = *lock(&self.wake.0);
-            match self.handle.block_on(self.store.claim()) {
+            match self
+                .handle
+                .block_on(self.store.claim(&self.worker_id, self.settings.lease))
+            {
                 Ok(Some(job)) => {
                     // `run` catches the job's panics; this catches its own (storing), so that
                     // nothing ends the worker.
@@ -515,7 +697,7 @@ impl WorkerPool {
         );
         let progress = JobProgress {
             pool: self,
-            job: &job.id,
+            job: &job,
             started,
             last: Mutex::new(None),
         };
@@ -539,7 +721,7 @@ impl WorkerPool {
                 info!(seconds, csize = doc.metrics.csize, "failed: {message}");
                 let checks = serde_json::to_string(&doc.checks).expect("checks serialize");
                 self.handle.block_on(self.store.finish_without_primitive(
-                    &job.id,
+                    &job,
                     JobStatus::Failed,
                     Some(&message),
                     Some(&checks),
@@ -563,12 +745,13 @@ impl WorkerPool {
                     &primitive_id,
                     &doc,
                 ) {
-                    Ok(_) => Ok(()),
+                    Ok(Some(_)) => Ok(true),
+                    Ok(None) => Ok(false),
                     Err(e) => {
                         // The job fails rather than leaving a primitive outside the graph.
                         error!("storing the primitive failed: {e}");
                         self.handle.block_on(self.store.finish_without_primitive(
-                            &job.id,
+                            &job,
                             JobStatus::Failed,
                             Some(&format!("storing the primitive failed: {e}")),
                             None,
@@ -588,7 +771,7 @@ impl WorkerPool {
                 let options = serde_json::to_string(&r.options).expect("options serialize");
                 self.handle.block_on(
                     self.store
-                        .finish_with_reach_result(&job.id, &stats, &options, &rows),
+                        .finish_with_reach_result(&job, &stats, &options, &rows),
                 )
             }
             Err(JobError::Cancelled)
@@ -596,8 +779,11 @@ impl WorkerPool {
             {
                 // Handed back to the queue without counting the attempt.
                 info!(seconds, "interrupted by shutdown; queued again");
-                self.handle
-                    .block_on(self.store.requeue_interrupted(&job.id))
+                self.handle.block_on(self.store.requeue_interrupted(&job))
+            }
+            Err(JobError::Cancelled) if reason == Some(StopReason::LeaseLost) => {
+                info!(seconds, "stopped: the job was taken back");
+                Ok(false)
             }
             Err(JobError::Cancelled) => {
                 let (status, error) = match reason {
@@ -613,7 +799,7 @@ impl WorkerPool {
                 self.metrics.observe_job(status.as_str(), started.elapsed());
                 info!(seconds, status = status.as_str(), "stopped");
                 self.handle.block_on(self.store.finish_without_primitive(
-                    &job.id,
+                    &job,
                     status,
                     error.as_deref(),
                     None,
@@ -623,15 +809,21 @@ impl WorkerPool {
                 self.metrics.observe_job("failed", started.elapsed());
                 info!(seconds, "failed: {e}");
                 self.handle.block_on(self.store.finish_without_primitive(
-                    &job.id,
+                    &job,
                     JobStatus::Failed,
                     Some(&e),
                     None,
                 ))
             }
         };
-        if let Err(e) = stored {
-            error!("storing the result failed: {e}");
+        match stored {
+            Ok(true) => {}
+            Ok(false) if reason == Some(StopReason::LeaseLost) => {}
+            Ok(false) => warn!(
+                "the result was discarded: this worker no longer holds the job's lease (it was \
+                 taken back and may run elsewhere)"
+            ),
+            Err(e) => error!("storing the result failed: {e}"),
         }
     }
 }
@@ -727,7 +919,7 @@ mod tests {
         let pool = WorkerPool::with_runner(
             store.clone(),
             rt.handle().clone(),
-            Duration::from_secs(60),
+            PoolSettings::default(),
             Arc::default(),
             Arc::default(),
             runner,

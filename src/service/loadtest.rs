@@ -119,7 +119,10 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
             )
             .await
             .map_err(|e| e.to_string())?;
-        let claimed = store.claim().await.map_err(|e| e.to_string())?;
+        let claimed = store
+            .claim("loadtest", std::time::Duration::from_secs(3600))
+            .await
+            .map_err(|e| e.to_string())?;
         let claimed: ClaimedJob = claimed.ok_or("seed job not claimable")?;
         let id = format!("p-seed-{k}");
         let mut moved = doc.clone();

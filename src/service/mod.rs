@@ -1,5 +1,6 @@
-//! The long-running service (`reachsynth serve`): HTTP/JSON API ([`api`]), worker pool
-//! ([`jobs`]), SQLite store ([`store`]), job bodies ([`submission`]), settings ([`config`]).
+//! The long-running service (`reachsynth serve`, `reachsynth worker`): HTTP/JSON API
+//! ([`api`]), worker pool with leased claims ([`jobs`]), store on SQLite or PostgreSQL
+//! ([`store`]), job bodies ([`submission`]), settings ([`config`]).
 
 pub mod api;
 pub mod automaton;
@@ -19,21 +20,38 @@ use std::time::Duration;
 
 use tracing::info;
 
-/// Runs the service until Ctrl-C / SIGTERM: opens the store, re-queues jobs of a dead process,
-/// loads the primitive graph, imports the library documents `imports`, starts the workers,
-/// serves the API. Prints `listening on ADDR` to stderr once bound.
+/// Opens the store the settings name: the SQLite file under `data_dir` (shared with the other
+/// processes of this machine that use it, and locked against `reachsynth restore`) or the
+/// PostgreSQL database of `database_url`.
+pub async fn open_store(
+    config: &config::Config,
+) -> Result<(Option<store::DataDirLock>, store::Store), String> {
+    let url = config.database_url();
+    let postgres = url.and_then(store::Backend::of_url) == Some(store::Backend::Postgres);
+    let lock = if postgres {
+        None
+    } else {
+        Some(store::DataDirLock::acquire_shared(&config.data_dir)?)
+    };
+    let store = store::Store::connect(url, &config.data_dir, config.database_max_connections)
+        .await
+        .map_err(|e| match url {
+            Some(u) if postgres => format!("database {}: {e}", store::redacted_url(u)),
+            _ => format!("database in {}: {e}", config.data_dir.display()),
+        })?;
+    Ok((lock, store))
+}
+
+/// Runs the service until Ctrl-C / SIGTERM: opens the store, takes back jobs whose lease ended
+/// (a dead process's), loads the primitive graph, imports the library documents `imports`,
+/// starts the workers (none with `workers = 0`: the API only), serves the API. Prints
+/// `listening on ADDR` to stderr once bound. On a stop it drains the workers
+/// (`shutdown_grace_seconds`).
 pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Result<(), String> {
-    let _lock = store::DataDirLock::acquire(&config.data_dir)?;
-    let store = store::Store::open(&config.data_dir)
+    let (_lock, store) = open_store(&config).await?;
+    jobs::take_back_expired(&store, config.max_attempts)
         .await
-        .map_err(|e| format!("database in {}: {e}", config.data_dir.display()))?;
-    let (requeued, failed) = store
-        .recover(config.max_attempts)
-        .await
-        .map_err(|e| format!("recovery: {e}"))?;
-    if requeued + failed > 0 {
-        info!(requeued, failed, "recovered jobs of a previous process");
-    }
+        .map_err(|e| format!("taking back expired jobs: {e}"))?;
     let automaton = Arc::new(
         automaton::Registry::load(&store)
             .await
@@ -62,7 +80,7 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
     let pool = jobs::WorkerPool::new(
         store.clone(),
         tokio::runtime::Handle::current(),
-        Duration::from_secs_f64(config.job_time_limit_seconds),
+        config.pool_settings(),
         Arc::clone(&metrics),
         Arc::clone(&automaton),
     );
@@ -83,25 +101,80 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
         .map_err(|e| format!("listen on {}: {e}", config.listen))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     eprintln!("listening on {addr}");
-    info!(%addr, workers, data_dir = %config.data_dir.display(), "serving");
+    info!(%addr, workers, worker_id = pool.worker_id(), backend = store.backend().name(), "serving");
     axum::serve(http::JsonErrorListener(listener), app)
         .with_graceful_shutdown(shutdown_signal())
         .await
         .map_err(|e| e.to_string())?;
     info!("shutting down");
-    pool.stop();
+    stop_workers(&pool, threads, &config).await;
+    store
+        .close()
+        .await
+        .map_err(|e| format!("closing the database: {e}"))?;
+    info!("stopped");
+    Ok(())
+}
+
+/// `reachsynth worker`: runs `workers` worker threads (at least one) against the store, with
+/// no HTTP, until Ctrl-C / SIGTERM; then stops claiming, lets running jobs finish for up to
+/// `shutdown_grace_seconds` and hands the rest back. Prints `worker ID started` to stderr once
+/// it claims.
+pub async fn work(config: config::Config) -> Result<(), String> {
+    let workers = config.worker_count();
+    if workers == 0 {
+        return Err("reachsynth worker needs at least one worker thread (--workers N)".into());
+    }
+    let (_lock, store) = open_store(&config).await?;
+    let automaton = Arc::new(
+        automaton::Registry::load(&store)
+            .await
+            .map_err(|e| format!("loading the primitive graph: {e}"))?,
+    );
+    let pool = jobs::WorkerPool::new(
+        store.clone(),
+        tokio::runtime::Handle::current(),
+        config.pool_settings(),
+        Arc::new(metrics::Metrics::default()),
+        automaton,
+    );
+    let threads = pool.start(workers);
+    eprintln!("worker {} started", pool.worker_id());
+    info!(
+        workers,
+        worker_id = pool.worker_id(),
+        backend = store.backend().name(),
+        "working"
+    );
+    shutdown_signal().await;
+    info!("stopping");
+    stop_workers(&pool, threads, &config).await;
+    store
+        .close()
+        .await
+        .map_err(|e| format!("closing the database: {e}"))?;
+    info!("stopped");
+    Ok(())
+}
+
+/// Drains the pool (`shutdown_grace_seconds`) and joins its threads.
+async fn stop_workers(
+    pool: &Arc<jobs::WorkerPool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    config: &config::Config,
+) {
+    let pool = Arc::clone(pool);
+    let grace = Duration::from_secs_f64(config.shutdown_grace_seconds);
     let _ = tokio::task::spawn_blocking(move || {
+        let handed_back = pool.drain(grace);
+        if handed_back > 0 {
+            info!(jobs = handed_back, "running jobs handed back to the queue");
+        }
         for t in threads {
             let _ = t.join();
         }
     })
     .await;
-    store
-        .close()
-        .await
-        .map_err(|e| format!("checkpoint of {}: {e}", config.data_dir.display()))?;
-    info!("stopped");
-    Ok(())
 }
 
 async fn shutdown_signal() {

@@ -1,13 +1,20 @@
-//! The SQLite store (sqlx, WAL, foreign keys, embedded migrations): jobs, motion primitives and
-//! their reachable sets. Runtime-checked queries only, so a fresh clone builds without a
-//! database.
+//! The store (sqlx): jobs with their leases, motion primitives and their reachable sets,
+//! reachability results, libraries, the graph, plans. Two backends behind one interface
+//! ([`Backend`]): SQLite (embedded, WAL, foreign keys; the default) and PostgreSQL (for several
+//! machines). Statements are runtime-checked and written once in SQLite's syntax
+//! ([`dialect`]), so a fresh clone builds without a database.
 
 use std::path::Path;
-use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
-use sqlx::{Row, SqliteConnection};
+use sqlx::Row;
+use sqlx::any::{AnyPoolOptions, AnyRow};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions};
+use sqlx::{AnyConnection, AnyPool};
+
+mod dialect;
+pub use dialect::Backend;
+use dialect::{AnyQuery, AnyQueryScalar};
 
 pub type StoreResult<T> = Result<T, sqlx::Error>;
 
@@ -142,6 +149,27 @@ pub struct ClaimedJob {
     pub name: Option<String>,
     pub tags: Vec<String>,
     pub attempts: i64,
+    /// The worker holding the job's lease; only it may report progress or finish the job.
+    pub worker_id: String,
+}
+
+/// What [`Store::requeue_expired`] did with running jobs whose lease had ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Expired {
+    /// Queued again (attempts left).
+    pub requeued: u64,
+    /// Failed: started `max_attempts` times.
+    pub failed: u64,
+    /// Cancelled: their cancellation was requested while they ran.
+    pub cancelled: u64,
+}
+
+/// A lease still held after a heartbeat: the job, and whether its cancellation was requested
+/// (through any process's API).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HeldLease {
+    pub job_id: String,
+    pub cancel_requested: bool,
 }
 
 /// One stored set of a reachability result, serialized.
@@ -173,16 +201,32 @@ pub struct PrimitiveFilter {
 }
 
 /// The WHERE clause of [`PrimitiveFilter`], binds in the order of [`PrimitiveFilter::bind`].
-const PRIMITIVE_FILTER: &str = "seq > ? AND (? IS NULL OR model = ?) \
-     AND (? IS NULL OR EXISTS (SELECT 1 FROM json_each(primitives.tags) WHERE value = ?)) \
-     AND (? IS NULL OR algorithm = ?) AND (? IS NULL OR valid = ?) \
-     AND (? IS NULL OR csize >= ?) AND (? IS NULL OR csize <= ?) \
-     AND (? IS NULL OR created_at >= ?) AND (? IS NULL OR created_at < ?)";
+macro_rules! primitive_filter {
+    ($tag_elements:literal) => {
+        concat!(
+            "seq > ? AND (? IS NULL OR model = ?) \
+             AND (? IS NULL OR EXISTS (SELECT 1 FROM ",
+            $tag_elements,
+            " WHERE value = ?)) \
+             AND (? IS NULL OR algorithm = ?) AND (? IS NULL OR valid = ?) \
+             AND (? IS NULL OR csize >= ?) AND (? IS NULL OR csize <= ?) \
+             AND (? IS NULL OR created_at >= ?) AND (? IS NULL OR created_at < ?)"
+        )
+    };
+}
 
-type SqliteQuery<'q> = sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>;
+/// [`primitive_filter!`] in a backend's dialect (the elements of the JSON array `tags`).
+fn primitive_filter(backend: Backend) -> &'static str {
+    match backend {
+        Backend::Sqlite => primitive_filter!("json_each(primitives.tags)"),
+        Backend::Postgres => {
+            primitive_filter!("jsonb_array_elements_text(primitives.tags::jsonb) AS t(value)")
+        }
+    }
+}
 
 impl PrimitiveFilter {
-    /// The filter applied to a record in Rust, exactly as [`PRIMITIVE_FILTER`] in SQL (the
+    /// The filter applied to a record in Rust, exactly as [`primitive_filter!`] in SQL (the
     /// cursor aside; timestamps compare as text, as SQLite's `BINARY` collation does).
     pub fn matches(&self, p: &PrimitiveRecord) -> bool {
         self.model.as_ref().is_none_or(|m| *m == p.model)
@@ -201,8 +245,8 @@ impl PrimitiveFilter {
                 .is_none_or(|t| p.created_at.as_str() < t.as_str())
     }
 
-    /// Binds the cursor and the filter to a query over [`PRIMITIVE_FILTER`].
-    fn bind<'q>(&'q self, q: SqliteQuery<'q>, after_seq: i64) -> SqliteQuery<'q> {
+    /// Binds the cursor and the filter to a query over [`primitive_filter!`].
+    fn bind<'q>(&'q self, q: AnyQuery<'q>, after_seq: i64) -> AnyQuery<'q> {
         let valid = self.valid.map(i64::from);
         q.bind(after_seq)
             .bind(self.model.as_deref())
@@ -226,7 +270,8 @@ impl PrimitiveFilter {
 
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
 }
 
 /// UTC time as RFC 3339 with milliseconds.
@@ -259,7 +304,7 @@ fn tags_of(text: &str) -> Vec<String> {
     serde_json::from_str(text).unwrap_or_default()
 }
 
-fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
+fn job_from_row(r: &AnyRow) -> JobRecord {
     JobRecord {
         id: r.get("id"),
         kind: JobKind::from_stored(&r.get::<String, _>("kind")),
@@ -284,7 +329,7 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> JobRecord {
 }
 
 /// A row with the columns `idx, t0, t1, set_json, hull_json`.
-fn stored_set_from_row(r: &sqlx::sqlite::SqliteRow, kind: &'static str) -> StoredSet {
+fn stored_set_from_row(r: &AnyRow, kind: &'static str) -> StoredSet {
     StoredSet {
         kind,
         index: r.get::<i64, _>("idx") as usize,
@@ -295,7 +340,7 @@ fn stored_set_from_row(r: &sqlx::sqlite::SqliteRow, kind: &'static str) -> Store
     }
 }
 
-fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
+fn primitive_from_row(r: &AnyRow) -> PrimitiveRecord {
     let json = |c: &str| serde_json::from_str(&r.get::<String, _>(c)).unwrap_or_default();
     PrimitiveRecord {
         id: r.get("id"),
@@ -313,16 +358,6 @@ fn primitive_from_row(r: &sqlx::sqlite::SqliteRow) -> PrimitiveRecord {
         created_at: r.get("created_at"),
         seq: r.get("seq"),
     }
-}
-
-/// The progress of a succeeded job (SQL): its last report with `phase` `done` and `step` =
-/// `steps` (a job reports the start of each step, so the last report says `step k−1 of k`).
-macro_rules! final_progress {
-    () => {
-        "json_set(COALESCE(progress, '{}'), '$.phase', 'done', \
-         '$.step', COALESCE(json_extract(progress, '$.steps'), 1), \
-         '$.steps', COALESCE(json_extract(progress, '$.steps'), 1))"
-    };
 }
 
 /// A job's status as answered (SQL): a running job with a cancellation request is
@@ -350,35 +385,92 @@ macro_rules! primitive_columns {
     };
 }
 
-/// The schema migrations in `migrations/`, embedded in the binary. Written out instead of
-/// `sqlx::migrate!` so that sqlx's macro crate (which compiles a second SQLite driver for the
-/// host) stays out of the build; the version, description and checksum (SHA-384 of the SQL) are
-/// those `migrate!` gives, so stores created by either accept the other. A test checks this list
-/// against sqlx's own reading of the directory.
-const MIGRATIONS: [(i64, &str, &str); 6] = [
-    (1, "init", include_str!("../../migrations/0001_init.sql")),
+/// The schema migrations in `migrations/sqlite/` and `migrations/postgres/`, embedded in the
+/// binary. Written out instead of `sqlx::migrate!` so that sqlx's macro crate (which compiles a
+/// second SQLite driver for the host) stays out of the build; the version, description and
+/// checksum (SHA-384 of the SQL) are those `migrate!` gives, so stores created by either accept
+/// the other. A test checks these lists against sqlx's own reading of the directories.
+const SQLITE_MIGRATIONS: [(i64, &str, &str); 7] = [
+    (
+        1,
+        "init",
+        include_str!("../../migrations/sqlite/0001_init.sql"),
+    ),
     (
         2,
         "reach results",
-        include_str!("../../migrations/0002_reach_results.sql"),
+        include_str!("../../migrations/sqlite/0002_reach_results.sql"),
     ),
     (
         3,
         "job checks",
-        include_str!("../../migrations/0003_job_checks.sql"),
+        include_str!("../../migrations/sqlite/0003_job_checks.sql"),
     ),
     (
         4,
         "idempotency keys",
-        include_str!("../../migrations/0004_idempotency_keys.sql"),
+        include_str!("../../migrations/sqlite/0004_idempotency_keys.sql"),
     ),
     (
         5,
         "automaton",
-        include_str!("../../migrations/0005_automaton.sql"),
+        include_str!("../../migrations/sqlite/0005_automaton.sql"),
     ),
-    (6, "plans", include_str!("../../migrations/0006_plans.sql")),
+    (
+        6,
+        "plans",
+        include_str!("../../migrations/sqlite/0006_plans.sql"),
+    ),
+    (
+        7,
+        "leases",
+        include_str!("../../migrations/sqlite/0007_leases.sql"),
+    ),
 ];
+
+const POSTGRES_MIGRATIONS: [(i64, &str, &str); 1] = [(
+    1,
+    "init",
+    include_str!("../../migrations/postgres/0001_init.sql"),
+)];
+
+/// How long a SQLite statement waits for another connection's (or process's) write to end.
+const SQLITE_BUSY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// `sqlite:` and the absolute path, percent-encoded where a URL or sqlx's reading of it would
+/// change the name (`%`, `?`, `#`, spaces, non-ASCII).
+fn sqlite_url(path: &Path) -> StoreResult<String> {
+    let text = path.to_str().ok_or_else(|| {
+        sqlx::Error::Configuration(
+            format!("{}: the path is not valid UTF-8", path.display()).into(),
+        )
+    })?;
+    let mut url = String::from("sqlite:");
+    for b in text.bytes() {
+        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
+            url.push(b as char);
+        } else {
+            url.push_str(&format!("%{b:02X}"));
+        }
+    }
+    Ok(url)
+}
+
+/// A database URL with its password replaced by `***` (for messages and logs).
+pub fn redacted_url(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    let (authority, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
+    match authority.rsplit_once('@') {
+        Some((user_info, host)) => {
+            let user = user_info.split(':').next().unwrap_or("");
+            let hidden = if user_info.contains(':') { ":***" } else { "" };
+            format!("{scheme}://{user}{hidden}@{host}{path}")
+        }
+        None => url.to_string(),
+    }
+}
 
 mod automaton;
 mod plans;
@@ -388,11 +480,15 @@ pub use automaton::{
 };
 pub use plans::PlanRecord;
 
-fn migrator() -> sqlx::migrate::Migrator {
+fn migrator(backend: Backend) -> sqlx::migrate::Migrator {
     use sqlx::SqlSafeStr;
     use sqlx::migrate::{Migration, MigrationType, Migrator};
+    let migrations: &[(i64, &str, &str)] = match backend {
+        Backend::Sqlite => &SQLITE_MIGRATIONS,
+        Backend::Postgres => &POSTGRES_MIGRATIONS,
+    };
     Migrator::with_migrations(
-        MIGRATIONS
+        migrations
             .iter()
             .map(|&(version, description, sql)| {
                 Migration::new(
@@ -491,7 +587,7 @@ async fn check_database(path: &Path) -> Result<BackupSummary, String> {
             .map_err(bad)?,
     };
     pool.close().await;
-    let known = MIGRATIONS.len() as i64;
+    let known = SQLITE_MIGRATIONS.len() as i64;
     if summary.schema_version > known {
         return Err(format!(
             "{} has schema version {}, newer than this reachsynth ({known})",
@@ -502,9 +598,9 @@ async fn check_database(path: &Path) -> Result<BackupSummary, String> {
     Ok(summary)
 }
 
-/// Exclusive ownership of a data directory by one process: an OS lock on
-/// `dir/reachsynth.lock` (released when the process ends, also by `kill -9`), which holds the
-/// owner's process id.
+/// A process's hold on a data directory: an OS lock on `dir/reachsynth.lock` (released when
+/// the process ends, also by `kill -9`). Processes that use the database (`serve`, `worker`)
+/// share it; `restore`, which replaces the database file, needs it alone.
 #[derive(Debug)]
 pub struct DataDirLock {
     _file: std::fs::File,
@@ -512,52 +608,81 @@ pub struct DataDirLock {
 }
 
 impl DataDirLock {
-    /// Takes the lock, or explains who holds it.
-    pub fn acquire(dir: &Path) -> Result<DataDirLock, String> {
-        use std::io::{Read, Seek, Write};
+    fn open(dir: &Path) -> Result<(std::fs::File, std::path::PathBuf), String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("cannot create the data directory {}: {e}", dir.display()))?;
         let path = dir.join("reachsynth.lock");
-        let mut file = std::fs::OpenOptions::new()
+        let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .open(&path)
             .map_err(|e| format!("cannot open the lock file {}: {e}", path.display()))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                let mut owner = String::new();
-                let _ = file.read_to_string(&mut owner);
-                let owner = owner.trim();
-                return Err(format!(
-                    "the data directory {} is in use by another reachsynth process{} (lock file {}); \
-                     stop it or choose another --data-dir",
-                    dir.display(),
-                    if owner.is_empty() {
-                        String::new()
-                    } else {
-                        format!(" (pid {owner})")
-                    },
-                    path.display()
-                ));
-            }
+        Ok((file, path))
+    }
+
+    /// A shared hold (several `serve` and `worker` processes on one database).
+    pub fn acquire_shared(dir: &Path) -> Result<DataDirLock, String> {
+        let (file, path) = Self::open(dir)?;
+        match file.try_lock_shared() {
+            Ok(()) => Ok(DataDirLock { _file: file, path }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(format!(
+                "the data directory {} is being restored (lock file {}); try again when the \
+                 restore has ended",
+                dir.display(),
+                path.display()
+            )),
             Err(std::fs::TryLockError::Error(e)) => {
-                return Err(format!("cannot lock {}: {e}", path.display()));
+                Err(format!("cannot lock {}: {e}", path.display()))
             }
         }
-        let _ = file.set_len(0);
-        let _ = file.rewind();
-        let _ = writeln!(file, "{}", std::process::id());
-        let _ = file.flush();
-        Ok(DataDirLock { _file: file, path })
+    }
+
+    /// The directory alone, or an error saying it is in use.
+    pub fn acquire(dir: &Path) -> Result<DataDirLock, String> {
+        let (file, path) = Self::open(dir)?;
+        match file.try_lock() {
+            Ok(()) => Ok(DataDirLock { _file: file, path }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(format!(
+                "the data directory {} is in use by a reachsynth process (serve or worker; lock \
+                 file {}); stop it or choose another --data-dir",
+                dir.display(),
+                path.display()
+            )),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(format!("cannot lock {}: {e}", path.display()))
+            }
+        }
     }
 }
 
 impl Store {
+    /// Opens the store of `url`: `None` or `sqlite:` (either alone or with a path, which is
+    /// ignored in favour of `data_dir` so that one setting names the directory) is the SQLite
+    /// file under `data_dir` ([`Store::open`]); `postgres://…` is a PostgreSQL database
+    /// ([`Store::open_postgres`]). Migrations are applied either way.
+    pub async fn connect(
+        url: Option<&str>,
+        data_dir: &Path,
+        max_connections: u32,
+    ) -> StoreResult<Store> {
+        match url.map(|u| (u, Backend::of_url(u))) {
+            None | Some((_, Some(Backend::Sqlite))) => Store::open(data_dir).await,
+            Some((u, Some(Backend::Postgres))) => Store::open_postgres(u, max_connections).await,
+            Some((u, None)) => Err(sqlx::Error::Configuration(
+                format!(
+                    "database_url {:?}: expected sqlite:… or postgres://…",
+                    redacted_url(u)
+                )
+                .into(),
+            )),
+        }
+    }
+
     /// Opens (creating if needed) `dir/reachsynth.db`, refuses a database that fails SQLite's
-    /// `PRAGMA quick_check`, and applies the migrations.
+    /// `PRAGMA quick_check`, and applies the migrations. Several processes of one machine may
+    /// open the same file (jobs are leased, not owned by a process).
     pub async fn open(dir: &Path) -> StoreResult<Store> {
         std::fs::create_dir_all(dir).map_err(sqlx::Error::Io)?;
         let db = dir.join(DATABASE_FILE);
@@ -571,16 +696,22 @@ impl Store {
                 wal.display()
             )));
         }
+        // Created, switched to WAL (a property of the file) and checked through the native
+        // driver; then served through the backend-neutral pool.
         let options = SqliteConnectOptions::new()
             .filename(&db)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .foreign_keys(true)
-            .busy_timeout(std::time::Duration::from_secs(10));
-        let store = Self::with_options(options, 4).await?;
-        let report: Vec<String> = sqlx::query_scalar("PRAGMA quick_check")
-            .fetch_all(&store.pool)
+            .busy_timeout(SQLITE_BUSY_TIMEOUT);
+        let native = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
             .await?;
+        let report: Vec<String> = sqlx::query_scalar("PRAGMA quick_check")
+            .fetch_all(&native)
+            .await?;
+        native.close().await;
         if report != ["ok"] {
             return Err(sqlx::Error::Protocol(format!(
                 "the database {} is corrupt (PRAGMA quick_check: {}); restore a backup \
@@ -589,7 +720,32 @@ impl Store {
                 report.join("; ")
             )));
         }
-        Ok(store)
+        let path = std::fs::canonicalize(&db).map_err(sqlx::Error::Io)?;
+        let url = sqlite_url(&path)?;
+        Self::with_pool(&url, 4, Backend::Sqlite).await
+    }
+
+    /// Opens a PostgreSQL database (`postgres://user@host:port/db`) and applies the
+    /// PostgreSQL migrations; the database must exist.
+    pub async fn open_postgres(url: &str, max_connections: u32) -> StoreResult<Store> {
+        Self::with_pool(url, max_connections.max(1), Backend::Postgres).await
+    }
+
+    /// Which database this store uses.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// `sql` (a statement of the program) in this store's dialect.
+    fn query<'q>(&self, sql: &'static str) -> AnyQuery<'q> {
+        self.backend.query(sql)
+    }
+
+    fn query_scalar<'q, O>(&self, sql: &'static str) -> AnyQueryScalar<'q, O>
+    where
+        (O,): for<'r> sqlx::FromRow<'r, AnyRow>,
+    {
+        self.backend.query_scalar(sql)
     }
 
     /// Copies the database of `dir` to `dest` while it may be in use (`VACUUM INTO`: a
@@ -664,29 +820,46 @@ impl Store {
         Ok(summary)
     }
 
-    /// Writes the write-ahead log into the database file (so that `reachsynth.db` alone holds
-    /// everything) and closes the connections.
+    /// Closes the connections; on SQLite the write-ahead log is written into the database file
+    /// first (so that `reachsynth.db` alone holds everything).
     pub async fn close(&self) -> StoreResult<()> {
-        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
-            .execute(&self.pool)
-            .await?;
+        if self.backend == Backend::Sqlite {
+            self.query("PRAGMA wal_checkpoint(TRUNCATE)")
+                .execute(&self.pool)
+                .await?;
+        }
         self.pool.close().await;
         Ok(())
     }
 
-    /// An in-memory store (one connection: each connection would get its own database).
+    /// An in-memory SQLite store (one connection: each connection would get its own database).
     pub async fn in_memory() -> StoreResult<Store> {
-        let options = SqliteConnectOptions::from_str("sqlite::memory:")?.foreign_keys(true);
-        Self::with_options(options, 1).await
+        Self::with_pool("sqlite::memory:", 1, Backend::Sqlite).await
     }
 
-    async fn with_options(options: SqliteConnectOptions, max: u32) -> StoreResult<Store> {
-        let pool = SqlitePoolOptions::new()
+    async fn with_pool(url: &str, max: u32, backend: Backend) -> StoreResult<Store> {
+        sqlx::any::install_default_drivers();
+        let pool = AnyPoolOptions::new()
             .max_connections(max)
-            .connect_with(options)
+            .acquire_timeout(std::time::Duration::from_secs(30))
+            .after_connect(move |conn, _| {
+                Box::pin(async move {
+                    if backend == Backend::Sqlite {
+                        // The default is 5 s; writers of several processes queue longer.
+                        sqlx::query(sqlx::AssertSqlSafe(format!(
+                            "PRAGMA busy_timeout = {}",
+                            SQLITE_BUSY_TIMEOUT.as_millis()
+                        )))
+                        .execute(&mut *conn)
+                        .await?;
+                    }
+                    Ok(())
+                })
+            })
+            .connect(url)
             .await?;
-        migrator().run(&pool).await?;
-        Ok(Store { pool })
+        migrator(backend).run(&pool).await?;
+        Ok(Store { pool, backend })
     }
 
     /// Inserts a queued job.
@@ -718,8 +891,8 @@ impl Store {
         priority: i64,
         problem: &str,
         idempotency_key: Option<&str>,
-    ) -> StoreResult<sqlx::sqlite::SqliteRow> {
-        sqlx::query(concat!(
+    ) -> StoreResult<AnyRow> {
+        self.query(concat!(
             "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
              idempotency_key) \
              VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?) \
@@ -757,7 +930,7 @@ impl Store {
         // Two attempts: a concurrent first submission with the same key makes the insert
         // fail on the unique index; the second attempt finds it.
         for _ in 0..2 {
-            let existing = sqlx::query(
+            let existing = self.query(
                 "SELECT id, kind, name, tags, priority, problem FROM jobs WHERE idempotency_key = ?",
             )
             .bind(key)
@@ -792,14 +965,15 @@ impl Store {
     }
 
     pub async fn job(&self, id: &str) -> StoreResult<Option<JobRecord>> {
-        let row = sqlx::query(concat!(
-            "SELECT ",
-            job_columns!(),
-            " FROM jobs WHERE id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?;
+        let row = self
+            .query(concat!(
+                "SELECT ",
+                job_columns!(),
+                " FROM jobs WHERE id = ?"
+            ))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(row.as_ref().map(job_from_row))
     }
 
@@ -810,35 +984,55 @@ impl Store {
         after_seq: i64,
         limit: i64,
     ) -> StoreResult<Vec<JobRecord>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            job_columns!(),
-            " FROM jobs WHERE seq > ? AND (? IS NULL OR ",
-            shown_status!(),
-            " = ?) ORDER BY seq LIMIT ?"
-        ))
-        .bind(after_seq)
-        .bind(status.map(JobStatus::as_str))
-        .bind(status.map(JobStatus::as_str))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = self
+            .query(concat!(
+                "SELECT ",
+                job_columns!(),
+                " FROM jobs WHERE seq > ? AND (? IS NULL OR ",
+                shown_status!(),
+                " = ?) ORDER BY seq LIMIT ?"
+            ))
+            .bind(after_seq)
+            .bind(status.map(JobStatus::as_str))
+            .bind(status.map(JobStatus::as_str))
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows.iter().map(job_from_row).collect())
     }
 
-    /// Atomically takes the highest-priority, oldest queued job and marks it running;
-    /// `started_at` keeps the first start, `attempts` counts the starts.
-    pub async fn claim(&self) -> StoreResult<Option<ClaimedJob>> {
-        let row = sqlx::query(
-            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
-             attempts = attempts + 1 \
-             WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
-                         ORDER BY priority DESC, seq LIMIT 1) \
-             RETURNING id, kind, problem, name, tags, attempts",
-        )
-        .bind(now_rfc3339())
-        .fetch_optional(&self.pool)
-        .await?;
+    /// Atomically takes the highest-priority, oldest queued job, marks it running and leases
+    /// it to `worker` for `lease` (on the database's clock); `started_at` keeps the first start,
+    /// `attempts` counts the starts. On PostgreSQL, concurrent claims skip each other's locked
+    /// rows (`FOR UPDATE SKIP LOCKED`) instead of waiting; SQLite serializes writers.
+    pub async fn claim(
+        &self,
+        worker: &str,
+        lease: std::time::Duration,
+    ) -> StoreResult<Option<ClaimedJob>> {
+        let sql = match self.backend {
+            Backend::Sqlite => {
+                "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+                 attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
+                 WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
+                             ORDER BY priority DESC, seq LIMIT 1) \
+                 RETURNING id, kind, problem, name, tags, attempts"
+            }
+            Backend::Postgres => {
+                "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+                 attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
+                 WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
+                             ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
+                 RETURNING id, kind, problem, name, tags, attempts"
+            }
+        };
+        let row = self
+            .query(sql)
+            .bind(now_rfc3339())
+            .bind(worker)
+            .bind(lease_ms(lease))
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(row.map(|r| ClaimedJob {
             id: r.get("id"),
             kind: JobKind::from_stored(&r.get::<String, _>("kind")),
@@ -846,91 +1040,216 @@ impl Store {
             name: r.get("name"),
             tags: tags_of(&r.get::<String, _>("tags")),
             attempts: r.get("attempts"),
+            worker_id: worker.to_string(),
         }))
     }
 
-    pub async fn set_progress(&self, id: &str, progress: &serde_json::Value) -> StoreResult<()> {
-        sqlx::query("UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running'")
-            .bind(progress.to_string())
-            .bind(id)
-            .execute(&self.pool)
+    /// Extends every lease `worker` holds to `lease` from now; answers the leases it still
+    /// holds (a job missing from the answer was taken away: re-queued after its lease ended,
+    /// or finished) with their cancellation requests. One statement per worker process.
+    pub async fn heartbeat(
+        &self,
+        worker: &str,
+        lease: std::time::Duration,
+    ) -> StoreResult<Vec<HeldLease>> {
+        let rows = self
+            .query(
+                "UPDATE jobs SET lease_expires_at = NOW_MS + ? \
+                 WHERE worker_id = ? AND status = 'running' RETURNING id, cancel_requested",
+            )
+            .bind(lease_ms(lease))
+            .bind(worker)
+            .fetch_all(&self.pool)
             .await?;
-        Ok(())
+        Ok(rows
+            .iter()
+            .map(|r| HeldLease {
+                job_id: r.get("id"),
+                cancel_requested: r.get::<i64, _>("cancel_requested") != 0,
+            })
+            .collect())
+    }
+
+    /// Ends the leases of `workers` now (processes known to be dead), so that the next
+    /// [`Store::requeue_expired`] takes their jobs back without waiting; returns how many.
+    pub async fn expire_leases_of(&self, workers: &[String]) -> StoreResult<u64> {
+        let mut n = 0;
+        for w in workers {
+            n += self
+                .query(
+                    "UPDATE jobs SET lease_expires_at = 0 WHERE worker_id = ? AND status = 'running'",
+                )
+                .bind(w)
+                .execute(&self.pool)
+                .await?
+                .rows_affected();
+        }
+        Ok(n)
+    }
+
+    /// The workers holding leases of running jobs.
+    pub async fn lease_holders(&self) -> StoreResult<Vec<String>> {
+        self.query_scalar(
+            "SELECT DISTINCT worker_id FROM jobs WHERE status = 'running' AND worker_id IS NOT NULL \
+             ORDER BY worker_id",
+        )
+        .fetch_all(&self.pool)
+        .await
+    }
+
+    /// Takes back running jobs whose lease has ended (their worker died, hung or lost the
+    /// database): a job whose cancellation was requested ends `cancelled`; one started
+    /// `max_attempts` times fails with an error saying so; the others are queued again (their
+    /// progress cleared, `attempts` kept). Safe to run in any number of processes at once: each
+    /// statement re-checks the lease of the rows it changes. A running job without a lease (left
+    /// by a version without leases) counts as expired.
+    pub async fn requeue_expired(&self, max_attempts: u32) -> StoreResult<Expired> {
+        let now = now_rfc3339();
+        let cancelled = self
+            .query(
+                "UPDATE jobs SET status = 'cancelled', finished_at = ?, lease_expires_at = NULL \
+                 WHERE status = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < NOW_MS) \
+                 AND cancel_requested = 1",
+            )
+            .bind(&now)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        let failed = self
+            .query(
+                "UPDATE jobs SET status = 'failed', finished_at = ?, lease_expires_at = NULL, \
+                 error = 'the worker running this job stopped or lost the database ' || attempts || \
+                 ' times (its lease ended); not retried' \
+                 WHERE status = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < NOW_MS) \
+                 AND attempts >= ?",
+            )
+            .bind(&now)
+            .bind(i64::from(max_attempts))
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        let requeued = self
+            .query(
+                "UPDATE jobs SET status = 'queued', progress = NULL, worker_id = NULL, \
+                 lease_expires_at = NULL \
+                 WHERE status = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < NOW_MS)",
+            )
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        Ok(Expired {
+            requeued,
+            failed,
+            cancelled,
+        })
+    }
+
+    /// Stores the last progress report of a job `worker` holds; `false` if it no longer holds it.
+    pub async fn set_progress(
+        &self,
+        job: &ClaimedJob,
+        progress: &serde_json::Value,
+    ) -> StoreResult<bool> {
+        let done = self
+            .query(
+                "UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running' AND worker_id = ?",
+            )
+            .bind(progress.to_string())
+            .bind(&job.id)
+            .bind(&job.worker_id)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        Ok(done > 0)
     }
 
     /// Ends a running job as `failed` or `cancelled`, with an error and, for a controller that
-    /// failed its checks, the checks (JSON).
+    /// failed its checks, the checks (JSON). `false` (nothing changed) if the job's worker no
+    /// longer holds its lease: its result is discarded.
     pub async fn finish_without_primitive(
         &self,
-        id: &str,
+        job: &ClaimedJob,
         status: JobStatus,
         error: Option<&str>,
         checks: Option<&str>,
-    ) -> StoreResult<()> {
-        sqlx::query(
-            "UPDATE jobs SET status = ?, error = ?, checks = ?, finished_at = ? \
-             WHERE id = ? AND status = 'running'",
-        )
-        .bind(status.as_str())
-        .bind(error)
-        .bind(checks)
-        .bind(now_rfc3339())
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
+    ) -> StoreResult<bool> {
+        let done = self
+            .query(
+                "UPDATE jobs SET status = ?, error = ?, checks = ?, finished_at = ?, \
+                 lease_expires_at = NULL \
+                 WHERE id = ? AND status = 'running' AND worker_id = ?",
+            )
+            .bind(status.as_str())
+            .bind(error)
+            .bind(checks)
+            .bind(now_rfc3339())
+            .bind(&job.id)
+            .bind(&job.worker_id)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        Ok(done > 0)
     }
 
     /// Hands a running job interrupted by a graceful shutdown back to the queue; the start does
-    /// not count as an attempt (`started_at` keeps the first start).
-    pub async fn requeue_interrupted(&self, id: &str) -> StoreResult<()> {
-        sqlx::query(
-            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
-             finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END, \
-             attempts = MAX(attempts - 1, 0), progress = NULL \
-             WHERE id = ? AND status = 'running'",
-        )
-        .bind(now_rfc3339())
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
+    /// not count as an attempt (`started_at` keeps the first start). `false` if the lease was
+    /// no longer held.
+    pub async fn requeue_interrupted(&self, job: &ClaimedJob) -> StoreResult<bool> {
+        let done = self
+            .query(
+                "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
+                 finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END, \
+                 attempts = GREATEST(attempts - 1, 0), progress = NULL, worker_id = NULL, \
+                 lease_expires_at = NULL \
+                 WHERE id = ? AND status = 'running' AND worker_id = ?",
+            )
+            .bind(now_rfc3339())
+            .bind(&job.id)
+            .bind(&job.worker_id)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        Ok(done > 0)
     }
 
     /// Stores the primitive with its reachable sets and marks the job succeeded, in one
-    /// transaction (a crash leaves either nothing or everything).
+    /// transaction (a crash leaves either nothing or everything). `false`, with nothing
+    /// stored, if the job's worker no longer holds its lease.
     pub async fn finish_with_primitive(
         &self,
         job: &ClaimedJob,
         primitive_id: &str,
         rows: &PrimitiveRows,
-    ) -> StoreResult<()> {
+    ) -> StoreResult<bool> {
         let mut tx = self.pool.begin().await?;
-        insert_primitive(&mut tx, job, primitive_id, rows).await?;
-        sqlx::query(concat!(
-            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL, \
-             progress = ",
-            final_progress!(),
-            " WHERE id = ?"
-        ))
-        .bind(primitive_id)
-        .bind(now_rfc3339())
-        .bind(&job.id)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await
+        // The job row first: on PostgreSQL this takes its row lock, so no process re-queues it
+        // between the check and the commit.
+        if !mark_succeeded(self.backend, &mut tx, job, Some(primitive_id)).await? {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        insert_primitive(self.backend, &mut tx, job, primitive_id, rows).await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
+        tx.commit().await?;
+        Ok(true)
     }
 
-    /// Stores the result of a reachability job and marks it succeeded, in one transaction.
+    /// Stores the result of a reachability job and marks it succeeded, in one transaction;
+    /// `false`, with nothing stored, if the job's worker no longer holds its lease.
     pub async fn finish_with_reach_result(
         &self,
-        job_id: &str,
+        job: &ClaimedJob,
         stats: &str,
         options: &str,
         sets: &[StoredSet],
-    ) -> StoreResult<()> {
+    ) -> StoreResult<bool> {
+        let job_id = job.id.as_str();
         let mut tx = self.pool.begin().await?;
-        sqlx::query(
+        if !mark_succeeded(self.backend, &mut tx, job, None).await? {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        self.query(
             "INSERT INTO reach_results (job_id, stats, options, created_at) VALUES (?, ?, ?, ?)",
         )
         .bind(job_id)
@@ -940,7 +1259,7 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         for s in sets {
-            sqlx::query(
+            self.query(
                 "INSERT INTO reach_sets (job_id, kind, idx, t0, t1, set_json, hull_json) \
                  VALUES (?, ?, ?, ?, ?, ?, ?)",
             )
@@ -954,21 +1273,25 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         }
-        sqlx::query(concat!(
-            "UPDATE jobs SET status = 'succeeded', finished_at = ?, error = NULL, progress = ",
-            final_progress!(),
-            " WHERE id = ?"
-        ))
-        .bind(now_rfc3339())
-        .bind(job_id)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    /// A change counter ([`Store::bump_change`]): compare it with the value seen before to
+    /// learn whether another process changed what it counts.
+    pub async fn change_counter(&self, name: &str) -> StoreResult<i64> {
+        Ok(self
+            .query_scalar::<i64>("SELECT counter FROM changes WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&self.pool)
+            .await?
+            .unwrap_or(0))
     }
 
     /// `(stats, options)` of a reachability job's result.
     pub async fn reach_result(&self, job_id: &str) -> StoreResult<Option<(String, String)>> {
-        let row = sqlx::query("SELECT stats, options FROM reach_results WHERE job_id = ?")
+        let row = self
+            .query("SELECT stats, options FROM reach_results WHERE job_id = ?")
             .bind(job_id)
             .fetch_optional(&self.pool)
             .await?;
@@ -987,32 +1310,33 @@ impl Store {
         after_idx: i64,
         limit: i64,
     ) -> StoreResult<Vec<StoredSet>> {
-        let rows = sqlx::query(
-            "SELECT kind, idx, t0, t1, set_json, hull_json FROM reach_sets \
+        let rows = self
+            .query(
+                "SELECT kind, idx, t0, t1, set_json, hull_json FROM reach_sets \
              WHERE job_id = ? AND kind = ? AND t1 >= ? AND t0 <= ? AND idx > ? \
              ORDER BY idx LIMIT ?",
-        )
-        .bind(job_id)
-        .bind(kind)
-        .bind(window.0)
-        .bind(window.1)
-        .bind(after_idx)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+            )
+            .bind(job_id)
+            .bind(kind)
+            .bind(window.0)
+            .bind(window.1)
+            .bind(after_idx)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows.iter().map(|r| stored_set_from_row(r, kind)).collect())
     }
 
     /// Cancels a queued job (it never starts) or flags a running one; returns the job after.
     pub async fn cancel(&self, id: &str) -> StoreResult<Option<JobRecord>> {
-        sqlx::query(
+        self.query(
             "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'",
         )
         .bind(now_rfc3339())
         .bind(id)
         .execute(&self.pool)
         .await?;
-        sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
+        self.query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
             .bind(id)
             .execute(&self.pool)
             .await?;
@@ -1023,10 +1347,11 @@ impl Store {
     /// number of reachable sets deleted, or `None` if there was no such primitive.
     pub async fn delete_primitive(&self, id: &str) -> StoreResult<Option<u64>> {
         let mut tx = self.pool.begin().await?;
-        let Some(sets) = delete_primitive_rows(&mut tx, id).await? else {
+        let Some(sets) = delete_primitive_rows(self.backend, &mut tx, id).await? else {
             tx.rollback().await?;
             return Ok(None);
         };
+        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(Some(sets))
     }
@@ -1034,7 +1359,7 @@ impl Store {
     /// Deletes the result of a reachability job (its sets with it); `false` if it had none.
     pub async fn delete_reach_result(&self, job_id: &str) -> StoreResult<bool> {
         let mut tx = self.pool.begin().await?;
-        let gone = delete_reach_rows(&mut tx, job_id).await?;
+        let gone = delete_reach_rows(self.backend, &mut tx, job_id).await?;
         tx.commit().await?;
         Ok(gone)
     }
@@ -1044,7 +1369,8 @@ impl Store {
     /// not exist or has not ended (nothing is deleted then).
     pub async fn purge_job(&self, id: &str) -> StoreResult<Option<Vec<String>>> {
         let mut tx = self.pool.begin().await?;
-        let status: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?")
+        let status: Option<String> = self
+            .query_scalar("SELECT status FROM jobs WHERE id = ?")
             .bind(id)
             .fetch_optional(&mut *tx)
             .await?;
@@ -1055,26 +1381,28 @@ impl Store {
             tx.rollback().await?;
             return Ok(None);
         }
-        let primitives: Vec<String> =
-            sqlx::query_scalar("SELECT id FROM primitives WHERE job_id = ?")
-                .bind(id)
-                .fetch_all(&mut *tx)
-                .await?;
+        let primitives: Vec<String> = self
+            .query_scalar("SELECT id FROM primitives WHERE job_id = ?")
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?;
         for p in &primitives {
-            delete_primitive_rows(&mut tx, p).await?;
+            delete_primitive_rows(self.backend, &mut tx, p).await?;
         }
-        delete_reach_rows(&mut tx, id).await?;
-        sqlx::query("DELETE FROM jobs WHERE id = ?")
+        delete_reach_rows(self.backend, &mut tx, id).await?;
+        self.query("DELETE FROM jobs WHERE id = ?")
             .bind(id)
             .execute(&mut *tx)
             .await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(Some(primitives))
     }
 
     /// The problem a job was submitted with (its stored JSON text).
     pub async fn job_problem(&self, id: &str) -> StoreResult<Option<String>> {
-        let row = sqlx::query("SELECT problem FROM jobs WHERE id = ?")
+        let row = self
+            .query("SELECT problem FROM jobs WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -1082,45 +1410,24 @@ impl Store {
     }
 
     pub async fn cancel_requested(&self, id: &str) -> StoreResult<bool> {
-        let row = sqlx::query("SELECT cancel_requested FROM jobs WHERE id = ?")
+        let row = self
+            .query("SELECT cancel_requested FROM jobs WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.is_some_and(|r| r.get::<i64, _>(0) != 0))
     }
 
-    /// Start-up recovery: jobs left `running` by a dead process are queued again, or failed
-    /// once they have been started `max_attempts` times. Returns (re-queued, failed).
-    pub async fn recover(&self, max_attempts: u32) -> StoreResult<(u64, u64)> {
-        let failed = sqlx::query(
-            "UPDATE jobs SET status = 'failed', finished_at = ?, \
-             error = 'the service stopped while this job ran, ' || attempts || ' times; not retried' \
-             WHERE status = 'running' AND cancel_requested = 0 AND attempts >= ?",
-        )
-        .bind(now_rfc3339())
-        .bind(i64::from(max_attempts))
-        .execute(&self.pool)
-        .await?
-        .rows_affected();
-        let requeued = sqlx::query(
-            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END, \
-             progress = NULL WHERE status = 'running'",
-        )
-        .execute(&self.pool)
-        .await?
-        .rows_affected();
-        Ok((requeued, failed))
-    }
-
     pub async fn primitive(&self, id: &str) -> StoreResult<Option<(PrimitiveRecord, String)>> {
-        let row = sqlx::query(concat!(
-            "SELECT ",
-            primitive_columns!(),
-            ", document FROM primitives WHERE id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?;
+        let row = self
+            .query(concat!(
+                "SELECT ",
+                primitive_columns!(),
+                ", document FROM primitives WHERE id = ?"
+            ))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(row.map(|r| (primitive_from_row(&r), r.get("document"))))
     }
 
@@ -1137,10 +1444,10 @@ impl Store {
                 primitive_columns!(),
                 " FROM primitives WHERE {} ORDER BY seq LIMIT ?"
             ),
-            PRIMITIVE_FILTER
+            primitive_filter(self.backend)
         );
         let rows = filter
-            .bind(sqlx::query(sqlx::AssertSqlSafe(sql)), after_seq)
+            .bind(self.backend.dynamic_query(&sql), after_seq)
             .bind(limit)
             .fetch_all(&self.pool)
             .await?;
@@ -1156,10 +1463,11 @@ impl Store {
         limit: i64,
     ) -> StoreResult<Vec<(i64, String, String)>> {
         let sql = format!(
-            "SELECT seq, id, initial_set FROM primitives WHERE {PRIMITIVE_FILTER} ORDER BY seq LIMIT ?"
+            "SELECT seq, id, initial_set FROM primitives WHERE {} ORDER BY seq LIMIT ?",
+            primitive_filter(self.backend)
         );
         let rows = filter
-            .bind(sqlx::query(sqlx::AssertSqlSafe(sql)), after_seq)
+            .bind(self.backend.dynamic_query(&sql), after_seq)
             .bind(limit)
             .fetch_all(&self.pool)
             .await?;
@@ -1172,14 +1480,19 @@ impl Store {
     /// The records of the given primitives, in `seq` order.
     pub async fn primitives_by_id(&self, ids: &[String]) -> StoreResult<Vec<PrimitiveRecord>> {
         let ids = serde_json::to_string(ids).expect("ids serialize");
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            primitive_columns!(),
-            " FROM primitives WHERE id IN (SELECT value FROM json_each(?)) ORDER BY seq"
-        ))
-        .bind(ids)
-        .fetch_all(&self.pool)
-        .await?;
+        let sql = match self.backend {
+            Backend::Sqlite => concat!(
+                "SELECT ",
+                primitive_columns!(),
+                " FROM primitives WHERE id IN (SELECT value FROM json_each(?)) ORDER BY seq"
+            ),
+            Backend::Postgres => concat!(
+                "SELECT ",
+                primitive_columns!(),
+                " FROM primitives WHERE id IN (SELECT jsonb_array_elements_text(?::jsonb)) ORDER BY seq"
+            ),
+        };
+        let rows = self.query(sql).bind(ids).fetch_all(&self.pool).await?;
         Ok(rows.iter().map(primitive_from_row).collect())
     }
 
@@ -1190,15 +1503,16 @@ impl Store {
         from: f64,
         to: f64,
     ) -> StoreResult<Vec<StoredSet>> {
-        let rows = sqlx::query(
-            "SELECT idx, t0, t1, set_json, hull_json FROM reachable_sets \
+        let rows = self
+            .query(
+                "SELECT idx, t0, t1, set_json, hull_json FROM reachable_sets \
              WHERE primitive_id = ? AND t1 >= ? AND t0 <= ? ORDER BY idx",
-        )
-        .bind(id)
-        .bind(from)
-        .bind(to)
-        .fetch_all(&self.pool)
-        .await?;
+            )
+            .bind(id)
+            .bind(from)
+            .bind(to)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows
             .iter()
             .map(|r| stored_set_from_row(r, "interval"))
@@ -1206,20 +1520,22 @@ impl Store {
     }
 
     pub async fn count_jobs(&self, status: Option<JobStatus>) -> StoreResult<i64> {
-        let row = sqlx::query(concat!(
-            "SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR ",
-            shown_status!(),
-            " = ?"
-        ))
-        .bind(status.map(JobStatus::as_str))
-        .bind(status.map(JobStatus::as_str))
-        .fetch_one(&self.pool)
-        .await?;
+        let row = self
+            .query(concat!(
+                "SELECT COUNT(*) FROM jobs WHERE ? IS NULL OR ",
+                shown_status!(),
+                " = ?"
+            ))
+            .bind(status.map(JobStatus::as_str))
+            .bind(status.map(JobStatus::as_str))
+            .fetch_one(&self.pool)
+            .await?;
         Ok(row.get(0))
     }
 
     pub async fn count_primitives(&self) -> StoreResult<i64> {
-        let row = sqlx::query("SELECT COUNT(*) FROM primitives")
+        let row = self
+            .query("SELECT COUNT(*) FROM primitives")
             .fetch_one(&self.pool)
             .await?;
         Ok(row.get(0))
@@ -1228,13 +1544,19 @@ impl Store {
 
 /// Deletes a primitive and its reachable sets; the number of sets, or `None` if there was no
 /// such primitive.
-async fn delete_primitive_rows(tx: &mut SqliteConnection, id: &str) -> StoreResult<Option<u64>> {
-    let sets = sqlx::query("DELETE FROM reachable_sets WHERE primitive_id = ?")
+async fn delete_primitive_rows(
+    b: Backend,
+    tx: &mut AnyConnection,
+    id: &str,
+) -> StoreResult<Option<u64>> {
+    let sets = b
+        .query("DELETE FROM reachable_sets WHERE primitive_id = ?")
         .bind(id)
         .execute(&mut *tx)
         .await?
         .rows_affected();
-    let gone = sqlx::query("DELETE FROM primitives WHERE id = ?")
+    let gone = b
+        .query("DELETE FROM primitives WHERE id = ?")
         .bind(id)
         .execute(&mut *tx)
         .await?
@@ -1243,12 +1565,13 @@ async fn delete_primitive_rows(tx: &mut SqliteConnection, id: &str) -> StoreResu
 }
 
 /// Deletes a reachability job's result and its sets; whether there was one.
-async fn delete_reach_rows(tx: &mut SqliteConnection, job_id: &str) -> StoreResult<bool> {
-    sqlx::query("DELETE FROM reach_sets WHERE job_id = ?")
+async fn delete_reach_rows(b: Backend, tx: &mut AnyConnection, job_id: &str) -> StoreResult<bool> {
+    b.query("DELETE FROM reach_sets WHERE job_id = ?")
         .bind(job_id)
         .execute(&mut *tx)
         .await?;
-    let gone = sqlx::query("DELETE FROM reach_results WHERE job_id = ?")
+    let gone = b
+        .query("DELETE FROM reach_results WHERE job_id = ?")
         .bind(job_id)
         .execute(&mut *tx)
         .await?
@@ -1257,12 +1580,13 @@ async fn delete_reach_rows(tx: &mut SqliteConnection, job_id: &str) -> StoreResu
 }
 
 async fn insert_primitive(
-    tx: &mut SqliteConnection,
+    b: Backend,
+    tx: &mut AnyConnection,
     job: &ClaimedJob,
     primitive_id: &str,
     rows: &PrimitiveRows,
 ) -> StoreResult<()> {
-    sqlx::query(
+    b.query(
         "INSERT INTO primitives (id, seq, job_id, name, tags, model, algorithm, csize, valid, \
          initial_set, final_set, target, time_horizon, document, created_at) \
          VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM primitives), ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -1284,7 +1608,7 @@ async fn insert_primitive(
     .execute(&mut *tx)
     .await?;
     for s in &rows.sets {
-        sqlx::query(
+        b.query(
             "INSERT INTO reachable_sets (primitive_id, idx, t0, t1, set_json, hull_json) \
              VALUES (?, ?, ?, ?, ?, ?)",
         )
@@ -1297,6 +1621,64 @@ async fn insert_primitive(
         .execute(&mut *tx)
         .await?;
     }
+    Ok(())
+}
+
+/// A lease length in milliseconds, as stored.
+fn lease_ms(lease: std::time::Duration) -> i64 {
+    i64::try_from(lease.as_millis()).unwrap_or(i64::MAX / 4)
+}
+
+/// Marks a running job succeeded (with its first primitive, if any) if `job.worker_id` still
+/// holds its lease; whether it did. Its progress becomes its last report with `phase` `done` and
+/// `step` = `steps` (a job reports the start of each step, so the last report says `step k−1 of
+/// k`).
+pub(crate) async fn mark_succeeded(
+    b: Backend,
+    tx: &mut AnyConnection,
+    job: &ClaimedJob,
+    primitive_id: Option<&str>,
+) -> StoreResult<bool> {
+    let sql = match b {
+        Backend::Sqlite => concat!(
+            "UPDATE jobs SET status = 'succeeded', primitive_id = COALESCE(?, primitive_id), \
+             finished_at = ?, error = NULL, lease_expires_at = NULL, progress = ",
+            "json_set(COALESCE(progress, '{}'), '$.phase', 'done', \
+             '$.step', COALESCE(json_extract(progress, '$.steps'), 1), \
+             '$.steps', COALESCE(json_extract(progress, '$.steps'), 1))",
+            " WHERE id = ? AND status = 'running' AND worker_id = ?"
+        ),
+        Backend::Postgres => concat!(
+            "UPDATE jobs SET status = 'succeeded', primitive_id = COALESCE(?, primitive_id), \
+             finished_at = ?, error = NULL, lease_expires_at = NULL, progress = ",
+            "(COALESCE(progress, '{}')::jsonb || jsonb_build_object('phase', 'done', \
+             'step', COALESCE(progress::jsonb -> 'steps', '1'::jsonb), \
+             'steps', COALESCE(progress::jsonb -> 'steps', '1'::jsonb)))::text",
+            " WHERE id = ? AND status = 'running' AND worker_id = ?"
+        ),
+    };
+    let done = b
+        .query(sql)
+        .bind(primitive_id)
+        .bind(now_rfc3339())
+        .bind(&job.id)
+        .bind(&job.worker_id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+    Ok(done > 0)
+}
+
+/// Adds one to a change counter, inside the transaction that makes the change.
+pub(crate) async fn bump_change(
+    b: Backend,
+    tx: &mut AnyConnection,
+    name: &'static str,
+) -> StoreResult<()> {
+    b.query("UPDATE changes SET counter = counter + 1 WHERE name = ?")
+        .bind(name)
+        .execute(&mut *tx)
+        .await?;
     Ok(())
 }
 
@@ -1317,59 +1699,169 @@ mod tests {
     /// new file there cannot be forgotten here.
     #[test]
     fn embedded_migrations_match_the_directory() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations");
-        let from_dir = block_on(sqlx::migrate::Migrator::new(dir)).unwrap();
-        let key = |m: &sqlx::migrate::Migration| {
-            (
-                m.version,
-                m.description.to_string(),
-                m.migration_type,
-                m.checksum.to_vec(),
-                m.no_tx,
-            )
-        };
-        let embedded: Vec<_> = migrator().iter().map(key).collect();
-        let expected: Vec<_> = from_dir.iter().map(key).collect();
-        assert_eq!(embedded.len(), 6);
-        assert_eq!(embedded, expected);
+        for (backend, sub, count) in [
+            (Backend::Sqlite, "sqlite", 7),
+            (Backend::Postgres, "postgres", 1),
+        ] {
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("migrations")
+                .join(sub);
+            let from_dir = block_on(sqlx::migrate::Migrator::new(dir)).unwrap();
+            let key = |m: &sqlx::migrate::Migration| {
+                (
+                    m.version,
+                    m.description.to_string(),
+                    m.migration_type,
+                    m.checksum.to_vec(),
+                    m.no_tx,
+                )
+            };
+            let embedded: Vec<_> = migrator(backend).iter().map(key).collect();
+            let expected: Vec<_> = from_dir.iter().map(key).collect();
+            assert_eq!(embedded.len(), count, "{sub}");
+            assert_eq!(embedded, expected, "{sub}");
+        }
     }
 
-    /// Claims are atomic and ordered by priority then submission; recovery re-queues a job
-    /// left running until it has been started `max_attempts` times, then fails it.
-    #[test]
-    fn claim_order_and_recovery_with_attempt_cap() {
-        block_on(async {
-            let s = Store::in_memory().await.unwrap();
-            s.insert_job("a", JobKind::Synthesis, None, &[], 0, "{}")
-                .await
-                .unwrap();
-            s.insert_job(
-                "b",
-                JobKind::Synthesis,
-                Some("high"),
-                &["x".into()],
-                5,
-                "{}",
-            )
+    /// Claims are atomic and ordered by priority then submission, and leased. A job whose
+    /// worker still holds its lease is never taken back by another process (the re-queue bug of
+    /// start-up recovery); one whose lease ended is queued again until it has been started
+    /// `max_attempts` times, then it fails. A late result of a worker that lost its lease is
+    /// discarded (nothing stored), so a job yields one primitive.
+    pub(crate) async fn leases_on(s: &Store) {
+        use std::time::Duration;
+        let long = Duration::from_secs(60);
+        s.insert_job("a", JobKind::Synthesis, None, &[], 0, "{}")
             .await
             .unwrap();
-            assert_eq!(s.claim().await.unwrap().unwrap().id, "b");
-            assert_eq!(s.claim().await.unwrap().unwrap().id, "a");
-            assert!(s.claim().await.unwrap().is_none());
-            // Both were running when "the process died".
-            assert_eq!(s.recover(2).await.unwrap(), (2, 0));
-            assert_eq!(s.job("a").await.unwrap().unwrap().status, JobStatus::Queued);
-            let again = s.claim().await.unwrap().unwrap();
-            assert_eq!((again.id.as_str(), again.attempts), ("b", 2));
-            assert_eq!(s.recover(2).await.unwrap(), (0, 1));
-            let b = s.job("b").await.unwrap().unwrap();
-            assert_eq!(b.status, JobStatus::Failed);
-            assert!(b.error.unwrap().contains("2 times"));
-            // Cancelling: a queued job is cancelled at once and never claimed.
-            let a = s.cancel("a").await.unwrap().unwrap();
-            assert_eq!(a.status, JobStatus::Cancelled);
-            assert!(s.claim().await.unwrap().is_none());
-            assert!(s.cancel("nope").await.unwrap().is_none());
+        s.insert_job(
+            "b",
+            JobKind::Synthesis,
+            Some("high"),
+            &["x".into()],
+            5,
+            "{}",
+        )
+        .await
+        .unwrap();
+        let b = s.claim("w-1", long).await.unwrap().unwrap();
+        assert_eq!(
+            (b.id.as_str(), b.attempts, b.worker_id.as_str()),
+            ("b", 1, "w-1")
+        );
+        let a = s.claim("w-2", long).await.unwrap().unwrap();
+        assert_eq!(a.id, "a");
+        assert!(s.claim("w-2", long).await.unwrap().is_none());
+        // Another process starting: both leases are alive, nothing is taken back.
+        assert_eq!(s.requeue_expired(3).await.unwrap(), Expired::default());
+        assert_eq!(
+            s.job("b").await.unwrap().unwrap().status,
+            JobStatus::Running
+        );
+        // Heartbeats answer the holder's leases and the cancellations requested.
+        s.cancel("a").await.unwrap();
+        let held = s.heartbeat("w-2", long).await.unwrap();
+        assert_eq!(
+            held,
+            vec![HeldLease {
+                job_id: "a".into(),
+                cancel_requested: true
+            }]
+        );
+        assert_eq!(s.lease_holders().await.unwrap(), ["w-1", "w-2"]);
+        // w-1 dies: its lease is ended, b is queued again with its attempt counted.
+        assert_eq!(s.expire_leases_of(&["w-1".into()]).await.unwrap(), 1);
+        let e = s.requeue_expired(3).await.unwrap();
+        assert_eq!((e.requeued, e.failed, e.cancelled), (1, 0, 0));
+        let queued = s.job("b").await.unwrap().unwrap();
+        assert_eq!((queued.status, queued.attempts), (JobStatus::Queued, 1));
+        assert!(s.heartbeat("w-1", long).await.unwrap().is_empty());
+        // The late result of w-1 is discarded; w-3 runs b and finishes it.
+        let rows = PrimitiveRows {
+            model: "vanderpol".into(),
+            algorithm: "gsc".into(),
+            csize: 0.5,
+            valid: true,
+            initial_set: "{}".into(),
+            final_set: "{}".into(),
+            target: "[0, 0]".into(),
+            time_horizon: 1.0,
+            document: "{}".into(),
+            sets: Vec::new(),
+        };
+        assert!(!s.finish_with_primitive(&b, "p-late", &rows).await.unwrap());
+        assert!(
+            !s.set_progress(&b, &serde_json::json!({"step": 1}))
+                .await
+                .unwrap()
+        );
+        let b3 = s.claim("w-3", long).await.unwrap().unwrap();
+        assert_eq!((b3.id.as_str(), b3.attempts), ("b", 2));
+        assert!(
+            !s.finish_without_primitive(&b, JobStatus::Failed, Some("late"), None)
+                .await
+                .unwrap()
+        );
+        assert!(s.finish_with_primitive(&b3, "p-b", &rows).await.unwrap());
+        let done = s.job("b").await.unwrap().unwrap();
+        assert_eq!(
+            (done.status, done.primitive_id.as_deref(), done.attempts),
+            (JobStatus::Succeeded, Some("p-b"), 2)
+        );
+        assert_eq!(s.count_primitives().await.unwrap(), 1);
+        assert_eq!(s.change_counter("primitives").await.unwrap(), 1);
+        // A cancelled job whose lease ends is cancelled, not retried.
+        s.expire_leases_of(&["w-2".into()]).await.unwrap();
+        let e = s.requeue_expired(3).await.unwrap();
+        assert_eq!((e.requeued, e.failed, e.cancelled), (0, 0, 1));
+        assert_eq!(
+            s.job("a").await.unwrap().unwrap().status,
+            JobStatus::Cancelled
+        );
+        // The attempt cap: c is started twice and lost twice, then fails.
+        s.insert_job("c", JobKind::Reach, None, &[], 0, "{}")
+            .await
+            .unwrap();
+        for attempt in 1..=2 {
+            let c = s
+                .claim("w-4", Duration::from_millis(1))
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(c.attempts, attempt);
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let e = s.requeue_expired(2).await.unwrap();
+            assert_eq!(
+                (e.requeued, e.failed),
+                if attempt < 2 { (1, 0) } else { (0, 1) }
+            );
+        }
+        let c = s.job("c").await.unwrap().unwrap();
+        assert_eq!(c.status, JobStatus::Failed);
+        assert!(
+            c.error.unwrap().contains("2 times"),
+            "the error counts the starts"
+        );
+        // A graceful hand-back does not count the start.
+        s.insert_job("d", JobKind::Reach, None, &[], 0, "{}")
+            .await
+            .unwrap();
+        let d = s.claim("w-5", long).await.unwrap().unwrap();
+        assert!(s.requeue_interrupted(&d).await.unwrap());
+        let d = s.job("d").await.unwrap().unwrap();
+        assert_eq!((d.status, d.attempts), (JobStatus::Queued, 0));
+        // Cancelling: a queued job is cancelled at once and never claimed.
+        let d = s.cancel("d").await.unwrap().unwrap();
+        assert_eq!(d.status, JobStatus::Cancelled);
+        assert!(s.claim("w-5", long).await.unwrap().is_none());
+        assert!(s.cancel("nope").await.unwrap().is_none());
+    }
+
+    #[test]
+    fn leases_on_sqlite() {
+        block_on(async {
+            let s = Store::in_memory().await.unwrap();
+            leases_on(&s).await;
         });
     }
 }

@@ -876,26 +876,42 @@ fn unverified_controllers_are_never_served() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// One process per data directory; a graceful stop (SIGTERM) hands the running job back
-/// without counting the attempt, and the restarted service runs it with its first
-/// `started_at`.
+/// A data directory in use cannot be restored over; a graceful stop (SIGTERM) hands the
+/// running job back without counting the attempt, and the restarted service runs it with its
+/// first `started_at`.
 #[test]
-fn one_owner_per_data_directory_and_graceful_restarts_keep_attempts() {
+fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempts() {
     let dir = temp_dir("owner");
     let mut server = Server::start(&dir, 1);
-    // A second server on the same directory refuses to start, naming it and the owner.
+    // `restore` into the directory of a running service refuses, naming it.
+    let backup = dir.with_extension("backup.db");
+    let _ = std::fs::remove_file(&backup);
     let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg("backup")
+        .arg(&backup)
+        .arg("--data-dir")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+        .arg("restore")
+        .arg(&backup)
+        .arg("--data-dir")
         .arg(&dir)
         .output()
         .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains(&dir.display().to_string())
-            && stderr.contains(&format!("pid {}", server.child.id())),
+        stderr.contains(&dir.display().to_string()) && stderr.contains("in use"),
         "{stderr}"
     );
+    let _ = std::fs::remove_file(&backup);
     // A long reachability run (10⁵ steps), stopped gracefully three times while it runs.
     let mut long = reach_example("vanderpol_lin.json");
     long["kind"] = json!("reach");

@@ -2,11 +2,12 @@
 //! mirror images and occupancy polygons, and the connectivity graph (migration 0005).
 
 use serde::{Deserialize, Serialize};
-use sqlx::{Row, SqliteConnection};
+use sqlx::any::AnyRow;
+use sqlx::{AnyConnection, Row};
 
 use super::{
-    ClaimedJob, JobStatus, PrimitiveRows, Store, StoreResult, delete_primitive_rows,
-    insert_primitive, now_rfc3339,
+    Backend, ClaimedJob, JobStatus, PrimitiveRows, Store, StoreResult, bump_change,
+    delete_primitive_rows, insert_primitive, mark_succeeded, now_rfc3339,
 };
 use crate::planner::{Edge, Occupancy};
 
@@ -135,7 +136,20 @@ macro_rules! library_columns {
     };
 }
 
-fn library_from_row(r: &sqlx::sqlite::SqliteRow) -> LibraryRecord {
+macro_rules! member_status {
+    () => {
+        "(CASE WHEN j.status = 'running' AND j.cancel_requested = 1 THEN 'cancelling' ELSE j.status END) AS status"
+    };
+}
+
+macro_rules! members_from {
+    () => {
+        "FROM library_members m JOIN jobs j ON j.id = m.job_id \
+         WHERE m.library_id = ? AND m.idx > ? ORDER BY m.idx LIMIT ?"
+    };
+}
+
+fn library_from_row(r: &AnyRow) -> LibraryRecord {
     let counts = MemberCounts {
         queued: r.get("queued"),
         running: r.get("running"),
@@ -167,8 +181,10 @@ fn library_from_row(r: &sqlx::sqlite::SqliteRow) -> LibraryRecord {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn insert_library_row(
-    tx: &mut SqliteConnection,
+    b: Backend,
+    tx: &mut AnyConnection,
     id: &str,
     name: &str,
     model: &str,
@@ -176,7 +192,7 @@ async fn insert_library_row(
     members: usize,
     source: LibrarySource,
 ) -> StoreResult<()> {
-    sqlx::query(
+    b.query(
         "INSERT INTO libraries (id, seq, name, model, spec, members, source, created_at) \
          VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM libraries), ?, ?, ?, ?, ?, ?)",
     )
@@ -193,12 +209,13 @@ async fn insert_library_row(
 }
 
 async fn insert_member_row(
-    tx: &mut SqliteConnection,
+    b: Backend,
+    tx: &mut AnyConnection,
     library_id: &str,
     index: usize,
     m: &NewMember,
 ) -> StoreResult<()> {
-    sqlx::query(
+    b.query(
         "INSERT INTO library_members (library_id, idx, name, assignments, job_id) \
          VALUES (?, ?, ?, ?, ?)",
     )
@@ -214,7 +231,8 @@ async fn insert_member_row(
 
 /// A job row for a library member: `queued`, or `succeeded` for imported members.
 async fn insert_member_job(
-    tx: &mut SqliteConnection,
+    b: Backend,
+    tx: &mut AnyConnection,
     m: &NewMember,
     tags: &str,
     priority: i64,
@@ -222,7 +240,7 @@ async fn insert_member_job(
 ) -> StoreResult<()> {
     let now = now_rfc3339();
     let finished = (status != JobStatus::Queued).then(|| now.clone());
-    sqlx::query(
+    b.query(
         "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
          started_at, finished_at) \
          VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), 'synthesis', ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -244,14 +262,15 @@ async fn insert_member_job(
 /// Inserts primitives (with occupancy and automaton columns) and the edges among stored
 /// primitives (edges naming a primitive that is not stored are skipped).
 async fn insert_primitives_and_edges(
-    tx: &mut SqliteConnection,
+    b: Backend,
+    tx: &mut AnyConnection,
     job: &ClaimedJob,
     primitives: &[NewPrimitive<'_>],
     edges: &[Edge],
 ) -> StoreResult<()> {
     for p in primitives {
-        insert_primitive(&mut *tx, job, &p.id, p.rows).await?;
-        sqlx::query("UPDATE primitives SET library_id = ?, origin = ?, class = ? WHERE id = ?")
+        insert_primitive(b, &mut *tx, job, &p.id, p.rows).await?;
+        b.query("UPDATE primitives SET library_id = ?, origin = ?, class = ? WHERE id = ?")
             .bind(&p.library_id)
             .bind(&p.origin)
             .bind(&p.class)
@@ -259,7 +278,7 @@ async fn insert_primitives_and_edges(
             .execute(&mut *tx)
             .await?;
         for (idx, o) in p.occupancy.iter().enumerate() {
-            sqlx::query(
+            b.query(
                 "INSERT INTO occupancies (primitive_id, idx, t0, t1, polygon) VALUES (?, ?, ?, ?, ?)",
             )
             .bind(&p.id)
@@ -271,15 +290,16 @@ async fn insert_primitives_and_edges(
             .await?;
         }
     }
-    insert_edges(tx, edges).await
+    insert_edges(b, tx, edges).await
 }
 
-async fn insert_edges(tx: &mut SqliteConnection, edges: &[Edge]) -> StoreResult<()> {
+async fn insert_edges(b: Backend, tx: &mut AnyConnection, edges: &[Edge]) -> StoreResult<()> {
     for e in edges {
-        sqlx::query(
-            "INSERT OR REPLACE INTO edges (from_id, to_id, margin) SELECT ?, ?, ? \
+        b.query(
+            "INSERT INTO edges (from_id, to_id, margin) SELECT ?, ?, ? \
              WHERE EXISTS (SELECT 1 FROM primitives WHERE id = ?) \
-             AND EXISTS (SELECT 1 FROM primitives WHERE id = ?)",
+             AND EXISTS (SELECT 1 FROM primitives WHERE id = ?) \
+             ON CONFLICT (from_id, to_id) DO UPDATE SET margin = excluded.margin",
         )
         .bind(&e.from)
         .bind(&e.to)
@@ -308,6 +328,7 @@ impl Store {
         let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
         let mut tx = self.pool.begin().await?;
         insert_library_row(
+            self.backend,
             &mut tx,
             id,
             name,
@@ -318,8 +339,8 @@ impl Store {
         )
         .await?;
         for (i, m) in members.iter().enumerate() {
-            insert_member_job(&mut tx, m, &tags, priority, JobStatus::Queued).await?;
-            insert_member_row(&mut tx, id, i, m).await?;
+            insert_member_job(self.backend, &mut tx, m, &tags, priority, JobStatus::Queued).await?;
+            insert_member_row(self.backend, &mut tx, id, i, m).await?;
         }
         tx.commit().await?;
         Ok(self
@@ -343,6 +364,7 @@ impl Store {
     ) -> StoreResult<LibraryRecord> {
         let mut tx = self.pool.begin().await?;
         insert_library_row(
+            self.backend,
             &mut tx,
             id,
             name,
@@ -353,8 +375,8 @@ impl Store {
         )
         .await?;
         for (i, m) in members.iter().enumerate() {
-            insert_member_job(&mut tx, m, "[]", 0, JobStatus::Succeeded).await?;
-            insert_member_row(&mut tx, id, i, m).await?;
+            insert_member_job(self.backend, &mut tx, m, "[]", 0, JobStatus::Succeeded).await?;
+            insert_member_row(self.backend, &mut tx, id, i, m).await?;
         }
         for (member, p) in primitives {
             let m = &members[*member];
@@ -365,15 +387,18 @@ impl Store {
                 name: Some(m.name.clone()),
                 tags: Vec::new(),
                 attempts: 0,
+                worker_id: String::new(),
             };
-            insert_primitives_and_edges(&mut tx, &job, std::slice::from_ref(p), &[]).await?;
-            sqlx::query("UPDATE jobs SET primitive_id = COALESCE(primitive_id, ?) WHERE id = ?")
+            insert_primitives_and_edges(self.backend, &mut tx, &job, std::slice::from_ref(p), &[])
+                .await?;
+            self.query("UPDATE jobs SET primitive_id = COALESCE(primitive_id, ?) WHERE id = ?")
                 .bind(&p.id)
                 .bind(&m.job_id)
                 .execute(&mut *tx)
                 .await?;
         }
-        insert_edges(&mut tx, edges).await?;
+        insert_edges(self.backend, &mut tx, edges).await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(self
             .library(id)
@@ -382,34 +407,36 @@ impl Store {
     }
 
     pub async fn library(&self, id: &str) -> StoreResult<Option<LibraryRecord>> {
-        let row = sqlx::query(concat!(
-            "SELECT ",
-            library_columns!(),
-            " FROM libraries l WHERE l.id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?;
+        let row = self
+            .query(concat!(
+                "SELECT ",
+                library_columns!(),
+                " FROM libraries l WHERE l.id = ?"
+            ))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(row.as_ref().map(library_from_row))
     }
 
     /// Libraries in creation order after the cursor `after_seq`.
     pub async fn libraries(&self, after_seq: i64, limit: i64) -> StoreResult<Vec<LibraryRecord>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            library_columns!(),
-            " FROM libraries l WHERE l.seq > ? ORDER BY l.seq LIMIT ?"
-        ))
-        .bind(after_seq)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = self
+            .query(concat!(
+                "SELECT ",
+                library_columns!(),
+                " FROM libraries l WHERE l.seq > ? ORDER BY l.seq LIMIT ?"
+            ))
+            .bind(after_seq)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows.iter().map(library_from_row).collect())
     }
 
     /// The stored specification of a library (JSON text).
     pub async fn library_spec(&self, id: &str) -> StoreResult<Option<String>> {
-        sqlx::query_scalar("SELECT spec FROM libraries WHERE id = ?")
+        self.query_scalar("SELECT spec FROM libraries WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await
@@ -422,19 +449,29 @@ impl Store {
         after: i64,
         limit: i64,
     ) -> StoreResult<Vec<LibraryMemberRecord>> {
-        let rows = sqlx::query(concat!(
-            "SELECT m.idx, m.name, m.assignments, m.job_id, ",
-            "(CASE WHEN j.status = 'running' AND j.cancel_requested = 1 THEN 'cancelling' ELSE j.status END) AS status, ",
-            "j.error, (SELECT json_group_array(p.id) FROM (SELECT id FROM primitives \
-              WHERE job_id = m.job_id ORDER BY seq) p) AS prims \
-             FROM library_members m JOIN jobs j ON j.id = m.job_id \
-             WHERE m.library_id = ? AND m.idx > ? ORDER BY m.idx LIMIT ?"
-        ))
-        .bind(id)
-        .bind(after)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let sql = match self.backend {
+            Backend::Sqlite => concat!(
+                "SELECT m.idx, m.name, m.assignments, m.job_id, ",
+                member_status!(),
+                ", j.error, (SELECT json_group_array(p.id) FROM (SELECT id FROM primitives \
+                  WHERE job_id = m.job_id ORDER BY seq) p) AS prims ",
+                members_from!()
+            ),
+            Backend::Postgres => concat!(
+                "SELECT m.idx, m.name, m.assignments, m.job_id, ",
+                member_status!(),
+                ", j.error, (SELECT COALESCE(json_agg(p.id ORDER BY p.seq), '[]'::json)::text \
+                  FROM primitives p WHERE p.job_id = m.job_id) AS prims ",
+                members_from!()
+            ),
+        };
+        let rows = self
+            .query(sql)
+            .bind(id)
+            .bind(after)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows
             .iter()
             .map(|r| LibraryMemberRecord {
@@ -453,7 +490,7 @@ impl Store {
 
     /// The library a job is a member of: its id and specification.
     pub async fn library_of_job(&self, job_id: &str) -> StoreResult<Option<(String, String)>> {
-        let row = sqlx::query(
+        let row = self.query(
             "SELECT l.id, l.spec FROM library_members m JOIN libraries l ON l.id = m.library_id \
              WHERE m.job_id = ?",
         )
@@ -467,7 +504,8 @@ impl Store {
     /// (their sets, occupancies and edges); the jobs stay as history. `None` if unknown.
     pub async fn delete_library(&self, id: &str) -> StoreResult<Option<LibraryDeletion>> {
         let mut tx = self.pool.begin().await?;
-        let exists: Option<String> = sqlx::query_scalar("SELECT id FROM libraries WHERE id = ?")
+        let exists: Option<String> = self
+            .query_scalar("SELECT id FROM libraries WHERE id = ?")
             .bind(id)
             .fetch_optional(&mut *tx)
             .await?;
@@ -476,7 +514,7 @@ impl Store {
             return Ok(None);
         }
         let now = now_rfc3339();
-        let cancelled: Vec<String> = sqlx::query_scalar(
+        let cancelled: Vec<String> = self.query_scalar(
             "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE status = 'queued' AND id IN \
              (SELECT job_id FROM library_members WHERE library_id = ?) RETURNING id",
         )
@@ -484,28 +522,31 @@ impl Store {
         .bind(id)
         .fetch_all(&mut *tx)
         .await?;
-        let stopping: Vec<String> = sqlx::query_scalar(
-            "UPDATE jobs SET cancel_requested = 1 WHERE status = 'running' AND id IN \
+        let stopping: Vec<String> = self
+            .query_scalar(
+                "UPDATE jobs SET cancel_requested = 1 WHERE status = 'running' AND id IN \
              (SELECT job_id FROM library_members WHERE library_id = ?) RETURNING id",
-        )
-        .bind(id)
-        .fetch_all(&mut *tx)
-        .await?;
-        let primitives: Vec<String> = sqlx::query_scalar(
-            "SELECT id FROM primitives WHERE library_id = ? OR job_id IN \
+            )
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?;
+        let primitives: Vec<String> = self
+            .query_scalar(
+                "SELECT id FROM primitives WHERE library_id = ? OR job_id IN \
              (SELECT job_id FROM library_members WHERE library_id = ?) ORDER BY seq",
-        )
-        .bind(id)
-        .bind(id)
-        .fetch_all(&mut *tx)
-        .await?;
+            )
+            .bind(id)
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?;
         for p in &primitives {
-            delete_primitive_rows(&mut tx, p).await?;
+            delete_primitive_rows(self.backend, &mut tx, p).await?;
         }
-        sqlx::query("DELETE FROM libraries WHERE id = ?")
+        self.query("DELETE FROM libraries WHERE id = ?")
             .bind(id)
             .execute(&mut *tx)
             .await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         let mut cancelled = cancelled;
         cancelled.sort();
@@ -521,36 +562,34 @@ impl Store {
 
     /// Stores a job's primitives (a member and its mirror image) with their occupancies and
     /// the edges, and marks the job succeeded, in one transaction. The job's `primitive_id`
-    /// is the first primitive.
+    /// is the first primitive. `false`, with nothing stored, if the job's worker no longer holds
+    /// its lease.
     pub async fn finish_with_primitives(
         &self,
         job: &ClaimedJob,
         primitives: &[NewPrimitive<'_>],
         edges: &[Edge],
-    ) -> StoreResult<()> {
+    ) -> StoreResult<bool> {
         let mut tx = self.pool.begin().await?;
-        insert_primitives_and_edges(&mut tx, job, primitives, edges).await?;
-        sqlx::query(concat!(
-            "UPDATE jobs SET status = 'succeeded', primitive_id = ?, finished_at = ?, error = NULL, \
-             progress = ",
-            final_progress!(),
-            " WHERE id = ?"
-        ))
-        .bind(primitives.first().map(|p| p.id.as_str()))
-        .bind(now_rfc3339())
-        .bind(&job.id)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await
+        let first = primitives.first().map(|p| p.id.as_str());
+        if !mark_succeeded(self.backend, &mut tx, job, first).await? {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        insert_primitives_and_edges(self.backend, &mut tx, job, primitives, edges).await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
+        tx.commit().await?;
+        Ok(true)
     }
 
     /// Every primitive with what the automaton needs to load it, in storage order.
     pub async fn graph_rows(&self) -> StoreResult<Vec<GraphRow>> {
-        let rows = sqlx::query(
-            "SELECT id, seq, valid, class, initial_set, final_set FROM primitives ORDER BY seq",
-        )
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = self
+            .query(
+                "SELECT id, seq, valid, class, initial_set, final_set FROM primitives ORDER BY seq",
+            )
+            .fetch_all(&self.pool)
+            .await?;
         Ok(rows
             .iter()
             .map(|r| GraphRow {
@@ -572,18 +611,19 @@ impl Store {
         edges: &[Edge],
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
-        sqlx::query("UPDATE primitives SET class = ? WHERE id = ?")
+        self.query("UPDATE primitives SET class = ? WHERE id = ?")
             .bind(class)
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        insert_edges(&mut tx, edges).await?;
+        insert_edges(self.backend, &mut tx, edges).await?;
+        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await
     }
 
     /// The stored document text of a primitive (without its sets).
     pub async fn primitive_document(&self, id: &str) -> StoreResult<Option<String>> {
-        sqlx::query_scalar("SELECT document FROM primitives WHERE id = ?")
+        self.query_scalar("SELECT document FROM primitives WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await
@@ -591,7 +631,7 @@ impl Store {
 
     /// Edges leaving a primitive, best margin first.
     pub async fn edges_from(&self, id: &str) -> StoreResult<Vec<Edge>> {
-        let rows = sqlx::query(
+        let rows = self.query(
             "SELECT from_id, to_id, margin FROM edges WHERE from_id = ? ORDER BY margin DESC, to_id",
         )
         .bind(id)
@@ -602,21 +642,23 @@ impl Store {
 
     /// The graph of a library: its primitives (in storage order) and the edges among them.
     pub async fn library_graph(&self, id: &str) -> StoreResult<(Vec<String>, Vec<Edge>)> {
-        let nodes: Vec<String> = sqlx::query_scalar(
-            "SELECT id FROM primitives WHERE library_id = ? AND valid = 1 ORDER BY seq",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?;
-        let rows = sqlx::query(
-            "SELECT e.from_id, e.to_id, e.margin FROM edges e \
+        let nodes: Vec<String> = self
+            .query_scalar(
+                "SELECT id FROM primitives WHERE library_id = ? AND valid = 1 ORDER BY seq",
+            )
+            .bind(id)
+            .fetch_all(&self.pool)
+            .await?;
+        let rows = self
+            .query(
+                "SELECT e.from_id, e.to_id, e.margin FROM edges e \
              JOIN primitives a ON a.id = e.from_id JOIN primitives b ON b.id = e.to_id \
              WHERE a.library_id = ? AND b.library_id = ? ORDER BY e.from_id, e.to_id",
-        )
-        .bind(id)
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?;
+            )
+            .bind(id)
+            .bind(id)
+            .fetch_all(&self.pool)
+            .await?;
         Ok((nodes, rows.iter().map(edge_from_row).collect()))
     }
 
@@ -627,7 +669,7 @@ impl Store {
         from: f64,
         to: f64,
     ) -> StoreResult<Vec<(f64, f64, String)>> {
-        let rows = sqlx::query(
+        let rows = self.query(
             "SELECT t0, t1, polygon FROM occupancies WHERE primitive_id = ? AND t1 >= ? AND t0 <= ? \
              ORDER BY idx",
         )
@@ -647,7 +689,8 @@ impl Store {
         &self,
         id: &str,
     ) -> StoreResult<Option<(Option<String>, Option<String>)>> {
-        let row = sqlx::query("SELECT library_id, origin FROM primitives WHERE id = ?")
+        let row = self
+            .query("SELECT library_id, origin FROM primitives WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -660,7 +703,7 @@ impl Store {
         for chunk in ids.chunks(500) {
             let placeholders = vec!["?"; chunk.len()].join(",");
             let sql = format!("SELECT id, seq FROM primitives WHERE id IN ({placeholders})");
-            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            let mut q = self.backend.dynamic_query(&sql);
             for id in chunk {
                 q = q.bind(id);
             }
@@ -672,7 +715,7 @@ impl Store {
     }
 }
 
-fn edge_from_row(r: &sqlx::sqlite::SqliteRow) -> Edge {
+fn edge_from_row(r: &AnyRow) -> Edge {
     Edge {
         from: r.get("from_id"),
         to: r.get("to_id"),
@@ -683,7 +726,7 @@ fn edge_from_row(r: &sqlx::sqlite::SqliteRow) -> Edge {
 impl Store {
     /// The stored mirror image of a primitive, if any.
     pub async fn mirror_of(&self, id: &str) -> StoreResult<Option<String>> {
-        sqlx::query_scalar("SELECT id FROM primitives WHERE origin = ? ORDER BY seq LIMIT 1")
+        self.query_scalar("SELECT id FROM primitives WHERE origin = ? ORDER BY seq LIMIT 1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await

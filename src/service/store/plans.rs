@@ -26,7 +26,7 @@ impl Store {
         request: &str,
         answer: &str,
     ) -> StoreResult<PlanRecord> {
-        sqlx::query(
+        self.query(
             "INSERT INTO plans (id, seq, library_id, status, request, answer, created_at) \
              VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM plans), ?, ?, ?, ?, ?)",
         )
@@ -43,7 +43,7 @@ impl Store {
 
     /// A plan's record, request and answer (JSON text).
     pub async fn plan(&self, id: &str) -> StoreResult<Option<(PlanRecord, String, String)>> {
-        let row = sqlx::query(
+        let row = self.query(
             "SELECT id, seq, library_id, status, request, answer, created_at FROM plans WHERE id = ?",
         )
         .bind(id)
