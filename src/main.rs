@@ -1136,12 +1136,29 @@ mod service_commands {
         )
     }
 
+    /// Backup and restore copy the SQLite file; a PostgreSQL store has its own tools.
+    fn sqlite_only(
+        cfg: &reachsynth::service::config::Config,
+        verb: &str,
+        tool: &str,
+    ) -> Result<(), String> {
+        use reachsynth::service::store::Backend;
+        match cfg.database_url().and_then(Backend::of_url) {
+            Some(Backend::Postgres) => Err(format!(
+                "reachsynth {verb} copies the SQLite database under data_dir; database_url names \
+                 a PostgreSQL database: use {tool}"
+            )),
+            _ => Ok(()),
+        }
+    }
+
     pub fn backup(
         dest: PathBuf,
         config: Option<PathBuf>,
         data_dir: Option<PathBuf>,
     ) -> Result<String, String> {
         let cfg = data_dir_settings(&config, data_dir)?;
+        sqlite_only(&cfg, "backup", "pg_dump")?;
         let s = block_on(reachsynth::service::store::Store::backup(
             &cfg.data_dir,
             &dest,
@@ -1155,6 +1172,7 @@ mod service_commands {
         data_dir: Option<PathBuf>,
     ) -> Result<String, String> {
         let cfg = data_dir_settings(&config, data_dir)?;
+        sqlite_only(&cfg, "restore", "pg_restore")?;
         let s = block_on(reachsynth::service::store::Store::restore(
             &src,
             &cfg.data_dir,

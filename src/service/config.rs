@@ -136,6 +136,10 @@ impl Config {
             let Some(name) = k.strip_prefix("REACHSYNTH_") else {
                 continue;
             };
+            // `REACHSYNTH_TEST_*` configure the test suites, not the service.
+            if name.starts_with("TEST_") {
+                continue;
+            }
             let name = name.to_ascii_lowercase();
             let value = match name.as_str() {
                 "workers" if v == "auto" => toml::Value::String(v),
@@ -250,6 +254,10 @@ mod tests {
                 ("REACHSYNTH_WORKERS".to_string(), "5".to_string()),
                 ("REACHSYNTH_LOG_FORMAT".to_string(), "json".to_string()),
                 ("PATH".to_string(), "/bin".to_string()),
+                (
+                    "REACHSYNTH_TEST_DATABASE".to_string(),
+                    "postgres".to_string(),
+                ),
             ]
             .into_iter(),
             Overrides {

@@ -1858,6 +1858,20 @@ mod tests {
     }
 
     #[test]
+    fn leases_on_postgres() {
+        block_on(async {
+            let Some(db) = crate::service::scratch::ScratchDatabase::for_test("leases").await
+            else {
+                return;
+            };
+            let s = Store::open_postgres(&db.url, 4).await.unwrap();
+            assert_eq!(s.backend(), Backend::Postgres);
+            leases_on(&s).await;
+            s.close().await.unwrap();
+        });
+    }
+
+    #[test]
     fn leases_on_sqlite() {
         block_on(async {
             let s = Store::in_memory().await.unwrap();

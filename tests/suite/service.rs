@@ -876,21 +876,14 @@ fn unverified_controllers_are_never_served() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A data directory in use cannot be restored over; a graceful stop (SIGTERM) hands the
-/// running job back without counting the attempt, and the restarted service runs it with its
-/// first `started_at`.
-#[test]
-fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempts() {
-    let dir = temp_dir("owner");
-    let mut server = Server::start(&dir, 1);
-    // `restore` into the directory of a running service refuses, naming it.
+fn refuses_restore_while_in_use(dir: &std::path::Path) {
     let backup = dir.with_extension("backup.db");
     let _ = std::fs::remove_file(&backup);
     let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
         .arg("backup")
         .arg(&backup)
         .arg("--data-dir")
-        .arg(&dir)
+        .arg(dir)
         .output()
         .unwrap();
     assert!(
@@ -902,7 +895,7 @@ fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempt
         .arg("restore")
         .arg(&backup)
         .arg("--data-dir")
-        .arg(&dir)
+        .arg(dir)
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -912,6 +905,20 @@ fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempt
         "{stderr}"
     );
     let _ = std::fs::remove_file(&backup);
+}
+
+/// A data directory in use cannot be restored over; a graceful stop (SIGTERM) hands the
+/// running job back without counting the attempt, and the restarted service runs it with its
+/// first `started_at`.
+#[test]
+fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempts() {
+    let dir = temp_dir("owner");
+    let mut server = Server::start(&dir, 1);
+    // `restore` into the directory of a running service refuses, naming it (SQLite only:
+    // backup and restore copy the SQLite file).
+    if !crate::support::server::postgres_mode() {
+        refuses_restore_while_in_use(&dir);
+    }
     // A long reachability run (10⁵ steps), stopped gracefully three times while it runs.
     let mut long = reach_example("vanderpol_lin.json");
     long["kind"] = json!("reach");
@@ -957,6 +964,21 @@ fn a_used_data_directory_is_not_restored_over_and_graceful_restarts_keep_attempt
 #[test]
 fn backup_of_a_running_service_restores_into_a_working_one() {
     let dir = temp_dir("backup");
+    if let Some(url) = crate::support::server::database_url_for(&dir) {
+        // Backups copy the SQLite file; a PostgreSQL store is refused with the tool to use.
+        let out = Command::new(env!("CARGO_BIN_EXE_reachsynth"))
+            .arg("backup")
+            .arg(dir.with_extension("db"))
+            .env("REACHSYNTH_DATABASE_URL", &url)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains("pg_dump"),
+            "{stderr}"
+        );
+        return;
+    }
     let server = Server::start(&dir, 1);
     let (_, job) = server.post("/v1/jobs", &example("vanderpol_gsc.json"));
     let id = job["id"].as_str().unwrap().to_string();

@@ -15,6 +15,48 @@ pub struct Server {
     pub addr: String,
 }
 
+/// Whether the suite runs its servers on PostgreSQL (`REACHSYNTH_TEST_DATABASE=postgres`, the
+/// server named by `REACHSYNTH_TEST_POSTGRES`) instead of SQLite files.
+pub fn postgres_mode() -> bool {
+    std::env::var("REACHSYNTH_TEST_DATABASE").is_ok_and(|v| v == "postgres")
+}
+
+/// In [`postgres_mode`], the database standing for the data directory `dir`: created at its
+/// first use and reused by every server started on `dir` (restarts see the same data).
+pub fn database_url_for(dir: &Path) -> Option<String> {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static DATABASES: OnceLock<Mutex<HashMap<PathBuf, String>>> = OnceLock::new();
+    if !postgres_mode() {
+        return None;
+    }
+    let mut map = DATABASES
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(url) = map.get(dir) {
+        return Some(url.clone());
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let label = format!(
+        "suite_{}",
+        dir.file_name().and_then(|n| n.to_str()).unwrap_or("dir")
+    );
+    let db = rt
+        .block_on(reachsynth::service::scratch::ScratchDatabase::for_test(
+            &label,
+        ))
+        .expect("REACHSYNTH_TEST_DATABASE=postgres needs a PostgreSQL server");
+    let url = db.url.clone();
+    // Kept for the life of the test process (`.ci/run` drops what is left).
+    std::mem::forget(db);
+    map.insert(dir.to_path_buf(), url.clone());
+    Some(url)
+}
+
 impl Server {
     pub fn start(dir: &Path, workers: usize) -> Server {
         Server::start_with(dir, workers, &[])
@@ -22,11 +64,15 @@ impl Server {
 
     pub fn start_with(dir: &Path, workers: usize, env: &[(&str, &str)]) -> Server {
         let mut command = Command::new(env!("CARGO_BIN_EXE_reachsynth"));
+        command.arg("serve");
         for (k, v) in env {
             command.env(k, v);
         }
+        if let Some(url) = database_url_for(dir) {
+            command.args(["--database-url", &url]);
+        }
         let mut child = command
-            .args(["serve", "--listen", "127.0.0.1:0", "--workers"])
+            .args(["--listen", "127.0.0.1:0", "--workers"])
             .arg(workers.to_string())
             .arg("--data-dir")
             .arg(dir)
