@@ -6,6 +6,13 @@
 //! Graph updates are serialized by a writer lock and computed against the primitives already
 //! in the automaton (only the new node's edges, never all pairs); readers (`contains_state`,
 //! placements) take a read lock that is held only while the in-memory index answers.
+//!
+//! Several processes may share one store. Each keeps its registry coherent with the store's
+//! change counter of primitives: readers call [`Registry::refresh`] (one small query when
+//! nothing changed), and a landing takes the store's change lock first
+//! ([`Store::begin_graph_change`]), catches up with what other processes stored, and only then
+//! computes the new primitive's edges, so that no edge between primitives landed by two
+//! processes is missed.
 
 use std::collections::HashMap;
 use std::sync::{Mutex, RwLock};
@@ -13,7 +20,7 @@ use std::sync::{Mutex, RwLock};
 use nalgebra::DVector;
 use serde::Serialize;
 
-use super::store::{ClaimedJob, NewPrimitive, Store};
+use super::store::{ClaimedJob, NewPrimitive, PrimitiveChanges, Store};
 use crate::dynamics::Invariance;
 use crate::planner::library::{LibrarySpec, document_occupancy};
 use crate::planner::{Automaton, Edge, Placement};
@@ -49,6 +56,10 @@ struct State {
     classes: HashMap<String, Automaton>,
     /// id → (seq, class).
     members: HashMap<String, (i64, String)>,
+    /// The store's change counter of primitives this state corresponds to.
+    counter: i64,
+    /// The largest sequence number of a stored primitive seen (the cursor of catching up).
+    max_seq: i64,
 }
 
 /// The automata of all classes (module docs).
@@ -82,7 +93,17 @@ impl Registry {
     /// (no class) get their class and edges now.
     pub async fn load(store: &Store) -> Result<Registry, String> {
         let registry = Registry::default();
+        // Read before the rows: a change made meanwhile is caught up with at the next refresh.
+        let counter = store
+            .change_counter("primitives")
+            .await
+            .map_err(|e| e.to_string())?;
         let rows = store.graph_rows().await.map_err(|e| e.to_string())?;
+        {
+            let mut st = write(&registry.state);
+            st.counter = counter;
+            st.max_seq = rows.iter().map(|r| r.seq).max().unwrap_or(0);
+        }
         let mut later = Vec::new();
         for row in rows.into_iter().filter(|r| r.valid) {
             let (Ok(initial), Ok(final_set)) = (
@@ -142,6 +163,102 @@ impl Registry {
                 .map_err(|e| e.to_string())?;
         }
         Ok(registry)
+    }
+
+    /// Catches up with primitives stored or deleted by other processes, if the store's change
+    /// counter moved since this registry last saw it.
+    pub async fn refresh(&self, store: &Store) -> Result<(), String> {
+        let counter = store
+            .change_counter("primitives")
+            .await
+            .map_err(|e| e.to_string())?;
+        if counter == self.counter() {
+            return Ok(());
+        }
+        let max_seq = read(&self.state).max_seq;
+        let changes = store
+            .primitive_changes(max_seq)
+            .await
+            .map_err(|e| e.to_string())?;
+        self.catch_up(changes);
+        Ok(())
+    }
+
+    /// The store's change counter this registry corresponds to.
+    pub fn counter(&self) -> i64 {
+        read(&self.state).counter
+    }
+
+    /// Applies what the store holds: primitives after the cursor enter (with their class;
+    /// their edges are in the store), primitives no longer stored leave. A primitive landed
+    /// by this process after `changes` was read is kept (its sequence number is above every one
+    /// `changes` saw).
+    fn catch_up(&self, changes: PrimitiveChanges) {
+        let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
+        let mut st = write(&self.state);
+        let snapshot_seq = changes
+            .rows
+            .iter()
+            .map(|r| r.seq)
+            .max()
+            .unwrap_or(st.max_seq)
+            .max(st.max_seq);
+        let stored: std::collections::HashSet<&String> = changes.ids.iter().collect();
+        let gone: Vec<String> = st
+            .members
+            .iter()
+            .filter(|(id, (seq, _))| *seq <= snapshot_seq && !stored.contains(id))
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in gone {
+            if let Some((_, class)) = st.members.remove(&id)
+                && let Some(a) = st.classes.get_mut(&class)
+            {
+                a.remove(&id);
+            }
+        }
+        for row in changes.rows.into_iter().filter(|r| r.valid) {
+            if st.members.contains_key(&row.id) {
+                continue;
+            }
+            let (Some(class), Ok(initial), Ok(final_set)) = (
+                row.class,
+                serde_json::from_str::<Set>(&row.initial_set),
+                serde_json::from_str::<Set>(&row.final_set),
+            ) else {
+                continue;
+            };
+            let Ok(key) = serde_json::from_str::<serde_json::Value>(&class) else {
+                continue;
+            };
+            let invariance: Invariance =
+                serde_json::from_value(key["invariance"].clone()).unwrap_or_default();
+            let states = key["states"].as_u64().unwrap_or(0) as usize;
+            let a = st
+                .classes
+                .entry(class.clone())
+                .or_insert_with(|| Automaton::new(invariance, states));
+            if a.insert_without_edges(&row.id, &initial, &final_set)
+                .is_ok()
+            {
+                st.members.insert(row.id.clone(), (row.seq, class));
+            }
+        }
+        st.max_seq = snapshot_seq;
+        st.counter = st.counter.max(changes.counter);
+    }
+
+    /// Records a change this process made under the change lock: the registry now corresponds
+    /// to `counter`, and its cursor covers `seqs`.
+    fn landed(&self, counter: i64, seqs: &[(String, i64)]) {
+        let mut st = write(&self.state);
+        for (id, seq) in seqs {
+            if let Some(m) = st.members.get_mut(id) {
+                m.0 = *seq;
+            }
+            st.max_seq = st.max_seq.max(*seq);
+        }
+        st.counter = st.counter.max(counter);
     }
 
     /// Adds primitives (in order, each getting its edges with those before it), then calls
@@ -368,8 +485,19 @@ pub fn land_primitive(
             final_set: &d.final_set,
         })
         .collect();
+    let mut change = handle
+        .block_on(store.begin_graph_change())
+        .map_err(|e| e.to_string())?;
+    let counter = change.counter;
+    if registry.counter() != counter - 1 {
+        let max_seq = read(&registry.state).max_seq;
+        let changes = handle
+            .block_on(change.changes(max_seq))
+            .map_err(|e| e.to_string())?;
+        registry.catch_up(changes);
+    }
     let landed = registry.land(&arrivals, |edges| {
-        match handle.block_on(store.finish_with_primitives(job, &new, edges)) {
+        match handle.block_on(store.finish_with_primitives(change, job, &new, edges)) {
             Ok(true) => Ok(()),
             Ok(false) => Err(LandError::LeaseLost),
             Err(e) => Err(LandError::Failed(e.to_string())),
@@ -382,14 +510,10 @@ pub fn land_primitive(
     }
     // Sequence numbers are assigned by the store: read them back for ordering.
     let ids: Vec<String> = docs.iter().map(|(id, _, _)| id.clone()).collect();
-    if let Ok(seqs) = handle.block_on(store.primitive_seqs(&ids)) {
-        let mut st = write(&registry.state);
-        for (id, seq) in seqs {
-            if let Some(m) = st.members.get_mut(&id) {
-                m.0 = seq;
-            }
-        }
-    }
+    let seqs = handle
+        .block_on(store.primitive_seqs(&ids))
+        .unwrap_or_default();
+    registry.landed(counter, &seqs);
     Ok(Some(ids))
 }
 
@@ -571,11 +695,23 @@ pub fn import_library(
     let model = model_name(&lib.spec.template.model);
     let spec_json = serde_json::to_string(&lib.spec).expect("specifications serialize");
     let mut record = None;
+    let mut change = handle
+        .block_on(store.begin_graph_change())
+        .map_err(|e| ImportError::Store(e.to_string()))?;
+    let counter = change.counter;
+    if registry.counter() != counter - 1 {
+        let max_seq = read(&registry.state).max_seq;
+        let changes = handle
+            .block_on(change.changes(max_seq))
+            .map_err(|e| ImportError::Store(e.to_string()))?;
+        registry.catch_up(changes);
+    }
     registry
         .land(&arrivals, |edges| {
             record = Some(
                 handle
                     .block_on(store.insert_imported_library(
+                        change,
                         &library_id,
                         &lib.spec.name,
                         &model,
@@ -590,14 +726,10 @@ pub fn import_library(
         })
         .map_err(ImportError::Store)?;
     let ids: Vec<String> = docs.iter().map(|(_, id, _, _)| id.clone()).collect();
-    if let Ok(seqs) = handle.block_on(store.primitive_seqs(&ids)) {
-        let mut st = write(&registry.state);
-        for (id, seq) in seqs {
-            if let Some(m) = st.members.get_mut(&id) {
-                m.0 = seq;
-            }
-        }
-    }
+    let seqs = handle
+        .block_on(store.primitive_seqs(&ids))
+        .unwrap_or_default();
+    registry.landed(counter, &seqs);
     record.ok_or_else(|| ImportError::Store("the library was not stored".into()))
 }
 

@@ -315,6 +315,10 @@ pub async fn library_placements(
         return Err(ApiError::not_found("library", &id));
     }
     let (nodes, _) = s.store.library_graph(&id).await?;
+    s.automaton
+        .refresh(&s.store)
+        .await
+        .map_err(|e| internal(format!("primitive graph: {e}")))?;
     let registry = std::sync::Arc::clone(&s.automaton);
     let placements = tokio::task::spawn_blocking(move || registry.placements(&nodes, &x))
         .await
@@ -409,6 +413,10 @@ pub async fn occupancy(
         let spec = s.store.library_spec(&library).await?.unwrap_or_default();
         let spec: Value = serde_json::from_str(&spec).unwrap_or_default();
         let position = &spec["vehicle"]["position"];
+        s.automaton
+            .refresh(&s.store)
+            .await
+            .map_err(|e| internal(format!("primitive graph: {e}")))?;
         let inv = s.automaton.invariance_of(&source).unwrap_or_default();
         let rotates = inv
             .rotation

@@ -234,6 +234,9 @@ async fn next_chunk(mut c: ResultCursor) -> Option<(Result<Bytes, std::io::Error
 /// stored; a deleted one is forgotten).
 #[derive(Default)]
 pub struct Caches {
+    /// The store's change counter of primitives the caches were checked against: another
+    /// process deleting a primitive moves it, and the laws are dropped.
+    counter: std::sync::atomic::AtomicI64,
     laws: Mutex<HashMap<String, Arc<CertifiedLaw>>>,
     initial_sets: Mutex<HashMap<String, Arc<IndexedSet>>>,
     /// Planning libraries by library id, with the graph they were built from.
@@ -330,6 +333,17 @@ pub async fn planning_library(
 }
 
 impl Caches {
+    /// Drops the cached laws if the store's primitives changed since the last check (a
+    /// primitive deleted through another process is then never served from the cache).
+    pub async fn sync(&self, store: &Store) -> Result<(), QueryError> {
+        use std::sync::atomic::Ordering;
+        let now = store.change_counter("primitives").await?;
+        if self.counter.swap(now, Ordering::SeqCst) != now {
+            lock(&self.laws).clear();
+        }
+        Ok(())
+    }
+
     /// Drops a deleted primitive.
     pub fn forget(&self, id: &str) {
         lock(&self.laws).remove(id);
@@ -479,6 +493,7 @@ pub async fn valid_primitives_containing(
     cursor: i64,
     limit: i64,
 ) -> Result<(Vec<PrimitiveRecord>, Option<String>), QueryError> {
+    registry.refresh(store).await.map_err(QueryError::Corrupt)?;
     if !registry.dims().contains(&x.len()) {
         // No valid primitive of this dimension: the scan says whether any matches the filter
         // (then the state's length is the mistake) or none does (an empty page).
@@ -571,6 +586,7 @@ pub async fn controller_law(
     caches: &Caches,
     id: &str,
 ) -> Result<Arc<CertifiedLaw>, QueryError> {
+    caches.sync(store).await?;
     if let Some(d) = lock(&caches.laws).get(id) {
         return Ok(Arc::clone(d));
     }

@@ -475,8 +475,8 @@ pub fn redacted_url(url: &str) -> String {
 mod automaton;
 mod plans;
 pub use automaton::{
-    GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource, MemberCounts,
-    NewMember, NewPrimitive,
+    GraphChange, GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource,
+    MemberCounts, NewMember, NewPrimitive, PrimitiveChanges,
 };
 pub use plans::PlanRecord;
 
@@ -1222,14 +1222,15 @@ impl Store {
         rows: &PrimitiveRows,
     ) -> StoreResult<bool> {
         let mut tx = self.pool.begin().await?;
-        // The job row first: on PostgreSQL this takes its row lock, so no process re-queues it
+        // First: the counter's row lock orders primitive changes ([`bump_change`]).
+        bump_change(self.backend, &mut tx, "primitives").await?;
+        // Then the job row: on PostgreSQL this takes its row lock, so no process re-queues it
         // between the check and the commit.
         if !mark_succeeded(self.backend, &mut tx, job, Some(primitive_id)).await? {
             tx.rollback().await?;
             return Ok(false);
         }
         insert_primitive(self.backend, &mut tx, job, primitive_id, rows).await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -1347,11 +1348,12 @@ impl Store {
     /// number of reachable sets deleted, or `None` if there was no such primitive.
     pub async fn delete_primitive(&self, id: &str) -> StoreResult<Option<u64>> {
         let mut tx = self.pool.begin().await?;
+        // First: the counter's row lock orders primitive changes ([`bump_change`]).
+        bump_change(self.backend, &mut tx, "primitives").await?;
         let Some(sets) = delete_primitive_rows(self.backend, &mut tx, id).await? else {
             tx.rollback().await?;
             return Ok(None);
         };
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(Some(sets))
     }
@@ -1369,6 +1371,8 @@ impl Store {
     /// not exist or has not ended (nothing is deleted then).
     pub async fn purge_job(&self, id: &str) -> StoreResult<Option<Vec<String>>> {
         let mut tx = self.pool.begin().await?;
+        // First: the counter's row lock orders primitive changes ([`bump_change`]).
+        bump_change(self.backend, &mut tx, "primitives").await?;
         let status: Option<String> = self
             .query_scalar("SELECT status FROM jobs WHERE id = ?")
             .bind(id)
@@ -1394,7 +1398,6 @@ impl Store {
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(Some(primitives))
     }
@@ -1669,17 +1672,20 @@ pub(crate) async fn mark_succeeded(
     Ok(done > 0)
 }
 
-/// Adds one to a change counter, inside the transaction that makes the change.
+/// Adds one to a change counter, inside the transaction that makes the change, and answers
+/// the new value. It must be the transaction's first statement: the counter's row (PostgreSQL)
+/// or the database's write lock (SQLite) then serializes every change of primitives across all
+/// processes, so sequence numbers are assigned in commit order and a process that holds the
+/// lock sees every change before its own.
 pub(crate) async fn bump_change(
     b: Backend,
     tx: &mut AnyConnection,
     name: &'static str,
-) -> StoreResult<()> {
-    b.query("UPDATE changes SET counter = counter + 1 WHERE name = ?")
+) -> StoreResult<i64> {
+    b.query_scalar("UPDATE changes SET counter = counter + 1 WHERE name = ? RETURNING counter")
         .bind(name)
-        .execute(&mut *tx)
-        .await?;
-    Ok(())
+        .fetch_one(&mut *tx)
+        .await
 }
 
 #[cfg(test)]

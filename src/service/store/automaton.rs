@@ -354,6 +354,7 @@ impl Store {
     #[allow(clippy::too_many_arguments)]
     pub async fn insert_imported_library(
         &self,
+        change: GraphChange,
         id: &str,
         name: &str,
         model: &str,
@@ -362,7 +363,7 @@ impl Store {
         primitives: &[(usize, NewPrimitive<'_>)],
         edges: &[Edge],
     ) -> StoreResult<LibraryRecord> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = change.tx;
         insert_library_row(
             self.backend,
             &mut tx,
@@ -398,7 +399,6 @@ impl Store {
                 .await?;
         }
         insert_edges(self.backend, &mut tx, edges).await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(self
             .library(id)
@@ -504,6 +504,8 @@ impl Store {
     /// (their sets, occupancies and edges); the jobs stay as history. `None` if unknown.
     pub async fn delete_library(&self, id: &str) -> StoreResult<Option<LibraryDeletion>> {
         let mut tx = self.pool.begin().await?;
+        // First: the counter's row lock orders primitive changes ([`bump_change`]).
+        bump_change(self.backend, &mut tx, "primitives").await?;
         let exists: Option<String> = self
             .query_scalar("SELECT id FROM libraries WHERE id = ?")
             .bind(id)
@@ -546,7 +548,6 @@ impl Store {
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         let mut cancelled = cancelled;
         cancelled.sort();
@@ -566,41 +567,54 @@ impl Store {
     /// its lease.
     pub async fn finish_with_primitives(
         &self,
+        change: GraphChange,
         job: &ClaimedJob,
         primitives: &[NewPrimitive<'_>],
         edges: &[Edge],
     ) -> StoreResult<bool> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = change.tx;
         let first = primitives.first().map(|p| p.id.as_str());
         if !mark_succeeded(self.backend, &mut tx, job, first).await? {
             tx.rollback().await?;
             return Ok(false);
         }
         insert_primitives_and_edges(self.backend, &mut tx, job, primitives, edges).await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await?;
         Ok(true)
     }
 
     /// Every primitive with what the automaton needs to load it, in storage order.
     pub async fn graph_rows(&self) -> StoreResult<Vec<GraphRow>> {
-        let rows = self
-            .query(
-                "SELECT id, seq, valid, class, initial_set, final_set FROM primitives ORDER BY seq",
-            )
-            .fetch_all(&self.pool)
+        let mut conn = self.pool.acquire().await?;
+        graph_rows_after(self.backend, &mut conn, i64::MIN).await
+    }
+
+    /// Begins a change of the primitives (their graph): a transaction that holds the change
+    /// lock ([`bump_change`]) until [`Store::finish_with_primitives`] or
+    /// [`Store::insert_imported_library`] commits it (or it is dropped, which rolls it back).
+    pub async fn begin_graph_change(&self) -> StoreResult<GraphChange> {
+        let mut tx = self.pool.begin().await?;
+        let counter = bump_change(self.backend, &mut tx, "primitives").await?;
+        Ok(GraphChange {
+            tx,
+            backend: self.backend,
+            counter,
+        })
+    }
+
+    /// What changed among the primitives since the cursor, without a lock: the change counter,
+    /// the primitives stored after `after_seq` and the ids of all stored primitives (read in
+    /// one transaction).
+    pub async fn primitive_changes(&self, after_seq: i64) -> StoreResult<PrimitiveChanges> {
+        let mut tx = self.pool.begin().await?;
+        let counter = self
+            .query_scalar::<i64>("SELECT counter FROM changes WHERE name = 'primitives'")
+            .fetch_one(&mut *tx)
             .await?;
-        Ok(rows
-            .iter()
-            .map(|r| GraphRow {
-                id: r.get("id"),
-                seq: r.get("seq"),
-                valid: r.get::<i64, _>("valid") != 0,
-                class: r.get("class"),
-                initial_set: r.get("initial_set"),
-                final_set: r.get("final_set"),
-            })
-            .collect())
+        let rows = graph_rows_after(self.backend, &mut tx, after_seq).await?;
+        let ids = primitive_ids(self.backend, &mut tx).await?;
+        tx.commit().await?;
+        Ok(PrimitiveChanges { counter, rows, ids })
     }
 
     /// Puts a primitive stored before the graph existed into its class, with its edges.
@@ -611,13 +625,14 @@ impl Store {
         edges: &[Edge],
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
+        // First: the counter's row lock orders primitive changes ([`bump_change`]).
+        bump_change(self.backend, &mut tx, "primitives").await?;
         self.query("UPDATE primitives SET class = ? WHERE id = ?")
             .bind(class)
             .bind(id)
             .execute(&mut *tx)
             .await?;
         insert_edges(self.backend, &mut tx, edges).await?;
-        bump_change(self.backend, &mut tx, "primitives").await?;
         tx.commit().await
     }
 
@@ -713,6 +728,71 @@ impl Store {
         }
         Ok(out)
     }
+}
+
+/// A change of the primitives in progress ([`Store::begin_graph_change`]).
+pub struct GraphChange {
+    tx: sqlx::Transaction<'static, sqlx::Any>,
+    backend: Backend,
+    /// The change counter with this change counted: the store held `counter − 1` changes when
+    /// the lock was taken.
+    pub counter: i64,
+}
+
+impl GraphChange {
+    /// What other processes changed before this one took the lock ([`Store::primitive_changes`]).
+    pub async fn changes(&mut self, after_seq: i64) -> StoreResult<PrimitiveChanges> {
+        let rows = graph_rows_after(self.backend, &mut self.tx, after_seq).await?;
+        let ids = primitive_ids(self.backend, &mut self.tx).await?;
+        Ok(PrimitiveChanges {
+            counter: self.counter - 1,
+            rows,
+            ids,
+        })
+    }
+}
+
+/// The primitives' state as a cache needs it to catch up ([`Store::primitive_changes`]).
+#[derive(Debug, Clone)]
+pub struct PrimitiveChanges {
+    /// The change counter this state corresponds to.
+    pub counter: i64,
+    /// Primitives stored after the cursor, in storage order.
+    pub rows: Vec<GraphRow>,
+    /// Every stored primitive.
+    pub ids: Vec<String>,
+}
+
+async fn graph_rows_after(
+    b: Backend,
+    conn: &mut AnyConnection,
+    after_seq: i64,
+) -> StoreResult<Vec<GraphRow>> {
+    let rows = b
+        .query(
+            "SELECT id, seq, valid, class, initial_set, final_set FROM primitives WHERE seq > ? \
+             ORDER BY seq",
+        )
+        .bind(after_seq)
+        .fetch_all(&mut *conn)
+        .await?;
+    Ok(rows
+        .iter()
+        .map(|r| GraphRow {
+            id: r.get("id"),
+            seq: r.get("seq"),
+            valid: r.get::<i64, _>("valid") != 0,
+            class: r.get("class"),
+            initial_set: r.get("initial_set"),
+            final_set: r.get("final_set"),
+        })
+        .collect())
+}
+
+async fn primitive_ids(b: Backend, conn: &mut AnyConnection) -> StoreResult<Vec<String>> {
+    b.query_scalar("SELECT id FROM primitives ORDER BY seq")
+        .fetch_all(&mut *conn)
+        .await
 }
 
 fn edge_from_row(r: &AnyRow) -> Edge {
