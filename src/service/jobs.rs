@@ -246,13 +246,18 @@ enum StopReason {
     LeaseLost,
 }
 
-/// Ends the leases of dead processes of this machine, then takes back every expired job
-/// ([`Store::requeue_expired`]); logs what it did.
+/// On SQLite (whose processes share one machine), ends the leases of dead processes of this
+/// machine; then takes back every expired job ([`Store::requeue_expired`]); logs what it did.
+/// On PostgreSQL only the lease decides: process ids of other machines (or containers) say
+/// nothing here.
 pub async fn take_back_expired(
     store: &Store,
     max_attempts: u32,
 ) -> super::store::StoreResult<super::store::Expired> {
-    let dead = dead_local_workers(&store.lease_holders().await?);
+    let dead = match store.backend() {
+        super::store::Backend::Sqlite => dead_local_workers(&store.lease_holders().await?),
+        super::store::Backend::Postgres => Vec::new(),
+    };
     if !dead.is_empty() {
         let n = store.expire_leases_of(&dead).await?;
         info!(jobs = n, workers = ?dead, "leases of stopped local processes ended");

@@ -113,6 +113,9 @@ pub struct JobRecord {
     #[schema(value_type = Option<Object>)]
     pub checks: Option<serde_json::Value>,
     pub primitive_id: Option<String>,
+    /// The worker process that holds the job's lease (running) or held it last (ended):
+    /// `w-<host>-<pid>-<random>`.
+    pub worker: Option<String>,
     #[serde(skip)]
     pub seq: i64,
 }
@@ -324,6 +327,7 @@ fn job_from_row(r: &AnyRow) -> JobRecord {
             .get::<Option<String>, _>("checks")
             .and_then(|p| serde_json::from_str(&p).ok()),
         primitive_id: r.get("primitive_id"),
+        worker: r.get("worker_id"),
         seq: r.get("seq"),
     }
 }
@@ -374,7 +378,7 @@ macro_rules! job_columns {
             "id, seq, kind, ",
             shown_status!(),
             " AS status, name, tags, priority, created_at, started_at, finished_at, \
-             attempts, progress, error, checks, primitive_id"
+             attempts, progress, error, checks, primitive_id, worker_id"
         )
     };
 }

@@ -4,6 +4,7 @@
 mod support;
 
 mod cli;
+mod cluster;
 mod commonroad;
 mod degenerate_and_examples;
 mod degenerate_synthesis;
