@@ -250,6 +250,10 @@ enum BenchSuite {
     Automaton,
     /// Planning: the take-over and a 120-obstacle road, with and without dominance.
     Planner,
+    /// The job queue: claim-to-finish throughput for 1, 4 and 16 worker threads, submit-to-start
+    /// latency and the heartbeat, on SQLite and on the PostgreSQL server of
+    /// REACHSYNTH_TEST_POSTGRES (default postgres://postgres@127.0.0.1:5432/postgres).
+    Queue,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -563,6 +567,10 @@ fn run(cli: Cli) -> Result<String, String> {
             suite: BenchSuite::Service,
             ..
         } => service_commands::bench(),
+        Command::Bench {
+            suite: BenchSuite::Queue,
+            ..
+        } => service_commands::bench_queue(),
         Command::Synth { problem, out } => {
             let text = read_input(&problem).map_err(|e| format!("{}: {e}", problem.display()))?;
             let p: reachsynth::synth::problem::SynthesisProblem =
@@ -1189,6 +1197,22 @@ mod service_commands {
             .map_err(|e| e.to_string())
     }
 
+    pub fn bench_queue() -> Result<String, String> {
+        let admin = std::env::var(reachsynth::service::scratch::TEST_POSTGRES_VAR)
+            .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/postgres".into());
+        let reachable = block_on(async {
+            use sqlx::Connection;
+            sqlx::postgres::PgConnection::connect(&admin).await.is_ok()
+        })?;
+        if !reachable {
+            eprintln!(
+                "no PostgreSQL at {}: SQLite only",
+                reachsynth::service::store::redacted_url(&admin)
+            );
+        }
+        reachsynth::service::queue_bench::run(reachable.then_some(admin.as_str()))
+    }
+
     pub fn bench() -> Result<String, String> {
         reachsynth::service::loadtest::run(&reachsynth::service::loadtest::LoadSettings {
             primitives: 1000,
@@ -1251,6 +1275,9 @@ mod service_commands {
         Err(MISSING.into())
     }
     pub fn bench() -> Result<String, String> {
+        Err(MISSING.into())
+    }
+    pub fn bench_queue() -> Result<String, String> {
         Err(MISSING.into())
     }
 }

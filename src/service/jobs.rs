@@ -406,6 +406,48 @@ pub struct WorkerPool {
     alive_workers: AtomicUsize,
 }
 
+/// The idle poll of [`WorkerPool::idle_poll`] per backend.
+const IDLE_POLL_SQLITE: Duration = Duration::from_millis(250);
+const IDLE_POLL_POSTGRES: Duration = Duration::from_secs(2);
+
+/// Wakes the idle workers of `pool` on every notification of [`super::store::JOBS_CHANNEL`],
+/// reconnecting after errors, until the pool is dropped or drains.
+async fn listen_for_jobs(url: String, pool: std::sync::Weak<WorkerPool>) {
+    use sqlx::postgres::PgListener;
+    let alive = |pool: &std::sync::Weak<WorkerPool>| {
+        pool.upgrade()
+            .is_some_and(|p| !p.draining.load(Ordering::SeqCst))
+    };
+    while alive(&pool) {
+        match PgListener::connect(&url).await {
+            Ok(mut listener) => {
+                if let Err(e) = listener.listen(super::store::JOBS_CHANNEL).await {
+                    warn!("listening for queued jobs failed: {e}");
+                } else {
+                    loop {
+                        let next =
+                            tokio::time::timeout(Duration::from_secs(1), listener.recv()).await;
+                        let Some(p) = pool.upgrade() else { return };
+                        if p.draining.load(Ordering::SeqCst) {
+                            return;
+                        }
+                        match next {
+                            Ok(Ok(_)) => p.notify(),
+                            Ok(Err(e)) => {
+                                warn!("listening for queued jobs failed: {e}");
+                                break;
+                            }
+                            Err(_) => {}
+                        }
+                    }
+                }
+            }
+            Err(e) => warn!("listening for queued jobs failed: {e}"),
+        }
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    }
+}
+
 /// Stores progress at most this often per job.
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
 
@@ -486,8 +528,15 @@ impl WorkerPool {
         })
     }
 
-    /// Starts `n` worker threads and the watchdog.
+    /// Starts `n` worker threads and the watchdog (and, on PostgreSQL with `n > 0`, the
+    /// listener that wakes idle workers when any process queues a job).
     pub fn start(self: &Arc<Self>, n: usize) -> Vec<std::thread::JoinHandle<()>> {
+        if n > 0 && self.store.backend() == super::store::Backend::Postgres {
+            self.handle.spawn(listen_for_jobs(
+                self.store.url().to_string(),
+                Arc::downgrade(self),
+            ));
+        }
         let mut threads = Vec::new();
         self.started_workers.fetch_add(n, Ordering::SeqCst);
         self.alive_workers.fetch_add(n, Ordering::SeqCst);
@@ -570,6 +619,17 @@ impl WorkerPool {
                 true
             }
             None => false,
+        }
+    }
+
+    /// How long an idle worker waits before it looks at the queue again without being woken:
+    /// SQLite has no notifications between processes, so a job queued by another process
+    /// waits for this poll; PostgreSQL's notifications wake the workers at once and the poll is
+    /// only the fallback.
+    fn idle_poll(&self) -> Duration {
+        match self.store.backend() {
+            super::store::Backend::Sqlite => IDLE_POLL_SQLITE,
+            super::store::Backend::Postgres => IDLE_POLL_POSTGRES,
         }
     }
 
@@ -670,7 +730,7 @@ impl WorkerPool {
                     let (m, c) = &self.wake;
                     let guard = lock(m);
                     if *guard == seen {
-                        let _ = c.wait_timeout(guard, Duration::from_secs(1));
+                        let _ = c.wait_timeout(guard, self.idle_poll());
                     }
                 }
                 Err(e) => {

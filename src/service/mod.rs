@@ -12,6 +12,7 @@ pub mod loadtest;
 pub mod metrics;
 pub mod plan_api;
 pub mod queries;
+pub mod queue_bench;
 pub mod scratch;
 pub mod store;
 pub mod submission;

@@ -275,7 +275,12 @@ impl PrimitiveFilter {
 pub struct Store {
     pool: AnyPool,
     backend: Backend,
+    /// The database URL (PostgreSQL: for the listener of new jobs).
+    url: std::sync::Arc<str>,
 }
+
+/// The PostgreSQL notification channel that announces queued jobs to idle workers.
+pub const JOBS_CHANNEL: &str = "reachsynth_jobs";
 
 /// UTC time as RFC 3339 with milliseconds.
 pub fn now_rfc3339() -> String {
@@ -740,6 +745,22 @@ impl Store {
         self.backend
     }
 
+    /// The database URL the store was opened with.
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    /// Tells idle workers of every process that jobs were queued (PostgreSQL: a notification
+    /// on [`JOBS_CHANNEL`]; SQLite has none, its workers poll).
+    pub async fn announce_jobs(&self) -> StoreResult<()> {
+        if self.backend == Backend::Postgres {
+            self.query("SELECT pg_notify('reachsynth_jobs', '')")
+                .execute(&self.pool)
+                .await?;
+        }
+        Ok(())
+    }
+
     /// `sql` (a statement of the program) in this store's dialect.
     fn query<'q>(&self, sql: &'static str) -> AnyQuery<'q> {
         self.backend.query(sql)
@@ -863,7 +884,11 @@ impl Store {
             .connect(url)
             .await?;
         migrator(backend).run(&pool).await?;
-        Ok(Store { pool, backend })
+        Ok(Store {
+            pool,
+            backend,
+            url: url.into(),
+        })
     }
 
     /// Inserts a queued job.
@@ -880,6 +905,7 @@ impl Store {
         let row = self
             .insert_job_row(id, kind, name, &tags, priority, problem, None)
             .await?;
+        self.announce_jobs().await?;
         Ok(job_from_row(&row))
     }
 
@@ -958,7 +984,10 @@ impl Store {
                 .insert_job_row(id, kind, name, &tags_text, priority, problem, Some(key))
                 .await;
             match inserted {
-                Ok(row) => return Ok(Submitted::New(job_from_row(&row))),
+                Ok(row) => {
+                    self.announce_jobs().await?;
+                    return Ok(Submitted::New(job_from_row(&row)));
+                }
                 Err(sqlx::Error::Database(e)) if e.is_unique_violation() => continue,
                 Err(e) => return Err(e),
             }
@@ -1141,6 +1170,9 @@ impl Store {
             .execute(&self.pool)
             .await?
             .rows_affected();
+        if requeued > 0 {
+            self.announce_jobs().await?;
+        }
         Ok(Expired {
             requeued,
             failed,
@@ -1213,6 +1245,9 @@ impl Store {
             .execute(&self.pool)
             .await?
             .rows_affected();
+        if done > 0 {
+            self.announce_jobs().await?;
+        }
         Ok(done > 0)
     }
 

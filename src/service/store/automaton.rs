@@ -343,6 +343,7 @@ impl Store {
             insert_member_row(self.backend, &mut tx, id, i, m).await?;
         }
         tx.commit().await?;
+        self.announce_jobs().await?;
         Ok(self
             .library(id)
             .await?
