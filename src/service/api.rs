@@ -508,18 +508,19 @@ async fn index() -> Json<Value> {
 /// `/healthz`: `status` and the workers' state.
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct Health {
-    /// `ok`, or `unavailable` when no worker is alive.
+    /// `ok`, or `unavailable` when workers were started and none is alive (an API-only server,
+    /// `--workers 0`, is `ok` with none).
     status: String,
     #[serde(flatten)]
     workers: super::jobs::WorkerHealth,
 }
 
 #[utoipa::path(get, path = "/healthz", tag = "operations",
-    responses((status = 200, description = "The service is up and at least one worker is alive", body = Health),
-        (status = 503, description = "No worker is alive", body = Health)))]
+    responses((status = 200, description = "The service is up and at least one worker is alive (or it runs none)", body = Health),
+        (status = 503, description = "Workers were started and none is alive", body = Health)))]
 async fn healthz(State(s): State<AppState>) -> Response {
     let workers = s.pool.health();
-    let up = workers.alive > 0;
+    let up = workers.alive > 0 || workers.workers == 0;
     let body = Health {
         status: if up { "ok" } else { "unavailable" }.into(),
         workers,

@@ -179,7 +179,10 @@ fn wait_jobs(
 /// The fault scenario on one store (module docs).
 fn faults_leave_every_job_done_once(store: &Store) {
     let apis = [store.api_server(), store.api_server()];
-    // (A third API server joins while jobs run, below.)
+    // (A third API server joins while jobs run, below.) An API server without workers is
+    // healthy.
+    let (code, health) = apis[0].get("/healthz");
+    assert_eq!((code, &health["workers"]), (200, &json!(0)), "{health}");
     let mut workers: Vec<Option<Worker>> = (0..3).map(|_| Some(store.worker(1))).collect();
     // Long reachability jobs first (priority), then short ones and synthesis jobs, submitted
     // through both API servers.
