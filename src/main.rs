@@ -1315,7 +1315,17 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(out) => {
             if !out.is_empty() {
-                println!("{out}");
+                use std::io::Write;
+                let mut stdout = std::io::stdout().lock();
+                // A reader that closed the pipe early (`| head`) has all it wanted.
+                match writeln!(stdout, "{out}").and_then(|()| stdout.flush()) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+                    Err(e) => {
+                        eprintln!("error: writing the output: {e}");
+                        return ExitCode::from(2);
+                    }
+                }
             }
             ExitCode::SUCCESS
         }

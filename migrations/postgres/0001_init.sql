@@ -1,7 +1,8 @@
 -- reachsynth store on PostgreSQL: the schema of the SQLite migrations 0001-0007 in one step,
 -- with PostgreSQL's types (BIGINT for SQLite's INTEGER, DOUBLE PRECISION for REAL) and byte
 -- order for text (COLLATE "C", as SQLite's BINARY), so that both answer in the same order.
--- JSON stays text (the store parses it); sequence numbers come from sequences.
+-- JSON stays text (the store parses it); sequence numbers come from sequences. Indexes as in
+-- SQLite, except where noted.
 CREATE SEQUENCE jobs_seq;
 CREATE SEQUENCE primitives_seq;
 CREATE SEQUENCE libraries_seq;
@@ -106,7 +107,10 @@ CREATE TABLE reach_sets (
     hull_json     TEXT NOT NULL,
     PRIMARY KEY (job_id, kind, idx)
 );
-CREATE INDEX reach_sets_time ON reach_sets (job_id, kind, t0, t1);
+-- No index on (job_id, kind, t0, t1) as SQLite has: pages are read `idx > ? ORDER BY idx
+-- LIMIT ?` with the window as a filter, and PostgreSQL's generic plan for that statement chose
+-- the time index and sorted the whole result for every page (86 ms a page of 256 sets of a
+-- 2·10⁵-set result); the primary key alone serves it.
 
 CREATE TABLE occupancies (
     primitive_id  TEXT COLLATE "C" NOT NULL REFERENCES primitives (id) ON DELETE CASCADE,

@@ -191,13 +191,26 @@ impl Config {
         if self.database_max_connections == 0 {
             return Err("database_max_connections must be ≥ 1".into());
         }
-        if !self.database_url.is_empty()
-            && super::store::Backend::of_url(&self.database_url).is_none()
-        {
-            return Err(format!(
-                "database_url: expected sqlite:… or postgres://…, got {:?}",
-                super::store::redacted_url(&self.database_url)
-            ));
+        match super::store::Backend::of_url(&self.database_url) {
+            _ if self.database_url.is_empty() => {}
+            Some(super::store::Backend::Postgres) => {}
+            Some(super::store::Backend::Sqlite) => {
+                let path = self.database_url.trim_start_matches("sqlite:");
+                if !path.trim_start_matches("//").is_empty() {
+                    return Err(format!(
+                        "database_url {:?}: the SQLite database is always data_dir/{}; leave \
+                         database_url empty (or \"sqlite:\") and set data_dir",
+                        self.database_url,
+                        super::store::DATABASE_FILE
+                    ));
+                }
+            }
+            None => {
+                return Err(format!(
+                    "database_url: expected empty, \"sqlite:\" or postgres://…, got {:?}",
+                    super::store::redacted_url(&self.database_url)
+                ));
+            }
         }
         if self.max_body_bytes < 1024 {
             return Err("max_body_bytes must be ≥ 1024".into());

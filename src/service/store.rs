@@ -667,9 +667,9 @@ impl DataDirLock {
 }
 
 impl Store {
-    /// Opens the store of `url`: `None` or `sqlite:` (either alone or with a path, which is
-    /// ignored in favour of `data_dir` so that one setting names the directory) is the SQLite
-    /// file under `data_dir` ([`Store::open`]); `postgres://…` is a PostgreSQL database
+    /// Opens the store of `url`: `None` or `sqlite:` is the SQLite file under `data_dir`
+    /// ([`Store::open`]; the configuration refuses a path after `sqlite:`, so that one setting
+    /// names the directory); `postgres://…` is a PostgreSQL database
     /// ([`Store::open_postgres`]). Migrations are applied either way.
     pub async fn connect(
         url: Option<&str>,
@@ -1298,20 +1298,24 @@ impl Store {
         .bind(now_rfc3339())
         .execute(&mut *tx)
         .await?;
-        for s in sets {
-            self.query(
-                "INSERT INTO reach_sets (job_id, kind, idx, t0, t1, set_json, hull_json) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(job_id)
-            .bind(s.kind)
-            .bind(s.index as i64)
-            .bind(s.t0)
-            .bind(s.t1)
-            .bind(&s.set_json)
-            .bind(&s.hull_json)
-            .execute(&mut *tx)
-            .await?;
+        for chunk in sets.chunks(ROWS_PER_INSERT) {
+            let sql = multi_row_insert(
+                "INSERT INTO reach_sets (job_id, kind, idx, t0, t1, set_json, hull_json) VALUES ",
+                7,
+                chunk.len(),
+            );
+            let mut q = self.backend.dynamic_query(&sql);
+            for s in chunk {
+                q = q
+                    .bind(job_id)
+                    .bind(s.kind)
+                    .bind(s.index as i64)
+                    .bind(s.t0)
+                    .bind(s.t1)
+                    .bind(&s.set_json)
+                    .bind(&s.hull_json);
+            }
+            q.execute(&mut *tx).await?;
         }
         tx.commit().await?;
         Ok(true)
@@ -1649,21 +1653,36 @@ async fn insert_primitive(
     .bind(now_rfc3339())
     .execute(&mut *tx)
     .await?;
-    for s in &rows.sets {
-        b.query(
-            "INSERT INTO reachable_sets (primitive_id, idx, t0, t1, set_json, hull_json) \
-             VALUES (?, ?, ?, ?, ?, ?)",
-        )
-        .bind(primitive_id)
-        .bind(s.index as i64)
-        .bind(s.t0)
-        .bind(s.t1)
-        .bind(&s.set_json)
-        .bind(&s.hull_json)
-        .execute(&mut *tx)
-        .await?;
+    for chunk in rows.sets.chunks(ROWS_PER_INSERT) {
+        let sql = multi_row_insert(
+            "INSERT INTO reachable_sets (primitive_id, idx, t0, t1, set_json, hull_json) VALUES ",
+            6,
+            chunk.len(),
+        );
+        let mut q = b.dynamic_query(&sql);
+        for s in chunk {
+            q = q
+                .bind(primitive_id)
+                .bind(s.index as i64)
+                .bind(s.t0)
+                .bind(s.t1)
+                .bind(&s.set_json)
+                .bind(&s.hull_json);
+        }
+        q.execute(&mut *tx).await?;
     }
     Ok(())
+}
+
+/// Rows of one multi-row `INSERT` of sets (a round trip per row would dominate storing a large
+/// result on a networked database; 64 rows × 7 columns stay far below both backends' limits on
+/// bound parameters).
+const ROWS_PER_INSERT: usize = 64;
+
+/// `head` followed by `rows` groups of `columns` placeholders: `(?, ?), (?, ?)`.
+fn multi_row_insert(head: &str, columns: usize, rows: usize) -> String {
+    let group = format!("({})", vec!["?"; columns].join(", "));
+    format!("{head}{}", vec![group; rows].join(", "))
 }
 
 /// A lease length in milliseconds, as stored.
