@@ -1049,9 +1049,7 @@ mod service_commands {
         workers: Option<String>,
         imports: Vec<PathBuf>,
     ) -> Result<String, String> {
-        let workers = workers
-            .map(|w| w.parse().map_err(|e| format!("--workers: {e}")))
-            .transpose()?;
+        let workers = parse_workers(workers)?;
         let cfg = settings(
             &config,
             reachsynth::service::config::Overrides {
@@ -1063,12 +1061,7 @@ mod service_commands {
             },
         )?;
         init_logging(&cfg)?;
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()
-            .map_err(|e| e.to_string())?;
-        runtime.block_on(reachsynth::service::serve(cfg, &imports))?;
-        Ok(String::new())
+        run_service(reachsynth::service::serve(cfg, &imports))
     }
 
     pub fn worker(
@@ -1078,9 +1071,7 @@ mod service_commands {
         workers: Option<String>,
         grace: Option<f64>,
     ) -> Result<String, String> {
-        let workers = workers
-            .map(|w| w.parse().map_err(|e| format!("--workers: {e}")))
-            .transpose()?;
+        let workers = parse_workers(workers)?;
         let cfg = settings(
             &config,
             reachsynth::service::config::Overrides {
@@ -1092,11 +1083,27 @@ mod service_commands {
             },
         )?;
         init_logging(&cfg)?;
-        let runtime = tokio::runtime::Builder::new_multi_thread()
+        run_service(reachsynth::service::work(cfg))
+    }
+
+    /// `--workers`: `auto` or a number.
+    fn parse_workers(
+        workers: Option<String>,
+    ) -> Result<Option<reachsynth::service::config::Workers>, String> {
+        workers
+            .map(|w| w.parse().map_err(|e| format!("--workers: {e}")))
+            .transpose()
+    }
+
+    /// Runs a long-lived service future on a multi-threaded runtime.
+    fn run_service(
+        f: impl std::future::Future<Output = Result<(), String>>,
+    ) -> Result<String, String> {
+        tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()
-            .map_err(|e| e.to_string())?;
-        runtime.block_on(reachsynth::service::work(cfg))?;
+            .map_err(|e| e.to_string())?
+            .block_on(f)?;
         Ok(String::new())
     }
 

@@ -248,6 +248,26 @@ impl Registry {
         st.counter = st.counter.max(changes.counter);
     }
 
+    /// Takes the store's change lock for a landing and catches up with what other processes
+    /// stored before it, so the new primitives' edges are computed against every stored one.
+    fn begin_landing(
+        &self,
+        store: &Store,
+        handle: &tokio::runtime::Handle,
+    ) -> Result<super::store::GraphChange, String> {
+        let mut change = handle
+            .block_on(store.begin_graph_change())
+            .map_err(|e| e.to_string())?;
+        if self.counter() != change.counter - 1 {
+            let max_seq = read(&self.state).max_seq;
+            let changes = handle
+                .block_on(change.changes(max_seq))
+                .map_err(|e| e.to_string())?;
+            self.catch_up(changes);
+        }
+        Ok(change)
+    }
+
     /// Records a change this process made under the change lock: the registry now corresponds
     /// to `counter`, and its cursor covers `seqs`.
     fn landed(&self, counter: i64, seqs: &[(String, i64)]) {
@@ -485,17 +505,8 @@ pub fn land_primitive(
             final_set: &d.final_set,
         })
         .collect();
-    let mut change = handle
-        .block_on(store.begin_graph_change())
-        .map_err(|e| e.to_string())?;
+    let change = registry.begin_landing(store, handle)?;
     let counter = change.counter;
-    if registry.counter() != counter - 1 {
-        let max_seq = read(&registry.state).max_seq;
-        let changes = handle
-            .block_on(change.changes(max_seq))
-            .map_err(|e| e.to_string())?;
-        registry.catch_up(changes);
-    }
     let landed = registry.land(&arrivals, |edges| {
         match handle.block_on(store.finish_with_primitives(change, job, &new, edges)) {
             Ok(true) => Ok(()),
@@ -695,17 +706,10 @@ pub fn import_library(
     let model = model_name(&lib.spec.template.model);
     let spec_json = serde_json::to_string(&lib.spec).expect("specifications serialize");
     let mut record = None;
-    let mut change = handle
-        .block_on(store.begin_graph_change())
-        .map_err(|e| ImportError::Store(e.to_string()))?;
+    let change = registry
+        .begin_landing(store, handle)
+        .map_err(ImportError::Store)?;
     let counter = change.counter;
-    if registry.counter() != counter - 1 {
-        let max_seq = read(&registry.state).max_seq;
-        let changes = handle
-            .block_on(change.changes(max_seq))
-            .map_err(|e| ImportError::Store(e.to_string()))?;
-        registry.catch_up(changes);
-    }
     registry
         .land(&arrivals, |edges| {
             record = Some(

@@ -694,13 +694,13 @@ impl WorkerPool {
                 Err(e) => warn!("heartbeat failed: {e}"),
             }
         }
-        if let Err(e) = self
+        match self
             .handle
             .block_on(take_back_expired(&self.store, self.settings.max_attempts))
         {
-            warn!("taking back expired jobs failed: {e}");
-        } else {
-            self.notify();
+            Ok(e) if e.requeued > 0 => self.notify(),
+            Ok(_) => {}
+            Err(e) => warn!("taking back expired jobs failed: {e}"),
         }
     }
 

@@ -45,7 +45,8 @@ async fn request(addr: &str, method: &str, path: &str, body: &str) -> Result<u16
         .ok_or_else(|| "no status line".to_string())
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+/// The `q`-quantile of sorted samples (nearest rank); NaN for none.
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }

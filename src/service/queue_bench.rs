@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::jobs::{JobError, JobRunner, PoolSettings, WorkerPool};
+use super::loadtest::percentile;
 use super::scratch::ScratchDatabase;
 use super::store::{JobKind, JobStatus, Store};
 
@@ -65,13 +66,6 @@ async fn fresh(postgres: Option<&str>, label: &str) -> Result<BenchStore, String
             })
         }
     }
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// A pool whose runner records when each job started and fails it at once.
@@ -212,8 +206,8 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
             writeln!(
                 out,
                 "| {name} | {via} | {:.2} | {:.2} | {:.2} |",
-                quantile(&ms, 0.5),
-                quantile(&ms, 0.99),
+                percentile(&ms, 0.5),
+                percentile(&ms, 0.99),
                 ms.last().copied().unwrap_or(f64::NAN)
             )
             .ok();
@@ -260,8 +254,8 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
         writeln!(
             out,
             "| {name} | {:.0} | {:.0} |",
-            quantile(&us, 0.5),
-            quantile(&us, 0.99)
+            percentile(&us, 0.5),
+            percentile(&us, 0.99)
         )
         .ok();
     }
