@@ -136,6 +136,12 @@ enum Command {
         #[arg(long)]
         data_dir: Option<PathBuf>,
     },
+    /// API tokens of the service (api/service.md "Access control"), written to its database
+    /// directly (no server needed; one that runs sees the change at its next request).
+    Token {
+        #[command(subcommand)]
+        action: TokenCommand,
+    },
     /// Print the OpenAPI 3.1 document of the service API (committed as api/openapi.json).
     Openapi,
     /// Release benchmarks that print a table (`reachsynth bench reach`).
@@ -218,6 +224,60 @@ enum Command {
         /// Write the result here instead of stdout.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+}
+
+/// Where the service's database is (as for `serve`).
+#[derive(clap::Args)]
+struct StoreArgs {
+    /// A TOML file overriding config/default.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Directory of the SQLite database.
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// The database: `postgres://user@host/db`, or empty for SQLite under --data-dir.
+    #[arg(long)]
+    database_url: Option<String>,
+}
+
+#[derive(Subcommand)]
+enum TokenCommand {
+    /// Make a token and print it (once; only its SHA-256 digest is stored) on stdout.
+    Create {
+        /// The owner of what the token creates (tokens with one name share an owner).
+        #[arg(long)]
+        name: String,
+        /// read | submit | admin.
+        #[arg(long)]
+        role: String,
+        /// A duration (90d, 12h, 30m, 45s, 2w) or a UTC date or time (2027-01-31,
+        /// 2027-01-31T12:00:00Z); default: never.
+        #[arg(long)]
+        expires: Option<String>,
+        /// Jobs of the owner that may wait at once (default: quota_max_queued_jobs).
+        #[arg(long)]
+        max_queued_jobs: Option<i64>,
+        /// Jobs of the owner that may run at once (default: quota_max_running_jobs).
+        #[arg(long)]
+        max_running_jobs: Option<i64>,
+        /// Requests per minute (default: quota_requests_per_minute).
+        #[arg(long)]
+        requests_per_minute: Option<i64>,
+        #[command(flatten)]
+        store: StoreArgs,
+    },
+    /// List the tokens as JSON (no secrets, no digests).
+    List {
+        #[command(flatten)]
+        store: StoreArgs,
+    },
+    /// Revoke the token with this id, or every token of this name; refused from the next
+    /// request on.
+    Revoke {
+        id_or_name: String,
+        #[command(flatten)]
+        store: StoreArgs,
     },
 }
 
@@ -546,6 +606,7 @@ fn run(cli: Cli) -> Result<String, String> {
             config,
             data_dir,
         } => service_commands::restore(src, config, data_dir),
+        Command::Token { action } => service_commands::token(action),
         Command::Openapi => service_commands::openapi(),
         Command::Bench {
             suite: BenchSuite::Reach,
@@ -1086,6 +1147,86 @@ mod service_commands {
         run_service(reachsynth::service::work(cfg))
     }
 
+    /// `reachsynth token create|list|revoke` against the configured database.
+    pub fn token(action: super::TokenCommand) -> Result<String, String> {
+        use super::TokenCommand;
+        use reachsynth::service::store::{Role, TokenQuotas};
+        let store_args = match &action {
+            TokenCommand::Create { store, .. }
+            | TokenCommand::List { store }
+            | TokenCommand::Revoke { store, .. } => store,
+        };
+        let cfg = settings(
+            &store_args.config,
+            reachsynth::service::config::Overrides {
+                data_dir: store_args.data_dir.clone(),
+                database_url: store_args.database_url.clone(),
+                ..Default::default()
+            },
+        )?;
+        let tokens = async move {
+            let (_lock, store) = reachsynth::service::open_store(&cfg).await?;
+            let out = match action {
+                TokenCommand::Create {
+                    name,
+                    role,
+                    expires,
+                    max_queued_jobs,
+                    max_running_jobs,
+                    requests_per_minute,
+                    ..
+                } => {
+                    let role = Role::parse(&role)
+                        .ok_or_else(|| format!("--role: read, submit or admin, got {role:?}"))?;
+                    let now = reachsynth::service::store::now_ms();
+                    let expires_at_ms = expires
+                        .as_deref()
+                        .map(|e| reachsynth::service::auth::parse_expiry(e, now))
+                        .transpose()
+                        .map_err(|e| format!("--expires: {e}"))?;
+                    let quotas = TokenQuotas {
+                        max_queued_jobs,
+                        max_running_jobs,
+                        requests_per_minute,
+                    };
+                    let (record, bearer) = reachsynth::service::auth::issue_token(
+                        &store,
+                        &name,
+                        role,
+                        expires_at_ms,
+                        quotas,
+                    )
+                    .await?;
+                    eprintln!(
+                        "token {} for {} ({}, expires {}); it is shown only now",
+                        record.id,
+                        record.name,
+                        record.role,
+                        record.expires_at.as_deref().unwrap_or("never")
+                    );
+                    bearer
+                }
+                TokenCommand::List { .. } => {
+                    let list = store.tokens().await.map_err(|e| e.to_string())?;
+                    serde_json::to_string_pretty(&list).expect("tokens serialize")
+                }
+                TokenCommand::Revoke { id_or_name, .. } => {
+                    let revoked = store
+                        .revoke_tokens(&id_or_name)
+                        .await
+                        .map_err(|e| e.to_string())?;
+                    if revoked.is_empty() {
+                        return Err(format!("no token has the id or name {id_or_name:?}"));
+                    }
+                    serde_json::to_string_pretty(&revoked).expect("tokens serialize")
+                }
+            };
+            store.close().await.map_err(|e| e.to_string())?;
+            Ok::<String, String>(out)
+        };
+        block_on(tokens)?
+    }
+
     /// `--workers`: `auto` or a number.
     fn parse_workers(
         workers: Option<String>,
@@ -1251,6 +1392,10 @@ mod service_commands {
     use std::path::PathBuf;
 
     const MISSING: &str = "this reachsynth was built without the `service` feature";
+
+    pub fn token(_: super::TokenCommand) -> Result<String, String> {
+        Err(MISSING.into())
+    }
 
     pub fn worker(
         _: Option<PathBuf>,

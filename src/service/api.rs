@@ -10,10 +10,12 @@ use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
 use serde_json::{Value, json};
 
+use super::auth::Caller;
+use super::gate::require_owner;
 use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
 use super::queries::{Caches, QueryError, SetWindow};
-use super::store::{JobKind, JobStatus, PrimitiveFilter, Store, Submitted};
+use super::store::{JobKind, JobStatus, NewJob, PrimitiveFilter, Store, Submitted};
 use crate::synth::certified::{ControlAnswer, ControlError, ControlRequest};
 
 /// Shared state of the handlers.
@@ -26,6 +28,8 @@ pub struct AppState {
     pub caches: Arc<Caches>,
     /// The maneuver automaton of the stored primitives.
     pub automaton: Arc<super::automaton::Registry>,
+    /// Authentication mode and in-flight limits (`gate`).
+    pub gate: Arc<super::gate::Gate>,
 }
 
 /// An error answer: status, the offending field (if any), a message. Server errors carry
@@ -421,6 +425,12 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(super::plan_api::plan))
         .routes(routes!(super::plan_api::get_plan))
         .routes(routes!(super::plan_api::plan_control))
+        .routes(routes!(
+            super::token_api::create_token,
+            super::token_api::list_tokens
+        ))
+        .routes(routes!(super::token_api::revoke_token))
+        .routes(routes!(super::token_api::whoami))
         .split_for_parts()
 }
 
@@ -429,7 +439,77 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
 pub fn openapi() -> utoipa::openapi::OpenApi {
     let mut api = documented_routes().1;
     with_model_names(&mut api);
+    with_access_rules(&mut api);
     api
+}
+
+/// The bearer-token scheme, each operation's security requirement (none for public routes)
+/// and its 401, 403 and 503 answers, from `auth::access_of`.
+fn with_access_rules(api: &mut utoipa::openapi::OpenApi) {
+    use utoipa::openapi::security::{
+        HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme,
+    };
+    use utoipa::openapi::{RefOr, ResponseBuilder};
+    let components = api.components.get_or_insert_with(Default::default);
+    components.security_schemes.insert(
+        "bearer".into(),
+        RefOr::T(SecurityScheme::Http(
+            HttpBuilder::new()
+                .scheme(HttpAuthScheme::Bearer)
+                .bearer_format("rsk_<id>_<secret>")
+                .description(Some(
+                    "A token from `reachsynth token create` or `POST /v1/tokens` \
+                     (api/service.md \"Access control\")",
+                ))
+                .build(),
+        )),
+    );
+    let error = |description: &str| {
+        RefOr::T(
+            ResponseBuilder::new()
+                .description(description)
+                .content(
+                    "application/json",
+                    utoipa::openapi::ContentBuilder::new()
+                        .schema(Some(RefOr::Ref(utoipa::openapi::Ref::from_schema_name(
+                            "ErrorBody",
+                        ))))
+                        .build(),
+                )
+                .build(),
+        )
+    };
+    for (path, item) in api.paths.paths.iter_mut() {
+        let ops = [
+            (axum::http::Method::GET, item.get.as_mut()),
+            (axum::http::Method::POST, item.post.as_mut()),
+            (axum::http::Method::DELETE, item.delete.as_mut()),
+        ];
+        for (method, op) in ops {
+            let Some(op) = op else { continue };
+            let responses = &mut op.responses.responses;
+            responses.entry("503".into()).or_insert_with(|| {
+                error("Too many requests of this class in flight (`Retry-After`)")
+            });
+            match super::auth::access_of(&method, path) {
+                super::auth::Access::Public => op.security = Some(Vec::new()),
+                super::auth::Access::Role(role) => {
+                    op.security = Some(vec![SecurityRequirement::new(
+                        "bearer",
+                        Vec::<String>::new(),
+                    )]);
+                    responses
+                        .entry("401".into())
+                        .or_insert_with(|| error("No token, or one that is unknown, revoked or expired (`auth = \"tokens\"`)"));
+                    responses.entry("403".into()).or_insert_with(|| {
+                        error(&format!(
+                            "The token's role is below {role}, or (DELETE) the resource belongs to another owner"
+                        ))
+                    });
+                }
+            }
+        }
+    }
 }
 
 /// The `model` filter's values from the model library (one list, `dynamics::library`).
@@ -462,12 +542,18 @@ fn with_model_names(api: &mut utoipa::openapi::OpenApi) {
     }
 }
 
-/// The router of `reachsynth serve`: the documented routes, `/v1/openapi.json`, the Swagger UI
-/// at `/docs`, and a JSON 404 for anything else.
-pub fn router(state: AppState, max_body_bytes: usize) -> Router {
+/// The router of `reachsynth serve`: the documented routes behind the access guard
+/// (`gate::guard`), `/v1/openapi.json`, the Swagger UI at `/docs`, and a JSON 404 for
+/// anything else; security headers on every answer, CORS when configured.
+pub fn router(state: AppState, limits: &super::http::HttpLimits) -> Router {
     let (routes, mut api) = documented_routes();
     with_model_names(&mut api);
-    routes
+    with_access_rules(&mut api);
+    let app = routes
+        .route_layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            super::gate::guard,
+        ))
         .route_layer(axum::middleware::from_fn_with_state(state.clone(), observe))
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
         .route("/", axum::routing::get(index))
@@ -485,8 +571,14 @@ pub fn router(state: AppState, max_body_bytes: usize) -> Router {
                 format!("this route does not take {method} (see /v1/openapi.json)"),
             )
         })
-        .layer(DefaultBodyLimit::max(max_body_bytes))
-        .with_state(state)
+        .layer(DefaultBodyLimit::max(limits.max_body_bytes))
+        .layer(axum::middleware::from_fn(super::gate::security_headers))
+        .layer(axum::Extension(limits.clone()))
+        .with_state(state);
+    match super::gate::cors_layer(&limits.cors_allowed_origins) {
+        Some(cors) => app.layer(cors),
+        None => app,
+    }
 }
 
 /// `GET /`: where to go from here.
@@ -606,6 +698,7 @@ impl From<crate::input::InputError> for ApiError {
         (status = 422, description = "Invalid problem (`field` names it), or an `Idempotency-Key` used for a different request", body = ErrorBody)))]
 async fn submit_job(
     State(s): State<AppState>,
+    caller: Caller,
     headers: axum::http::HeaderMap,
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
@@ -615,34 +708,18 @@ async fn submit_job(
         .await
         .map_err(|e| internal(format!("submission check: {e}")))??;
     let id = new_id("j");
+    let new_job = NewJob {
+        id: &id,
+        kind: job.kind,
+        name: job.name.as_deref(),
+        tags: &job.tags,
+        priority: job.priority,
+        problem: &job.problem_json,
+        owner: caller.owner.as_deref(),
+    };
     let (code, record) = match key {
-        None => {
-            let record = s
-                .store
-                .insert_job(
-                    &id,
-                    job.kind,
-                    job.name.as_deref(),
-                    &job.tags,
-                    job.priority,
-                    &job.problem_json,
-                )
-                .await?;
-            (StatusCode::ACCEPTED, record)
-        }
-        Some(key) => match s
-            .store
-            .insert_job_once(
-                &key,
-                &id,
-                job.kind,
-                job.name.as_deref(),
-                &job.tags,
-                job.priority,
-                &job.problem_json,
-            )
-            .await?
-        {
+        None => (StatusCode::ACCEPTED, s.store.insert_job(&new_job).await?),
+        Some(key) => match s.store.insert_job_once(&key, &new_job).await? {
             Submitted::New(record) => (StatusCode::ACCEPTED, record),
             Submitted::Replayed(record) => (StatusCode::OK, record),
             Submitted::KeyReused(record) => {
@@ -831,6 +908,7 @@ async fn list_jobs(
         (status = 409, description = "Without purge: the job has already ended; with purge: it has not", body = ErrorBody)))]
 async fn cancel_job(
     State(s): State<AppState>,
+    caller: Caller,
     IdPath(id): IdPath,
     QueryParams(q): QueryParams,
 ) -> ApiResult<Response> {
@@ -845,6 +923,7 @@ async fn cancel_job(
         .job(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
+    require_owner(&caller, "job", &id, before.owner.as_deref())?;
     if purge {
         let Some(primitives) = s.store.purge_job(&id).await? else {
             return Err(ApiError::new(
@@ -902,11 +981,13 @@ async fn cancel_job(
         (status = 404, description = "No such job, or it has no result", body = ErrorBody)))]
 async fn delete_job_result(
     State(s): State<AppState>,
+    caller: Caller,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<ResultDeletion>> {
-    if s.store.job(&id).await?.is_none() {
+    let Some(job) = s.store.job(&id).await? else {
         return Err(ApiError::not_found("job", &id));
-    }
+    };
+    require_owner(&caller, "job", &id, job.owner.as_deref())?;
     if !s.store.delete_reach_result(&id).await? {
         return Err(ApiError::new(
             StatusCode::NOT_FOUND,
@@ -927,8 +1008,15 @@ async fn delete_job_result(
         (status = 404, description = "No such resource", body = ErrorBody)))]
 async fn delete_primitive(
     State(s): State<AppState>,
+    caller: Caller,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<PrimitiveDeletion>> {
+    let (primitive, _) = s
+        .store
+        .primitive(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
+    require_owner(&caller, "primitive", &id, primitive.owner.as_deref())?;
     let sets = s
         .store
         .delete_primitive(&id)

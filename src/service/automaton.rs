@@ -552,6 +552,7 @@ pub fn import_library(
     handle: &tokio::runtime::Handle,
     registry: &Registry,
     value: serde_json::Value,
+    owner: Option<&str>,
 ) -> Result<super::store::LibraryRecord, ImportError> {
     use crate::input::{InputError, from_value};
     use crate::planner::library::{
@@ -723,6 +724,7 @@ pub fn import_library(
                         &members,
                         &new,
                         edges,
+                        owner,
                     ))
                     .map_err(|e| e.to_string())?,
             );
@@ -749,7 +751,7 @@ pub fn model_name(m: &crate::dynamics::ModelRef) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::service::store::JobKind;
+    use crate::service::store::{JobKind, NewJob};
 
     fn block_on<F: std::future::Future>(f: F) -> F::Output {
         tokio::runtime::Builder::new_current_thread()
@@ -781,7 +783,7 @@ mod tests {
             for k in 0..2 {
                 let job = format!("j{k}");
                 store
-                    .insert_job(&job, JobKind::Synthesis, None, &[], 0, "{}")
+                    .insert_job(&NewJob::plain(&job, JobKind::Synthesis, "{}"))
                     .await
                     .unwrap();
                 let claimed = store

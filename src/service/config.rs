@@ -24,6 +24,14 @@ pub struct Config {
     pub max_body_bytes: usize,
     pub log_format: String,
     pub log_level: String,
+    pub auth: super::auth::AuthSetting,
+    pub header_read_timeout_seconds: f64,
+    pub body_read_timeout_seconds: f64,
+    pub idle_timeout_seconds: f64,
+    pub max_connections: usize,
+    pub max_in_flight_queries: usize,
+    pub max_in_flight_changes: usize,
+    pub cors_allowed_origins: Vec<String>,
 }
 
 /// Worker threads of a process: `"auto"` (cores − 1, at least 1) or a count (`0`: none, the
@@ -92,6 +100,14 @@ pub struct Overrides {
     pub max_body_bytes: Option<usize>,
     pub log_format: Option<String>,
     pub log_level: Option<String>,
+    pub auth: Option<super::auth::AuthSetting>,
+    pub header_read_timeout_seconds: Option<f64>,
+    pub body_read_timeout_seconds: Option<f64>,
+    pub idle_timeout_seconds: Option<f64>,
+    pub max_connections: Option<usize>,
+    pub max_in_flight_queries: Option<usize>,
+    pub max_in_flight_changes: Option<usize>,
+    pub cors_allowed_origins: Option<Vec<String>>,
 }
 
 impl Config {
@@ -116,7 +132,15 @@ impl Config {
             shutdown_grace_seconds,
             max_body_bytes,
             log_format,
-            log_level
+            log_level,
+            auth,
+            header_read_timeout_seconds,
+            body_read_timeout_seconds,
+            idle_timeout_seconds,
+            max_connections,
+            max_in_flight_queries,
+            max_in_flight_changes,
+            cors_allowed_origins
         );
     }
 
@@ -143,18 +167,33 @@ impl Config {
             let name = name.to_ascii_lowercase();
             let value = match name.as_str() {
                 "workers" if v == "auto" => toml::Value::String(v),
-                "workers" | "max_attempts" | "max_body_bytes" | "database_max_connections" => {
-                    toml::Value::Integer(
-                        v.parse()
-                            .map_err(|_| format!("{k}: expected an integer, got {v:?}"))?,
-                    )
-                }
+                "workers"
+                | "max_attempts"
+                | "max_body_bytes"
+                | "database_max_connections"
+                | "max_connections"
+                | "max_in_flight_queries"
+                | "max_in_flight_changes" => toml::Value::Integer(
+                    v.parse()
+                        .map_err(|_| format!("{k}: expected an integer, got {v:?}"))?,
+                ),
                 "job_time_limit_seconds"
                 | "lease_seconds"
                 | "heartbeat_seconds"
-                | "shutdown_grace_seconds" => toml::Value::Float(
+                | "shutdown_grace_seconds"
+                | "header_read_timeout_seconds"
+                | "body_read_timeout_seconds"
+                | "idle_timeout_seconds" => toml::Value::Float(
                     v.parse()
                         .map_err(|_| format!("{k}: expected a number, got {v:?}"))?,
+                ),
+                // A comma-separated list.
+                "cors_allowed_origins" => toml::Value::Array(
+                    v.split(',')
+                        .map(str::trim)
+                        .filter(|o| !o.is_empty())
+                        .map(|o| toml::Value::String(o.to_string()))
+                        .collect(),
                 ),
                 _ => toml::Value::String(v),
             };
@@ -215,6 +254,41 @@ impl Config {
         if self.max_body_bytes < 1024 {
             return Err("max_body_bytes must be ≥ 1024".into());
         }
+        for (name, v) in [
+            (
+                "header_read_timeout_seconds",
+                self.header_read_timeout_seconds,
+            ),
+            ("body_read_timeout_seconds", self.body_read_timeout_seconds),
+            ("idle_timeout_seconds", self.idle_timeout_seconds),
+        ] {
+            if !(positive(v) && v <= 86_400.0) {
+                return Err(format!(
+                    "{name} must be positive and at most a day, got {v}"
+                ));
+            }
+        }
+        for (name, v) in [
+            ("max_connections", self.max_connections),
+            ("max_in_flight_queries", self.max_in_flight_queries),
+            ("max_in_flight_changes", self.max_in_flight_changes),
+        ] {
+            if v == 0 {
+                return Err(format!("{name} must be ≥ 1"));
+            }
+        }
+        for origin in &self.cors_allowed_origins {
+            let ok = origin == "*"
+                || ((origin.starts_with("http://") || origin.starts_with("https://"))
+                    && !origin.ends_with('/')
+                    && origin.parse::<axum::http::HeaderValue>().is_ok());
+            if !ok {
+                return Err(format!(
+                    "cors_allowed_origins: {origin:?} is not an origin (scheme://host[:port], \
+                     no path) or \"*\""
+                ));
+            }
+        }
         if !matches!(self.log_format.as_str(), "human" | "json") {
             return Err(format!(
                 "log_format: \"human\" or \"json\", got {:?}",
@@ -232,6 +306,26 @@ impl Config {
                 .map(|n| n.get().saturating_sub(1))
                 .unwrap_or(1)
                 .max(1),
+        }
+    }
+
+    /// Whether requests need tokens (`auth`, with `"auto"` resolved by the listen address).
+    pub fn auth_mode(&self) -> super::auth::AuthMode {
+        self.auth.mode_for(&self.listen)
+    }
+
+    /// The HTTP server's timeouts and limits.
+    pub fn http_limits(&self) -> super::http::HttpLimits {
+        use std::time::Duration;
+        super::http::HttpLimits {
+            header_read_timeout: Duration::from_secs_f64(self.header_read_timeout_seconds),
+            body_read_timeout: Duration::from_secs_f64(self.body_read_timeout_seconds),
+            idle_timeout: Duration::from_secs_f64(self.idle_timeout_seconds),
+            max_connections: self.max_connections,
+            max_in_flight_queries: self.max_in_flight_queries,
+            max_in_flight_changes: self.max_in_flight_changes,
+            max_body_bytes: self.max_body_bytes,
+            cors_allowed_origins: self.cors_allowed_origins.clone(),
         }
     }
 

@@ -913,6 +913,7 @@ pub fn new_id(prefix: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::store::NewJob;
 
     /// The submission-time estimate of a reach result's size against the stored bytes of real
     /// runs (linear and nonlinear dynamics, low and high orders): never below the actual size
@@ -972,7 +973,7 @@ mod tests {
             .unwrap();
         let store = rt.block_on(Store::in_memory()).unwrap();
         for id in ["a", "b"] {
-            rt.block_on(store.insert_job(id, JobKind::Synthesis, None, &[], 0, "{}"))
+            rt.block_on(store.insert_job(&NewJob::plain(id, JobKind::Synthesis, "{}")))
                 .unwrap();
         }
         let runner: Arc<JobRunner> = Arc::new(|job: &ClaimedJob, _: &dyn Progress, _: &Cancel| {

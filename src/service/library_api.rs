@@ -15,6 +15,7 @@ use super::api::{
     ApiError, ApiResult, AppState, ErrorBody, SelfLink, cursor_and_limit, internal,
     known_parameters, parse_vector,
 };
+use super::auth::Caller;
 use super::http::{IdPath, JsonBody, QueryParams};
 use super::store::{LibraryDeletion, LibraryMemberRecord, LibraryRecord};
 use crate::planner::{ConvexPolygon, Edge, Placement};
@@ -118,6 +119,7 @@ pub struct OccupancyAnswer {
         (status = 422, description = "Invalid specification (`field` names it)", body = ErrorBody)))]
 pub async fn submit_library(
     State(s): State<AppState>,
+    caller: Caller,
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
     let sub =
@@ -135,6 +137,7 @@ pub async fn submit_library(
             &sub.members,
             &sub.tags,
             sub.priority,
+            caller.owner.as_deref(),
         )
         .await?;
     s.pool.notify();
@@ -164,15 +167,19 @@ pub async fn submit_library(
         (status = 422, description = "Invalid document (`field` names it)", body = ErrorBody)))]
 pub async fn import_library(
     State(s): State<AppState>,
+    caller: Caller,
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
     let handle = tokio::runtime::Handle::current();
     let (store, registry) = (s.store.clone(), std::sync::Arc::clone(&s.automaton));
     let record = tokio::task::spawn_blocking(move || {
         let value = crate::input::parse_value(&body)?;
-        super::automaton::import_library(&store, &handle, &registry, value).map_err(|e| match e {
-            super::automaton::ImportError::Input(e) => ApiError::from(e),
-            super::automaton::ImportError::Store(m) => internal(format!("import: {m}")),
+        let owner = caller.owner.as_deref();
+        super::automaton::import_library(&store, &handle, &registry, value, owner).map_err(|e| {
+            match e {
+                super::automaton::ImportError::Input(e) => ApiError::from(e),
+                super::automaton::ImportError::Store(m) => internal(format!("import: {m}")),
+            }
         })
     })
     .await
@@ -252,8 +259,15 @@ pub async fn get_library(
     responses((status = 200, description = "Deleted", body = LibraryDeletion), (status = 404, description = "No such resource", body = ErrorBody)))]
 pub async fn delete_library(
     State(s): State<AppState>,
+    caller: Caller,
     IdPath(id): IdPath,
 ) -> ApiResult<Json<LibraryDeletion>> {
+    let library = s
+        .store
+        .library(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("library", &id))?;
+    super::gate::require_owner(&caller, "library", &id, library.owner.as_deref())?;
     let deletion = s
         .store
         .delete_library(&id)

@@ -110,14 +110,10 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
     for k in 0..count {
         let job = format!("j-seed-{k}");
         store
-            .insert_job(
-                &job,
-                super::store::JobKind::Synthesis,
-                None,
-                &[],
-                -1000,
-                &text,
-            )
+            .insert_job(&super::store::NewJob {
+                priority: -1000,
+                ..super::store::NewJob::plain(&job, super::store::JobKind::Synthesis, &text)
+            })
             .await
             .map_err(|e| e.to_string())?;
         let claimed = store

@@ -3,8 +3,10 @@
 //! ([`store`]), job bodies ([`submission`]), settings ([`config`]).
 
 pub mod api;
+pub mod auth;
 pub mod automaton;
 pub mod config;
+pub mod gate;
 pub mod http;
 pub mod jobs;
 pub mod library_api;
@@ -16,6 +18,7 @@ pub mod queue_bench;
 pub mod scratch;
 pub mod store;
 pub mod submission;
+pub mod token_api;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -66,7 +69,8 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
         let handle = tokio::runtime::Handle::current();
         let record = tokio::task::spawn_blocking(move || {
             let value = crate::input::parse_value(&text).map_err(|e| e.to_string())?;
-            automaton::import_library(&store, &handle, &registry, value).map_err(|e| e.to_string())
+            automaton::import_library(&store, &handle, &registry, value, None)
+                .map_err(|e| e.to_string())
         })
         .await
         .map_err(|e| e.to_string())?
@@ -88,6 +92,8 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
     );
     let workers = config.worker_count();
     let threads = pool.start(workers);
+    let limits = config.http_limits();
+    let mode = config.auth_mode();
     let app = api::router(
         api::AppState {
             store: store.clone(),
@@ -95,19 +101,18 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
             metrics,
             caches: Default::default(),
             automaton,
+            gate: Arc::new(gate::Gate::new(mode, &limits)),
         },
-        config.max_body_bytes,
+        &limits,
     );
     let listener = tokio::net::TcpListener::bind(&config.listen)
         .await
         .map_err(|e| format!("listen on {}: {e}", config.listen))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    announce_access(&store, mode, &config.listen).await;
     eprintln!("listening on {addr}");
-    info!(%addr, workers, worker_id = pool.worker_id(), backend = store.backend().name(), "serving");
-    axum::serve(http::JsonErrorListener(listener), app)
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .map_err(|e| e.to_string())?;
+    info!(%addr, workers, worker_id = pool.worker_id(), backend = store.backend().name(), auth = mode.as_str(), "serving");
+    http::serve_connections(listener, app, limits, shutdown_signal()).await;
     info!("shutting down");
     stop_workers(&pool, threads, &config).await;
     store
@@ -116,6 +121,29 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
         .map_err(|e| format!("closing the database: {e}"))?;
     info!("stopped");
     Ok(())
+}
+
+/// The one start-up line about access control: a warning when the API is open on a network
+/// address, a hint when tokens are required and none is usable.
+async fn announce_access(store: &store::Store, mode: auth::AuthMode, listen: &str) {
+    match mode {
+        auth::AuthMode::None if !auth::is_loopback(listen) => {
+            tracing::warn!(
+                listen,
+                "auth = \"none\" on a network address: anyone who reaches {listen} may submit, \
+                 read, cancel and delete everything"
+            );
+        }
+        auth::AuthMode::None => {}
+        auth::AuthMode::Tokens => match store.has_usable_token(store::now_ms()).await {
+            Ok(true) => info!("auth = \"tokens\": requests need a bearer token"),
+            Ok(false) => tracing::warn!(
+                "auth = \"tokens\" and no usable token exists: make one with \
+                 `reachsynth token create --name NAME --role admin`"
+            ),
+            Err(e) => tracing::warn!(error = %e, "reading the tokens"),
+        },
+    }
 }
 
 /// `reachsynth worker`: runs `workers` worker threads (at least one) against the store, with

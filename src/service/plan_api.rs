@@ -14,6 +14,7 @@ use serde_json::Value;
 use super::api::{
     ApiError, ApiResult, AppState, ControlAnswers, ErrorBody, answer_control_body, internal,
 };
+use super::auth::Caller;
 use super::http::{IdPath, JsonBody};
 use super::store::PlanRecord;
 use crate::planner::commonroad::{ScenarioPlanRequest, request_from_scenario};
@@ -99,7 +100,11 @@ enum Incoming {
         (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
         (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
         (status = 422, description = "Invalid request (`field` names it)", body = ErrorBody)))]
-pub async fn plan(State(s): State<AppState>, JsonBody(body): JsonBody) -> ApiResult<Response> {
+pub async fn plan(
+    State(s): State<AppState>,
+    caller: Caller,
+    JsonBody(body): JsonBody,
+) -> ApiResult<Response> {
     let (incoming, text) = tokio::task::spawn_blocking(move || {
         let object = crate::input::parse_object(&body)?;
         let scenario = object.contains_key("scenario");
@@ -143,6 +148,7 @@ pub async fn plan(State(s): State<AppState>, JsonBody(body): JsonBody) -> ApiRes
             answer.status == PlanStatus::Found,
             &text,
             &json,
+            caller.owner.as_deref(),
         )
         .await?;
     tracing::info!(

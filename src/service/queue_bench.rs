@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use super::jobs::{JobError, JobRunner, PoolSettings, WorkerPool};
 use super::loadtest::percentile;
 use super::scratch::ScratchDatabase;
-use super::store::{JobKind, JobStatus, Store};
+use super::store::{JobKind, JobStatus, NewJob, Store};
 
 /// Jobs per throughput row.
 const JOBS: usize = 2000;
@@ -132,14 +132,11 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
         for threads in THREADS {
             let b = rt.block_on(fresh(*pg, &format!("tp{threads}")))?;
             for k in 0..JOBS {
-                rt.block_on(b.store.insert_job(
+                rt.block_on(b.store.insert_job(&NewJob::plain(
                     &format!("j{k:06}"),
                     JobKind::Reach,
-                    None,
-                    &[],
-                    0,
                     "{}",
-                ))
+                )))
                 .map_err(|e| e.to_string())?;
             }
             let p = pool(&b.store, &handle, Arc::default());
@@ -187,8 +184,11 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
             for k in 0..LATENCY_SAMPLES {
                 let id = format!("{}{k:04}", if wake { "w" } else { "p" });
                 let t = Instant::now();
-                rt.block_on(b.store.insert_job(&id, JobKind::Reach, None, &[], 0, "{}"))
-                    .map_err(|e| e.to_string())?;
+                rt.block_on(
+                    b.store
+                        .insert_job(&NewJob::plain(&id, JobKind::Reach, "{}")),
+                )
+                .map_err(|e| e.to_string())?;
                 if wake {
                     p.notify();
                 }
@@ -227,14 +227,11 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
         let b = rt.block_on(fresh(*pg, "heartbeat"))?;
         let lease = Duration::from_secs(30);
         for k in 0..HELD_LEASES {
-            rt.block_on(b.store.insert_job(
+            rt.block_on(b.store.insert_job(&NewJob::plain(
                 &format!("h{k:03}"),
                 JobKind::Reach,
-                None,
-                &[],
-                0,
                 "{}",
-            ))
+            )))
             .map_err(|e| e.to_string())?;
             rt.block_on(b.store.claim("w-bench", lease))
                 .map_err(|e| e.to_string())?;

@@ -116,6 +116,8 @@ pub struct JobRecord {
     /// The worker process that holds the job's lease (running) or held it last (ended):
     /// `w-<host>-<pid>-<random>`.
     pub worker: Option<String>,
+    /// The name of the token that submitted the job (`None`: submitted with `auth = "none"`).
+    pub owner: Option<String>,
     #[serde(skip)]
     pub seq: i64,
 }
@@ -139,8 +141,39 @@ pub struct PrimitiveRecord {
     pub target: Vec<f64>,
     pub time_horizon: f64,
     pub created_at: String,
+    /// The owner of the job that made it (or of the import that brought it).
+    pub owner: Option<String>,
     #[serde(skip)]
     pub seq: i64,
+}
+
+/// A job to queue.
+#[derive(Debug, Clone, Copy)]
+pub struct NewJob<'a> {
+    pub id: &'a str,
+    pub kind: JobKind,
+    pub name: Option<&'a str>,
+    pub tags: &'a [String],
+    pub priority: i64,
+    /// The problem (JSON text).
+    pub problem: &'a str,
+    /// The submitting token's name (`None` with `auth = "none"`).
+    pub owner: Option<&'a str>,
+}
+
+impl<'a> NewJob<'a> {
+    /// A job of `kind` with no name, tags, priority or owner.
+    pub fn plain(id: &'a str, kind: JobKind, problem: &'a str) -> NewJob<'a> {
+        NewJob {
+            id,
+            kind,
+            name: None,
+            tags: &[],
+            priority: 0,
+            problem,
+            owner: None,
+        }
+    }
 }
 
 /// A job as claimed by a worker.
@@ -284,10 +317,19 @@ pub const JOBS_CHANNEL: &str = "reachsynth_jobs";
 
 /// UTC time as RFC 3339 with milliseconds.
 pub fn now_rfc3339() -> String {
-    let d = std::time::SystemTime::now()
+    rfc3339_of_ms(now_ms())
+}
+
+/// Milliseconds since 1970-01-01 UTC on this machine's clock.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default();
-    let secs = d.as_secs() as i64;
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// `YYYY-MM-DDTHH:MM:SS.mmmZ` of a time in milliseconds since 1970-01-01 UTC.
+pub fn rfc3339_of_ms(ms: i64) -> String {
+    let secs = ms.div_euclid(1000);
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
     let z = days + 719_468;
@@ -304,8 +346,38 @@ pub fn now_rfc3339() -> String {
         rem / 3600,
         rem % 3600 / 60,
         rem % 60,
-        d.subsec_millis()
+        ms.rem_euclid(1000)
     )
+}
+
+/// Days since 1970-01-01 of a civil date (the inverse of the date part of [`rfc3339_of_ms`];
+/// H. Hinnant's algorithm). `None` for a month or day out of range.
+pub fn days_from_civil(year: i64, month: i64, day: i64) -> Option<i64> {
+    let leap = year % 4 == 0 && (year % 100 != 0 || year % 400 == 0);
+    let month_days = [
+        31,
+        if leap { 29 } else { 28 },
+        31,
+        30,
+        31,
+        30,
+        31,
+        31,
+        30,
+        31,
+        30,
+        31,
+    ];
+    if !(1..=12).contains(&month) || day < 1 || day > month_days[(month - 1) as usize] {
+        return None;
+    }
+    let y = if month <= 2 { year - 1 } else { year };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (month + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + day - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Some(era * 146_097 + doe - 719_468)
 }
 
 fn tags_of(text: &str) -> Vec<String> {
@@ -333,6 +405,7 @@ fn job_from_row(r: &AnyRow) -> JobRecord {
             .and_then(|p| serde_json::from_str(&p).ok()),
         primitive_id: r.get("primitive_id"),
         worker: r.get("worker_id"),
+        owner: r.get("owner"),
         seq: r.get("seq"),
     }
 }
@@ -365,6 +438,7 @@ fn primitive_from_row(r: &AnyRow) -> PrimitiveRecord {
         target: serde_json::from_str(&r.get::<String, _>("target")).unwrap_or_default(),
         time_horizon: r.get("time_horizon"),
         created_at: r.get("created_at"),
+        owner: r.get("owner"),
         seq: r.get("seq"),
     }
 }
@@ -383,14 +457,14 @@ macro_rules! job_columns {
             "id, seq, kind, ",
             shown_status!(),
             " AS status, name, tags, priority, created_at, started_at, finished_at, \
-             attempts, progress, error, checks, primitive_id, worker_id"
+             attempts, progress, error, checks, primitive_id, worker_id, owner"
         )
     };
 }
 macro_rules! primitive_columns {
     () => {
         "id, seq, job_id, name, tags, model, algorithm, csize, valid, initial_set, final_set, \
-         target, time_horizon, created_at"
+         target, time_horizon, created_at, owner"
     };
 }
 
@@ -399,7 +473,7 @@ macro_rules! primitive_columns {
 /// second SQLite driver for the host) stays out of the build; the version, description and
 /// checksum (SHA-384 of the SQL) are those `migrate!` gives, so stores created by either accept
 /// the other. A test checks these lists against sqlx's own reading of the directories.
-const SQLITE_MIGRATIONS: [(i64, &str, &str); 7] = [
+const SQLITE_MIGRATIONS: [(i64, &str, &str); 8] = [
     (
         1,
         "init",
@@ -435,13 +509,25 @@ const SQLITE_MIGRATIONS: [(i64, &str, &str); 7] = [
         "leases",
         include_str!("../../migrations/sqlite/0007_leases.sql"),
     ),
+    (
+        8,
+        "access",
+        include_str!("../../migrations/sqlite/0008_access.sql"),
+    ),
 ];
 
-const POSTGRES_MIGRATIONS: [(i64, &str, &str); 1] = [(
-    1,
-    "init",
-    include_str!("../../migrations/postgres/0001_init.sql"),
-)];
+const POSTGRES_MIGRATIONS: [(i64, &str, &str); 2] = [
+    (
+        1,
+        "init",
+        include_str!("../../migrations/postgres/0001_init.sql"),
+    ),
+    (
+        2,
+        "access",
+        include_str!("../../migrations/postgres/0002_access.sql"),
+    ),
+];
 
 /// How long a SQLite statement waits for another connection's (or process's) write to end.
 const SQLITE_BUSY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -483,11 +569,13 @@ pub fn redacted_url(url: &str) -> String {
 
 mod automaton;
 mod plans;
+mod tokens;
 pub use automaton::{
     GraphChange, GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource,
     MemberCounts, NewMember, NewPrimitive, PrimitiveChanges,
 };
 pub use plans::PlanRecord;
+pub use tokens::{NewToken, Role, StoredToken, TokenQuotas, TokenRecord};
 
 fn migrator(backend: Backend) -> sqlx::migrate::Migrator {
     use sqlx::SqlSafeStr;
@@ -892,86 +980,63 @@ impl Store {
     }
 
     /// Inserts a queued job.
-    pub async fn insert_job(
-        &self,
-        id: &str,
-        kind: JobKind,
-        name: Option<&str>,
-        tags: &[String],
-        priority: i64,
-        problem: &str,
-    ) -> StoreResult<JobRecord> {
-        let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
-        let row = self
-            .insert_job_row(id, kind, name, &tags, priority, problem, None)
-            .await?;
+    pub async fn insert_job(&self, job: &NewJob<'_>) -> StoreResult<JobRecord> {
+        let tags = serde_json::to_string(job.tags).unwrap_or_else(|_| "[]".into());
+        let row = self.insert_job_row(job, &tags, None).await?;
         self.announce_jobs().await?;
         Ok(job_from_row(&row))
     }
 
     /// The INSERT of a queued job (`tags` as JSON text), returning the job as inserted (a
     /// worker may claim it before a separate read).
-    #[allow(clippy::too_many_arguments)]
     async fn insert_job_row(
         &self,
-        id: &str,
-        kind: JobKind,
-        name: Option<&str>,
+        job: &NewJob<'_>,
         tags: &str,
-        priority: i64,
-        problem: &str,
         idempotency_key: Option<&str>,
     ) -> StoreResult<AnyRow> {
         self.query(concat!(
             "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
-             idempotency_key) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?) \
+             idempotency_key, owner) \
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, 'queued', ?, ?, ?, ?, ?, ?, ?) \
              RETURNING ",
             job_columns!()
         ))
-        .bind(id)
-        .bind(kind.as_str())
-        .bind(name)
+        .bind(job.id)
+        .bind(job.kind.as_str())
+        .bind(job.name)
         .bind(tags)
-        .bind(priority)
-        .bind(problem)
+        .bind(job.priority)
+        .bind(job.problem)
         .bind(now_rfc3339())
         .bind(idempotency_key)
+        .bind(job.owner)
         .fetch_one(&self.pool)
         .await
     }
 
     /// [`Store::insert_job`] under an idempotency key: the first submission with `key` is
     /// inserted; a later one gets the first job back, as [`Submitted::Replayed`] when it is the
-    /// same request (kind, name, tags, priority and problem text) and [`Submitted::KeyReused`]
-    /// otherwise.
-    #[allow(clippy::too_many_arguments)]
-    pub async fn insert_job_once(
-        &self,
-        key: &str,
-        id: &str,
-        kind: JobKind,
-        name: Option<&str>,
-        tags: &[String],
-        priority: i64,
-        problem: &str,
-    ) -> StoreResult<Submitted> {
-        let tags_text = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
+    /// same request (kind, name, tags, priority, problem text and owner) and
+    /// [`Submitted::KeyReused`] otherwise.
+    pub async fn insert_job_once(&self, key: &str, job: &NewJob<'_>) -> StoreResult<Submitted> {
+        let tags_text = serde_json::to_string(job.tags).unwrap_or_else(|_| "[]".into());
         // Two attempts: a concurrent first submission with the same key makes the insert
         // fail on the unique index; the second attempt finds it.
         for _ in 0..2 {
             let existing = self.query(
-                "SELECT id, kind, name, tags, priority, problem FROM jobs WHERE idempotency_key = ?",
+                "SELECT id, kind, name, tags, priority, problem, owner FROM jobs WHERE idempotency_key = ?",
             )
             .bind(key)
             .fetch_optional(&self.pool)
             .await?;
             if let Some(r) = existing {
-                let same = r.get::<String, _>("kind") == kind.as_str()
-                    && r.get::<Option<String>, _>("name").as_deref() == name
+                let same = r.get::<String, _>("kind") == job.kind.as_str()
+                    && r.get::<Option<String>, _>("name").as_deref() == job.name
                     && r.get::<String, _>("tags") == tags_text
-                    && r.get::<i64, _>("priority") == priority
-                    && r.get::<String, _>("problem") == problem;
+                    && r.get::<i64, _>("priority") == job.priority
+                    && r.get::<String, _>("problem") == job.problem
+                    && r.get::<Option<String>, _>("owner").as_deref() == job.owner;
                 let job_id: String = r.get("id");
                 let job = self.job(&job_id).await?.ok_or(sqlx::Error::RowNotFound)?;
                 return Ok(if same {
@@ -980,9 +1045,7 @@ impl Store {
                     Submitted::KeyReused(job)
                 });
             }
-            let inserted = self
-                .insert_job_row(id, kind, name, &tags_text, priority, problem, Some(key))
-                .await;
+            let inserted = self.insert_job_row(job, &tags_text, Some(key)).await;
             match inserted {
                 Ok(row) => {
                     self.announce_jobs().await?;
@@ -1634,8 +1697,9 @@ async fn insert_primitive(
 ) -> StoreResult<()> {
     b.query(
         "INSERT INTO primitives (id, seq, job_id, name, tags, model, algorithm, csize, valid, \
-         initial_set, final_set, target, time_horizon, document, created_at) \
-         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM primitives), ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+         initial_set, final_set, target, time_horizon, document, created_at, owner) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM primitives), ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, \
+         (SELECT owner FROM jobs WHERE id = ?))",
     )
     .bind(primitive_id)
     .bind(&job.id)
@@ -1651,6 +1715,7 @@ async fn insert_primitive(
     .bind(rows.time_horizon)
     .bind(&rows.document)
     .bind(now_rfc3339())
+    .bind(&job.id)
     .execute(&mut *tx)
     .await?;
     for chunk in rows.sets.chunks(ROWS_PER_INSERT) {
@@ -1764,8 +1829,8 @@ mod tests {
     #[test]
     fn embedded_migrations_match_the_directory() {
         for (backend, sub, count) in [
-            (Backend::Sqlite, "sqlite", 7),
-            (Backend::Postgres, "postgres", 1),
+            (Backend::Sqlite, "sqlite", 8),
+            (Backend::Postgres, "postgres", 2),
         ] {
             let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("migrations")
@@ -1795,17 +1860,15 @@ mod tests {
     pub(crate) async fn leases_on(s: &Store) {
         use std::time::Duration;
         let long = Duration::from_secs(60);
-        s.insert_job("a", JobKind::Synthesis, None, &[], 0, "{}")
+        s.insert_job(&NewJob::plain("a", JobKind::Synthesis, "{}"))
             .await
             .unwrap();
-        s.insert_job(
-            "b",
-            JobKind::Synthesis,
-            Some("high"),
-            &["x".into()],
-            5,
-            "{}",
-        )
+        s.insert_job(&NewJob {
+            name: Some("high"),
+            tags: &["x".into()],
+            priority: 5,
+            ..NewJob::plain("b", JobKind::Synthesis, "{}")
+        })
         .await
         .unwrap();
         let b = s.claim("w-1", long).await.unwrap().unwrap();
@@ -1883,7 +1946,7 @@ mod tests {
             JobStatus::Cancelled
         );
         // The attempt cap: c is started twice and lost twice, then fails.
-        s.insert_job("c", JobKind::Reach, None, &[], 0, "{}")
+        s.insert_job(&NewJob::plain("c", JobKind::Reach, "{}"))
             .await
             .unwrap();
         for attempt in 1..=2 {
@@ -1907,7 +1970,7 @@ mod tests {
             "the error counts the starts"
         );
         // A graceful hand-back does not count the start.
-        s.insert_job("d", JobKind::Reach, None, &[], 0, "{}")
+        s.insert_job(&NewJob::plain("d", JobKind::Reach, "{}"))
             .await
             .unwrap();
         let d = s.claim("w-5", long).await.unwrap().unwrap();

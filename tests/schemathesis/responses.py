@@ -4,7 +4,9 @@ Schemathesis explores inputs; most ids it invents are unknown, so its success re
 few. This script makes the data first (a synthesis job and its primitive, a reachability job)
 and then calls every operation of /v1/openapi.json with valid inputs, checking each answer's
 status is documented for the operation and its body validates against the documented schema
-(JSON Schema 2020-12, the document's components resolved). Usage: responses.py BASE_URL.
+(JSON Schema 2020-12, the document's components resolved). Every call carries the admin token
+of REACHSYNTH_TOKEN (if set) unless it gives its own Authorization header. Usage:
+responses.py BASE_URL.
 """
 import json
 import sys
@@ -12,9 +14,12 @@ import time
 import urllib.error
 import urllib.request
 
+import os
+
 import jsonschema
 
 BASE = sys.argv[1].rstrip("/")
+TOKEN = os.environ.get("REACHSYNTH_TOKEN")
 
 
 def call(method, path, body=None, headers=None):
@@ -22,7 +27,10 @@ def call(method, path, body=None, headers=None):
     req = urllib.request.Request(BASE + path, data=data, method=method)
     if data is not None:
         req.add_header("Content-Type", "application/json")
-    for k, v in (headers or {}).items():
+    headers = dict(headers or {})
+    if TOKEN and "Authorization" not in headers:
+        headers["Authorization"] = f"Bearer {TOKEN}"
+    for k, v in headers.items():
         req.add_header(k, v)
     try:
         with urllib.request.urlopen(req, timeout=120) as r:
@@ -68,6 +76,7 @@ car = members[0]["primitives"][0]
 plan_request = {"library": library, "start": {"state": [8.0, 0.0, 0.0, 0.0]},
                 "goal": {"states": [2], "set": {"type": "interval", "lower": [5.0], "upper": [12.0]}}}
 plan = json.loads(call("POST", "/v1/plan", plan_request)[2])["id"]
+made = json.loads(call("POST", "/v1/tokens", {"name": "reader", "role": "read", "expires": "1d"})[2])
 
 # (method, path template, filled path, body, headers): every operation, valid inputs.
 calls = [
@@ -105,6 +114,15 @@ calls = [
     ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", {"t": 0.1, "x_step": [8.0, 0.0, 0.0, 0.0]}, None),
     ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", [{"t": 0.1, "x_step": [8.0, 0.0, 0.0, 0.0]}, {"t": 9.0, "x_step": [8.0, 0.0, 0.0, 0.0]}], None),
     ("post", "/v1/plans/{id}/control", f"/v1/plans/{plan}/control", {"t": 0.1, "x_step": [8.0, 0.0, 0.0, 3.0]}, None),
+    ("get", "/v1/whoami", "/v1/whoami", None, None),
+    ("get", "/v1/whoami", "/v1/whoami", None, {"Authorization": f"Bearer {made['token']}"}),
+    ("get", "/v1/jobs", "/v1/jobs", None, {"Authorization": "Bearer rsk_not_a_token"}),
+    ("post", "/v1/jobs", "/v1/jobs", problem, {"Authorization": f"Bearer {made['token']}"}),
+    ("get", "/v1/tokens", "/v1/tokens", None, None),
+    ("post", "/v1/tokens", "/v1/tokens", {"name": "submitter", "role": "submit", "max_queued_jobs": 5}, None),
+    ("post", "/v1/tokens", "/v1/tokens", {"name": "bad name", "role": "read"}, None),
+    ("delete", "/v1/tokens/{id}", f"/v1/tokens/{made['id']}", None, None),
+    ("delete", "/v1/tokens/{id}", "/v1/tokens/0000000000000000", None, None),
     ("delete", "/v1/libraries/{id}", f"/v1/libraries/{library}", None, None),
     ("delete", "/v1/jobs/{id}", f"/v1/jobs/{later}?purge=true", None, None),
 ]

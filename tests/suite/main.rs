@@ -3,6 +3,7 @@
 
 mod support;
 
+mod access;
 mod cli;
 mod cluster;
 mod commonroad;

@@ -54,6 +54,8 @@ pub struct LibraryRecord {
     /// Stored primitives of the library (mirror images included).
     pub primitives: i64,
     pub created_at: String,
+    /// The name of the token that submitted or imported the library.
+    pub owner: Option<String>,
     #[serde(skip)]
     pub seq: i64,
 }
@@ -121,7 +123,7 @@ pub struct LibraryDeletion {
 
 macro_rules! library_columns {
     () => {
-        "l.id, l.seq, l.name, l.model, l.source, l.members, l.created_at, \
+        "l.id, l.seq, l.name, l.model, l.source, l.members, l.created_at, l.owner, \
          (SELECT COUNT(*) FROM primitives p WHERE p.library_id = l.id) AS primitives, \
          (SELECT COUNT(*) FROM library_members m JOIN jobs j ON j.id = m.job_id \
             WHERE m.library_id = l.id AND j.status = 'queued') AS queued, \
@@ -175,6 +177,7 @@ fn library_from_row(r: &AnyRow) -> LibraryRecord {
             finished as f64 / members as f64
         },
         counts,
+        owner: r.get("owner"),
         primitives: r.get("primitives"),
         created_at: r.get("created_at"),
         seq: r.get("seq"),
@@ -191,10 +194,11 @@ async fn insert_library_row(
     spec_json: &str,
     members: usize,
     source: LibrarySource,
+    owner: Option<&str>,
 ) -> StoreResult<()> {
     b.query(
-        "INSERT INTO libraries (id, seq, name, model, spec, members, source, created_at) \
-         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM libraries), ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO libraries (id, seq, name, model, spec, members, source, created_at, owner) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM libraries), ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(id)
     .bind(name)
@@ -203,6 +207,7 @@ async fn insert_library_row(
     .bind(members as i64)
     .bind(source.as_str())
     .bind(now_rfc3339())
+    .bind(owner)
     .execute(&mut *tx)
     .await?;
     Ok(())
@@ -237,13 +242,14 @@ async fn insert_member_job(
     tags: &str,
     priority: i64,
     status: JobStatus,
+    owner: Option<&str>,
 ) -> StoreResult<()> {
     let now = now_rfc3339();
     let finished = (status != JobStatus::Queued).then(|| now.clone());
     b.query(
         "INSERT INTO jobs (id, seq, kind, status, name, tags, priority, problem, created_at, \
-         started_at, finished_at) \
-         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), 'synthesis', ?, ?, ?, ?, ?, ?, ?, ?)",
+         started_at, finished_at, owner) \
+         VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), 'synthesis', ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&m.job_id)
     .bind(status.as_str())
@@ -254,6 +260,7 @@ async fn insert_member_job(
     .bind(&now)
     .bind(&finished)
     .bind(&finished)
+    .bind(owner)
     .execute(&mut *tx)
     .await?;
     Ok(())
@@ -324,6 +331,7 @@ impl Store {
         members: &[NewMember],
         tags: &[String],
         priority: i64,
+        owner: Option<&str>,
     ) -> StoreResult<LibraryRecord> {
         let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
         let mut tx = self.pool.begin().await?;
@@ -336,10 +344,20 @@ impl Store {
             spec_json,
             members.len(),
             LibrarySource::Built,
+            owner,
         )
         .await?;
         for (i, m) in members.iter().enumerate() {
-            insert_member_job(self.backend, &mut tx, m, &tags, priority, JobStatus::Queued).await?;
+            insert_member_job(
+                self.backend,
+                &mut tx,
+                m,
+                &tags,
+                priority,
+                JobStatus::Queued,
+                owner,
+            )
+            .await?;
             insert_member_row(self.backend, &mut tx, id, i, m).await?;
         }
         tx.commit().await?;
@@ -363,6 +381,7 @@ impl Store {
         members: &[NewMember],
         primitives: &[(usize, NewPrimitive<'_>)],
         edges: &[Edge],
+        owner: Option<&str>,
     ) -> StoreResult<LibraryRecord> {
         let mut tx = change.tx;
         insert_library_row(
@@ -374,10 +393,20 @@ impl Store {
             spec_json,
             members.len(),
             LibrarySource::Imported,
+            owner,
         )
         .await?;
         for (i, m) in members.iter().enumerate() {
-            insert_member_job(self.backend, &mut tx, m, "[]", 0, JobStatus::Succeeded).await?;
+            insert_member_job(
+                self.backend,
+                &mut tx,
+                m,
+                "[]",
+                0,
+                JobStatus::Succeeded,
+                owner,
+            )
+            .await?;
             insert_member_row(self.backend, &mut tx, id, i, m).await?;
         }
         for (member, p) in primitives {

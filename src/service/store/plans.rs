@@ -14,6 +14,8 @@ pub struct PlanRecord {
     /// `found` or `no_plan`.
     pub status: String,
     pub created_at: String,
+    /// The name of the token that asked for the plan.
+    pub owner: Option<String>,
 }
 
 impl Store {
@@ -25,10 +27,11 @@ impl Store {
         found: bool,
         request: &str,
         answer: &str,
+        owner: Option<&str>,
     ) -> StoreResult<PlanRecord> {
         self.query(
-            "INSERT INTO plans (id, seq, library_id, status, request, answer, created_at) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM plans), ?, ?, ?, ?, ?)",
+            "INSERT INTO plans (id, seq, library_id, status, request, answer, created_at, owner) \
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM plans), ?, ?, ?, ?, ?, ?)",
         )
         .bind(id)
         .bind(library_id)
@@ -36,6 +39,7 @@ impl Store {
         .bind(request)
         .bind(answer)
         .bind(now_rfc3339())
+        .bind(owner)
         .execute(&self.pool)
         .await?;
         Ok(self.plan(id).await?.expect("the plan was just inserted").0)
@@ -44,7 +48,7 @@ impl Store {
     /// A plan's record, request and answer (JSON text).
     pub async fn plan(&self, id: &str) -> StoreResult<Option<(PlanRecord, String, String)>> {
         let row = self.query(
-            "SELECT id, seq, library_id, status, request, answer, created_at FROM plans WHERE id = ?",
+            "SELECT id, seq, library_id, status, request, answer, created_at, owner FROM plans WHERE id = ?",
         )
         .bind(id)
         .fetch_optional(&self.pool)
@@ -57,6 +61,7 @@ impl Store {
                     library: r.get("library_id"),
                     status: r.get("status"),
                     created_at: r.get("created_at"),
+                    owner: r.get("owner"),
                 },
                 r.get("request"),
                 r.get("answer"),

@@ -13,6 +13,8 @@ use serde_json::Value;
 pub struct Server {
     pub child: Child,
     pub addr: String,
+    /// Every line the server wrote to stderr so far.
+    pub log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
 /// Whether the suite runs its servers on PostgreSQL (`REACHSYNTH_TEST_DATABASE=postgres`, the
@@ -76,21 +78,63 @@ impl Server {
             .arg(workers.to_string())
             .arg("--data-dir")
             .arg(dir)
-            .env("REACHSYNTH_LOG_LEVEL", "warn")
+            .env(
+                "REACHSYNTH_LOG_LEVEL",
+                env.iter()
+                    .find(|(k, _)| *k == "REACHSYNTH_LOG_LEVEL")
+                    .map_or("warn", |(_, v)| v),
+            )
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
         let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         let addr = loop {
             let line = lines.next().expect("server output").unwrap();
+            log.lock().unwrap().push(line.clone());
             if let Some(a) = line.strip_prefix("listening on ") {
                 break a.trim().to_string();
             }
         };
         // Keep draining stderr so the server never blocks on a full pipe.
-        std::thread::spawn(move || for _ in lines {});
-        Server { child, addr }
+        let sink = std::sync::Arc::clone(&log);
+        std::thread::spawn(move || {
+            for line in lines.map_while(Result::ok) {
+                sink.lock().unwrap().push(line);
+            }
+        });
+        Server { child, addr, log }
+    }
+
+    /// Makes a token with `reachsynth token create` against the store of `dir` (before or
+    /// while a server runs on it); answers the bearer string.
+    pub fn create_token(dir: &Path, name: &str, role: &str, extra: &[&str]) -> String {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_reachsynth"));
+        command.args(["token", "create", "--name", name, "--role", role]);
+        command.args(extra).arg("--data-dir").arg(dir);
+        if let Some(url) = database_url_for(dir) {
+            command.args(["--database-url", &url]);
+        }
+        let out = command.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap().trim().to_string()
+    }
+
+    /// A request with `Authorization: Bearer <token>` when `token` is given.
+    pub fn request_as(
+        &self,
+        token: Option<&str>,
+        method: &str,
+        path: &str,
+        body: Option<&str>,
+    ) -> (u16, Value) {
+        let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+        self.exchange(method, path, body, &auth).unwrap()
     }
 
     pub fn request(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
@@ -105,11 +149,22 @@ impl Server {
         path: &str,
         body: Option<&str>,
     ) -> std::io::Result<(u16, Value)> {
+        self.exchange(method, path, body, "")
+    }
+
+    /// One request with extra header lines (each ending in CRLF).
+    fn exchange(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<&str>,
+        headers: &str,
+    ) -> std::io::Result<(u16, Value)> {
         let mut s = TcpStream::connect(&self.addr)?;
         let body = body.unwrap_or("");
         write!(
             s,
-            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\n{headers}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
             self.addr,
             body.len()
         )?;

@@ -1,0 +1,24 @@
+-- The same as SQLite's 0008, with PostgreSQL's types.
+-- Access control (api/service.md "Access control"): API tokens, of which only the SHA-256 of
+-- the secret is stored, with their role, expiry, revocation and quotas (NULL: the configured
+-- default); and the owner of what a request creates: the name of the token that created it
+-- (NULL: created while auth = "none", or before this migration; only an admin may cancel or delete those).
+CREATE TABLE tokens (
+    id                  TEXT COLLATE "C" PRIMARY KEY,
+    name                TEXT COLLATE "C" NOT NULL,
+    role                TEXT NOT NULL CHECK (role IN ('read', 'submit', 'admin')),
+    secret_sha256       TEXT NOT NULL,
+    created_at          TEXT NOT NULL,
+    expires_at_ms       BIGINT,
+    revoked_at          TEXT,
+    max_queued_jobs     BIGINT,
+    max_running_jobs    BIGINT,
+    requests_per_minute BIGINT
+);
+CREATE INDEX tokens_name ON tokens (name);
+
+ALTER TABLE jobs ADD COLUMN owner TEXT COLLATE "C";
+ALTER TABLE primitives ADD COLUMN owner TEXT COLLATE "C";
+ALTER TABLE libraries ADD COLUMN owner TEXT COLLATE "C";
+ALTER TABLE plans ADD COLUMN owner TEXT COLLATE "C";
+CREATE INDEX jobs_owner ON jobs (owner, status);

@@ -1,0 +1,23 @@
+-- Access control (api/service.md "Access control"): API tokens, of which only the SHA-256 of
+-- the secret is stored, with their role, expiry, revocation and quotas (NULL: the configured
+-- default); and the owner of what a request creates: the name of the token that created it
+-- (NULL: created while auth = "none", or before this migration; only an admin may cancel or delete those).
+CREATE TABLE tokens (
+    id                  TEXT PRIMARY KEY,
+    name                TEXT NOT NULL,
+    role                TEXT NOT NULL CHECK (role IN ('read', 'submit', 'admin')),
+    secret_sha256       TEXT NOT NULL,
+    created_at          TEXT NOT NULL,
+    expires_at_ms       INTEGER,
+    revoked_at          TEXT,
+    max_queued_jobs     INTEGER,
+    max_running_jobs    INTEGER,
+    requests_per_minute INTEGER
+);
+CREATE INDEX tokens_name ON tokens (name);
+
+ALTER TABLE jobs ADD COLUMN owner TEXT;
+ALTER TABLE primitives ADD COLUMN owner TEXT;
+ALTER TABLE libraries ADD COLUMN owner TEXT;
+ALTER TABLE plans ADD COLUMN owner TEXT;
+CREATE INDEX jobs_owner ON jobs (owner, status);
