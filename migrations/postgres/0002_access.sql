@@ -21,4 +21,6 @@ ALTER TABLE jobs ADD COLUMN owner TEXT COLLATE "C";
 ALTER TABLE primitives ADD COLUMN owner TEXT COLLATE "C";
 ALTER TABLE libraries ADD COLUMN owner TEXT COLLATE "C";
 ALTER TABLE plans ADD COLUMN owner TEXT COLLATE "C";
+-- Fair claims: running jobs per owner, and when each owner last started one.
 CREATE INDEX jobs_owner ON jobs (owner, status);
+CREATE INDEX jobs_owner_started ON jobs (owner, started_at);

@@ -41,6 +41,8 @@ pub struct ApiError {
     pub field: Option<String>,
     pub message: String,
     pub cause: Option<String>,
+    /// Seconds for a `Retry-After` header (429, 503).
+    pub retry_after: Option<u64>,
 }
 
 impl ApiError {
@@ -54,6 +56,7 @@ impl ApiError {
             field: field.map(str::to_string),
             message: message.into(),
             cause: None,
+            retry_after: None,
         }
     }
     pub(super) fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -105,6 +108,11 @@ impl IntoResponse for ApiError {
             },
         };
         let mut response = (self.status, Json(body)).into_response();
+        if let Some(seconds) = self.retry_after
+            && let Ok(v) = axum::http::HeaderValue::from_str(&seconds.to_string())
+        {
+            response.headers_mut().insert(header::RETRY_AFTER, v);
+        }
         response.extensions_mut().insert(self);
         response
     }
@@ -703,6 +711,7 @@ async fn submit_job(
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
     let key = idempotency_key(&headers)?;
+    s.gate.admit_jobs(&s.store, &caller, 1).await?;
     // Off the runtime's threads: the dry run simulates the nominal trajectory.
     let job = tokio::task::spawn_blocking(move || super::submission::parse_submission(&body))
         .await

@@ -787,7 +787,7 @@ mod tests {
                     .await
                     .unwrap();
                 let claimed = store
-                    .claim("w-test", std::time::Duration::from_secs(60))
+                    .claim("w-test", std::time::Duration::from_secs(60), None)
                     .await
                     .unwrap()
                     .unwrap();

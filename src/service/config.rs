@@ -32,6 +32,9 @@ pub struct Config {
     pub max_in_flight_queries: usize,
     pub max_in_flight_changes: usize,
     pub cors_allowed_origins: Vec<String>,
+    pub quota_max_queued_jobs: i64,
+    pub quota_max_running_jobs: i64,
+    pub quota_requests_per_minute: i64,
 }
 
 /// Worker threads of a process: `"auto"` (cores − 1, at least 1) or a count (`0`: none, the
@@ -108,6 +111,9 @@ pub struct Overrides {
     pub max_in_flight_queries: Option<usize>,
     pub max_in_flight_changes: Option<usize>,
     pub cors_allowed_origins: Option<Vec<String>>,
+    pub quota_max_queued_jobs: Option<i64>,
+    pub quota_max_running_jobs: Option<i64>,
+    pub quota_requests_per_minute: Option<i64>,
 }
 
 impl Config {
@@ -140,7 +146,10 @@ impl Config {
             max_connections,
             max_in_flight_queries,
             max_in_flight_changes,
-            cors_allowed_origins
+            cors_allowed_origins,
+            quota_max_queued_jobs,
+            quota_max_running_jobs,
+            quota_requests_per_minute
         );
     }
 
@@ -277,6 +286,20 @@ impl Config {
                 return Err(format!("{name} must be ≥ 1"));
             }
         }
+        for (name, v, zero_ok) in [
+            ("quota_max_queued_jobs", self.quota_max_queued_jobs, false),
+            ("quota_max_running_jobs", self.quota_max_running_jobs, true),
+            (
+                "quota_requests_per_minute",
+                self.quota_requests_per_minute,
+                false,
+            ),
+        ] {
+            let low = if zero_ok { 0 } else { 1 };
+            if !(low..=1_000_000_000).contains(&v) {
+                return Err(format!("{name} must be between {low} and 10^9, got {v}"));
+            }
+        }
         for origin in &self.cors_allowed_origins {
             let ok = origin == "*"
                 || ((origin.starts_with("http://") || origin.starts_with("https://"))
@@ -342,6 +365,16 @@ impl Config {
             lease: Duration::from_secs_f64(self.lease_seconds),
             heartbeat: Duration::from_secs_f64(self.heartbeat_seconds),
             max_attempts: self.max_attempts,
+            max_running_jobs_per_owner: (self.quota_max_running_jobs > 0)
+                .then_some(self.quota_max_running_jobs),
+        }
+    }
+
+    /// The quotas of tokens that set none of their own.
+    pub fn default_quotas(&self) -> super::gate::DefaultQuotas {
+        super::gate::DefaultQuotas {
+            max_queued_jobs: self.quota_max_queued_jobs,
+            requests_per_minute: self.quota_requests_per_minute,
         }
     }
 }

@@ -1,10 +1,13 @@
 //! The HTTP side of access control and load limits (api/service.md "Access control",
 //! "Limits"): the middleware in front of every documented route that counts the request
 //! against its route class's in-flight limit, authenticates its token and checks its role
-//! ([`guard`]); the [`Caller`] extractor and the ownership check of the handlers
-//! ([`require_owner`]); security headers on every answer; the CORS layer.
+//! ([`guard`]) and its owner's request rate; the [`Caller`] extractor, the ownership check
+//! ([`require_owner`]) and the queue quota ([`Gate::admit_jobs`]) of the handlers; security
+//! headers on every answer; the CORS layer.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::num::NonZeroU32;
+use std::sync::{Arc, Mutex};
 
 use axum::extract::{FromRequestParts, MatchedPath, State};
 use axum::http::request::Parts;
@@ -16,26 +19,128 @@ use super::api::{ApiError, ApiResult, AppState, internal};
 use super::auth::{Access, AuthError, AuthMode, Caller, access_of, authenticate};
 use super::http::HttpLimits;
 
-/// The access-control state of a server: its mode and the in-flight limits per route class.
+/// The quotas of a token that sets none of its own (`quota_*` settings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DefaultQuotas {
+    pub max_queued_jobs: i64,
+    pub requests_per_minute: i64,
+}
+
+impl Default for DefaultQuotas {
+    /// The defaults of config/default.toml.
+    fn default() -> DefaultQuotas {
+        DefaultQuotas {
+            max_queued_jobs: 1000,
+            requests_per_minute: 6000,
+        }
+    }
+}
+
+type Bucket = governor::DefaultDirectRateLimiter;
+
+/// The access-control state of a server: its mode, the in-flight limits per route class, the
+/// default quotas and one request bucket per owner (this server's; each API server counts
+/// its own requests).
 pub struct Gate {
     pub mode: AuthMode,
     queries: Arc<Semaphore>,
     changes: Arc<Semaphore>,
+    quotas: DefaultQuotas,
+    /// Owner → (requests per minute the bucket was made for, the bucket).
+    buckets: Mutex<HashMap<String, (i64, Arc<Bucket>)>>,
 }
 
 impl Gate {
-    pub fn new(mode: AuthMode, limits: &HttpLimits) -> Gate {
+    pub fn new(mode: AuthMode, limits: &HttpLimits, quotas: DefaultQuotas) -> Gate {
         Gate {
             mode,
             queries: Arc::new(Semaphore::new(limits.max_in_flight_queries)),
             changes: Arc::new(Semaphore::new(limits.max_in_flight_changes)),
+            quotas,
+            buckets: Mutex::new(HashMap::new()),
         }
     }
 
     /// The open gate of a server built without settings (tests): no tokens, default limits.
     pub fn open() -> Gate {
-        Gate::new(AuthMode::None, &HttpLimits::default())
+        Gate::new(
+            AuthMode::None,
+            &HttpLimits::default(),
+            DefaultQuotas::default(),
+        )
     }
+
+    /// Takes one request from the owner's bucket (a minute's worth of its
+    /// `requests_per_minute`, refilled continuously); `Err(seconds)` to wait when it is empty.
+    /// Callers without an owner (`auth = "none"`) are not counted.
+    fn take_request(&self, caller: &Caller) -> Result<(), u64> {
+        let Some(owner) = &caller.owner else {
+            return Ok(());
+        };
+        let rpm = caller
+            .quotas
+            .requests_per_minute
+            .unwrap_or(self.quotas.requests_per_minute);
+        let bucket = {
+            let mut buckets = self.buckets.lock().unwrap_or_else(|e| e.into_inner());
+            let entry = buckets
+                .entry(owner.clone())
+                .or_insert_with(|| (0, Arc::new(bucket(1))));
+            if entry.0 != rpm {
+                *entry = (rpm, Arc::new(bucket(rpm)));
+            }
+            Arc::clone(&entry.1)
+        };
+        bucket.check().map_err(|not_until| {
+            use governor::clock::Clock;
+            let wait = not_until.wait_time_from(governor::clock::DefaultClock::default().now());
+            wait.as_secs() + u64::from(wait.subsec_nanos() > 0)
+        })
+    }
+
+    /// 429 unless the caller's owner may queue `adding` more jobs (`max_queued_jobs`). Callers
+    /// without an owner are not limited. Concurrent submissions of one owner are checked
+    /// against the same count, so they may exceed the quota by the number in flight.
+    pub async fn admit_jobs(
+        &self,
+        store: &super::store::Store,
+        caller: &Caller,
+        adding: usize,
+    ) -> ApiResult<()> {
+        let Some(owner) = &caller.owner else {
+            return Ok(());
+        };
+        let cap = caller
+            .quotas
+            .max_queued_jobs
+            .unwrap_or(self.quotas.max_queued_jobs);
+        let queued = store.queued_jobs_of(owner).await?;
+        if queued.saturating_add(adding as i64) <= cap {
+            return Ok(());
+        }
+        Err(ApiError {
+            retry_after: Some(QUEUE_RETRY_AFTER_SECONDS),
+            ..ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                None,
+                format!(
+                    "{owner} has {queued} queued jobs and max_queued_jobs is {cap}; this \
+                     submission adds {adding}"
+                ),
+            )
+        })
+    }
+}
+
+/// The `Retry-After` of a submission over the queue quota: a guess at when a slot frees (the
+/// queue moves at the pace of the jobs, which the server cannot foresee).
+const QUEUE_RETRY_AFTER_SECONDS: u64 = 10;
+
+/// A bucket of `rpm` requests per minute holding a minute's worth.
+fn bucket(rpm: i64) -> Bucket {
+    let n = NonZeroU32::new(u32::try_from(rpm.clamp(1, i64::from(u32::MAX))).unwrap_or(1))
+        .unwrap_or(NonZeroU32::MIN);
+    governor::RateLimiter::direct(governor::Quota::per_minute(n))
 }
 
 /// The class of a request for the in-flight limits: queries (GET and the control queries)
@@ -137,6 +242,21 @@ pub async fn guard(
             }
         }
     };
+    if let Err(wait) = s.gate.take_request(&caller) {
+        return ApiError {
+            retry_after: Some(wait.max(1)),
+            ..ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                None,
+                format!(
+                    "{} made more than requests_per_minute requests; retry in {} s",
+                    caller.owner.as_deref().unwrap_or(""),
+                    wait.max(1)
+                ),
+            )
+        }
+        .into_response();
+    }
     if caller.role < needed {
         return ApiError::new(
             StatusCode::FORBIDDEN,

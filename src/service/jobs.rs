@@ -292,6 +292,9 @@ pub struct PoolSettings {
     pub heartbeat: Duration,
     /// Starts of a job before a lost lease fails it.
     pub max_attempts: u32,
+    /// Running jobs per owner for owners whose tokens set none (`quota_max_running_jobs`;
+    /// `None`: no cap).
+    pub max_running_jobs_per_owner: Option<i64>,
 }
 
 impl Default for PoolSettings {
@@ -301,6 +304,7 @@ impl Default for PoolSettings {
             lease: Duration::from_secs(30),
             heartbeat: Duration::from_secs(1),
             max_attempts: 3,
+            max_running_jobs_per_owner: None,
         }
     }
 }
@@ -708,10 +712,11 @@ impl WorkerPool {
         let _alive = AliveGuard(&self.alive_workers);
         while !self.draining.load(Ordering::SeqCst) {
             let seen = *lock(&self.wake.0);
-            match self
-                .handle
-                .block_on(self.store.claim(&self.worker_id, self.settings.lease))
-            {
+            match self.handle.block_on(self.store.claim(
+                &self.worker_id,
+                self.settings.lease,
+                self.settings.max_running_jobs_per_owner,
+            )) {
                 Ok(Some(job)) => {
                     // `run` catches the job's panics; this catches its own (storing), so that
                     // nothing ends the worker.

@@ -126,6 +126,9 @@ pub async fn submit_library(
         tokio::task::spawn_blocking(move || super::submission::parse_library_submission(&body))
             .await
             .map_err(|e| internal(format!("library check: {e}")))??;
+    s.gate
+        .admit_jobs(&s.store, &caller, sub.members.len())
+        .await?;
     let id = super::jobs::new_id("l");
     let record = s
         .store

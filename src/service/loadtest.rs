@@ -117,7 +117,7 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
             .await
             .map_err(|e| e.to_string())?;
         let claimed = store
-            .claim("loadtest", std::time::Duration::from_secs(3600))
+            .claim("loadtest", std::time::Duration::from_secs(3600), None)
             .await
             .map_err(|e| e.to_string())?;
         let claimed: ClaimedJob = claimed.ok_or("seed job not claimable")?;

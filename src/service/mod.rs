@@ -101,7 +101,7 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
             metrics,
             caches: Default::default(),
             automaton,
-            gate: Arc::new(gate::Gate::new(mode, &limits)),
+            gate: Arc::new(gate::Gate::new(mode, &limits, config.default_quotas())),
         },
         &limits,
     );

@@ -233,7 +233,7 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
                 "{}",
             )))
             .map_err(|e| e.to_string())?;
-            rt.block_on(b.store.claim("w-bench", lease))
+            rt.block_on(b.store.claim("w-bench", lease, None))
                 .map_err(|e| e.to_string())?;
         }
         let mut us = Vec::new();

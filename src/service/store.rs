@@ -1097,28 +1097,55 @@ impl Store {
         Ok(rows.iter().map(job_from_row).collect())
     }
 
-    /// Atomically takes the highest-priority, oldest queued job, marks it running and leases
-    /// it to `worker` for `lease` (on the database's clock); `started_at` keeps the first start,
-    /// `attempts` counts the starts. On PostgreSQL, concurrent claims skip each other's locked
-    /// rows (`FOR UPDATE SKIP LOCKED`) instead of waiting; SQLite serializes writers.
+    /// Atomically takes the next job in fair order, marks it running and leases it to
+    /// `worker` for `lease` (on the database's clock); `started_at` keeps the first start,
+    /// `attempts` counts the starts. Fair order (api/service.md "Fair scheduling"): among the
+    /// owners with queued jobs and fewer running jobs than their cap (the largest
+    /// `max_running_jobs` of their live tokens, else `owner_cap`; jobs without an owner have
+    /// none), the one with the fewest running jobs, then the one that started a job least
+    /// recently (never first); then that owner's highest-priority, oldest job. On PostgreSQL,
+    /// concurrent claims skip each other's locked rows (`FOR UPDATE SKIP LOCKED`) instead of
+    /// waiting; SQLite serializes writers.
     pub async fn claim(
         &self,
         worker: &str,
         lease: std::time::Duration,
+        owner_cap: Option<i64>,
     ) -> StoreResult<Option<ClaimedJob>> {
+        // The owner subquery finds no row only when no queued job is claimable; `IS NULL` then
+        // matches no queued job, since queued jobs without an owner are always claimable.
         let sql = match self.backend {
             Backend::Sqlite => {
                 "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
                  attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-                 WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
-                             ORDER BY priority DESC, seq LIMIT 1) \
+                 WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' AND j.owner IS ( \
+                     SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued') o \
+                     WHERE o.owner IS NULL \
+                        OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                           < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                       WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
+                     ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.owner IS o.owner AND r.status = 'running'), \
+                              (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS o.owner) NULLS FIRST \
+                     LIMIT 1) \
+                   ORDER BY j.priority DESC, j.seq LIMIT 1) \
                  RETURNING id, kind, problem, name, tags, attempts"
             }
             Backend::Postgres => {
                 "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
                  attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-                 WHERE id = (SELECT id FROM jobs WHERE status = 'queued' \
-                             ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
+                 WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' \
+                   AND j.owner IS NOT DISTINCT FROM ( \
+                     SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued') o \
+                     WHERE o.owner IS NULL \
+                        OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                           < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                       WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
+                     ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' \
+                                 AND (r.owner = o.owner OR (r.owner IS NULL AND o.owner IS NULL))), \
+                              (SELECT MAX(s.started_at) FROM jobs s \
+                                 WHERE s.owner = o.owner OR (s.owner IS NULL AND o.owner IS NULL)) NULLS FIRST \
+                     LIMIT 1) \
+                   ORDER BY j.priority DESC, j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
                  RETURNING id, kind, problem, name, tags, attempts"
             }
         };
@@ -1127,6 +1154,7 @@ impl Store {
             .bind(now_rfc3339())
             .bind(worker)
             .bind(lease_ms(lease))
+            .bind(owner_cap.unwrap_or(i64::MAX))
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(|r| ClaimedJob {
@@ -1138,6 +1166,14 @@ impl Store {
             attempts: r.get("attempts"),
             worker_id: worker.to_string(),
         }))
+    }
+
+    /// Queued jobs of `owner`.
+    pub async fn queued_jobs_of(&self, owner: &str) -> StoreResult<i64> {
+        self.query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status = 'queued'")
+            .bind(owner)
+            .fetch_one(&self.pool)
+            .await
     }
 
     /// Extends every lease `worker` holds to `lease` from now; answers the leases it still
@@ -1871,14 +1907,14 @@ mod tests {
         })
         .await
         .unwrap();
-        let b = s.claim("w-1", long).await.unwrap().unwrap();
+        let b = s.claim("w-1", long, None).await.unwrap().unwrap();
         assert_eq!(
             (b.id.as_str(), b.attempts, b.worker_id.as_str()),
             ("b", 1, "w-1")
         );
-        let a = s.claim("w-2", long).await.unwrap().unwrap();
+        let a = s.claim("w-2", long, None).await.unwrap().unwrap();
         assert_eq!(a.id, "a");
-        assert!(s.claim("w-2", long).await.unwrap().is_none());
+        assert!(s.claim("w-2", long, None).await.unwrap().is_none());
         // Another process starting: both leases are alive, nothing is taken back.
         assert_eq!(s.requeue_expired(3).await.unwrap(), Expired::default());
         assert_eq!(
@@ -1922,7 +1958,7 @@ mod tests {
                 .await
                 .unwrap()
         );
-        let b3 = s.claim("w-3", long).await.unwrap().unwrap();
+        let b3 = s.claim("w-3", long, None).await.unwrap().unwrap();
         assert_eq!((b3.id.as_str(), b3.attempts), ("b", 2));
         assert!(
             !s.finish_without_primitive(&b, JobStatus::Failed, Some("late"), None)
@@ -1951,7 +1987,7 @@ mod tests {
             .unwrap();
         for attempt in 1..=2 {
             let c = s
-                .claim("w-4", Duration::from_millis(1))
+                .claim("w-4", Duration::from_millis(1), None)
                 .await
                 .unwrap()
                 .unwrap();
@@ -1973,14 +2009,14 @@ mod tests {
         s.insert_job(&NewJob::plain("d", JobKind::Reach, "{}"))
             .await
             .unwrap();
-        let d = s.claim("w-5", long).await.unwrap().unwrap();
+        let d = s.claim("w-5", long, None).await.unwrap().unwrap();
         assert!(s.requeue_interrupted(&d).await.unwrap());
         let d = s.job("d").await.unwrap().unwrap();
         assert_eq!((d.status, d.attempts), (JobStatus::Queued, 0));
         // Cancelling: a queued job is cancelled at once and never claimed.
         let d = s.cancel("d").await.unwrap().unwrap();
         assert_eq!(d.status, JobStatus::Cancelled);
-        assert!(s.claim("w-5", long).await.unwrap().is_none());
+        assert!(s.claim("w-5", long, None).await.unwrap().is_none());
         assert!(s.cancel("nope").await.unwrap().is_none());
     }
 

@@ -5,7 +5,7 @@ few. This script makes the data first (a synthesis job and its primitive, a reac
 and then calls every operation of /v1/openapi.json with valid inputs, checking each answer's
 status is documented for the operation and its body validates against the documented schema
 (JSON Schema 2020-12, the document's components resolved). Every call carries the admin token
-of REACHSYNTH_TOKEN (if set) unless it gives its own Authorization header. Usage:
+of REACHSYNTH_TEST_TOKEN (if set) unless it gives its own Authorization header. Usage:
 responses.py BASE_URL.
 """
 import json
@@ -19,7 +19,7 @@ import os
 import jsonschema
 
 BASE = sys.argv[1].rstrip("/")
-TOKEN = os.environ.get("REACHSYNTH_TOKEN")
+TOKEN = os.environ.get("REACHSYNTH_TEST_TOKEN")
 
 
 def call(method, path, body=None, headers=None):

@@ -28,7 +28,7 @@ fi
 data=$(mktemp -d)
 log=$(mktemp)
 token=$("$binary" token create --name schemathesis --role admin --data-dir "$data" 2>/dev/null)
-export REACHSYNTH_TOKEN=$token
+export REACHSYNTH_TEST_TOKEN=$token
 REACHSYNTH_AUTH=tokens "$binary" serve --listen 127.0.0.1:0 --data-dir "$data" --workers 1 2> "$log" &
 server=$!
 trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true; rm -rf "$data" "$log"' EXIT

@@ -775,3 +775,126 @@ fn security_headers_and_cors_policy() {
     let head = server.head("/v1/jobs", "Origin: https://evil.example\r\n");
     assert!(!head.contains("access-control-allow-origin"), "{head}");
 }
+
+/// Per-owner quotas: queued jobs (429 on the submission over it, a library counted by its
+/// members), request rate (429 with Retry-After once the bucket is empty; others unaffected).
+#[test]
+fn quotas_answer_429_with_retry_after() {
+    let dir = temp_dir("access-quotas");
+    let small = Server::create_token(
+        &dir,
+        "small",
+        "submit",
+        &["--max-queued-jobs", "2", "--requests-per-minute", "12"],
+    );
+    let other = Server::create_token(&dir, "other", "submit", &[]);
+    // No workers: submissions stay queued.
+    let server = Server::start_with(&dir, 0, &[("REACHSYNTH_AUTH", "tokens")]);
+    let mut reach = reach_example("vanderpol_lin.json");
+    reach["kind"] = json!("reach");
+    let body = reach.to_string();
+    let first = submit(&server, &small, &reach);
+    submit(&server, &small, &reach);
+    let (code, e) = server.request_as(Some(&small), "POST", "/v1/jobs", Some(&body));
+    assert_eq!(code, 429, "{e}");
+    let message = e["error"]["message"].as_str().unwrap();
+    assert!(
+        message.contains("2 queued jobs") && message.contains("max_queued_jobs is 2"),
+        "{message}"
+    );
+    // Another owner's queue is its own.
+    submit(&server, &other, &reach);
+    // A cancelled job frees its place.
+    let (code, _) = server.request_as(Some(&small), "DELETE", &format!("/v1/jobs/{first}"), None);
+    assert_eq!(code, 200);
+    submit(&server, &small, &reach);
+    // 12 requests per minute, a minute's worth at once: 5 were made above, 7 more pass (8 if
+    // the test was slow enough for one to come back), then 429.
+    let mut passed = 0;
+    let text = loop {
+        let mut s = TcpStream::connect(&server.addr).unwrap();
+        write!(
+            s,
+            "GET /v1/whoami HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {small}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        if !text.starts_with("HTTP/1.1 200") {
+            break text;
+        }
+        passed += 1;
+        assert!(passed <= 8, "the bucket never emptied");
+    };
+    assert!(text.starts_with("HTTP/1.1 429"), "{text}");
+    assert!((7..=8).contains(&passed), "{passed}");
+    // One request comes back every 5 s.
+    let retry: u64 = text
+        .to_ascii_lowercase()
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("retry-after: ")
+                .map(|v| v.trim().parse().unwrap())
+        })
+        .expect("Retry-After");
+    assert!((1..=5).contains(&retry), "{retry}");
+    assert_eq!(
+        server.request_as(Some(&other), "GET", "/v1/whoami", None).0,
+        200
+    );
+}
+
+/// Fair scheduling: with one worker, an owner who floods the queue does not delay another
+/// owner's job by more than the one job running when it was submitted; an owner's
+/// `max_running_jobs` keeps its jobs from running side by side while another's run.
+#[test]
+fn the_queue_is_fair_between_owners() {
+    let dir = temp_dir("access-fair");
+    let flood = Server::create_token(&dir, "flood", "submit", &[]);
+    let single = Server::create_token(&dir, "single", "submit", &["--max-running-jobs", "1"]);
+    let late = Server::create_token(&dir, "late", "submit", &[]);
+    let server = Server::start_with(&dir, 1, &[("REACHSYNTH_AUTH", "tokens")]);
+    let mut reach = reach_example("vanderpol_lin.json");
+    reach["kind"] = json!("reach");
+    let flooded: Vec<String> = (0..8).map(|_| submit(&server, &flood, &reach)).collect();
+    let mine = submit(&server, &late, &reach);
+    let mut all = flooded.clone();
+    all.push(mine.clone());
+    let jobs: Vec<Value> = all.iter().map(|id| wait_done(&server, &late, id)).collect();
+    let mine = jobs.last().unwrap();
+    let submitted = mine["created_at"].as_str().unwrap();
+    let started = mine["started_at"].as_str().unwrap();
+    // Flood jobs that started after the late job was submitted and before it started.
+    let overtaking = jobs[..8]
+        .iter()
+        .filter(|j| {
+            let s = j["started_at"].as_str().unwrap();
+            s > submitted && s < started
+        })
+        .count();
+    assert!(
+        overtaking <= 1,
+        "{overtaking} flood jobs started first: {jobs:?}"
+    );
+    drop(server);
+
+    // Two workers; "single" may run one job at a time, "flood" takes the other worker.
+    let server = Server::start_with(&dir, 2, &[("REACHSYNTH_AUTH", "tokens")]);
+    let singles: Vec<String> = (0..3).map(|_| submit(&server, &single, &reach)).collect();
+    let floods: Vec<String> = (0..3).map(|_| submit(&server, &flood, &reach)).collect();
+    let interval = |id: &String, token: &str| {
+        let j = wait_done(&server, token, id);
+        (
+            j["started_at"].as_str().unwrap().to_string(),
+            j["finished_at"].as_str().unwrap().to_string(),
+        )
+    };
+    let mut runs: Vec<(String, String)> = singles.iter().map(|id| interval(id, &single)).collect();
+    runs.sort();
+    for pair in runs.windows(2) {
+        assert!(pair[0].1 <= pair[1].0, "single's jobs overlapped: {runs:?}");
+    }
+    for id in &floods {
+        interval(id, &flood);
+    }
+}
