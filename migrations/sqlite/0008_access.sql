@@ -1,4 +1,4 @@
--- Access control (api/service.md "Access control"): API tokens, of which only the SHA-256 of
+-- Access control and scheduling (api/service.md "Access control"): API tokens, of which only the SHA-256 of
 -- the secret is stored, with their role, expiry, revocation and quotas (NULL: the configured
 -- default); and the owner of what a request creates: the name of the token that created it
 -- (NULL: created while auth = "none", or before this migration; only an admin may cancel or delete those).
@@ -17,6 +17,9 @@ CREATE TABLE tokens (
 CREATE INDEX tokens_name ON tokens (name);
 
 ALTER TABLE jobs ADD COLUMN owner TEXT;
+-- 1 once the job ran on an express worker past express_time_limit_seconds and was handed
+-- back: only the regular workers take it from then on.
+ALTER TABLE jobs ADD COLUMN express_tried INTEGER NOT NULL DEFAULT 0;
 ALTER TABLE primitives ADD COLUMN owner TEXT;
 ALTER TABLE libraries ADD COLUMN owner TEXT;
 ALTER TABLE plans ADD COLUMN owner TEXT;

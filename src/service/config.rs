@@ -35,6 +35,8 @@ pub struct Config {
     pub quota_max_queued_jobs: i64,
     pub quota_max_running_jobs: i64,
     pub quota_requests_per_minute: i64,
+    pub express_workers: usize,
+    pub express_time_limit_seconds: f64,
 }
 
 /// Worker threads of a process: `"auto"` (cores − 1, at least 1) or a count (`0`: none, the
@@ -83,6 +85,37 @@ impl<'de> Deserialize<'de> for Workers {
     }
 }
 
+/// The TOML value of environment variable `var` (setting `name`), typed like the setting's
+/// default in config/default.toml: integers, numbers, comma-separated lists, text; `workers`
+/// is a count or `auto`. An unknown name stays text (and is refused as unknown later).
+fn env_value(var: &str, name: &str, v: String) -> Result<toml::Value, String> {
+    use toml::Value;
+    let defaults: toml::Table = toml::from_str(DEFAULT_TOML).expect("config/default.toml is valid");
+    Ok(match defaults.get(name) {
+        _ if name == "workers" && v == "auto" => Value::String(v),
+        _ if name == "workers" => Value::Integer(
+            v.parse()
+                .map_err(|_| format!("{var}: expected \"auto\" or an integer, got {v:?}"))?,
+        ),
+        Some(Value::Integer(_)) => Value::Integer(
+            v.parse()
+                .map_err(|_| format!("{var}: expected an integer, got {v:?}"))?,
+        ),
+        Some(Value::Float(_)) => Value::Float(
+            v.parse()
+                .map_err(|_| format!("{var}: expected a number, got {v:?}"))?,
+        ),
+        Some(Value::Array(_)) => Value::Array(
+            v.split(',')
+                .map(str::trim)
+                .filter(|o| !o.is_empty())
+                .map(|o| Value::String(o.to_string()))
+                .collect(),
+        ),
+        _ => Value::String(v),
+    })
+}
+
 /// The embedded defaults.
 pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 
@@ -114,6 +147,8 @@ pub struct Overrides {
     pub quota_max_queued_jobs: Option<i64>,
     pub quota_max_running_jobs: Option<i64>,
     pub quota_requests_per_minute: Option<i64>,
+    pub express_workers: Option<usize>,
+    pub express_time_limit_seconds: Option<f64>,
 }
 
 impl Config {
@@ -149,7 +184,9 @@ impl Config {
             cors_allowed_origins,
             quota_max_queued_jobs,
             quota_max_running_jobs,
-            quota_requests_per_minute
+            quota_requests_per_minute,
+            express_workers,
+            express_time_limit_seconds
         );
     }
 
@@ -174,38 +211,7 @@ impl Config {
                 continue;
             }
             let name = name.to_ascii_lowercase();
-            let value = match name.as_str() {
-                "workers" if v == "auto" => toml::Value::String(v),
-                "workers"
-                | "max_attempts"
-                | "max_body_bytes"
-                | "database_max_connections"
-                | "max_connections"
-                | "max_in_flight_queries"
-                | "max_in_flight_changes" => toml::Value::Integer(
-                    v.parse()
-                        .map_err(|_| format!("{k}: expected an integer, got {v:?}"))?,
-                ),
-                "job_time_limit_seconds"
-                | "lease_seconds"
-                | "heartbeat_seconds"
-                | "shutdown_grace_seconds"
-                | "header_read_timeout_seconds"
-                | "body_read_timeout_seconds"
-                | "idle_timeout_seconds" => toml::Value::Float(
-                    v.parse()
-                        .map_err(|_| format!("{k}: expected a number, got {v:?}"))?,
-                ),
-                // A comma-separated list.
-                "cors_allowed_origins" => toml::Value::Array(
-                    v.split(',')
-                        .map(str::trim)
-                        .filter(|o| !o.is_empty())
-                        .map(|o| toml::Value::String(o.to_string()))
-                        .collect(),
-                ),
-                _ => toml::Value::String(v),
-            };
+            let value = env_value(&k, &name, v)?;
             env.insert(name, value);
         }
         let o: Overrides = env.try_into().map_err(|e| format!("environment: {e}"))?;
@@ -270,6 +276,10 @@ impl Config {
             ),
             ("body_read_timeout_seconds", self.body_read_timeout_seconds),
             ("idle_timeout_seconds", self.idle_timeout_seconds),
+            (
+                "express_time_limit_seconds",
+                self.express_time_limit_seconds,
+            ),
         ] {
             if !(positive(v) && v <= 86_400.0) {
                 return Err(format!(
@@ -367,6 +377,7 @@ impl Config {
             max_attempts: self.max_attempts,
             max_running_jobs_per_owner: (self.quota_max_running_jobs > 0)
                 .then_some(self.quota_max_running_jobs),
+            express_time_limit: Duration::from_secs_f64(self.express_time_limit_seconds),
         }
     }
 
@@ -382,6 +393,61 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every setting of config/default.toml can be given as an environment variable, in the
+    /// form of its default (lists comma-separated).
+    #[test]
+    fn every_setting_reads_from_the_environment() {
+        let defaults: toml::Table = toml::from_str(DEFAULT_TOML).unwrap();
+        let vars: Vec<(String, String)> = defaults
+            .iter()
+            .map(|(k, v)| {
+                let text = match v {
+                    toml::Value::String(s) => s.clone(),
+                    toml::Value::Array(a) => a
+                        .iter()
+                        .map(|x| x.as_str().unwrap().to_string())
+                        .collect::<Vec<_>>()
+                        .join(","),
+                    other => other.to_string(),
+                };
+                (format!("REACHSYNTH_{}", k.to_ascii_uppercase()), text)
+            })
+            .collect();
+        assert!(vars.len() >= 26, "{vars:?}");
+        let c = Config::load(None, vars.into_iter(), Overrides::default()).unwrap();
+        assert_eq!(c, Config::defaults());
+        let c = Config::load(
+            None,
+            [
+                ("REACHSYNTH_EXPRESS_WORKERS".to_string(), "3".to_string()),
+                (
+                    "REACHSYNTH_CORS_ALLOWED_ORIGINS".to_string(),
+                    "https://a.example, https://b.example:8443".to_string(),
+                ),
+                ("REACHSYNTH_AUTH".to_string(), "tokens".to_string()),
+            ]
+            .into_iter(),
+            Overrides::default(),
+        )
+        .unwrap();
+        assert_eq!(c.express_workers, 3);
+        assert_eq!(
+            c.cors_allowed_origins,
+            ["https://a.example", "https://b.example:8443"]
+        );
+        assert_eq!(c.auth_mode(), super::super::auth::AuthMode::Tokens);
+        let e = Config::load(
+            None,
+            [(
+                "REACHSYNTH_CORS_ALLOWED_ORIGINS".to_string(),
+                "example.org".to_string(),
+            )]
+            .into_iter(),
+            Overrides::default(),
+        );
+        assert!(e.unwrap_err().contains("cors_allowed_origins"));
+    }
 
     #[test]
     fn precedence_file_env_flags() {

@@ -244,6 +244,8 @@ enum StopReason {
     TimeLimit,
     /// The job was taken back (its lease ended before a heartbeat renewed it).
     LeaseLost,
+    /// It ran on an express worker for `express_time_limit`: back to the regular workers.
+    ExpressLimit,
 }
 
 /// On SQLite (whose processes share one machine), ends the leases of dead processes of this
@@ -279,6 +281,17 @@ struct Running {
     cancel: Cancel,
     started: Instant,
     reason: Option<StopReason>,
+    /// Run by an express worker.
+    express: bool,
+}
+
+/// The kind of a worker thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Lane {
+    /// Takes any job in fair order.
+    Regular,
+    /// Takes jobs only while every regular worker is busy, for `express_time_limit` each.
+    Express,
 }
 
 /// How the pool leases, limits and retries jobs (`config/default.toml`).
@@ -295,6 +308,8 @@ pub struct PoolSettings {
     /// Running jobs per owner for owners whose tokens set none (`quota_max_running_jobs`;
     /// `None`: no cap).
     pub max_running_jobs_per_owner: Option<i64>,
+    /// How long an express worker runs a job before handing it back to the regular workers.
+    pub express_time_limit: Duration,
 }
 
 impl Default for PoolSettings {
@@ -305,6 +320,7 @@ impl Default for PoolSettings {
             heartbeat: Duration::from_secs(1),
             max_attempts: 3,
             max_running_jobs_per_owner: None,
+            express_time_limit: Duration::from_secs(20),
         }
     }
 }
@@ -369,8 +385,10 @@ pub fn dead_local_workers(holders: &[String]) -> Vec<String> {
 /// What `/healthz` reports of the workers.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct WorkerHealth {
-    /// Worker threads started.
+    /// Worker threads started (express workers included).
     pub workers: usize,
+    /// Of those, express workers.
+    pub express: usize,
     /// Worker threads alive (a worker survives every job; fewer than `workers` means a bug).
     pub alive: usize,
     /// Workers running a job.
@@ -407,6 +425,8 @@ pub struct WorkerPool {
     /// The maneuver automaton primitives land in.
     automaton: Arc<super::automaton::Registry>,
     started_workers: AtomicUsize,
+    /// Of `started_workers`, the express workers.
+    started_express: AtomicUsize,
     alive_workers: AtomicUsize,
 }
 
@@ -528,13 +548,20 @@ impl WorkerPool {
             metrics,
             runner,
             started_workers: AtomicUsize::new(0),
+            started_express: AtomicUsize::new(0),
             alive_workers: AtomicUsize::new(0),
         })
     }
 
-    /// Starts `n` worker threads and the watchdog (and, on PostgreSQL with `n > 0`, the
-    /// listener that wakes idle workers when any process queues a job).
-    pub fn start(self: &Arc<Self>, n: usize) -> Vec<std::thread::JoinHandle<()>> {
+    /// Starts `n` regular worker threads, `express` express workers (none when `n` is 0) and
+    /// the watchdog (and, on PostgreSQL with `n > 0`, the listener that wakes idle workers
+    /// when any process queues a job). An express worker claims only while every regular
+    /// worker of this process is busy, and runs a job for at most `express_time_limit`; a job
+    /// that needs longer goes back to the queue for the regular workers (api/service.md
+    /// "Fair scheduling"). So a short job waits for a free regular worker or express worker,
+    /// never for a long job to end.
+    pub fn start(self: &Arc<Self>, n: usize, express: usize) -> Vec<std::thread::JoinHandle<()>> {
+        let express = if n == 0 { 0 } else { express };
         if n > 0 && self.store.backend() == super::store::Backend::Postgres {
             self.handle.spawn(listen_for_jobs(
                 self.store.url().to_string(),
@@ -542,14 +569,21 @@ impl WorkerPool {
             ));
         }
         let mut threads = Vec::new();
-        self.started_workers.fetch_add(n, Ordering::SeqCst);
-        self.alive_workers.fetch_add(n, Ordering::SeqCst);
-        for k in 0..n {
+        self.started_workers
+            .fetch_add(n + express, Ordering::SeqCst);
+        self.started_express.fetch_add(express, Ordering::SeqCst);
+        self.alive_workers.fetch_add(n + express, Ordering::SeqCst);
+        for k in 0..n + express {
             let pool = Arc::clone(self);
+            let lane = if k < n { Lane::Regular } else { Lane::Express };
+            let name = match lane {
+                Lane::Regular => format!("worker-{k}"),
+                Lane::Express => format!("express-{}", k - n),
+            };
             threads.push(
                 std::thread::Builder::new()
-                    .name(format!("worker-{k}"))
-                    .spawn(move || pool.worker_loop())
+                    .name(name)
+                    .spawn(move || pool.worker_loop(lane))
                     .expect("spawn worker"),
             );
         }
@@ -605,6 +639,7 @@ impl WorkerPool {
         let running = lock(&self.running);
         WorkerHealth {
             workers: self.started_workers.load(Ordering::SeqCst),
+            express: self.started_express.load(Ordering::SeqCst),
             alive: self.alive_workers.load(Ordering::SeqCst),
             busy: running.len(),
             oldest_running_seconds: running
@@ -658,6 +693,13 @@ impl WorkerPool {
                     r.reason = Some(StopReason::TimeLimit);
                     r.cancel.cancel();
                 }
+                if r.express
+                    && r.started.elapsed() > self.settings.express_time_limit
+                    && r.reason.is_none()
+                {
+                    r.reason = Some(StopReason::ExpressLimit);
+                    r.cancel.cancel();
+                }
             }
             std::thread::sleep(Duration::from_millis(200));
         }
@@ -708,20 +750,38 @@ impl WorkerPool {
         }
     }
 
-    fn worker_loop(&self) {
+    /// Whether every regular worker of this process is running a job.
+    fn regular_workers_busy(&self) -> bool {
+        let regular = self.started_workers.load(Ordering::SeqCst)
+            - self.started_express.load(Ordering::SeqCst);
+        lock(&self.running).values().filter(|r| !r.express).count() >= regular
+    }
+
+    fn worker_loop(&self, lane: Lane) {
         let _alive = AliveGuard(&self.alive_workers);
         while !self.draining.load(Ordering::SeqCst) {
             let seen = *lock(&self.wake.0);
-            match self.handle.block_on(self.store.claim(
+            let (worker, lease, cap) = (
                 &self.worker_id,
                 self.settings.lease,
                 self.settings.max_running_jobs_per_owner,
-            )) {
+            );
+            let claimed = match lane {
+                Lane::Regular => self.handle.block_on(self.store.claim(worker, lease, cap)),
+                Lane::Express if self.regular_workers_busy() => self
+                    .handle
+                    .block_on(self.store.claim_express(worker, lease, cap)),
+                // A free regular worker takes the next job.
+                Lane::Express => Ok(None),
+            };
+            match claimed {
                 Ok(Some(job)) => {
                     // `run` catches the job's panics; this catches its own (storing), so that
                     // nothing ends the worker.
                     let id = job.id.clone();
-                    if let Err(p) = std::panic::catch_unwind(AssertUnwindSafe(|| self.run(job))) {
+                    if let Err(p) =
+                        std::panic::catch_unwind(AssertUnwindSafe(|| self.run(job, lane)))
+                    {
                         error!(
                             job = id.as_str(),
                             "worker error: {}",
@@ -746,12 +806,13 @@ impl WorkerPool {
         }
     }
 
-    fn run(&self, job: ClaimedJob) {
+    fn run(&self, job: ClaimedJob, lane: Lane) {
         let span = info_span!(
             "job",
             job = job.id.as_str(),
             kind = job.kind.as_str(),
-            attempt = job.attempts
+            attempt = job.attempts,
+            express = lane == Lane::Express
         );
         let _enter = span.enter();
         info!("started");
@@ -763,6 +824,7 @@ impl WorkerPool {
                 cancel: cancel.clone(),
                 started,
                 reason: None,
+                express: lane == Lane::Express,
             },
         );
         let progress = JobProgress {
@@ -850,6 +912,17 @@ impl WorkerPool {
                 // Handed back to the queue without counting the attempt.
                 info!(seconds, "interrupted by shutdown; queued again");
                 self.handle.block_on(self.store.requeue_interrupted(&job))
+            }
+            Err(JobError::Cancelled) if reason == Some(StopReason::ExpressLimit) => {
+                info!(
+                    seconds,
+                    "longer than express_time_limit_seconds; queued again for the regular workers"
+                );
+                let r = self
+                    .handle
+                    .block_on(self.store.requeue_after_express_trial(&job));
+                self.notify();
+                r
             }
             Err(JobError::Cancelled) if reason == Some(StopReason::LeaseLost) => {
                 info!(seconds, "stopped: the job was taken back");
@@ -995,7 +1068,7 @@ mod tests {
             Arc::default(),
             runner,
         );
-        let threads = pool.start(1);
+        let threads = pool.start(1, 0);
         let done = |id: &str| {
             let start = Instant::now();
             loop {

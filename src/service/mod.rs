@@ -91,7 +91,7 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
         Arc::clone(&automaton),
     );
     let workers = config.worker_count();
-    let threads = pool.start(workers);
+    let threads = pool.start(workers, config.express_workers);
     let limits = config.http_limits();
     let mode = config.auth_mode();
     let app = api::router(
@@ -168,7 +168,7 @@ pub async fn work(config: config::Config) -> Result<(), String> {
         Arc::new(metrics::Metrics::default()),
         automaton,
     );
-    let threads = pool.start(workers);
+    let threads = pool.start(workers, config.express_workers);
     eprintln!("worker {} started", pool.worker_id());
     info!(
         workers,

@@ -141,7 +141,7 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
             }
             let p = pool(&b.store, &handle, Arc::default());
             let t = Instant::now();
-            let joins = p.start(threads);
+            let joins = p.start(threads, 0);
             rt.block_on(wait_all_ended(&b.store, JOBS as i64))?;
             let seconds = t.elapsed().as_secs_f64();
             p.stop();
@@ -171,7 +171,7 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
         let b = rt.block_on(fresh(*pg, "latency"))?;
         let started: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
         let p = pool(&b.store, &handle, Arc::clone(&started));
-        let joins = p.start(4);
+        let joins = p.start(4, 0);
         std::thread::sleep(Duration::from_millis(300));
         for (via, wake) in [
             ("this process (wakes the workers)", true),

@@ -461,6 +461,57 @@ macro_rules! job_columns {
         )
     };
 }
+/// The fair claim (see [`Store::claim`]) for a backend, with an extra filter on the queued
+/// jobs it may take (`""`: any). The owner subquery finds no row only when no queued job is
+/// claimable; `IS NULL` then matches no queued job, since jobs without an owner are always
+/// claimable.
+macro_rules! fair_claim {
+    (sqlite, $filter:literal) => {
+        concat!(
+            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+             attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
+             WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued'",
+            $filter,
+            " AND j.owner IS ( \
+                 SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued'",
+            $filter,
+            ") o \
+                 WHERE o.owner IS NULL \
+                    OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                       < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                   WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
+                 ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.owner IS o.owner AND r.status = 'running'), \
+                          (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS o.owner) NULLS FIRST \
+                 LIMIT 1) \
+               ORDER BY j.priority DESC, j.seq LIMIT 1) \
+             RETURNING id, kind, problem, name, tags, attempts"
+        )
+    };
+    (postgres, $filter:literal) => {
+        concat!(
+            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+             attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
+             WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued'",
+            $filter,
+            " AND j.owner IS NOT DISTINCT FROM ( \
+                 SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued'",
+            $filter,
+            ") o \
+                 WHERE o.owner IS NULL \
+                    OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                       < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                   WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
+                 ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' \
+                             AND (r.owner = o.owner OR (r.owner IS NULL AND o.owner IS NULL))), \
+                          (SELECT MAX(s.started_at) FROM jobs s \
+                             WHERE s.owner = o.owner OR (s.owner IS NULL AND o.owner IS NULL)) NULLS FIRST \
+                 LIMIT 1) \
+               ORDER BY j.priority DESC, j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
+             RETURNING id, kind, problem, name, tags, attempts"
+        )
+    };
+}
+
 macro_rules! primitive_columns {
     () => {
         "id, seq, job_id, name, tags, model, algorithm, csize, valid, initial_set, final_set, \
@@ -1112,43 +1163,35 @@ impl Store {
         lease: std::time::Duration,
         owner_cap: Option<i64>,
     ) -> StoreResult<Option<ClaimedJob>> {
-        // The owner subquery finds no row only when no queued job is claimable; `IS NULL` then
-        // matches no queued job, since queued jobs without an owner are always claimable.
         let sql = match self.backend {
-            Backend::Sqlite => {
-                "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
-                 attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-                 WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' AND j.owner IS ( \
-                     SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued') o \
-                     WHERE o.owner IS NULL \
-                        OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
-                           < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
-                                       WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
-                     ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.owner IS o.owner AND r.status = 'running'), \
-                              (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS o.owner) NULLS FIRST \
-                     LIMIT 1) \
-                   ORDER BY j.priority DESC, j.seq LIMIT 1) \
-                 RETURNING id, kind, problem, name, tags, attempts"
-            }
-            Backend::Postgres => {
-                "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
-                 attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-                 WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' \
-                   AND j.owner IS NOT DISTINCT FROM ( \
-                     SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued') o \
-                     WHERE o.owner IS NULL \
-                        OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
-                           < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
-                                       WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
-                     ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' \
-                                 AND (r.owner = o.owner OR (r.owner IS NULL AND o.owner IS NULL))), \
-                              (SELECT MAX(s.started_at) FROM jobs s \
-                                 WHERE s.owner = o.owner OR (s.owner IS NULL AND o.owner IS NULL)) NULLS FIRST \
-                     LIMIT 1) \
-                   ORDER BY j.priority DESC, j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
-                 RETURNING id, kind, problem, name, tags, attempts"
-            }
+            Backend::Sqlite => fair_claim!(sqlite, ""),
+            Backend::Postgres => fair_claim!(postgres, ""),
         };
+        self.claim_with(sql, worker, lease, owner_cap).await
+    }
+
+    /// [`Store::claim`] for an express worker: only jobs that have not yet run past the
+    /// express lane's time limit ([`Store::requeue_after_express_trial`]).
+    pub async fn claim_express(
+        &self,
+        worker: &str,
+        lease: std::time::Duration,
+        owner_cap: Option<i64>,
+    ) -> StoreResult<Option<ClaimedJob>> {
+        let sql = match self.backend {
+            Backend::Sqlite => fair_claim!(sqlite, " AND express_tried = 0"),
+            Backend::Postgres => fair_claim!(postgres, " AND express_tried = 0"),
+        };
+        self.claim_with(sql, worker, lease, owner_cap).await
+    }
+
+    async fn claim_with(
+        &self,
+        sql: &'static str,
+        worker: &str,
+        lease: std::time::Duration,
+        owner_cap: Option<i64>,
+    ) -> StoreResult<Option<ClaimedJob>> {
         let row = self
             .query(sql)
             .bind(now_rfc3339())
@@ -1166,6 +1209,27 @@ impl Store {
             attempts: r.get("attempts"),
             worker_id: worker.to_string(),
         }))
+    }
+
+    /// Hands a job that ran on an express worker past the lane's time limit back to the queue
+    /// for the regular workers: queued, not counted as an attempt, its trial's start and
+    /// progress forgotten, never again for an express worker. `false` if `job.worker_id` no
+    /// longer holds its lease.
+    pub async fn requeue_after_express_trial(&self, job: &ClaimedJob) -> StoreResult<bool> {
+        let r = self
+            .query(
+                "UPDATE jobs SET status = 'queued', express_tried = 1, attempts = attempts - 1, \
+                 started_at = NULL, progress = NULL, worker_id = NULL, lease_expires_at = NULL \
+                 WHERE id = ? AND status = 'running' AND worker_id = ?",
+            )
+            .bind(&job.id)
+            .bind(&job.worker_id)
+            .execute(&self.pool)
+            .await?;
+        if r.rows_affected() > 0 {
+            self.announce_jobs().await?;
+        }
+        Ok(r.rows_affected() > 0)
     }
 
     /// Queued jobs of `owner`.

@@ -898,3 +898,102 @@ fn the_queue_is_fair_between_owners() {
         interval(id, &flood);
     }
 }
+
+/// The express lane: with the only regular worker busy on a long job (the 16-tank iPROC), a
+/// Van der Pol job starts at once on the express worker and finishes while the long one runs;
+/// a long job that lands on the express worker is handed back after express_time_limit, not
+/// counted as an attempt, and waits for a regular worker, leaving the lane free.
+#[test]
+fn short_jobs_do_not_wait_behind_long_ones() {
+    let dir = temp_dir("access-express");
+    let server = Server::start_with(
+        &dir,
+        1,
+        &[
+            ("REACHSYNTH_EXPRESS_WORKERS", "1"),
+            ("REACHSYNTH_EXPRESS_TIME_LIMIT_SECONDS", "4"),
+        ],
+    );
+    let (_, health) = server.get("/healthz");
+    assert_eq!(
+        (&health["workers"], &health["express"]),
+        (&json!(2), &json!(1)),
+        "{health}"
+    );
+    let running = |id: &str| {
+        let start = Instant::now();
+        loop {
+            let (_, job) = server.get(&format!("/v1/jobs/{id}"));
+            if job["status"] == "running" {
+                return job;
+            }
+            assert!(start.elapsed() < Duration::from_secs(30), "{job}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    let (_, long) = server.post("/v1/jobs", &example("tanks16_iproc.json"));
+    let long = long["id"].as_str().unwrap().to_string();
+    running(&long);
+    let submitted = Instant::now();
+    let (_, vdp) = server.post("/v1/jobs", &example("vanderpol_gsc.json"));
+    let vdp = vdp["id"].as_str().unwrap().to_string();
+    let done = server.wait_for(
+        &vdp,
+        |s| s != "queued" && s != "running",
+        Duration::from_secs(30),
+    );
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let waited = submitted.elapsed();
+    assert!(waited < Duration::from_secs(4), "{waited:?}");
+    assert_eq!(
+        server.get(&format!("/v1/jobs/{long}")).1["status"],
+        "running"
+    );
+
+    // A second long job goes to the express worker (the regular one is busy), runs for 4 s and
+    // comes back queued; the next short job gets the lane again.
+    let (_, long2) = server.post("/v1/jobs", &example("tanks16_iproc.json"));
+    let long2 = long2["id"].as_str().unwrap().to_string();
+    running(&long2);
+    let start = Instant::now();
+    let back = loop {
+        let (_, job) = server.get(&format!("/v1/jobs/{long2}"));
+        if job["status"] == "queued" {
+            break job;
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "{job}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(
+        start.elapsed() >= Duration::from_secs(3),
+        "{:?}",
+        start.elapsed()
+    );
+    assert_eq!(back["attempts"], 0, "{back}");
+    assert_eq!(back["started_at"], Value::Null, "{back}");
+    let (_, vdp2) = server.post("/v1/jobs", &example("vanderpol_gsc.json"));
+    let vdp2 = vdp2["id"].as_str().unwrap().to_string();
+    let done = server.wait_for(
+        &vdp2,
+        |s| s != "queued" && s != "running",
+        Duration::from_secs(30),
+    );
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(
+        server.get(&format!("/v1/jobs/{long2}")).1["status"],
+        "queued"
+    );
+    // Running: 202 (stopping); queued: 200 (cancelled).
+    assert_eq!(
+        server
+            .request("DELETE", &format!("/v1/jobs/{long}"), None)
+            .0,
+        202
+    );
+    assert_eq!(
+        server
+            .request("DELETE", &format!("/v1/jobs/{long2}"), None)
+            .0,
+        200
+    );
+}

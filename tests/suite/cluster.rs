@@ -68,6 +68,8 @@ impl Store {
         if let Some(url) = &self.url {
             env.push(("REACHSYNTH_DATABASE_URL", url.clone()));
         }
+        // The worker counts of these tests are regular workers.
+        env.push(("REACHSYNTH_EXPRESS_WORKERS", "0".into()));
         env
     }
 

@@ -67,6 +67,9 @@ impl Server {
     pub fn start_with(dir: &Path, workers: usize, env: &[(&str, &str)]) -> Server {
         let mut command = Command::new(env!("CARGO_BIN_EXE_reachsynth"));
         command.arg("serve");
+        // `workers` is the number of worker threads the tests count on: no express lane unless
+        // a test asks for one.
+        command.env("REACHSYNTH_EXPRESS_WORKERS", "0");
         for (k, v) in env {
             command.env(k, v);
         }
