@@ -1,6 +1,8 @@
 # reachsynth on several processes sharing one PostgreSQL database: two API servers (no workers)
 # behind their own ports and N worker processes (README "Running on several machines").
 #   docker compose up --build --scale worker=4
+#   docker compose run --rm api-1 reachsynth token create --name admin --role admin
+# (the API needs bearer tokens: api/service.md "Access control").
 # Not run on the development machine (it has no Docker engine); the same topology is tested
 # without containers by tests/suite/cluster.rs.
 x-reachsynth: &reachsynth
@@ -13,6 +15,7 @@ x-reachsynth: &reachsynth
   environment: &env
     REACHSYNTH_DATABASE_URL: postgres://reachsynth:reachsynth@postgres:5432/reachsynth
     REACHSYNTH_LOG_FORMAT: json
+    REACHSYNTH_AUTH: tokens
     # Leases and heartbeats (config/default.toml): a worker that disappears loses its jobs to
     # the others after REACHSYNTH_LEASE_SECONDS.
     REACHSYNTH_LEASE_SECONDS: "30"
