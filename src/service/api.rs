@@ -711,7 +711,14 @@ async fn submit_job(
     JsonBody(body): JsonBody,
 ) -> ApiResult<Response> {
     let key = idempotency_key(&headers)?;
-    s.gate.admit_jobs(&s.store, &caller, 1).await?;
+    // A replay under a used key is answered with its job whatever the queue holds now.
+    let replay = match &key {
+        Some(k) => s.store.idempotency_key_used(k).await?,
+        None => false,
+    };
+    if !replay {
+        s.gate.admit_jobs(&s.store, &caller, 1).await?;
+    }
     // Off the runtime's threads: the dry run simulates the nominal trajectory.
     let job = tokio::task::spawn_blocking(move || super::submission::parse_submission(&body))
         .await

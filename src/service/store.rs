@@ -1232,6 +1232,16 @@ impl Store {
         Ok(r.rows_affected() > 0)
     }
 
+    /// Whether a job was submitted under this idempotency key.
+    pub async fn idempotency_key_used(&self, key: &str) -> StoreResult<bool> {
+        let n: i64 = self
+            .query_scalar("SELECT COUNT(*) FROM jobs WHERE idempotency_key = ?")
+            .bind(key)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(n > 0)
+    }
+
     /// Queued jobs of `owner`.
     pub async fn queued_jobs_of(&self, owner: &str) -> StoreResult<i64> {
         self.query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status = 'queued'")

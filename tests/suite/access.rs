@@ -793,8 +793,20 @@ fn quotas_answer_429_with_retry_after() {
     let mut reach = reach_example("vanderpol_lin.json");
     reach["kind"] = json!("reach");
     let body = reach.to_string();
+    let keyed = |key: &str| {
+        let mut s = TcpStream::connect(&server.addr).unwrap();
+        write!(
+            s,
+            "POST /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {small}\r\nIdempotency-Key: {key}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        text[9..12].parse::<u16>().unwrap()
+    };
     let first = submit(&server, &small, &reach);
-    submit(&server, &small, &reach);
+    assert_eq!(keyed("k-1"), 202);
     let (code, e) = server.request_as(Some(&small), "POST", "/v1/jobs", Some(&body));
     assert_eq!(code, 429, "{e}");
     let message = e["error"]["message"].as_str().unwrap();
@@ -802,13 +814,15 @@ fn quotas_answer_429_with_retry_after() {
         message.contains("2 queued jobs") && message.contains("max_queued_jobs is 2"),
         "{message}"
     );
+    // A replay under a used Idempotency-Key gets its job back even at the quota (200).
+    assert_eq!(keyed("k-1"), 200);
     // Another owner's queue is its own.
     submit(&server, &other, &reach);
     // A cancelled job frees its place.
     let (code, _) = server.request_as(Some(&small), "DELETE", &format!("/v1/jobs/{first}"), None);
     assert_eq!(code, 200);
     submit(&server, &small, &reach);
-    // 12 requests per minute, a minute's worth at once: 5 were made above, 7 more pass (8 if
+    // 12 requests per minute, a minute's worth at once: 6 were made above, 6 more pass (7 if
     // the test was slow enough for one to come back), then 429.
     let mut passed = 0;
     let text = loop {
@@ -824,10 +838,10 @@ fn quotas_answer_429_with_retry_after() {
             break text;
         }
         passed += 1;
-        assert!(passed <= 8, "the bucket never emptied");
+        assert!(passed <= 7, "the bucket never emptied");
     };
     assert!(text.starts_with("HTTP/1.1 429"), "{text}");
-    assert!((7..=8).contains(&passed), "{passed}");
+    assert!((6..=7).contains(&passed), "{passed}");
     // One request comes back every 5 s.
     let retry: u64 = text
         .to_ascii_lowercase()
