@@ -189,10 +189,12 @@ fn unauthorized(e: &AuthError) -> Response {
     response
 }
 
-/// The middleware of the documented routes: in-flight limit of the route's class (503 with
-/// `Retry-After` when full), then for non-public routes the caller (401 without a valid token
-/// when `auth = "tokens"`) and its role (403 when too weak). The handler finds the
-/// [`Caller`] in the request's extensions.
+/// The middleware of the documented routes: for non-public routes the caller (401 without a
+/// valid token when `auth = "tokens"`), its owner's request rate (429), its role (403 when
+/// too weak), then a slot of the route class's in-flight limit (503 with `Retry-After` when
+/// full; taken after authentication, so that clients without a token cannot hold slots with
+/// slow bodies). The handler finds the [`Caller`] in the request's extensions. Public routes
+/// (`/healthz`) pass without any of these.
 pub async fn guard(
     State(s): State<AppState>,
     mut req: axum::extract::Request,
@@ -204,26 +206,6 @@ pub async fn guard(
         .map(|p| p.as_str().to_string())
         .unwrap_or_default();
     let method = req.method().clone();
-    let class = RouteClass::of(&method, &route);
-    let slots = match class {
-        RouteClass::Queries => &s.gate.queries,
-        RouteClass::Changes => &s.gate.changes,
-    };
-    let Ok(_slot) = Arc::clone(slots).try_acquire_owned() else {
-        let mut response = ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            None,
-            format!(
-                "the server is handling {} such requests; retry shortly",
-                class.setting()
-            ),
-        )
-        .into_response();
-        response
-            .headers_mut()
-            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
-        return response;
-    };
     let needed = match access_of(&method, &route) {
         Access::Public => return next.run(req).await,
         Access::Role(r) => r,
@@ -269,7 +251,30 @@ pub async fn guard(
         .into_response();
     }
     req.extensions_mut().insert(caller);
-    next.run(req).await
+    let class = RouteClass::of(&method, &route);
+    let slots = match class {
+        RouteClass::Queries => &s.gate.queries,
+        RouteClass::Changes => &s.gate.changes,
+    };
+    let Ok(slot) = Arc::clone(slots).try_acquire_owned() else {
+        let mut response = ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            None,
+            format!(
+                "the server is handling as many requests of this kind at once as {} allows; \
+                 retry shortly",
+                class.setting()
+            ),
+        )
+        .into_response();
+        response
+            .headers_mut()
+            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        return response;
+    };
+    let response = next.run(req).await;
+    drop(slot);
+    response
 }
 
 impl<S: Send + Sync> FromRequestParts<S> for Caller {

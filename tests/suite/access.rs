@@ -668,6 +668,7 @@ fn slow_clients_are_cut_off_and_connections_are_capped() {
             ("REACHSYNTH_HEADER_READ_TIMEOUT_SECONDS", "1"),
             ("REACHSYNTH_BODY_READ_TIMEOUT_SECONDS", "1"),
             ("REACHSYNTH_MAX_CONNECTIONS", "3"),
+            ("REACHSYNTH_MAX_IN_FLIGHT_CHANGES", "1"),
         ],
     );
     // Slow loris: one header byte every 200 ms never completes the head.
@@ -694,19 +695,31 @@ fn slow_clients_are_cut_off_and_connections_are_capped() {
         "{closed_after:?}"
     );
 
-    // A body announced and not sent: 408 after about a second.
-    let answer = {
-        let mut s = TcpStream::connect(&server.addr).unwrap();
-        s.write_all(
-            b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{\"mod",
-        )
+    // A body announced and not sent: 408 after about a second. While it waits it holds the
+    // one slot of max_in_flight_changes: another change is answered 503.
+    let mut slow = TcpStream::connect(&server.addr).unwrap();
+    slow.write_all(
+        b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{\"mod",
+    )
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let busy = server
+        .raw(b"DELETE /v1/jobs/j-none HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
         .unwrap();
+    assert_eq!(busy.status, 503, "{}", busy.body);
+    assert!(busy.head.contains("retry-after: 1"), "{}", busy.head);
+    assert!(busy.body.contains("max_in_flight_changes"), "{}", busy.body);
+    // Queries have their own slots.
+    assert_eq!(server.get("/v1/jobs").0, 200);
+    let answer = {
         let mut text = String::new();
-        let _ = s.read_to_string(&mut text);
+        let _ = slow.read_to_string(&mut text);
         text
     };
     assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
     assert!(answer.contains("body_read_timeout_seconds"), "{answer}");
+    // The slot is free again.
+    assert_eq!(server.request("DELETE", "/v1/jobs/j-none", None).0, 404);
 
     // Three open connections fill the cap; a fourth is answered 503 and closed; once one
     // closes, a new one is served.
