@@ -1,13 +1,7 @@
-//! The model format (api/models.md) as a client sends it: any bytes as a model document.
+//! Fuzz target: `harness::model` (fuzz/harness.rs says what it checks).
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../harness.rs"]
+mod harness;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    if let Ok(model) = reachsynth::dynamics::ExprModel::from_json(text) {
-        let _ = model.tape_stats();
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::model(data));

@@ -1,9 +1,7 @@
-//! The body of `POST /v1/jobs` (api/problem.md, api/reach.md): the complete check the server
-//! runs before it stores a job, the dry run included.
+//! Fuzz target: `harness::problem` (fuzz/harness.rs says what it checks).
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../harness.rs"]
+mod harness;
 
-fuzz_target!(|data: &[u8]| {
-    let _ = reachsynth::service::submission::parse_submission(data);
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::problem(data));

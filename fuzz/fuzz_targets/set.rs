@@ -1,15 +1,7 @@
-//! The set format (api/sets.md): any bytes as a set; a parsed set's interval hull too (what
-//! `reachsynth set` and every problem do with it).
+//! Fuzz target: `harness::set` (fuzz/harness.rs says what it checks).
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../harness.rs"]
+mod harness;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    if let Ok(set) = reachsynth::sets::Set::from_json(text) {
-        let _ = set.interval_hull();
-        let _ = set.dim();
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::set(data));

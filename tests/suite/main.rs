@@ -11,6 +11,7 @@ mod degenerate_and_examples;
 mod degenerate_synthesis;
 mod dynamics_models;
 mod expression_properties;
+mod fuzz_regressions;
 mod gsc_closed_loop;
 mod interval_soundness;
 mod ipgsc;
