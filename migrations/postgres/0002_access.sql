@@ -24,6 +24,7 @@ ALTER TABLE jobs ADD COLUMN express_tried BIGINT NOT NULL DEFAULT 0;
 ALTER TABLE primitives ADD COLUMN owner TEXT COLLATE "C";
 ALTER TABLE libraries ADD COLUMN owner TEXT COLLATE "C";
 ALTER TABLE plans ADD COLUMN owner TEXT COLLATE "C";
--- Fair claims: running jobs per owner, and when each owner last started one.
-CREATE INDEX jobs_owner ON jobs (owner, status);
+-- Fair claims: an owner's queued and running jobs (counted, and the next one in queue order)
+-- and when it last started one.
+CREATE INDEX jobs_owner ON jobs (owner, status, priority DESC, seq);
 CREATE INDEX jobs_owner_started ON jobs (owner, started_at);

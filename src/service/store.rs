@@ -462,27 +462,31 @@ macro_rules! job_columns {
     };
 }
 /// The fair claim (see [`Store::claim`]) for a backend, with an extra filter on the queued
-/// jobs it may take (`""`: any). The owner subquery finds no row only when no queued job is
-/// claimable; `IS NULL` then matches no queued job, since jobs without an owner are always
-/// claimable.
+/// jobs it may take (`""`: any). The candidate owners are the token names (every owner is
+/// one; tokens are revoked, never deleted) and the absent owner, so that choosing one costs a
+/// few index lookups per owner however long the queue is; `best` is empty when no owner has
+/// a claimable job.
 macro_rules! fair_claim {
     (sqlite, $filter:literal) => {
         concat!(
             "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
              attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-             WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued'",
+             WHERE id = ( \
+               WITH best AS ( \
+                 SELECT o.owner AS owner FROM (SELECT NULL AS owner UNION SELECT DISTINCT name FROM tokens) o \
+                 WHERE EXISTS (SELECT 1 FROM jobs q WHERE q.owner IS o.owner AND q.status = 'queued'",
             $filter,
-            " AND j.owner IS ( \
-                 SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued'",
-            $filter,
-            ") o \
-                 WHERE o.owner IS NULL \
-                    OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
-                       < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
-                                   WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
+            ") \
+                   AND (o.owner IS NULL \
+                     OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                        < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                    WHERE t.name = o.owner AND t.revoked_at IS NULL), ?)) \
                  ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.owner IS o.owner AND r.status = 'running'), \
                           (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS o.owner) NULLS FIRST \
                  LIMIT 1) \
+               SELECT j.id FROM jobs j, best b WHERE j.status = 'queued'",
+            $filter,
+            " AND j.owner IS b.owner \
                ORDER BY j.priority DESC, j.seq LIMIT 1) \
              RETURNING id, kind, problem, name, tags, attempts"
         )
@@ -491,22 +495,31 @@ macro_rules! fair_claim {
         concat!(
             "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
              attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
-             WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued'",
+             WHERE id = ( \
+               WITH best AS ( \
+                 SELECT o.owner AS owner FROM (SELECT CAST(NULL AS TEXT) AS owner UNION SELECT DISTINCT name FROM tokens) o \
+                 WHERE (CASE WHEN o.owner IS NULL \
+                   THEN EXISTS (SELECT 1 FROM jobs q WHERE q.owner IS NULL AND q.status = 'queued'",
             $filter,
-            " AND j.owner IS NOT DISTINCT FROM ( \
-                 SELECT o.owner FROM (SELECT DISTINCT owner FROM jobs WHERE status = 'queued'",
+            ") \
+                   ELSE EXISTS (SELECT 1 FROM jobs q WHERE q.owner = o.owner AND q.status = 'queued'",
             $filter,
-            ") o \
-                 WHERE o.owner IS NULL \
-                    OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
-                       < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
-                                   WHERE t.name = o.owner AND t.revoked_at IS NULL), ?) \
-                 ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' \
-                             AND (r.owner = o.owner OR (r.owner IS NULL AND o.owner IS NULL))), \
-                          (SELECT MAX(s.started_at) FROM jobs s \
-                             WHERE s.owner = o.owner OR (s.owner IS NULL AND o.owner IS NULL)) NULLS FIRST \
+            ") END) \
+                   AND (o.owner IS NULL \
+                     OR (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') \
+                        < COALESCE((SELECT MAX(t.max_running_jobs) FROM tokens t \
+                                    WHERE t.name = o.owner AND t.revoked_at IS NULL), ?)) \
+                 ORDER BY (CASE WHEN o.owner IS NULL \
+                     THEN (SELECT COUNT(*) FROM jobs r WHERE r.owner IS NULL AND r.status = 'running') \
+                     ELSE (SELECT COUNT(*) FROM jobs r WHERE r.owner = o.owner AND r.status = 'running') END), \
+                   (CASE WHEN o.owner IS NULL \
+                     THEN (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS NULL) \
+                     ELSE (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner = o.owner) END) NULLS FIRST \
                  LIMIT 1) \
-               ORDER BY j.priority DESC, j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
+               SELECT j.id FROM jobs j, best b WHERE j.status = 'queued'",
+            $filter,
+            " AND (j.owner = b.owner OR (j.owner IS NULL AND b.owner IS NULL)) \
+               ORDER BY j.priority DESC, j.seq LIMIT 1 FOR UPDATE OF j SKIP LOCKED) \
              RETURNING id, kind, problem, name, tags, attempts"
         )
     };
