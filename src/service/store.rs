@@ -484,9 +484,9 @@ macro_rules! fair_claim {
                  ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.owner IS o.owner AND r.status = 'running'), \
                           (SELECT MAX(s.started_at) FROM jobs s WHERE s.owner IS o.owner) NULLS FIRST \
                  LIMIT 1) \
-               SELECT j.id FROM jobs j, best b WHERE j.status = 'queued'",
+               SELECT j.id FROM jobs j WHERE j.status = 'queued'",
             $filter,
-            " AND j.owner IS b.owner \
+            " AND EXISTS (SELECT 1 FROM best) AND j.owner IS (SELECT owner FROM best) \
                ORDER BY j.priority DESC, j.seq LIMIT 1) \
              RETURNING id, kind, problem, name, tags, attempts"
         )
