@@ -264,23 +264,28 @@ async fn serve_connection(
         .keep_alive(true);
     let conn = builder.serve_connection(hyper_util::rt::TokioIo::new(io), service);
     let mut conn = std::pin::pin!(conn.with_upgrades());
-    if *stop.borrow() {
+    // Until the stop, wait for the connection or the stop; after it, for the connection only
+    // (its request in flight is answered, then it closes).
+    let mut stopping = *stop.borrow();
+    if stopping {
         conn.as_mut().graceful_shutdown();
     }
-    loop {
+    let result = loop {
+        if stopping {
+            break conn.as_mut().await;
+        }
         tokio::select! {
-            result = conn.as_mut() => {
-                if let Err(e) = result {
-                    tracing::debug!(error = %e, "connection ended with an error");
-                }
-                break;
-            }
+            result = conn.as_mut() => break result,
             changed = stop.changed() => {
-                if changed.is_err() || *stop.borrow() {
+                stopping = changed.is_err() || *stop.borrow();
+                if stopping {
                     conn.as_mut().graceful_shutdown();
                 }
             }
         }
+    };
+    if let Err(e) = result {
+        tracing::debug!(error = %e, "connection ended with an error");
     }
 }
 
