@@ -88,9 +88,13 @@ impl<'de> Deserialize<'de> for Workers {
 /// The TOML value of environment variable `var` (setting `name`), typed like the setting's
 /// default in config/default.toml: integers, numbers, comma-separated lists, text; `workers`
 /// is a count or `auto`. An unknown name stays text (and is refused as unknown later).
-fn env_value(var: &str, name: &str, v: String) -> Result<toml::Value, String> {
+fn env_value(
+    defaults: &toml::Table,
+    var: &str,
+    name: &str,
+    v: String,
+) -> Result<toml::Value, String> {
     use toml::Value;
-    let defaults: toml::Table = toml::from_str(DEFAULT_TOML).expect("config/default.toml is valid");
     Ok(match defaults.get(name) {
         _ if name == "workers" && v == "auto" => Value::String(v),
         _ if name == "workers" => Value::Integer(
@@ -202,6 +206,8 @@ impl Config {
             c.apply(o);
         }
         let mut env = toml::Table::new();
+        let defaults: toml::Table =
+            toml::from_str(DEFAULT_TOML).expect("config/default.toml is valid");
         for (k, v) in vars {
             let Some(name) = k.strip_prefix("REACHSYNTH_") else {
                 continue;
@@ -211,7 +217,7 @@ impl Config {
                 continue;
             }
             let name = name.to_ascii_lowercase();
-            let value = env_value(&k, &name, v)?;
+            let value = env_value(&defaults, &k, &name, v)?;
             env.insert(name, value);
         }
         let o: Overrides = env.try_into().map_err(|e| format!("environment: {e}"))?;

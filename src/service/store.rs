@@ -147,6 +147,14 @@ pub struct PrimitiveRecord {
     pub seq: i64,
 }
 
+/// Which queued jobs a claim may take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ClaimPool {
+    Any,
+    /// Those that have not run past the express lane's limit.
+    NotExpressTried,
+}
+
 /// A job to queue.
 #[derive(Debug, Clone, Copy)]
 pub struct NewJob<'a> {
@@ -1176,11 +1184,8 @@ impl Store {
         lease: std::time::Duration,
         owner_cap: Option<i64>,
     ) -> StoreResult<Option<ClaimedJob>> {
-        let sql = match self.backend {
-            Backend::Sqlite => fair_claim!(sqlite, ""),
-            Backend::Postgres => fair_claim!(postgres, ""),
-        };
-        self.claim_with(sql, worker, lease, owner_cap).await
+        self.claim_from(ClaimPool::Any, worker, lease, owner_cap)
+            .await
     }
 
     /// [`Store::claim`] for an express worker: only jobs that have not yet run past the
@@ -1191,20 +1196,27 @@ impl Store {
         lease: std::time::Duration,
         owner_cap: Option<i64>,
     ) -> StoreResult<Option<ClaimedJob>> {
-        let sql = match self.backend {
-            Backend::Sqlite => fair_claim!(sqlite, " AND express_tried = 0"),
-            Backend::Postgres => fair_claim!(postgres, " AND express_tried = 0"),
-        };
-        self.claim_with(sql, worker, lease, owner_cap).await
+        self.claim_from(ClaimPool::NotExpressTried, worker, lease, owner_cap)
+            .await
     }
 
-    async fn claim_with(
+    async fn claim_from(
         &self,
-        sql: &'static str,
+        from: ClaimPool,
         worker: &str,
         lease: std::time::Duration,
         owner_cap: Option<i64>,
     ) -> StoreResult<Option<ClaimedJob>> {
+        let sql = match (self.backend, from) {
+            (Backend::Sqlite, ClaimPool::Any) => fair_claim!(sqlite, ""),
+            (Backend::Sqlite, ClaimPool::NotExpressTried) => {
+                fair_claim!(sqlite, " AND express_tried = 0")
+            }
+            (Backend::Postgres, ClaimPool::Any) => fair_claim!(postgres, ""),
+            (Backend::Postgres, ClaimPool::NotExpressTried) => {
+                fair_claim!(postgres, " AND express_tried = 0")
+            }
+        };
         let row = self
             .query(sql)
             .bind(now_rfc3339())
