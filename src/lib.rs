@@ -3,7 +3,12 @@
 //!
 //! Layers, each depending only on those below it:
 //! * [`sets`] — interval arithmetic and the set representations of thesis sec. 2.6 and ch. 4;
-//! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets).
+//! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets);
+//! * [`dynamics`], [`reach`] — models, simulation and reachability (ch. 2, 4);
+//! * [`synth`] — the synthesis algorithms (ch. 5, 6) and the controller document;
+//! * [`planner`] — libraries of primitives, occupancy, planning (sec. 3.1);
+//! * [`plot`] — pictures of sets, controllers and plans (SVG, PNG);
+//! * `service` — the HTTP API, the store and the worker pool.
 
 #![doc = include_str!("../README.md")]
 
@@ -11,6 +16,7 @@ pub mod dynamics;
 pub mod input;
 pub mod optim;
 pub mod planner;
+pub mod plot;
 pub mod reach;
 pub mod rng;
 #[cfg(feature = "service")]

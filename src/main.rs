@@ -178,6 +178,52 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Draw a controller document, a reachability result or a plan as SVG (or PNG): the sets
+    /// projected onto two state coordinates (`--dims`), one coordinate over time
+    /// (`--over-time`) or one input over time (`--input`), sampled closed-loop runs on top
+    /// (`--samples`); a plan (with `--request`) in the world plane. Every set is drawn by an
+    /// outer approximation (api/plot.md). Writes SVG to stdout without `--out`.
+    Plot {
+        /// The document (JSON), `-` for stdin.
+        document: PathBuf,
+        /// The planning request a plan answers (plans only).
+        #[arg(long)]
+        request: Option<PathBuf>,
+        /// Plans: the library (document or specification) whose vehicle says which states are
+        /// the world position, to draw the goal and the steps' final sets there.
+        #[arg(long, requires = "request")]
+        library: Option<PathBuf>,
+        /// Plans: the obstacles at this world time, the occupancy covering it emphasised.
+        #[arg(long, allow_hyphen_values = true)]
+        time: Option<f64>,
+        /// Two state coordinates, 0-based: `--dims 0,1`.
+        #[arg(long, value_delimiter = ',', conflicts_with_all = ["over_time", "input"])]
+        dims: Option<Vec<usize>>,
+        /// One state coordinate over time.
+        #[arg(long, conflicts_with = "input")]
+        over_time: Option<usize>,
+        /// One input over time (controller documents).
+        #[arg(long)]
+        input: Option<usize>,
+        /// Sampled closed-loop runs drawn on top (controller documents; the simulation of
+        /// `verify`).
+        #[arg(long, default_value_t = 0)]
+        samples: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Rounds of splitting polynomial zonotopes (2^splits pieces per set).
+        #[arg(long, default_value_t = 4)]
+        splits: usize,
+        #[arg(long, default_value_t = 900)]
+        width: u32,
+        #[arg(long, default_value_t = 640)]
+        height: u32,
+        #[arg(long)]
+        title: Option<String>,
+        /// Write here; a `.png` name writes PNG, anything else SVG.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Primitive libraries of a maneuver automaton (api/library.md).
     Library {
         #[command(subcommand)]
@@ -693,6 +739,90 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Control { controller } => {
             let doc = load_controller(&controller)?;
             control_loop(doc)
+        }
+        Command::Plot {
+            document,
+            request,
+            library,
+            time,
+            dims,
+            over_time,
+            input,
+            samples,
+            seed,
+            splits,
+            width,
+            height,
+            title,
+            out,
+        } => {
+            use reachsynth::plot::{PlotDocument, PlotSettings, View};
+            let text = read_input(&document).map_err(|e| format!("{}: {e}", document.display()))?;
+            let doc = match &request {
+                Some(r) => {
+                    let req = read_input(r).map_err(|e| format!("{}: {e}", r.display()))?;
+                    let lib = match &library {
+                        Some(l) => {
+                            Some(read_input(l).map_err(|e| format!("{}: {e}", l.display()))?)
+                        }
+                        None => None,
+                    };
+                    PlotDocument::plan_from_json(&text, &req, lib.as_deref())
+                }
+                None => PlotDocument::from_json(&text),
+            }
+            .map_err(|e| format!("{}: {e}", document.display()))?;
+            let view = match (dims, over_time, input) {
+                (_, Some(dim), _) => View::OverTime { dim },
+                (_, _, Some(input)) => View::Inputs { input },
+                (Some(d), _, _) if d.len() == 2 => View::Plane { dims: (d[0], d[1]) },
+                (Some(d), _, _) => {
+                    return Err(format!(
+                        "--dims: two coordinates i,j, not {} value(s)",
+                        d.len()
+                    ));
+                }
+                (None, None, None) => View::Plane { dims: (0, 1) },
+            };
+            let settings = PlotSettings {
+                view,
+                samples,
+                seed,
+                splits,
+                width,
+                height,
+                title,
+                time,
+            };
+            let fig = reachsynth::plot::figure(&doc, &settings).map_err(|e| e.to_string())?;
+            match out {
+                Some(path)
+                    if path
+                        .extension()
+                        .is_some_and(|e| e.eq_ignore_ascii_case("png")) =>
+                {
+                    #[cfg(feature = "png")]
+                    {
+                        let png = reachsynth::plot::render::png(&fig).map_err(|e| e.to_string())?;
+                        std::fs::write(&path, png)
+                            .map_err(|e| format!("{}: {e}", path.display()))?;
+                        Ok(format!("wrote {}", path.display()))
+                    }
+                    #[cfg(not(feature = "png"))]
+                    {
+                        Err(format!(
+                            "{}: PNG needs the `png` cargo feature (write .svg)",
+                            path.display()
+                        ))
+                    }
+                }
+                Some(path) => {
+                    std::fs::write(&path, fig.to_svg())
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                    Ok(format!("wrote {}", path.display()))
+                }
+                None => Ok(fig.to_svg().trim_end().to_string()),
+            }
         }
         Command::Verify {
             controller,

@@ -995,6 +995,69 @@ impl PolyZonotope {
         .into_compact())
     }
 
+    /// Splits dependent factor `r` (a row of `E`) into its halves `α_r ∈ [−1, 0]` and
+    /// `α_r ∈ [0, 1]`, substituting `α_r = (α' ∓ 1)/2` with a fresh factor `α'` (CORA
+    /// `splitDepFactor`): a monomial `g α_r^e` becomes
+    /// `g 2^{−e} Σ_{m=0}^{e} C(e, m) (±1)^{e−m} α'^m`. The two pieces are exact (their union is
+    /// the set, up to floating-point rounding of the products, as in every operation of this
+    /// type) and compact. `α'` gets a fresh id in each piece: a piece no longer shares `α_r`
+    /// with other sets.
+    pub fn split_dependent(&self, r: usize) -> SetResult<(PolyZonotope, PolyZonotope)> {
+        if r >= self.ids.len() {
+            return Err(SetError::Invalid(format!(
+                "factor {r} out of range 0..{}",
+                self.ids.len()
+            )));
+        }
+        let piece = |sign: f64| {
+            let (n, p) = (self.dim(), self.ids.len());
+            let mut gens: Vec<f64> = Vec::new();
+            let mut exps: Vec<u32> = Vec::new();
+            for k in 0..self.num_dependent() {
+                let g = self.dependent.column(k);
+                let e = self.exponents[(r, k)];
+                let scale = 0.5f64.powi(e as i32);
+                let mut binomial = 1.0f64; // C(e, m), exact below 2^53 (e ≤ 56)
+                for m in 0..=e {
+                    let s = if (e - m) % 2 == 1 { sign } else { 1.0 };
+                    let factor = scale * binomial * s;
+                    gens.extend(g.iter().map(|v| v * factor));
+                    exps.extend(self.exponents.column(k).iter().copied());
+                    let last = exps.len() - p + r;
+                    exps[last] = m;
+                    binomial = binomial * f64::from(e - m) / f64::from(m + 1);
+                }
+            }
+            let h = gens.len() / n;
+            let mut ids = self.ids.clone();
+            ids[r] = fresh_ids(1)[0];
+            PolyZonotope::from_parts(
+                self.center.clone(),
+                DMatrix::from_vec(n, h, gens),
+                self.independent.clone(),
+                DMatrix::from_vec(p, h, exps),
+                ids,
+            )
+            .into_compact()
+        };
+        Ok((piece(-1.0), piece(1.0)))
+    }
+
+    /// The dependent factor [`Self::split_dependent`] should split to shrink the set the most
+    /// (CORA `splitLongestGen`): the one with the largest exponent in the longest dependent
+    /// generator (2-norm). `None` without dependent generators.
+    pub fn longest_dependent_factor(&self) -> Option<usize> {
+        let k = (0..self.num_dependent()).max_by(|&a, &b| {
+            self.dependent
+                .column(a)
+                .norm()
+                .total_cmp(&self.dependent.column(b).norm())
+        })?;
+        (0..self.ids.len())
+            .filter(|&r| self.exponents[(r, k)] > 0)
+            .max_by_key(|&r| self.exponents[(r, k)])
+    }
+
     /// The point for dependent factors `alpha` (in `ids` order) and independent factors `xi`.
     pub fn evaluate(&self, alpha: &[f64], xi: &[f64]) -> SetResult<DVector<f64>> {
         check_dim(
@@ -1133,6 +1196,49 @@ mod tests {
             z.generators(),
             &DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 2.0, 0.5])
         );
+    }
+
+    /// Both pieces of a split evaluate to the original's points: `α_r ≤ 0` in the first at
+    /// `α' = 2α_r + 1`, `α_r ≥ 0` in the second at `α' = 2α_r − 1`; the split factor gets a
+    /// fresh id.
+    #[test]
+    fn split_dependent_pieces_cover_the_set_exactly() {
+        let pz = PolyZonotope::new(
+            DVector::from_column_slice(&[1.0, -1.0]),
+            DMatrix::from_row_slice(2, 4, &[0.0, 2.0, 0.5, -1.0, 2.0, 1.0, 0.3, 0.7]),
+            DMatrix::from_row_slice(2, 1, &[0.1, 0.0]),
+            DMatrix::from_row_slice(2, 4, &[1, 2, 3, 0, 1, 4, 0, 5]),
+            vec![1101, 1102],
+        )
+        .unwrap();
+        let mut rng = SplitMix64::new(7);
+        for r in 0..2 {
+            let (lo, hi) = pz.split_dependent(r).unwrap();
+            for _ in 0..200 {
+                let alpha = [rng.uniform_in(-1.0, 1.0), rng.uniform_in(-1.0, 1.0)];
+                let xi = [rng.uniform_in(-1.0, 1.0)];
+                let x = pz.evaluate(&alpha, &xi).unwrap();
+                let (piece, a_new) = if alpha[r] <= 0.0 {
+                    (&lo, 2.0 * alpha[r] + 1.0)
+                } else {
+                    (&hi, 2.0 * alpha[r] - 1.0)
+                };
+                let a: Vec<f64> = piece
+                    .ids()
+                    .iter()
+                    .map(|id| match pz.ids().iter().position(|o| o == id) {
+                        Some(i) => alpha[i],
+                        None => a_new,
+                    })
+                    .collect();
+                let y = piece.evaluate(&a, &xi).unwrap();
+                assert!((x - y).norm() < 1e-12, "r = {r}, α = {alpha:?}");
+            }
+            for piece in [&lo, &hi] {
+                assert!(!piece.ids().contains(&pz.ids()[r]));
+            }
+        }
+        assert_eq!(pz.longest_dependent_factor(), Some(1));
     }
 
     /// Renaming identifies factors: the exact sum of Ex. 5.2 with a renamed copy of itself

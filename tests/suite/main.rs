@@ -25,6 +25,7 @@ mod nlp_problems;
 mod pgsc;
 mod plan_service;
 mod planner;
+mod plot;
 mod reach_random;
 mod reach_soundness;
 mod reference_trajectory;

@@ -576,3 +576,84 @@ fn the_cli_plans_and_executes_offline() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("StartNotCovered"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The take-over drawn by `reachsynth plot`: one path per step occupancy, the moving car where
+/// it is at the chosen time (its true position inside the drawn polygon), the occupancy
+/// covering that time emphasised, and the drivable area and goal drawn.
+#[test]
+fn the_takeover_plan_is_drawn_with_its_occupancies_and_the_moving_car() {
+    use reachsynth::plot::{self, PlotDocument, PlotSettings, Shape};
+    let lib = library();
+    let answer = solve(&lib, &request(takeover_value())).unwrap();
+    let text = serde_json::to_string(&answer).unwrap();
+    let req = serde_json::to_string(&takeover_value()).unwrap();
+    let spec = include_str!("../../examples/automaton/takeover_library.json");
+    let doc = PlotDocument::plan_from_json(&text, &req, Some(spec)).unwrap();
+    let occupancies: usize = answer.steps.iter().map(|s| s.occupancy.len()).sum();
+    let fig = plot::figure(&doc, &PlotSettings::default()).unwrap();
+    let layer = |f: &plot::Figure, id: &str| f.layers.iter().find(|l| l.id == id).cloned();
+    assert_eq!(layer(&fig, "occupancy").unwrap().items.len(), occupancies);
+    assert!(layer(&fig, "drivable-area").is_some());
+    assert!(layer(&fig, "goal").is_some());
+    assert_eq!(
+        layer(&fig, "step-final-sets").unwrap().items.len(),
+        answer.steps.len()
+    );
+    // Without the library the position is unknown: no goal (it constrains three states).
+    let bare = PlotDocument::plan_from_json(&text, &req, None).unwrap();
+    let f = plot::figure(&bare, &PlotSettings::default()).unwrap();
+    assert!(layer(&f, "goal").is_none() && layer(&f, "step-final-sets").is_none());
+    let svg = fig.to_svg();
+    assert_eq!(
+        svg.matches("data-step=").count(),
+        occupancies + answer.steps.len(),
+        "one path per occupancy and per step's final set"
+    );
+    let t = 0.5 * (answer.steps[0].start_time + answer.end_time.unwrap());
+    let settings = PlotSettings {
+        time: Some(t),
+        ..PlotSettings::default()
+    };
+    let fig = plot::figure(&doc, &settings).unwrap();
+    let moving = layer(&fig, "dynamic-obstacles").unwrap();
+    assert!(!moving.items.is_empty());
+    let car = obstacle_at(t);
+    assert!(
+        moving.items.iter().any(|it| match &it.shape {
+            Shape::Region(r) => r.contains(car, 1e-9),
+            _ => false,
+        }),
+        "the car's centre at t = {t} is in no drawn obstacle polygon"
+    );
+    let now = layer(&fig, "occupancy-now").unwrap();
+    assert!(!now.items.is_empty());
+    for it in &now.items {
+        let span: Vec<f64> = it
+            .data
+            .iter()
+            .find(|(k, _)| *k == "t")
+            .unwrap()
+            .1
+            .split(' ')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert!(span[0] <= t && t <= span[1]);
+    }
+    assert_eq!(
+        now.items.len() + layer(&fig, "occupancy").unwrap().items.len(),
+        occupancies
+    );
+    // A plan without its request, or with a view it has not, is refused by name.
+    let e = PlotDocument::from_json(&text).unwrap_err().to_string();
+    assert!(e.contains("--request"), "{e}");
+    let e = plot::figure(
+        &doc,
+        &PlotSettings {
+            view: plot::View::OverTime { dim: 0 },
+            ..PlotSettings::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("world plane"), "{e}");
+}
