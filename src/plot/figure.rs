@@ -361,7 +361,11 @@ impl Figure {
     fn write_legend(&self, s: &mut String, x: f64, mut y: f64) {
         s.push_str(r##"<g class="legend">"##);
         for layer in self.layers.iter().filter(|l| !l.label.is_empty()) {
-            let st = layer.style;
+            // A faint fill (meant to stack) is shown at a readable strength.
+            let st = Style {
+                fill_opacity: layer.style.fill_opacity.max(0.3),
+                ..layer.style
+            };
             if let Some([t0, t1]) = layer.time_range {
                 let _ = write!(
                     s,

@@ -126,8 +126,9 @@ pub enum PlotDocument {
 
 impl PlotDocument {
     /// Reads a document, telling the kinds apart by their fields: `format` names a controller
-    /// document; `time_interval_sets` with `stats` is a reachability result. A stored
-    /// primitive's answer (`{"document": {…}}`) is unwrapped.
+    /// document; `time_interval_sets` with `stats` is a reachability result; `answer` with
+    /// `request` a stored plan. A stored primitive (`{"document": {…}}`) is unwrapped. A bare
+    /// plan answer needs its request: [`PlotDocument::plan_from_json`].
     pub fn from_json(text: &str) -> Result<PlotDocument, PlotError> {
         let v: Value = serde_json::from_str(text)
             .map_err(|e| PlotError::Document(format!("not JSON: {e}")))?;
@@ -142,6 +143,10 @@ impl PlotDocument {
         };
         if let Some(inner) = o.get("document").filter(|d| d.is_object()) {
             return Self::from_value(inner.clone());
+        }
+        if let (Some(answer), Some(request)) = (o.get("answer"), o.get("request")) {
+            // A stored plan (`GET /v1/plans/{id}`): the answer with its request.
+            return Self::plan_from_json(&answer.to_string(), &request.to_string(), None);
         }
         let parse_error = |what: &str, e: serde_path_to_error::Error<serde_json::Error>| {
             PlotError::Document(format!("{what}: {}: {}", e.path(), e.inner()))

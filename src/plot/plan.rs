@@ -16,7 +16,8 @@ use super::{PlotError, set_error, time_fraction};
 
 /// Draws `answer` over the world of `request`. With `time`, the obstacles are drawn where
 /// they are at that time and the occupancies covering it are emphasised; without, every
-/// timed obstacle polygon and every occupancy is drawn, coloured by its start time.
+/// timed obstacle polygon is drawn (translucent, so the sweep darkens where it lingers) and
+/// every occupancy, coloured by its start time.
 pub fn plan_figure(
     answer: &PlanAnswer,
     request: &PlanRequest,
@@ -58,14 +59,11 @@ pub fn plan_figure(
     let mut moving = Layer::new(
         "dynamic-obstacles",
         match time {
-            Some(t) => format!("moving obstacles at t = {t}"),
-            None => "moving obstacles (all times)".into(),
+            Some(t) => format!("moving obstacles, t = {t}"),
+            None => "moving obstacles, all t".into(),
         },
-        Style::filled(Color::RED, 0.3),
+        Style::filled(Color::RED, if time.is_some() { 0.35 } else { 0.1 }),
     );
-    if time.is_none() {
-        moving.time_range = Some(span);
-    }
     for (k, obstacle) in request.obstacles.iter().enumerate() {
         let pieces = obstacle.timed_polygons().map_err(|e| {
             PlotError::Document(format!("request.obstacles[{k}].{}: {}", e.field, e.message))
@@ -83,11 +81,7 @@ pub fn plan_figure(
             match time {
                 Some(t) if piece.t[0] <= t && t <= piece.t[1] => moving.items.push(item),
                 Some(_) => {}
-                None => {
-                    let mut item = item;
-                    item.color = Some(Color::viridis(time_fraction(piece.t[0], span)));
-                    moving.items.push(item);
-                }
+                None => moving.items.push(item),
             }
         }
     }
@@ -95,10 +89,17 @@ pub fn plan_figure(
     let mut occupancy = Layer::new(
         "occupancy",
         match time {
-            Some(t) => format!("occupancy (emphasised: at t = {t})"),
-            None => "occupancy of each step".into(),
+            Some(_) => "occupancy, other times",
+            None => "occupancy of each step",
         },
-        Style::filled(Color::BLUE, 0.35),
+        match time {
+            // Hundreds of overlapping outlines would hide the fill's translucency.
+            Some(_) => Style {
+                stroke: None,
+                ..Style::filled(Color::BLUE, 0.025)
+            },
+            None => Style::filled(Color::BLUE, 0.35),
+        },
     );
     if time.is_none() {
         occupancy.time_range = Some(span);

@@ -643,6 +643,20 @@ fn the_takeover_plan_is_drawn_with_its_occupancies_and_the_moving_car() {
         now.items.len() + layer(&fig, "occupancy").unwrap().items.len(),
         occupancies
     );
+    // A stored plan (`GET /v1/plans/{id}`) carries its request.
+    let stored = json!({"id": "pl-1", "answer": answer, "request": takeover_value()});
+    let from_store = PlotDocument::from_json(&stored.to_string()).unwrap();
+    assert_eq!(
+        plot::figure(&from_store, &PlotSettings::default())
+            .unwrap()
+            .layers
+            .iter()
+            .find(|l| l.id == "occupancy")
+            .unwrap()
+            .items
+            .len(),
+        occupancies
+    );
     // A plan without its request, or with a view it has not, is refused by name.
     let e = PlotDocument::from_json(&text).unwrap_err().to_string();
     assert!(e.contains("--request"), "{e}");
