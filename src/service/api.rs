@@ -415,6 +415,7 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(list_primitives))
         .routes(routes!(get_primitive, delete_primitive))
         .routes(routes!(reachable_sets))
+        .routes(routes!(super::plot_api::primitive_plot))
         .routes(routes!(job_result, delete_job_result))
         .routes(routes!(control))
         .routes(routes!(successors))
@@ -432,6 +433,7 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(super::library_api::library_placements))
         .routes(routes!(super::plan_api::plan))
         .routes(routes!(super::plan_api::get_plan))
+        .routes(routes!(super::plot_api::plan_plot))
         .routes(routes!(super::plan_api::plan_control))
         .routes(routes!(
             super::token_api::create_token,
@@ -565,6 +567,14 @@ pub fn router(state: AppState, limits: &super::http::HttpLimits) -> Router {
         .route_layer(axum::middleware::from_fn_with_state(state.clone(), observe))
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/v1/openapi.json", api))
         .route("/", axum::routing::get(index))
+        .route(
+            "/console/app.js",
+            axum::routing::get(super::console::app_js),
+        )
+        .route(
+            "/console/app.css",
+            axum::routing::get(super::console::app_css),
+        )
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,
@@ -589,8 +599,11 @@ pub fn router(state: AppState, limits: &super::http::HttpLimits) -> Router {
     }
 }
 
-/// `GET /`: where to go from here.
-async fn index() -> Json<Value> {
+/// `GET /`: the web console for a browser (`Accept: text/html`), else where to go from here.
+async fn index(headers: axum::http::HeaderMap) -> Response {
+    if super::console::wants_html(&headers) {
+        return super::console::index();
+    }
     Json(json!({
         "service": "reachsynth",
         "version": env!("CARGO_PKG_VERSION"),
@@ -600,9 +613,11 @@ async fn index() -> Json<Value> {
             "jobs": "/v1/jobs",
             "primitives": "/v1/primitives",
             "health": "/healthz",
-            "metrics": "/metrics"
+            "metrics": "/metrics",
+            "console": "/ (with Accept: text/html)"
         }
     }))
+    .into_response()
 }
 
 /// `/healthz`: `status` and the workers' state.

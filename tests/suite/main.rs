@@ -7,6 +7,7 @@ mod access;
 mod cli;
 mod cluster;
 mod commonroad;
+mod console;
 mod degenerate_and_examples;
 mod degenerate_synthesis;
 mod dynamics_models;

@@ -1,5 +1,7 @@
 //! Helpers shared by the test modules.
 
+#[cfg(feature = "service")]
+pub mod browser;
 pub mod closed_loop;
 pub mod hs;
 pub mod problems;
