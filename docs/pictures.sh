@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Regenerates the pictures of the README (docs/img/*.png) from the examples, with a release
 # build: the Van der Pol GSC controller (thesis sec. 5.5), the kinematic car ROC controller
-# (Table 6.2) and the take-over plan (thesis Fig. 3.1). About three minutes on 2 cores after
-# the build.
+# (Table 6.2) and the take-over plan (thesis Fig. 3.1); then the web console's screenshots,
+# taken by its browser test in headless Chromium (apt install chromium chromium-driver).
+# About five minutes on 2 cores after the builds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
@@ -28,3 +29,8 @@ for t in "" 6; do
     --library "$tmp/takeover.json" ${t:+--time $t} --width 1400 --height 420 \
     --out "$out/takeover${t:+_t$t}.png"
 done
+
+# The console: the browser test saves its pages as it checks them.
+REACHSYNTH_TEST_SCREENSHOTS="$PWD/$out" cargo test --test suite -- \
+  console::the_console_shows_jobs_primitives_libraries_and_plans_in_chromium
+rm -f "$out/console_job.png"
