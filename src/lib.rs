@@ -8,10 +8,12 @@
 //! * [`synth`] — the synthesis algorithms (ch. 5, 6) and the controller document;
 //! * [`planner`] — libraries of primitives, occupancy, planning (sec. 3.1);
 //! * [`plot`] — pictures of sets, controllers and plans (SVG, PNG);
-//! * `service` — the HTTP API, the store and the worker pool.
+//! * `service` — the HTTP API, the store and the worker pool;
+//! * [`cli`] — the command line's progress display.
 
 #![doc = include_str!("../README.md")]
 
+pub mod cli;
 pub mod dynamics;
 pub mod input;
 pub mod optim;

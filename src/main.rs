@@ -19,6 +19,30 @@ use reachsynth::sets::Set;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Progress of `synth`, `reach`, `library build`, `plan` and `bench` on stderr: `auto` (a
+    /// bar on a terminal, plain lines otherwise), `json` (one JSON object per report), `none`.
+    #[arg(long, global = true, value_enum, default_value_t = ProgressArg::Auto)]
+    progress: ProgressArg,
+    /// No progress on stderr (as `--progress none`).
+    #[arg(long, global = true)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ProgressArg {
+    Auto,
+    Json,
+    None,
+}
+
+/// The progress mode of this invocation (set once in `main`).
+static PROGRESS: std::sync::OnceLock<reachsynth::cli::progress::ProgressMode> =
+    std::sync::OnceLock::new();
+
+/// The progress display of a long command.
+fn progress(task: &str) -> reachsynth::cli::progress::CliProgress {
+    use reachsynth::cli::progress::{CliProgress, ProgressMode};
+    CliProgress::new(*PROGRESS.get().unwrap_or(&ProgressMode::Auto), task)
 }
 
 #[derive(Subcommand)]
@@ -380,8 +404,13 @@ fn library_build(spec: &PathBuf, out: &PathBuf, threads: Option<usize>) -> Resul
         .max(1);
     let total = lib.members.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    eprintln!("{}: {total} members on {threads} threads", lib.spec.name);
+    let shown = progress("library build");
+    shown.note(&format!(
+        "{}: {total} members on {threads} threads",
+        lib.spec.name
+    ));
     let doc = build_library(&lib, threads, &|member, result| {
+        use reachsynth::synth::hooks::Progress;
         let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
         let what = match result {
             Ok(d) if d.checks.valid => format!(
@@ -391,9 +420,13 @@ fn library_build(spec: &PathBuf, out: &PathBuf, threads: Option<usize>) -> Resul
             Ok(d) => format!("invalid: {}", d.checks.failures()),
             Err(e) => format!("failed: {e}"),
         };
-        eprintln!("[{k}/{total}] {}: {what}", member.name);
+        shown.note(&format!("[{k}/{total}] {}: {what}", member.name));
+        shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
+            "members", k, total,
+        ));
     })
     .map_err(|e| e.to_string())?;
+    shown.finish();
     let json = serde_json::to_string(&doc).expect("library documents serialize");
     std::fs::write(out, json).map_err(|e| format!("{}: {e}", out.display()))?;
     let valid = doc.primitives.iter().filter(|p| p.valid).count();
@@ -471,7 +504,21 @@ fn plan_offline(
             (req, path)
         }
     };
+    let shown = progress("plan");
+    {
+        use reachsynth::synth::hooks::Progress;
+        shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
+            "search", 0, 1,
+        ));
+    }
     let answer = solve(&lib, &req).map_err(|e| format!("{}: {e}", request.display()))?;
+    {
+        use reachsynth::synth::hooks::Progress;
+        shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
+            "done", 1, 1,
+        ));
+    }
+    shown.finish();
     let json = serde_json::to_string(&answer).expect("answers serialize");
     let s = &answer.stats;
     let summary = match answer.status {
@@ -683,7 +730,15 @@ fn run(cli: Cli) -> Result<String, String> {
             let p: reachsynth::synth::problem::SynthesisProblem =
                 reachsynth::input::problem_document(text.as_bytes(), "synthesis", &JOB_COMMANDS)
                     .map_err(|e| format!("{}: {e}", problem.display()))?;
-            let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| e.to_string())?;
+            let shown = progress("synth");
+            let cancel = reachsynth::synth::hooks::Cancel::new();
+            let hooks = reachsynth::synth::hooks::Hooks {
+                progress: &shown,
+                cancel: &cancel,
+            };
+            let doc = reachsynth::synth::problem::synthesize_with(&p, hooks)
+                .map_err(|e| e.to_string())?;
+            shown.finish();
             let json = serde_json::to_string(&doc).expect("documents serialize");
             let summary = format!(
                 "{} controller: valid {}, csize {:.4}, input margin {:.4}, {:.3} s",
@@ -847,7 +902,16 @@ fn run(cli: Cli) -> Result<String, String> {
             let p: ReachProblem =
                 reachsynth::input::problem_document(text.as_bytes(), "reach", &JOB_COMMANDS)
                     .map_err(|e| format!("{}: {e}", problem.display()))?;
-            let result = reach(&p, &|| false).map_err(|e| e.to_string())?;
+            let shown = progress("reach");
+            let result = reachsynth::reach::reach_monitored(&p, &|step, steps| {
+                use reachsynth::synth::hooks::Progress;
+                shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
+                    "reach", step, steps,
+                ));
+                false
+            })
+            .map_err(|e| e.to_string())?;
+            shown.finish();
             let json = serde_json::to_string(&result).expect("results serialize");
             match out {
                 Some(path) => {
@@ -1100,13 +1164,27 @@ fn bench_synth(only: Option<&str>) -> Result<String, String> {
     let mut out = String::from(
         "| case | algorithm | κ | seconds | csize | valid | thesis seconds | thesis csize | speed-up |\n|---|---|---|---|---|---|---|---|---|\n",
     );
-    for (name, text, t_thesis, c_thesis) in cases {
+    let shown = progress("bench synth");
+    let total = cases.len();
+    for (k, (name, text, t_thesis, c_thesis)) in cases.into_iter().enumerate() {
         let p: reachsynth::synth::problem::SynthesisProblem =
             serde_json::from_str(text).map_err(|e| format!("{name}: {e}"))?;
         if only.is_some_and(|o| !name.contains(o) && p.algorithm.name() != o) {
             continue;
         }
+        {
+            use reachsynth::synth::hooks::Progress;
+            let mut r = reachsynth::synth::hooks::ProgressReport::phase(name, k, total);
+            r.phase = format!("{name} ({})", p.algorithm.name());
+            shown.report(&r);
+        }
         let doc = reachsynth::synth::problem::synthesize(&p).map_err(|e| format!("{name}: {e}"))?;
+        shown.note(&format!(
+            "{name} ({}): csize {:.4}, {:.2} s",
+            p.algorithm.name(),
+            doc.metrics.csize,
+            doc.metrics.seconds_total
+        ));
         let m = &doc.metrics;
         let phases = match (m.seconds_param_reach, m.seconds_nlp) {
             (Some(pr), Some(nlp)) => format!(
@@ -1594,7 +1672,17 @@ const JOB_COMMANDS: [(&str, &str); 2] = [
 
 fn main() -> ExitCode {
     tune_allocator();
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    {
+        use reachsynth::cli::progress::ProgressMode;
+        let mode = match (cli.quiet, cli.progress) {
+            (true, _) | (_, ProgressArg::None) => ProgressMode::Quiet,
+            (_, ProgressArg::Json) => ProgressMode::Json,
+            (_, ProgressArg::Auto) => ProgressMode::Auto,
+        };
+        let _ = PROGRESS.set(mode);
+    }
+    match run(cli) {
         Ok(out) => {
             if !out.is_empty() {
                 use std::io::Write;

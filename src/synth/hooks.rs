@@ -47,6 +47,21 @@ pub struct ProgressReport {
     pub feedback_trust_region: Option<super::iproc::IprocIteration>,
 }
 
+impl ProgressReport {
+    /// A report of `phase` at step `step` of `steps`, without solver details.
+    pub fn phase(phase: &str, step: usize, steps: usize) -> ProgressReport {
+        ProgressReport {
+            phase: phase.into(),
+            step,
+            steps,
+            iteration: None,
+            cost: None,
+            trust_region: None,
+            feedback_trust_region: None,
+        }
+    }
+}
+
 /// Receives progress reports (from the worker thread running the synthesis).
 pub trait Progress: Send + Sync {
     fn report(&self, report: &ProgressReport);

@@ -241,3 +241,45 @@ fn control_streams_answers_and_verify_finds_no_violation() {
     assert!(report["violations"].as_array().unwrap().is_empty());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `--progress json`: one JSON object per report on stderr, in order, from the same reports
+/// the service stores (phases of the algorithm, feedback steps of `steps`); `--quiet`: nothing
+/// on stderr; the document on stdout is the same either way.
+#[test]
+fn progress_is_reported_as_json_lines_or_not_at_all() {
+    let (code, out, err) = run(&["synth", "-", "--progress", "json"], &problem(""));
+    assert_eq!(code, 0, "{err}");
+    let reports: Vec<serde_json::Value> = err
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
+        .collect();
+    assert!(reports.len() >= 3, "{err}");
+    let mut last = 0.0;
+    for r in &reports {
+        assert_eq!(r["task"], "synth");
+        assert_eq!(r["steps"], 2, "{r}");
+        assert!(r["step"].as_u64().unwrap() <= 2);
+        let t = r["elapsed_seconds"].as_f64().unwrap();
+        assert!(t >= last);
+        last = t;
+        assert!(r["phase"].is_string());
+    }
+    assert!(reports.iter().any(|r| r["phase"] == "reference"), "{err}");
+    let (code, quiet_out, quiet_err) = run(&["synth", "-", "--quiet"], &problem(""));
+    assert_eq!(code, 0);
+    assert_eq!(quiet_err, "");
+    let strip = |s: &str| {
+        let mut v: serde_json::Value = serde_json::from_str(s).unwrap();
+        v["metrics"] = serde_json::Value::Null;
+        v
+    };
+    assert_eq!(strip(&out), strip(&quiet_out));
+    // Reachability reports its steps.
+    let reach = include_str!("../../examples/reach/vanderpol_lin.json");
+    let (code, _, err) = run(&["reach", "-", "--progress", "json"], reach);
+    assert_eq!(code, 0, "{err}");
+    let last: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+    assert_eq!(last["phase"], "reach");
+    assert_eq!(last["task"], "reach");
+    assert!(last["steps"].as_u64().unwrap() > 0);
+}
