@@ -15,6 +15,7 @@
 //! ([`crate::synth::problem::closed_loop_samples`]). Plotting knows nothing of HTTP or storage.
 
 pub mod figure;
+pub mod library;
 pub mod plan;
 pub mod project;
 #[cfg(feature = "png")]
@@ -26,6 +27,7 @@ use serde_json::Value;
 pub use figure::{Color, Figure, Item, Layer, Shape, Style};
 pub use project::{Rect, Region};
 
+use crate::planner::library::{LIBRARY_FORMAT, LibraryDocument};
 use crate::planner::plan::{PlanAnswer, PlanRequest};
 use crate::reach::{ReachResult, TimedSet};
 use crate::sets::{Set, SetError};
@@ -114,7 +116,9 @@ pub enum PlotDocument {
     Controller(Box<ControllerDocument>),
     /// A reachability result (`reachsynth reach`).
     Reach(Box<ReachResult>),
-    /// A plan (`reachsynth plan`, `POST /v1/plans`) with the request it answers.
+    /// A library document (`reachsynth library build`): its valid primitives' sets.
+    Library(Box<LibraryDocument>),
+    /// A plan (`reachsynth plan`, `POST /v1/plan`) with the request it answers.
     Plan {
         answer: Box<PlanAnswer>,
         request: Box<PlanRequest>,
@@ -151,10 +155,15 @@ impl PlotDocument {
         let parse_error = |what: &str, e: serde_path_to_error::Error<serde_json::Error>| {
             PlotError::Document(format!("{what}: {}: {}", e.path(), e.inner()))
         };
+        if o.get("format").is_some_and(|f| f == LIBRARY_FORMAT) {
+            let lib: LibraryDocument = serde_path_to_error::deserialize(&v)
+                .map_err(|e| parse_error("library document", e))?;
+            return Ok(PlotDocument::Library(Box::new(lib)));
+        }
         if let Some(format) = o.get("format") {
             if format != CONTROLLER_FORMAT {
                 return Err(PlotError::Document(format!(
-                    "format: {format} is not a document plot draws (expected \"{CONTROLLER_FORMAT}\")"
+                    "format: {format} is not a document plot draws (expected \"{CONTROLLER_FORMAT}\" or \"{LIBRARY_FORMAT}\")"
                 )));
             }
             let doc: ControllerDocument = serde_path_to_error::deserialize(&v)
@@ -231,7 +240,7 @@ impl PlotDocument {
         match self {
             PlotDocument::Controller(d) => (&d.time_interval_sets, &d.time_point_sets),
             PlotDocument::Reach(r) => (&r.time_interval_sets, &r.time_point_sets),
-            PlotDocument::Plan { .. } => (&[], &[]),
+            PlotDocument::Plan { .. } | PlotDocument::Library(_) => (&[], &[]),
         }
     }
 
@@ -243,6 +252,10 @@ impl PlotDocument {
                 .first()
                 .or(r.time_point_sets.first())
                 .map(|s| s.set.dim()),
+            PlotDocument::Library(l) => l
+                .primitives
+                .first()
+                .map(|p| p.document.problem.initial_set.dim()),
             PlotDocument::Plan { .. } => None,
         }
     }
@@ -251,6 +264,11 @@ impl PlotDocument {
     fn state_names(&self, n: usize) -> Vec<String> {
         let named = match self {
             PlotDocument::Controller(d) => d.problem.model.spec().ok().map(|s| s.states),
+            PlotDocument::Library(l) => l
+                .primitives
+                .first()
+                .and_then(|p| p.document.problem.model.spec().ok())
+                .map(|s| s.states),
             PlotDocument::Reach(_) | PlotDocument::Plan { .. } => None,
         };
         named
@@ -261,6 +279,22 @@ impl PlotDocument {
 
 /// Draws `doc` as `settings` say.
 pub fn figure(doc: &PlotDocument, settings: &PlotSettings) -> Result<Figure, PlotError> {
+    if let PlotDocument::Library(lib) = doc {
+        check_settings(doc, settings)?;
+        let View::Plane { dims } = settings.view else {
+            return Err(PlotError::Settings(
+                "a library is drawn on two state coordinates: --dims i,j".into(),
+            ));
+        };
+        let n = doc.state_dim().unwrap_or(0);
+        let mut fig = library::library_figure(lib, dims, settings.splits, &doc.state_names(n))?;
+        fig.width = settings.width;
+        fig.height = settings.height;
+        if let Some(t) = &settings.title {
+            fig.title = t.clone();
+        }
+        return Ok(fig);
+    }
     if !matches!(doc, PlotDocument::Plan { .. })
         && doc.sets().0.is_empty()
         && doc.sets().1.is_empty()
@@ -319,6 +353,11 @@ fn check_settings(doc: &PlotDocument, s: &PlotSettings) -> Result<(), PlotError>
             "size: {}×{} pixels (each side 100..={MAX_PIXELS})",
             s.width, s.height
         ));
+    }
+    if let PlotDocument::Library(l) = doc
+        && l.primitives.is_empty()
+    {
+        return Err(PlotError::Empty("the library has no primitives".into()));
     }
     if s.samples > 0 && !matches!(doc, PlotDocument::Controller(_)) {
         return bad("samples: only a controller document can be simulated".into());
@@ -454,14 +493,16 @@ fn problem_sets(doc: &PlotDocument) -> ProblemSets<'_> {
             target: Some(&d.problem.target),
             horizon: Some(d.problem.time_horizon),
         },
-        PlotDocument::Reach(_) | PlotDocument::Plan { .. } => ProblemSets {
-            initial: None,
-            state_constraints: None,
-            final_set: None,
-            reached: None,
-            target: None,
-            horizon: None,
-        },
+        PlotDocument::Reach(_) | PlotDocument::Plan { .. } | PlotDocument::Library(_) => {
+            ProblemSets {
+                initial: None,
+                state_constraints: None,
+                final_set: None,
+                reached: None,
+                target: None,
+                horizon: None,
+            }
+        }
     }
 }
 
@@ -936,5 +977,6 @@ fn title_of(doc: &PlotDocument) -> String {
             r.stats.steps, r.stats.time_step
         ),
         PlotDocument::Plan { answer, .. } => format!("plan over {}", answer.library),
+        PlotDocument::Library(l) => format!("library {}", l.spec.name),
     }
 }

@@ -56,6 +56,24 @@ fn the_console_shows_jobs_primitives_libraries_and_plans_in_chromium() {
         .unwrap()
         .len();
 
+    // An iPGSC job: its page shows the trust-region history.
+    let ipgsc: Value = serde_json::from_str(include_str!(
+        "../../examples/problems/vanderpol_ipgsc2.json"
+    ))
+    .unwrap();
+    let (code, job) = server.post("/v1/jobs", &ipgsc);
+    assert_eq!(code, 202, "{job}");
+    let ipgsc_id = job["id"].as_str().unwrap().to_string();
+    let ipgsc_done = server.wait_for(&ipgsc_id, |s| s == "succeeded", minute);
+    let (_, ipgsc_doc) = server.get(&format!(
+        "/v1/primitives/{}",
+        ipgsc_done["primitive_id"].as_str().unwrap()
+    ));
+    let tr = ipgsc_doc["document"]["metrics"]["trust_region"]
+        .as_array()
+        .unwrap()
+        .clone();
+
     // The take-over library and a plan over it.
     let spec: Value = serde_json::from_str(include_str!(
         "../../examples/automaton/takeover_library.json"
@@ -107,6 +125,40 @@ fn the_console_shows_jobs_primitives_libraries_and_plans_in_chromium() {
     );
     assert_eq!(status, "succeeded");
     screenshot(&b, "console_jobs");
+
+    // The iPGSC job's page: one trust-region chart per feedback step, one marker per
+    // verified candidate, green when accepted.
+    b.open(&format!("{base}#/jobs/{ipgsc_id}"));
+    b.wait(
+        "return document.querySelectorAll('svg.trust-region').length > 0;",
+        minute,
+    );
+    let charts = b.eval(
+        "return [...document.querySelectorAll('svg.trust-region')].map(s => \
+           [s.querySelectorAll('circle.accepted').length, s.querySelectorAll('circle.rejected').length]);",
+        json!([]),
+    );
+    let expected: Vec<[usize; 2]> = tr
+        .iter()
+        .map(|step| {
+            let its = step["iterations"].as_array().unwrap();
+            let verified = |acc: bool| {
+                its.iter()
+                    .filter(|i| i["cost_after"].is_number() && i["accepted"] == acc)
+                    .count()
+            };
+            [verified(true), verified(false)]
+        })
+        .collect();
+    let shown: Vec<[usize; 2]> = serde_json::from_value(charts).unwrap();
+    let with_iterations: Vec<[usize; 2]> = expected
+        .iter()
+        .zip(&tr)
+        .filter(|(_, step)| !step["iterations"].as_array().unwrap().is_empty())
+        .map(|(e, _)| *e)
+        .collect();
+    assert_eq!(shown, with_iterations);
+    screenshot(&b, "console_trust_region");
 
     // The running job's page: its progress text changes while it runs.
     b.open(&format!("{base}#/jobs/{slow_id}"));

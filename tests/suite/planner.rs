@@ -671,3 +671,53 @@ fn the_takeover_plan_is_drawn_with_its_occupancies_and_the_moving_car() {
     .to_string();
     assert!(e.contains("world plane"), "{e}");
 }
+
+/// A library document drawn on the position plane: every valid primitive's time-interval sets
+/// (one path each) and its initial and final sets; each drawn final set holds its centre.
+#[test]
+fn a_library_is_drawn_primitive_by_primitive() {
+    use reachsynth::plot::{self, PlotDocument, PlotSettings, Shape, View};
+    let lib = library_document();
+    let doc = PlotDocument::from_json(&serde_json::to_string(lib).unwrap()).unwrap();
+    let settings = PlotSettings {
+        view: View::Plane { dims: (2, 3) },
+        ..PlotSettings::default()
+    };
+    let fig = plot::figure(&doc, &settings).unwrap();
+    let valid: Vec<_> = lib.primitives.iter().filter(|p| p.valid).collect();
+    let count = |id: &str| fig.layers.iter().find(|l| l.id == id).unwrap().items.len();
+    assert_eq!(
+        count("time-interval-sets"),
+        valid
+            .iter()
+            .map(|p| p.document.time_interval_sets.len())
+            .sum::<usize>()
+    );
+    assert_eq!(count("final-sets"), valid.len());
+    let finals = &fig
+        .layers
+        .iter()
+        .find(|l| l.id == "final-sets")
+        .unwrap()
+        .items;
+    for (item, p) in finals.iter().zip(&valid) {
+        let Set::Zonotope(z) = &p.document.final_set else {
+            panic!("not a zonotope")
+        };
+        let Shape::Region(r) = &item.shape else {
+            panic!()
+        };
+        assert!(r.contains([z.center()[2], z.center()[3]], 1e-9));
+    }
+    assert_eq!(fig.x_label, "sx");
+    let e = plot::figure(
+        &doc,
+        &PlotSettings {
+            view: View::Inputs { input: 0 },
+            ..PlotSettings::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("inputs"), "{e}");
+}

@@ -250,7 +250,7 @@ function trustRegionChart(title, its, radii) {
       s += `<text x="${L + 8 + 90 * n}" y="${H + H2 - 6}" fill="${n ? "#9467bd" : "#ff7f0e"}">radius ${esc(r.name)}</text>`;
     });
   }
-  s += `<text x="${W - R - 150}" y="${H - 8}">● accepted ● rejected</text></svg>`;
+  s += `<text x="${W - R - 150}" y="${H - 8}"><tspan fill="#2ca02c">●</tspan> accepted <tspan fill="#d62728">●</tspan> rejected</text></svg>`;
   return `<div class="figure">${s}</div>`;
 }
 
