@@ -901,13 +901,18 @@ fn the_queue_is_fair_between_owners() {
     reach["kind"] = json!("reach");
     let flooded: Vec<String> = (0..8).map(|_| submit(&server, &flood, &reach)).collect();
     let mine = submit(&server, &late, &reach);
+    // The job is claimable once its submission is answered: on SQLite the insert may wait
+    // behind the busy worker's writes, so `created_at` (taken before it) can be earlier than
+    // the moment other claims could see the job.
+    let submitted = reachsynth::service::store::rfc3339_of_ms(reachsynth::service::store::now_ms());
     let mut all = flooded.clone();
     all.push(mine.clone());
     let jobs: Vec<Value> = all.iter().map(|id| wait_done(&server, &late, id)).collect();
     let mine = jobs.last().unwrap();
-    let submitted = mine["created_at"].as_str().unwrap();
+    let submitted = submitted.as_str();
     let started = mine["started_at"].as_str().unwrap();
-    // Flood jobs that started after the late job was submitted and before it started.
+    // Flood jobs that started after the late job's submission was answered and before it
+    // started.
     let overtaking = jobs[..8]
         .iter()
         .filter(|j| {
