@@ -129,7 +129,7 @@ async fn draw(doc: PlotDocument, settings: PlotSettings) -> ApiResult<Response> 
 #[utoipa::path(get, path = "/v1/primitives/{id}/plot", tag = "primitives",
     params(
         ("id" = String, Path, description = "Primitive id"),
-        ("dims" = Option<String>, Query, description = "Two state indices `i,j` for the plane view (default `0,1`)"),
+        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3},[0-9]{1,3}$", description = "Two state indices `i,j` for the plane view (default `0,1`); at most one of `dims`, `over_time`, `input`"),
         ("over_time" = Option<usize>, Query, description = "One state index over time instead"),
         ("input" = Option<usize>, Query, description = "One input over time instead"),
         ("samples" = Option<usize>, Query, description = "Sampled closed-loop runs drawn on top (at most 50)"),
@@ -145,6 +145,8 @@ pub async fn primitive_plot(
     IdPath(id): IdPath,
     QueryParams(q): QueryParams,
 ) -> ApiResult<Response> {
+    // An unknown primitive is 404 whatever the query says.
+    let (_, text) = super::queries::document_text(&s.store, &id).await?;
     let settings = settings_of(
         &q,
         &[
@@ -158,7 +160,6 @@ pub async fn primitive_plot(
             "height",
         ],
     )?;
-    let (_, text) = super::queries::document_text(&s.store, &id).await?;
     let doc = tokio::task::spawn_blocking(move || PlotDocument::from_json(&text))
         .await
         .map_err(|e| internal(format!("plot: {e}")))?
@@ -181,6 +182,11 @@ pub async fn plan_plot(
     IdPath(id): IdPath,
     QueryParams(q): QueryParams,
 ) -> ApiResult<Response> {
+    let (record, request, answer) = s
+        .store
+        .plan(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("plan", &id))?;
     let mut settings = settings_of(&q, &["time", "width", "height"])?;
     if !q.contains_key("width") {
         settings.width = 1200;
@@ -188,11 +194,6 @@ pub async fn plan_plot(
     if !q.contains_key("height") {
         settings.height = 480;
     }
-    let (record, request, answer) = s
-        .store
-        .plan(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("plan", &id))?;
     // The library's vehicle says which states are the world position (for the goal and the
     // steps' final sets); a plan whose library is gone is drawn without them.
     let positions = match s.store.library(&record.library).await? {
