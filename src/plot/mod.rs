@@ -287,13 +287,8 @@ pub fn figure(doc: &PlotDocument, settings: &PlotSettings) -> Result<Figure, Plo
             ));
         };
         let n = doc.state_dim().unwrap_or(0);
-        let mut fig = library::library_figure(lib, dims, settings.splits, &doc.state_names(n))?;
-        fig.width = settings.width;
-        fig.height = settings.height;
-        if let Some(t) = &settings.title {
-            fig.title = t.clone();
-        }
-        return Ok(fig);
+        let fig = library::library_figure(lib, dims, settings.splits, &doc.state_names(n))?;
+        return Ok(sized(fig, settings));
     }
     if !matches!(doc, PlotDocument::Plan { .. })
         && doc.sets().0.is_empty()
@@ -310,14 +305,8 @@ pub fn figure(doc: &PlotDocument, settings: &PlotSettings) -> Result<Figure, Plo
         positions,
     } = doc
     {
-        let mut fig =
-            plan::plan_figure(answer, request, *positions, settings.time, settings.splits)?;
-        fig.width = settings.width;
-        fig.height = settings.height;
-        if let Some(t) = &settings.title {
-            fig.title = t.clone();
-        }
-        return Ok(fig);
+        let fig = plan::plan_figure(answer, request, *positions, settings.time, settings.splits)?;
+        return Ok(sized(fig, settings));
     }
     let n = doc.state_dim().unwrap_or(0);
     let names = doc.state_names(n);
@@ -327,17 +316,51 @@ pub fn figure(doc: &PlotDocument, settings: &PlotSettings) -> Result<Figure, Plo
         }
         _ => None,
     };
-    let mut fig = match settings.view {
+    let fig = match settings.view {
         View::Plane { dims } => plane(doc, dims, settings.splits, samples.as_ref(), &names)?,
         View::OverTime { dim } => over_time(doc, dim, settings.splits, samples.as_ref(), &names)?,
         View::Inputs { input } => inputs(doc, input, samples.as_ref())?,
     };
+    Ok(sized(fig, settings))
+}
+
+/// The figure at the settings' size, with their title if they give one.
+fn sized(mut fig: Figure, settings: &PlotSettings) -> Figure {
     fig.width = settings.width;
     fig.height = settings.height;
     if let Some(t) = &settings.title {
         fig.title = t.clone();
     }
-    Ok(fig)
+    fig
+}
+
+/// The layer of the time-interval sets, coloured over `range`.
+fn time_interval_layer(range: [f64; 2]) -> Layer {
+    let mut l = Layer::new(
+        "time-interval-sets",
+        "time-interval sets",
+        Style::filled(Color::BLUE, 0.45),
+    );
+    l.time_range = Some(range);
+    l
+}
+
+/// The target state as a red dot at `point`.
+fn target_layer(point: [f64; 2]) -> Layer {
+    let mut st = Style::filled(Color::RED, 1.0);
+    st.marker = 4.0;
+    let mut l = Layer::new("target", "target state", st);
+    l.items.push(Item::new(Shape::Points(vec![point])));
+    l
+}
+
+/// An empty layer for the lines of `runs` sampled runs.
+fn samples_layer(runs: usize) -> Layer {
+    Layer::new(
+        "samples",
+        format!("{runs} sampled runs"),
+        Style::outline(Color(20, 20, 20), 0.7),
+    )
 }
 
 fn check_settings(doc: &PlotDocument, s: &PlotSettings) -> Result<(), PlotError> {
@@ -525,12 +548,7 @@ fn plane(
     } else {
         intervals
     });
-    let mut tis = Layer::new(
-        "time-interval-sets",
-        "time-interval sets",
-        Style::filled(Color::BLUE, 0.45),
-    );
-    tis.time_range = Some(range);
+    let mut tis = time_interval_layer(range);
     for (k, s) in intervals.iter().enumerate() {
         let mut item = Item::new(Shape::Region(region(
             &s.set,
@@ -594,19 +612,10 @@ fn plane(
         context.push(l);
     }
     if let Some(x) = ps.target.filter(|x| x.len() > dims.0.max(dims.1)) {
-        let mut st = Style::filled(Color::RED, 1.0);
-        st.marker = 4.0;
-        let mut l = Layer::new("target", "target state", st);
-        l.items
-            .push(Item::new(Shape::Points(vec![[x[dims.0], x[dims.1]]])));
-        context.push(l);
+        context.push(target_layer([x[dims.0], x[dims.1]]));
     }
     if let Some(sm) = samples {
-        let mut l = Layer::new(
-            "samples",
-            format!("{} sampled runs", sm.states.len()),
-            Style::outline(Color(20, 20, 20), 0.7),
-        );
+        let mut l = samples_layer(sm.states.len());
         for run in &sm.states {
             l.items.push(
                 Item::new(Shape::Line(
@@ -685,12 +694,7 @@ fn over_time(
         })
     };
     let mut layers = Vec::new();
-    let mut tis = Layer::new(
-        "time-interval-sets",
-        "time-interval sets",
-        Style::filled(Color::BLUE, 0.45),
-    );
-    tis.time_range = Some(range);
+    let mut tis = time_interval_layer(range);
     for (k, s) in intervals.iter().enumerate() {
         let t1 = *s.t.last().unwrap_or(&s.t[0]);
         let mut item = Item::new(band(
@@ -748,18 +752,10 @@ fn over_time(
         layers.push(l);
     }
     if let Some(&v) = ps.target.and_then(|x| x.get(dim)) {
-        let mut st = Style::filled(Color::RED, 1.0);
-        st.marker = 4.0;
-        let mut l = Layer::new("target", "target state", st);
-        l.items.push(Item::new(Shape::Points(vec![[t_end, v]])));
-        layers.push(l);
+        layers.push(target_layer([t_end, v]));
     }
     if let Some(sm) = samples {
-        let mut l = Layer::new(
-            "samples",
-            format!("{} sampled runs", sm.states.len()),
-            Style::outline(Color(20, 20, 20), 0.7),
-        );
+        let mut l = samples_layer(sm.states.len());
         for run in &sm.states {
             l.items.push(Item::new(Shape::Line(
                 run.iter().map(|(t, x)| [*t, x[dim]]).collect(),

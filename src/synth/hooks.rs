@@ -83,15 +83,8 @@ pub struct Hooks<'a> {
 
 impl<'a> Hooks<'a> {
     pub fn report(&self, phase: &str, step: usize, steps: usize) {
-        self.progress.report(&ProgressReport {
-            phase: phase.into(),
-            step,
-            steps,
-            iteration: None,
-            cost: None,
-            trust_region: None,
-            feedback_trust_region: None,
-        });
+        self.progress
+            .report(&ProgressReport::phase(phase, step, steps));
     }
 }
 
