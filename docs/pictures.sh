@@ -33,4 +33,5 @@ done
 # The console: the browser test saves its pages as it checks them.
 REACHSYNTH_TEST_SCREENSHOTS="$PWD/$out" cargo test --test suite -- \
   console::the_console_shows_jobs_primitives_libraries_and_plans_in_chromium
-rm -f "$out/console_job.png"
+# The finished iPGSC chart is the same drawing as the running job's: not in the README.
+rm -f "$out/console_trust_region.png"

@@ -470,7 +470,7 @@ fn plan_offline(
     use reachsynth::planner::commonroad::{
         ScenarioPlanRequest, ScenarioSource, request_from_scenario,
     };
-    use reachsynth::planner::plan::{PlanStatus, parse_request, solve};
+    use reachsynth::planner::plan::{PlanStatus, parse_request, solve_reporting};
     let lib = load_planning_library(library)?;
     let (req, request) = match source {
         PlanSource::Request(request) => {
@@ -511,13 +511,8 @@ fn plan_offline(
             "search", 0, 1,
         ));
     }
-    let answer = solve(&lib, &req).map_err(|e| format!("{}: {e}", request.display()))?;
-    {
-        use reachsynth::synth::hooks::Progress;
-        shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
-            "done", 1, 1,
-        ));
-    }
+    let answer =
+        solve_reporting(&lib, &req, &shown).map_err(|e| format!("{}: {e}", request.display()))?;
     shown.finish();
     let json = serde_json::to_string(&answer).expect("answers serialize");
     let s = &answer.stats;
@@ -712,11 +707,11 @@ fn run(cli: Cli) -> Result<String, String> {
         Command::Bench {
             suite: BenchSuite::Automaton,
             ..
-        } => reachsynth::planner::bench::run(),
+        } => reachsynth::planner::bench::run(&progress("bench automaton")),
         Command::Bench {
             suite: BenchSuite::Planner,
             ..
-        } => reachsynth::planner::plan::bench::run(),
+        } => reachsynth::planner::plan::bench::run(&progress("bench planner")),
         Command::Bench {
             suite: BenchSuite::Service,
             ..
@@ -998,8 +993,20 @@ fn bench_reach() -> Result<String, String> {
     let mut out = String::from(
         "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) |\n|---|---|---|---|---|---|\n",
     );
-    for (name, p) in &cases {
+    let shown = progress("bench reach");
+    let total = cases.len();
+    for (k, (name, p)) in cases.iter().enumerate() {
+        {
+            use reachsynth::synth::hooks::Progress;
+            shown.report(&reachsynth::synth::hooks::ProgressReport::phase(
+                name, k, total,
+            ));
+        }
         let r = reach(p, &|| false).map_err(|e| format!("{name}: {e}"))?;
+        shown.note(&format!(
+            "{name}: {} steps, {:.3} s",
+            r.stats.steps, r.stats.seconds
+        ));
         let width = match &r
             .time_interval_sets
             .last()
@@ -1566,16 +1573,22 @@ mod service_commands {
                 reachsynth::service::store::redacted_url(&admin)
             );
         }
-        reachsynth::service::queue_bench::run(reachable.then_some(admin.as_str()))
+        reachsynth::service::queue_bench::run(
+            reachable.then_some(admin.as_str()),
+            &super::progress("bench queue"),
+        )
     }
 
     pub fn bench() -> Result<String, String> {
-        reachsynth::service::loadtest::run(&reachsynth::service::loadtest::LoadSettings {
-            primitives: 1000,
-            requests: 2000,
-            concurrency: 16,
-            busy_jobs: 8,
-        })
+        reachsynth::service::loadtest::run(
+            &reachsynth::service::loadtest::LoadSettings {
+                primitives: 1000,
+                requests: 2000,
+                concurrency: 16,
+                busy_jobs: 8,
+            },
+            &super::progress("bench service"),
+        )
     }
 
     /// `tracing` to stderr, human-readable or JSON lines, filtered by `log_level`.

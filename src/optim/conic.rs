@@ -18,6 +18,13 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
+// Clarabel's PSD cone calls BLAS and LAPACK (`dsyevr`, `dpotrf`, `dgemm`, …) through the `blas`
+// and `lapack` crates, which only declare the symbols; the system's OpenBLAS (Debian's
+// `libopenblas-dev`, LAPACK included) defines them.
+#[cfg(feature = "sdp")]
+#[link(name = "openblas")]
+unsafe extern "C" {}
+
 /// A sparse row: `(variable index, coefficient)` pairs.
 pub type SparseRow = Vec<(usize, f64)>;
 

@@ -11,6 +11,7 @@ use super::automaton::Automaton;
 use super::library::{build_library, check_library};
 use crate::rng::SplitMix64;
 use crate::sets::Set;
+use crate::synth::hooks::{Progress, ProgressReport};
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
@@ -26,15 +27,21 @@ fn shifted(set: &Set, dv: f64) -> Set {
     set.translate(&d).expect("finite shift")
 }
 
-/// Runs the benchmark and returns the table.
-pub fn run() -> Result<String, String> {
+/// Runs the benchmark and returns the table; `progress` hears of each built member and each
+/// automaton size.
+pub fn run(progress: &dyn Progress) -> Result<String, String> {
     let spec: serde_json::Value =
         serde_json::from_str(include_str!("../../examples/libraries/kinematic_car.json"))
             .map_err(|e| e.to_string())?;
     let lib = check_library(spec).map_err(|e| e.to_string())?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let start = Instant::now();
-    let doc = build_library(&lib, threads, &|_, _| {}).map_err(|e| e.to_string())?;
+    let doc = build_library(
+        &lib,
+        threads,
+        &members_reporter(progress, lib.members.len()),
+    )
+    .map_err(|e| e.to_string())?;
     let wall = start.elapsed().as_secs_f64();
     let valid: Vec<(Set, Set)> = doc
         .primitives
@@ -76,6 +83,7 @@ pub fn run() -> Result<String, String> {
         let result = scale_table(
             &lib.spec.template.invariance.clone().unwrap_or_default(),
             &valid,
+            progress,
         );
         stop.store(true, Ordering::Relaxed);
         result
@@ -87,12 +95,40 @@ pub fn run() -> Result<String, String> {
     Ok(out.trim_end().to_string())
 }
 
-fn scale_table(inv: &crate::dynamics::Invariance, base: &[(Set, Set)]) -> Result<String, String> {
+/// A [`build_library`] callback reporting `members` k of `total` as each member finishes.
+pub(crate) fn members_reporter(
+    progress: &dyn Progress,
+    total: usize,
+) -> impl Fn(&super::library::Member, &Result<crate::synth::problem::ControllerDocument, String>)
++ Sync
++ '_ {
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    move |member, _| {
+        let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+        progress.report(&ProgressReport::phase(
+            &format!("library build: {}", member.name),
+            k,
+            total,
+        ));
+    }
+}
+
+fn scale_table(
+    inv: &crate::dynamics::Invariance,
+    base: &[(Set, Set)],
+    progress: &dyn Progress,
+) -> Result<String, String> {
     let mut table = String::from(
         "| primitives | edges | insert mean ms | insert p99 ms (last 100) | contains p50 ms | contains p99 ms | hits per query |\n\
          |---|---|---|---|---|---|---|\n",
     );
-    for n in [100usize, 1_000, 10_000] {
+    let sizes = [100usize, 1_000, 10_000];
+    for (step, n) in sizes.into_iter().enumerate() {
+        progress.report(&ProgressReport::phase(
+            &format!("automaton of {n} primitives"),
+            step,
+            sizes.len(),
+        ));
         let mut a = Automaton::new(inv.clone(), 4);
         let mut times = Vec::with_capacity(n);
         let mut edges = 0;

@@ -374,16 +374,18 @@ impl Figure {
                 );
                 let _ = write!(
                     s,
-                    r##"<text x="{}" y="{}">{}</text><text x="{}" y="{}" fill="#555555">t = {} (bottom) … {} (top)</text>"##,
+                    r##"<text x="{}" y="{}">{}</text><text x="{}" y="{}" fill="#555555">t = {} (bottom)</text><text x="{}" y="{}" fill="#555555">to t = {} (top)</text>"##,
                     x + 20.0,
                     y + 12.0,
                     escape(&layer.label),
                     x + 20.0,
                     y + 28.0,
                     tick_label(t0),
+                    x + 20.0,
+                    y + 43.0,
                     tick_label(t1)
                 );
-                y += 56.0;
+                y += 58.0;
                 continue;
             }
             let swatch = match layer.items.first().map(|i| &i.shape) {

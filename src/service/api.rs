@@ -239,6 +239,15 @@ impl JobView {
             problem: None,
         }
     }
+
+    /// The view of a job in a list: its progress without the trust-region history (lists stay
+    /// small; `GET /v1/jobs/{id}` has it).
+    fn listed(mut job: super::store::JobRecord) -> JobView {
+        if let Some(Value::Object(p)) = job.progress.as_mut() {
+            p.remove("trust_region_history");
+        }
+        JobView::new(job)
+    }
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
@@ -417,6 +426,7 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(reachable_sets))
         .routes(routes!(super::plot_api::primitive_plot))
         .routes(routes!(job_result, delete_job_result))
+        .routes(routes!(super::plot_api::job_result_plot))
         .routes(routes!(control))
         .routes(routes!(successors))
         .routes(routes!(super::library_api::occupancy))
@@ -832,7 +842,7 @@ async fn job_result(
 }
 
 /// The `from`, `to` and `dims` query parameters of the set endpoints.
-fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
+pub(super) fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
     known_parameters(q, &["from", "to", "dims"])?;
     let num = |f: &str, default: f64| -> ApiResult<f64> {
         match q.get(f) {
@@ -920,7 +930,7 @@ async fn list_jobs(
     let jobs = s.store.jobs(status, cursor, limit).await?;
     let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string()));
     Ok(Json(JobList {
-        jobs: jobs.into_iter().map(JobView::new).collect(),
+        jobs: jobs.into_iter().map(JobView::listed).collect(),
         next_cursor: next.flatten(),
     }))
 }

@@ -16,7 +16,7 @@ use tracing::{error, info, info_span, warn};
 
 use super::store::{ClaimedJob, JobKind, JobStatus, PrimitiveRows, Store, StoredSet};
 use crate::reach::{ReachError, ReachProblem, ReachResult, reach_monitored};
-use crate::synth::hooks::{Cancel, Hooks, Progress, ProgressReport};
+use crate::synth::hooks::{Cancel, Hooks, Progress, ProgressReport, TrustRegionHistory};
 use crate::synth::problem::{ControllerDocument, SynthError, SynthesisProblem, synthesize_with};
 
 /// Largest stored reachability result (the sets' JSON text); a larger one fails its job with an
@@ -485,11 +485,16 @@ struct JobProgress<'a> {
     job: &'a ClaimedJob,
     started: Instant,
     last: Mutex<Option<Instant>>,
+    /// Every trust-region iteration reported so far (bounded), stored with each report as
+    /// `trust_region_history` so that a client can draw the run while it goes on.
+    history: Mutex<TrustRegionHistory>,
 }
 
 impl Progress for JobProgress<'_> {
     fn report(&self, r: &ProgressReport) {
         let mut last = lock(&self.last);
+        let mut history = lock(&self.history);
+        history.record(r);
         // Phase changes are always stored; solver iterations at most every PROGRESS_INTERVAL.
         if r.iteration.is_some() && last.is_some_and(|t| t.elapsed() < PROGRESS_INTERVAL) {
             return;
@@ -497,6 +502,10 @@ impl Progress for JobProgress<'_> {
         *last = Some(Instant::now());
         let mut v = serde_json::to_value(r).unwrap_or_default();
         v["elapsed_seconds"] = serde_json::json!(self.started.elapsed().as_secs_f64());
+        if !history.is_empty() {
+            v["trust_region_history"] = serde_json::to_value(&*history).unwrap_or_default();
+        }
+        drop(history);
         if let Err(e) = self
             .pool
             .handle
@@ -832,6 +841,7 @@ impl WorkerPool {
             job: &job,
             started,
             last: Mutex::new(None),
+            history: Mutex::default(),
         };
         let outcome = catching_panics(|| (self.runner)(&job, &progress, &cancel));
         let reason = lock(&self.running).remove(&job.id).and_then(|r| r.reason);
@@ -1038,6 +1048,88 @@ mod tests {
                 "{algorithm} order {order}: estimate {estimate:.0} B, actual {actual} B"
             );
         }
+    }
+
+    /// The trust-region iterations a job reports are stored with its progress, all of them
+    /// (also those whose own report fell inside the progress interval), grouped by feedback
+    /// step; a failed job keeps them.
+    #[test]
+    fn progress_carries_the_trust_region_history() {
+        use crate::synth::trust_region::TrustRegionIteration;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let store = rt.block_on(Store::in_memory()).unwrap();
+        rt.block_on(store.insert_job(&NewJob::plain("a", JobKind::Synthesis, "{}")))
+            .unwrap();
+        let runner: Arc<JobRunner> = Arc::new(|_: &ClaimedJob, p: &dyn Progress, _: &Cancel| {
+            for (step, k) in [(0, 1), (0, 2), (1, 1)] {
+                let mut r = ProgressReport::phase("trust_region", step, 2);
+                r.iteration = Some(k);
+                r.cost = Some(1.0 / k as f64);
+                r.trust_region = Some(TrustRegionIteration {
+                    iteration: k,
+                    cost_before: 1.0 / k as f64,
+                    predicted_cost: 0.4 / k as f64,
+                    cost_after: Some(0.5 / k as f64),
+                    predicted_decrease: 0.6 / k as f64,
+                    actual_decrease: Some(0.5 / k as f64),
+                    radius: 0.1 * k as f64,
+                    next_radius: 0.2 * k as f64,
+                    accepted: true,
+                    note: None,
+                });
+                p.report(&r);
+            }
+            // A phase change is always stored, with every iteration so far.
+            p.report(&ProgressReport::phase("closed_loop", 1, 2));
+            Err(JobError::Failed("stopped on purpose".into()))
+        });
+        let pool = WorkerPool::with_runner(
+            store.clone(),
+            rt.handle().clone(),
+            PoolSettings::default(),
+            Arc::default(),
+            Arc::default(),
+            runner,
+        );
+        let threads = pool.start(1, 0);
+        let start = Instant::now();
+        let job = loop {
+            let j = rt.block_on(store.job("a")).unwrap().unwrap();
+            if j.status.is_final() {
+                break j;
+            }
+            assert!(start.elapsed() < Duration::from_secs(20), "stuck: {j:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        pool.stop();
+        for t in threads {
+            t.join().unwrap();
+        }
+        assert_eq!(job.status, JobStatus::Failed);
+        let p = job.progress.unwrap();
+        assert_eq!(p["phase"], "closed_loop");
+        let h: TrustRegionHistory =
+            serde_json::from_value(p["trust_region_history"].clone()).unwrap();
+        let shape: Vec<(usize, Vec<usize>, Vec<f64>)> = h
+            .steps
+            .iter()
+            .map(|s| {
+                (
+                    s.step,
+                    s.iterations.iter().map(|i| i.iteration).collect(),
+                    s.iterations.iter().map(|i| i.radius).collect(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            shape,
+            vec![(0, vec![1, 2], vec![0.1, 0.2]), (1, vec![1], vec![0.1])]
+        );
+        assert_eq!(h.dropped, 0);
     }
 
     /// A job whose computation panics fails with an error saying so; the worker survives and

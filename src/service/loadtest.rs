@@ -138,7 +138,18 @@ async fn seed(dir: &Path, count: usize) -> Result<Vec<String>, String> {
 }
 
 /// Runs the load test and returns the table.
-pub fn run(settings: &LoadSettings) -> Result<String, String> {
+/// `progress` hears of the seeding and of each request kind before it is measured.
+pub fn run(
+    settings: &LoadSettings,
+    progress: &dyn crate::synth::hooks::Progress,
+) -> Result<String, String> {
+    use crate::synth::hooks::ProgressReport;
+    let rows = 5;
+    progress.report(&ProgressReport::phase(
+        &format!("storing {} primitives", settings.primitives),
+        0,
+        rows,
+    ));
     let dir = std::env::temp_dir().join(format!("reachsynth-load-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -191,15 +202,24 @@ pub fn run(settings: &LoadSettings) -> Result<String, String> {
             "{} primitives stored, {} synthesis jobs queued/running during the measurement, {c} concurrent clients, loopback\n\n| request | n | p50 ms | p99 ms | req/s |\n|---|---|---|---|---|\n",
             settings.primitives, settings.busy_jobs
         );
-        for (name, method, paths, body, count) in [
+        for (k, (name, method, paths, body, count)) in [
             ("GET /v1/primitives/{id}", "GET", &one, "", n),
             ("GET /v1/primitives?contains_state (10 of 1000 match)", "GET", &contains, "", n / 4),
             ("POST /v1/primitives/{id}/control (batch of 100)", "POST", &control, batch.as_str(), n),
-        ] {
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            progress.report(&ProgressReport::phase(name, k + 1, rows));
             let (p50, p99, rps) = measure(&addr, method, paths, body, count.max(c), c).await?;
             table.push_str(&format!("| {name} | {} | {p50:.2} | {p99:.2} | {rps:.0} |\n", count.max(c)));
         }
         // A planner's own query, one client at a time (no queueing behind other clients).
+        progress.report(&ProgressReport::phase(
+            "GET /v1/primitives?contains_state, 1 client",
+            4,
+            rows,
+        ));
         let (p50, p99, rps) = measure(&addr, "GET", &contains, "", n / 4, 1).await?;
         table.push_str(&format!(
             "| GET /v1/primitives?contains_state, 1 client | {} | {p50:.2} | {p99:.2} | {rps:.0} |\n",

@@ -1,6 +1,7 @@
-//! `GET /v1/primitives/{id}/plot` and `GET /v1/plans/{id}/plot`: the figures of `reachsynth
-//! plot` (api/plot.md) as SVG, for the web console and for anyone with a browser. Thin
-//! handlers: the query is parsed here, the drawing is `crate::plot` on a blocking thread.
+//! `GET /v1/primitives/{id}/plot`, `GET /v1/jobs/{id}/result/plot` and
+//! `GET /v1/plans/{id}/plot`: the figures of `reachsynth plot` (api/plot.md) as SVG, for the
+//! web console and for anyone with a browser. Thin handlers: the query is parsed here, the
+//! drawing is `crate::plot` on a blocking thread.
 
 use std::collections::HashMap;
 
@@ -15,6 +16,10 @@ use crate::plot::{PlotDocument, PlotError, PlotSettings, View};
 /// Most sampled closed-loop runs a plot request may ask for (each is a simulation on the
 /// request's thread).
 pub const MAX_PLOT_SAMPLES: usize = 50;
+
+/// Most bytes of a reachability result's JSON one plot reads (a larger result is drawn a time
+/// window at a time, with `from` and `to`).
+pub const MAX_PLOT_RESULT_BYTES: usize = 64 << 20;
 
 fn number<T: std::str::FromStr>(
     q: &HashMap<String, String>,
@@ -164,6 +169,65 @@ pub async fn primitive_plot(
         .await
         .map_err(|e| internal(format!("plot: {e}")))?
         .map_err(|e| internal(format!("stored document: {e}")))?;
+    draw(doc, settings).await
+}
+
+/// `GET /v1/jobs/{id}/result/plot`: the sets of a succeeded reachability job in a time window
+/// as SVG.
+#[utoipa::path(get, path = "/v1/jobs/{id}/result/plot", tag = "jobs",
+    params(
+        ("id" = String, Path, description = "Job id"),
+        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3},[0-9]{1,3}$", description = "Two state indices `i,j` for the plane view (default `0,1`); at most one of `dims` and `over_time`"),
+        ("over_time" = Option<usize>, Query, description = "One state index over time instead"),
+        ("from" = Option<f64>, Query, description = "Only the sets ending at or after this time (default −∞)"),
+        ("to" = Option<f64>, Query, description = "Only the sets starting at or before this time (default +∞)"),
+        ("splits" = Option<usize>, Query, description = "Rounds of splitting polynomial zonotopes (at most 10)"),
+        ("width" = Option<u32>, Query, description = "Pixels (100 to 8192)"),
+        ("height" = Option<u32>, Query, description = "Pixels (100 to 8192)")),
+    responses((status = 200, description = "The figure (api/plot.md)", body = String, content_type = "image/svg+xml"),
+        (status = 404, description = "No such resource", body = ErrorBody),
+        (status = 409, description = "Not a succeeded reachability job", body = ErrorBody),
+        (status = 422, description = "The window holds no set, or more than 64 MiB of sets", body = ErrorBody),
+        (status = 400, description = "An unknown or ill-formed query parameter, or one that does not fit the result (named in `field`)", body = ErrorBody)))]
+pub async fn job_result_plot(
+    State(s): State<AppState>,
+    IdPath(id): IdPath,
+    QueryParams(q): QueryParams,
+) -> ApiResult<Response> {
+    use futures_util::StreamExt;
+    let plot_keys = ["dims", "over_time", "splits", "width", "height"];
+    let window_keys = ["from", "to"];
+    let all: Vec<&str> = plot_keys.iter().chain(&window_keys).copied().collect();
+    known_parameters(&q, &all)?;
+    let (plot_q, window_q): (HashMap<String, String>, HashMap<String, String>) = q
+        .into_iter()
+        .partition(|(k, _)| plot_keys.contains(&k.as_str()));
+    let settings = settings_of(&plot_q, &plot_keys)?;
+    let window = super::api::set_window(&window_q)?;
+    let mut stream = Box::pin(super::queries::reach_result(&s.store, &id, window).await?);
+    let mut text = Vec::new();
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk.map_err(|e| internal(format!("reading the result: {e}")))?;
+        if text.len() + chunk.len() > MAX_PLOT_RESULT_BYTES {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("to"),
+                format!(
+                    "the result holds more than {} MiB of sets in this window: draw a shorter \
+                     one (from, to)",
+                    MAX_PLOT_RESULT_BYTES >> 20
+                ),
+            ));
+        }
+        text.extend_from_slice(&chunk);
+    }
+    let doc = tokio::task::spawn_blocking(move || {
+        let text = String::from_utf8(text).map_err(|e| e.to_string())?;
+        PlotDocument::from_json(&text).map_err(|e| e.to_string())
+    })
+    .await
+    .map_err(|e| internal(format!("plot: {e}")))?
+    .map_err(|e| internal(format!("stored result: {e}")))?;
     draw(doc, settings).await
 }
 

@@ -106,7 +106,12 @@ async fn wait_all_ended(store: &Store, n: i64) -> Result<(), String> {
 
 /// Runs every row on SQLite and, when `postgres` names a server (an admin URL), on
 /// PostgreSQL; answers the tables.
-pub fn run(postgres: Option<&str>) -> Result<String, String> {
+/// `progress` hears of each row before it runs.
+pub fn run(
+    postgres: Option<&str>,
+    progress: &dyn crate::synth::hooks::Progress,
+) -> Result<String, String> {
+    use crate::synth::hooks::ProgressReport;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -128,8 +133,16 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
         "| backend | worker threads | seconds | jobs/s | statements/s |\n|---|---|---|---|---|"
     )
     .ok();
+    let rows = backends.len() * (THREADS.len() + 1);
+    let mut row = 0;
     for (name, pg) in &backends {
         for threads in THREADS {
+            progress.report(&ProgressReport::phase(
+                &format!("{name}: throughput, {threads} worker threads"),
+                row,
+                rows,
+            ));
+            row += 1;
             let b = rt.block_on(fresh(*pg, &format!("tp{threads}")))?;
             for k in 0..JOBS {
                 rt.block_on(b.store.insert_job(&NewJob::plain(
@@ -168,6 +181,12 @@ pub fn run(postgres: Option<&str>) -> Result<String, String> {
     )
     .ok();
     for (name, pg) in &backends {
+        progress.report(&ProgressReport::phase(
+            &format!("{name}: submit-to-start latency"),
+            row,
+            rows,
+        ));
+        row += 1;
         let b = rt.block_on(fresh(*pg, "latency"))?;
         let started: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
         let p = pool(&b.store, &handle, Arc::clone(&started));

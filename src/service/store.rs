@@ -104,7 +104,9 @@ pub struct JobRecord {
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
     pub attempts: i64,
-    /// The last progress report: phase, step, steps, iteration, cost, elapsed_seconds.
+    /// The last progress report: phase, step, steps, iteration, cost, elapsed_seconds; while an
+    /// iPGSC/iPROC job runs (and after it failed), `trust_region_history` with the iterations
+    /// reported so far (single-job answers only).
     #[schema(value_type = Option<Object>)]
     pub progress: Option<serde_json::Value>,
     pub error: Option<String>,
@@ -1893,7 +1895,7 @@ fn lease_ms(lease: std::time::Duration) -> i64 {
 /// Marks a running job succeeded (with its first primitive, if any) if `job.worker_id` still
 /// holds its lease; whether it did. Its progress becomes its last report with `phase` `done` and
 /// `step` = `steps` (a job reports the start of each step, so the last report says `step k−1 of
-/// k`).
+/// k`), without its `trust_region_history` (the controller document holds the whole history).
 pub(crate) async fn mark_succeeded(
     b: Backend,
     tx: &mut AnyConnection,
@@ -1904,17 +1906,19 @@ pub(crate) async fn mark_succeeded(
         Backend::Sqlite => concat!(
             "UPDATE jobs SET status = 'succeeded', primitive_id = COALESCE(?, primitive_id), \
              finished_at = ?, error = NULL, lease_expires_at = NULL, progress = ",
-            "json_set(COALESCE(progress, '{}'), '$.phase', 'done', \
+            "json_remove(json_set(COALESCE(progress, '{}'), '$.phase', 'done', \
              '$.step', COALESCE(json_extract(progress, '$.steps'), 1), \
-             '$.steps', COALESCE(json_extract(progress, '$.steps'), 1))",
+             '$.steps', COALESCE(json_extract(progress, '$.steps'), 1)), \
+             '$.trust_region_history')",
             " WHERE id = ? AND status = 'running' AND worker_id = ?"
         ),
         Backend::Postgres => concat!(
             "UPDATE jobs SET status = 'succeeded', primitive_id = COALESCE(?, primitive_id), \
              finished_at = ?, error = NULL, lease_expires_at = NULL, progress = ",
-            "(COALESCE(progress, '{}')::jsonb || jsonb_build_object('phase', 'done', \
+            "((COALESCE(progress, '{}')::jsonb || jsonb_build_object('phase', 'done', \
              'step', COALESCE(progress::jsonb -> 'steps', '1'::jsonb), \
-             'steps', COALESCE(progress::jsonb -> 'steps', '1'::jsonb)))::text",
+             'steps', COALESCE(progress::jsonb -> 'steps', '1'::jsonb))) \
+             - 'trust_region_history')::text",
             " WHERE id = ? AND status = 'running' AND worker_id = ?"
         ),
     };
@@ -2064,11 +2068,30 @@ mod tests {
                 .await
                 .unwrap()
         );
+        // A running job's progress keeps its trust-region history; success ends the progress at
+        // `done` with step = steps and drops the history (the document holds it).
+        let history = serde_json::json!({"steps": [{"step": 0, "iterations": [{"iteration": 1}]}]});
+        assert!(
+            s.set_progress(
+                &b3,
+                &serde_json::json!({"phase": "trust_region", "step": 1, "steps": 3,
+                    "iteration": 1, "cost": 0.5, "trust_region_history": history}),
+            )
+            .await
+            .unwrap()
+        );
+        let running = s.job("b").await.unwrap().unwrap().progress.unwrap();
+        assert_eq!(running["trust_region_history"], history);
         assert!(s.finish_with_primitive(&b3, "p-b", &rows).await.unwrap());
         let done = s.job("b").await.unwrap().unwrap();
         assert_eq!(
             (done.status, done.primitive_id.as_deref(), done.attempts),
             (JobStatus::Succeeded, Some("p-b"), 2)
+        );
+        assert_eq!(
+            done.progress,
+            Some(serde_json::json!({"phase": "done", "step": 3, "steps": 3,
+                "iteration": 1, "cost": 0.5}))
         );
         assert_eq!(s.count_primitives().await.unwrap(), 1);
         assert_eq!(s.change_counter("primitives").await.unwrap(), 1);

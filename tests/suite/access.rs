@@ -250,6 +250,14 @@ fn every_route_answers_each_role_and_owner_as_documented() {
         ),
         row(
             "GET",
+            "/v1/jobs/{id}/result/plot",
+            format!("/v1/jobs/{a_reach}/result/plot"),
+            None,
+            Needs::Read,
+            200,
+        ),
+        row(
+            "GET",
             "/v1/primitives",
             "/v1/primitives".into(),
             None,

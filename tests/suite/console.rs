@@ -1,7 +1,8 @@
 //! The web console in a real browser (headless Chromium through ChromeDriver) against a real
-//! server holding a job, a primitive, a library and a plan: every page renders without script
-//! errors, the primitive's plot has one shape per time-interval set, a running job's progress
-//! updates, the library graph has its nodes and edges, the plan's time slider changes the
+//! server holding jobs, a primitive, a reachability result, a library and a plan: every page
+//! renders without script errors, the primitive's and the reachability result's plots have one
+//! shape per time-interval set, a running iPROC job's progress and trust-region chart update
+//! while it runs, the library graph has its nodes and edges, the plan's time slider changes the
 //! emphasised occupancies and the drawn obstacles. With `REACHSYNTH_TEST_SCREENSHOTS=DIR` the pages
 //! are also saved as PNG screenshots (docs/pictures.sh).
 #![cfg(feature = "service")]
@@ -74,6 +75,17 @@ fn the_console_shows_jobs_primitives_libraries_and_plans_in_chromium() {
         .unwrap()
         .clone();
 
+    // A reachability job.
+    let mut reach: Value =
+        serde_json::from_str(include_str!("../../examples/reach/vanderpol_lin.json")).unwrap();
+    reach["kind"] = json!("reach");
+    let (code, job) = server.post("/v1/jobs", &reach);
+    assert_eq!(code, 202, "{job}");
+    let reach_id = job["id"].as_str().unwrap().to_string();
+    server.wait_for(&reach_id, |s| s == "succeeded", minute);
+    let (_, result) = server.get(&format!("/v1/jobs/{reach_id}/result"));
+    let reach_sets = result["time_interval_sets"].as_array().unwrap().len();
+
     // The take-over library and a plan over it.
     let spec: Value = serde_json::from_str(include_str!(
         "../../examples/automaton/takeover_library.json"
@@ -97,12 +109,13 @@ fn the_console_shows_jobs_primitives_libraries_and_plans_in_chromium() {
     let plan_id = plan["id"].as_str().unwrap().to_string();
     let end = plan["answer"]["end_time"].as_f64().unwrap();
 
-    // A long job that reports progress while the browser watches.
+    // A long iPROC job that reports progress and trust-region iterations while the browser
+    // watches.
     let mut slow: Value = serde_json::from_str(include_str!(
-        "../../examples/problems/kinematic_car_roc.json"
+        "../../examples/problems/kinematic_car_iproc.json"
     ))
     .unwrap();
-    slow["name"] = json!("car-roc");
+    slow["name"] = json!("car-iproc");
     let (code, running) = server.post("/v1/jobs", &slow);
     assert_eq!(code, 202, "{running}");
     let slow_id = running["id"].as_str().unwrap().to_string();
@@ -174,7 +187,71 @@ fn the_console_shows_jobs_primitives_libraries_and_plans_in_chromium() {
         minute,
     );
     assert_ne!(first, later);
+    // Its trust-region chart grows while it runs: markers for the verified candidates reported
+    // so far, never more than the job's stored history holds.
+    let live_markers = "const s = document.querySelector('#job-extra svg.trust-region'); \
+         return s && s.textContent.includes('(running)') \
+           ? s.querySelectorAll('circle.accepted, circle.rejected').length : null;";
+    let one = b.wait(
+        &format!("const n = (() => {{ {live_markers} }})(); return n >= 1 ? n : null;"),
+        2 * minute,
+    );
+    let more = b.wait(
+        &format!("const n = (() => {{ {live_markers} }})(); return n > {one} ? n : null;"),
+        2 * minute,
+    );
+    let (_, j) = server.get(&format!("/v1/jobs/{slow_id}"));
+    let stored = j["progress"]["trust_region_history"]["feedback"]
+        .as_array()
+        .map_or(0, |its| {
+            its.iter().filter(|i| i["cost_after"].is_number()).count()
+        });
+    assert!(
+        more.as_u64().unwrap() as usize <= stored,
+        "{more} markers, {stored} verified iterations stored"
+    );
+    // The job list leaves the history out.
+    let (_, list) = server.get("/v1/jobs");
+    let listed = list["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["id"] == slow_id.as_str())
+        .unwrap();
+    assert!(listed["progress"].is_object(), "{listed}");
+    assert!(
+        listed["progress"].get("trust_region_history").is_none(),
+        "{listed}"
+    );
     screenshot(&b, "console_job");
+
+    // The reachability job: its sets drawn, one path per time-interval set.
+    b.open(&format!("{base}#/jobs/{reach_id}"));
+    b.wait(
+        "return document.querySelector('#reach-plot svg') !== null;",
+        minute,
+    );
+    let paths = b.eval(
+        "return document.querySelectorAll('#reach-plot [data-layer=\"time-interval-sets\"] path').length;",
+        json!([]),
+    );
+    assert_eq!(paths, json!(reach_sets));
+    // A window redraws with only its sets: [0.5, 0.52] meets 4 of them.
+    b.eval(
+        "document.getElementById('reach-view').value = 'over_time'; \
+         document.getElementById('reach-from').value = '0.5'; \
+         document.getElementById('reach-to').value = '0.52'; \
+         document.getElementById('reach-plot').innerHTML = ''; \
+         document.getElementById('reach-draw').click();",
+        json!([]),
+    );
+    let paths = b.wait(
+        "const s = document.querySelector('#reach-plot svg'); \
+         return s ? s.querySelectorAll('[data-layer=\"time-interval-sets\"] path').length : null;",
+        minute,
+    );
+    assert_eq!(paths, json!(4));
+    screenshot(&b, "console_reach");
 
     // The primitive: checks with margins, one path per time-interval set, 10 sampled runs.
     b.open(&format!("{base}#/primitives/{primitive}"));

@@ -187,6 +187,46 @@ fn reach_jobs_round_trip_and_cancel() {
     let (code, e) = server.get(&format!("/v1/jobs/{id}/result?dims=2"));
     assert_eq!(code, 400);
     assert_eq!(e["error"]["field"], "dims");
+    // The result's plot: one shape per time-interval set of the window, and clear refusals.
+    let plot = |query: &str| {
+        let a = server
+            .raw(
+                format!(
+                    "GET /v1/jobs/{id}/result/plot?{query} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+                )
+                .as_bytes(),
+            )
+            .unwrap();
+        (a.status, a.head, a.body)
+    };
+    let interval_paths = |svg: &str| {
+        let layer = svg
+            .split("data-layer=\"time-interval-sets\"")
+            .nth(1)
+            .expect("a time-interval layer");
+        layer.split("</g>").next().unwrap().matches("<path").count()
+    };
+    let (code, head, svg) = plot("dims=0,1");
+    assert_eq!(code, 200, "{svg}");
+    assert!(head.contains("content-type: image/svg+xml"), "{head}");
+    assert_eq!(interval_paths(&svg), 100);
+    let (code, _, svg) = plot("over_time=1&from=0.5&to=0.52");
+    assert_eq!(code, 200, "{svg}");
+    assert_eq!(interval_paths(&svg), 4);
+    for (query, status, field) in [
+        ("dims=0,2", 400, "dims"),
+        ("dims=0,1&over_time=0", 400, "dims"),
+        ("input=0", 400, "input"),
+        ("dims=0,1&from=x", 400, "from"),
+        ("from=5&to=6", 422, ""),
+    ] {
+        let (code, _, body) = plot(query);
+        assert_eq!(code, status, "{query}: {body}");
+        let e: Value = serde_json::from_str(&body).unwrap();
+        if !field.is_empty() {
+            assert_eq!(e["error"]["field"], field, "{query}: {e}");
+        }
+    }
     // A long run (10⁵ steps): progress while running, then cancelled; no result.
     let mut long = body.clone();
     long["options"]["time_step"] = json!(1e-5);

@@ -10,6 +10,7 @@ use serde_json::{Value, json};
 use super::{PlanRequest, PlanStatus, PlanningLibrary, parse_request, solve};
 use crate::planner::library::{build_library, check_library};
 use crate::rng::SplitMix64;
+use crate::synth::hooks::{Progress, ProgressReport};
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
@@ -20,11 +21,15 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// A library built from its specification: the planning library, its edge count, the build
 /// time and the load time (the planning library with its cost-to-go table).
-fn library(spec: Value) -> Result<(PlanningLibrary, usize, f64, f64), String> {
+fn library(
+    spec: Value,
+    progress: &dyn Progress,
+) -> Result<(PlanningLibrary, usize, f64, f64), String> {
     let lib = check_library(spec).map_err(|e| e.to_string())?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let start = Instant::now();
-    let doc = build_library(&lib, threads, &|_, _| {}).map_err(|e| e.to_string())?;
+    let reporter = crate::planner::bench::members_reporter(progress, lib.members.len());
+    let doc = build_library(&lib, threads, &reporter).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     let start = Instant::now();
     let planning = PlanningLibrary::from_document(&doc).map_err(|e| e.to_string())?;
@@ -171,13 +176,14 @@ fn measure(
 }
 
 /// Runs the benchmark and returns the table.
-pub fn run() -> Result<String, String> {
+pub fn run(progress: &dyn Progress) -> Result<String, String> {
     let takeover_spec: Value = serde_json::from_str(include_str!(
         "../../../examples/automaton/takeover_library.json"
     ))
     .map_err(|e| e.to_string())?;
-    let (takeover, takeover_edges, takeover_build, takeover_load) = library(takeover_spec)?;
-    let (dense, dense_edges, dense_build, dense_load) = library(dense_spec()?)?;
+    let (takeover, takeover_edges, takeover_build, takeover_load) =
+        library(takeover_spec, progress)?;
+    let (dense, dense_edges, dense_build, dense_load) = library(dense_spec()?, progress)?;
     let mut out = format!(
         "libraries: take-over {} primitives, {takeover_edges} edges (built in {takeover_build:.1} s, \
          loaded for planning in {:.1} ms); dense {} primitives, {dense_edges} edges (built in \
@@ -197,12 +203,26 @@ pub fn run() -> Result<String, String> {
     let dense_req = dense_request(&mut rng);
     let mut late_req = takeover_req.clone();
     late_req["goal"]["time"] = json!([15.0, 17.0]);
-    for (name, lib, value, runs) in [
+    let cases = [
         ("take-over", &takeover, takeover_req, 50),
         ("take-over ending in [15, 17] s", &takeover, late_req, 20),
         ("3 lanes, 100 static + 20 moving", &dense, dense_req, 20),
-    ] {
-        for dominance in [true, false] {
+    ];
+    let total = 2 * cases.len();
+    for (k, (name, lib, value, runs)) in cases.into_iter().enumerate() {
+        for (j, dominance) in [true, false].into_iter().enumerate() {
+            progress.report(&ProgressReport::phase(
+                &format!(
+                    "{name}, {}",
+                    if dominance {
+                        "dominance"
+                    } else {
+                        "no closed set"
+                    }
+                ),
+                2 * k + j,
+                total,
+            ));
             let mut v = value.clone();
             v["search"] = json!({ "dominance": dominance });
             let req = parse_request(v).map_err(|e| e.to_string())?;

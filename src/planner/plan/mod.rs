@@ -939,6 +939,29 @@ pub fn solve(lib: &PlanningLibrary, req: &PlanRequest) -> Result<PlanAnswer, Pla
     solve_with(lib, req, search::search)
 }
 
+/// [`solve`], telling `progress` of the search ([`search::search_reporting`]) and of the check.
+pub fn solve_reporting(
+    lib: &PlanningLibrary,
+    req: &PlanRequest,
+    progress: &dyn crate::synth::hooks::Progress,
+) -> Result<PlanAnswer, PlanFailure> {
+    solve_with(lib, req, |lib, problem| {
+        let outcome = search::search_reporting(lib, problem, progress)?;
+        if let Some(steps) = &outcome.steps {
+            progress.report(&crate::synth::hooks::ProgressReport::phase(
+                &format!(
+                    "checking the plan of {} steps ({} expanded)",
+                    steps.len(),
+                    outcome.stats.expanded
+                ),
+                1,
+                1,
+            ));
+        }
+        Ok(outcome)
+    })
+}
+
 /// [`solve`] with the search given: whatever it returns is checked before it is answered.
 pub fn solve_with(
     lib: &PlanningLibrary,

@@ -242,8 +242,22 @@ struct Search<'a> {
     scratch: Vec<u32>,
 }
 
+/// Expanded nodes between two progress reports of [`search_reporting`].
+const REPORT_EVERY: usize = 512;
+
 /// Runs the search (module docs).
 pub fn search(lib: &PlanningLibrary, problem: &PlanProblem) -> Result<SearchOutcome, SetError> {
+    search_reporting(lib, problem, &crate::synth::hooks::Silent)
+}
+
+/// [`search`], telling `progress` every [`REPORT_EVERY`] expansions how far it got: phase
+/// `search · N expanded`, the step in milliseconds of the time budget, the cost of the best plan
+/// found so far. The reports do not change the search.
+pub fn search_reporting(
+    lib: &PlanningLibrary,
+    problem: &PlanProblem,
+    progress: &dyn crate::synth::hooks::Progress,
+) -> Result<SearchOutcome, SetError> {
     let clock = Instant::now();
     let inv = &lib.invariance;
     let pair: Vec<usize> = inv
@@ -284,7 +298,7 @@ pub fn search(lib: &PlanningLibrary, problem: &PlanProblem) -> Result<SearchOutc
         stats: SearchStats::default(),
         scratch: Vec::new(),
     };
-    let stop = s.run(&clock)?;
+    let stop = s.run(&clock, progress)?;
     s.stats.seconds = clock.elapsed().as_secs_f64();
     let (steps, cost) = match s.best {
         Some((k, g)) => (Some(s.chain(k)), g),
@@ -299,7 +313,11 @@ pub fn search(lib: &PlanningLibrary, problem: &PlanProblem) -> Result<SearchOutc
 }
 
 impl Search<'_> {
-    fn run(&mut self, clock: &Instant) -> Result<StopReason, SetError> {
+    fn run(
+        &mut self,
+        clock: &Instant,
+        progress: &dyn crate::synth::hooks::Progress,
+    ) -> Result<StopReason, SetError> {
         let budget = std::time::Duration::from_millis(self.problem.limits.time_budget_ms);
         if self.roots()? == 0 {
             return Ok(StopReason::StartNotCovered);
@@ -334,6 +352,9 @@ impl Search<'_> {
                 self.closed.insert(key, top.g);
             }
             self.stats.expanded += 1;
+            if self.stats.expanded.is_multiple_of(REPORT_EVERY) {
+                self.report(clock, progress);
+            }
             if !self.expand(top.node)? {
                 return Ok(StopReason::NodeBudgetSpent);
             }
@@ -343,6 +364,18 @@ impl Search<'_> {
         } else {
             StopReason::SearchExhausted
         })
+    }
+
+    fn report(&self, clock: &Instant, progress: &dyn crate::synth::hooks::Progress) {
+        let budget = self.problem.limits.time_budget_ms as usize;
+        let elapsed = clock.elapsed().as_millis() as usize;
+        let mut r = crate::synth::hooks::ProgressReport::phase(
+            &format!("search · {} expanded", self.stats.expanded),
+            elapsed.min(budget),
+            budget,
+        );
+        r.cost = self.best.map(|(_, g)| g);
+        progress.report(&r);
     }
 
     /// Places every primitive holding the start; the number placed (collisions included).

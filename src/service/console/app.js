@@ -133,13 +133,65 @@ async function jobPage(id) {
       ["result", j.links && j.links.result ? `<a href="${esc(j.links.result)}">${esc(j.links.result)}</a>` : ""],
     ]) + (j.checks ? "<h2>Checks</h2>" + checksTable(j.checks) : "");
     const live = ["queued", "running", "cancelling"].includes(j.status);
-    if (!live && j.primitive_id && !extraShown) {
+    const history = j.progress && j.progress.trust_region_history;
+    if (live || (!j.primitive_id && history)) {
+      // While it runs (and after it failed): the iterations reported so far.
+      const box = document.getElementById("job-extra");
+      const html = historySection(history, live);
+      if (box.dataset.drawn !== html) { box.innerHTML = html; box.dataset.drawn = html; }
+    } else if (!extraShown && j.primitive_id) {
       extraShown = true;
       const p = await api("/v1/primitives/" + encodeURIComponent(j.primitive_id));
       document.getElementById("job-extra").innerHTML = trustRegionSection(p.document);
+    } else if (!extraShown && j.kind === "reach" && j.status === "succeeded") {
+      extraShown = true;
+      await reachSection(j);
     }
     return live;
   }, 1000);
+}
+
+/// A succeeded reachability job: its statistics and its sets drawn in any view and window.
+async function reachSection(j) {
+  const box = document.getElementById("job-extra");
+  // An empty window (to < from): the statistics without the sets.
+  const first = await api(`/v1/jobs/${encodeURIComponent(j.id)}/result?from=1&to=0`);
+  const st = first.stats || {};
+  const problem = j.problem || {};
+  const c = problem.initial_set && (problem.initial_set.center || problem.initial_set.lower);
+  const n = c ? c.length : 2;
+  const names = (problem.model && problem.model.states) || Array.from({ length: n }, (_, i) => "x" + i);
+  const options = names.map((s, i) => `<option value="${i}">${esc(s)}</option>`).join("");
+  box.innerHTML = "<h2>Reachable sets</h2>" + props([
+    ["algorithm", esc(st.algorithm)], ["steps", esc(st.steps)], ["time step", num(st.time_step)],
+    ["seconds", num(st.seconds)], ["max generators", esc(st.max_generators)],
+  ]) + `<div class="controls">
+      <label>view <select id="reach-view"><option value="plane">state plane</option><option value="over_time">over time</option></select></label>
+      <label>x <select id="reach-x">${options}</select></label>
+      <label>y <select id="reach-y">${options}</select></label>
+      <label>from <input id="reach-from" type="number" step="any" size="6"></label>
+      <label>to <input id="reach-to" type="number" step="any" size="6"></label>
+      <button id="reach-draw">Draw</button></div>
+      <div class="figure" id="reach-plot"></div>`;
+  if (n > 1) document.getElementById("reach-y").value = "1";
+  const draw = async () => {
+    const view = document.getElementById("reach-view").value;
+    const x = document.getElementById("reach-x").value;
+    const y = document.getElementById("reach-y").value;
+    let q = view === "plane" ? `dims=${x},${y}` : `over_time=${x}`;
+    for (const k of ["from", "to"]) {
+      const v = document.getElementById("reach-" + k).value;
+      if (v !== "") q += `&${k}=${encodeURIComponent(v)}`;
+    }
+    const fig = document.getElementById("reach-plot");
+    try {
+      fig.innerHTML = await api(`/v1/jobs/${encodeURIComponent(j.id)}/result/plot?${q}`, "text");
+    } catch (e) {
+      fig.innerHTML = `<p class="bad">${esc(e.message)}</p>`;
+    }
+  };
+  document.getElementById("reach-draw").addEventListener("click", draw);
+  await draw();
 }
 
 // ---- primitives -------------------------------------------------------------------------
@@ -221,11 +273,14 @@ function trustRegionChart(title, its, radii) {
   const costs = its.flatMap((i) => [i.cost_before, i.cost_after]).filter((v) => typeof v === "number" && isFinite(v));
   let lo = Math.min(...costs), hi = Math.max(...costs);
   if (!(hi > lo)) { lo -= 1; hi += 1; }
+  // Costs spanning more than two decades (a poor initial guess) on a log scale.
+  const logScale = lo > 0 && hi / lo > 100;
+  const f = logScale ? Math.log10 : (v) => v;
   const sx = (k) => L + (xs.length > 1 ? k / (xs.length - 1) : 0.5) * (W - L - R);
-  const sy = (v) => T + (hi - v) / (hi - lo) * (H - T - B);
+  const sy = (v) => T + (f(hi) - f(v)) / (f(hi) - f(lo)) * (H - T - B);
   let s = `<svg class="chart trust-region" width="${W}" height="${H + H2}" viewBox="0 0 ${W} ${H + H2}" xmlns="http://www.w3.org/2000/svg">`;
   s += `<rect x="${L}" y="${T}" width="${W - L - R}" height="${H - T - B}" fill="#fff" stroke="#ccc"/>`;
-  s += `<text x="${L}" y="14">${esc(title)}: cost J per iteration</text>`;
+  s += `<text x="${L}" y="14">${esc(title)}: cost J per iteration${logScale ? " (log scale)" : ""}</text>`;
   s += `<text x="4" y="${sy(hi) + 4}">${num(hi)}</text><text x="4" y="${sy(lo) + 4}">${num(lo)}</text>`;
   const line = its.map((i, k) => `${sx(k).toFixed(1)},${sy(i.cost_before).toFixed(1)}`).join(" ");
   s += `<polyline class="cost" points="${line}" fill="none" stroke="#1f77b4" stroke-width="1.5"/>`;
@@ -252,6 +307,23 @@ function trustRegionChart(title, its, radii) {
   }
   s += `<text x="${W - R - 150}" y="${H - 8}"><tspan fill="#2ca02c">●</tspan> accepted <tspan fill="#d62728">●</tspan> rejected</text></svg>`;
   return `<div class="figure">${s}</div>`;
+}
+
+/// The trust-region iterations a job has reported so far (`progress.trust_region_history`).
+function historySection(h, live) {
+  if (!h) return "";
+  const when = live ? " (running)" : "";
+  let out = "";
+  (h.steps || []).forEach((s) => {
+    out += trustRegionChart(`iPGSC, feedback step ${s.step + 1}${when}`, s.iterations,
+      [{ name: "γ", get: (i) => i.radius }]);
+  });
+  if (h.feedback && h.feedback.length) {
+    out += trustRegionChart(`iPROC${when}`, h.feedback,
+      [{ name: "γ", get: (i) => i.gamma }, { name: "η", get: (i) => i.eta }]);
+  }
+  if (h.dropped) out += `<p class="muted">${esc(h.dropped)} earlier iterations are not shown.</p>`;
+  return out ? `<h2>Trust-region history${live ? " so far" : ""}</h2>` + out : "";
 }
 
 function trustRegionSection(doc) {
