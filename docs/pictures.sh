@@ -3,11 +3,12 @@
 # build: the Van der Pol GSC controller (thesis sec. 5.5), the kinematic car ROC controller
 # (Table 6.2) and the take-over plan (thesis Fig. 3.1); then the web console's screenshots,
 # taken by its browser test in headless Chromium (apt install chromium chromium-driver).
-# About five minutes on 2 cores after the builds.
+# About five minutes on 2 cores after the builds. `BIN=target/debug/reachsynth docs/pictures.sh`
+# uses a binary already built instead (the figures do not depend on the profile: no fast-math).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q
-bin=target/release/reachsynth
+bin=${BIN:-target/release/reachsynth}
+[ -n "${BIN:-}" ] || cargo build --release -q
 out=docs/img
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
