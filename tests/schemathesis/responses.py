@@ -86,6 +86,8 @@ calls = [
     ("get", "/v1/jobs", "/v1/jobs?limit=2", None, None),
     ("get", "/v1/jobs/{id}", f"/v1/jobs/{synth_job}", None, None),
     ("get", "/v1/jobs/{id}/result", f"/v1/jobs/{reach_job}/result?from=0&to=0.5&dims=1", None, None),
+    ("get", "/v1/jobs/{id}/result/plot", f"/v1/jobs/{reach_job}/result/plot?over_time=1&to=0.5", None, None),
+    ("get", "/v1/jobs/{id}/result/plot", f"/v1/jobs/{reach_job}/result/plot?from=5&to=6", None, None),
     ("get", "/v1/primitives", "/v1/primitives?contains_state=1.4,2.4&model=vanderpol", None, None),
     ("get", "/v1/primitives/{id}", f"/v1/primitives/{primitive}", None, None),
     ("get", "/v1/primitives/{id}/reachable-sets", f"/v1/primitives/{primitive}/reachable-sets?to=0.2", None, None),
