@@ -479,7 +479,7 @@ macro_rules! job_columns {
 macro_rules! fair_claim {
     (sqlite, $filter:literal) => {
         concat!(
-            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, NOW_UTC_TEXT), \
              attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
              WHERE id = ( \
                WITH best AS ( \
@@ -503,7 +503,7 @@ macro_rules! fair_claim {
     };
     (postgres, $filter:literal) => {
         concat!(
-            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, ?), \
+            "UPDATE jobs SET status = 'running', started_at = COALESCE(started_at, NOW_UTC_TEXT), \
              attempts = attempts + 1, worker_id = ?, lease_expires_at = NOW_MS + ? \
              WHERE id = ( \
                WITH best AS ( \
@@ -1219,9 +1219,11 @@ impl Store {
                 fair_claim!(postgres, " AND express_tried = 0")
             }
         };
+        // `started_at` is the database's clock when the claim runs: a time taken before the
+        // statement would be early by however long it waited for SQLite's write lock, and a
+        // job could seem to start before the one it waited for ended.
         let row = self
             .query(sql)
-            .bind(now_rfc3339())
             .bind(worker)
             .bind(lease_ms(lease))
             .bind(owner_cap.unwrap_or(i64::MAX))
@@ -2010,10 +2012,19 @@ mod tests {
         })
         .await
         .unwrap();
+        let before = now_rfc3339();
         let b = s.claim("w-1", long, None).await.unwrap().unwrap();
+        let after = now_rfc3339();
         assert_eq!(
             (b.id.as_str(), b.attempts, b.worker_id.as_str()),
             ("b", 1, "w-1")
+        );
+        // The start is the database's clock at the claim, in the format of `rfc3339_of_ms`.
+        let started = s.job("b").await.unwrap().unwrap().started_at.unwrap();
+        assert_eq!(started.len(), before.len(), "{started}");
+        assert!(
+            before <= started && started <= after,
+            "{before} {started} {after}"
         );
         let a = s.claim("w-2", long, None).await.unwrap().unwrap();
         assert_eq!(a.id, "a");

@@ -1,15 +1,17 @@
 //! The two SQL dialects of the store. Statements are written once, in SQLite's syntax with `?`
-//! placeholders, plus three tokens that are not SQL in either dialect and are replaced before a
+//! placeholders, plus four tokens that are not SQL in either dialect and are replaced before a
 //! statement is sent:
 //!
 //! | token | SQLite | PostgreSQL |
 //! |---|---|---|
 //! | `NEXT_SEQ(t)` | `(SELECT COALESCE(MAX(seq), 0) + 1 FROM t)` (writers are serialized) | `nextval('t_seq')` (a sequence: concurrent inserts never collide) |
 //! | `NOW_MS` | `CAST(unixepoch('subsec') * 1000 AS INTEGER)` | `CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000 AS BIGINT)` |
+//! | `NOW_UTC_TEXT` | `strftime('%Y-%m-%dT%H:%M:%fZ', 'now')` | `to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"')` |
 //! | `GREATEST(` | `MAX(` (SQLite's scalar max) | `GREATEST(` |
 //!
 //! and, for PostgreSQL, `?` outside quotes becomes `$1, $2, …`. `NOW_MS` is the database's
-//! clock, so the leases of workers on machines whose clocks disagree are compared on one clock.
+//! clock, so the leases of workers on machines whose clocks disagree are compared on one clock;
+//! `NOW_UTC_TEXT` is that clock as the store's timestamp text (`2026-12-21T14:54:19.403Z`).
 //! The few statements that differ beyond this (JSON functions, row locks) are written twice.
 
 use std::collections::HashMap;
@@ -98,6 +100,16 @@ impl Backend {
                     }
                 }
                 rest = &after[end + 1..];
+            } else if let Some(after) = rest.strip_prefix("NOW_UTC_TEXT") {
+                // The format of `rfc3339_of_ms`: 2026-12-21T14:54:19.403Z.
+                out.push_str(match self {
+                    Backend::Sqlite => "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
+                    Backend::Postgres => {
+                        "to_char(clock_timestamp() AT TIME ZONE 'UTC', \
+                         'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"')"
+                    }
+                });
+                rest = after;
             } else if let Some(after) = rest.strip_prefix("NOW_MS") {
                 out.push_str(match self {
                     Backend::Sqlite => "CAST(unixepoch('subsec') * 1000 AS INTEGER)",
