@@ -108,6 +108,10 @@ impl CliProgress {
 }
 
 impl Progress for CliProgress {
+    fn note(&self, line: &str) {
+        CliProgress::note(self, line)
+    }
+
     fn report(&self, r: &ProgressReport) {
         match &self.sink {
             Sink::Bar(bar) => {

@@ -1056,14 +1056,6 @@ mod tests {
     #[test]
     fn progress_carries_the_trust_region_history() {
         use crate::synth::trust_region::TrustRegionIteration;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
-        let store = rt.block_on(Store::in_memory()).unwrap();
-        rt.block_on(store.insert_job(&NewJob::plain("a", JobKind::Synthesis, "{}")))
-            .unwrap();
         let runner: Arc<JobRunner> = Arc::new(|_: &ClaimedJob, p: &dyn Progress, _: &Cancel| {
             for (step, k) in [(0, 1), (0, 2), (1, 1)] {
                 let mut r = ProgressReport::phase("trust_region", step, 2);
@@ -1087,30 +1079,10 @@ mod tests {
             p.report(&ProgressReport::phase("closed_loop", 1, 2));
             Err(JobError::Failed("stopped on purpose".into()))
         });
-        let pool = WorkerPool::with_runner(
-            store.clone(),
-            rt.handle().clone(),
-            PoolSettings::default(),
-            Arc::default(),
-            Arc::default(),
-            runner,
-        );
-        let threads = pool.start(1, 0);
-        let start = Instant::now();
-        let job = loop {
-            let j = rt.block_on(store.job("a")).unwrap().unwrap();
-            if j.status.is_final() {
-                break j;
-            }
-            assert!(start.elapsed() < Duration::from_secs(20), "stuck: {j:?}");
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        pool.stop();
-        for t in threads {
-            t.join().unwrap();
-        }
+        let (jobs, _) = run_to_the_end(runner, &["a"]);
+        let job = &jobs[0];
         assert_eq!(job.status, JobStatus::Failed);
-        let p = job.progress.unwrap();
+        let p = job.progress.clone().unwrap();
         assert_eq!(p["phase"], "closed_loop");
         let h: TrustRegionHistory =
             serde_json::from_value(p["trust_region_history"].clone()).unwrap();
@@ -1136,22 +1108,46 @@ mod tests {
     /// runs the next job; `/healthz`'s numbers see it alive.
     #[test]
     fn a_panicking_job_fails_and_the_worker_goes_on() {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
-        let store = rt.block_on(Store::in_memory()).unwrap();
-        for id in ["a", "b"] {
-            rt.block_on(store.insert_job(&NewJob::plain(id, JobKind::Synthesis, "{}")))
-                .unwrap();
-        }
         let runner: Arc<JobRunner> = Arc::new(|job: &ClaimedJob, _: &dyn Progress, _: &Cancel| {
             if job.id == "a" {
                 panic!("injected failure in job a");
             }
             Err(JobError::Failed("job b ran".into()))
         });
+        let (jobs, [before, after]) = run_to_the_end(runner, &["a", "b"]);
+        let (a, b) = (&jobs[0], &jobs[1]);
+        assert_eq!(a.status, JobStatus::Failed);
+        let message = a.error.clone().unwrap();
+        assert!(
+            message.starts_with("internal error") && message.contains("injected failure in job a"),
+            "{message}"
+        );
+        assert_eq!(
+            (b.status, b.error.as_deref()),
+            (JobStatus::Failed, Some("job b ran"))
+        );
+        assert_eq!((before.workers, before.alive, before.busy), (1, 1, 0));
+        assert_eq!(before.oldest_running_seconds, None);
+        assert_eq!(after.alive, 0);
+    }
+
+    /// Runs the jobs `ids` (queued in this order) on one worker thread computing them with
+    /// `runner`; their records once all have ended, and the pool's health then and after it
+    /// stopped.
+    fn run_to_the_end(
+        runner: Arc<JobRunner>,
+        ids: &[&str],
+    ) -> (Vec<super::super::store::JobRecord>, [WorkerHealth; 2]) {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let store = rt.block_on(Store::in_memory()).unwrap();
+        for id in ids {
+            rt.block_on(store.insert_job(&NewJob::plain(id, JobKind::Synthesis, "{}")))
+                .unwrap();
+        }
         let pool = WorkerPool::with_runner(
             store.clone(),
             rt.handle().clone(),
@@ -1161,39 +1157,28 @@ mod tests {
             runner,
         );
         let threads = pool.start(1, 0);
-        let done = |id: &str| {
-            let start = Instant::now();
-            loop {
-                let j = rt.block_on(store.job(id)).unwrap().unwrap();
-                if j.status.is_final() {
-                    return j;
+        let jobs = ids
+            .iter()
+            .map(|id| {
+                let start = Instant::now();
+                loop {
+                    let j = rt.block_on(store.job(id)).unwrap().unwrap();
+                    if j.status.is_final() {
+                        return j;
+                    }
+                    assert!(
+                        start.elapsed() < Duration::from_secs(20),
+                        "{id} stuck: {j:?}"
+                    );
+                    std::thread::sleep(Duration::from_millis(20));
                 }
-                assert!(
-                    start.elapsed() < Duration::from_secs(20),
-                    "{id} stuck: {j:?}"
-                );
-                std::thread::sleep(Duration::from_millis(20));
-            }
-        };
-        let a = done("a");
-        assert_eq!(a.status, JobStatus::Failed);
-        let message = a.error.unwrap();
-        assert!(
-            message.starts_with("internal error") && message.contains("injected failure in job a"),
-            "{message}"
-        );
-        let b = done("b");
-        assert_eq!(
-            (b.status, b.error.as_deref()),
-            (JobStatus::Failed, Some("job b ran"))
-        );
-        let h = pool.health();
-        assert_eq!((h.workers, h.alive, h.busy), (1, 1, 0));
-        assert_eq!(h.oldest_running_seconds, None);
+            })
+            .collect();
+        let before = pool.health();
         pool.stop();
         for t in threads {
             t.join().unwrap();
         }
-        assert_eq!(pool.health().alive, 0);
+        (jobs, [before, pool.health()])
     }
 }

@@ -195,6 +195,11 @@ pub async fn job_result_plot(
     QueryParams(q): QueryParams,
 ) -> ApiResult<Response> {
     use futures_util::StreamExt;
+    // An unknown job is 404 whatever the query says.
+    s.store
+        .job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
     let plot_keys = ["dims", "over_time", "splits", "width", "height"];
     let window_keys = ["from", "to"];
     let all: Vec<&str> = plot_keys.iter().chain(&window_keys).copied().collect();

@@ -65,6 +65,9 @@ impl ProgressReport {
 /// Receives progress reports (from the worker thread running the synthesis).
 pub trait Progress: Send + Sync {
     fn report(&self, report: &ProgressReport);
+    /// A line worth keeping (a finished benchmark case or library member); ignored unless the
+    /// receiver shows lines (the CLI does).
+    fn note(&self, _line: &str) {}
 }
 
 /// Ignores all reports.

@@ -1,6 +1,7 @@
 //! Controller synthesis (thesis ch. 5, 6): the reference trajectory (5.2) shared by all
 //! methods, GSC, PGSC, the trust-region loop and iPGSC, the problem and document formats.
 
+pub mod bench;
 pub mod certified;
 pub mod deviation_model;
 pub mod feedback;

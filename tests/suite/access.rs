@@ -747,15 +747,29 @@ fn slow_clients_are_cut_off_and_connections_are_capped() {
 
     // Three open connections fill the cap; a fourth is answered 503 and closed; once one
     // closes, a new one is served.
+    // The server counts a connection until it has seen it close, which for the earlier
+    // requests' connections may happen a moment after their answers: a 503 for one of the
+    // three is retried until those are gone.
     let hold: Vec<TcpStream> = (0..3)
         .map(|_| {
-            let mut s = TcpStream::connect(&server.addr).unwrap();
-            s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
-                .unwrap();
-            let mut buf = [0u8; 512];
-            let n = s.read(&mut buf).unwrap();
-            assert!(buf[..n].starts_with(b"HTTP/1.1 200"));
-            s
+            let start = Instant::now();
+            loop {
+                let mut s = TcpStream::connect(&server.addr).unwrap();
+                s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+                    .unwrap();
+                let mut buf = [0u8; 512];
+                let n = s.read(&mut buf).unwrap();
+                if buf[..n].starts_with(b"HTTP/1.1 200") {
+                    return s;
+                }
+                assert!(
+                    buf[..n].starts_with(b"HTTP/1.1 503")
+                        && start.elapsed() < Duration::from_secs(5),
+                    "{}",
+                    String::from_utf8_lossy(&buf[..n])
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
         })
         .collect();
     let refused = server

@@ -227,6 +227,9 @@ fn reach_jobs_round_trip_and_cancel() {
             assert_eq!(e["error"]["field"], field, "{query}: {e}");
         }
     }
+    // An unknown job is 404 whatever the query says.
+    let (code, e) = server.get("/v1/jobs/j-none/result/plot?dims=0,0&over_time=0");
+    assert_eq!(code, 404, "{e}");
     // A long run (10⁵ steps): progress while running, then cancelled; no result.
     let mut long = body.clone();
     long["options"]["time_step"] = json!(1e-5);
