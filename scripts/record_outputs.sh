@@ -57,15 +57,16 @@ done
 run "libraries/kinematic_car" "$out/libraries/kinematic_car.json" \
   "$bin" --quiet library build examples/libraries/kinematic_car.json \
   --out "$out/libraries/kinematic_car.json.raw"
+# The plan reads the library document as written (the record drops its timing members).
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
 run "libraries/takeover" "$out/libraries/takeover.json" \
-  "$bin" --quiet library build examples/automaton/takeover_library.json \
-  --out "$out/libraries/takeover.json.raw"
-if [ -f "$out/libraries/takeover.json" ]; then
-  # The plan needs the library document itself (normalizing drops only timing fields, which
-  # the planner does not read).
+  sh -c "'$bin' --quiet library build examples/automaton/takeover_library.json \
+    --out '$tmp/takeover.json' && cp '$tmp/takeover.json' '$out/libraries/takeover.json.raw'"
+if [ -f "$tmp/takeover.json" ]; then
   run "plan/takeover" "$out/libraries/takeover_plan.json" \
     "$bin" --quiet plan examples/automaton/takeover_request.json \
-    --library "$out/libraries/takeover.json" --out "$out/libraries/takeover_plan.json.raw"
+    --library "$tmp/takeover.json" --out "$out/libraries/takeover_plan.json.raw"
 fi
 for only in vanderpol n=2 n=4; do
   run "bench/$only" "$out/bench/$only.json" \
