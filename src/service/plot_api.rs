@@ -195,11 +195,6 @@ pub async fn job_result_plot(
     QueryParams(q): QueryParams,
 ) -> ApiResult<Response> {
     use futures_util::StreamExt;
-    // An unknown job is 404 whatever the query says.
-    s.store
-        .job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
     let plot_keys = ["dims", "over_time", "splits", "width", "height"];
     let window_keys = ["from", "to"];
     let all: Vec<&str> = plot_keys.iter().chain(&window_keys).copied().collect();
@@ -207,9 +202,11 @@ pub async fn job_result_plot(
     let (plot_q, window_q): (HashMap<String, String>, HashMap<String, String>) = q
         .into_iter()
         .partition(|(k, _)| plot_keys.contains(&k.as_str()));
-    let settings = settings_of(&plot_q, &plot_keys)?;
     let window = super::api::set_window(&window_q)?;
+    // The job is looked up (404, 409) before the plot settings are read: an unknown job is
+    // 404 whatever they say. The stream reads nothing until it is polled.
     let mut stream = Box::pin(super::queries::reach_result(&s.store, &id, window).await?);
+    let settings = settings_of(&plot_q, &plot_keys)?;
     let mut text = Vec::new();
     while let Some(chunk) = stream.next().await {
         let chunk = chunk.map_err(|e| internal(format!("reading the result: {e}")))?;
