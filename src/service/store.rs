@@ -325,6 +325,10 @@ pub struct Store {
 /// The PostgreSQL notification channel that announces queued jobs to idle workers.
 pub const JOBS_CHANNEL: &str = "reachsynth_jobs";
 
+/// The PostgreSQL advisory lock key that serializes job claims (see [`Store::claim`]): the
+/// bytes of `"rsclaim"` as a number, an arbitrary constant no other lock of the store uses.
+const CLAIM_ADVISORY_LOCK: i64 = 0x72_73_63_6c_61_69_6d;
+
 /// UTC time as RFC 3339 with milliseconds.
 pub fn now_rfc3339() -> String {
     rfc3339_of_ms(now_ms())
@@ -1222,13 +1226,27 @@ impl Store {
         // `started_at` is the database's clock when the claim runs: a time taken before the
         // statement would be early by however long it waited for SQLite's write lock, and a
         // job could seem to start before the one it waited for ended.
+        //
+        // The owner cap counts running jobs in the claim's own snapshot, so two claims must not
+        // run side by side: on PostgreSQL (READ COMMITTED, row locks on different jobs) both
+        // would count the same running jobs and together exceed the cap. A transaction-scoped
+        // advisory lock serializes the claims; the UPDATE, a new statement, then sees every
+        // claim committed before it. SQLite serializes writers by itself.
+        let mut tx = self.pool.begin().await?;
+        if self.backend == Backend::Postgres {
+            self.query("SELECT pg_advisory_xact_lock(?)")
+                .bind(CLAIM_ADVISORY_LOCK)
+                .execute(&mut *tx)
+                .await?;
+        }
         let row = self
             .query(sql)
             .bind(worker)
             .bind(lease_ms(lease))
             .bind(owner_cap.unwrap_or(i64::MAX))
-            .fetch_optional(&self.pool)
+            .fetch_optional(&mut *tx)
             .await?;
+        tx.commit().await?;
         Ok(row.map(|r| ClaimedJob {
             id: r.get("id"),
             kind: JobKind::from_stored(&r.get::<String, _>("kind")),
@@ -2151,6 +2169,100 @@ mod tests {
         assert_eq!(d.status, JobStatus::Cancelled);
         assert!(s.claim("w-5", long, None).await.unwrap().is_none());
         assert!(s.cancel("nope").await.unwrap().is_none());
+    }
+
+    /// Claims racing each other keep an owner's cap on running jobs: of eight claims issued
+    /// at once for an owner allowed two running jobs, exactly two get a job, and after one
+    /// finishes exactly one more does. (On PostgreSQL without serialized claims, concurrent
+    /// claims each counted the same running jobs and together took more.)
+    pub(crate) async fn concurrent_claims_on(s: &Store) {
+        use crate::service::store::tokens::{NewToken, Role, TokenQuotas};
+        use std::time::Duration;
+        let long = Duration::from_secs(60);
+        s.insert_token(&NewToken {
+            id: "t-capped".into(),
+            name: "capped".into(),
+            role: Role::Submit,
+            secret_sha256: "00".repeat(32),
+            expires_at_ms: None,
+            quotas: TokenQuotas {
+                max_running_jobs: Some(2),
+                ..TokenQuotas::default()
+            },
+        })
+        .await
+        .unwrap();
+        let ids: Vec<String> = (0..12).map(|i| format!("job-{i:02}")).collect();
+        for id in &ids {
+            s.insert_job(&NewJob {
+                owner: Some("capped"),
+                ..NewJob::plain(id, JobKind::Reach, "{}")
+            })
+            .await
+            .unwrap();
+        }
+        let race = |round: usize| async move {
+            let claims = (0..8).map(|w| {
+                let worker = format!("w-{round}-{w}");
+                async move { s.claim(&worker, long, None).await.unwrap() }
+            });
+            futures_util::future::join_all(claims)
+                .await
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+        };
+        for round in 0..5 {
+            let got = race(round).await;
+            assert!(got.len() <= 2, "round {round}: {} claims", got.len());
+        }
+        let running = || async { s.jobs(Some(JobStatus::Running), 0, 100).await.unwrap() };
+        let now_running = running().await;
+        assert_eq!(now_running.len(), 2, "{now_running:?}");
+        let first = &now_running[0];
+        let claimed = ClaimedJob {
+            id: first.id.clone(),
+            kind: JobKind::Reach,
+            problem: String::new(),
+            name: None,
+            tags: Vec::new(),
+            attempts: first.attempts,
+            worker_id: first.worker.clone().unwrap(),
+        };
+        assert!(
+            s.finish_without_primitive(&claimed, JobStatus::Failed, Some("done"), None)
+                .await
+                .unwrap()
+        );
+        let got = race(9).await;
+        assert_eq!(got.len(), 1, "one place was freed");
+        assert_eq!(running().await.len(), 2);
+    }
+
+    #[test]
+    fn concurrent_claims_keep_the_owner_cap_on_postgres() {
+        block_on(async {
+            let Some(db) = crate::service::scratch::ScratchDatabase::for_test("claims").await
+            else {
+                return;
+            };
+            let s = Store::open_postgres(&db.url, 8).await.unwrap();
+            concurrent_claims_on(&s).await;
+            s.close().await.unwrap();
+        });
+    }
+
+    #[test]
+    fn concurrent_claims_keep_the_owner_cap_on_sqlite() {
+        block_on(async {
+            let dir =
+                std::env::temp_dir().join(format!("reachsynth-claims-test-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            let s = Store::open(&dir).await.unwrap();
+            concurrent_claims_on(&s).await;
+            s.close().await.unwrap();
+            std::fs::remove_dir_all(&dir).unwrap();
+        });
     }
 
     #[test]
