@@ -7,6 +7,7 @@
 #
 #   scripts/record_outputs.sh OUT_DIR          # everything (about an hour on 2 cores, release)
 #   SKIP='tanks(16|32)' scripts/record_outputs.sh OUT_DIR
+#   ONLY='tanks(16|32)' scripts/record_outputs.sh OUT_DIR   # just those
 #   scripts/compare_outputs.py BEFORE_DIR AFTER_DIR
 #
 # BIN names the binary (default target/release/reachsynth, built when missing); TIMEOUT the
@@ -17,6 +18,7 @@ out=${1:?usage: scripts/record_outputs.sh OUT_DIR}
 bin=${BIN:-target/release/reachsynth}
 limit=${TIMEOUT:-3600}
 skip=${SKIP:-^$}
+only_re=${ONLY:-}
 if [ -z "${BIN:-}" ]; then cargo build --release -q; fi
 mkdir -p "$out"/{reach,problems,libraries,bench}
 norm="python3 scripts/normalize_output.py"
@@ -28,6 +30,7 @@ run() {
   local name=$1 file=$2
   shift 2
   if [[ $name =~ $skip ]]; then echo "skip  $name"; return; fi
+  if [ -n "$only_re" ] && ! [[ $name =~ $only_re ]]; then return; fi
   local start=$SECONDS code=0
   timeout "$limit" "$@" 2>"$file.err" || code=$?
   if [ -s "$file.raw" ]; then

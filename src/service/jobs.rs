@@ -1055,7 +1055,7 @@ mod tests {
     /// step; a failed job keeps them.
     #[test]
     fn progress_carries_the_trust_region_history() {
-        use crate::synth::trust_region::TrustRegionIteration;
+        use crate::synth::records::TrustRegionIteration;
         let runner: Arc<JobRunner> = Arc::new(|_: &ClaimedJob, p: &dyn Progress, _: &Cancel| {
             for (step, k) in [(0, 1), (0, 2), (1, 1)] {
                 let mut r = ProgressReport::phase("trust_region", step, 2);

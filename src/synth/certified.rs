@@ -22,7 +22,8 @@ use nalgebra::DVector;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::problem::{ControllerDocument, OnlineLaw, as_polytope};
+use super::problem::validate::as_polytope;
+use super::problem::{ControllerDocument, OnlineLaw};
 use crate::sets::containment::FactorNormBound;
 use crate::sets::{HPolytope, Set, Zonotope};
 

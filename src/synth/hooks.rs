@@ -40,11 +40,11 @@ pub struct ProgressReport {
     /// iPGSC, phase `"trust_region"`: the iteration just finished (J before/after, predicted
     /// and actual decrease, radius γ, accepted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub trust_region: Option<super::trust_region::TrustRegionIteration>,
+    pub trust_region: Option<crate::synth::records::TrustRegionIteration>,
     /// iPROC, phase `"trust_region"`: the iteration just finished (J, predicted and actual
     /// decrease, γ, η, the model errors of Thm. 6.1, accepted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub feedback_trust_region: Option<super::iproc::IprocIteration>,
+    pub feedback_trust_region: Option<crate::synth::records::IprocIteration>,
 }
 
 impl ProgressReport {
@@ -105,7 +105,7 @@ pub fn no_hooks<R>(f: impl FnOnce(Hooks) -> R) -> R {
 pub struct StepIterations {
     /// The feedback step (0-based, [`ProgressReport::step`]).
     pub step: usize,
-    pub iterations: Vec<super::trust_region::TrustRegionIteration>,
+    pub iterations: Vec<crate::synth::records::TrustRegionIteration>,
 }
 
 /// The trust-region iterations a run has reported so far, for a live chart of a running job
@@ -120,7 +120,7 @@ pub struct TrustRegionHistory {
     pub steps: Vec<StepIterations>,
     /// iPROC: the iterations of Alg. 6.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub feedback: Vec<super::iproc::IprocIteration>,
+    pub feedback: Vec<crate::synth::records::IprocIteration>,
     /// Iterations dropped to stay within the bound.
     #[serde(default)]
     pub dropped: usize,
@@ -175,7 +175,7 @@ impl TrustRegionHistory {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::trust_region::TrustRegionIteration;
+    use crate::synth::records::TrustRegionIteration;
 
     fn iteration(k: usize) -> TrustRegionIteration {
         TrustRegionIteration {

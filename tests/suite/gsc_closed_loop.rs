@@ -8,16 +8,19 @@ use reachsynth::dynamics::{
 };
 use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Set, Zonotope};
-use reachsynth::synth::gsc::{GscOptions, GscProblem, GscResult, gsc};
-use reachsynth::synth::pgsc::{PgscOptions, pgsc};
+use reachsynth::synth::core::controller_nlp::PgscOptions;
+use reachsynth::synth::core::problem::{CommonOptions, ControlProblem};
+use reachsynth::synth::core::result::GeneratorSpaceResult;
+use reachsynth::synth::gsc::gsc;
+use reachsynth::synth::pgsc::pgsc;
 
 fn builtin(name: &str) -> reachsynth::dynamics::ModelSpec {
     ModelRef::Name(name.into()).spec().unwrap()
 }
 
 /// The double integrator from the box ±0.1 to (1, 0) in 2 s, |u| ≤ 2, |w| ≤ 0.01.
-fn double_integrator_problem() -> GscProblem {
-    GscProblem {
+fn double_integrator_problem() -> ControlProblem {
+    ControlProblem {
         model: builtin("double_integrator"),
         initial_set: boxed(&[-0.1, -0.1], &[0.1, 0.1]).to_zonotope(),
         input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
@@ -38,7 +41,7 @@ fn boxed(lo: &[f64], hi: &[f64]) -> IntervalBox {
 }
 
 /// Simulates the closed loop from `runs` initial states and checks containment and inputs.
-fn check_by_simulation(p: &GscProblem, r: &GscResult, runs: usize, seed: u64) {
+fn check_by_simulation(p: &ControlProblem, r: &GeneratorSpaceResult, runs: usize, seed: u64) {
     let model = ModelRef::Spec(p.model.clone()).compile().unwrap();
     let mut rng = SplitMix64::new(seed);
     let x0s = Set::Zonotope(p.initial_set.clone())
@@ -112,7 +115,7 @@ fn check_by_simulation(p: &GscProblem, r: &GscResult, runs: usize, seed: u64) {
 fn double_integrator_with_disturbances() {
     let p = double_integrator_problem();
     let t = std::time::Instant::now();
-    let r = gsc(&p, &GscOptions::default()).unwrap();
+    let r = gsc(&p, &CommonOptions::default()).unwrap();
     eprintln!(
         "double integrator: csize {:.4}, input margin {:.4}, {:?}",
         r.csize,
@@ -136,7 +139,7 @@ fn double_integrator_with_disturbances() {
 fn van_der_pol_small_horizon() {
     let model = builtin("vanderpol");
     // Thesis Tab. 5.2 set-up, shortened to t_f = 0.5 with a smaller X(0) for CI.
-    let p = GscProblem {
+    let p = ControlProblem {
         model,
         initial_set: Zonotope::new(
             DVector::from_vec(vec![1.4, 2.4]),
@@ -151,7 +154,7 @@ fn van_der_pol_small_horizon() {
         substeps: 4,
     };
     let t = std::time::Instant::now();
-    let r = gsc(&p, &GscOptions::default()).unwrap();
+    let r = gsc(&p, &CommonOptions::default()).unwrap();
     eprintln!(
         "van der Pol: csize {:.4}, input margin {:.4}, {:?}",
         r.csize,
@@ -165,10 +168,10 @@ fn van_der_pol_small_horizon() {
 #[test]
 fn double_integrator_with_the_zonotope_closed_loop() {
     let p = double_integrator_problem();
-    let o = GscOptions {
-        closed_loop: reachsynth::synth::gsc::ClosedLoopMethod::Lin,
+    let o = CommonOptions {
+        closed_loop: reachsynth::synth::core::problem::ClosedLoopMethod::Lin,
         reach_steps_per_substep: 4,
-        ..GscOptions::default()
+        ..CommonOptions::default()
     };
     let r = gsc(&p, &o).unwrap();
     assert!(r.input_margin >= -1e-9);
@@ -179,7 +182,7 @@ fn double_integrator_with_the_zonotope_closed_loop() {
 #[test]
 fn van_der_pol_thesis_benchmark() {
     let model = builtin("vanderpol");
-    let p = GscProblem {
+    let p = ControlProblem {
         model,
         initial_set: Zonotope::new(
             DVector::from_vec(vec![1.4, 2.4]),
@@ -194,7 +197,7 @@ fn van_der_pol_thesis_benchmark() {
         substeps: 4,
     };
     let t = std::time::Instant::now();
-    let r = gsc(&p, &GscOptions::default()).unwrap();
+    let r = gsc(&p, &CommonOptions::default()).unwrap();
     eprintln!(
         "van der Pol (thesis): csize {:.4}, {:?}",
         r.csize,
@@ -211,7 +214,7 @@ fn van_der_pol_thesis_benchmark() {
 fn bicycle_thesis_benchmark() {
     let p = bicycle_problem();
     let t = std::time::Instant::now();
-    let r = gsc(&p, &GscOptions::default()).unwrap();
+    let r = gsc(&p, &CommonOptions::default()).unwrap();
     eprintln!("bicycle (thesis): csize {:.4}, {:?}", r.csize, t.elapsed());
     assert!(r.csize <= 0.92, "csize {} above the thesis' 0.92", r.csize);
     assert!(r.input_margin >= -1e-9);
@@ -229,9 +232,9 @@ fn bicycle_thesis_benchmark_pgsc() {
     check_by_simulation(&p, &r, 30, 6);
 }
 
-fn bicycle_problem() -> GscProblem {
+fn bicycle_problem() -> ControlProblem {
     let model = builtin("bicycle");
-    GscProblem {
+    ControlProblem {
         model,
         initial_set: Zonotope::new(
             DVector::from_vec(vec![0.0, 0.0, 0.0, 20.0, 0.0, 0.0]),

@@ -76,7 +76,7 @@ fn linear_system_model_is_exact_and_the_radius_grows() {
     assert!((first.next_radius - grown).abs() < 1e-9, "{first:?}");
     // The guess violated X_f (J includes σ times the violation); the result meets it.
     assert!(tr.initial_cost > 1.0 && tr.cost < 0.5, "{tr:?}");
-    assert_eq!(tr.status, "stationary");
+    assert_eq!(tr.status.as_str(), "stationary");
     assert!(doc.checks.valid, "{:?}", doc.checks);
     assert!(doc.checks.final_set.as_ref().unwrap().satisfied);
 }

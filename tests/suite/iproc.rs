@@ -5,14 +5,14 @@
 
 use nalgebra::{DMatrix, DVector};
 use reachsynth::reach::lin::InputSet;
+use reachsynth::synth::core::polynomial::Template;
+use reachsynth::synth::core::problem::CommonOptions;
 use reachsynth::synth::feedback::{FeedbackSystem, feedback_closed_loop, tracking_disturbance};
-use reachsynth::synth::gsc::GscOptions;
 use reachsynth::synth::hooks::Cancel;
-use reachsynth::synth::iproc::{IterationOutcome, Phase};
-use reachsynth::synth::polynomial::Template;
 use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
+use reachsynth::synth::records::{IterationOutcome, Phase};
 
 use crate::support::problems;
 use problems::{example_problem, with_options};
@@ -47,8 +47,10 @@ fn check_history(doc: &ControllerDocument) {
             let at_stop = match prev.outcome {
                 IterationOutcome::Stationary => true,
                 IterationOutcome::Accepted => {
-                    reachsynth::synth::trust_region::tol(prev.cost_after.unwrap(), prev.cost_before)
-                        < mu
+                    reachsynth::synth::core::trust_region::tol(
+                        prev.cost_after.unwrap(),
+                        prev.cost_before,
+                    ) < mu
                 }
                 IterationOutcome::Rejected => {
                     prev.predicted_decrease.unwrap() < mu * prev.cost_before.abs()
@@ -196,7 +198,7 @@ fn check_history(doc: &ControllerDocument) {
         "converged" => {
             assert_eq!(last.outcome, IterationOutcome::Accepted);
             // Def. 2.1: the smaller of the absolute and the relative change.
-            assert!(reachsynth::synth::trust_region::tol(cost, last.cost_before) < mu);
+            assert!(reachsynth::synth::core::trust_region::tol(cost, last.cost_before) < mu);
         }
         "iteration limit" => {
             assert_eq!(h.iterations.len(), doc.problem.options.iproc.max_iterations)
@@ -254,7 +256,7 @@ fn recompute_final_set(doc: &ControllerDocument, w_half: &[f64]) {
         center: DVector::zeros(w_half.len()),
         generators: DMatrix::from_diagonal(&DVector::from_column_slice(w_half)),
     };
-    let mut opts = GscOptions::default().poly;
+    let mut opts = CommonOptions::default().poly;
     opts.taylor_terms = p.options.taylor_terms;
     opts.zonotope_order = p.options.zonotope_order;
     opts.intermediate_order = p.options.intermediate_order;

@@ -7,7 +7,8 @@ use reachsynth::dynamics::{
 };
 use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Zonotope};
-use reachsynth::synth::pgsc::{ParamReachSetup, parameterized_reach, template_for};
+use reachsynth::synth::core::controller_nlp::template_for;
+use reachsynth::synth::core::param_reach::{ParamReachSetup, parameterized_reach};
 
 fn builtin(name: &str) -> ModelSpec {
     ModelRef::Name(name.into()).spec().unwrap()
@@ -140,8 +141,10 @@ fn parameterized_set_tracks_the_closed_loop_on_the_bicycle() {
     assert!(e2 < e1, "π = 2 ({e2}) should beat π = 1 ({e1})");
 }
 
-use reachsynth::synth::gsc::{GscOptions, GscProblem, gsc};
-use reachsynth::synth::pgsc::{PgscOptions, pgsc};
+use reachsynth::synth::core::controller_nlp::PgscOptions;
+use reachsynth::synth::core::problem::{CommonOptions, ControlProblem};
+use reachsynth::synth::gsc::gsc;
+use reachsynth::synth::pgsc::pgsc;
 use reachsynth::synth::problem::{SynthesisProblem, synthesize, verify};
 
 /// A problem file of `examples/problems/`.
@@ -153,8 +156,8 @@ fn example_problem(name: &str) -> SynthesisProblem {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-fn van_der_pol(steps: usize) -> GscProblem {
-    GscProblem {
+fn van_der_pol(steps: usize) -> ControlProblem {
+    ControlProblem {
         model: builtin("vanderpol"),
         initial_set: boxed(&[0.8, 1.8], &[2.0, 3.0]).to_zonotope(),
         input_set: HPolytope::from_box(&boxed(&[-2.0], &[2.0])),
@@ -172,7 +175,7 @@ fn van_der_pol(steps: usize) -> GscProblem {
 #[test]
 fn pgsc_with_linear_abstraction_and_template_is_gsc() {
     let p = van_der_pol(1);
-    let g = gsc(&p, &GscOptions::default()).unwrap();
+    let g = gsc(&p, &CommonOptions::default()).unwrap();
     let o = PgscOptions {
         controller_order: 1,
         abstraction_order: 1,

@@ -1,43 +1,27 @@
-//! Polynomial generator-space control, PGSC (thesis sec. 5.3, Alg. 2; spec §5): per feedback
-//! step a controller polynomial of degree κ in the normalized factors `β` of the current
-//! parallelotope, `u = c_Ū + G_Ū Σ_k P_{(:,k)} β^{E_k}` with `P ∈ [−1, 1]^{n_u×a}` (5.19); the
-//! parameterized reachable set `D(t, P)` by the dependency-preserving part of conservative
-//! polynomialization along a reference recomputed at every step, with the entries of `P` as
-//! PZ factors (5.22)–(5.25); the smooth NLP (5.32) in the reformulation (3.5), started from
-//! GSC (spec §5.6); the verified closed loop by PZ reachability (sec. 5.3.5).
-//!
-//! Choices the thesis leaves open, all options (api/problem.md):
-//! * `D` keeps only dependent terms of total degree ≤ `param_degree` in the factors (β, P and
-//!   the λ of time-interval hulls); higher terms and all independent (error) parts are dropped.
-//!   `D` only shapes the optimization; soundness comes from the closed-loop verification.
-//! * The quadratic term of polynomialization is evaluated on `D` reduced to
-//!   `param_error_order` (Girard) and split at the mid-step drift, as in [`crate::reach::poly`].
-//! * `Ū` is the interval hull of `U` (spec §5.3 allows any parallelotope ⊇ U; for the boxes of
-//!   the benchmarks `Ū = U`).
-//! * The max over substeps / time intervals in (5.31) shares one slack per constraint row.
+//! The controller NLP (thesis (5.30)–(5.32), in the reformulation (3.5)) built from
+//! parameterized sets, its solution from an initial guess, the GSC initial guess mapped onto a
+//! polynomial template (spec §5.6), and one PGSC step (Alg. 2, l. 10–11), which iPGSC also
+//! runs. The max over substeps / time intervals in (5.31) shares one slack per constraint row.
 
+use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
+use crate::sets::{HPolytope, PolyZonotope, Zonotope};
 use nalgebra::{DMatrix, DVector};
 
-use super::gsc::{
-    FactorMonomial, GscError, GscLp, GscOptions, GscProblem, GscResult, Setup,
-    closed_loop_step_poly, csize, pz_rows, replace_rows, solve_gsc_lp,
+use crate::synth::core::generator_lp::{GscLp, solve_gsc_lp};
+use crate::synth::core::param_reach::{ParamReachSetup, ParamSets, parameterized_reach};
+use crate::synth::core::polynomial::{
+    ParamZonotope, SparsePolys, Template, enclose_over_factors, template_exponents,
 };
-use super::hooks::{Hooks, ProgressReport, no_hooks};
-use super::polynomial::{
-    MAX_TEMPLATE_PARAMETERS, ParamZonotope, SparsePolys, Template, enclose_over_factors,
-    template_exponents, template_size,
-};
-use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
-use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
-use crate::reach::ReachError;
-use crate::sets::polyzonotope::fresh_ids;
-use crate::sets::{HPolytope, PolyZonotope, Zonotope};
+use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup};
+use crate::synth::core::result::GeneratorSpaceResult;
+use crate::synth::hooks::{Hooks, ProgressReport};
+use crate::synth::records::{NlpReport, NlpStatus};
 
 /// Options of PGSC beyond those it shares with GSC.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PgscOptions {
     /// Horizon, weights, ζ, σ, adapted sets, reference weights, closed-loop settings.
-    pub gsc: GscOptions,
+    pub gsc: CommonOptions,
     /// κ, degree of the template.
     pub controller_order: usize,
     /// π of the parameterized set: 1 (linearization, Prop. 5.1) or 2 (polynomialization).
@@ -55,7 +39,7 @@ pub struct PgscOptions {
 impl Default for PgscOptions {
     fn default() -> Self {
         PgscOptions {
-            gsc: GscOptions::default(),
+            gsc: CommonOptions::default(),
             controller_order: 1,
             abstraction_order: 2,
             param_reach_steps: 4,
@@ -74,294 +58,6 @@ impl Default for PgscOptions {
             },
         }
     }
-}
-
-/// The parameterized sets of one feedback step over its horizon (spec §5.4).
-#[derive(Debug, Clone)]
-pub struct ParamSets {
-    /// Factor ids of `β` (the parallelotope's generators) and of the entries of `P`.
-    pub beta_ids: Vec<u64>,
-    pub param_ids: Vec<u64>,
-    /// x-part of `D` at the end of each feedback step of the horizon.
-    pub step_ends: Vec<PolyZonotope>,
-    /// x-part of the time-interval hulls (only when requested).
-    pub intervals: Vec<PolyZonotope>,
-    /// The template's input set of every substep (a PZ in β and P).
-    pub inputs: Vec<PolyZonotope>,
-}
-
-impl ParamSets {
-    /// The point of `pz` (one of the sets) at factors `β` and parameters `p` (other factors 0).
-    pub fn point(&self, pz: &PolyZonotope, beta: &[f64], p: &[f64]) -> DVector<f64> {
-        let alpha: Vec<f64> = pz
-            .ids()
-            .iter()
-            .map(|id| {
-                if let Some(k) = self.beta_ids.iter().position(|x| x == id) {
-                    beta[k]
-                } else if let Some(k) = self.param_ids.iter().position(|x| x == id) {
-                    p[k]
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        pz.evaluate(&alpha, &vec![0.0; pz.num_independent()])
-            .expect("dimensions of the set's own factors")
-    }
-}
-
-/// Inputs of [`parameterized_reach`].
-pub struct ParamReachSetup<'a> {
-    /// The plant `f(x, u, w)` (the reference flow is simulated on it).
-    pub model: &'a dyn Model,
-    /// `[x; u]` with `f_ext = [f(x, u, w); 0]` ([`crate::dynamics::ModelSpec::extended`]`(0)`).
-    pub ext: &'a dyn Model,
-    pub nx: usize,
-    pub nu: usize,
-    /// `X̄ = ⟨c, G⟩`, a parallelotope.
-    pub parallelotope: &'a Zonotope,
-    pub template: &'a Template,
-    /// Reference state at the start of every substep of the horizon and its input.
-    pub reference_states: &'a [DVector<f64>],
-    pub reference_inputs: &'a [DVector<f64>],
-    pub substeps: usize,
-    pub substep_duration: f64,
-    pub reach_steps: usize,
-    pub abstraction_order: usize,
-    pub degree: u32,
-    /// Highest total degree of the set entering the quadratic term.
-    pub quad_degree: u32,
-    /// The quadratic term sees the `error_order · (n_x + n_u)` largest terms of that set.
-    pub error_order: usize,
-    pub intervals: bool,
-    /// iPGSC (5.45): `P = P̄ + scale·M` with the factors `M ∈ [−1, 1]` in place of `P`
-    /// (`param_ids` then name the entries of `M`); `None`: the factors are the entries of `P`.
-    pub param_offset: Option<(&'a [f64], f64)>,
-}
-
-/// Dependent terms of total degree ≤ `degree` (the polynomial part `D` of (5.23)).
-fn polynomial_part(pz: &PolyZonotope, degree: u32) -> Result<PolyZonotope, ReachError> {
-    let e = pz.exponents();
-    let keep: Vec<usize> = (0..pz.num_dependent())
-        .filter(|&k| e.column(k).iter().map(|&v| u64::from(v)).sum::<u64>() <= u64::from(degree))
-        .collect();
-    dependent_columns(pz, &keep)
-}
-
-/// The PZ made of the centre and the dependent generators `keep` of `pz` (no independent part).
-fn dependent_columns(pz: &PolyZonotope, keep: &[usize]) -> Result<PolyZonotope, ReachError> {
-    let (g, e) = (pz.dependent_generators(), pz.exponents());
-    Ok(PolyZonotope::new(
-        pz.center().clone(),
-        DMatrix::from_fn(pz.dim(), keep.len(), |i, j| g[(i, keep[j])]),
-        DMatrix::zeros(pz.dim(), 0),
-        DMatrix::from_fn(e.nrows(), keep.len(), |i, j| e[(i, keep[j])]),
-        pz.ids().to_vec(),
-    )?
-    .compact())
-}
-
-/// The `count` dependent terms of largest 2-norm (the rest dropped, not enclosed: an
-/// enclosure would shift the centre of the quadratic term by the dropped terms' even parts,
-/// a bias of the point values `D(β, P)` the NLP optimizes).
-fn largest_terms(pz: &PolyZonotope, count: usize) -> Result<PolyZonotope, ReachError> {
-    let h = pz.num_dependent();
-    if h <= count {
-        return Ok(pz.clone());
-    }
-    let g = pz.dependent_generators();
-    let mut order: Vec<(f64, usize)> = (0..h).map(|k| (g.column(k).norm(), k)).collect();
-    order.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let mut keep: Vec<usize> = order[..count].iter().map(|&(_, k)| k).collect();
-    keep.sort_unstable();
-    dependent_columns(pz, &keep)
-}
-
-/// One step of length `r` of the dependency-preserving abstraction at `z̄ = [x̄; ū]`:
-/// `D⁺ = z̄ + e^{Ar}(D − z̄) + T(f̄ + ½ sq(D − z̄ + m, H))` with `T = ∫₀^r e^{Aτ}dτ` and the
-/// mid-step drift `m` (thesis (2.43)–(2.44) without error terms).
-fn abstraction_step(
-    s: &ParamReachSetup,
-    d: &PolyZonotope,
-    z_bar: &DVector<f64>,
-    r: f64,
-) -> Result<PolyZonotope, ReachError> {
-    let n = z_bar.len();
-    let nw = s.ext.dims().disturbances;
-    let mut z_full: Vec<f64> = z_bar.iter().cloned().collect();
-    z_full.extend(std::iter::repeat_n(0.0, nw));
-    let eval = |source| ReachError::Eval { t: 0.0, source };
-    let jac = s.ext.jacobian(&z_full).map_err(eval)?;
-    let a = jac.columns(0, n).into_owned();
-    let mut f = vec![0.0; n];
-    s.ext
-        .f(z_bar.as_slice(), &[], &vec![0.0; nw], &mut f)
-        .map_err(eval)?;
-    let f_bar = DVector::from_vec(f);
-    // [[A r, I r], [0, 0]] ↦ e^{Ar} and T.
-    let mut blk = DMatrix::zeros(2 * n, 2 * n);
-    blk.view_mut((0, 0), (n, n)).copy_from(&(&a * r));
-    blk.view_mut((0, n), (n, n))
-        .copy_from(&(DMatrix::identity(n, n) * r));
-    let e = blk.exp();
-    let exp_ar = e.view((0, 0), (n, n)).into_owned();
-    let t_int = e.view((0, n), (n, n)).into_owned();
-    let delta = d.translate(&-z_bar)?;
-    let mut next = delta
-        .linear_map(&exp_ar)?
-        .translate(&(z_bar + &t_int * &f_bar))?;
-    if s.abstraction_order >= 2 {
-        let hess = s.ext.hessians(&z_full).map_err(eval)?;
-        let half: Vec<DMatrix<f64>> = hess.iter().map(|h| h.view((0, 0), (n, n)) * 0.5).collect();
-        let eye = DMatrix::<f64>::identity(n, n);
-        let offset = ((&exp_ar - &eye) * delta.center() + &t_int * &f_bar) * 0.5;
-        let mid = largest_terms(
-            &polynomial_part(&delta.translate(&offset)?, s.quad_degree)?,
-            s.error_order * n,
-        )?;
-        let quad = polynomial_part(&mid.quad_map(&half)?, s.degree)?;
-        next = next.exact_sum(&quad.linear_map(&t_int)?)?;
-    }
-    polynomial_part(&next, s.degree)
-}
-
-/// The parameterized reachable set `D(t, P)` of one feedback step over its horizon: the
-/// template of substep `j` has its own parameter factors `P^{(j)}` (ids in `param_ids`,
-/// substep-major, then input row, then monomial).
-pub fn parameterized_reach(s: &ParamReachSetup) -> Result<ParamSets, ReachError> {
-    let (nx, nu) = (s.nx, s.nu);
-    let a = s.template.len();
-    let n_sub = s.reference_inputs.len();
-    if s.reference_states.len() < n_sub || n_sub == 0 || s.reach_steps == 0 {
-        return Err(ReachError::Invalid("reference of the horizon".into()));
-    }
-    if s.param_offset
-        .is_some_and(|(p_bar, _)| p_bar.len() != n_sub * nu * a)
-    {
-        return Err(ReachError::Invalid("parameter offset size".into()));
-    }
-    let par = s.parallelotope;
-    let mut center = DVector::zeros(nx + nu);
-    center.rows_mut(0, nx).copy_from(par.center());
-    let mut gens = DMatrix::zeros(nx + nu, par.num_generators());
-    gens.view_mut((0, 0), (nx, par.num_generators()))
-        .copy_from(par.generators());
-    let mut d = PolyZonotope::from_zonotope(&Zonotope::new(center, gens)?);
-    let beta_ids = d.ids().to_vec();
-    let param_ids = fresh_ids(n_sub * nu * a);
-    let r = s.substep_duration / s.reach_steps as f64;
-    let mut out = ParamSets {
-        beta_ids: beta_ids.clone(),
-        param_ids: param_ids.clone(),
-        step_ends: Vec::new(),
-        intervals: Vec::new(),
-        inputs: Vec::new(),
-    };
-    let point_u = PolyZonotope::from_zonotope(&Zonotope::point(DVector::zeros(nu))?);
-    for j in 0..n_sub {
-        // Template terms G_Ū(:, q) · P_{q,k} β^{E_k}.
-        let mut terms: Vec<(FactorMonomial, DVector<f64>)> = Vec::with_capacity(nu * a);
-        for q in 0..nu {
-            for (k, e) in s.template.exponents.iter().enumerate() {
-                let beta_mono: FactorMonomial = e
-                    .iter()
-                    .zip(&beta_ids)
-                    .filter(|(p, _)| **p > 0)
-                    .map(|(p, id)| (*id, *p))
-                    .collect();
-                let index = (j * nu + q) * a + k;
-                let mut mono = beta_mono.clone();
-                mono.push((param_ids[index], 1));
-                let col = s.template.input_generators.column(q).into_owned();
-                match s.param_offset {
-                    None => terms.push((mono, col)),
-                    Some((p_bar, scale)) => {
-                        terms.push((beta_mono, &col * p_bar[index]));
-                        terms.push((mono, col * scale));
-                    }
-                }
-            }
-        }
-        d = replace_rows(&d, nx, &s.template.input_center, &terms)?;
-        out.inputs
-            .push(replace_rows(&point_u, 0, &s.template.input_center, &terms)?);
-        // Linearization points along the reference of this substep (5.24, 5.25).
-        let u_ref = &s.reference_inputs[j];
-        let xi = simulate(
-            s.model,
-            s.reference_states[j].as_slice(),
-            &PiecewiseConstant::constant(0.0, u_ref.iter().cloned().collect()),
-            &PiecewiseConstant::constant(0.0, vec![0.0; s.ext.dims().disturbances]),
-            0.0,
-            s.substep_duration,
-            &IntegratorSettings::default(),
-        )
-        .map_err(|e| ReachError::Invalid(format!("reference simulation: {e}")))?;
-        for k in 0..s.reach_steps {
-            let xa = DVector::from_vec(xi.at(k as f64 * r));
-            let xb = DVector::from_vec(xi.at((k + 1) as f64 * r));
-            let mut z_bar = DVector::zeros(nx + nu);
-            z_bar.rows_mut(0, nx).copy_from(&((xa + xb) * 0.5));
-            z_bar.rows_mut(nx, nu).copy_from(u_ref);
-            let next = abstraction_step(s, &d, &z_bar, r)?;
-            if s.intervals {
-                out.intervals.push(polynomial_part(
-                    &pz_rows(&d, 0, nx)?.enclose(&pz_rows(&next, 0, nx)?)?,
-                    s.degree + 1,
-                )?);
-            }
-            d = next;
-        }
-        if (j + 1) % s.substeps == 0 {
-            out.step_ends.push(pz_rows(&d, 0, nx)?);
-        }
-    }
-    Ok(out)
-}
-
-/// `|e(P)|` in (5.30)/(5.31): an epigraph variable, or a constant when `e` does not depend on
-/// `P`.
-enum AbsTerm {
-    Var(usize),
-    Const(f64),
-}
-
-/// Replaces the polynomials `e` of smallest mass `‖e − e(0)‖ = Σ_{α ≠ 0} |c_α|` by their
-/// constant parts `e(0)`, smallest first, while the replaced masses sum to at most
-/// `tolerance` times the total. On `P ∈ [−1, 1]^{n_p}` (every monomial in `[−1, 1]`) each
-/// `|e(P)|` then moves by at most its mass: the model is exact at `P = 0` (the anchor of
-/// iPGSC / iPROC) and off by at most `tolerance` times the total elsewhere. Each frozen `e`
-/// saves an epigraph variable and two rows of the NLP.
-fn freeze_smallest(polys: &mut [Vec<(Vec<u32>, f64)>], tolerance: f64) {
-    if tolerance <= 0.0 {
-        return;
-    }
-    let mass: Vec<f64> = polys
-        .iter()
-        .map(|t| {
-            t.iter()
-                .filter(|(e, _)| !is_constant_monomial(e))
-                .map(|(_, c)| c.abs())
-                .sum()
-        })
-        .collect();
-    let budget = tolerance * mass.iter().sum::<f64>();
-    let mut order: Vec<usize> = (0..polys.len()).filter(|&k| mass[k] > 0.0).collect();
-    order.sort_by(|&a, &b| mass[a].total_cmp(&mass[b]));
-    let mut dropped = 0.0;
-    for k in order {
-        dropped += mass[k];
-        if dropped > budget {
-            break;
-        }
-        polys[k].retain(|(e, _)| is_constant_monomial(e));
-    }
-}
-
-/// The exponent vector of the constant monomial.
-fn is_constant_monomial(e: &[u32]) -> bool {
-    e.iter().all(|&v| v == 0)
 }
 
 /// The NLP (5.32) in the smooth form (3.5): variables `[P; t; s]` with `t_m ≥ |e_m(P)|`,
@@ -698,19 +394,6 @@ pub fn template_for(nx: usize, kappa: usize, input_set: &HPolytope) -> Result<Te
     })
 }
 
-/// Outcome of the controller NLP of one feedback step.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepOptimization {
-    /// (5.32) at the GSC initial guess and at the returned parameters.
-    pub initial_objective: f64,
-    pub objective: f64,
-    pub max_slack: f64,
-    pub iterations: usize,
-    /// "converged", or why the solver stopped (the better of its last iterate and the initial
-    /// guess is used).
-    pub status: String,
-}
-
 /// Solves the controller NLP from `p0`; never worse in (5.32) than `p0`. `None` when
 /// cancelled.
 pub(crate) fn optimize(
@@ -720,7 +403,7 @@ pub(crate) fn optimize(
     hooks: Hooks,
     step: usize,
     steps: usize,
-) -> Option<(Vec<f64>, StepOptimization)> {
+) -> Option<(Vec<f64>, NlpReport)> {
     let (j0, _) = nlp_problem.penalized_objective(p0);
     let z0 = nlp_problem.lift(p0);
     let np = nlp_problem.np;
@@ -739,17 +422,13 @@ pub(crate) fn optimize(
     let (candidate, iterations, status) =
         match nlp::solve_monitored(nlp_problem, &z0, settings, &mut monitor) {
             Err(NlpError::Interrupted { .. }) => return None,
-            Ok(sol) => (
-                sol.z[..np].to_vec(),
-                sol.iterations,
-                "converged".to_string(),
-            ),
+            Ok(sol) => (sol.z[..np].to_vec(), sol.iterations, NlpStatus::Converged),
             Err(NlpError::IterationLimit { iterations, z, .. }) => {
-                (z[..np].to_vec(), iterations, "iteration limit".to_string())
+                (z[..np].to_vec(), iterations, NlpStatus::IterationLimit)
             }
-            Err(NlpError::NoProgress { z, .. }) => (z[..np].to_vec(), 0, "no progress".to_string()),
+            Err(NlpError::NoProgress { z, .. }) => (z[..np].to_vec(), 0, NlpStatus::NoProgress),
             Err(NlpError::Stalled { iterations, z, .. }) => {
-                (z[..np].to_vec(), iterations, "stalled".to_string())
+                (z[..np].to_vec(), iterations, NlpStatus::Stalled)
             }
             Err(NlpError::Qp {
                 iterations,
@@ -758,9 +437,9 @@ pub(crate) fn optimize(
             }) => (
                 z[..np].to_vec(),
                 iterations,
-                format!("QP subproblem failed: {error}"),
+                NlpStatus::QpFailed(error.to_string()),
             ),
-            Err(e) => (p0.to_vec(), 0, e.to_string()),
+            Err(e) => (p0.to_vec(), 0, NlpStatus::Failed(e.to_string())),
         };
     let (lo, hi) = nlp_problem.bounds();
     let candidate: Vec<f64> = candidate
@@ -777,7 +456,7 @@ pub(crate) fn optimize(
     };
     Some((
         p,
-        StepOptimization {
+        NlpReport {
             initial_objective: j0,
             objective,
             max_slack,
@@ -868,16 +547,16 @@ fn controller_nlp(sets: &ParamSets, d: &NlpData) -> ControllerNlp {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gsc_guess(
     setup: &Setup,
-    p: &GscProblem,
-    g: &GscOptions,
+    p: &ControlProblem,
+    g: &CommonOptions,
     template: &Template,
     rbar: &Zonotope,
     reference: &crate::synth::ReferenceTrajectory,
     targets: &[DVector<f64>],
     weights: &[f64],
-    out: &mut GscResult,
+    out: &mut GeneratorSpaceResult,
     step: usize,
-) -> Result<Vec<f64>, GscError> {
+) -> Result<Vec<f64>, AlgorithmError> {
     let clock = std::time::Instant::now();
     let lin = setup.linearize(reference, targets.len() * p.substeps)?;
     let lp = solve_gsc_lp(&GscLp {
@@ -894,14 +573,14 @@ pub(crate) fn gsc_guess(
         sigma: g.sigma,
         settings: &g.lp,
     })
-    .map_err(|source| GscError::Lp { step, source })?;
+    .map_err(|source| AlgorithmError::Lp { step, source })?;
     out.seconds_lp += clock.elapsed().as_secs_f64();
     out.lp_iterations.push(lp.iterations);
     out.lp_objectives.push(lp.objective);
     out.lp_max_slacks.push(lp.max_slack);
     let mut p0 = Vec::new();
     for gp in &lp.parameters {
-        let pm = parameters_from_gsc(template, gp).map_err(GscError::Invalid)?;
+        let pm = parameters_from_gsc(template, gp).map_err(AlgorithmError::Invalid)?;
         for q in 0..pm.nrows() {
             p0.extend(pm.row(q).iter().cloned());
         }
@@ -931,7 +610,7 @@ pub(crate) fn pgsc_step(
     hooks: Hooks,
     step: usize,
     steps: usize,
-) -> Result<(Vec<f64>, StepOptimization, f64, f64), GscError> {
+) -> Result<(Vec<f64>, NlpReport, f64, f64), AlgorithmError> {
     let o = s.options;
     hooks.report("parameterized_set", step, steps);
     let clock = std::time::Instant::now();
@@ -954,137 +633,57 @@ pub(crate) fn pgsc_step(
         intervals: s.data.state_set.is_some(),
         param_offset: None,
     })
-    .map_err(|e| GscError::from_reach(step, e))?;
+    .map_err(|e| AlgorithmError::from_reach(step, e))?;
     let nlp_problem = controller_nlp(&sets, &s.data);
     let secs_param = clock.elapsed().as_secs_f64();
     let clock = std::time::Instant::now();
     let (p, report) = optimize(&nlp_problem, p0, &o.nlp, hooks, step, steps)
-        .ok_or(GscError::Cancelled { step })?;
+        .ok_or(AlgorithmError::Cancelled { step })?;
     Ok((p, report, secs_param, clock.elapsed().as_secs_f64()))
 }
 
-/// Runs PGSC (Alg. 2).
-pub fn pgsc(p: &GscProblem, o: &PgscOptions) -> Result<GscResult, GscError> {
-    no_hooks(|h| pgsc_with(p, o, h))
+/// Replaces the polynomials `e` of smallest mass `‖e − e(0)‖ = Σ_{α ≠ 0} |c_α|` by their
+/// constant parts `e(0)`, smallest first, while the replaced masses sum to at most
+/// `tolerance` times the total. On `P ∈ [−1, 1]^{n_p}` (every monomial in `[−1, 1]`) each
+/// `|e(P)|` then moves by at most its mass: the model is exact at `P = 0` (the anchor of
+/// iPGSC / iPROC) and off by at most `tolerance` times the total elsewhere. Each frozen `e`
+/// saves an epigraph variable and two rows of the NLP.
+pub(crate) fn freeze_smallest(polys: &mut [Vec<(Vec<u32>, f64)>], tolerance: f64) {
+    if tolerance <= 0.0 {
+        return;
+    }
+    let mass: Vec<f64> = polys
+        .iter()
+        .map(|t| {
+            t.iter()
+                .filter(|(e, _)| !is_constant_monomial(e))
+                .map(|(_, c)| c.abs())
+                .sum()
+        })
+        .collect();
+    let budget = tolerance * mass.iter().sum::<f64>();
+    let mut order: Vec<usize> = (0..polys.len()).filter(|&k| mass[k] > 0.0).collect();
+    order.sort_by(|&a, &b| mass[a].total_cmp(&mass[b]));
+    let mut dropped = 0.0;
+    for k in order {
+        dropped += mass[k];
+        if dropped > budget {
+            break;
+        }
+        polys[k].retain(|(e, _)| is_constant_monomial(e));
+    }
 }
 
-/// [`pgsc`] with progress reports and cancellation (checked between phases, NLP iterations
-/// and reachability steps).
-pub fn pgsc_with(p: &GscProblem, o: &PgscOptions, hooks: Hooks) -> Result<GscResult, GscError> {
-    let g = &o.gsc;
-    let bad = |s: &str| Err(GscError::Invalid(s.into()));
-    if o.controller_order == 0 || o.controller_order > 8 {
-        return bad("controller_order must be in 1..=8");
-    }
-    if !(1..=2).contains(&o.abstraction_order) {
-        return bad("abstraction_order must be 1 or 2");
-    }
-    if o.param_reach_steps == 0 || o.param_reach_steps > 1000 {
-        return bad("param_reach_steps must be in 1..=1000");
-    }
-    let (nx0, nu0) = (p.initial_set.dim(), p.input_set.dim());
-    let h0 = g.horizon.unwrap_or(1).min(p.steps).max(1);
-    let count = template_size(nx0, o.controller_order)
-        .saturating_mul(nu0)
-        .saturating_mul(p.substeps)
-        .saturating_mul(h0);
-    if count > MAX_TEMPLATE_PARAMETERS {
-        return Err(GscError::Invalid(format!(
-            "{count} template parameters (n_u·C(κ+n_x, n_x)·m_c·h) exceed {MAX_TEMPLATE_PARAMETERS}; lower controller_order, substeps or horizon"
-        )));
-    }
-    let clock = std::time::Instant::now();
-    let setup = Setup::new(p, g, 0)?;
-    let (nx, nu, tc, ts, n_total) = (setup.nx, setup.nu, setup.tc, setup.ts, setup.n_total);
-    let template = template_for(nx, o.controller_order, &p.input_set).map_err(GscError::Invalid)?;
-    let degree = o
-        .param_degree
-        .unwrap_or(2 * (o.controller_order as u32 + 1));
-    hooks.report("reference", 0, p.steps);
-    let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
-    let mut out = GscResult::new(first_reference.clone(), template.clone());
-    out.seconds_reference = clock.elapsed().as_secs_f64();
-    let mut reference = first_reference;
-    let mut rbar = p.initial_set.clone();
-    for i in 0..p.steps {
-        let reach_err = |source: ReachError| GscError::from_reach(i, source);
-        if hooks.cancel.is_cancelled() {
-            return Err(GscError::Cancelled { step: i });
-        }
-        rbar = super::gsc::step_parallelotope(&rbar).map_err(|e| reach_err(e.into()))?;
-        let remaining = (p.steps - i) * p.substeps;
-        if i > 0 {
-            // Recompute the reference from the centre of X̄(i) (spec §5.2), warm-started with
-            // the rest of the previous one.
-            let clock = std::time::Instant::now();
-            let warm = reference.inputs[p.substeps..].to_vec();
-            reference = setup.reference(p, g, rbar.center(), remaining, Some(warm))?;
-            out.seconds_reference += clock.elapsed().as_secs_f64();
-        }
-        let h = g.horizon.unwrap_or(1).min(p.steps - i).max(1);
-        let weights = Setup::weights(g, h)?;
-        let targets: Vec<DVector<f64>> = (1..=h)
-            .map(|k| reference.states[k * p.substeps].clone())
-            .collect();
-        // GSC initial guess (spec §5.6).
-        hooks.report("initial_guess", i, p.steps);
-        let p0 = gsc_guess(
-            &setup, p, g, &template, &rbar, &reference, &targets, &weights, &mut out, i,
-        )?;
-        // Parameterized reachable set and the NLP.
-        let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
-            &PgscStep {
-                setup: &setup,
-                options: o,
-                template: &template,
-                parallelotope: &rbar,
-                reference_states: &reference.states[..h * p.substeps],
-                reference_inputs: &reference.inputs[..h * p.substeps],
-                degree,
-                data: NlpData {
-                    targets: &targets,
-                    weights: &weights,
-                    zeta: g.zeta,
-                    substeps: p.substeps,
-                    input_set: &p.input_set,
-                    state_set: g.adapted_state_set.as_ref(),
-                    final_set: g.adapted_final_set.as_ref(),
-                    sigma: g.sigma,
-                },
-            },
-            &p0,
-            hooks,
-            i,
-            p.steps,
-        )?;
-        out.seconds_param_reach += secs_param;
-        out.seconds_nlp += secs_nlp;
-        out.optimizations.push(report);
-        let a = template.len();
-        let params: Vec<DMatrix<f64>> = (0..p.substeps)
-            .map(|j| DMatrix::from_row_slice(nu, a, &p_opt[j * nu * a..(j + 1) * nu * a]))
-            .collect();
-        let laws: Vec<_> = params.iter().map(|pm| template.law(pm)).collect();
-        hooks.report("closed_loop", i, p.steps);
-        let clock = std::time::Instant::now();
-        let cl = closed_loop_step_poly(
-            &setup.ext,
-            nx,
-            nu,
-            &rbar,
-            &laws,
-            &setup.w,
-            tc,
-            g.reach_steps_per_substep,
-            &g.poly,
-            hooks.cancel,
-        )
-        .map_err(reach_err)?;
-        out.seconds_reach += clock.elapsed().as_secs_f64();
-        rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
-    }
-    out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
-    Ok(out)
+/// The exponent vector of the constant monomial.
+fn is_constant_monomial(e: &[u32]) -> bool {
+    e.iter().all(|&v| v == 0)
+}
+
+/// `|e(P)|` in (5.30)/(5.31): an epigraph variable, or a constant when `e` does not depend on
+/// `P`.
+enum AbsTerm {
+    Var(usize),
+    Const(f64),
 }
 
 #[cfg(test)]

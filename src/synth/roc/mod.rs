@@ -19,21 +19,21 @@
 //! - **Reference.** One reference trajectory under Ũ serves the GSC LP and the linearization
 //!   points of the gains `(½(x_ref^{(j)} + x_ref^{(j+1)}), u_ref^{(j)})` (sec. 6.2.1).
 
+use crate::sets::Zonotope;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::feedback::{
-    FeedbackLoop, FeedbackOptions, FeedbackSystem, feedback_closed_loop_monitored,
-    linearize_for_gains, lqr_gains, reach_steps_for_gains, tracking_disturbance,
+use crate::synth::core::closed_loop::{affine_law, containment_margin};
+use crate::synth::core::polynomial::{Template, template_exponents};
+use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup, csize};
+use crate::synth::core::reference::ReferenceTrajectory;
+use crate::synth::feedback::{
+    FeedbackLoop, FeedbackOptions, FeedbackResult, FeedbackSystem, FeedforwardGuess,
+    closed_loop_margins, feedback_closed_loop_monitored, feedforward_guess, linearize_for_gains,
+    lqr_gains, poll_points, reach_steps_for_gains, tracking_disturbance, weights_of,
 };
-use super::gsc::{
-    GscError, GscLp, GscOptions, GscProblem, Setup, affine_law, containment_margin, csize,
-    solve_gsc_lp,
-};
-use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
-use super::polynomial::{Template, template_exponents};
-use super::reference::ReferenceTrajectory;
-use crate::sets::{HPolytope, Zonotope};
+use crate::synth::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
+use crate::synth::records::WeightSearchIteration;
 
 /// Settings of the weight search (defaults in api/problem.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,77 +148,21 @@ impl WeightSearchSettings {
 #[derive(Debug, Clone)]
 pub struct RocOptions {
     /// GSC options of the feedforward (adapted sets X̃, X̃_f, σ of the LP, reach orders).
-    pub gsc: GscOptions,
+    pub gsc: CommonOptions,
     /// Ũ, X, X_f, σ, the reach-step cap and ε.
     pub feedback: FeedbackOptions,
     pub search: WeightSearchSettings,
-}
-
-/// One poll of the search.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct WeightSearchIteration {
-    /// 1-based.
-    pub iteration: usize,
-    /// Cost of the incumbent before the poll (`None`: no verified incumbent yet) and of the
-    /// best neighbour (`None`: every neighbour failed).
-    pub cost_before: Option<f64>,
-    pub best_neighbour_cost: Option<f64>,
-    /// Neighbours whose closed loop failed (cost +∞), with the first reason.
-    pub failures: usize,
-    /// Neighbours stopped at a controller switch because the penalty of the sets so far
-    /// already reached the cost they had to beat.
-    #[serde(default)]
-    pub pruned: usize,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub note: Option<String>,
-    /// Poll step in decades.
-    pub step: f64,
-    pub accepted: bool,
-    pub evaluations: usize,
-    /// The incumbent after the poll.
-    pub q: Vec<f64>,
-    pub r: Vec<f64>,
-}
-
-/// A controller of ch. 6 (ROC or iPROC) with its verified closed loop.
-#[derive(Debug, Clone)]
-pub struct FeedbackResult {
-    pub reference: ReferenceTrajectory,
-    /// `X̄(0)`, the parallelotope whose factors the feedforward uses.
-    pub parallelotope: Zonotope,
-    /// Per interval `P^{(j)}` of `template`.
-    pub parameters: Vec<DMatrix<f64>>,
-    pub template: Template,
-    pub q: DVector<f64>,
-    pub r: DVector<f64>,
-    /// `K^{(j)}`, exactly the gains of the verified sets.
-    pub gains: Vec<DMatrix<f64>>,
-    pub tracking_tolerance: DVector<f64>,
-    pub closed_loop: FeedbackLoop,
-    pub input_margin: f64,
-    pub state_margin: Option<f64>,
-    pub final_margin: Option<f64>,
-    pub csize: f64,
-    /// The search's cost (csize + penalty) of the result.
-    pub cost: f64,
-    pub history: Vec<WeightSearchIteration>,
-    pub evaluations: usize,
-    pub threads: usize,
-    pub lp_iterations: u32,
-    pub seconds_reference: f64,
-    pub seconds_lp: f64,
-    pub seconds_reach: f64,
 }
 
 /// Everything one evaluation of (6.16) needs, shared by the search threads.
 struct Evaluator<'a> {
     system: FeedbackSystem,
     /// `(A^{(j)}, B^{(j)})` at the reference midpoints, fixed for the whole search.
-    systems: Vec<super::feedback::LinearPair>,
+    systems: Vec<crate::synth::feedback::LinearPair>,
     x0: Zonotope,
-    laws: Vec<super::polynomial::PolyMap>,
+    laws: Vec<crate::synth::core::polynomial::PolyMap>,
     w: crate::reach::lin::InputSet,
-    p: &'a GscProblem,
+    p: &'a ControlProblem,
     o: &'a RocOptions,
     tc: f64,
 }
@@ -235,13 +179,13 @@ impl<'a> Evaluator<'a> {
     /// The closed loop of the frozen feedforward `params` (one affine law per interval) from
     /// `x0`, with the gains linearized at the reference midpoints.
     fn new(
-        p: &'a GscProblem,
+        p: &'a ControlProblem,
         o: &'a RocOptions,
         setup: &Setup,
         reference: &ReferenceTrajectory,
         x0: &Zonotope,
         params: &[DMatrix<f64>],
-    ) -> Result<Self, GscError> {
+    ) -> Result<Self, AlgorithmError> {
         let points: Vec<_> = (0..p.substeps)
             .map(|j| {
                 (
@@ -251,8 +195,8 @@ impl<'a> Evaluator<'a> {
             })
             .collect();
         Ok(Evaluator {
-            system: FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?,
-            systems: linearize_for_gains(&setup.model, &points).map_err(GscError::Invalid)?,
+            system: FeedbackSystem::new(&p.model).map_err(AlgorithmError::Invalid)?,
+            systems: linearize_for_gains(&setup.model, &points).map_err(AlgorithmError::Invalid)?,
             x0: x0.clone(),
             laws: params.iter().map(affine_law).collect(),
             w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
@@ -346,96 +290,19 @@ impl<'a> Evaluator<'a> {
     }
 }
 
-/// `(input, state, final)` margins of a verified closed loop (Prop. 4.6; negative: violated).
-pub fn closed_loop_margins(
-    cl: &FeedbackLoop,
-    u: &HPolytope,
-    x: Option<&HPolytope>,
-    xf: Option<&HPolytope>,
-) -> (f64, Option<f64>, Option<f64>) {
-    let input = cl
-        .inputs
-        .iter()
-        .map(|z| containment_margin(z, u))
-        .fold(f64::INFINITY, f64::min);
-    let state = x.map(|x| {
-        cl.time_interval
-            .iter()
-            .map(|(_, _, z)| containment_margin(z, x))
-            .fold(f64::INFINITY, f64::min)
-    });
-    (input, state, xf.map(|xf| containment_margin(&cl.end, xf)))
-}
-
-/// The GSC feedforward of ROC and of iPROC's initial guess.
-pub(crate) struct FeedforwardGuess {
-    pub setup: Setup,
-    /// The reference under Ũ.
-    pub reference: ReferenceTrajectory,
-    /// `X̄(0)`, X(0)'s parallelotope enclosure.
-    pub x0: Zonotope,
-    pub lp: super::gsc::GscLpSolution,
-    pub seconds_reference: f64,
-    pub seconds_lp: f64,
-}
-
-/// The reference trajectory under `input_set` (Ũ) and the GSC LP (5.12) with m_s = h = 1
-/// along it, with Ũ and the adapted X̃, X̃_f of `g`.
-pub(crate) fn feedforward_guess(
-    p: &GscProblem,
-    g: &GscOptions,
-    input_set: &HPolytope,
-    hooks: &Hooks,
-) -> Result<FeedforwardGuess, GscError> {
-    let clock = std::time::Instant::now();
-    let ff = GscProblem {
-        input_set: input_set.clone(),
-        ..p.clone()
-    };
-    let setup = Setup::new(&ff, g, 0)?;
-    let mc = p.substeps;
-    hooks.report("reference", 0, 1);
-    let reference = setup.reference(&ff, g, p.initial_set.center(), mc, None)?;
-    let lin = setup.linearize(&reference, mc)?;
-    let seconds_reference = clock.elapsed().as_secs_f64();
-    let clock = std::time::Instant::now();
-    let x0 = super::gsc::step_parallelotope(&p.initial_set)
-        .map_err(|e| GscError::Invalid(format!("initial_set: {e}")))?;
-    hooks.report("initial_guess", 0, 1);
-    let lp = solve_gsc_lp(&GscLp {
-        steps: &lin,
-        substeps: mc,
-        center: x0.center(),
-        generators: x0.generators(),
-        targets: &[reference.states[mc].clone()],
-        weights: &[1.0],
-        zeta: g.zeta,
-        input_set,
-        state_set: g.adapted_state_set.as_ref(),
-        final_set: g.adapted_final_set.as_ref(),
-        sigma: g.sigma,
-        settings: &g.lp,
-    })
-    .map_err(|source| GscError::Lp { step: 0, source })?;
-    Ok(FeedforwardGuess {
-        setup,
-        reference,
-        x0,
-        lp,
-        seconds_reference,
-        seconds_lp: clock.elapsed().as_secs_f64(),
-    })
-}
-
 /// Runs ROC.
-pub fn roc(p: &GscProblem, o: &RocOptions) -> Result<FeedbackResult, GscError> {
+pub fn roc(p: &ControlProblem, o: &RocOptions) -> Result<FeedbackResult, AlgorithmError> {
     no_hooks(|h| roc_with(p, o, h))
 }
 
 /// [`roc`] with progress (phase `"feedback_weights"`, one report per poll) and cancellation.
-pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<FeedbackResult, GscError> {
+pub fn roc_with(
+    p: &ControlProblem,
+    o: &RocOptions,
+    hooks: Hooks,
+) -> Result<FeedbackResult, AlgorithmError> {
     if p.steps != 1 {
-        return Err(GscError::Invalid(
+        return Err(AlgorithmError::Invalid(
             "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
         ));
     }
@@ -443,7 +310,7 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
     let nu = p.input_set.dim();
     o.search
         .validate(nx, nu)
-        .map_err(|(f, m)| GscError::Invalid(format!("search.{f}: {m}")))?;
+        .map_err(|(f, m)| AlgorithmError::Invalid(format!("search.{f}: {m}")))?;
     let FeedforwardGuess {
         setup,
         reference,
@@ -485,16 +352,6 @@ pub fn roc_with(p: &GscProblem, o: &RocOptions, hooks: Hooks) -> Result<Feedback
         seconds_lp,
         seconds_reach,
     })
-}
-
-/// `(q, r)` of a point in log space (`q₁ = 1` first), shared with iPROC.
-pub(crate) fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
-    let q = DVector::from_iterator(
-        nx,
-        std::iter::once(1.0).chain(x[..nx - 1].iter().map(|v| 10f64.powf(*v))),
-    );
-    let r = DVector::from_iterator(x.len() + 1 - nx, x[nx - 1..].iter().map(|v| 10f64.powf(*v)));
-    (q, r)
 }
 
 /// An evaluation's result: verified, pruned (`None`), or failed (why).
@@ -541,33 +398,6 @@ fn evaluate_all(
         .collect()
 }
 
-/// The neighbours of `x` at `step` (clamped to `[lo, hi]`, duplicates and `x` itself left
-/// out), coordinate by coordinate, `+` before `−`; the last accepted move first and its
-/// reverse (back towards the previous incumbent) last.
-pub(super) fn poll_points(
-    x: &[f64],
-    step: f64,
-    lo: &[f64],
-    hi: &[f64],
-    last_move: Option<(usize, f64)>,
-) -> Vec<Vec<f64>> {
-    let mut moves: Vec<(usize, f64)> = (0..x.len()).flat_map(|i| [(i, 1.0), (i, -1.0)]).collect();
-    if let Some((i, sign)) = last_move {
-        moves.retain(|&m| m != (i, sign) && m != (i, -sign));
-        moves.insert(0, (i, sign));
-        moves.push((i, -sign));
-    }
-    let mut polls: Vec<Vec<f64>> = Vec::new();
-    for (i, sign) in moves {
-        let mut y = x.to_vec();
-        y[i] = (y[i] + sign * step).clamp(lo[i], hi[i]);
-        if y[i] != x[i] && !polls.contains(&y) {
-            polls.push(y);
-        }
-    }
-    polls
-}
-
 /// The coordinate and direction in which `y` differs from `x`.
 fn move_of(x: &[f64], y: &[f64]) -> (usize, f64) {
     let i = (0..x.len())
@@ -590,7 +420,7 @@ fn compass_search(
         Vec<WeightSearchIteration>,
         usize,
     ),
-    GscError,
+    AlgorithmError,
 > {
     let nx = eval.p.initial_set.dim();
     let nu = eval.p.input_set.dim();
@@ -631,7 +461,7 @@ fn compass_search(
     .expect("one point")
     .map(|e| e.expect("no bound"));
     if hooks.cancel.is_cancelled() {
-        return Err(GscError::Cancelled { step: 0 });
+        return Err(AlgorithmError::Cancelled { step: 0 });
     }
     let mut history = Vec::new();
     let mut step = s.initial_step;
@@ -682,7 +512,7 @@ fn compass_search(
                 .min(polled + s.max_evaluations - evaluations);
             let results = evaluate_all(eval, &polls[polled..end], bound, threads, hooks.cancel);
             if hooks.cancel.is_cancelled() {
-                return Err(GscError::Cancelled { step: 0 });
+                return Err(AlgorithmError::Cancelled { step: 0 });
             }
             evaluations += end - polled;
             for (k, r) in results.into_iter().enumerate() {
@@ -740,7 +570,7 @@ fn compass_search(
         history.push(it);
     }
     let best = best.map_err(|e| {
-        GscError::Invalid(format!(
+        AlgorithmError::Invalid(format!(
             "no weights in the bounds gave a verified closed loop: {e}"
         ))
     })?;
@@ -754,8 +584,8 @@ mod tests {
     use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
 
     /// The two-tank ROC example with `options` merged in.
-    fn two_tanks(options: serde_json::Value) -> (GscProblem, RocOptions) {
-        let text = include_str!("../../examples/problems/tanks2_roc.json");
+    fn two_tanks(options: serde_json::Value) -> (ControlProblem, RocOptions) {
+        let text = include_str!("../../../examples/problems/tanks2_roc.json");
         let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
         for (k, x) in options.as_object().unwrap() {
             v["options"][k] = x.clone();

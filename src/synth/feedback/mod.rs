@@ -9,19 +9,23 @@
 //! model (`u = u_ff + K(x − x_ff − e)`), so any online integration within ε is covered
 //! (api/controller.md; spec feedback-synthesis §6.2 option (iii)).
 
-use nalgebra::{DMatrix, DVector};
-
-use super::gsc::{law_terms, replace_rows};
-use super::hooks::Cancel;
-use super::polynomial::PolyMap;
 use crate::dynamics::{ExprModel, FeedbackNames, Model, ModelSpec};
 use crate::optim::lqr::{LqrError, care, controllability_rank};
 use crate::reach::ReachError;
 use crate::reach::lin::InputSet;
 use crate::reach::poly::{PolyOptions, reach_poly};
 use crate::sets::{HPolytope, PolyZonotope, Zonotope};
+use nalgebra::{DMatrix, DVector};
 
-/// The extended closed-loop model `[x; x_ff; u_ff]` of a system, compiled per gain.
+use crate::synth::core::closed_loop::{containment_margin, law_terms, replace_rows};
+use crate::synth::core::generator_lp::{GscLp, solve_gsc_lp};
+use crate::synth::core::polynomial::{PolyMap, Template};
+use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup};
+use crate::synth::core::reference::ReferenceTrajectory;
+use crate::synth::hooks::{Cancel, Hooks};
+
+use crate::synth::records::WeightSearchIteration;
+
 /// The options ROC and iPROC share (api/problem.md).
 #[derive(Debug, Clone)]
 pub struct FeedbackOptions {
@@ -38,6 +42,7 @@ pub struct FeedbackOptions {
     pub tracking_tolerance: DVector<f64>,
 }
 
+/// The extended closed-loop model `[x; x_ff; u_ff]` of a system, compiled per gain.
 #[derive(Debug, Clone)]
 pub struct FeedbackSystem {
     spec: ModelSpec,
@@ -304,7 +309,7 @@ pub fn feedback_closed_loop_monitored(
         end: x0.clone(),
     };
     let state_rows = |pz: &PolyZonotope| -> Result<PolyZonotope, ReachError> {
-        super::gsc::pz_rows(pz, 0, 2 * nx)
+        crate::synth::core::closed_loop::pz_rows(pz, 0, 2 * nx)
     };
     for (j, ((law, model), k)) in laws.iter().zip(models).zip(gains).enumerate() {
         let steps = reach_steps[j];
@@ -375,7 +380,7 @@ pub fn feedforward_and_deviation(
         diff[(i, i)] = 1.0;
         diff[(i, nx + i)] = -1.0;
     }
-    let ff = super::gsc::pz_rows(pz, nx, nx)?.to_zonotope();
+    let ff = crate::synth::core::closed_loop::pz_rows(pz, nx, nx)?.to_zonotope();
     Ok((ff, pz.linear_map(&diff)?.compact().to_zonotope()))
 }
 
@@ -383,6 +388,33 @@ pub fn feedforward_and_deviation(
 /// of `max ‖Δx‖₁`, spec §4.5).
 pub fn box_norm(z: &Zonotope) -> f64 {
     z.center().abs().sum() + z.generators().abs().sum()
+}
+
+/// The neighbours of `x` at `step` (clamped to `[lo, hi]`, duplicates and `x` itself left
+/// out), coordinate by coordinate, `+` before `−`; the last accepted move first and its
+/// reverse (back towards the previous incumbent) last.
+pub(super) fn poll_points(
+    x: &[f64],
+    step: f64,
+    lo: &[f64],
+    hi: &[f64],
+    last_move: Option<(usize, f64)>,
+) -> Vec<Vec<f64>> {
+    let mut moves: Vec<(usize, f64)> = (0..x.len()).flat_map(|i| [(i, 1.0), (i, -1.0)]).collect();
+    if let Some((i, sign)) = last_move {
+        moves.retain(|&m| m != (i, sign) && m != (i, -sign));
+        moves.insert(0, (i, sign));
+        moves.push((i, -sign));
+    }
+    let mut polls: Vec<Vec<f64>> = Vec::new();
+    for (i, sign) in moves {
+        let mut y = x.to_vec();
+        y[i] = (y[i] + sign * step).clamp(lo[i], hi[i]);
+        if y[i] != x[i] && !polls.contains(&y) {
+            polls.push(y);
+        }
+    }
+    polls
 }
 
 #[cfg(test)]
@@ -415,13 +447,15 @@ mod tests {
         };
         let eps = DVector::from_vec(vec![1e-9, 1e-9]);
         let tf = 2.0;
-        let opts = crate::synth::gsc::GscOptions::default().poly;
+        let opts = crate::synth::CommonOptions::default().poly;
         let cl = feedback_closed_loop(
             &sys,
             &[model],
             &gains,
             &x0,
-            &[crate::synth::gsc::affine_law(&DMatrix::zeros(1, 3))],
+            &[crate::synth::core::closed_loop::affine_law(
+                &DMatrix::zeros(1, 3),
+            )],
             &tracking_disturbance(&w, &eps),
             &eps,
             tf,
@@ -509,4 +543,125 @@ mod tests {
         assert!((out[1] - (u + 0.1 - 1.0)).abs() < 1e-14);
         assert!((out[3] - (0.25 - 0.5)).abs() < 1e-14);
     }
+}
+
+/// A controller of ch. 6 (ROC or iPROC) with its verified closed loop.
+#[derive(Debug, Clone)]
+pub struct FeedbackResult {
+    pub reference: ReferenceTrajectory,
+    /// `X̄(0)`, the parallelotope whose factors the feedforward uses.
+    pub parallelotope: Zonotope,
+    /// Per interval `P^{(j)}` of `template`.
+    pub parameters: Vec<DMatrix<f64>>,
+    pub template: Template,
+    pub q: DVector<f64>,
+    pub r: DVector<f64>,
+    /// `K^{(j)}`, exactly the gains of the verified sets.
+    pub gains: Vec<DMatrix<f64>>,
+    pub tracking_tolerance: DVector<f64>,
+    pub closed_loop: FeedbackLoop,
+    pub input_margin: f64,
+    pub state_margin: Option<f64>,
+    pub final_margin: Option<f64>,
+    pub csize: f64,
+    /// The search's cost (csize + penalty) of the result.
+    pub cost: f64,
+    pub history: Vec<WeightSearchIteration>,
+    pub evaluations: usize,
+    pub threads: usize,
+    pub lp_iterations: u32,
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+    pub seconds_reach: f64,
+}
+
+/// `(input, state, final)` margins of a verified closed loop (Prop. 4.6; negative: violated).
+pub fn closed_loop_margins(
+    cl: &FeedbackLoop,
+    u: &HPolytope,
+    x: Option<&HPolytope>,
+    xf: Option<&HPolytope>,
+) -> (f64, Option<f64>, Option<f64>) {
+    let input = cl
+        .inputs
+        .iter()
+        .map(|z| containment_margin(z, u))
+        .fold(f64::INFINITY, f64::min);
+    let state = x.map(|x| {
+        cl.time_interval
+            .iter()
+            .map(|(_, _, z)| containment_margin(z, x))
+            .fold(f64::INFINITY, f64::min)
+    });
+    (input, state, xf.map(|xf| containment_margin(&cl.end, xf)))
+}
+
+/// The GSC feedforward of ROC and of iPROC's initial guess.
+pub(crate) struct FeedforwardGuess {
+    pub setup: Setup,
+    /// The reference under Ũ.
+    pub reference: ReferenceTrajectory,
+    /// `X̄(0)`, X(0)'s parallelotope enclosure.
+    pub x0: Zonotope,
+    pub lp: crate::synth::core::generator_lp::GscLpSolution,
+    pub seconds_reference: f64,
+    pub seconds_lp: f64,
+}
+
+/// The reference trajectory under `input_set` (Ũ) and the GSC LP (5.12) with m_s = h = 1
+/// along it, with Ũ and the adapted X̃, X̃_f of `g`.
+pub(crate) fn feedforward_guess(
+    p: &ControlProblem,
+    g: &CommonOptions,
+    input_set: &HPolytope,
+    hooks: &Hooks,
+) -> Result<FeedforwardGuess, AlgorithmError> {
+    let clock = std::time::Instant::now();
+    let ff = ControlProblem {
+        input_set: input_set.clone(),
+        ..p.clone()
+    };
+    let setup = Setup::new(&ff, g, 0)?;
+    let mc = p.substeps;
+    hooks.report("reference", 0, 1);
+    let reference = setup.reference(&ff, g, p.initial_set.center(), mc, None)?;
+    let lin = setup.linearize(&reference, mc)?;
+    let seconds_reference = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let x0 = crate::synth::core::discretize::step_parallelotope(&p.initial_set)
+        .map_err(|e| AlgorithmError::Invalid(format!("initial_set: {e}")))?;
+    hooks.report("initial_guess", 0, 1);
+    let lp = solve_gsc_lp(&GscLp {
+        steps: &lin,
+        substeps: mc,
+        center: x0.center(),
+        generators: x0.generators(),
+        targets: &[reference.states[mc].clone()],
+        weights: &[1.0],
+        zeta: g.zeta,
+        input_set,
+        state_set: g.adapted_state_set.as_ref(),
+        final_set: g.adapted_final_set.as_ref(),
+        sigma: g.sigma,
+        settings: &g.lp,
+    })
+    .map_err(|source| AlgorithmError::Lp { step: 0, source })?;
+    Ok(FeedforwardGuess {
+        setup,
+        reference,
+        x0,
+        lp,
+        seconds_reference,
+        seconds_lp: clock.elapsed().as_secs_f64(),
+    })
+}
+
+/// `(q, r)` of a point in log space (`q₁ = 1` first), shared with iPROC.
+pub(crate) fn weights_of(x: &[f64], nx: usize) -> (DVector<f64>, DVector<f64>) {
+    let q = DVector::from_iterator(
+        nx,
+        std::iter::once(1.0).chain(x[..nx - 1].iter().map(|v| 10f64.powf(*v))),
+    );
+    let r = DVector::from_iterator(x.len() + 1 - nx, x[nx - 1..].iter().map(|v| 10f64.powf(*v)));
+    (q, r)
 }

@@ -15,13 +15,11 @@
 //! defects' second derivatives are not formed). The returned states are re-simulated from
 //! `x0` with the accurate DOPRI5 integrator under the optimal inputs.
 
-use std::cell::RefCell;
-
-use nalgebra::{DMatrix, DVector};
-
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, NlpSettings, Triplets};
 use crate::sets::HPolytope;
+use nalgebra::{DMatrix, DVector};
+use std::cell::RefCell;
 
 /// The optimal-control problem.
 #[derive(Debug, Clone)]

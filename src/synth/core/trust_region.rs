@@ -22,6 +22,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::synth::records::{TrustRegionIteration, TrustRegionStop};
+
 /// Settings of Alg. 4 (defaults: spec §9.6 where it proposes one, else as documented).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -142,30 +144,6 @@ pub trait TrustRegionProblem {
     ) -> Result<(Vec<f64>, f64), Self::Error>;
 }
 
-/// One iteration, as reported and kept in the controller document (thesis Fig. 5.11).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrustRegionIteration {
-    /// 1-based.
-    pub iteration: usize,
-    /// J(P̄) before the iteration.
-    pub cost_before: f64,
-    /// J̃(P̂), the model's cost at its minimizer.
-    pub predicted_cost: f64,
-    /// J(P̂) on verified sets (`None`: not verified — failed or no predicted decrease).
-    pub cost_after: Option<f64>,
-    /// J(P̄) − J̃(P̂).
-    pub predicted_decrease: f64,
-    /// J(P̄) − J(P̂).
-    pub actual_decrease: Option<f64>,
-    /// γ of this iteration and after the update (5.50).
-    pub radius: f64,
-    pub next_radius: f64,
-    pub accepted: bool,
-    /// Why the candidate was not verified or failed, if so.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub note: Option<String>,
-}
-
 /// Result of [`trust_region`].
 pub struct TrustRegionOutcome<S> {
     pub parameters: Vec<f64>,
@@ -175,9 +153,9 @@ pub struct TrustRegionOutcome<S> {
     /// J of the initial guess.
     pub initial_cost: f64,
     pub history: Vec<TrustRegionIteration>,
-    /// "converged" (µ met after an accepted step), "stationary" (the model predicts no
-    /// decrease) or "iteration limit".
-    pub status: String,
+    /// Converged (µ met after an accepted step), stationary (the model predicts no decrease)
+    /// or the iteration limit.
+    pub status: TrustRegionStop,
 }
 
 /// Why the loop could not start.
@@ -202,7 +180,7 @@ pub fn trust_region<P: TrustRegionProblem>(
     let mut p_bar = p0;
     let mut gamma = settings.initial_radius;
     let mut history = Vec::new();
-    let mut status = "iteration limit".to_string();
+    let mut status = TrustRegionStop::IterationLimit;
     for iteration in 1..=settings.max_iterations {
         let (p_hat, predicted) = problem
             .minimize_model(&p_bar, &sets, gamma)
@@ -225,7 +203,7 @@ pub fn trust_region<P: TrustRegionProblem>(
             record.note = Some("no predicted decrease".into());
             on_iteration(&record);
             history.push(record);
-            status = "stationary".into();
+            status = TrustRegionStop::Stationary;
             break;
         }
         match problem.verify(&p_hat).map_err(TrustRegionError::Problem)? {
@@ -255,7 +233,7 @@ pub fn trust_region<P: TrustRegionProblem>(
                     sets = new_sets;
                     p_bar = p_hat;
                     if nu <= settings.tolerance {
-                        status = "converged".into();
+                        status = TrustRegionStop::Converged;
                         break;
                     }
                 }
@@ -417,7 +395,10 @@ mod tests {
             out.cost
         );
         assert!(
-            out.status == "converged" || out.status == "stationary",
+            matches!(
+                out.status,
+                TrustRegionStop::Converged | TrustRegionStop::Stationary
+            ),
             "{} {:#?}",
             out.status,
             out.history

@@ -20,21 +20,24 @@
 //!   true one at `P̄`.
 //! * `X_f` is enforced only in the feedback step whose horizon reaches `t_f`.
 
-use nalgebra::{DMatrix, DVector};
-
-use super::gsc::{ClosedLoopPoly, GscError, GscProblem, GscResult, Setup, closed_loop_poly, csize};
-use super::hooks::{Hooks, ProgressReport, no_hooks};
-use super::pgsc::{
-    NlpData, NlpSets, ParamReachSetup, PgscOptions, PgscStep, StepOptimization, build_nlp,
-    gsc_guess, optimize, parameterized_reach, pgsc_step, template_for,
-};
-use super::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
-use super::trust_region::{
-    TrustRegionError, TrustRegionIteration, TrustRegionProblem, TrustRegionSettings, Verification,
-    trust_region,
-};
 use crate::reach::ReachError;
 use crate::sets::{HPolytope, PolyZonotope, Zonotope};
+use nalgebra::{DMatrix, DVector};
+
+use crate::synth::core::closed_loop::{ClosedLoopPoly, closed_loop_poly};
+use crate::synth::core::controller_nlp::{
+    NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, gsc_guess, optimize, pgsc_step,
+    template_for,
+};
+use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_reach};
+use crate::synth::core::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
+use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
+use crate::synth::core::result::GeneratorSpaceResult;
+use crate::synth::core::trust_region::{
+    TrustRegionError, TrustRegionProblem, TrustRegionSettings, Verification, trust_region,
+};
+use crate::synth::hooks::{Hooks, ProgressReport, no_hooks};
+use crate::synth::records::{NlpReport, TrustRegionIteration, TrustRegionReport};
 
 /// Options of iPGSC.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,15 +62,6 @@ pub enum InitialGuess {
     Pgsc,
 }
 
-/// The trust-region history of one feedback step (kept in the controller document).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrustRegionStep {
-    pub initial_cost: f64,
-    pub cost: f64,
-    pub status: String,
-    pub iterations: Vec<TrustRegionIteration>,
-}
-
 /// One feedback step's controller computation (Alg. 4) as a [`TrustRegionProblem`].
 struct StepProblem<'a> {
     setup: &'a Setup,
@@ -88,7 +82,7 @@ struct StepProblem<'a> {
     seconds_reach: f64,
     seconds_param_reach: f64,
     seconds_nlp: f64,
-    nlp_reports: Vec<StepOptimization>,
+    nlp_reports: Vec<NlpReport>,
 }
 
 impl StepProblem<'_> {
@@ -143,26 +137,6 @@ impl StepProblem<'_> {
     }
 }
 
-/// `R̃ = R ⊕ₑ D(M) ⊕ₑ (−D(0))` (5.44) enclosed over the factors `M` (Prop. 4.4).
-pub(crate) fn anchored(
-    r: &PolyZonotope,
-    r_beta: &[u64],
-    d: &PolyZonotope,
-    d_beta: &[u64],
-    m_ids: &[u64],
-) -> Result<ParamZonotope, ReachError> {
-    let renamed = r.rename_ids(r_beta, d_beta)?;
-    let zero: Vec<(u64, f64)> = m_ids
-        .iter()
-        .filter(|id| d.ids().contains(id))
-        .map(|&id| (id, 0.0))
-        .collect();
-    let d0 = d.resolve(&zero)?;
-    let minus = -DMatrix::<f64>::identity(d.dim(), d.dim());
-    let tilde = renamed.exact_sum(&d.exact_sum(&d0.linear_map(&minus)?)?)?;
-    Ok(enclose_over_factors(&tilde, m_ids))
-}
-
 /// The enclosure centre of a PZ (Prop. 4.4).
 fn enclosure_center(z: &PolyZonotope) -> DVector<f64> {
     z.to_zonotope().center().clone()
@@ -170,11 +144,11 @@ fn enclosure_center(z: &PolyZonotope) -> DVector<f64> {
 
 impl TrustRegionProblem for StepProblem<'_> {
     type Sets = ClosedLoopPoly;
-    type Error = GscError;
+    type Error = AlgorithmError;
 
-    fn verify(&mut self, p: &[f64]) -> Result<Verification<ClosedLoopPoly>, GscError> {
+    fn verify(&mut self, p: &[f64]) -> Result<Verification<ClosedLoopPoly>, AlgorithmError> {
         if self.hooks.cancel.is_cancelled() {
-            return Err(GscError::Cancelled { step: self.step });
+            return Err(AlgorithmError::Cancelled { step: self.step });
         }
         self.hooks.report("closed_loop", self.step, self.steps);
         let clock = std::time::Instant::now();
@@ -197,7 +171,7 @@ impl TrustRegionProblem for StepProblem<'_> {
                 cost: self.cost(&cl),
                 sets: cl,
             }),
-            Err(ReachError::Cancelled(_)) => Err(GscError::Cancelled { step: self.step }),
+            Err(ReachError::Cancelled(_)) => Err(AlgorithmError::Cancelled { step: self.step }),
             Err(e) => Ok(Verification::Failed(e.to_string())),
         }
     }
@@ -207,8 +181,8 @@ impl TrustRegionProblem for StepProblem<'_> {
         p_bar: &[f64],
         cl: &ClosedLoopPoly,
         radius: f64,
-    ) -> Result<(Vec<f64>, f64), GscError> {
-        let reach_err = |source: ReachError| GscError::from_reach(self.step, source);
+    ) -> Result<(Vec<f64>, f64), AlgorithmError> {
+        let reach_err = |source: ReachError| AlgorithmError::from_reach(self.step, source);
         let (nx, nu, a) = (self.setup.nx, self.setup.nu, self.template.len());
         let n_sub = self.n_sub();
         self.hooks
@@ -316,7 +290,7 @@ impl TrustRegionProblem for StepProblem<'_> {
             self.step,
             self.steps,
         )
-        .ok_or(GscError::Cancelled { step: self.step })?;
+        .ok_or(AlgorithmError::Cancelled { step: self.step })?;
         self.seconds_nlp += clock.elapsed().as_secs_f64();
         let predicted = report.objective;
         self.nlp_reports.push(report);
@@ -331,45 +305,46 @@ impl TrustRegionProblem for StepProblem<'_> {
 
 /// Runs iPGSC (Alg. 3).
 pub fn ipgsc(
-    p: &GscProblem,
+    p: &ControlProblem,
     o: &IpgscOptions,
-) -> Result<(GscResult, Vec<TrustRegionStep>), GscError> {
+) -> Result<(GeneratorSpaceResult, Vec<TrustRegionReport>), AlgorithmError> {
     no_hooks(|h| ipgsc_with(p, o, h))
 }
 
 /// [`ipgsc`] with progress reports (one `"trust_region"` report per iteration) and
 /// cancellation (between iterations and inside every reachability run and NLP).
 pub fn ipgsc_with(
-    p: &GscProblem,
+    p: &ControlProblem,
     o: &IpgscOptions,
     hooks: Hooks,
-) -> Result<(GscResult, Vec<TrustRegionStep>), GscError> {
+) -> Result<(GeneratorSpaceResult, Vec<TrustRegionReport>), AlgorithmError> {
     let po = &o.pgsc;
     let g = &po.gsc;
     o.trust_region
         .validate()
-        .map_err(|(f, m)| GscError::Invalid(format!("trust_region.{f}: {m}")))?;
+        .map_err(|(f, m)| AlgorithmError::Invalid(format!("trust_region.{f}: {m}")))?;
     let clock = std::time::Instant::now();
     let setup = Setup::new(p, g, 0)?;
     let (nx, nu, ts, n_total) = (setup.nx, setup.nu, setup.ts, setup.n_total);
     let template =
-        template_for(nx, po.controller_order, &p.input_set).map_err(GscError::Invalid)?;
+        template_for(nx, po.controller_order, &p.input_set).map_err(AlgorithmError::Invalid)?;
     let degree = po
         .param_degree
         .unwrap_or(2 * (po.controller_order as u32 + 1));
     hooks.report("reference", 0, p.steps);
     let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
-    let mut out = GscResult::new(first_reference.clone(), template.clone());
+    let mut out = GeneratorSpaceResult::new(first_reference.clone(), template.clone());
     out.seconds_reference = clock.elapsed().as_secs_f64();
     let mut history = Vec::with_capacity(p.steps);
     let mut reference = first_reference;
     let mut rbar = p.initial_set.clone();
     for i in 0..p.steps {
-        let reach_err = |source: ReachError| GscError::from_reach(i, source);
+        let reach_err = |source: ReachError| AlgorithmError::from_reach(i, source);
         if hooks.cancel.is_cancelled() {
-            return Err(GscError::Cancelled { step: i });
+            return Err(AlgorithmError::Cancelled { step: i });
         }
-        rbar = super::gsc::step_parallelotope(&rbar).map_err(|e| reach_err(e.into()))?;
+        rbar = crate::synth::core::discretize::step_parallelotope(&rbar)
+            .map_err(|e| reach_err(e.into()))?;
         let remaining = (p.steps - i) * p.substeps;
         if i > 0 {
             let clock = std::time::Instant::now();
@@ -461,17 +436,17 @@ pub fn ipgsc_with(
         out.optimizations.append(&mut problem.nlp_reports);
         let outcome = outcome.map_err(|e| match e {
             TrustRegionError::Problem(e) => e,
-            TrustRegionError::InitialGuess(why) => GscError::Reach {
+            TrustRegionError::InitialGuess(why) => AlgorithmError::Reach {
                 step: i,
                 source: ReachError::Invalid(format!(
                     "the closed loop of the initial guess failed: {why}"
                 )),
             },
         })?;
-        history.push(TrustRegionStep {
+        history.push(TrustRegionReport {
             initial_cost: outcome.initial_cost,
             cost: outcome.cost,
-            status: outcome.status.clone(),
+            status: outcome.status,
             iterations: outcome.history.clone(),
         });
         // The first feedback step of the verified horizon is the step's closed loop.
@@ -494,7 +469,7 @@ fn first_step(
     cl: &ClosedLoopPoly,
     substeps: usize,
     reach_steps: usize,
-) -> super::gsc::ClosedLoopStep {
+) -> crate::synth::core::closed_loop::ClosedLoopStep {
     let mut step = cl.step.clone();
     step.time_interval.truncate(substeps * reach_steps);
     step.inputs.truncate(substeps);

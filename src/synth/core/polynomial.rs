@@ -3,11 +3,9 @@
 //! polynomial zonotope over its non-parameter factors, whose centre and generators are
 //! polynomials in the parameters.
 
-use std::collections::BTreeMap;
-
-use nalgebra::{DMatrix, DVector};
-
 use crate::sets::PolyZonotope;
+use nalgebra::{DMatrix, DVector};
+use std::collections::BTreeMap;
 
 /// Exponent vectors of all monomials of total degree ≤ κ in `n` variables, constant first, then
 /// by degree, lexicographically descending within a degree (graded lexicographic, spec §5.3):

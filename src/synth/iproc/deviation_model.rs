@@ -17,11 +17,10 @@
 //! with P through the centres of the feedforward set; here they are refreshed at every accepted
 //! iterate instead).
 
-use nalgebra::{DMatrix, DVector};
-
 use crate::optim::lqr::{ParameterDerivatives, care, gain_derivatives};
 use crate::reach::deviation::{discretize_shape, discretize_shape_derivatives};
 use crate::sets::linalg::hcat;
+use nalgebra::{DMatrix, DVector};
 
 /// One linearization substep: the interval whose gain it uses and its `(A, B, E)`.
 #[derive(Debug, Clone)]

@@ -40,33 +40,40 @@
 //! - The initial guess is GSC's LP under `Ũ` (`input_tightening`, default 0.9 U, as ROC),
 //!   mapped to the template (sec. 6.3.8), with `Q = I`, `R = I`.
 
-use std::cell::RefCell;
-use std::collections::BTreeMap;
+pub mod deviation_model;
 
-use nalgebra::{DMatrix, DVector};
-use serde::{Deserialize, Serialize};
-
-use super::deviation_model::{DeviationModel, DeviationSubstep, support_with_gradient};
-use super::feedback::{
-    FeedbackLoop, FeedbackOptions, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
-    feedback_closed_loop, feedforward_and_deviation, linearize_for_gains, lqr_gains,
-    reach_steps_for_gains, tracking_disturbance,
-};
-use super::gsc::{GscError, GscProblem, Setup, csize, pz_rows};
-use super::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
-use super::ipgsc::anchored;
-use super::pgsc::{
-    ControllerNlp, NlpBuilder, ParamReachSetup, PgscOptions, parameterized_reach,
-    parameters_from_gsc, template_for,
-};
-use super::polynomial::{PolyMap, Template, enclose_over_factors};
-use super::roc::{FeedbackResult, closed_loop_margins, weights_of};
-use super::trust_region::{TrustRegionSettings, tol};
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::optim::nlp::{self, NlpError, NlpProblem, Triplets};
 use crate::reach::lin::InputSet;
 use crate::sets::conversions::MaxNormBound;
 use crate::sets::{HPolytope, Zonotope};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+
+use crate::synth::core::closed_loop::pz_rows;
+use crate::synth::core::controller_nlp::{
+    ControllerNlp, NlpBuilder, PgscOptions, parameters_from_gsc, template_for,
+};
+use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_reach};
+use crate::synth::core::polynomial::{PolyMap, Template, enclose_over_factors};
+use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
+use crate::synth::core::trust_region::{TrustRegionSettings, tol};
+use crate::synth::feedback::{
+    FeedbackLoop, FeedbackOptions, FeedbackResult, FeedbackSystem, LinearPair,
+    MAX_STEPS_PER_INTERVAL, box_norm, closed_loop_margins, feedback_closed_loop,
+    feedforward_and_deviation, linearize_for_gains, lqr_gains, reach_steps_for_gains,
+    tracking_disturbance, weights_of,
+};
+use crate::synth::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
+use crate::synth::iproc::deviation_model::{
+    DeviationModel, DeviationSubstep, support_with_gradient,
+};
+use crate::synth::records::{
+    IprocHistory, IprocIteration, IterationOutcome, ModelErrors, Phase, PollProbe, PollRecord,
+    TrustRegionStop,
+};
 
 /// The sets of iPROC's deviation model ([`IprocSettings::deviation_shape`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -74,17 +81,6 @@ use crate::sets::{HPolytope, Zonotope};
 pub enum DeviationShape {
     Ellipsoid,
     Zonotope,
-}
-
-/// Which variables an iteration moves ([`IprocSettings::weight_phases`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// `P` and the weights together (Alg. 6).
-    #[default]
-    Joint,
-    /// The weights only, `P` frozen at `P̄`, on the zonotope deviation model.
-    Weights,
 }
 
 /// Settings of Alg. 6 (defaults in api/problem.md, echoed in the document).
@@ -319,120 +315,6 @@ pub struct IprocOptions {
     pub settings: IprocSettings,
 }
 
-/// The three model errors of Thm. 6.1 (6.57)–(6.59).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModelErrors {
-    /// `e_ff,γ = |J̃(ẑ) − J̃_Δx(ẑ)|`.
-    pub feedforward: f64,
-    /// `e_Δ,γ = |J̃_Δx(P̂, Q̄, R̄) − J(P̂, Q̄, R̄)|` (`None`: not computed; +∞ in the rule).
-    pub deviation_gamma: Option<f64>,
-    /// `e_Δ,η`.
-    pub deviation_eta: f64,
-}
-
-/// One iteration of Alg. 6, as reported and kept in the controller document (thesis Fig. 6.8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IprocIteration {
-    /// 1-based.
-    pub iteration: usize,
-    /// J(z̄) before the iteration.
-    pub cost_before: f64,
-    /// J̃(z̄), the model at the current iterate (= J(z̄) by construction, sec. 6.3.4).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub model_cost_before: Option<f64>,
-    /// J̃(ẑ), the model's cost at its minimizer (`None`: the model could not be built).
-    pub predicted_cost: Option<f64>,
-    /// J(ẑ) on verified sets (`None`: the run failed).
-    pub cost_after: Option<f64>,
-    /// J(P̂, Q̄, R̄) of the second run, if made.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cost_feedforward_only: Option<f64>,
-    /// J̄ − J̃(ẑ) and J̄ − J(ẑ).
-    pub predicted_decrease: Option<f64>,
-    pub actual_decrease: Option<f64>,
-    /// γ and η of this iteration and after the update.
-    pub gamma: f64,
-    pub eta: f64,
-    pub next_gamma: f64,
-    pub next_eta: f64,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub model_errors: Option<ModelErrors>,
-    pub accepted: bool,
-    pub outcome: IterationOutcome,
-    /// The variables the iteration moved (absent in documents before 2026-12-17: joint).
-    #[serde(default)]
-    pub phase: Phase,
-    /// The weights of the candidate ẑ.
-    pub q: Vec<f64>,
-    pub r: Vec<f64>,
-    /// A weight poll's step in decades and its closed loops (run, failed).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub poll: Option<PollRecord>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub note: Option<String>,
-}
-
-/// What a weight poll ran.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PollRecord {
-    /// `h` in decades.
-    pub step: f64,
-    /// Closed loops run and failed.
-    pub probes: usize,
-    pub failed: usize,
-    /// Per probe: the weight coordinate moved (0-based in `(q₂, …, q_n, r₁, …)`), its
-    /// signed step in decades (clamped to the bounds), and J (`None`: failed).
-    pub costs: Vec<PollProbe>,
-}
-
-/// One probe of a weight poll.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PollProbe {
-    pub weight: usize,
-    pub step: f64,
-    pub cost: Option<f64>,
-}
-
-/// What became of an iteration's candidate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum IterationOutcome {
-    /// `J(ẑ) < J̄`: ẑ is the new iterate.
-    Accepted,
-    /// The second run `(P̂, Q̄, R̄)` was below both `J̄` and `J(ẑ)` and is the new iterate.
-    AcceptedFeedforwardOnly,
-    /// `J(ẑ) ≥ J̄`; the radii follow Thm. 6.1.
-    Rejected,
-    /// The closed loop at ẑ could not be verified: γ and η are halved (Alg. 6 l. 13–17).
-    ClosedLoopFailed,
-    /// The parameterized feedforward set could not be computed: γ is halved.
-    ModelFailed,
-    /// The model's minimizer is z̄ itself; the loop stops (after the weight poll, if any).
-    Stationary,
-    /// A weight poll (`IprocSettings::poll_max_weights`): its best probe `cost_after` is
-    /// below J̄ and is the new iterate.
-    AcceptedPoll,
-    /// A weight poll without a probe below J̄: the loop stops.
-    RejectedPoll,
-}
-
-/// The trust-region record of a run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IprocHistory {
-    /// `log₁₀ r` of the initial guess (0: R = I; more when that closed loop failed).
-    pub initial_r_shift: f64,
-    /// J of the initial guess and of the result.
-    pub initial_cost: f64,
-    pub cost: f64,
-    /// "converged" (µ met after an accepted model step), "stationary" (the model's minimizer
-    /// is z̄, or it predicts less than µ·J̄ and is not accepted), "radius" (both radii below
-    /// 1e-6) or "iteration limit".
-    pub status: String,
-    pub iterations: Vec<IprocIteration>,
-    pub seconds_param_reach: f64,
-    pub seconds_nlp: f64,
-}
-
 /// The result of [`Context::weight_poll`].
 struct WeightPoll {
     best: Option<Evaluation>,
@@ -442,7 +324,7 @@ struct WeightPoll {
 
 /// Everything shared by the evaluations of a run.
 struct Context<'a> {
-    p: &'a GscProblem,
+    p: &'a ControlProblem,
     o: &'a IprocOptions,
     setup: Setup,
     system: FeedbackSystem,
@@ -759,7 +641,7 @@ impl Context<'_> {
         // Steps the bounds clamp below h/8 are left out (at a bound they would probe the
         // iterate's own noise).
         let points: Vec<Vec<f64>> =
-            super::roc::poll_points(&bar.theta, s.poll_step, &lo, &hi, None)
+            crate::synth::feedback::poll_points(&bar.theta, s.poll_step, &lo, &hi, None)
                 .into_iter()
                 .filter(|y| {
                     let moved = y.iter().zip(&bar.theta).map(|(a, b)| (a - b).abs());
@@ -1157,10 +1039,10 @@ impl Context<'_> {
 
 /// `Ẑ` of a law's input set over the factors `ids` (Prop. 4.4).
 fn law_zonotope(law: &PolyMap, ids: &[u64]) -> Result<Zonotope, crate::reach::ReachError> {
-    let (c, terms) = super::gsc::law_terms(law, ids);
+    let (c, terms) = crate::synth::core::closed_loop::law_terms(law, ids);
     let point =
         crate::sets::PolyZonotope::from_zonotope(&Zonotope::point(DVector::zeros(c.len()))?);
-    Ok(super::gsc::replace_rows(&point, 0, &c, &terms)?.to_zonotope())
+    Ok(crate::synth::core::closed_loop::replace_rows(&point, 0, &c, &terms)?.to_zonotope())
 }
 
 /// `ρ̃(l, k, θ) = a + χ (ρ^{(E)}(l, k, θ) − ρ^{(E)}(l, k, θ̄))` (6.43) with `χ = a / ρ^{(E)}(l, k,
@@ -1891,49 +1773,58 @@ fn minimize(model: &LocalModel, settings: &nlp::NlpSettings, cancel: &Cancel) ->
 struct Start<'a> {
     ctx: Context<'a>,
     p0: Vec<f64>,
-    reference: super::reference::ReferenceTrajectory,
+    reference: crate::synth::core::reference::ReferenceTrajectory,
     lp_iterations: u32,
     seconds_reference: f64,
     seconds_lp: f64,
 }
 
 /// Initial guess (sec. 6.3.8): GSC (m_s = h = 1) under Ũ, mapped to the template.
-fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<Start<'a>, GscError> {
+fn start<'a>(
+    p: &'a ControlProblem,
+    o: &'a IprocOptions,
+    hooks: &Hooks,
+) -> Result<Start<'a>, AlgorithmError> {
     let nx = p.initial_set.dim();
     let nu = p.input_set.dim();
-    let super::roc::FeedforwardGuess {
+    let crate::synth::feedback::FeedforwardGuess {
         setup,
         reference,
         x0,
         lp,
         seconds_reference,
         seconds_lp,
-    } = super::roc::feedforward_guess(p, &o.pgsc.gsc, &o.feedback.tightened_input_set, hooks)?;
+    } = crate::synth::feedback::feedforward_guess(
+        p,
+        &o.pgsc.gsc,
+        &o.feedback.tightened_input_set,
+        hooks,
+    )?;
     let mc = p.substeps;
     let template =
-        template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(GscError::Invalid)?;
+        template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(AlgorithmError::Invalid)?;
     let mut p0 = Vec::with_capacity(mc * nu * template.len());
     for params in &lp.parameters[..mc] {
-        let pm = parameters_from_gsc(&template, params).map_err(GscError::Invalid)?;
+        let pm = parameters_from_gsc(&template, params).map_err(AlgorithmError::Invalid)?;
         for q in 0..nu {
             p0.extend(pm.row(q).iter());
         }
     }
     let w_zonotope = Zonotope::new(setup.w.center.clone(), setup.w.generators.clone())
-        .map_err(|e| GscError::Invalid(format!("disturbance_set: {e}")))?;
+        .map_err(|e| AlgorithmError::Invalid(format!("disturbance_set: {e}")))?;
     let w_shape = if setup.w.generators.ncols() == 0 {
         DMatrix::zeros(setup.w.center.len(), setup.w.center.len())
     } else {
         w_zonotope
             .to_ellipsoid_outer(MaxNormBound::Auto)
-            .map_err(|e| GscError::Invalid(format!("disturbance_set: {e}")))?
+            .map_err(|e| AlgorithmError::Invalid(format!("disturbance_set: {e}")))?
             .shape()
             .clone()
     };
     let ctx = Context {
         p,
         o,
-        system: FeedbackSystem::new(&p.model).map_err(GscError::Invalid)?,
+        system: FeedbackSystem::new(&p.model).map_err(AlgorithmError::Invalid)?,
         w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
         setup,
         x0: x0.clone(),
@@ -1954,27 +1845,30 @@ fn start<'a>(p: &'a GscProblem, o: &'a IprocOptions, hooks: &Hooks) -> Result<St
 }
 
 /// Runs iPROC.
-pub fn iproc(p: &GscProblem, o: &IprocOptions) -> Result<(FeedbackResult, IprocHistory), GscError> {
+pub fn iproc(
+    p: &ControlProblem,
+    o: &IprocOptions,
+) -> Result<(FeedbackResult, IprocHistory), AlgorithmError> {
     no_hooks(|h| iproc_with(p, o, h))
 }
 
 /// [`iproc`] with progress (phase `"trust_region"`, one report per iteration with the
 /// iteration record) and cancellation.
 pub fn iproc_with(
-    p: &GscProblem,
+    p: &ControlProblem,
     o: &IprocOptions,
     hooks: Hooks,
-) -> Result<(FeedbackResult, IprocHistory), GscError> {
+) -> Result<(FeedbackResult, IprocHistory), AlgorithmError> {
     if p.steps != 1 {
-        return Err(GscError::Invalid(
+        return Err(AlgorithmError::Invalid(
             "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1)".into(),
         ));
     }
     let s = &o.settings;
     s.validate()
-        .map_err(|(f, m)| GscError::Invalid(format!("iproc.{f}: {m}")))?;
+        .map_err(|(f, m)| AlgorithmError::Invalid(format!("iproc.{f}: {m}")))?;
     if o.pgsc.gsc.zeta != 0.0 {
-        return Err(GscError::Invalid(
+        return Err(AlgorithmError::Invalid(
             "zeta: iPROC supports ζ = 0 only (the thesis' setting)".into(),
         ));
     }
@@ -1990,7 +1884,7 @@ pub fn iproc_with(
     } = start(p, o, &hooks)?;
     let x0 = ctx.x0.clone();
     let threads = s.thread_count();
-    let cancelled = || GscError::Cancelled { step: 0 };
+    let cancelled = || AlgorithmError::Cancelled { step: 0 };
     let reach_clock = std::time::Instant::now();
     let mut seconds_reach = 0.0;
     hooks.report("closed_loop", 0, 1);
@@ -2016,7 +1910,7 @@ pub fn iproc_with(
         shift += 1.0;
     }
     let mut bar = initial.ok_or_else(|| {
-        GscError::Invalid(format!(
+        AlgorithmError::Invalid(format!(
             "the closed loop of the initial guess (GSC, Q = I, R = 10^k I for k = 0, 1, …) failed: {}",
             first_failure.unwrap_or_default()
         ))
@@ -2026,7 +1920,7 @@ pub fn iproc_with(
         initial_r_shift: bar.theta[nx - 1],
         initial_cost: bar.cost,
         cost: bar.cost,
-        status: "iteration limit".into(),
+        status: TrustRegionStop::IterationLimit,
         iterations: Vec::new(),
         seconds_param_reach: 0.0,
         seconds_nlp: 0.0,
@@ -2036,7 +1930,7 @@ pub fn iproc_with(
     let mut secants = Secants::default();
     let poll_enabled = s.poll_max_weights > 0 && nx - 1 + nu <= s.poll_max_weights;
     // A stop ("converged" or "stationary") waiting for the weight poll.
-    let mut pending_stop: Option<&str> = None;
+    let mut pending_stop: Option<TrustRegionStop> = None;
     let mut phase = Phase::Joint;
     // An accepted step since the phase began (the first joint phase always hands over).
     let mut phase_progress = true;
@@ -2128,7 +2022,7 @@ pub fn iproc_with(
                     continue;
                 }
                 None => {
-                    history.status = status.into();
+                    history.status = status;
                     break;
                 }
             }
@@ -2170,7 +2064,7 @@ pub fn iproc_with(
                 report_iteration(&hooks, &it, bar.cost);
                 history.iterations.push(it);
                 if gamma < 1e-6 {
-                    history.status = "radius".into();
+                    history.status = TrustRegionStop::Radius;
                     break;
                 }
                 continue;
@@ -2211,10 +2105,10 @@ pub fn iproc_with(
                 continue;
             }
             if poll_enabled {
-                pending_stop = Some("stationary");
+                pending_stop = Some(TrustRegionStop::Stationary);
                 continue;
             }
-            history.status = "stationary".into();
+            history.status = TrustRegionStop::Stationary;
             break;
         }
         let stationary = delta < s.tolerance * bar.cost.abs();
@@ -2250,7 +2144,7 @@ pub fn iproc_with(
                 report_iteration(&hooks, &it, bar.cost);
                 history.iterations.push(it);
                 if gamma < 1e-6 && eta < 1e-6 {
-                    history.status = "radius".into();
+                    history.status = TrustRegionStop::Radius;
                     break;
                 }
                 continue;
@@ -2330,7 +2224,7 @@ pub fn iproc_with(
                     (&hat.p, &theta_hat, &at_hat),
                 ),
             };
-            updated.map_err(GscError::Invalid)?;
+            updated.map_err(AlgorithmError::Invalid)?;
         }
         // Accept the best verified candidate that lowers J.
         let mut candidate = hat;
@@ -2359,9 +2253,9 @@ pub fn iproc_with(
         // A step predicted below µ·J̄ ends the loop unless it was accepted: then µ decides
         // (a verified gain larger than predicted is worth another iteration).
         let stop = if converged {
-            Some("converged")
+            Some(TrustRegionStop::Converged)
         } else if stationary && !it_accepted {
-            Some("stationary")
+            Some(TrustRegionStop::Stationary)
         } else {
             None
         };
@@ -2381,17 +2275,17 @@ pub fn iproc_with(
                 pending_stop = Some(status);
                 continue;
             }
-            history.status = status.into();
+            history.status = status;
             break;
         }
         if gamma < 1e-6 && eta < 1e-6 {
-            history.status = "radius".into();
+            history.status = TrustRegionStop::Radius;
             break;
         }
     }
     if let Some(status) = pending_stop {
         // The stop came on the last iteration: no poll.
-        history.status = status.into();
+        history.status = status;
     }
     history.cost = bar.cost;
     let (q, r) = weights_of(&bar.theta, nx);
@@ -2492,8 +2386,8 @@ mod tests {
     use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
 
     /// Two tanks with X and X_f added (so every kind of model row is present).
-    fn two_tanks() -> (GscProblem, IprocOptions) {
-        let text = include_str!("../../examples/problems/tanks2_iproc.json");
+    fn two_tanks() -> (ControlProblem, IprocOptions) {
+        let text = include_str!("../../../examples/problems/tanks2_iproc.json");
         let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
         v["state_constraints"] =
             serde_json::json!({"type": "interval", "lower": [7, 7], "upper": [13, 13]});
