@@ -10,7 +10,7 @@
 //!   [`hooks`]: progress and cancellation.
 //! - [`problem`]: the problem format (JSON), its validation, the controller document, the
 //!   online law and `verify`; [`certified`], [`mirror`]: served laws and mirrored primitives;
-//!   [`bench`]: the thesis' benchmark table.
+//!   [`bench`](mod@bench): the thesis' benchmark table.
 
 pub mod bench;
 pub mod certified;

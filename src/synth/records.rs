@@ -165,7 +165,7 @@ pub struct WeightSearchIteration {
     pub r: Vec<f64>,
 }
 
-/// Which variables an iteration moves ([`IprocSettings::weight_phases`]).
+/// Which variables an iteration moves (`IprocSettings::weight_phases`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {

@@ -30,7 +30,7 @@ pub struct DiscreteAffine {
 }
 
 /// Linearizes `f(·, ·, 0)` at `(x̄, ū)` and discretizes exactly over `t`:
-/// `exp([[A, B, c], [0, 0, 0]] t)` (spec §4.4 [ours]).
+/// `exp([[A, B, c], [0, 0, 0]] t)` (spec §4.4 \[ours\]).
 pub fn linearize_discretize(
     model: &dyn Model,
     x_bar: &DVector<f64>,

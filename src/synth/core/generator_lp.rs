@@ -1,7 +1,7 @@
 //! The controller LP of generator-space control (thesis (5.12), sec. 5.2.4): GSC's law, and the
 //! initial guess of PGSC, iPGSC, ROC and iPROC.
 //!
-//! Deviation [ours]: the constraint rows for `Ũ`, `X̃`, `X̃f` are soft with a penalty σ on
+//! Deviation \[ours\]: the constraint rows for `Ũ`, `X̃`, `X̃f` are soft with a penalty σ on
 //! non-negative slacks (the thesis LP is hard and can be infeasible).
 
 use crate::optim::conic::{AffineExpr, ConicProblem, ConicSettings, OptimError};

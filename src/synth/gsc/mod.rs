@@ -4,7 +4,7 @@
 //! the reference trajectory over an extended horizon of `h` feedback steps, then verified by
 //! closed-loop reachability of the extended state `[x; u; β]` (sec. 5.2.5.1) under `W`.
 //!
-//! Deviations (all [ours] in the spec): the LP's constraint rows for `Ũ`, `X̃`, `X̃f` are soft
+//! Deviations (all \[ours\] in the spec): the LP's constraint rows for `Ũ`, `X̃`, `X̃f` are soft
 //! with a penalty σ on non-negative slacks (the thesis LP is hard and can be infeasible), and
 //! `R̄` is reduced to a parallelotope by Girard's method (spec A-15) so that `β = G⁻¹(x − c)`.
 

@@ -2,10 +2,10 @@
 //! feedback-synthesis §4): the feedforward parameters `P` of the template and the diagonal
 //! LQR weights `(q, r)` are optimized together inside two trust regions, `γ` for `P`
 //! (`P = P̄ + 2γM`, (5.45)) and `η` for the weights. Every iterate's cost `J` (6.37) comes
-//! from a verified closed-loop reachable set on `[x; x_ff; u_ff]` ([`feedback_closed_loop`]);
+//! from a verified closed-loop reachable set on `[x; x_ff; u_ff]` ([`feedback_closed_loop`](crate::synth::feedback::feedback_closed_loop));
 //! the local model `J̃` (6.50)–(6.52) is smooth: the feedforward part is iPGSC's anchored
 //! parameterized set (5.44) of the undisturbed system, the deviation part the anchored,
-//! χ-scaled ellipsoidal supports (6.43) of [`DeviationModel`] (or, with `deviation_shape`
+//! χ-scaled ellipsoidal supports (6.43) of [`DeviationModel`](deviation_model::DeviationModel) (or, with `deviation_shape`
 //! `zonotope`, the χ-scaled supports of its linear deviation zonotopes).
 //!
 //! Choices where the thesis is silent or where reachsynth differs (all in api/problem.md):
@@ -20,19 +20,19 @@
 //! - **Secants.** Each deviation term gets `g·(P − P̄) + h·(θ − θ̄)`, `g`, `h` from Broyden's
 //!   update on the verified runs (`deviation_secants`): `g` from the run at `(P̂, θ̄)`, `h` from
 //!   the change between the runs at `ẑ` and `(P̂, θ̄)`; without a run at `(P̂, θ̄)`, both from
-//!   the run at `ẑ` ([`update_joint_secants`]). On the car, re-linearizing the shapes
+//!   the run at `ẑ` (`secants::update_joint_secants`). On the car, re-linearizing the shapes
 //!   along `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified
 //!   ones move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
 //!   feedforward spread, zonotope reductions), so it is measured rather than derived.
 //! - **Weight phases** (`weight_phases`). A stop of the joint model hands over to weight-only
-//!   steps (`P = P̄`, zonotope deviation model, [`Phase::Weights`]) and back, while the
+//!   steps (`P = P̄`, zonotope deviation model, [`Phase::Weights`](crate::synth::records::Phase::Weights)) and back, while the
 //!   stopping phase accepted a step: the ellipsoid's θ-slopes can be far off (car: 40× in
 //!   q₂) and the zonotope's joint steps fail on P-dependence no model term carries.
 //! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
 //!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
 //!   deviation anchor; so `J̃(z̄) = J(z̄)` holds exactly (tested).
 //! - **Errors of Thm. 6.1.** `v` of (6.55) is iPGSC's piecewise-linear factor scaled by the
-//!   predicted decrease (see [`super::trust_region`]); the second run at `(P̂, Q̄, R̄)` runs in
+//!   predicted decrease (see [`crate::synth::core::trust_region`]); the second run at `(P̂, Q̄, R̄)` runs in
 //!   parallel with the one at `ẑ` when two cores are available; if it is better than both `J̄`
 //!   and `J(ẑ)` it is accepted instead (both are verified).
 //! - `ζ = 0` only (the thesis' setting in all experiments): the input-norm term is not

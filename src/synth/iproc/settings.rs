@@ -28,7 +28,7 @@ pub struct IprocSettings {
     pub deviation_substeps: usize,
     /// The sets whose support functions model the deviation terms: `ellipsoid` (thesis
     /// sec. 6.3.4, `√(lᵀ D l)`, the default) or `zonotope` (reachsynth: the linear deviation
-    /// zonotopes, [`DeviationModel::zonotope_supports`]); both χ-scaled to the verified term
+    /// zonotopes, [`DeviationModel::zonotope_supports`](super::deviation_model::DeviationModel::zonotope_supports)); both χ-scaled to the verified term
     /// at θ̄. Measured (api/problem.md): the space rendezvous 0.0824 → 0.0708 (ROC: 0.0730),
     /// tanks 2 and 8 unchanged, tanks 4 and 6 slightly worse, the car invalid (its first,
     /// six-decade weight step goes to another basin).
@@ -81,7 +81,7 @@ pub struct IprocSettings {
     /// `P̄`, only η's box; the deviation terms on the zonotope model when its generators are
     /// within [`MAX_MODEL_GENERATORS`], else `deviation_shape`), then joint again, and so on,
     /// the secants restarted and the radii the phase ended with restored at every switch
-    /// ([`PhaseRadii`]). Each phase ends by Alg. 6's rules; the loop ends
+    /// (`PhaseRadii`). Each phase ends by Alg. 6's rules; the loop ends
     /// when a phase ends without an accepted step (then the weight poll, if enabled). On the
     /// car the ellipsoid's θ-slopes are 40× off in q₂ and the joint model is stationary at
     /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1090 (ROC

@@ -1,7 +1,7 @@
 //! The reach-avoid problem format and the controller document of `reachsynth synth`
 //! (`api/problem.md`, `api/controller.md`).
 //!
-//! [`format`]: the problem as written; [`validate`]: its validation into an algorithm's problem;
+//! [`format`](mod@format): the problem as written; [`validate`]: its validation into an algorithm's problem;
 //! [`build`]: the document from a result; [`document`]: the document; [`law`]: the online law;
 //! [`sampled`]: sampled checks of a document.
 
