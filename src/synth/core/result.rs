@@ -92,8 +92,9 @@ impl GeneratorSpaceResult {
         cl.end
     }
 
-    /// The online law (spec §11.3): `β = G⁻¹(x_step − c)` for the parallelotope of feedback
-    /// step `step`, then `u = c_Ū + G_Ū P^{(step, substep)} β^E`.
+    /// The online law (spec §11.3) of feedback step `step` and substep `substep`: the
+    /// [`GeneratorSpaceLaw`] of the parallelotope and parameters, as the controller document
+    /// serves it.
     pub fn control(
         &self,
         step: usize,
@@ -104,20 +105,109 @@ impl GeneratorSpaceResult {
             .parallelotopes
             .get(step)
             .ok_or_else(|| format!("feedback step {step} out of range"))?;
-        let p = self
+        let params = self
             .parameters
             .get(step)
-            .and_then(|s| s.get(substep))
-            .ok_or_else(|| format!("substep {substep} out of range"))?;
-        if x_step.len() != par.dim() {
-            return Err(format!("x_step needs {} entries", par.dim()));
-        }
-        let beta = par
+            .ok_or_else(|| format!("feedback step {step} out of range"))?;
+        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+            m.row_iter().map(|r| r.iter().cloned().collect()).collect()
+        };
+        let inverse = par
             .generators()
             .clone()
-            .lu()
-            .solve(&(x_step - par.center()))
+            .try_inverse()
             .ok_or("degenerate parallelotope")?;
-        Ok(self.template.law(p).eval(beta.as_slice()))
+        let center: Vec<f64> = par.center().iter().cloned().collect();
+        let parameters: Vec<Vec<Vec<f64>>> = params.iter().map(rows).collect();
+        let scaling_center: Vec<f64> = self.template.input_center.iter().cloned().collect();
+        let scaling_generators = rows(&self.template.input_generators);
+        let u = GeneratorSpaceLaw {
+            center: &center,
+            inverse_generators: &rows(&inverse),
+            exponents: Some(&self.template.exponents),
+            parameters: &parameters,
+            input_scaling: Some((&scaling_center, &scaling_generators)),
+        }
+        .eval(step, substep, x_step.as_slice())?;
+        Ok(DVector::from_vec(u))
+    }
+}
+
+/// The generator-space law of one feedback step (spec §11.3), implemented once for the
+/// controller document's online law and [`GeneratorSpaceResult::control`]: `β = G⁻¹(x_step −
+/// c)`, then `u = c_Ū + G_Ū P β^E` with `P` the substep's parameters. `exponents: None` is
+/// GSC's affine law `[1; β]`, `input_scaling: None` is `Ū = ⟨0, I⟩`. `O(n_x² + n_u a n_x)`.
+pub struct GeneratorSpaceLaw<'a> {
+    /// `c` of the parallelotope.
+    pub center: &'a [f64],
+    /// `G⁻¹`, row by row.
+    pub inverse_generators: &'a [Vec<f64>],
+    /// `E`, one exponent vector per monomial.
+    pub exponents: Option<&'a [Vec<u32>]>,
+    /// Per substep `P` (n_u rows of one entry per monomial).
+    pub parameters: &'a [Vec<Vec<f64>>],
+    /// `(c_Ū, G_Ū)`, `G_Ū` row by row.
+    pub input_scaling: Option<(&'a [f64], &'a [Vec<f64>])>,
+}
+
+impl GeneratorSpaceLaw<'_> {
+    /// `u` at `x_step` for substep `j`; `i` names the feedback step in errors. An error for a
+    /// state of the wrong size or not finite, a missing substep, or parameters, exponents or
+    /// scaling whose sizes do not fit.
+    pub fn eval(&self, i: usize, j: usize, x_step: &[f64]) -> Result<Vec<f64>, String> {
+        let n = self.center.len();
+        if x_step.len() != n || x_step.iter().any(|v| !v.is_finite()) {
+            return Err(format!("x_step needs {n} finite entries"));
+        }
+        let d: Vec<f64> = (0..n).map(|k| x_step[k] - self.center[k]).collect();
+        let beta: Vec<f64> = self
+            .inverse_generators
+            .iter()
+            .map(|row| row.iter().zip(&d).map(|(a, b)| a * b).sum())
+            .collect();
+        // Monomials β^{E_k}: O(a·n).
+        let monomials: Vec<f64> = match self.exponents {
+            Some(e) => e
+                .iter()
+                .map(|ek| {
+                    ek.iter()
+                        .zip(&beta)
+                        .fold(1.0, |acc, (&p, &b)| acc * b.powi(p as i32))
+                })
+                .collect(),
+            None => std::iter::once(1.0).chain(beta.iter().cloned()).collect(),
+        };
+        let params = self
+            .parameters
+            .get(j)
+            .ok_or_else(|| format!("feedback step {i} has no parameters for substep {j}"))?;
+        if params.iter().any(|row| row.len() != monomials.len())
+            || self
+                .exponents
+                .is_some_and(|e| e.iter().any(|ek| ek.len() != n))
+        {
+            return Err(format!(
+                "feedback step {i}: parameter rows need {} entries and exponents {n}",
+                monomials.len()
+            ));
+        }
+        let scaled: Vec<f64> = params
+            .iter()
+            .map(|row| row.iter().zip(&monomials).map(|(a, b)| a * b).sum())
+            .collect();
+        if let Some((center, generators)) = self.input_scaling
+            && (generators.len() != center.len()
+                || generators.iter().any(|row| row.len() != scaled.len()))
+        {
+            return Err("input_scaling does not match the parameters".into());
+        }
+        Ok(match self.input_scaling {
+            Some((center, generators)) => center
+                .iter()
+                .zip(generators)
+                .map(|(c0, row)| c0 + row.iter().zip(&scaled).map(|(a, b)| a * b).sum::<f64>())
+                .collect(),
+            None => scaled,
+        })
     }
 }

@@ -3,6 +3,7 @@
 //! law `u = u_ff(β) + K (x − x_ff)` of ROC and iPROC (6.1) with its online `x_ff`.
 
 use crate::dynamics::{ExprModel, InputLaw, IntegratorSettings, PiecewiseConstant};
+use crate::synth::core::result::GeneratorSpaceLaw;
 use nalgebra::DMatrix;
 
 use super::build::tracking_integrators;
@@ -195,60 +196,16 @@ impl ControllerDocument {
         let local = t - i as f64 * c.step_duration;
         let j = ((local / c.substep_duration).floor().max(0.0) as usize).min(c.substeps - 1);
         let step = &c.feedback_steps[i];
-        let n = step.center.len();
-        if x_step.len() != n || x_step.iter().any(|v| !v.is_finite()) {
-            return Err(format!("x_step needs {n} finite entries"));
-        }
-        let d: Vec<f64> = (0..n).map(|k| x_step[k] - step.center[k]).collect();
-        let beta: Vec<f64> = step
-            .inverse_generators
-            .iter()
-            .map(|row| row.iter().zip(&d).map(|(a, b)| a * b).sum())
-            .collect();
-        // Monomials β^{E_k}: O(a·n).
-        let monomials: Vec<f64> = match &c.exponents {
-            Some(e) => e
-                .iter()
-                .map(|ek| {
-                    ek.iter()
-                        .zip(&beta)
-                        .fold(1.0, |acc, (&p, &b)| acc * b.powi(p as i32))
-                })
-                .collect(),
-            None => std::iter::once(1.0).chain(beta.iter().cloned()).collect(),
-        };
-        let params = step
-            .parameters
-            .get(j)
-            .ok_or_else(|| format!("feedback step {i} has no parameters for substep {j}"))?;
-        if params.iter().any(|row| row.len() != monomials.len())
-            || c.exponents
+        GeneratorSpaceLaw {
+            center: &step.center,
+            inverse_generators: &step.inverse_generators,
+            exponents: c.exponents.as_deref(),
+            parameters: &step.parameters,
+            input_scaling: c
+                .input_scaling
                 .as_ref()
-                .is_some_and(|e| e.iter().any(|ek| ek.len() != n))
-        {
-            return Err(format!(
-                "feedback step {i}: parameter rows need {} entries and exponents {n}",
-                monomials.len()
-            ));
+                .map(|s| (s.center.as_slice(), s.generators.as_slice())),
         }
-        let scaled: Vec<f64> = params
-            .iter()
-            .map(|row| row.iter().zip(&monomials).map(|(a, b)| a * b).sum())
-            .collect();
-        if let Some(s) = &c.input_scaling
-            && (s.generators.len() != s.center.len()
-                || s.generators.iter().any(|row| row.len() != scaled.len()))
-        {
-            return Err("input_scaling does not match the parameters".into());
-        }
-        Ok(match &c.input_scaling {
-            Some(s) => s
-                .center
-                .iter()
-                .zip(&s.generators)
-                .map(|(c0, row)| c0 + row.iter().zip(&scaled).map(|(a, b)| a * b).sum::<f64>())
-                .collect(),
-            None => scaled,
-        })
+        .eval(i, j, x_step)
     }
 }
