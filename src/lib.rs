@@ -5,11 +5,14 @@
 //! * [`sets`] — interval arithmetic and the set representations of thesis sec. 2.6 and ch. 4;
 //! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets);
 //! * [`dynamics`], [`reach`] — models, simulation and reachability (ch. 2, 4);
-//! * [`synth`] — the synthesis algorithms (ch. 5, 6) and the controller document;
+//! * [`input`] — strict JSON reading of untrusted documents (errors name the JSON path);
+//! * [`synth`] — the synthesis algorithms (ch. 5, 6) over their shared core, the problem
+//!   format and the controller document;
 //! * [`planner`] — libraries of primitives, occupancy, planning (sec. 3.1);
 //! * [`plot`] — pictures of sets, controllers and plans (SVG, PNG);
 //! * `service` — the HTTP API, the store and the worker pool;
-//! * [`cli`] — the command line's progress display.
+//! * [`cli`] — the command line: arguments, one module per command, progress display;
+//! * [`rng`] — seeded sampling.
 
 #![doc = include_str!("../README.md")]
 

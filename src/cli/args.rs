@@ -56,18 +56,11 @@ pub enum Command {
     /// Settings: config/default.toml, then --config FILE, then REACHSYNTH_* variables, then
     /// these flags.
     Serve {
-        /// A TOML file overriding config/default.toml.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        store: StoreArgs,
         /// Address to listen on (port 0: ephemeral, printed at start-up).
         #[arg(long)]
         listen: Option<String>,
-        /// Directory of the SQLite database.
-        #[arg(long)]
-        data_dir: Option<PathBuf>,
-        /// The database: `postgres://user@host/db`, or empty for SQLite under --data-dir.
-        #[arg(long)]
-        database_url: Option<String>,
         /// Worker threads: `auto` (cores − 1) or a number; 0 serves the API only.
         #[arg(long)]
         workers: Option<String>,
@@ -80,15 +73,8 @@ pub enum Command {
     /// machines). SIGTERM: stop claiming, finish within shutdown_grace_seconds or hand the jobs
     /// back.
     Worker {
-        /// A TOML file overriding config/default.toml.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Directory of the SQLite database.
-        #[arg(long)]
-        data_dir: Option<PathBuf>,
-        /// The database: `postgres://user@host/db`, or empty for SQLite under --data-dir.
-        #[arg(long)]
-        database_url: Option<String>,
+        #[command(flatten)]
+        store: StoreArgs,
         /// Worker threads: `auto` (cores − 1) or a number ≥ 1.
         #[arg(long)]
         workers: Option<String>,

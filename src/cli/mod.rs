@@ -69,22 +69,16 @@ pub fn run(cli: Cli) -> Result<String, CliError> {
         } => inspect::model(list, name, n, stats),
         Command::Simulate(a) => inspect::simulate(a),
         Command::Serve {
-            config,
+            store,
             listen,
-            data_dir,
-            database_url,
             workers,
             imports,
-        } => service::serve(config, listen, data_dir, database_url, workers, imports)
-            .map_err(CliError::Failed),
+        } => service::serve(store, listen, workers, imports).map_err(CliError::Failed),
         Command::Worker {
-            config,
-            data_dir,
-            database_url,
+            store,
             workers,
             grace,
-        } => service::worker(config, data_dir, database_url, workers, grace)
-            .map_err(CliError::Failed),
+        } => service::worker(store, workers, grace).map_err(CliError::Failed),
         Command::Backup {
             dest,
             config,

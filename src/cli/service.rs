@@ -7,22 +7,21 @@ mod imp {
     use std::path::PathBuf;
 
     use crate::cli::Context;
+    use crate::cli::args::StoreArgs;
 
     pub fn serve(
-        config: Option<PathBuf>,
+        store: StoreArgs,
         listen: Option<String>,
-        data_dir: Option<PathBuf>,
-        database_url: Option<String>,
         workers: Option<String>,
         imports: Vec<PathBuf>,
     ) -> Result<String, String> {
         let workers = parse_workers(workers)?;
         let cfg = settings(
-            &config,
+            &store.config,
             crate::service::config::Overrides {
                 listen,
-                data_dir,
-                database_url,
+                data_dir: store.data_dir,
+                database_url: store.database_url,
                 workers,
                 ..Default::default()
             },
@@ -32,18 +31,16 @@ mod imp {
     }
 
     pub fn worker(
-        config: Option<PathBuf>,
-        data_dir: Option<PathBuf>,
-        database_url: Option<String>,
+        store: StoreArgs,
         workers: Option<String>,
         grace: Option<f64>,
     ) -> Result<String, String> {
         let workers = parse_workers(workers)?;
         let cfg = settings(
-            &config,
+            &store.config,
             crate::service::config::Overrides {
-                data_dir,
-                database_url,
+                data_dir: store.data_dir,
+                database_url: store.database_url,
                 workers,
                 shutdown_grace_seconds: grace,
                 ..Default::default()
@@ -306,9 +303,7 @@ mod imp {
     }
 
     pub fn worker(
-        _: Option<PathBuf>,
-        _: Option<PathBuf>,
-        _: Option<String>,
+        _: crate::cli::args::StoreArgs,
         _: Option<String>,
         _: Option<f64>,
     ) -> Result<String, String> {
@@ -316,9 +311,7 @@ mod imp {
     }
 
     pub fn serve(
-        _: Option<PathBuf>,
-        _: Option<String>,
-        _: Option<PathBuf>,
+        _: crate::cli::args::StoreArgs,
         _: Option<String>,
         _: Option<String>,
         _: Vec<PathBuf>,

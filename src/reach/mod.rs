@@ -1,6 +1,8 @@
 //! Reachability analysis (thesis sec. 2.7): outer approximations of the reachable sets of linear
-//! systems ([`linear`]) and of nonlinear systems by conservative linearization ([`lin`]); the
-//! problem/result format of `reachsynth reach` (`api/reach.md`).
+//! systems ([`linear`]) and of nonlinear systems by conservative linearization ([`lin`]) and
+//! conservative polynomialization with polynomial zonotopes ([`poly`]); the exact
+//! discretization of linear deviation shapes ([`deviation`]); the problem/result format of
+//! `reachsynth reach` (`api/reach.md`, [`problem`]).
 
 pub mod deviation;
 pub mod lin;

@@ -7,7 +7,9 @@ use nalgebra::{DMatrix, DVector};
 use reachsynth::reach::lin::InputSet;
 use reachsynth::synth::core::polynomial::Template;
 use reachsynth::synth::core::problem::CommonOptions;
-use reachsynth::synth::feedback::{FeedbackSystem, feedback_closed_loop, tracking_disturbance};
+use reachsynth::synth::feedback::{
+    FeedbackLoopInput, FeedbackSystem, feedback_closed_loop, tracking_disturbance,
+};
 use reachsynth::synth::hooks::Cancel;
 use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
@@ -262,16 +264,18 @@ fn recompute_final_set(doc: &ControllerDocument, w_half: &[f64]) {
     opts.intermediate_order = p.options.intermediate_order;
     opts.error_order = p.options.error_order;
     let cl = feedback_closed_loop(
-        &system,
-        &models,
-        &gains,
-        &x0,
-        &laws,
-        &tracking_disturbance(&w, &eps),
-        &eps,
-        tc,
-        &steps,
-        &opts,
+        &FeedbackLoopInput {
+            system: &system,
+            models: &models,
+            gains: &gains,
+            x0: &x0,
+            laws: &laws,
+            w: &tracking_disturbance(&w, &eps),
+            eps: &eps,
+            tc,
+            reach_steps: &steps,
+            opts: &opts,
+        },
         &Cancel::new(),
     )
     .unwrap();

@@ -70,25 +70,42 @@ pub struct ClosedLoopStep {
     pub inputs: Vec<Zonotope>,
 }
 
+/// The closed loop of one feedback step that every generator-space law runs on: the
+/// extended model `ext` ([`crate::dynamics::ModelSpec::extended`]) of `nx` states and `nu`
+/// inputs, the step's parallelotope `rbar` whose factors β the law uses, the disturbance set
+/// `w`, and substeps of length `tc`, each split into `reach_steps` reachability steps.
+#[derive(Clone, Copy)]
+pub struct StepLoop<'a> {
+    pub ext: &'a dyn Model,
+    pub nx: usize,
+    pub nu: usize,
+    pub rbar: &'a Zonotope,
+    pub w: &'a InputSet,
+    pub tc: f64,
+    pub reach_steps: usize,
+}
+
 /// Closed-loop reachability of one feedback step on the extended state `[x; u; β]`
 /// (`ext` = [`crate::dynamics::ModelSpec::extended`] with `l` factors): the initial set
 /// `[c + Gβ; p₀[1; β]; β]`; after each substep the u-block is replaced by
 /// `c_u + G_u·(β-block)` of the next substep's parameters, which keeps the dependence on the
 /// (possibly reduced) factors (5.13). Each substep of length `tc` is split into `reach_steps`
 /// conservative-linearization steps under the disturbance set `w`.
-#[allow(clippy::too_many_arguments)]
 pub fn closed_loop_step(
-    ext: &dyn Model,
-    nx: usize,
-    nu: usize,
-    rbar: &Zonotope,
+    step: &StepLoop,
     params: &[DMatrix<f64>],
-    w: &InputSet,
-    tc: f64,
-    reach_steps: usize,
     opts: &LinOptions,
     cancel: &Cancel,
 ) -> Result<ClosedLoopStep, ReachError> {
+    let StepLoop {
+        ext,
+        nx,
+        nu,
+        rbar,
+        w,
+        tc,
+        reach_steps,
+    } = *step;
     let l = rbar.num_generators();
     check_closed_loop_data(ext, nx + nu + l, nx, nu, rbar, params)?;
     let n_ext = nx + nu + l;
@@ -242,20 +259,13 @@ pub fn affine_law(p: &DMatrix<f64>) -> PolyMap {
 /// state `[x; u]` (thesis sec. 5.2.5.2; `ext` = [`crate::dynamics::ModelSpec::extended`]
 /// with 0 factors): the initial factors β are PZ factors, so the u-block of every substep is
 /// exactly `c_u + G_u β` and the dependence of x on β survives conservative polynomialization.
-#[allow(clippy::too_many_arguments)]
 pub fn closed_loop_step_poly(
-    ext: &dyn Model,
-    nx: usize,
-    nu: usize,
-    rbar: &Zonotope,
+    step: &StepLoop,
     laws: &[PolyMap],
-    w: &InputSet,
-    tc: f64,
-    reach_steps: usize,
     opts: &PolyOptions,
     cancel: &Cancel,
 ) -> Result<ClosedLoopStep, ReachError> {
-    closed_loop_poly(ext, nx, nu, rbar, laws, w, tc, reach_steps, opts, cancel).map(|c| c.step)
+    closed_loop_poly(step, laws, opts, cancel).map(|c| c.step)
 }
 
 /// [`closed_loop_step_poly`] with the polynomial zonotopes it computed (x-parts), which keep
@@ -274,19 +284,21 @@ pub struct ClosedLoopPoly {
 }
 
 /// See [`ClosedLoopPoly`]; any number of substeps (one law each), e.g. an extended horizon.
-#[allow(clippy::too_many_arguments)]
 pub fn closed_loop_poly(
-    ext: &dyn Model,
-    nx: usize,
-    nu: usize,
-    rbar: &Zonotope,
+    step: &StepLoop,
     laws: &[PolyMap],
-    w: &InputSet,
-    tc: f64,
-    reach_steps: usize,
     opts: &PolyOptions,
     cancel: &Cancel,
 ) -> Result<ClosedLoopPoly, ReachError> {
+    let StepLoop {
+        ext,
+        nx,
+        nu,
+        rbar,
+        w,
+        tc,
+        reach_steps,
+    } = *step;
     let l = rbar.num_generators();
     let d = ext.dims();
     if d.states != nx + nu || d.inputs != 0 || rbar.dim() != nx {

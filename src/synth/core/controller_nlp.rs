@@ -541,22 +541,39 @@ fn controller_nlp(sets: &ParamSets, d: &NlpData) -> ControllerNlp {
     build_nlp(ids.len(), &nlp_sets, d, None)
 }
 
+/// Where a feedback step's GSC initial guess is taken ([`gsc_guess`]): the step's
+/// parallelotope `rbar`, the reference over its horizon with the targets and weights ϑ of
+/// that horizon, and the template the law is mapped onto.
+#[derive(Clone, Copy)]
+pub(crate) struct GuessPoint<'a> {
+    pub setup: &'a Setup,
+    pub problem: &'a ControlProblem,
+    pub options: &'a CommonOptions,
+    pub template: &'a Template,
+    pub rbar: &'a Zonotope,
+    pub reference: &'a crate::synth::ReferenceTrajectory,
+    pub targets: &'a [DVector<f64>],
+    pub weights: &'a [f64],
+}
+
 /// The GSC LP of feedback step `step` along `reference` (with the adapted sets, if any),
 /// recorded in `out`, and its law as template parameters (spec §5.6): substep-major, then input
 /// row, then monomial (the order of the parameter ids).
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn gsc_guess(
-    setup: &Setup,
-    p: &ControlProblem,
-    g: &CommonOptions,
-    template: &Template,
-    rbar: &Zonotope,
-    reference: &crate::synth::ReferenceTrajectory,
-    targets: &[DVector<f64>],
-    weights: &[f64],
+    at: &GuessPoint,
     out: &mut GeneratorSpaceResult,
     step: usize,
 ) -> Result<Vec<f64>, AlgorithmError> {
+    let GuessPoint {
+        setup,
+        problem: p,
+        options: g,
+        template,
+        rbar,
+        reference,
+        targets,
+        weights,
+    } = *at;
     let clock = std::time::Instant::now();
     let lin = setup.linearize(reference, targets.len() * p.substeps)?;
     let lp = solve_gsc_lp(&GscLp {

@@ -20,8 +20,7 @@ use crate::synth::core::reference::{
 pub struct CommonOptions {
     /// Extended horizon h in feedback steps (default 1, AROC's `extHorizon.active = false`;
     /// `h = m_s` with ϑ = e_h is the direct approximation of (5.1a), but plans through large
-    /// intermediate sets that the nonlinear closed loop then cannot follow: on the thesis' Van
-    /// der Pol benchmark h = 2 gives csize 2.88 against 1.52 for h = 1).
+    /// intermediate sets that the nonlinear closed loop then cannot follow: docs/decisions/synthesis.md §1).
     pub horizon: Option<usize>,
     /// Weights ϑ of the h targets; default e_h.
     pub weights: Option<Vec<f64>>,
@@ -58,7 +57,7 @@ impl Default for CommonOptions {
             adapted_final_set: None,
             q_ref: None,
             r_ref: None,
-            // AROC's default is 10; 20 halves the Van der Pol csize gap (1.52 → 1.21).
+            // AROC's default is 10 (docs/decisions/synthesis.md §2).
             reach_steps_per_substep: 20,
             closed_loop: ClosedLoopMethod::Poly,
             poly: PolyOptions {

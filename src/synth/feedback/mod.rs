@@ -167,9 +167,8 @@ pub const MAX_STEPS_PER_INTERVAL: usize = 20_000;
 /// Reachability steps per interval: at least `min_steps`, and enough that
 /// `‖A + B K^{(j)}‖∞ · Δt ≤ 1` for the linearization of the interval; an error when that
 /// takes more than `max_steps`. Fast feedback makes the abstraction-error iteration diverge
-/// on longer steps (two tanks, `K ≈ −1`: fails at `‖A_cl‖Δt ≈ 1.8`, converges at 0.9). The
-/// cap is what bounds the gains of a search (the thesis' fixed step does the same implicitly):
-/// without it, two tanks reach csize 0.016 with `r = 0.013` in 661 s and 10⁴ sets.
+/// on longer steps; the cap is what bounds the gains of a search (the thesis' fixed step does
+/// the same implicitly; docs/decisions/synthesis.md §4).
 pub fn reach_steps_for_gains(
     systems: &[LinearPair],
     gains: &[DMatrix<f64>],
@@ -221,27 +220,46 @@ fn rows_zonotope(pz: &PolyZonotope, first: usize, len: usize) -> Zonotope {
     )
 }
 
+/// What a verified closed loop of ch. 6 runs on ([`feedback_closed_loop`]): `models[j]` is
+/// [`FeedbackSystem::compile`] with `gains[j]` and `laws[j]` the feedforward of interval `j`
+/// (of length `tc`, `reach_steps[j]` steps), `w` the extended disturbance
+/// ([`tracking_disturbance`] with the bound `eps`).
+#[derive(Debug, Clone, Copy)]
+pub struct FeedbackLoopInput<'a> {
+    pub system: &'a FeedbackSystem,
+    pub models: &'a [ExprModel],
+    pub gains: &'a [DMatrix<f64>],
+    pub x0: &'a Zonotope,
+    pub laws: &'a [PolyMap],
+    pub w: &'a InputSet,
+    pub eps: &'a DVector<f64>,
+    pub tc: f64,
+    pub reach_steps: &'a [usize],
+    pub opts: &'a PolyOptions,
+}
+
 /// Closed-loop reachability of (6.1) from the parallelotope `x0` (thesis sec. 6.3.2): the
 /// initial set `[x0(β); x0(β); u_ff^{(0)}(β)]`; at every controller switch the `u_ff` rows are
 /// replaced by the next law in the same factors β. `models[j]` is
 /// [`FeedbackSystem::compile`] with `gains[j]`, `w` the extended disturbance
 /// ([`tracking_disturbance`] with the bound `eps`), `reach_steps[j]` steps in interval `j`
 /// (of length `tc`).
-#[allow(clippy::too_many_arguments)]
 pub fn feedback_closed_loop(
-    system: &FeedbackSystem,
-    models: &[ExprModel],
-    gains: &[DMatrix<f64>],
-    x0: &Zonotope,
-    laws: &[PolyMap],
-    w: &InputSet,
-    eps: &DVector<f64>,
-    tc: f64,
-    reach_steps: &[usize],
-    opts: &PolyOptions,
+    run: &FeedbackLoopInput,
     cancel: &Cancel,
 ) -> Result<FeedbackLoop, ReachError> {
-    feedback_closed_loop_monitored(
+    feedback_closed_loop_monitored(run, cancel, &mut |_| true)
+        .map(|cl| cl.expect("the monitor never stops"))
+}
+
+/// [`feedback_closed_loop`] that shows the sets so far to `go_on` after every interval
+/// (controller switch); `Ok(None)` when it returns false (`end` not computed).
+pub fn feedback_closed_loop_monitored(
+    run: &FeedbackLoopInput,
+    cancel: &Cancel,
+    go_on: &mut dyn FnMut(&FeedbackLoop) -> bool,
+) -> Result<Option<FeedbackLoop>, ReachError> {
+    let FeedbackLoopInput {
         system,
         models,
         gains,
@@ -252,29 +270,7 @@ pub fn feedback_closed_loop(
         tc,
         reach_steps,
         opts,
-        cancel,
-        &mut |_| true,
-    )
-    .map(|cl| cl.expect("the monitor never stops"))
-}
-
-/// [`feedback_closed_loop`] that shows the sets so far to `go_on` after every interval
-/// (controller switch); `Ok(None)` when it returns false (`end` not computed).
-#[allow(clippy::too_many_arguments)]
-pub fn feedback_closed_loop_monitored(
-    system: &FeedbackSystem,
-    models: &[ExprModel],
-    gains: &[DMatrix<f64>],
-    x0: &Zonotope,
-    laws: &[PolyMap],
-    w: &InputSet,
-    eps: &DVector<f64>,
-    tc: f64,
-    reach_steps: &[usize],
-    opts: &PolyOptions,
-    cancel: &Cancel,
-    go_on: &mut dyn FnMut(&FeedbackLoop) -> bool,
-) -> Result<Option<FeedbackLoop>, ReachError> {
+    } = *run;
     let (nx, nu) = (system.nx, system.nu);
     let l = x0.num_generators();
     let n_ext = 2 * nx + nu;
@@ -449,18 +445,20 @@ mod tests {
         let tf = 2.0;
         let opts = crate::synth::CommonOptions::default().poly;
         let cl = feedback_closed_loop(
-            &sys,
-            &[model],
-            &gains,
-            &x0,
-            &[crate::synth::core::closed_loop::affine_law(
-                &DMatrix::zeros(1, 3),
-            )],
-            &tracking_disturbance(&w, &eps),
-            &eps,
-            tf,
-            &[40],
-            &opts,
+            &FeedbackLoopInput {
+                system: &sys,
+                models: &[model],
+                gains: &gains,
+                x0: &x0,
+                laws: &[crate::synth::core::closed_loop::affine_law(
+                    &DMatrix::zeros(1, 3),
+                )],
+                w: &tracking_disturbance(&w, &eps),
+                eps: &eps,
+                tc: tf,
+                reach_steps: &[40],
+                opts: &opts,
+            },
             &Cancel::new(),
         )
         .unwrap();

@@ -10,7 +10,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::synth::core::closed_loop::{affine_law, closed_loop_step, closed_loop_step_poly};
+use crate::synth::core::closed_loop::{
+    StepLoop, affine_law, closed_loop_step, closed_loop_step_poly,
+};
 use crate::synth::core::discretize::step_parallelotope;
 use crate::synth::core::generator_lp::{GscLp, solve_gsc_lp};
 use crate::synth::core::polynomial::{Template, template_exponents};
@@ -89,28 +91,20 @@ pub fn gsc_with(
         seconds_lp += clock.elapsed().as_secs_f64();
         hooks.report("closed_loop", i, p.steps);
         let clock = std::time::Instant::now();
+        let step = StepLoop {
+            ext,
+            nx,
+            nu,
+            rbar: &rbar,
+            w,
+            tc,
+            reach_steps: o.reach_steps_per_substep,
+        };
         let cl = match o.closed_loop {
-            ClosedLoopMethod::Lin => closed_loop_step(
-                ext,
-                nx,
-                nu,
-                &rbar,
-                &params,
-                w,
-                tc,
-                o.reach_steps_per_substep,
-                &o.reach,
-                hooks.cancel,
-            ),
+            ClosedLoopMethod::Lin => closed_loop_step(&step, &params, &o.reach, hooks.cancel),
             ClosedLoopMethod::Poly => closed_loop_step_poly(
-                ext,
-                nx,
-                nu,
-                &rbar,
+                &step,
                 &params.iter().map(affine_law).collect::<Vec<_>>(),
-                w,
-                tc,
-                o.reach_steps_per_substep,
                 &o.poly,
                 hooks.cancel,
             ),

@@ -24,9 +24,9 @@ use crate::reach::ReachError;
 use crate::sets::{HPolytope, PolyZonotope, Zonotope};
 use nalgebra::{DMatrix, DVector};
 
-use crate::synth::core::closed_loop::{ClosedLoopPoly, closed_loop_poly};
+use crate::synth::core::closed_loop::{ClosedLoopPoly, StepLoop, closed_loop_poly};
 use crate::synth::core::controller_nlp::{
-    NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, gsc_guess, optimize, pgsc_step,
+    GuessPoint, NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, gsc_guess, optimize, pgsc_step,
     template_for,
 };
 use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_reach};
@@ -153,18 +153,16 @@ impl TrustRegionProblem for StepProblem<'_> {
         self.hooks.report("closed_loop", self.step, self.steps);
         let clock = std::time::Instant::now();
         let g = &self.o.pgsc.gsc;
-        let result = closed_loop_poly(
-            &self.setup.ext,
-            self.setup.nx,
-            self.setup.nu,
-            self.rbar,
-            &self.laws(p),
-            &self.setup.w,
-            self.setup.tc,
-            g.reach_steps_per_substep,
-            &g.poly,
-            self.hooks.cancel,
-        );
+        let step = StepLoop {
+            ext: &self.setup.ext,
+            nx: self.setup.nx,
+            nu: self.setup.nu,
+            rbar: self.rbar,
+            w: &self.setup.w,
+            tc: self.setup.tc,
+            reach_steps: g.reach_steps_per_substep,
+        };
+        let result = closed_loop_poly(&step, &self.laws(p), &g.poly, self.hooks.cancel);
         self.seconds_reach += clock.elapsed().as_secs_f64();
         match result {
             Ok(cl) => Ok(Verification::Verified {
@@ -360,7 +358,18 @@ pub fn ipgsc_with(
         // GSC initial guess (spec §5.6), with the adapted sets if any were given.
         hooks.report("initial_guess", i, p.steps);
         let mut p0 = gsc_guess(
-            &setup, p, g, &template, &rbar, &reference, &targets, &weights, &mut out, i,
+            &GuessPoint {
+                setup: &setup,
+                problem: p,
+                options: g,
+                template: &template,
+                rbar: &rbar,
+                reference: &reference,
+                targets: &targets,
+                weights: &weights,
+            },
+            &mut out,
+            i,
         )?;
         let final_set = if i + h == p.steps {
             o.final_set.as_ref()

@@ -182,9 +182,8 @@ impl DeviationModel {
     /// `Δẋ = A_cl Δx + E w` over a substep (`w` constant on it), and its gradient in θ (not
     /// log θ) through `∂K` (Lemma 6.1) and the Fréchet derivative of
     /// `exp([[A_cl, E G_W], [0, 0]] δ)`. Where the ellipsoid `√(lᵀ D l)` rounds the box-shaped
-    /// sets of interval disturbances, this keeps their shape: on the car its predicted change of
-    /// the deviation's box norm for ±¼ decade in `q₂` is ±0.0002 (verified: ±0.0002), the
-    /// ellipsoid's ±0.007. Queries are `(substep, input, l)`; `s` smooths `|·|`.
+    /// sets of interval disturbances, this keeps their shape (docs/decisions/synthesis.md §7). Queries are
+    /// `(substep, input, l)`; `s` smooths `|·|`.
     pub fn zonotope_supports(
         &self,
         gains: &[DMatrix<f64>],

@@ -724,9 +724,8 @@ struct Candidate<'m> {
 
 /// The radii each phase ended with ([`IprocSettings::weight_phases`]). A phase resumes with
 /// its own `(γ, η)`: they measure how far that phase's model was trusted, and the other
-/// model's rejected steps say nothing about it (car: the joint phase's rejections left
-/// η = 2.6e-4, at which the weight phase stopped at once, csize 0.1170; resumed at its own
-/// η = 0.067, 0.1129). The first weight phase starts from the joint phase's radii.
+/// model's rejected steps say nothing about it (docs/decisions/synthesis.md §13). The first weight phase starts from
+/// the joint phase's radii.
 #[derive(Debug, Default)]
 pub(super) struct PhaseRadii {
     pub(super) joint: Option<(f64, f64)>,

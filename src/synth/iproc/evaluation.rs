@@ -11,7 +11,7 @@ use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_r
 use crate::synth::core::polynomial::{PolyMap, Template, enclose_over_factors};
 use crate::synth::core::problem::{ControlProblem, Setup};
 use crate::synth::feedback::{
-    FeedbackLoop, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
+    FeedbackLoop, FeedbackLoopInput, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
     closed_loop_margins, feedback_closed_loop, feedforward_and_deviation, linearize_for_gains,
     lqr_gains, reach_steps_for_gains, weights_of,
 };
@@ -191,16 +191,18 @@ impl Context<'_> {
             .map(|k| self.system.compile(k))
             .collect::<Result<Vec<_>, _>>()?;
         let cl = feedback_closed_loop(
-            &self.system,
-            &models,
-            &gains,
-            &self.x0,
-            &laws,
-            &self.w,
-            &self.o.feedback.tracking_tolerance,
-            self.tc,
-            &steps,
-            &g.poly,
+            &FeedbackLoopInput {
+                system: &self.system,
+                models: &models,
+                gains: &gains,
+                x0: &self.x0,
+                laws: &laws,
+                w: &self.w,
+                eps: &self.o.feedback.tracking_tolerance,
+                tc: self.tc,
+                reach_steps: &steps,
+                opts: &g.poly,
+            },
             cancel,
         )
         .map_err(|e| e.to_string())?;

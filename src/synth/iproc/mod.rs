@@ -20,14 +20,13 @@
 //! - **Secants.** Each deviation term gets `g·(P − P̄) + h·(θ − θ̄)`, `g`, `h` from Broyden's
 //!   update on the verified runs (`deviation_secants`): `g` from the run at `(P̂, θ̄)`, `h` from
 //!   the change between the runs at `ẑ` and `(P̂, θ̄)`; without a run at `(P̂, θ̄)`, both from
-//!   the run at `ẑ` (`secants::update_joint_secants`). On the car, re-linearizing the shapes
-//!   along `x_ff(P̂)` moves the modelled input supports by < 1e-3 relative while the verified
-//!   ones move 10–20 %: the dependence is in what only χ carries (the abstraction error of the
-//!   feedforward spread, zonotope reductions), so it is measured rather than derived.
+//!   the run at `ẑ` (`secants::update_joint_secants`). The dependence is in what only χ
+//!   carries (the abstraction error of the feedforward spread, zonotope reductions), so it is
+//!   measured rather than derived (docs/decisions/synthesis.md §16).
 //! - **Weight phases** (`weight_phases`). A stop of the joint model hands over to weight-only
 //!   steps (`P = P̄`, zonotope deviation model, [`Phase::Weights`](crate::synth::records::Phase::Weights)) and back, while the
-//!   stopping phase accepted a step: the ellipsoid's θ-slopes can be far off (car: 40× in
-//!   q₂) and the zonotope's joint steps fail on P-dependence no model term carries.
+//!   stopping phase accepted a step: the ellipsoid's θ-slopes can be far off (docs/decisions/synthesis.md §12) and
+//!   the zonotope's joint steps fail on P-dependence no model term carries.
 //! - **Constraint rows of the model.** Per `m_d`-substep and row of X, only the reach interval
 //!   of `R̄` that is binding at `z̄` (largest `ρ_xff + ρ_Δx`) enters the model, with its own
 //!   deviation anchor; so `J̃(z̄) = J(z̄)` holds exactly (tested).

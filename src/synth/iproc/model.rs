@@ -216,10 +216,8 @@ pub(super) fn minimize(
         Err(e) => return Some(anchor(format!("lift failed: {e}"))),
     };
     let mut monitor = |_: usize, _: f64| !cancel.is_cancelled();
-    // The NLP's progress stop compares the merit's fall with `tol · (1 + |merit|)`; J̃ is often
-    // ≪ 1 (space rendezvous 0.25), where that is 1 % of 1, not of J̃ (it stopped the first
-    // model solve there after 9 iterations: verified csize 0.1623 against 0.1612 with the
-    // scaled stop). Scaled here to `tol · |J̃(z̄)|`.
+    // The NLP's progress stop compares the merit's fall with `tol · (1 + |merit|)`; for
+    // J̃ ≪ 1 that is relative to 1, not to J̃. Scaled here to `tol · |J̃(z̄)|` (docs/decisions/synthesis.md §14).
     let settings = nlp::NlpSettings {
         progress_tolerance: settings.progress_tolerance * start.abs() / (1.0 + start.abs()),
         ..settings.clone()

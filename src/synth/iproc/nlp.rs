@@ -72,9 +72,7 @@ pub(super) struct IprocNlp {
 /// smoothing and the ceiling of the step rule).
 pub(super) const STEP_BUDGET_SHARE: f64 = 0.99;
 
-/// `|x| ≈ √(x² + τ²)` in the step-budget rows. (A relative τ = 1e-3 of the mean entry let the
-/// SQP slide along an active budget on the space rendezvous, stationarity 6e-4 → 4e-6 and
-/// csize 0.0824 → 0.0815, but made one of four car variants end invalid; kept absolute.)
+/// `|x| ≈ √(x² + τ²)` in the step-budget rows, τ absolute (docs/decisions/synthesis.md §15).
 pub(super) const BUDGET_SMOOTHING: f64 = 1e-9;
 
 /// Step of the central differences of the θ-block of the Hessian (decades).

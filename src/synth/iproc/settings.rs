@@ -29,14 +29,9 @@ pub struct IprocSettings {
     /// The sets whose support functions model the deviation terms: `ellipsoid` (thesis
     /// sec. 6.3.4, `√(lᵀ D l)`, the default) or `zonotope` (reachsynth: the linear deviation
     /// zonotopes, [`DeviationModel::zonotope_supports`](super::deviation_model::DeviationModel::zonotope_supports)); both χ-scaled to the verified term
-    /// at θ̄. Measured (api/problem.md): the space rendezvous 0.0824 → 0.0708 (ROC: 0.0730),
-    /// tanks 2 and 8 unchanged, tanks 4 and 6 slightly worse, the car invalid (its first,
-    /// six-decade weight step goes to another basin).
+    /// at θ̄ (docs/decisions/synthesis.md §6).
     pub deviation_shape: DeviationShape,
-    /// γ and η of the first iteration (Alg. 6: 1 and 1, the default). On two to eight tanks
-    /// the weight steps at η = 1 and 1/4 are rejected (model errors 10²–10³ times the cost);
-    /// η = 1/16 saves those two iterations there, but on the car, whose initial guess violates
-    /// X_f, it ends invalid at J = 313 (against 0.25 from η = 1).
+    /// γ and η of the first iteration (Alg. 6: 1 and 1, the default; docs/decisions/synthesis.md §8).
     pub initial_gamma: f64,
     pub initial_eta: f64,
     /// `v` of (6.55)–(6.56): `v(0) = growth`, `v(model_tolerance·δ) = 1`, `v(e) = shrink` for
@@ -56,8 +51,7 @@ pub struct IprocSettings {
     /// The model's `|e(P)|` of smallest `P`-dependence are frozen at the anchor while their
     /// dependences sum to at most this share of the total, per objective set and constraint
     /// row (the model stays exact at the anchor; elsewhere it is off by at most this share of
-    /// the total dependence). At n = 16 tanks 1e-8 keeps ≈ 1/3 of the objective's epigraph
-    /// variables; 0 keeps them all.
+    /// the total dependence; docs/decisions/synthesis.md §9). 0 keeps them all.
     pub model_drop_tolerance: f64,
     /// The weight poll before a stop (reachsynth; the thesis stops): when the loop would end
     /// as "converged" or "stationary", verified closed loops at `(P̄, θ̄ ± h e_i)`, one per
@@ -65,16 +59,13 @@ pub struct IprocSettings {
     /// of `poll_round`. The lowest probe below J̄ becomes the iterate (outcome
     /// `accepted_poll`) and the loop goes on. Only
     /// when `n_x − 1 + n_u ≤ poll_max_weights`; 0 (the default) disables the poll. The probes
-    /// do not update the secants: on the car, θ-secants from them ended at csize 0.1190
-    /// (central differences) and 0.1129 (one-sided), against 0.1127 without; on four tanks
-    /// they changed nothing.
+    /// do not update the secants (docs/decisions/synthesis.md §10).
     pub poll_max_weights: usize,
     pub poll_step: f64,
     /// Probes per round of the poll (reachsynth): the rounds run in order and the poll ends
     /// after the first round with a probe below `J̄` (its lowest is taken); 0: one round of
     /// every probe. A fixed size, not the thread count, so the result does not depend on the
-    /// machine. Car (`poll_max_weights` 8): rounds of 2 reach csize 0.1014 in 35 closed loops,
-    /// one round of all 0.1040 in 43, at twice the time.
+    /// machine (docs/decisions/synthesis.md §11).
     pub poll_round: usize,
     /// Alternating phases (reachsynth; the thesis stops): when the joint model stops
     /// ("converged" or "stationary"), the loop goes on with weight-only steps (`P` frozen at
@@ -82,10 +73,9 @@ pub struct IprocSettings {
     /// within [`MAX_MODEL_GENERATORS`], else `deviation_shape`), then joint again, and so on,
     /// the secants restarted and the radii the phase ended with restored at every switch
     /// (`PhaseRadii`). Each phase ends by Alg. 6's rules; the loop ends
-    /// when a phase ends without an accepted step (then the weight poll, if enabled). On the
-    /// car the ellipsoid's θ-slopes are 40× off in q₂ and the joint model is stationary at
-    /// csize 0.1321 while the weight-only zonotope model still finds decreases: 0.1090 (ROC
-    /// 0.1116). `false`: Alg. 6's stop.
+    /// when a phase ends without an accepted step (then the weight poll, if enabled). The
+    /// ellipsoid's θ-slopes can be far off where the weight-only zonotope model still finds
+    /// decreases (docs/decisions/synthesis.md §12). `false`: Alg. 6's stop.
     pub weight_phases: bool,
     /// Threads for the two closed loops of an iteration (at most 2 are used) and for the
     /// probes of a weight poll (up to one per probe); 0 = the machine's cores.

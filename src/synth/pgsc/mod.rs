@@ -19,9 +19,9 @@
 use crate::reach::ReachError;
 use nalgebra::{DMatrix, DVector};
 
-use crate::synth::core::closed_loop::closed_loop_step_poly;
+use crate::synth::core::closed_loop::{StepLoop, closed_loop_step_poly};
 use crate::synth::core::controller_nlp::{
-    NlpData, PgscOptions, PgscStep, gsc_guess, pgsc_step, template_for,
+    GuessPoint, NlpData, PgscOptions, PgscStep, gsc_guess, pgsc_step, template_for,
 };
 use crate::synth::core::polynomial::{MAX_TEMPLATE_PARAMETERS, template_size};
 use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
@@ -100,7 +100,18 @@ pub fn pgsc_with(
         // GSC initial guess (spec §5.6).
         hooks.report("initial_guess", i, p.steps);
         let p0 = gsc_guess(
-            &setup, p, g, &template, &rbar, &reference, &targets, &weights, &mut out, i,
+            &GuessPoint {
+                setup: &setup,
+                problem: p,
+                options: g,
+                template: &template,
+                rbar: &rbar,
+                reference: &reference,
+                targets: &targets,
+                weights: &weights,
+            },
+            &mut out,
+            i,
         )?;
         // Parameterized reachable set and the NLP.
         let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
@@ -138,19 +149,16 @@ pub fn pgsc_with(
         let laws: Vec<_> = params.iter().map(|pm| template.law(pm)).collect();
         hooks.report("closed_loop", i, p.steps);
         let clock = std::time::Instant::now();
-        let cl = closed_loop_step_poly(
-            &setup.ext,
+        let step = StepLoop {
+            ext: &setup.ext,
             nx,
             nu,
-            &rbar,
-            &laws,
-            &setup.w,
+            rbar: &rbar,
+            w: &setup.w,
             tc,
-            g.reach_steps_per_substep,
-            &g.poly,
-            hooks.cancel,
-        )
-        .map_err(reach_err)?;
+            reach_steps: g.reach_steps_per_substep,
+        };
+        let cl = closed_loop_step_poly(&step, &laws, &g.poly, hooks.cancel).map_err(reach_err)?;
         out.seconds_reach += clock.elapsed().as_secs_f64();
         rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
     }

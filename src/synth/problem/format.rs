@@ -37,9 +37,8 @@ fn default_one() -> usize {
 }
 
 /// σ when the options give none: 1000 for the LP / NLP slacks of GSC and PGSC; 100 for the
-/// exact penalty of iPGSC's cost (thesis Ex. 5.4, spec §9.6: on the bicycle, σ = 1000 makes
-/// every centimetre of model error in X_f outweigh the objective, and csize is 0.18 in 21 s
-/// against 0.13 in 18 s for σ = 100).
+/// exact penalty of iPGSC's cost, where a larger σ makes small model errors in X_f outweigh
+/// the objective (thesis Ex. 5.4, spec §9.6; docs/decisions/synthesis.md §3).
 pub fn default_sigma(algorithm: SynthAlgorithm) -> f64 {
     match algorithm {
         SynthAlgorithm::Ipgsc => 100.0,

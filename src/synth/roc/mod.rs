@@ -28,9 +28,10 @@ use crate::synth::core::polynomial::{Template, template_exponents};
 use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup, csize};
 use crate::synth::core::reference::ReferenceTrajectory;
 use crate::synth::feedback::{
-    FeedbackLoop, FeedbackOptions, FeedbackResult, FeedbackSystem, FeedforwardGuess,
-    closed_loop_margins, feedback_closed_loop_monitored, feedforward_guess, linearize_for_gains,
-    lqr_gains, poll_points, reach_steps_for_gains, tracking_disturbance, weights_of,
+    FeedbackLoop, FeedbackLoopInput, FeedbackOptions, FeedbackResult, FeedbackSystem,
+    FeedforwardGuess, closed_loop_margins, feedback_closed_loop_monitored, feedforward_guess,
+    linearize_for_gains, lqr_gains, poll_points, reach_steps_for_gains, tracking_disturbance,
+    weights_of,
 };
 use crate::synth::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
 use crate::synth::records::WeightSearchIteration;
@@ -63,8 +64,8 @@ pub struct WeightSearchSettings {
     /// Opportunistic polls (default false): the neighbours are evaluated in rounds of
     /// `threads`, the last accepted move first, and the poll stops after the first round with
     /// an acceptable neighbour (the best of that round is taken). `false`: every neighbour,
-    /// the best taken. Fewer closed loops per poll and another path: much worse on the
-    /// space rendezvous, much better on the car (api/problem.md), so it is opt-in.
+    /// the best taken. Fewer closed loops per poll and another path, better on some problems
+    /// and worse on others, so it is opt-in (docs/decisions/synthesis.md §5).
     pub opportunistic: bool,
 }
 
@@ -253,16 +254,18 @@ impl<'a> Evaluator<'a> {
             sigma * ((-input).max(0.0) + (-state).max(0.0)) < bound
         };
         let Some(cl) = feedback_closed_loop_monitored(
-            &self.system,
-            &models,
-            &gains,
-            &self.x0,
-            &self.laws,
-            &self.w,
-            &self.o.feedback.tracking_tolerance,
-            self.tc,
-            &steps,
-            &self.o.gsc.poly,
+            &FeedbackLoopInput {
+                system: &self.system,
+                models: &models,
+                gains: &gains,
+                x0: &self.x0,
+                laws: &self.laws,
+                w: &self.w,
+                eps: &self.o.feedback.tracking_tolerance,
+                tc: self.tc,
+                reach_steps: &steps,
+                opts: &self.o.gsc.poly,
+            },
             cancel,
             &mut below_bound,
         )
