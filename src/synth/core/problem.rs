@@ -86,10 +86,14 @@ impl Default for CommonOptions {
     }
 }
 
-/// How the closed loop is verified.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How the closed loop is verified (`closed_loop` of api/problem.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ClosedLoopMethod {
+    /// Zonotopes on `[x; u; β]` with conservative linearization (sec. 5.2.5.1).
     Lin,
+    /// Polynomial zonotopes on `[x; u]` with β as PZ factors (sec. 5.2.5.2).
+    #[default]
     Poly,
 }
 

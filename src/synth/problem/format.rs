@@ -9,6 +9,8 @@ use crate::synth::iproc::IprocSettings;
 use crate::synth::roc::WeightSearchSettings;
 use serde::{Deserialize, Serialize};
 
+use crate::synth::core::problem::ClosedLoopMethod;
+
 /// Controller synthesis algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -74,10 +76,6 @@ fn default_param_reach_steps() -> usize {
     4
 }
 
-fn default_closed_loop() -> String {
-    "poly".into()
-}
-
 /// Options (every default written here and echoed in the document).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,9 +105,10 @@ pub struct SynthOptions {
     pub q_ref: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub r_ref: Option<Vec<f64>>,
-    /// Closed-loop verification: "poly" (PZs on [x; u]) or "lin" (zonotopes on [x; u; β]).
-    #[serde(default = "default_closed_loop")]
-    pub closed_loop: String,
+    /// Closed-loop verification: `"poly"` (PZs on [x; u], the default) or `"lin"` (zonotopes
+    /// on [x; u; β]).
+    #[serde(default)]
+    pub closed_loop: ClosedLoopMethod,
     #[serde(default = "default_reach_steps")]
     pub reach_steps_per_substep: usize,
     #[serde(default = "default_taylor")]

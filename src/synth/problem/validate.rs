@@ -394,16 +394,7 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if o.horizon == 0 {
         return Err(field("options.horizon", "must be ≥ 1"));
     }
-    let closed_loop = match o.closed_loop.as_str() {
-        "poly" => ClosedLoopMethod::Poly,
-        "lin" => ClosedLoopMethod::Lin,
-        other => {
-            return Err(field(
-                "options.closed_loop",
-                format!("\"poly\" or \"lin\", got \"{other}\""),
-            ));
-        }
-    };
+    let closed_loop = o.closed_loop;
     if !feedback
         && (o.tightened_input_set.is_some()
             || o.input_tightening.is_some()
