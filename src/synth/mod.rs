@@ -26,11 +26,28 @@ pub mod problem;
 pub mod records;
 pub mod roc;
 
-pub use self::core::problem::{AlgorithmError, CommonOptions, ControlProblem};
+// What a library user needs, at `reachsynth::synth::…` (as `clarabel::solver` re-exports its
+// solver's types): the problem format and document, the algorithms with their options and
+// results, the records, progress and cancellation.
+pub use self::core::controller_nlp::PgscOptions;
+pub use self::core::problem::{AlgorithmError, ClosedLoopMethod, CommonOptions, ControlProblem};
 pub use self::core::reference::{
     ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory,
 };
-pub use hooks::{Cancel, Hooks, Progress, ProgressReport, Silent};
+pub use self::core::result::GeneratorSpaceResult;
+pub use self::core::trust_region::TrustRegionSettings;
+pub use feedback::{FeedbackOptions, FeedbackResult};
+pub use gsc::{gsc, gsc_with};
+pub use hooks::{Cancel, Hooks, Progress, ProgressReport, Silent, TrustRegionHistory};
+pub use ipgsc::{InitialGuess, IpgscOptions, ipgsc, ipgsc_with};
+pub use iproc::{IprocOptions, IprocSettings, iproc, iproc_with};
+pub use pgsc::{pgsc, pgsc_with};
 pub use problem::{
-    ControllerDocument, SynthError, SynthesisProblem, synthesize, synthesize_with, verify,
+    ControllerDocument, SynthAlgorithm, SynthError, SynthOptions, SynthesisProblem, VerifyReport,
+    synthesize, synthesize_with, verify,
 };
+pub use records::{
+    IprocHistory, IprocIteration, IterationOutcome, NlpReport, NlpStatus, TrustRegionIteration,
+    TrustRegionReport, TrustRegionStop, WeightSearchIteration,
+};
+pub use roc::{RocOptions, WeightSearchSettings, roc, roc_with};

@@ -8,11 +8,9 @@ use reachsynth::dynamics::{
 };
 use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Set, Zonotope};
-use reachsynth::synth::core::controller_nlp::PgscOptions;
-use reachsynth::synth::core::problem::{CommonOptions, ControlProblem};
-use reachsynth::synth::core::result::GeneratorSpaceResult;
-use reachsynth::synth::gsc::gsc;
-use reachsynth::synth::pgsc::pgsc;
+use reachsynth::synth::{
+    ClosedLoopMethod, CommonOptions, ControlProblem, GeneratorSpaceResult, PgscOptions, gsc, pgsc,
+};
 
 fn builtin(name: &str) -> reachsynth::dynamics::ModelSpec {
     ModelRef::Name(name.into()).spec().unwrap()
@@ -169,7 +167,7 @@ fn van_der_pol_small_horizon() {
 fn double_integrator_with_the_zonotope_closed_loop() {
     let p = double_integrator_problem();
     let o = CommonOptions {
-        closed_loop: reachsynth::synth::core::problem::ClosedLoopMethod::Lin,
+        closed_loop: ClosedLoopMethod::Lin,
         reach_steps_per_substep: 4,
         ..CommonOptions::default()
     };

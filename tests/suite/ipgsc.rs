@@ -212,7 +212,7 @@ fn invalid_trust_region_settings_name_the_field() {
     let e = reachsynth::synth::problem::prepare(&p).err().unwrap();
     assert!(e.to_string().starts_with("options.sigma"), "{e}");
     let mut p = example_problem("vanderpol_ipgsc2");
-    p.options.closed_loop = reachsynth::synth::core::problem::ClosedLoopMethod::Lin;
+    p.options.closed_loop = reachsynth::synth::ClosedLoopMethod::Lin;
     let e = reachsynth::synth::problem::prepare(&p).err().unwrap();
     assert!(e.to_string().starts_with("options.closed_loop"), "{e}");
 }

@@ -5,8 +5,9 @@
 
 use nalgebra::{DMatrix, DVector};
 use reachsynth::reach::lin::InputSet;
+use reachsynth::synth::CommonOptions;
+use reachsynth::synth::IterationOutcome;
 use reachsynth::synth::core::polynomial::Template;
-use reachsynth::synth::core::problem::CommonOptions;
 use reachsynth::synth::feedback::{
     FeedbackLoopInput, FeedbackSystem, feedback_closed_loop, tracking_disturbance,
 };
@@ -14,7 +15,7 @@ use reachsynth::synth::hooks::Cancel;
 use reachsynth::synth::problem::{
     ControllerDocument, SynthError, SynthesisProblem, synthesize, verify,
 };
-use reachsynth::synth::records::{IterationOutcome, Phase};
+use reachsynth::synth::records::Phase;
 
 use crate::support::problems;
 use problems::{example_problem, with_options};

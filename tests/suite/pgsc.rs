@@ -141,11 +141,8 @@ fn parameterized_set_tracks_the_closed_loop_on_the_bicycle() {
     assert!(e2 < e1, "π = 2 ({e2}) should beat π = 1 ({e1})");
 }
 
-use reachsynth::synth::core::controller_nlp::PgscOptions;
-use reachsynth::synth::core::problem::{CommonOptions, ControlProblem};
-use reachsynth::synth::gsc::gsc;
-use reachsynth::synth::pgsc::pgsc;
 use reachsynth::synth::problem::{SynthesisProblem, synthesize, verify};
+use reachsynth::synth::{CommonOptions, ControlProblem, PgscOptions, gsc, pgsc};
 
 /// A problem file of `examples/problems/`.
 fn example_problem(name: &str) -> SynthesisProblem {
