@@ -21,6 +21,17 @@ impl Cancel {
     pub fn is_cancelled(&self) -> bool {
         self.0.load(Ordering::SeqCst)
     }
+    /// The step callback of the reachability loops (`reach_lin`, `reach_poly`): it stops the
+    /// run at step `k` with `ReachError::Cancelled(k)` once cancelled.
+    pub fn reach_steps(&self) -> impl FnMut(usize) -> Result<(), crate::reach::ReachError> + '_ {
+        move |k| {
+            if self.is_cancelled() {
+                Err(crate::reach::ReachError::Cancelled(k))
+            } else {
+                Ok(())
+            }
+        }
+    }
 }
 
 /// Where a run is.

@@ -153,13 +153,7 @@ pub fn closed_loop_step(
             w,
             reach_steps,
             &step_opts,
-            |k| {
-                if cancel.is_cancelled() {
-                    Err(ReachError::Cancelled(k))
-                } else {
-                    Ok(())
-                }
-            },
+            cancel.reach_steps(),
         )?;
         push_time_interval(
             &mut out,
@@ -357,13 +351,7 @@ pub fn closed_loop_poly(
             w,
             reach_steps,
             &step_opts,
-            |k| {
-                if cancel.is_cancelled() {
-                    Err(ReachError::Cancelled(k))
-                } else {
-                    Ok(())
-                }
-            },
+            cancel.reach_steps(),
         )?;
         push_time_interval(
             &mut out,
