@@ -226,5 +226,5 @@ fn roc_options_are_validated() {
     assert_eq!(field_of(&p), "options.tracking_tolerance");
     let mut p = with_options(base, serde_json::json!({"input_tightening": 0.5}));
     p.algorithm = reachsynth::synth::problem::SynthAlgorithm::Gsc;
-    assert_eq!(field_of(&p), "options");
+    assert_eq!(field_of(&p), "options.input_tightening");
 }

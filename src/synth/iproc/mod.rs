@@ -60,7 +60,7 @@ mod tests {
     use crate::optim::nlp::{NlpProblem, Triplets};
     use crate::synth::core::problem::ControlProblem;
     use crate::synth::hooks::{Cancel, no_hooks};
-    use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
+    use crate::synth::problem::{AlgorithmOptions, SynthesisProblem, prepare};
     use crate::synth::records::Phase;
     use nalgebra::{DMatrix, DVector};
 
@@ -75,7 +75,7 @@ mod tests {
         let sp: SynthesisProblem = serde_json::from_value(v).unwrap();
         let prepared = prepare(&sp).unwrap();
         match prepared.algorithm {
-            Prepared::Iproc(o) => (prepared.problem, *o),
+            AlgorithmOptions::Iproc(o) => (prepared.problem, *o),
             _ => unreachable!("an iPROC problem"),
         }
     }

@@ -13,7 +13,7 @@ use super::document::{
     ControllerDocument, FeedbackStep, InputScaling, Metrics,
 };
 use super::format::{SynthAlgorithm, SynthesisProblem, default_sigma};
-use super::validate::DEFAULT_INPUT_TIGHTENING;
+use super::options::DEFAULT_INPUT_TIGHTENING;
 
 fn timed(t: Vec<f64>, z: &Zonotope) -> TimedSet {
     TimedSet {

@@ -1,7 +1,8 @@
 //! The reach-avoid problem format and the controller document of `reachsynth synth`
 //! (`api/problem.md`, `api/controller.md`).
 //!
-//! [`format`](mod@format): the problem as written; [`validate`]: its validation into an algorithm's problem;
+//! [`format`](mod@format): the problem as written; [`validate`]: its validation into an algorithm's problem,
+//! with [`options`] the options of its algorithm;
 //! [`build`]: the document from a result; [`document`]: the document; [`law`]: the online law;
 //! [`sampled`]: sampled checks of a document.
 
@@ -19,6 +20,7 @@ pub mod build;
 pub mod document;
 pub mod format;
 pub mod law;
+pub mod options;
 pub mod sampled;
 pub mod validate;
 
@@ -29,10 +31,9 @@ pub use self::document::{
 };
 pub use self::format::{SynthAlgorithm, SynthOptions, SynthesisProblem, default_sigma};
 pub use self::law::{OnlineLaw, TrackingLaw};
+pub use self::options::{ALGORITHM_SPECIFIC_OPTIONS, AlgorithmOptions, DEFAULT_INPUT_TIGHTENING};
 pub use self::sampled::{SampleEvent, VerifyReport, closed_loop_samples, verify};
-pub use self::validate::{
-    DEFAULT_INPUT_TIGHTENING, MAX_SUBSTEPS, Prepared, PreparedProblem, dry_run, prepare,
-};
+pub use self::validate::{MAX_SUBSTEPS, PreparedProblem, dry_run, prepare};
 pub use crate::synth::records::{NlpReport, TrustRegionReport};
 
 /// Synthesis failures (problem errors name the field).
@@ -64,14 +65,18 @@ pub fn synthesize_with(
         e => SynthError::Failed(e.to_string()),
     };
     let (r, history) = match &prepared.algorithm {
-        Prepared::Gsc(go) => gsc_with(&prepared.problem, go, hooks).map(|r| (r, Vec::new())),
-        Prepared::Pgsc(po) => pgsc_with(&prepared.problem, po, hooks).map(|r| (r, Vec::new())),
-        Prepared::Ipgsc(io) => ipgsc_with(&prepared.problem, io, hooks),
-        Prepared::Roc(ro) => {
+        AlgorithmOptions::Gsc(go) => {
+            gsc_with(&prepared.problem, go, hooks).map(|r| (r, Vec::new()))
+        }
+        AlgorithmOptions::Pgsc(po) => {
+            pgsc_with(&prepared.problem, po, hooks).map(|r| (r, Vec::new()))
+        }
+        AlgorithmOptions::Ipgsc(io) => ipgsc_with(&prepared.problem, io, hooks),
+        AlgorithmOptions::Roc(ro) => {
             let r = roc_with(&prepared.problem, ro, hooks).map_err(failed)?;
             return Ok(feedback_document(p, &r, start));
         }
-        Prepared::Iproc(io) => {
+        AlgorithmOptions::Iproc(io) => {
             let (r, history) = iproc_with(&prepared.problem, io, hooks).map_err(failed)?;
             let mut doc = feedback_document(p, &r, start);
             doc.metrics.seconds_param_reach = Some(history.seconds_param_reach);

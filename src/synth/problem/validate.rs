@@ -3,16 +3,12 @@
 
 use crate::dynamics::{ExprModel, IntegratorSettings, PiecewiseConstant};
 use crate::sets::{HPolytope, Set, Zonotope};
-use crate::synth::core::controller_nlp::PgscOptions;
-use crate::synth::core::problem::{ClosedLoopMethod, CommonOptions, ControlProblem};
-use crate::synth::feedback::FeedbackOptions;
-use crate::synth::ipgsc::IpgscOptions;
-use crate::synth::iproc::{IprocOptions, IprocSettings};
-use crate::synth::roc::{RocOptions, WeightSearchSettings};
+use crate::synth::core::problem::{ClosedLoopMethod, ControlProblem};
 use nalgebra::DVector;
 
 use super::SynthError;
-use super::format::{SynthAlgorithm, SynthOptions, SynthesisProblem, default_sigma};
+use super::format::{SynthAlgorithm, SynthesisProblem};
+use super::options::{AlgorithmOptions, algorithm_options};
 
 pub(crate) fn field(field: &str, message: impl Into<String>) -> SynthError {
     SynthError::Field {
@@ -191,23 +187,34 @@ fn as_zonotope(name: &str, s: &Set) -> Result<Zonotope, SynthError> {
 /// A validated problem, ready to run.
 pub struct PreparedProblem {
     pub problem: ControlProblem,
-    pub algorithm: Prepared,
+    pub algorithm: AlgorithmOptions,
     pub state_set: Option<HPolytope>,
     pub final_set: Option<HPolytope>,
 }
 
-/// The algorithm with its options.
-pub enum Prepared {
-    Gsc(CommonOptions),
-    Pgsc(PgscOptions),
-    Ipgsc(Box<IpgscOptions>),
-    Roc(Box<RocOptions>),
-    Iproc(Box<IprocOptions>),
+/// The problem's sets, checked against the model's dimensions.
+pub(crate) struct CheckedSets {
+    pub spec: crate::dynamics::ModelSpec,
+    pub x0: Zonotope,
+    pub u: HPolytope,
+    pub w: Option<Zonotope>,
+    pub state_set: Option<HPolytope>,
+    pub final_set: Option<HPolytope>,
 }
 
-/// Checks every field of a problem (dimensions, sizes, options) without running anything;
-/// errors name the field.
-pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
+impl CheckedSets {
+    pub fn nx(&self) -> usize {
+        self.spec.states.len()
+    }
+
+    pub fn nu(&self) -> usize {
+        self.spec.inputs.len()
+    }
+}
+
+/// The model and the sets: each set of the kind its algorithm needs, of the model's dimension;
+/// a declared invariance checked against the model.
+fn checked_sets(p: &SynthesisProblem) -> Result<CheckedSets, SynthError> {
     let spec = p.model.spec().map_err(|e| field("model", e.to_string()))?;
     let nx = spec.states.len();
     let nu = spec.inputs.len();
@@ -229,9 +236,9 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
         Some(s) => Some(as_zonotope("disturbance_set", s)?),
         None => None,
     };
-    let x_set = optional_polytope("state_constraints", &p.state_constraints)?;
-    let xf_set = optional_polytope("final_set", &p.final_set)?;
-    for (name, h) in [("state_constraints", &x_set), ("final_set", &xf_set)] {
+    let state_set = optional_polytope("state_constraints", &p.state_constraints)?;
+    let final_set = optional_polytope("final_set", &p.final_set)?;
+    for (name, h) in [("state_constraints", &state_set), ("final_set", &final_set)] {
         if let Some(h) = h
             && h.dim() != nx
         {
@@ -241,6 +248,31 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if let Some(inv) = &p.invariance {
         check_invariance(p, &spec, inv, &x0, w.as_ref())?;
     }
+    if let Some(w) = &w
+        && w.dim() != spec.disturbances.len()
+    {
+        return Err(field(
+            "disturbance_set",
+            format!(
+                "dimension {} ≠ {} disturbances",
+                w.dim(),
+                spec.disturbances.len()
+            ),
+        ));
+    }
+    Ok(CheckedSets {
+        spec,
+        x0,
+        u,
+        w,
+        state_set,
+        final_set,
+    })
+}
+
+/// The target, the horizon and the numbers of steps and substeps (with the size of the
+/// reference trajectory's NLP they imply).
+fn check_horizon(p: &SynthesisProblem, nx: usize, nu: usize) -> Result<(), SynthError> {
     if p.target.len() != nx || p.target.iter().any(|v| !v.is_finite()) {
         return Err(field("target", format!("needs {nx} finite entries")));
     }
@@ -254,8 +286,7 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
     if p.steps == 0 || p.steps > 1000 {
         return Err(field("steps", "must be in 1..=1000"));
     }
-    let feedback = matches!(p.algorithm, SynthAlgorithm::Roc | SynthAlgorithm::Iproc);
-    if feedback && p.steps != 1 {
+    if matches!(p.algorithm, SynthAlgorithm::Roc | SynthAlgorithm::Iproc) && p.steps != 1 {
         return Err(field(
             "steps",
             "ROC and iPROC have one feedback step (m_s = 1, thesis sec. 6.1); use substeps for m_c",
@@ -285,311 +316,39 @@ pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
             ),
         ));
     }
-    let vector = |name: &str, v: &Option<Vec<f64>>, len: usize, positive: bool| {
-        let Some(v) = v else { return Ok(()) };
-        if v.len() < len {
-            return Err(field(name, format!("needs {len} entries, got {}", v.len())));
-        }
-        match v
-            .iter()
-            .position(|x| !(x.is_finite() && (*x > 0.0 || !positive && *x >= 0.0)))
-        {
-            Some(i) if positive => Err(field(
-                &format!("{name}[{i}]"),
-                "must be positive and finite",
-            )),
-            Some(i) => Err(field(
-                &format!("{name}[{i}]"),
-                "must be non-negative and finite",
-            )),
-            None => Ok(()),
-        }
-    };
-    vector("options.q_ref", &p.options.q_ref, nx, false)?;
-    vector("options.r_ref", &p.options.r_ref, nu, true)?;
-    for (name, v, len) in [
-        ("options.q_ref", &p.options.q_ref, nx),
-        ("options.r_ref", &p.options.r_ref, nu),
-    ] {
-        if v.as_ref().is_some_and(|v| v.len() != len) {
-            return Err(field(name, format!("needs exactly {len} entries")));
-        }
-    }
-    vector(
-        "options.weights",
-        &p.options.weights,
-        p.options.horizon.min(p.steps),
-        false,
-    )?;
-    if !p.options.zeta.is_finite() || p.options.zeta < 0.0 {
-        return Err(field("options.zeta", "must be non-negative and finite"));
-    }
-    if let Some(w) = &w
-        && w.dim() != spec.disturbances.len()
-    {
-        return Err(field(
-            "disturbance_set",
-            format!(
-                "dimension {} ≠ {} disturbances",
-                w.dim(),
-                spec.disturbances.len()
-            ),
-        ));
-    }
-    let o = &p.options;
-    match p.algorithm {
-        SynthAlgorithm::Gsc if o.controller_order != 1 => {
-            return Err(field(
-                "options.controller_order",
-                "GSC templates are affine (κ = 1)",
-            ));
-        }
-        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc | SynthAlgorithm::Iproc
-            if !(1..=8).contains(&o.controller_order) =>
-        {
-            return Err(field("options.controller_order", "must be in 1..=8"));
-        }
-        _ => {}
-    }
-    if p.algorithm == SynthAlgorithm::Ipgsc {
-        o.trust_region
-            .validate()
-            .map_err(|(f, m)| field(&format!("options.trust_region.{f}"), m))?;
-    }
-    if matches!(
-        p.algorithm,
-        SynthAlgorithm::Pgsc | SynthAlgorithm::Ipgsc | SynthAlgorithm::Iproc
-    ) {
-        let count = crate::synth::core::polynomial::template_size(nx, o.controller_order)
-            .saturating_mul(nu)
-            .saturating_mul(p.substeps)
-            .saturating_mul(o.horizon.min(p.steps));
-        if count > crate::synth::core::polynomial::MAX_TEMPLATE_PARAMETERS {
-            return Err(field(
-                "options.controller_order",
-                format!(
-                    "{count} template parameters (n_u·C(κ+n_x, n_x)·substeps·horizon) exceed {}",
-                    crate::synth::core::polynomial::MAX_TEMPLATE_PARAMETERS
-                ),
-            ));
-        }
-    }
-    if o.sigma.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
-        return Err(field("options.sigma", "must be positive and finite"));
-    }
-    if !(1..=2).contains(&o.abstraction_order) {
-        return Err(field("options.abstraction_order", "must be 1 or 2"));
-    }
-    if o.param_reach_steps == 0 || o.param_reach_steps > 1000 {
-        return Err(field("options.param_reach_steps", "must be in 1..=1000"));
-    }
-    if o.param_error_order == 0 {
-        return Err(field("options.param_error_order", "must be ≥ 1"));
-    }
-    if let Some(d) = o.param_degree
-        && !(1..=16).contains(&d)
-    {
-        return Err(field("options.param_degree", "must be in 1..=16"));
-    }
-    if o.horizon == 0 {
-        return Err(field("options.horizon", "must be ≥ 1"));
-    }
-    let closed_loop = o.closed_loop;
-    if !feedback
-        && (o.tightened_input_set.is_some()
-            || o.input_tightening.is_some()
-            || o.tracking_tolerance.is_some()
-            || o.max_reach_steps_per_substep.is_some())
-    {
-        return Err(field(
-            "options",
-            "tightened_input_set, input_tightening, tracking_tolerance and max_reach_steps_per_substep are ROC and iPROC options",
-        ));
-    }
-    if p.algorithm != SynthAlgorithm::Roc && o.feedback_weights != WeightSearchSettings::default() {
-        return Err(field(
-            "options.feedback_weights",
-            "is a ROC option (iPROC: options.iproc)",
-        ));
-    }
-    if p.algorithm != SynthAlgorithm::Iproc && o.iproc != IprocSettings::default() {
-        return Err(field("options.iproc", "is an iPROC option"));
-    }
-    if p.algorithm == SynthAlgorithm::Iproc {
-        o.iproc
-            .validate()
-            .and_then(|()| {
-                let w_generators = w.as_ref().map_or(0, |w| w.generators().ncols());
-                o.iproc.validate_for(p.substeps, w_generators)
-            })
-            .map_err(|(f, m)| field(&format!("options.iproc.{f}"), m))?;
-        if o.zeta != 0.0 {
-            return Err(field(
-                "options.zeta",
-                "iPROC supports ζ = 0 only (the thesis' setting)",
-            ));
-        }
-    }
-    if closed_loop == ClosedLoopMethod::Lin && p.algorithm != SynthAlgorithm::Gsc {
-        return Err(field(
-            "options.closed_loop",
-            "PGSC and iPGSC verify polynomial laws with polynomial zonotopes (\"poly\"); \"lin\" is for GSC only",
-        ));
-    }
-    if o.reach_steps_per_substep == 0 || o.reach_steps_per_substep > 10_000 {
-        return Err(field(
-            "options.reach_steps_per_substep",
-            "must be in 1..=10000",
-        ));
-    }
-    for (name, value) in [
-        ("options.taylor_terms", o.taylor_terms),
-        ("options.zonotope_order", o.zonotope_order),
-        ("options.error_order", o.error_order),
-        ("options.intermediate_order", o.intermediate_order),
-    ] {
-        if value == 0 {
-            return Err(field(name, "must be ≥ 1"));
-        }
-    }
-    let adapted = |name: &str, s: &Option<Set>| -> Result<Option<HPolytope>, SynthError> {
-        let h = optional_polytope(name, s)?;
-        if let Some(h) = &h
-            && h.dim() != nx
-        {
-            return Err(field(name, format!("dimension {} ≠ {nx}", h.dim())));
-        }
-        Ok(h)
-    };
-    let mut go = CommonOptions {
-        horizon: Some(o.horizon),
-        weights: o.weights.clone(),
-        zeta: o.zeta,
-        sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
-        adapted_state_set: adapted(
-            "options.adapted_state_constraints",
-            &o.adapted_state_constraints,
-        )?,
-        adapted_final_set: adapted("options.adapted_final_set", &o.adapted_final_set)?,
-        q_ref: o.q_ref.clone(),
-        r_ref: o.r_ref.clone(),
-        reach_steps_per_substep: o.reach_steps_per_substep,
-        closed_loop,
-        ..CommonOptions::default()
-    };
-    go.reach.taylor_terms = o.taylor_terms;
-    go.reach.zonotope_order = o.zonotope_order;
-    go.poly.taylor_terms = o.taylor_terms;
-    go.poly.zonotope_order = o.zonotope_order;
-    go.poly.intermediate_order = o.intermediate_order;
-    go.poly.error_order = o.error_order;
-    let gp = ControlProblem {
+    Ok(())
+}
+
+/// Checks every field of a problem (dimensions, sizes, options) without running anything;
+/// errors name the field. The sets and the horizon first, then the options of the problem's
+/// algorithm ([`algorithm_options`]).
+pub fn prepare(p: &SynthesisProblem) -> Result<PreparedProblem, SynthError> {
+    let sets = checked_sets(p)?;
+    check_horizon(p, sets.nx(), sets.nu())?;
+    let algorithm = algorithm_options(p, &sets)?;
+    let CheckedSets {
+        spec,
+        x0,
+        u,
+        w,
+        state_set,
+        final_set,
+    } = sets;
+    let problem = ControlProblem {
         model: spec,
         initial_set: x0,
-        input_set: u.clone(),
+        input_set: u,
         disturbance_set: w,
         target: DVector::from_column_slice(&p.target),
         time_horizon: p.time_horizon,
         steps: p.steps,
         substeps: p.substeps,
     };
-    let pgsc_options = |go: CommonOptions| PgscOptions {
-        gsc: go,
-        controller_order: o.controller_order,
-        abstraction_order: o.abstraction_order,
-        param_reach_steps: o.param_reach_steps,
-        param_degree: o.param_degree,
-        param_error_order: o.param_error_order,
-        ..PgscOptions::default()
-    };
-    let algorithm = match p.algorithm {
-        SynthAlgorithm::Gsc => Prepared::Gsc(go),
-        SynthAlgorithm::Pgsc => Prepared::Pgsc(pgsc_options(go)),
-        SynthAlgorithm::Ipgsc => Prepared::Ipgsc(Box::new(IpgscOptions {
-            pgsc: pgsc_options(go),
-            trust_region: o.trust_region,
-            state_set: x_set.clone(),
-            final_set: xf_set.clone(),
-            initial_guess: o.initial_guess,
-        })),
-        SynthAlgorithm::Roc | SynthAlgorithm::Iproc => {
-            if closed_loop == ClosedLoopMethod::Lin {
-                return Err(field(
-                    "options.closed_loop",
-                    "ROC and iPROC verify the continuous feedback with polynomial zonotopes (\"poly\")",
-                ));
-            }
-            o.feedback_weights
-                .validate(nx, nu)
-                .map_err(|(f, m)| field(&format!("options.feedback_weights.{f}"), m))?;
-            let tightened = match (&o.tightened_input_set, o.input_tightening) {
-                (Some(_), Some(_)) => {
-                    return Err(field(
-                        "options.input_tightening",
-                        "give tightened_input_set or input_tightening, not both",
-                    ));
-                }
-                (Some(s), None) => {
-                    let h = as_polytope("options.tightened_input_set", s)?;
-                    if h.dim() != nu {
-                        return Err(field(
-                            "options.tightened_input_set",
-                            format!("dimension {} ≠ {nu} inputs", h.dim()),
-                        ));
-                    }
-                    h
-                }
-                (None, f) => {
-                    let f = f.unwrap_or(DEFAULT_INPUT_TIGHTENING);
-                    if !(f > 0.0 && f <= 1.0) {
-                        return Err(field("options.input_tightening", "must be in (0, 1]"));
-                    }
-                    shrink_about_center(&u, f).map_err(|e| field("input_set", e.to_string()))?
-                }
-            };
-            let eps = tracking_tolerance(o, &gp.initial_set)?;
-            let max_reach_steps = o
-                .max_reach_steps_per_substep
-                .unwrap_or(5 * o.reach_steps_per_substep);
-            if max_reach_steps < o.reach_steps_per_substep
-                || max_reach_steps > crate::synth::feedback::MAX_STEPS_PER_INTERVAL
-            {
-                return Err(field(
-                    "options.max_reach_steps_per_substep",
-                    format!(
-                        "must be in reach_steps_per_substep..={}",
-                        crate::synth::feedback::MAX_STEPS_PER_INTERVAL
-                    ),
-                ));
-            }
-            let feedback = FeedbackOptions {
-                tightened_input_set: tightened,
-                state_set: x_set.clone(),
-                final_set: xf_set.clone(),
-                sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
-                max_reach_steps,
-                tracking_tolerance: eps,
-            };
-            if p.algorithm == SynthAlgorithm::Roc {
-                Prepared::Roc(Box::new(RocOptions {
-                    gsc: go,
-                    feedback,
-                    search: o.feedback_weights.clone(),
-                }))
-            } else {
-                Prepared::Iproc(Box::new(IprocOptions {
-                    pgsc: pgsc_options(go),
-                    feedback,
-                    settings: o.iproc.clone(),
-                }))
-            }
-        }
-    };
     Ok(PreparedProblem {
-        problem: gp,
+        problem,
         algorithm,
-        state_set: x_set,
-        final_set: xf_set,
+        state_set,
+        final_set,
     })
 }
 
@@ -607,18 +366,11 @@ const DRY_RUN_SIMULATION_STEPS: usize = 100_000;
 /// error names the field to change.
 pub fn dry_run(prepared: &PreparedProblem) -> Result<(), SynthError> {
     let p = &prepared.problem;
-    let (options, factors) = match &prepared.algorithm {
-        Prepared::Gsc(go) => (
-            go,
-            match go.closed_loop {
-                ClosedLoopMethod::Lin => p.initial_set.dim(),
-                ClosedLoopMethod::Poly => 0,
-            },
-        ),
-        Prepared::Pgsc(po) => (&po.gsc, 0),
-        Prepared::Ipgsc(io) => (&io.pgsc.gsc, 0),
-        Prepared::Roc(ro) => (&ro.gsc, 0),
-        Prepared::Iproc(io) => (&io.pgsc.gsc, 0),
+    let options = prepared.algorithm.common();
+    // GSC's `lin` closed loop extends the model by the n_x factors β.
+    let factors = match (&prepared.algorithm, options.closed_loop) {
+        (AlgorithmOptions::Gsc(_), ClosedLoopMethod::Lin) => p.initial_set.dim(),
+        _ => 0,
     };
     crate::synth::core::problem::Setup::new(p, options, factors).map_err(|e| {
         let message = e.to_string();
@@ -666,36 +418,5 @@ pub fn dry_run(prepared: &PreparedProblem) -> Result<(), SynthError> {
                  horizon; a shorter time_horizon or other sets are needed"
             ),
         )),
-    }
-}
-
-/// ROC's default Ũ = 0.9 U (AROC's default tightening).
-pub const DEFAULT_INPUT_TIGHTENING: f64 = 0.9;
-
-/// `{c + f (u − c) : u ∈ U}` with `c` the centre of U's interval hull.
-fn shrink_about_center(u: &HPolytope, f: f64) -> Result<HPolytope, crate::sets::SetError> {
-    let hull = u.interval_hull()?;
-    let c = (hull.lower() + hull.upper()) * 0.5;
-    // A (c + f(u − c)) ≤ b  ⇔  A u' ≤ f b + (1 − f) A c for u' in the shrunk set.
-    let b = u.b() * f + (u.a() * &c) * (1.0 - f);
-    HPolytope::new(u.a().clone(), b)
-}
-
-/// ε of the online x_ff (the option or [`crate::synth::feedback::default_tracking_tolerance`]).
-pub(crate) fn tracking_tolerance(
-    o: &SynthOptions,
-    x0: &Zonotope,
-) -> Result<DVector<f64>, SynthError> {
-    match &o.tracking_tolerance {
-        Some(v) => {
-            if v.len() != x0.dim() || v.iter().any(|e| !(*e > 0.0 && e.is_finite())) {
-                return Err(field(
-                    "options.tracking_tolerance",
-                    format!("needs {} positive finite entries", x0.dim()),
-                ));
-            }
-            Ok(DVector::from_column_slice(v))
-        }
-        None => Ok(crate::synth::feedback::default_tracking_tolerance(x0)),
     }
 }

@@ -584,7 +584,7 @@ fn compass_search(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::problem::{Prepared, SynthesisProblem, prepare};
+    use crate::synth::problem::{AlgorithmOptions, SynthesisProblem, prepare};
 
     /// The two-tank ROC example with `options` merged in.
     fn two_tanks(options: serde_json::Value) -> (ControlProblem, RocOptions) {
@@ -596,7 +596,7 @@ mod tests {
         let sp: SynthesisProblem = serde_json::from_value(v).unwrap();
         let prepared = prepare(&sp).unwrap();
         match prepared.algorithm {
-            Prepared::Roc(o) => (prepared.problem, *o),
+            AlgorithmOptions::Roc(o) => (prepared.problem, *o),
             _ => unreachable!("a ROC problem"),
         }
     }
