@@ -26,6 +26,9 @@ use crate::synth::hooks::{Cancel, Hooks};
 
 use crate::synth::records::WeightSearchIteration;
 
+mod error;
+pub use self::error::FeedbackError;
+
 /// The options ROC and iPROC share (api/problem.md).
 #[derive(Debug, Clone)]
 pub struct FeedbackOptions {
@@ -53,8 +56,10 @@ pub struct FeedbackSystem {
 }
 
 impl FeedbackSystem {
-    pub fn new(model: &ModelSpec) -> Result<FeedbackSystem, String> {
-        let (spec, names) = model.feedback_extended().map_err(|e| e.to_string())?;
+    pub fn new(model: &ModelSpec) -> Result<FeedbackSystem, FeedbackError> {
+        let (spec, names) = model
+            .feedback_extended()
+            .map_err(FeedbackError::Extension)?;
         Ok(FeedbackSystem {
             spec,
             names,
@@ -65,12 +70,12 @@ impl FeedbackSystem {
     }
 
     /// The extended model with the gain `K` (n_u × n_x).
-    pub fn compile(&self, k: &DMatrix<f64>) -> Result<ExprModel, String> {
+    pub fn compile(&self, k: &DMatrix<f64>) -> Result<ExprModel, FeedbackError> {
         if k.shape() != (self.nu, self.nx) || k.iter().any(|v| !v.is_finite()) {
-            return Err(format!(
-                "gain must be a finite {}×{} matrix",
-                self.nu, self.nx
-            ));
+            return Err(FeedbackError::GainShape {
+                nu: self.nu,
+                nx: self.nx,
+            });
         }
         let mut spec = self.spec.clone();
         for (i, row) in self.names.gains.iter().enumerate() {
@@ -78,7 +83,7 @@ impl FeedbackSystem {
                 spec.parameters.insert(name.clone(), k[(i, j)]);
             }
         }
-        ExprModel::from_spec(spec).map_err(|e| format!("closed-loop model: {e}"))
+        ExprModel::from_spec(spec).map_err(FeedbackError::ClosedLoopModel)
     }
 }
 
@@ -117,7 +122,7 @@ pub type LinearPair = (DMatrix<f64>, DMatrix<f64>);
 pub fn linearize_for_gains(
     model: &dyn Model,
     points: &[(DVector<f64>, DVector<f64>)],
-) -> Result<Vec<LinearPair>, String> {
+) -> Result<Vec<LinearPair>, FeedbackError> {
     let d = model.dims();
     points
         .iter()
@@ -128,13 +133,16 @@ pub fn linearize_for_gains(
             z.extend(std::iter::repeat_n(0.0, d.disturbances));
             let jac = model
                 .jacobians_xuw(&z)
-                .map_err(|e| format!("linearization of interval {j}: {e}"))?;
+                .map_err(|source| FeedbackError::Linearization {
+                    interval: j,
+                    source,
+                })?;
             let rank = controllability_rank(&jac.x, &jac.u);
             if rank < d.states {
-                return Err(format!(
-                    "interval {j}: {}",
-                    LqrError::NotControllable { rank, n: d.states }
-                ));
+                return Err(FeedbackError::NotControllable {
+                    interval: j,
+                    error: LqrError::NotControllable { rank, n: d.states },
+                });
             }
             Ok((jac.x, jac.u))
         })
@@ -147,7 +155,7 @@ pub fn lqr_gains(
     systems: &[LinearPair],
     q: &DVector<f64>,
     r: &DVector<f64>,
-) -> Result<Vec<DMatrix<f64>>, String> {
+) -> Result<Vec<DMatrix<f64>>, FeedbackError> {
     let qm = DMatrix::from_diagonal(q);
     let rm = DMatrix::from_diagonal(r);
     systems
@@ -156,7 +164,10 @@ pub fn lqr_gains(
         .map(|(j, (a, b))| {
             care(a, b, &qm, &rm)
                 .map(|l| l.k)
-                .map_err(|e| format!("LQR of interval {j}: {e}"))
+                .map_err(|source| FeedbackError::Lqr {
+                    interval: j,
+                    source,
+                })
         })
         .collect()
 }
@@ -175,7 +186,7 @@ pub fn reach_steps_for_gains(
     tc: f64,
     min_steps: usize,
     max_steps: usize,
-) -> Result<Vec<usize>, String> {
+) -> Result<Vec<usize>, FeedbackError> {
     systems
         .iter()
         .zip(gains)
@@ -187,9 +198,12 @@ pub fn reach_steps_for_gains(
                 .fold(0.0, f64::max);
             let steps = (tc * norm).ceil().max(min_steps as f64);
             if steps > max_steps.min(MAX_STEPS_PER_INTERVAL) as f64 {
-                return Err(format!(
-                    "interval {j}: the gain makes ‖A + BK‖∞ = {norm:.3e}; {steps} reachability steps would be needed, more than max_reach_steps_per_substep = {max_steps}"
-                ));
+                return Err(FeedbackError::ReachSteps {
+                    interval: j,
+                    norm,
+                    steps,
+                    max_steps,
+                });
             }
             Ok(steps as usize)
         })

@@ -17,6 +17,7 @@
 //! with P through the centres of the feedforward set; here they are refreshed at every accepted
 //! iterate instead).
 
+use super::error::IprocError;
 use crate::optim::lqr::{ParameterDerivatives, care, gain_derivatives};
 use crate::reach::deviation::{discretize_shape, discretize_shape_derivatives};
 use crate::sets::linalg::hcat;
@@ -74,7 +75,7 @@ impl DeviationModel {
         q: &DVector<f64>,
         r: &DVector<f64>,
         with_derivatives: bool,
-    ) -> Result<DeviationShapes, String> {
+    ) -> Result<DeviationShapes, IprocError> {
         let (gains, dgains) = self.gains(q, r, with_derivatives)?;
         let (nx, p) = (q.len(), self.num_weights());
         let mut d = DMatrix::<f64>::zeros(nx, nx);
@@ -92,7 +93,10 @@ impl DeviationModel {
             let gain = out
                 .gains
                 .get(st.interval)
-                .ok_or_else(|| format!("substep {k} names interval {}", st.interval))?;
+                .ok_or(IprocError::UnknownInterval {
+                    substep: k,
+                    interval: st.interval,
+                })?;
             let a_cl = &st.a + &st.b * gain;
             let s = &st.e * &self.w_shape * st.e.transpose();
             let (phi, v, step_derivatives) = if with_derivatives {
@@ -142,14 +146,11 @@ impl DeviationModel {
         q: &DVector<f64>,
         r: &DVector<f64>,
         with_derivatives: bool,
-    ) -> Result<Gains, String> {
-        let (a0, b0) = self
-            .gain_systems
-            .first()
-            .ok_or("the model has no controller intervals")?;
+    ) -> Result<Gains, IprocError> {
+        let (a0, b0) = self.gain_systems.first().ok_or(IprocError::NoIntervals)?;
         let (nx, nu) = (a0.nrows(), b0.ncols());
         if q.len() != nx || r.len() != nu {
-            return Err(format!("q needs {nx} and r {nu} entries"));
+            return Err(IprocError::WeightCount { nx, nu });
         }
         let p = nx - 1 + nu;
         let qm = DMatrix::from_diagonal(q);
@@ -165,10 +166,17 @@ impl DeviationModel {
         let mut gains = Vec::with_capacity(self.gain_systems.len());
         let mut dgains = Vec::with_capacity(self.gain_systems.len());
         for (j, (a, b)) in self.gain_systems.iter().enumerate() {
-            let lqr = care(a, b, &qm, &rm).map_err(|e| format!("LQR of interval {j}: {e}"))?;
+            let lqr = care(a, b, &qm, &rm).map_err(|source| IprocError::Lqr {
+                interval: j,
+                source,
+            })?;
             if with_derivatives {
-                let d = gain_derivatives(&lqr, b, &rm, &pd, false)
-                    .map_err(|e| format!("gain derivatives of interval {j}: {e}"))?;
+                let d = gain_derivatives(&lqr, b, &rm, &pd, false).map_err(|source| {
+                    IprocError::GainDerivatives {
+                        interval: j,
+                        source,
+                    }
+                })?;
                 dgains.push(d.dk);
             }
             gains.push(lqr.k);
@@ -190,7 +198,7 @@ impl DeviationModel {
         d_gains: &[Vec<DMatrix<f64>>],
         queries: &[(usize, bool, DVector<f64>)],
         s: f64,
-    ) -> Result<Vec<(f64, Vec<f64>)>, String> {
+    ) -> Result<Vec<(f64, Vec<f64>)>, IprocError> {
         let nx = self.substeps.first().map_or(0, |st| st.a.nrows());
         // No derivatives when `d_gains` is empty.
         let p = d_gains.first().map_or(0, |d| d.len());
@@ -198,7 +206,10 @@ impl DeviationModel {
         for (i, (k, _, _)) in queries.iter().enumerate() {
             by_substep
                 .get_mut(*k)
-                .ok_or_else(|| format!("query {i} names substep {k}"))?
+                .ok_or(IprocError::UnknownSubstep {
+                    query: i,
+                    substep: *k,
+                })?
                 .push(i);
         }
         let mut out = vec![(0.0, Vec::new()); queries.len()];
@@ -206,9 +217,10 @@ impl DeviationModel {
         let mut dg: Vec<DMatrix<f64>> = vec![DMatrix::zeros(nx, 0); p];
         let smooth = |y: f64| (y * y + s * s).sqrt();
         for (k, st) in self.substeps.iter().enumerate() {
-            let gain = gains
-                .get(st.interval)
-                .ok_or_else(|| format!("substep {k} names interval {}", st.interval))?;
+            let gain = gains.get(st.interval).ok_or(IprocError::UnknownInterval {
+                substep: k,
+                interval: st.interval,
+            })?;
             let ew = &st.e * &self.w_generators;
             let m = ew.ncols();
             let n = nx + m;

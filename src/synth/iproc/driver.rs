@@ -1,5 +1,6 @@
 //! The loop of Alg. 6: the initial guess, then per iteration a model step or a weight poll.
 
+use super::error::IprocError;
 use crate::optim::nlp::NlpSettings;
 use crate::sets::Zonotope;
 use crate::sets::conversions::MaxNormBound;
@@ -74,7 +75,8 @@ pub(super) fn start<'a>(
     let ctx = Context {
         p,
         o,
-        system: FeedbackSystem::new(&p.model).map_err(AlgorithmError::Invalid)?,
+        system: FeedbackSystem::new(&p.model)
+            .map_err(|e| AlgorithmError::Invalid(e.to_string()))?,
         w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
         setup,
         x0: x0.clone(),
@@ -266,7 +268,7 @@ impl<'r, 'a> Run<'r, 'a> {
         let bar = initial.ok_or_else(|| {
             AlgorithmError::Invalid(format!(
                 "the closed loop of the initial guess (GSC, Q = I, R = 10^k I for k = 0, 1, …) failed: {}",
-                first_failure.unwrap_or_default()
+                first_failure.map(|e| e.to_string()).unwrap_or_default()
             ))
         })?;
         let seconds_reach = reach_clock.elapsed().as_secs_f64();
@@ -422,7 +424,7 @@ impl<'r, 'a> Run<'r, 'a> {
         self.history.seconds_param_reach += clock.elapsed().as_secs_f64();
         let model = match model {
             Ok(m) => m,
-            Err(e) => return Ok(self.model_failed(it, e)),
+            Err(e) => return Ok(self.model_failed(it, e.to_string())),
         };
         self.hooks.report("optimization", 0, 1);
         let clock = std::time::Instant::now();
@@ -461,7 +463,7 @@ impl<'r, 'a> Run<'r, 'a> {
         let (hat, extra) = self.verify_candidates(&p_hat, &theta_hat, extra_needed)?;
         let hat = match hat {
             Ok(h) => h,
-            Err(e) => return Ok(self.closed_loop_failed(it, &e)),
+            Err(e) => return Ok(self.closed_loop_failed(it, &e.to_string())),
         };
         it.cost_after = Some(hat.cost);
         it.actual_decrease = Some(self.bar.cost - hat.cost);
@@ -553,8 +555,8 @@ impl<'r, 'a> Run<'r, 'a> {
         extra_needed: bool,
     ) -> Result<
         (
-            Result<Evaluation, String>,
-            Option<Result<Evaluation, String>>,
+            Result<Evaluation, IprocError>,
+            Option<Result<Evaluation, IprocError>>,
         ),
         AlgorithmError,
     > {
@@ -584,7 +586,7 @@ impl<'r, 'a> Run<'r, 'a> {
         it: &mut IprocIteration,
         c: &Candidate,
         hat: &Evaluation,
-        extra: &Option<Result<Evaluation, String>>,
+        extra: &Option<Result<Evaluation, IprocError>>,
     ) {
         let j_dx_hat = c
             .model
@@ -647,7 +649,7 @@ impl<'r, 'a> Run<'r, 'a> {
         model: &LocalModel,
         theta_hat: &[f64],
         hat: &Evaluation,
-        extra: &Option<Result<Evaluation, String>>,
+        extra: &Option<Result<Evaluation, IprocError>>,
     ) -> Result<(), AlgorithmError> {
         let at_hat = self.ctx.term_actuals(&model.nlp, &hat.parts);
         let bar = &self.bar;
@@ -677,7 +679,7 @@ impl<'r, 'a> Run<'r, 'a> {
                 (&hat.p, theta_hat, &at_hat),
             ),
         };
-        updated.map_err(AlgorithmError::Invalid)
+        updated.map_err(|e| AlgorithmError::Invalid(e.to_string()))
     }
 
     /// Accepts the best verified candidate that lowers J; `true` if the loop converged: µ ends
@@ -687,7 +689,7 @@ impl<'r, 'a> Run<'r, 'a> {
         &mut self,
         it: &mut IprocIteration,
         hat: Evaluation,
-        extra: Option<Result<Evaluation, String>>,
+        extra: Option<Result<Evaluation, IprocError>>,
     ) -> bool {
         let mut candidate = hat;
         let mut outcome = IterationOutcome::Accepted;

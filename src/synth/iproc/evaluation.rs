@@ -2,6 +2,7 @@
 //! and the parts the local model is built from, the weight poll, and the model's construction.
 
 use super::deviation_model::{DeviationModel, DeviationSubstep};
+use super::error::IprocError;
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
 use crate::reach::lin::InputSet;
 use crate::sets::{HPolytope, Zonotope};
@@ -11,9 +12,9 @@ use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_r
 use crate::synth::core::polynomial::{PolyMap, Template, enclose_over_factors};
 use crate::synth::core::problem::{ControlProblem, Setup};
 use crate::synth::feedback::{
-    FeedbackLoop, FeedbackLoopInput, FeedbackSystem, LinearPair, MAX_STEPS_PER_INTERVAL, box_norm,
-    closed_loop_margins, feedback_closed_loop, feedforward_and_deviation, linearize_for_gains,
-    lqr_gains, reach_steps_for_gains, weights_of,
+    FeedbackError, FeedbackLoop, FeedbackLoopInput, FeedbackSystem, LinearPair,
+    MAX_STEPS_PER_INTERVAL, box_norm, closed_loop_margins, feedback_closed_loop,
+    feedforward_and_deviation, linearize_for_gains, lqr_gains, reach_steps_for_gains, weights_of,
 };
 use crate::synth::hooks::Cancel;
 use crate::synth::records::Phase;
@@ -125,7 +126,7 @@ impl Context<'_> {
     }
 
     /// `x_ff` of the centre (β = 0) at `k·t_c/m_d`, `k = 0..=m_c m_d`, and the inputs.
-    pub(super) fn nominal(&self, laws: &[PolyMap]) -> Result<CentreTrajectory, String> {
+    pub(super) fn nominal(&self, laws: &[PolyMap]) -> Result<CentreTrajectory, IprocError> {
         let l = self.x0.num_generators();
         let nw = self.setup.model.dims().disturbances;
         let mut x = self.x0.center().clone();
@@ -142,7 +143,10 @@ impl Context<'_> {
                 self.tc,
                 &IntegratorSettings::default(),
             )
-            .map_err(|e| format!("centre trajectory of interval {j}: {e}"))?;
+            .map_err(|source| IprocError::CentreTrajectory {
+                interval: j,
+                source,
+            })?;
             for k in 1..=self.md {
                 states.push(DVector::from_vec(
                     traj.at(k as f64 * self.tc / self.md as f64),
@@ -160,7 +164,7 @@ impl Context<'_> {
         p: &[f64],
         theta: &[f64],
         cancel: &Cancel,
-    ) -> Result<Evaluation, String> {
+    ) -> Result<Evaluation, IprocError> {
         let (nx, mc, md) = (self.nx(), self.mc, self.md);
         let laws = self.laws(p);
         let CentreTrajectory {
@@ -205,8 +209,8 @@ impl Context<'_> {
             },
             cancel,
         )
-        .map_err(|e| e.to_string())?;
-        let parts = self.parts(&cl, &laws, &gains).map_err(|e| e.to_string())?;
+        .map_err(FeedbackError::Reach)?;
+        let parts = self.parts(&cl, &laws, &gains)?;
         let margins = closed_loop_margins(
             &cl,
             &self.p.input_set,
@@ -458,7 +462,7 @@ impl Context<'_> {
 
     /// The deviation model at `z̄`: gains at `bar`'s points, `m_c m_d` substeps along its
     /// centre trajectory.
-    pub(super) fn deviation_model(&self, bar: &Evaluation) -> Result<DeviationModel, String> {
+    pub(super) fn deviation_model(&self, bar: &Evaluation) -> Result<DeviationModel, IprocError> {
         let (md, nw) = (self.md, self.setup.model.dims().disturbances);
         let mut substeps = Vec::with_capacity(self.mc * md);
         for k in 0..self.mc * md {
@@ -471,7 +475,7 @@ impl Context<'_> {
                 .setup
                 .model
                 .jacobians_xuw(&z)
-                .map_err(|e| format!("deviation model, substep {k}: {e}"))?;
+                .map_err(|source| IprocError::DeviationLinearization { substep: k, source })?;
             substeps.push(DeviationSubstep {
                 interval: j,
                 a: jac.x,
@@ -507,7 +511,7 @@ impl Context<'_> {
         eta: f64,
         secants: &Secants,
         phase: Phase,
-    ) -> Result<LocalModel, String> {
+    ) -> Result<LocalModel, IprocError> {
         let (nx, mc, md) = (self.nx(), self.mc, self.md);
         let po = &self.o.pgsc;
         let degree = po
@@ -535,12 +539,17 @@ impl Context<'_> {
             intervals: self.o.feedback.state_set.is_some(),
             param_offset: Some((&bar.p, scale)),
         })
-        .map_err(|e| format!("parameterized feedforward set: {e}"))?;
+        .map_err(IprocError::FeedforwardSet)?;
         let m_ids = &d.param_ids;
         let cl = &bar.closed_loop;
-        let ff_rows = |pz| pz_rows(pz, nx, nx).map_err(|e| e.to_string());
-        let anchor = |r, dz| {
-            anchored(&ff_rows(r)?, &cl.beta_ids, dz, &d.beta_ids, m_ids).map_err(|e| e.to_string())
+        let anchor = |r, dz| -> Result<_, IprocError> {
+            Ok(anchored(
+                &pz_rows(r, nx, nx)?,
+                &cl.beta_ids,
+                dz,
+                &d.beta_ids,
+                m_ids,
+            )?)
         };
         let ff_end = anchor(cl.point_states.last().expect("≥ 1 step"), &d.step_ends[0])?;
         let deviation = self.deviation_model(bar)?;

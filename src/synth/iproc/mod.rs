@@ -41,6 +41,7 @@
 
 pub mod deviation_model;
 mod driver;
+mod error;
 mod evaluation;
 mod model;
 mod nlp;
@@ -48,6 +49,7 @@ mod secants;
 pub mod settings;
 
 pub use self::driver::{iproc, iproc_with};
+pub use self::error::IprocError;
 pub use self::settings::{DeviationShape, IprocOptions, IprocSettings, MAX_MODEL_GENERATORS};
 
 #[cfg(test)]

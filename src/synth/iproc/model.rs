@@ -2,6 +2,7 @@
 //! supports it is built from, and its minimization.
 
 use super::deviation_model::{DeviationModel, support_with_gradient};
+use super::error::IprocError;
 use crate::optim::nlp::{self, NlpError, NlpProblem};
 use crate::synth::feedback::weights_of;
 use crate::synth::hooks::Cancel;
@@ -27,7 +28,7 @@ pub(super) fn raw_supports(
     terms: &[SmoothTerm],
     regularization: f64,
     with_derivatives: bool,
-) -> Result<RawSupports, String> {
+) -> Result<RawSupports, IprocError> {
     let nx = deviation.substeps.first().map_or(0, |s| s.a.nrows());
     let (q, r) = weights_of(theta, nx);
     match shape {
@@ -124,7 +125,7 @@ impl LocalModel {
         ff: &Parts,
         m: &[f64],
         theta: &[f64],
-    ) -> Result<f64, String> {
+    ) -> Result<f64, IprocError> {
         let v = self.nlp.terms_at(m, theta)?.values;
         let rows = &self.nlp.rows;
         let target = &ctx.p.target;

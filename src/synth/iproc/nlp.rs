@@ -1,6 +1,7 @@
 //! The smooth NLP of the local model: its terms and their derivatives.
 
 use super::deviation_model::DeviationModel;
+use super::error::IprocError;
 use crate::optim::nlp::{NlpProblem, Triplets};
 use crate::synth::core::controller_nlp::ControllerNlp;
 use crate::synth::feedback::weights_of;
@@ -97,7 +98,7 @@ impl IprocNlp {
     }
 
     /// The terms at θ, with gradients in θ (chain rule `∂/∂θ_a = ln 10 · w_a ∂/∂w_a`).
-    pub(super) fn term_values(&self, theta: &[f64]) -> Result<TermValues, String> {
+    pub(super) fn term_values(&self, theta: &[f64]) -> Result<TermValues, IprocError> {
         if let Some((t, v)) = self.cache.borrow().as_ref()
             && t.as_slice() == theta
         {
@@ -154,7 +155,7 @@ impl IprocNlp {
     }
 
     /// The deviation terms at `(M, θ)`: [`Self::term_values`] plus the secant parts.
-    pub(super) fn terms_at(&self, m: &[f64], theta: &[f64]) -> Result<TermValues, String> {
+    pub(super) fn terms_at(&self, m: &[f64], theta: &[f64]) -> Result<TermValues, IprocError> {
         let mut v = self.term_values(theta)?;
         for (t, slope) in self.slopes.iter().enumerate() {
             if let Some(g) = slope {
@@ -174,7 +175,7 @@ impl IprocNlp {
     }
 
     /// The smallest feasible `[M; t; s; θ; y]` at `(M, θ)`.
-    pub(super) fn lift(&self, m: &[f64], theta: &[f64]) -> Result<Vec<f64>, String> {
+    pub(super) fn lift(&self, m: &[f64], theta: &[f64]) -> Result<Vec<f64>, IprocError> {
         let nb = self.nb();
         let np = m.len();
         let mut z = self.base.lift(m);
@@ -182,7 +183,7 @@ impl IprocNlp {
         for v in &mut z[np + nt..nb] {
             *v = 0.0;
         }
-        let (g, _) = self.base.constraints(&z)?;
+        let (g, _) = self.base.constraints(&z).map_err(IprocError::Nlp)?;
         let v = self.terms_at(m, theta)?;
         let mut g_rows: Vec<f64> = g[2 * nt..].to_vec();
         for &(row, t) in &self.row_terms {
@@ -205,7 +206,8 @@ impl IprocNlp {
     /// `J̃_TR` at `(M, θ)` with the smallest feasible auxiliaries (Prop. 6.1).
     pub(super) fn penalized(&self, m: &[f64], theta: &[f64]) -> f64 {
         self.lift(m, theta)
-            .and_then(|z| self.objective(&z))
+            .ok()
+            .and_then(|z| self.objective(&z).ok())
             .unwrap_or(f64::INFINITY)
     }
 
@@ -216,7 +218,7 @@ impl IprocNlp {
     pub(super) fn term_hessians(
         &self,
         theta: &[f64],
-    ) -> Result<std::rc::Rc<Vec<DMatrix<f64>>>, String> {
+    ) -> Result<std::rc::Rc<Vec<DMatrix<f64>>>, IprocError> {
         if let Some(h) = self.hessian_cache.borrow().as_ref() {
             return Ok(h.clone());
         }
@@ -359,7 +361,7 @@ impl NlpProblem for IprocNlp {
         let theta = z[nb..nb + nth].to_vec();
         let term_hessians = match self.term_hessians(&theta) {
             Ok(t) => t,
-            Err(e) => return Some(Err(e)),
+            Err(e) => return Some(Err(e.to_string())),
         };
         let mut block = DMatrix::zeros(nth, nth);
         for (wt, ht) in w.iter().zip(term_hessians.iter()) {

@@ -1,5 +1,6 @@
 //! Secant corrections of the local model's smooth terms (Broyden updates from verified runs).
 
+use super::error::IprocError;
 use nalgebra::DVector;
 use std::collections::BTreeMap;
 
@@ -24,7 +25,7 @@ pub(super) fn update_secants(
     p_bar: &[f64],
     (p, actual): (&[f64], &[Option<f64>]),
     theta: &[f64],
-) -> Result<(), String> {
+) -> Result<(), IprocError> {
     let dp = DVector::from_iterator(p_bar.len(), p.iter().zip(p_bar).map(|(p, pb)| p - pb));
     let predicted = model.term_values(theta)?.values;
     for ((term, actual), predicted) in model.rows.terms.iter().zip(actual).zip(&predicted) {
@@ -46,7 +47,7 @@ pub(super) fn update_joint_secants(
     model: &IprocNlp,
     (p_bar, theta_bar): (&[f64], &[f64]),
     (p, theta, actual): (&[f64], &[f64], &[Option<f64>]),
-) -> Result<(), String> {
+) -> Result<(), IprocError> {
     let dp = DVector::from_iterator(p_bar.len(), p.iter().zip(p_bar).map(|(p, pb)| p - pb));
     let dtheta =
         DVector::from_iterator(theta.len(), theta.iter().zip(theta_bar).map(|(a, b)| a - b));
@@ -85,7 +86,7 @@ pub(super) fn update_theta_secants(
     model: &IprocNlp,
     (at_hat, theta_hat): (&[Option<f64>], &[f64]),
     (at_extra, theta_bar): (&[Option<f64>], &[f64]),
-) -> Result<(), String> {
+) -> Result<(), IprocError> {
     let dtheta = DVector::from_iterator(
         theta_hat.len(),
         theta_hat.iter().zip(theta_bar).map(|(a, b)| a - b),

@@ -28,10 +28,10 @@ use crate::synth::core::polynomial::{Template, template_exponents};
 use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup, csize};
 use crate::synth::core::reference::ReferenceTrajectory;
 use crate::synth::feedback::{
-    FeedbackLoop, FeedbackLoopInput, FeedbackOptions, FeedbackResult, FeedbackSystem,
-    FeedforwardGuess, closed_loop_margins, feedback_closed_loop_monitored, feedforward_guess,
-    linearize_for_gains, lqr_gains, poll_points, reach_steps_for_gains, tracking_disturbance,
-    weights_of,
+    FeedbackError, FeedbackLoop, FeedbackLoopInput, FeedbackOptions, FeedbackResult,
+    FeedbackSystem, FeedforwardGuess, closed_loop_margins, feedback_closed_loop_monitored,
+    feedforward_guess, linearize_for_gains, lqr_gains, poll_points, reach_steps_for_gains,
+    tracking_disturbance, weights_of,
 };
 use crate::synth::hooks::{Cancel, Hooks, ProgressReport, no_hooks};
 use crate::synth::records::WeightSearchIteration;
@@ -196,8 +196,10 @@ impl<'a> Evaluator<'a> {
             })
             .collect();
         Ok(Evaluator {
-            system: FeedbackSystem::new(&p.model).map_err(AlgorithmError::Invalid)?,
-            systems: linearize_for_gains(&setup.model, &points).map_err(AlgorithmError::Invalid)?,
+            system: FeedbackSystem::new(&p.model)
+                .map_err(|e| AlgorithmError::Invalid(e.to_string()))?,
+            systems: linearize_for_gains(&setup.model, &points)
+                .map_err(|e| AlgorithmError::Invalid(e.to_string()))?,
             x0: x0.clone(),
             laws: params.iter().map(affine_law).collect(),
             w: tracking_disturbance(&setup.w, &o.feedback.tracking_tolerance),
@@ -213,7 +215,7 @@ impl<'a> Evaluator<'a> {
         &self,
         q: &DVector<f64>,
         r: &DVector<f64>,
-    ) -> Result<(Vec<DMatrix<f64>>, Vec<usize>), String> {
+    ) -> Result<(Vec<DMatrix<f64>>, Vec<usize>), FeedbackError> {
         let gains = lqr_gains(&self.systems, q, r)?;
         let steps = reach_steps_for_gains(
             &self.systems,
@@ -234,7 +236,7 @@ impl<'a> Evaluator<'a> {
         r: &DVector<f64>,
         bound: f64,
         cancel: &Cancel,
-    ) -> Result<Option<Evaluation>, String> {
+    ) -> Result<Option<Evaluation>, FeedbackError> {
         let (gains, steps) = self.gains_and_steps(q, r)?;
         let models = gains
             .iter()
@@ -268,8 +270,7 @@ impl<'a> Evaluator<'a> {
             },
             cancel,
             &mut below_bound,
-        )
-        .map_err(|e| e.to_string())?
+        )?
         else {
             return Ok(None);
         };
@@ -358,7 +359,7 @@ pub fn roc_with(
 }
 
 /// An evaluation's result: verified, pruned (`None`), or failed (why).
-type Outcome = Result<Option<Evaluation>, String>;
+type Outcome = Result<Option<Evaluation>, FeedbackError>;
 
 /// Evaluates `points` on `threads` threads (in order).
 fn evaluate_all(
@@ -382,7 +383,7 @@ fn evaluate_all(
                     }
                     let (q, r) = weights_of(&points[i], nx);
                     let result = if cancel.is_cancelled() {
-                        Err("cancelled".into())
+                        Err(FeedbackError::Cancelled)
                     } else {
                         eval.evaluate(&q, &r, bound, cancel)
                     };
@@ -554,7 +555,7 @@ fn compass_search(
             best_neighbour_cost,
             failures,
             pruned,
-            note,
+            note: note.map(|e: FeedbackError| e.to_string()),
             step: if accepted { step } else { step * 2.0 },
             accepted,
             evaluations: polled,
