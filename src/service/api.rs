@@ -1,5 +1,10 @@
 //! The HTTP API (`/v1`, JSON): thin handlers over the store and the worker pool. Errors are one
 //! type, [`ApiError`], answered as `{"error": {"field": …, "message": …}}`.
+//!
+//! This module holds the state, the error type, the answers' types, the router with its
+//! OpenAPI description, the operations routes and the helpers the handlers share; the handlers
+//! are in one module per resource ([`super::job_api`], [`super::primitive_api`],
+//! [`super::library_api`], [`super::plan_api`], [`super::plot_api`], [`super::token_api`]).
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -10,12 +15,9 @@ use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
 use serde_json::{Value, json};
 
-use super::auth::Caller;
-use super::gate::require_owner;
-use super::http::{IdPath, JsonBody, QueryParams};
 use super::jobs::{WorkerPool, new_id};
 use super::queries::{Caches, QueryError, SetWindow};
-use super::store::{JobKind, JobStatus, NewJob, PrimitiveFilter, Store, Submitted};
+use super::store::{JobKind, JobStatus, Store};
 use crate::synth::certified::{ControlAnswer, ControlError, ControlRequest};
 
 /// Shared state of the handlers.
@@ -187,26 +189,26 @@ async fn observe(
 /// `{"error": {"field", "message"}}`: the body of every error answer.
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct ErrorBody {
-    error: ErrorDetail,
+    pub(super) error: ErrorDetail,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
     /// The offending member as a JSON path (`steps`, `options.controller_order`,
     /// `initial_set.generators`), query parameter, header, `id`, `body`, or null.
-    field: Option<String>,
-    message: String,
+    pub(super) field: Option<String>,
+    pub(super) message: String,
 }
 
 /// Links of a job: itself, its primitive once it succeeded, its result (reach jobs).
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct JobLinks {
     #[serde(rename = "self")]
-    self_: String,
+    pub(super) self_: String,
     #[serde(skip_serializing_if = "Option::is_none")]
-    primitive: Option<String>,
+    pub(super) primitive: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    result: Option<String>,
+    pub(super) result: Option<String>,
 }
 
 /// A job as answered: its record, links, and (from `GET /v1/jobs/{id}`) the problem as
@@ -214,16 +216,16 @@ pub struct JobLinks {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct JobView {
     #[serde(flatten)]
-    job: super::store::JobRecord,
-    links: JobLinks,
+    pub(super) job: super::store::JobRecord,
+    pub(super) links: JobLinks,
     /// The body as submitted without the job's keys (single-job answers only).
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
-    problem: Option<Value>,
+    pub(super) problem: Option<Value>,
 }
 
 impl JobView {
-    fn new(job: super::store::JobRecord) -> JobView {
+    pub(super) fn new(job: super::store::JobRecord) -> JobView {
         let links = JobLinks {
             self_: format!("/v1/jobs/{}", job.id),
             primitive: job
@@ -242,7 +244,7 @@ impl JobView {
 
     /// The view of a job in a list: its progress without the trust-region history (lists stay
     /// small; `GET /v1/jobs/{id}` has it).
-    fn listed(mut job: super::store::JobRecord) -> JobView {
+    pub(super) fn listed(mut job: super::store::JobRecord) -> JobView {
         if let Some(Value::Object(p)) = job.progress.as_mut() {
             p.remove("trust_region_history");
         }
@@ -252,9 +254,9 @@ impl JobView {
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct JobList {
-    jobs: Vec<JobView>,
+    pub(super) jobs: Vec<JobView>,
     /// Pass as `cursor` for the next page; null on the last page.
-    next_cursor: Option<String>,
+    pub(super) next_cursor: Option<String>,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
@@ -267,14 +269,14 @@ pub struct SelfLink {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveSummary {
     #[serde(flatten)]
-    meta: super::store::PrimitiveRecord,
-    links: SelfLink,
+    pub(super) meta: super::store::PrimitiveRecord,
+    pub(super) links: SelfLink,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveList {
-    primitives: Vec<PrimitiveSummary>,
-    next_cursor: Option<String>,
+    pub(super) primitives: Vec<PrimitiveSummary>,
+    pub(super) next_cursor: Option<String>,
 }
 
 /// Metadata (the fields of `PrimitiveRecord`) plus `document`, the controller document of
@@ -282,9 +284,9 @@ pub struct PrimitiveList {
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveView {
     #[serde(flatten)]
-    meta: super::store::PrimitiveRecord,
+    pub(super) meta: super::store::PrimitiveRecord,
     #[schema(value_type = Object)]
-    document: Box<serde_json::value::RawValue>,
+    pub(super) document: Box<serde_json::value::RawValue>,
 }
 
 /// `{"t", "set", "interval_hull"}`: a set of api/sets.md with its time (`[t0, t1]`, or `[t]`
@@ -292,17 +294,17 @@ pub struct PrimitiveView {
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)] // written as text by `queries::set_view_json`; this is its schema
 pub struct TimedSetView {
-    t: Vec<f64>,
+    pub(super) t: Vec<f64>,
     #[schema(value_type = Object)]
-    set: Value,
+    pub(super) set: Value,
     #[schema(value_type = Object)]
-    interval_hull: Value,
+    pub(super) interval_hull: Value,
 }
 
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)] // written as text (stored sets are spliced, not re-serialized)
 pub struct ReachableSets {
-    time_interval_sets: Vec<TimedSetView>,
+    pub(super) time_interval_sets: Vec<TimedSetView>,
 }
 
 /// The result of a reachability job: the format of `reachsynth reach` (api/reach.md) with the
@@ -310,16 +312,16 @@ pub struct ReachableSets {
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)] // streamed as text by `queries::reach_result`; this is its schema
 pub struct ReachJobResult {
-    job_id: String,
-    time_interval_sets: Vec<TimedSetView>,
+    pub(super) job_id: String,
+    pub(super) time_interval_sets: Vec<TimedSetView>,
     /// `t` has one entry for these.
-    time_point_sets: Vec<TimedSetView>,
+    pub(super) time_point_sets: Vec<TimedSetView>,
     /// Algorithm, steps, time_step, seconds, max_generators.
     #[schema(value_type = Object)]
-    stats: Value,
+    pub(super) stats: Value,
     /// The options of the run, defaults filled in.
     #[schema(value_type = Object)]
-    options: Value,
+    pub(super) options: Value,
 }
 
 /// `POST /v1/primitives/{id}/control` bodies: one request or a batch of up to 10,000.
@@ -349,8 +351,8 @@ pub enum ControlElement {
 /// What `DELETE /v1/jobs/{id}?purge=true` deleted.
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct DeletedJob {
-    job: String,
-    primitives: Vec<String>,
+    pub(super) job: String,
+    pub(super) primitives: Vec<String>,
 }
 
 /// The answer of `DELETE /v1/jobs/{id}`: the job after a cancellation, or what a purge deleted.
@@ -363,37 +365,37 @@ pub enum CancelAnswer {
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct DeletedPrimitive {
-    primitive: String,
-    reachable_sets: u64,
+    pub(super) primitive: String,
+    pub(super) reachable_sets: u64,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct PrimitiveDeletion {
-    deleted: DeletedPrimitive,
+    pub(super) deleted: DeletedPrimitive,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct DeletedResult {
-    result: String,
+    pub(super) result: String,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct ResultDeletion {
-    deleted: DeletedResult,
+    pub(super) deleted: DeletedResult,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct SuccessorView {
-    id: String,
+    pub(super) id: String,
     /// The containment margin `1 − s` of the edge (api/library.md): the final set still fits
     /// if the successor's initial set shrinks about its centre by this fraction.
-    margin: f64,
-    links: SelfLink,
+    pub(super) margin: f64,
+    pub(super) links: SelfLink,
 }
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
 pub struct SuccessorList {
-    successors: Vec<SuccessorView>,
+    pub(super) successors: Vec<SuccessorView>,
 }
 
 #[derive(utoipa::OpenApi)]
@@ -419,16 +421,25 @@ fn documented_routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(healthz))
         .routes(routes!(metrics))
-        .routes(routes!(submit_job, list_jobs))
-        .routes(routes!(get_job, cancel_job))
-        .routes(routes!(list_primitives))
-        .routes(routes!(get_primitive, delete_primitive))
-        .routes(routes!(reachable_sets))
+        .routes(routes!(
+            super::job_api::submit_job,
+            super::job_api::list_jobs
+        ))
+        .routes(routes!(super::job_api::get_job, super::job_api::cancel_job))
+        .routes(routes!(super::primitive_api::list_primitives))
+        .routes(routes!(
+            super::primitive_api::get_primitive,
+            super::primitive_api::delete_primitive
+        ))
+        .routes(routes!(super::primitive_api::reachable_sets))
         .routes(routes!(super::plot_api::primitive_plot))
-        .routes(routes!(job_result, delete_job_result))
+        .routes(routes!(
+            super::job_api::job_result,
+            super::job_api::delete_job_result
+        ))
         .routes(routes!(super::plot_api::job_result_plot))
-        .routes(routes!(control))
-        .routes(routes!(successors))
+        .routes(routes!(super::primitive_api::control))
+        .routes(routes!(super::primitive_api::successors))
         .routes(routes!(super::library_api::occupancy))
         .routes(routes!(
             super::library_api::submit_library,
@@ -635,9 +646,9 @@ async fn index(headers: axum::http::HeaderMap) -> Response {
 pub struct Health {
     /// `ok`, or `unavailable` when workers were started and none is alive (an API-only server,
     /// `--workers 0`, is `ok` with none).
-    status: String,
+    pub(super) status: String,
     #[serde(flatten)]
-    workers: super::jobs::WorkerHealth,
+    pub(super) workers: super::jobs::WorkerHealth,
 }
 
 #[utoipa::path(get, path = "/healthz", tag = "operations",
@@ -702,378 +713,6 @@ impl From<crate::input::InputError> for ApiError {
     }
 }
 
-/// `POST /v1/jobs`: a reach-avoid problem (api/problem.md) plus optional `name`, `tags`,
-/// `priority`, `kind`; checked completely before it is stored (`submission`); 202 with the job
-/// and its `Location`.
-#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
-    params(("Idempotency-Key" = Option<String>, Header,
-        description = "A client token (1 to 200 printable ASCII characters): the same request with the same key returns the first job")),
-    request_body(content = Object, content_type = "application/json",
-        description = "A reach-avoid problem (api/problem.md) plus optional `name`, `tags`, `priority`, `kind`",
-        example = json!({
-            "name": "van der pol, thesis Ex. 5.1",
-            "tags": ["example"],
-            "model": "vanderpol",
-            "initial_set": {"type": "zonotope", "center": [1.4, 2.4], "generators": [[0.6, 0], [0, 0.6]]},
-            "input_set": {"type": "interval", "lower": [-2], "upper": [2]},
-            "target": [1.93, -0.47],
-            "time_horizon": 1.0,
-            "steps": 2,
-            "substeps": 4,
-            "algorithm": "gsc"
-        })),
-    responses(
-        (status = 202, description = "Stored and queued; `Location` is the job", body = JobView),
-        (status = 200, description = "The same request with the same `Idempotency-Key` again: the first job", body = JobView),
-        (status = 400, description = "Not a JSON object, duplicate keys, or a malformed `Idempotency-Key`", body = ErrorBody),
-        (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
-        (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
-        (status = 422, description = "Invalid problem (`field` names it), or an `Idempotency-Key` used for a different request", body = ErrorBody)))]
-async fn submit_job(
-    State(s): State<AppState>,
-    caller: Caller,
-    headers: axum::http::HeaderMap,
-    JsonBody(body): JsonBody,
-) -> ApiResult<Response> {
-    let key = idempotency_key(&headers)?;
-    // A replay under a used key is answered with its job whatever the queue holds now.
-    let replay = match &key {
-        Some(k) => s.store.idempotency_key_used(k).await?,
-        None => false,
-    };
-    if !replay {
-        s.gate.admit_jobs(&s.store, &caller, 1).await?;
-    }
-    // Off the runtime's threads: the dry run simulates the nominal trajectory.
-    let job = tokio::task::spawn_blocking(move || super::submission::parse_submission(&body))
-        .await
-        .map_err(|e| internal(format!("submission check: {e}")))??;
-    let id = new_id("j");
-    let new_job = NewJob {
-        id: &id,
-        kind: job.kind,
-        name: job.name.as_deref(),
-        tags: &job.tags,
-        priority: job.priority,
-        problem: &job.problem_json,
-        owner: caller.owner.as_deref(),
-    };
-    let (code, record) = match key {
-        None => (StatusCode::ACCEPTED, s.store.insert_job(&new_job).await?),
-        Some(key) => match s.store.insert_job_once(&key, &new_job).await? {
-            Submitted::New(record) => (StatusCode::ACCEPTED, record),
-            Submitted::Replayed(record) => (StatusCode::OK, record),
-            Submitted::KeyReused(record) => {
-                return Err(ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    Some("Idempotency-Key"),
-                    format!(
-                        "this key was used for job {} with a different request; use a new key \
-                         for a new job",
-                        record.id
-                    ),
-                ));
-            }
-        },
-    };
-    if code == StatusCode::ACCEPTED {
-        s.pool.notify();
-        tracing::info!(job = record.id.as_str(), kind = job.kind.as_str(), "queued");
-    }
-    let location = format!("/v1/jobs/{}", record.id);
-    Ok((
-        code,
-        [(header::LOCATION, location)],
-        Json(JobView::new(record)),
-    )
-        .into_response())
-}
-
-/// Longest `Idempotency-Key`.
-const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
-
-/// The `Idempotency-Key` header, if given: 1 to 200 printable ASCII characters.
-fn idempotency_key(headers: &axum::http::HeaderMap) -> ApiResult<Option<String>> {
-    let Some(v) = headers.get("idempotency-key") else {
-        return Ok(None);
-    };
-    v.to_str()
-        .ok()
-        .filter(|k| {
-            !k.is_empty()
-                && k.len() <= MAX_IDEMPOTENCY_KEY_BYTES
-                && k.bytes().all(|b| b.is_ascii_graphic())
-        })
-        .map(|k| Some(k.to_string()))
-        .ok_or_else(|| {
-            ApiError::new(
-                StatusCode::BAD_REQUEST,
-                Some("Idempotency-Key"),
-                format!(
-                    "must be 1 to {MAX_IDEMPOTENCY_KEY_BYTES} printable ASCII characters without spaces"
-                ),
-            )
-        })
-}
-
-/// `GET /v1/jobs/{id}/result?from=&to=&dims=`: the result of a succeeded reachability job
-/// (api/reach.md), its sets restricted to a time window and optionally projected.
-#[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs",
-    params(
-        ("id" = String, Path, description = "Job id"),
-        ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
-        ("to" = Option<f64>, Query, description = "Window end (default +∞); a window with `to` < `from` holds no set"),
-        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3}(,[0-9]{1,3}){0,63}$", description = "Comma-separated state indices to project onto (each below the state dimension)")),
-    responses((status = 200, description = "The answer", body = ReachJobResult), (status = 404, description = "No such resource", body = ErrorBody),
-        (status = 409, description = "Not a succeeded reachability job", body = ErrorBody),
-        (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
-async fn job_result(
-    State(s): State<AppState>,
-    IdPath(id): IdPath,
-    QueryParams(q): QueryParams,
-) -> ApiResult<Response> {
-    let window = set_window(&q)?;
-    let stream = super::queries::reach_result(&s.store, &id, window).await?;
-    Ok((
-        [(header::CONTENT_TYPE, "application/json")],
-        axum::body::Body::from_stream(stream),
-    )
-        .into_response())
-}
-
-/// The `from`, `to` and `dims` query parameters of the set endpoints.
-pub(super) fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
-    known_parameters(q, &["from", "to", "dims"])?;
-    let num = |f: &str, default: f64| -> ApiResult<f64> {
-        match q.get(f) {
-            Some(t) => t
-                .parse::<f64>()
-                .ok()
-                .filter(|v| !v.is_nan())
-                .ok_or_else(|| ApiError::bad_parameter(f, "a number")),
-            None => Ok(default),
-        }
-    };
-    let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
-    let dims = match q.get("dims") {
-        Some(t) => Some(
-            t.split(',')
-                .map(|d| d.trim().parse::<usize>())
-                .collect::<Result<Vec<_>, _>>()
-                .ok()
-                .filter(|d| !d.is_empty() && d.len() <= 64)
-                .ok_or_else(|| ApiError::bad_parameter("dims", "comma-separated state indices"))?,
-        ),
-        None => None,
-    };
-    Ok(SetWindow { from, to, dims })
-}
-
-#[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs",
-    params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, description = "The answer", body = JobView), (status = 404, description = "No such resource", body = ErrorBody)))]
-async fn get_job(State(s): State<AppState>, IdPath(id): IdPath) -> ApiResult<Json<JobView>> {
-    let job = s
-        .store
-        .job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
-    let mut view = JobView::new(job);
-    if let Some(text) = s.store.job_problem(&id).await? {
-        view.problem = Some(
-            serde_json::from_str(&text).map_err(|e| internal(format!("stored problem: {e}")))?,
-        );
-    }
-    Ok(Json(view))
-}
-
-pub(super) fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
-    let cursor = match q.get("cursor") {
-        Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
-            ApiError::bad_parameter("cursor", "the `next_cursor` of a previous page")
-        })?,
-        None => 0,
-    };
-    let limit = match q.get("limit") {
-        Some(l) => l
-            .parse::<i64>()
-            .ok()
-            .filter(|l| (1..=500).contains(l))
-            .ok_or_else(|| ApiError::bad_parameter("limit", "an integer in 1..=500"))?,
-        None => 50,
-    };
-    Ok((cursor, limit))
-}
-
-/// `GET /v1/jobs?status=&limit=&cursor=`.
-#[utoipa::path(get, path = "/v1/jobs", tag = "jobs",
-    params(
-        ("status" = Option<JobStatus>, Query, description = "Only jobs in this state"),
-        ("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "Page size, default 50"),
-        ("cursor" = Option<String>, Query, pattern = "^[0-9]{1,18}$", description = "`next_cursor` of the previous page")),
-    responses((status = 200, description = "The answer", body = JobList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
-async fn list_jobs(
-    State(s): State<AppState>,
-    QueryParams(q): QueryParams,
-) -> ApiResult<Json<JobList>> {
-    known_parameters(&q, &["status", "limit", "cursor"])?;
-    let status = match q.get("status") {
-        Some(st) => Some(JobStatus::parse(st).ok_or_else(|| {
-            ApiError::bad_parameter(
-                "status",
-                "one of queued, running, succeeded, failed, cancelled",
-            )
-        })?),
-        None => None,
-    };
-    let (cursor, limit) = cursor_and_limit(&q)?;
-    let jobs = s.store.jobs(status, cursor, limit).await?;
-    let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string()));
-    Ok(Json(JobList {
-        jobs: jobs.into_iter().map(JobView::listed).collect(),
-        next_cursor: next.flatten(),
-    }))
-}
-
-/// `DELETE /v1/jobs/{id}`: a queued job is cancelled (200); a running one is asked to stop and
-/// answers `cancelling` (202; it becomes `cancelled` at its next check point); an ended job is
-/// 409. With `?purge=true`, an ended job is deleted with what it produced (its primitive and
-/// reachable sets, or its reachability result).
-#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
-    params(("id" = String, Path, description = "Job id"),
-        ("purge" = Option<bool>, Query, description = "`true`: delete an ended job with its primitive or result")),
-    responses((status = 200, description = "The queued job, now cancelled; or, with purge, what was deleted", body = CancelAnswer),
-        (status = 202, description = "The running job, now cancelling: it stops at its next check point", body = CancelAnswer),
-        (status = 400, description = "An unknown or ill-formed query parameter, or a malformed body", body = ErrorBody),
-        (status = 404, description = "No such resource", body = ErrorBody),
-        (status = 409, description = "Without purge: the job has already ended; with purge: it has not", body = ErrorBody)))]
-async fn cancel_job(
-    State(s): State<AppState>,
-    caller: Caller,
-    IdPath(id): IdPath,
-    QueryParams(q): QueryParams,
-) -> ApiResult<Response> {
-    known_parameters(&q, &["purge"])?;
-    let purge = match q.get("purge").map(String::as_str) {
-        None | Some("false") => false,
-        Some("true") => true,
-        Some(_) => return Err(ApiError::bad_parameter("purge", "true or false")),
-    };
-    let before = s
-        .store
-        .job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
-    require_owner(&caller, "job", &id, before.owner.as_deref())?;
-    if purge {
-        let Some(primitives) = s.store.purge_job(&id).await? else {
-            return Err(ApiError::new(
-                StatusCode::CONFLICT,
-                None,
-                format!(
-                    "job {id} is {}; only an ended job is purged (DELETE without purge cancels it)",
-                    before.status.as_str()
-                ),
-            ));
-        };
-        for p in &primitives {
-            s.caches.forget(p);
-        }
-        s.automaton.remove(&primitives);
-        tracing::info!(job = id.as_str(), primitives = primitives.len(), "purged");
-        return Ok(Json(CancelAnswer::Purged {
-            deleted: DeletedJob {
-                job: id,
-                primitives,
-            },
-        })
-        .into_response());
-    }
-    if before.status.is_final() {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            None,
-            format!(
-                "job {id} has already ended ({}); there is nothing to cancel (?purge=true deletes it)",
-                before.status.as_str()
-            ),
-        ));
-    }
-    let job = s
-        .store
-        .cancel(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
-    let code = match job.status {
-        JobStatus::Cancelling => {
-            s.pool.cancel_running(&id);
-            StatusCode::ACCEPTED
-        }
-        _ => StatusCode::OK,
-    };
-    Ok((code, Json(CancelAnswer::Job(Box::new(JobView::new(job))))).into_response())
-}
-
-/// `DELETE /v1/jobs/{id}/result`: deletes the stored sets of a reachability job (the job
-/// stays, as history).
-#[utoipa::path(delete, path = "/v1/jobs/{id}/result", tag = "jobs",
-    params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, description = "What was deleted", body = ResultDeletion),
-        (status = 404, description = "No such job, or it has no result", body = ErrorBody)))]
-async fn delete_job_result(
-    State(s): State<AppState>,
-    caller: Caller,
-    IdPath(id): IdPath,
-) -> ApiResult<Json<ResultDeletion>> {
-    let Some(job) = s.store.job(&id).await? else {
-        return Err(ApiError::not_found("job", &id));
-    };
-    require_owner(&caller, "job", &id, job.owner.as_deref())?;
-    if !s.store.delete_reach_result(&id).await? {
-        return Err(ApiError::new(
-            StatusCode::NOT_FOUND,
-            None,
-            format!("job {id} has no stored result"),
-        ));
-    }
-    Ok(Json(ResultDeletion {
-        deleted: DeletedResult { result: id },
-    }))
-}
-
-/// `DELETE /v1/primitives/{id}`: deletes a primitive with its reachable sets; planners no
-/// longer see it (its job keeps `primitive_id` as history).
-#[utoipa::path(delete, path = "/v1/primitives/{id}", tag = "primitives",
-    params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, description = "What was deleted", body = PrimitiveDeletion),
-        (status = 404, description = "No such resource", body = ErrorBody)))]
-async fn delete_primitive(
-    State(s): State<AppState>,
-    caller: Caller,
-    IdPath(id): IdPath,
-) -> ApiResult<Json<PrimitiveDeletion>> {
-    let (primitive, _) = s
-        .store
-        .primitive(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
-    require_owner(&caller, "primitive", &id, primitive.owner.as_deref())?;
-    let sets = s
-        .store
-        .delete_primitive(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("primitive", &id))?;
-    s.caches.forget(&id);
-    s.automaton.remove(std::slice::from_ref(&id));
-    tracing::info!(primitive = id.as_str(), "deleted");
-    Ok(Json(PrimitiveDeletion {
-        deleted: DeletedPrimitive {
-            primitive: id,
-            reachable_sets: sets,
-        },
-    }))
-}
-
 pub(super) fn parse_vector(field: &str, text: &str) -> ApiResult<Vec<f64>> {
     let v: Result<Vec<f64>, _> = text.split(',').map(|x| x.trim().parse::<f64>()).collect();
     v.ok()
@@ -1099,287 +738,12 @@ pub(super) fn known_parameters(q: &HashMap<String, String>, known: &[&str]) -> A
     }
 }
 
-/// An RFC 3339 UTC timestamp as stored (`YYYY-MM-DDTHH:MM:SS[.fff]Z`) or a date
-/// (`YYYY-MM-DD`, its midnight), normalized so that stored timestamps compare as text.
-fn parse_timestamp(field: &str, text: &str) -> ApiResult<String> {
-    let b = text.as_bytes();
-    let digits =
-        |r: std::ops::Range<usize>| r.clone().all(|i| b.get(i).is_some_and(u8::is_ascii_digit));
-    let date_ok = b.len() >= 10
-        && digits(0..4)
-        && b[4] == b'-'
-        && digits(5..7)
-        && b[7] == b'-'
-        && digits(8..10);
-    let bad = || {
-        ApiError::bad_parameter(
-            field,
-            "an RFC 3339 UTC time (2026-12-20T14:00:00Z) or a date (2026-12-20)",
-        )
-    };
-    if !date_ok {
-        return Err(bad());
-    }
-    if b.len() == 10 {
-        return Ok(format!("{text}T00:00:00.000Z"));
-    }
-    let time_ok = b.len() >= 20
-        && b[10] == b'T'
-        && digits(11..13)
-        && b[13] == b':'
-        && digits(14..16)
-        && b[16] == b':'
-        && digits(17..19)
-        && b[b.len() - 1] == b'Z';
-    if !time_ok {
-        return Err(bad());
-    }
-    let fraction = &text[19..text.len() - 1];
-    let millis = match fraction.strip_prefix('.') {
-        None if fraction.is_empty() => "000".to_string(),
-        Some(f) if !f.is_empty() && f.len() <= 9 && f.bytes().all(|c| c.is_ascii_digit()) => {
-            format!("{:0<3}", &f[..f.len().min(3)])
-        }
-        _ => return Err(bad()),
-    };
-    Ok(format!("{}.{millis}Z", &text[..19]))
-}
-
-/// The filter of `GET /v1/primitives` (`valid` defaults to `true`: planners see only
-/// verified controllers).
-fn primitive_filter(q: &HashMap<String, String>) -> ApiResult<PrimitiveFilter> {
-    let number = |f: &str| -> ApiResult<Option<f64>> {
-        q.get(f)
-            .map(|t| {
-                t.parse::<f64>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| ApiError::bad_parameter(f, "a finite number"))
-            })
-            .transpose()
-    };
-    let valid = match q.get("valid").map(String::as_str) {
-        None | Some("true") => Some(true),
-        Some("false") => Some(false),
-        Some("any") => None,
-        Some(_) => {
-            return Err(ApiError::bad_parameter(
-                "valid",
-                "true (default), false or any",
-            ));
-        }
-    };
-    // The stored names are `SynthAlgorithm::name()`, its serde names.
-    let algorithm = q
-        .get("algorithm")
-        .map(|a| {
-            serde_json::from_value::<crate::synth::problem::SynthAlgorithm>(Value::String(
-                a.clone(),
-            ))
-            .map(|alg| alg.name().to_string())
-            .map_err(|_| {
-                ApiError::bad_parameter("algorithm", "one of gsc, pgsc, ipgsc, roc, iproc")
-            })
-        })
-        .transpose()?;
-    if let Some(m) = q.get("model")
-        && m != "custom"
-        && !crate::dynamics::library::BUILTINS.contains(&m.as_str())
-    {
-        return Err(ApiError::bad_parameter(
-            "model",
-            format!(
-                "a built-in model ({}) or custom",
-                crate::dynamics::library::BUILTINS.join(", ")
-            ),
-        ));
-    }
-    let f = PrimitiveFilter {
-        model: q.get("model").cloned(),
-        tag: q.get("tag").cloned(),
-        algorithm,
-        valid,
-        csize_min: number("csize_min")?,
-        csize_max: number("csize_max")?,
-        created_after: q
-            .get("created_after")
-            .map(|t| parse_timestamp("created_after", t))
-            .transpose()?,
-        created_before: q
-            .get("created_before")
-            .map(|t| parse_timestamp("created_before", t))
-            .transpose()?,
-    };
-    Ok(f)
-}
-
-/// The query parameters of `GET /v1/primitives`.
-const PRIMITIVE_PARAMETERS: [&str; 11] = [
-    "model",
-    "tag",
-    "algorithm",
-    "valid",
-    "csize_min",
-    "csize_max",
-    "created_after",
-    "created_before",
-    "contains_state",
-    "limit",
-    "cursor",
-];
-
-/// `GET /v1/primitives?model=&tag=&contains_state=x1,x2,…&limit=&cursor=`.
-#[utoipa::path(get, path = "/v1/primitives", tag = "primitives",
-    params(
-        ("model" = Option<String>, Query, description = "Built-in model name or `custom` (the enum is filled in from the model library)"),
-        ("tag" = Option<String>, Query, description = "Only primitives carrying this tag"),
-        ("algorithm" = Option<String>, Query, pattern = "^(gsc|pgsc|ipgsc|roc|iproc)$", description = "Only primitives of this algorithm"),
-        ("valid" = Option<String>, Query, pattern = "^(true|false|any)$", description = "`true` (default): verified controllers only; `false`: failed ones stored by earlier builds; `any`"),
-        ("csize_min" = Option<f64>, Query, description = "Smallest csize (inclusive)"),
-        ("csize_max" = Option<f64>, Query, description = "Largest csize (inclusive)"),
-        ("created_after" = Option<String>, Query, pattern = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}(T[0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?Z)?$", description = "RFC 3339 UTC time or date, inclusive"),
-        ("created_before" = Option<String>, Query, pattern = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}(T[0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?Z)?$", description = "RFC 3339 UTC time or date, exclusive"),
-        ("contains_state" = Option<String>, Query, pattern = r"^-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?(,-?(0|[1-9][0-9]{0,9})(\.[0-9]{1,12})?){0,999}$", description = "Comma-separated state: only primitives whose initial set contains it (its length must be a stored primitive's dimension)"),
-        ("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "Page size, default 50"),
-        ("cursor" = Option<String>, Query, pattern = "^[0-9]{1,18}$", description = "`next_cursor` of the previous page")),
-    responses((status = 200, description = "The answer", body = PrimitiveList), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
-async fn list_primitives(
-    State(s): State<AppState>,
-    QueryParams(q): QueryParams,
-) -> ApiResult<Json<PrimitiveList>> {
-    known_parameters(&q, &PRIMITIVE_PARAMETERS)?;
-    let (cursor, limit) = cursor_and_limit(&q)?;
-    let state = q
-        .get("contains_state")
-        .map(|t| parse_vector("contains_state", t))
-        .transpose()?;
-    let filter = primitive_filter(&q)?;
-    let Some(x) = state else {
-        let out = s.store.primitives(&filter, cursor, limit).await?;
-        let next = (out.len() == limit as usize).then(|| out.last().map(|p| p.seq.to_string()));
-        return Ok(primitive_page(out, next.flatten()));
-    };
-    // Valid primitives (the default) are in the automaton's index; others are scanned.
-    let (out, next) = if filter.valid == Some(true) {
-        super::queries::valid_primitives_containing(
-            &s.store,
-            &s.automaton,
-            &filter,
-            &x,
-            cursor,
-            limit,
-        )
-        .await?
-    } else {
-        super::queries::primitives_containing(&s.store, &s.caches, &filter, &x, cursor, limit)
-            .await?
-    };
-    Ok(primitive_page(out, next))
-}
-
-fn primitive_page(
-    out: Vec<super::store::PrimitiveRecord>,
-    next_cursor: Option<String>,
-) -> Json<PrimitiveList> {
-    let primitives = out
-        .into_iter()
-        .map(|meta| PrimitiveSummary {
-            links: SelfLink {
-                self_: format!("/v1/primitives/{}", meta.id),
-            },
-            meta,
-        })
-        .collect();
-    Json(PrimitiveList {
-        primitives,
-        next_cursor,
-    })
-}
-
 pub(super) fn internal(message: impl Into<String>) -> ApiError {
     let message = message.into();
     ApiError {
         cause: Some(message.clone()),
         ..ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, None, message)
     }
-}
-
-/// `GET /v1/primitives/{id}`: metadata plus the controller document (api/controller.md).
-#[utoipa::path(get, path = "/v1/primitives/{id}", tag = "primitives",
-    params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, description = "The answer", body = PrimitiveView), (status = 404, description = "No such resource", body = ErrorBody)))]
-async fn get_primitive(
-    State(s): State<AppState>,
-    IdPath(id): IdPath,
-) -> ApiResult<Json<PrimitiveView>> {
-    let (meta, doc) = super::queries::document_text(&s.store, &id).await?;
-    let document = serde_json::value::RawValue::from_string(doc)
-        .map_err(|e| internal(format!("stored document: {e}")))?;
-    Ok(Json(PrimitiveView { meta, document }))
-}
-
-/// `GET /v1/primitives/{id}/reachable-sets?from=&to=&dims=i,j`.
-#[utoipa::path(get, path = "/v1/primitives/{id}/reachable-sets", tag = "primitives",
-    params(
-        ("id" = String, Path, description = "Primitive id"),
-        ("from" = Option<f64>, Query, description = "Window start (default −∞)"),
-        ("to" = Option<f64>, Query, description = "Window end (default +∞); a window with `to` < `from` holds no set"),
-        ("dims" = Option<String>, Query, pattern = r"^[0-9]{1,3}(,[0-9]{1,3}){0,63}$", description = "Comma-separated state indices to project onto (each below the state dimension)")),
-    responses((status = 200, description = "The answer", body = ReachableSets), (status = 404, description = "No such resource", body = ErrorBody), (status = 400, description = "An unknown or ill-formed query parameter (named in `field`)", body = ErrorBody)))]
-async fn reachable_sets(
-    State(s): State<AppState>,
-    IdPath(id): IdPath,
-    QueryParams(q): QueryParams,
-) -> ApiResult<Response> {
-    let window = set_window(&q)?;
-    if s.store.primitive(&id).await?.is_none() {
-        return Err(ApiError::not_found("primitive", &id));
-    }
-    let sets = s.store.reachable_sets(&id, window.from, window.to).await?;
-    let mut body = String::from("{\"time_interval_sets\":[");
-    for (k, set) in sets.iter().enumerate() {
-        if k > 0 {
-            body.push(',');
-        }
-        body.push_str(&super::queries::set_view_json(set, window.dims.as_deref())?);
-    }
-    body.push_str("]}");
-    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
-}
-
-/// `POST /v1/primitives/{id}/control`: `{"t", "x_step", "x"}` or an array of them (at most
-/// 10,000); answers `{"u"}` / `{"error"}` in the same shape (api/controller.md).
-#[utoipa::path(post, path = "/v1/primitives/{id}/control", tag = "primitives",
-    params(("id" = String, Path, description = "Primitive id")),
-    request_body(content = ControlBody, content_type = "application/json",
-        description = "`{\"t\", \"x_step\", \"x\"}` or an array of up to 10000 of them"),
-    responses((status = 200, description = "An answer, or for a batch an answer or `{\"error\"}` per request, in the request's shape", body = ControlResponse),
-        (status = 400, description = "A malformed body", body = ErrorBody),
-        (status = 404, description = "No such resource", body = ErrorBody),
-        (status = 409, description = "The primitive failed its checks; it is not served", body = ErrorBody),
-        (status = 413, description = "Body larger than max_body_bytes", body = ErrorBody),
-        (status = 415, description = "Content-Type is not JSON", body = ErrorBody),
-        (status = 422, description = "A single request outside the certificate or malformed (`field` names the member), or a batch over 10,000", body = ErrorBody)))]
-async fn control(
-    State(s): State<AppState>,
-    IdPath(id): IdPath,
-    JsonBody(body): JsonBody,
-) -> ApiResult<Json<ControlResponse>> {
-    let request: Value = crate::input::parse_value(&body)?;
-    let law = super::queries::controller_law(&s.store, &s.caches, &id).await?;
-    let answer = |r: &Value| ControlRequest::from_json(r).and_then(|r| law.answer(&r));
-    Ok(Json(match answer_control_body(&request, answer)? {
-        ControlAnswers::One(a) => ControlResponse::One(a),
-        ControlAnswers::Batch(answers) => ControlResponse::Batch(
-            answers
-                .into_iter()
-                .map(|a| match a {
-                    Ok(a) => ControlElement::Answer(a),
-                    Err(error) => ControlElement::Refused { error },
-                })
-                .collect(),
-        ),
-    }))
 }
 
 /// Most requests of one control batch.
@@ -1422,26 +786,48 @@ pub(super) fn answer_control_body<A>(
     }
 }
 
-/// `GET /v1/primitives/{id}/successors`: primitives of the same model whose initial set, moved
-/// along the declared invariance of this primitive's problem, contains its final set. Cached
-/// until a primitive is added.
-#[utoipa::path(get, path = "/v1/primitives/{id}/successors", tag = "primitives",
-    params(("id" = String, Path, description = "Primitive id")),
-    responses((status = 200, description = "The answer", body = SuccessorList), (status = 404, description = "No such resource", body = ErrorBody)))]
-async fn successors(
-    State(s): State<AppState>,
-    IdPath(id): IdPath,
-) -> ApiResult<Json<SuccessorList>> {
-    let edges = super::queries::successors(&s.store, &id).await?;
-    let successors = edges
-        .into_iter()
-        .map(|e| SuccessorView {
-            links: SelfLink {
-                self_: format!("/v1/primitives/{}", e.to),
-            },
-            id: e.to,
-            margin: e.margin,
-        })
-        .collect();
-    Ok(Json(SuccessorList { successors }))
+pub(super) fn cursor_and_limit(q: &HashMap<String, String>) -> ApiResult<(i64, i64)> {
+    let cursor = match q.get("cursor") {
+        Some(c) => c.parse::<i64>().ok().filter(|c| *c >= 0).ok_or_else(|| {
+            ApiError::bad_parameter("cursor", "the `next_cursor` of a previous page")
+        })?,
+        None => 0,
+    };
+    let limit = match q.get("limit") {
+        Some(l) => l
+            .parse::<i64>()
+            .ok()
+            .filter(|l| (1..=500).contains(l))
+            .ok_or_else(|| ApiError::bad_parameter("limit", "an integer in 1..=500"))?,
+        None => 50,
+    };
+    Ok((cursor, limit))
+}
+
+/// The `from`, `to` and `dims` query parameters of the set endpoints.
+pub(super) fn set_window(q: &HashMap<String, String>) -> ApiResult<SetWindow> {
+    known_parameters(q, &["from", "to", "dims"])?;
+    let num = |f: &str, default: f64| -> ApiResult<f64> {
+        match q.get(f) {
+            Some(t) => t
+                .parse::<f64>()
+                .ok()
+                .filter(|v| !v.is_nan())
+                .ok_or_else(|| ApiError::bad_parameter(f, "a number")),
+            None => Ok(default),
+        }
+    };
+    let (from, to) = (num("from", f64::NEG_INFINITY)?, num("to", f64::INFINITY)?);
+    let dims = match q.get("dims") {
+        Some(t) => Some(
+            t.split(',')
+                .map(|d| d.trim().parse::<usize>())
+                .collect::<Result<Vec<_>, _>>()
+                .ok()
+                .filter(|d| !d.is_empty() && d.len() <= 64)
+                .ok_or_else(|| ApiError::bad_parameter("dims", "comma-separated state indices"))?,
+        ),
+        None => None,
+    };
+    Ok(SetWindow { from, to, dims })
 }
