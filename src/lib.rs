@@ -6,6 +6,7 @@
 //! * [`optim`] — the conic solver layer over Clarabel (a leaf: it knows no sets);
 //! * [`dynamics`], [`reach`] — models, simulation and reachability (ch. 2, 4);
 //! * [`input`] — strict JSON reading of untrusted documents (errors name the JSON path);
+//! * [`monitor`] — progress and cancellation of long computations (a leaf every layer uses);
 //! * [`synth`] — the synthesis algorithms (ch. 5, 6) over their shared core, the problem
 //!   format and the controller document;
 //! * [`planner`] — libraries of primitives, occupancy, planning (sec. 3.1);
@@ -19,6 +20,7 @@
 pub mod cli;
 pub mod dynamics;
 pub mod input;
+pub mod monitor;
 pub mod optim;
 pub mod planner;
 pub mod plot;

@@ -112,7 +112,7 @@ pub(super) fn reach(ctx: &Context) -> Result<String, CliError> {
         {
             shown.report(&crate::synth::hooks::ProgressReport::phase(name, k, total));
         }
-        let r = run_reach(p, &|| false).map_err(|e| format!("{name}: {e}"))?;
+        let r = run_reach(p).map_err(|e| format!("{name}: {e}"))?;
         shown.note(&format!(
             "{name}: {} steps, {:.3} s",
             r.stats.steps, r.stats.seconds

@@ -15,12 +15,14 @@ pub(super) fn reach(
     let p: ReachProblem = crate::input::problem_document(text.as_bytes(), "reach", &JOB_COMMANDS)
         .map_err(|e| CliError::file(problem.as_path(), e))?;
     let shown = ctx.progress("reach");
-    let result = crate::reach::reach_monitored(&p, &|step, steps| {
+    let result = crate::reach::reach_monitored(&p, |s: crate::monitor::Step| {
         use crate::synth::hooks::Progress;
         shown.report(&crate::synth::hooks::ProgressReport::phase(
-            "reach", step, steps,
+            "reach",
+            s.index,
+            s.total.unwrap_or(0),
         ));
-        false
+        crate::monitor::Flow::Continue
     })
     .map_err(|e| e.to_string())?;
     shown.finish();

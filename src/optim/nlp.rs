@@ -591,17 +591,18 @@ pub fn solve(
     z0: &[f64],
     settings: &NlpSettings,
 ) -> Result<NlpSolution, NlpError> {
-    solve_monitored(problem, z0, settings, &mut |_, _| true)
+    solve_monitored(problem, z0, settings, &mut crate::monitor::Unmonitored)
 }
 
-/// [`solve`], calling `monitor(iteration, merit)` at the start of every iteration; when it
-/// returns `false` the solve stops with [`NlpError::Interrupted`] (cancellation, progress
-/// reports).
+/// [`solve`], reporting every iteration to `monitor` at its start (the step's index is the
+/// iteration, its total the iteration limit, its value the merit); a
+/// [`crate::monitor::Flow::Stop`] ends the solve with [`NlpError::Interrupted`] (cancellation,
+/// progress reports).
 pub fn solve_monitored(
     problem: &dyn NlpProblem,
     z0: &[f64],
     settings: &NlpSettings,
-    monitor: &mut dyn FnMut(usize, f64) -> bool,
+    monitor: &mut dyn crate::monitor::Monitor,
 ) -> Result<NlpSolution, NlpError> {
     let n = problem.num_vars();
     let (lo, hi) = problem.bounds();
@@ -781,7 +782,12 @@ pub fn solve_monitored(
             }
         }
         let phi = pt.f + nu * viol;
-        if !monitor(iteration, phi) {
+        let report = crate::monitor::Step {
+            index: iteration,
+            total: Some(settings.max_iterations),
+            value: Some(phi),
+        };
+        if monitor.step(report) == crate::monitor::Flow::Stop {
             return Err(NlpError::Interrupted {
                 iterations: iteration,
                 z: pt.z,

@@ -5,6 +5,8 @@
 //! `|lᵢ| ≤ ½ dzᵀ |∇²fᵢ([z_tot])| dz` with interval Hessians over the box of the
 //! time-interval set, iterating the error with 10 % enlargement until it is contained.
 
+use super::checkpoint;
+use crate::monitor::Monitor;
 use nalgebra::{DMatrix, DVector};
 
 use super::ReachError;
@@ -173,7 +175,7 @@ pub fn reach_lin(
     w: &InputSet,
     steps: usize,
     opts: &LinOptions,
-    mut progress: impl FnMut(usize) -> Result<(), ReachError>,
+    mut monitor: impl Monitor,
 ) -> Result<(Vec<Zonotope>, Vec<Zonotope>), ReachError> {
     let d = model.dims();
     let n = d.states;
@@ -196,7 +198,7 @@ pub fn reach_lin(
     let mut ti = Vec::with_capacity(steps);
     let mut tp = Vec::with_capacity(steps);
     for k in 0..steps {
-        progress(k)?;
+        checkpoint(&mut monitor, k, steps)?;
         let t = k as f64 * r;
         let Linearization {
             x_star,

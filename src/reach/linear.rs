@@ -7,6 +7,8 @@
 //! from the truncated Taylor series carries the rigorous remainder
 //! `I_rem = [−1,1]·(‖A‖∞ r)^{µ+1}/(µ+1)! · 1/(1−ε)`, `ε = ‖A‖∞ r/(µ+2) < 1`.
 
+use super::checkpoint;
+use crate::monitor::Monitor;
 use nalgebra::{DMatrix, DVector};
 
 use super::ReachError;
@@ -327,7 +329,7 @@ pub fn propagate(
     x0: &Zonotope,
     steps: usize,
     opts: &LinearOptions,
-    mut progress: impl FnMut(usize) -> Result<(), ReachError>,
+    mut monitor: impl Monitor,
 ) -> Result<(Vec<Zonotope>, Vec<Zonotope>, usize), ReachError> {
     let td = TaylorData::with_remainder(a, opts.time_step, opts.taylor_terms, opts.remainder)?;
     let (v_const, w_tilde) = split_input(v);
@@ -339,7 +341,7 @@ pub fn propagate(
     let mut ti = Vec::with_capacity(steps);
     let mut tp = Vec::with_capacity(steps);
     for k in 0..steps {
-        progress(k)?;
+        checkpoint(&mut monitor, k, steps)?;
         if k > 0 {
             hom_ti = hom_ti
                 .linear_map(&td.exp_ar)?

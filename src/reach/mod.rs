@@ -43,3 +43,15 @@ pub enum ReachError {
     #[error("cancelled at step {0}")]
     Cancelled(usize),
 }
+
+/// Reports step `k` of `steps` to `monitor`; [`ReachError::Cancelled`] when it stops the run.
+pub(crate) fn checkpoint(
+    monitor: &mut impl crate::monitor::Monitor,
+    k: usize,
+    steps: usize,
+) -> Result<(), ReachError> {
+    match monitor.step(crate::monitor::Step::of(k, steps)) {
+        crate::monitor::Flow::Continue => Ok(()),
+        crate::monitor::Flow::Stop => Err(ReachError::Cancelled(k)),
+    }
+}

@@ -18,6 +18,8 @@
 //! the coordinates the Hessians touch, onto which its factors are projected),
 //! `intermediate_order` the static error, `zonotope_order` the stored sets.
 
+use super::checkpoint;
+use crate::monitor::Monitor;
 use nalgebra::{DMatrix, DVector};
 
 use super::ReachError;
@@ -143,7 +145,7 @@ pub fn reach_poly(
     w: &InputSet,
     steps: usize,
     opts: &PolyOptions,
-    mut progress: impl FnMut(usize) -> Result<(), ReachError>,
+    mut monitor: impl Monitor,
 ) -> Result<(Vec<PolyZonotope>, Vec<PolyZonotope>), ReachError> {
     let d = model.dims();
     let n = d.states;
@@ -170,7 +172,7 @@ pub fn reach_poly(
     let mut ti = Vec::with_capacity(steps);
     let mut tp = Vec::with_capacity(steps);
     for k in 0..steps {
-        progress(k)?;
+        checkpoint(&mut monitor, k, steps)?;
         let t = k as f64 * r;
         let Linearization {
             x_star,

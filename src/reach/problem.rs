@@ -273,16 +273,16 @@ fn plan(problem: &ReachProblem, model: &dyn Model) -> Result<ReachPlan, ReachErr
     })
 }
 
-/// Runs a reachability problem; `cancel` is polled before every step.
-pub fn reach(problem: &ReachProblem, cancel: &dyn Fn() -> bool) -> Result<ReachResult, ReachError> {
-    reach_monitored(problem, &|_, _| cancel())
+/// Runs a reachability problem.
+pub fn reach(problem: &ReachProblem) -> Result<ReachResult, ReachError> {
+    reach_monitored(problem, crate::monitor::Unmonitored)
 }
 
-/// Runs a reachability problem; `monitor(k, steps)` is called before step `k` (0-based) of
-/// `steps` and stops the run with [`ReachError::Cancelled`] when it returns `true`.
+/// Runs a reachability problem, reporting each step `k` of `steps` to `monitor` before it is
+/// computed; a [`crate::monitor::Flow::Stop`] ends the run with [`ReachError::Cancelled`].
 pub fn reach_monitored(
     problem: &ReachProblem,
-    monitor: &dyn Fn(usize, usize) -> bool,
+    mut monitor: impl crate::monitor::Monitor,
 ) -> Result<ReachResult, ReachError> {
     let start = Instant::now();
     let model = problem.model.compile()?;
@@ -297,13 +297,7 @@ pub fn reach_monitored(
     let x0 = outer_zonotope("initial_set", &problem.initial_set)?;
     let u = input_set("input_set", &problem.input_set, d.inputs)?;
     let w = input_set("disturbance_set", &problem.disturbance_set, d.disturbances)?;
-    let progress = |k: usize| {
-        if monitor(k, steps) {
-            Err(ReachError::Cancelled(k))
-        } else {
-            Ok(())
-        }
-    };
+    let progress = |s: crate::monitor::Step| monitor.step(s);
     let (ti, tp) = match algorithm {
         Algorithm::Linear => {
             let lf = model

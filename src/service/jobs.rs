@@ -771,7 +771,7 @@ mod tests {
             let p: ReachProblem = serde_json::from_str(&text).unwrap();
             let plan = crate::reach::validate(&p).unwrap();
             let estimate = estimated_result_bytes(&p, &plan);
-            let mut r = reach_monitored(&p, &|_, _| false).unwrap();
+            let mut r = reach_monitored(&p, crate::monitor::Unmonitored).unwrap();
             let actual: usize = reach_rows(&mut r)
                 .unwrap()
                 .iter()

@@ -1,38 +1,11 @@
 //! Progress reports and cooperative cancellation of synthesis runs, shared by the CLI and the
 //! service: the algorithms report after every phase and poll the token between feedback
-//! steps, NLP iterations and reachability steps.
-
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+//! steps, NLP iterations and reachability steps. The token is [`crate::monitor::Cancel`], the
+//! monitor the reachability loops and the NLP solver take.
 
 use serde::{Deserialize, Serialize};
 
-/// A cancellation token; clones share the flag.
-#[derive(Debug, Clone, Default)]
-pub struct Cancel(Arc<AtomicBool>);
-
-impl Cancel {
-    pub fn new() -> Cancel {
-        Cancel::default()
-    }
-    pub fn cancel(&self) {
-        self.0.store(true, Ordering::SeqCst);
-    }
-    pub fn is_cancelled(&self) -> bool {
-        self.0.load(Ordering::SeqCst)
-    }
-    /// The step callback of the reachability loops (`reach_lin`, `reach_poly`): it stops the
-    /// run at step `k` with `ReachError::Cancelled(k)` once cancelled.
-    pub fn reach_steps(&self) -> impl FnMut(usize) -> Result<(), crate::reach::ReachError> + '_ {
-        move |k| {
-            if self.is_cancelled() {
-                Err(crate::reach::ReachError::Cancelled(k))
-            } else {
-                Ok(())
-            }
-        }
-    }
-}
+pub use crate::monitor::Cancel;
 
 /// Where a run is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -11,7 +11,7 @@ use reachsynth::rng::SplitMix64;
 use reachsynth::sets::Set;
 
 fn check(p: &ReachProblem, runs: usize, seed: u64) -> Result<(), TestCaseError> {
-    let r = match reach(p, &|| false) {
+    let r = match reach(p) {
         Ok(r) => r,
         // Divergence is an honest failure, not an unsound result.
         Err(e) if e.to_string().contains("diverged") => return Ok(()),
@@ -175,7 +175,7 @@ fn quadrotor_and_truck_with_disturbances() {
             "options": {"algorithm": "lin", "time_step": 0.01, "zonotope_order": 20}
         });
         let p: ReachProblem = serde_json::from_value(problem).unwrap();
-        assert!(reach(&p, &|| false).is_ok(), "{model} should not diverge");
+        assert!(reach(&p).is_ok(), "{model} should not diverge");
         check(&p, 100, 9).unwrap();
         let _ = ModelRef::Name(model.into()).compile().unwrap().dims();
     }

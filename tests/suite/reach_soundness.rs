@@ -129,7 +129,7 @@ fn check_soundness(p: &ReachProblem, r: &ReachResult, runs: usize, seed: u64) ->
 #[test]
 fn van_der_pol_lin_is_sound() {
     let p = load("vanderpol_lin.json");
-    let r = reach(&p, &|| false).unwrap();
+    let r = reach(&p).unwrap();
     assert!(check_soundness(&p, &r, 500, 1) > 500 * 60);
 }
 
@@ -137,7 +137,7 @@ fn van_der_pol_lin_is_sound() {
 #[allow(clippy::excessive_precision)] // CORA's stored values, verbatim
 fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
     let p = load("tank6_cora.json");
-    let r = reach(&p, &|| false).unwrap();
+    let r = reach(&p).unwrap();
     assert_eq!(r.stats.steps, 100);
     check_soundness(&p, &r, 500, 2);
     // CORA's stored final time-interval hull (test_nonlinearSys_reach_01_tank): with the
@@ -173,7 +173,7 @@ fn cora_tank6_lin_is_sound_and_as_tight_as_cora() {
 #[test]
 fn linear_5d_system_is_sound() {
     let p = load("linear5d.json");
-    let r = reach(&p, &|| false).unwrap();
+    let r = reach(&p).unwrap();
     assert_eq!(r.stats.algorithm, reachsynth::reach::Algorithm::Linear);
     check_soundness(&p, &r, 500, 3);
 }
@@ -182,7 +182,7 @@ fn linear_5d_system_is_sound() {
 fn car_and_cart_with_inputs_and_disturbances_are_sound() {
     for (name, seed) in [("car_lin.json", 4), ("cart_lin.json", 5)] {
         let p = load(name);
-        let r = reach(&p, &|| false).unwrap();
+        let r = reach(&p).unwrap();
         check_soundness(&p, &r, 500, seed);
     }
 }
@@ -202,15 +202,15 @@ fn linear_and_lin_agree_on_a_linear_system() {
       "options": {"algorithm": "linear", "time_step": 0.04, "taylor_terms": 8, "zonotope_order": 10}
     }"#;
     let mut p: ReachProblem = serde_json::from_str(text).unwrap();
-    let lin_result = reach(&p, &|| false).unwrap();
+    let lin_result = reach(&p).unwrap();
     p.options.algorithm = reachsynth::reach::Algorithm::Lin;
-    let nl = reach(&p, &|| false).unwrap();
+    let nl = reach(&p).unwrap();
     let hull = |r: &ReachResult| match &r.time_point_sets.last().unwrap().interval_hull {
         Set::Interval(h) => h.clone(),
         _ => unreachable!(),
     };
     p.options.algorithm = reachsynth::reach::Algorithm::Poly;
-    let po = reach(&p, &|| false).unwrap();
+    let po = reach(&p).unwrap();
     let ha = hull(&lin_result);
     for hb in [hull(&nl), hull(&po)] {
         for i in 0..5 {
@@ -232,42 +232,41 @@ fn linear_and_lin_agree_on_a_linear_system() {
 fn errors_name_the_field_or_step() {
     let mut p = load("vanderpol_lin.json");
     p.time_horizon = -1.0;
-    assert!(
-        reach(&p, &|| false)
-            .unwrap_err()
-            .to_string()
-            .contains("time_horizon")
-    );
+    assert!(reach(&p).unwrap_err().to_string().contains("time_horizon"));
     let mut p = load("vanderpol_lin.json");
     p.options.algorithm = reachsynth::reach::Algorithm::Linear;
-    assert!(
-        reach(&p, &|| false)
-            .unwrap_err()
-            .to_string()
-            .contains("affine")
-    );
+    assert!(reach(&p).unwrap_err().to_string().contains("affine"));
     // A huge initial set makes the abstraction error explode.
     let mut p = load("vanderpol_lin.json");
     p.initial_set =
         Set::from_json(r#"{"type":"interval","lower":[-20,-20],"upper":[20,20]}"#).unwrap();
     p.options.time_step = Some(0.5);
-    let e = reach(&p, &|| false).unwrap_err().to_string();
+    let e = reach(&p).unwrap_err().to_string();
     assert!(e.contains("diverged at t ="), "{e}");
+    // A cancelled run stops before its first step; a monitor stopping at step 3 stops there.
     let p = load("vanderpol_lin.json");
-    assert!(
-        reach(&p, &|| true)
-            .unwrap_err()
-            .to_string()
-            .contains("cancelled")
+    let cancel = reachsynth::monitor::Cancel::new();
+    cancel.cancel();
+    assert_eq!(
+        reachsynth::reach::reach_monitored(&p, &cancel).unwrap_err(),
+        reachsynth::reach::ReachError::Cancelled(0)
     );
+    let mut seen = Vec::new();
+    let stop_at_three = |s: reachsynth::monitor::Step| {
+        seen.push((s.index, s.total));
+        if s.index == 3 {
+            reachsynth::monitor::Flow::Stop
+        } else {
+            reachsynth::monitor::Flow::Continue
+        }
+    };
+    let e = reachsynth::reach::reach_monitored(&p, stop_at_three).unwrap_err();
+    assert_eq!(e, reachsynth::reach::ReachError::Cancelled(3));
+    let steps = reach(&p).unwrap().stats.steps;
+    assert_eq!(seen, (0..=3).map(|k| (k, Some(steps))).collect::<Vec<_>>());
     let bad = r#"{"model":"vanderpol","initial_set":{"type":"interval","lower":[0],"upper":[1]},"time_horizon":1}"#;
     let p: ReachProblem = serde_json::from_str(bad).unwrap();
-    assert!(
-        reach(&p, &|| false)
-            .unwrap_err()
-            .to_string()
-            .contains("initial_set")
-    );
+    assert!(reach(&p).unwrap_err().to_string().contains("initial_set"));
     assert!(serde_json::from_str::<ReachProblem>(r#"{"model":"vanderpol","time_horizon":1,"initial_set":{"type":"interval","lower":[0,0],"upper":[1,1]},"options":{"steps":3}}"#).is_err());
     let _ = ModelRef::Name("vanderpol".into());
 }
@@ -280,7 +279,7 @@ fn every_example_problem_and_the_api_example_run() {
         let path = e.unwrap().path();
         let p: ReachProblem =
             serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-        let r = reach(&p, &|| false).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let r = reach(&p).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(r.time_interval_sets.len(), r.stats.steps);
         assert_eq!(r.time_point_sets.len(), r.stats.steps + 1);
         // Results round-trip through JSON.
@@ -294,7 +293,7 @@ fn every_example_problem_and_the_api_example_run() {
     let start = doc.find("```json").unwrap() + 7;
     let end = start + doc[start..].find("```").unwrap();
     let p: ReachProblem = serde_json::from_str(&doc[start..end]).unwrap();
-    assert_eq!(reach(&p, &|| false).unwrap().stats.steps, 100);
+    assert_eq!(reach(&p).unwrap().stats.steps, 100);
 }
 
 #[test]
@@ -314,7 +313,7 @@ fn extended_state_closed_loop_is_sound() {
         "options": {"algorithm": "lin", "time_step": 0.01, "zonotope_order": 20}
     });
     let p: ReachProblem = serde_json::from_value(problem).unwrap();
-    let r = reach(&p, &|| false).unwrap();
+    let r = reach(&p).unwrap();
     check_soundness(&p, &r, 200, 7);
     // u stays in its initial interval (zero dynamics).
     let Set::Interval(h) = &r.time_point_sets.last().unwrap().interval_hull else {
@@ -340,7 +339,7 @@ fn poly_is_sound() {
     ] {
         let mut p = load(name);
         p.options.algorithm = reachsynth::reach::Algorithm::Poly;
-        let r = reach(&p, &|| false).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let r = reach(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         check_soundness(&p, &r, runs, 11);
     }
 }
@@ -353,7 +352,7 @@ fn poly_is_sound() {
 #[allow(clippy::excessive_precision)] // CORA's stored values, verbatim
 fn cora_laub_loomis_poly_is_sound_and_as_tight_as_cora() {
     let p = load("laub_loomis_poly.json");
-    let r = reach(&p, &|| false).unwrap();
+    let r = reach(&p).unwrap();
     assert_eq!(r.stats.steps, 20);
     // 250 runs: each exact check is an LP over 700 generators.
     check_soundness(&p, &r, 250, 21);
@@ -397,7 +396,7 @@ fn cora_laub_loomis_poly_is_sound_and_as_tight_as_cora() {
     let mut pl = p.clone();
     pl.options.algorithm = reachsynth::reach::Algorithm::Lin;
     pl.options.tensor_order = 2;
-    let rl = reach(&pl, &|| false).unwrap();
+    let rl = reach(&pl).unwrap();
     let hull = |r: &ReachResult| match &r.time_point_sets.last().unwrap().interval_hull {
         Set::Interval(h) => h.clone(),
         _ => unreachable!(),

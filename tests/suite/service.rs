@@ -154,7 +154,7 @@ fn reach_jobs_round_trip_and_cancel() {
     let (code, result) = server.get(&format!("/v1/jobs/{id}/result"));
     assert_eq!(code, 200, "{result}");
     let p: reachsynth::reach::ReachProblem = serde_json::from_value(problem).unwrap();
-    let local = reachsynth::reach::reach(&p, &|| false).unwrap();
+    let local = reachsynth::reach::reach(&p).unwrap();
     assert_eq!(result["stats"]["steps"], 100);
     assert_eq!(
         result["options"],

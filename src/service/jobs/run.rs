@@ -93,7 +93,8 @@ pub(super) fn run_reach(
     let p: ReachProblem = serde_json::from_str(&job.problem)
         .map_err(|e| JobError::Failed(format!("stored problem: {e}")))?;
     let last = Mutex::new(None::<Instant>);
-    let monitor = |k: usize, steps: usize| {
+    let monitor = |s: crate::monitor::Step| {
+        let (k, steps) = (s.index, s.total.unwrap_or(0));
         let mut last = last.lock().unwrap_or_else(|p| p.into_inner());
         if last.is_none_or(|t| t.elapsed() >= PROGRESS_INTERVAL) {
             *last = Some(Instant::now());
@@ -107,9 +108,9 @@ pub(super) fn run_reach(
                 feedback_trust_region: None,
             });
         }
-        cancel.is_cancelled()
+        cancel.flow()
     };
-    Ok(Outcome::Reach(Box::new(reach_monitored(&p, &monitor)?)))
+    Ok(Outcome::Reach(Box::new(reach_monitored(&p, monitor)?)))
 }
 
 impl From<SynthError> for JobError {

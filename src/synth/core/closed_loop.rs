@@ -153,7 +153,7 @@ pub fn closed_loop_step(
             w,
             reach_steps,
             &step_opts,
-            cancel.reach_steps(),
+            cancel,
         )?;
         push_time_interval(
             &mut out,
@@ -351,7 +351,7 @@ pub fn closed_loop_poly(
             w,
             reach_steps,
             &step_opts,
-            cancel.reach_steps(),
+            cancel,
         )?;
         push_time_interval(
             &mut out,

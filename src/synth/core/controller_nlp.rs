@@ -407,17 +407,17 @@ pub(crate) fn optimize(
     let (j0, _) = nlp_problem.penalized_objective(p0);
     let z0 = nlp_problem.lift(p0);
     let np = nlp_problem.np;
-    let mut monitor = |iteration: usize, merit: f64| {
+    let mut monitor = |at: crate::monitor::Step| {
         hooks.progress.report(&ProgressReport {
             phase: "optimization".into(),
             step,
             steps,
-            iteration: Some(iteration),
-            cost: Some(merit),
+            iteration: Some(at.index),
+            cost: at.value,
             trust_region: None,
             feedback_trust_region: None,
         });
-        !hooks.cancel.is_cancelled()
+        hooks.cancel.flow()
     };
     let (candidate, iterations, status) =
         match nlp::solve_monitored(nlp_problem, &z0, settings, &mut monitor) {

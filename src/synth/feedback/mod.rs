@@ -330,15 +330,7 @@ pub fn feedback_closed_loop_monitored(
         };
         let (c, terms) = law_terms(law, &ids);
         z = replace_rows(&z, 2 * nx, &c, &terms)?;
-        let (ti, tp) = reach_poly(
-            model,
-            &z,
-            &InputSet::none(),
-            w,
-            steps,
-            &step_opts,
-            cancel.reach_steps(),
-        )?;
+        let (ti, tp) = reach_poly(model, &z, &InputSet::none(), w, steps, &step_opts, cancel)?;
         // u = [K, −K, I] [x; x_ff; u_ff] − K e.
         let mut map = DMatrix::zeros(nu, n_ext);
         map.view_mut((0, 0), (nu, nx)).copy_from(k);

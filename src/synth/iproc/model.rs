@@ -216,7 +216,7 @@ pub(super) fn minimize(
         Ok(z) => z,
         Err(e) => return Some(anchor(format!("lift failed: {e}"))),
     };
-    let mut monitor = |_: usize, _: f64| !cancel.is_cancelled();
+    let mut monitor = cancel;
     // The NLP's progress stop compares the merit's fall with `tol · (1 + |merit|)`; for
     // J̃ ≪ 1 that is relative to 1, not to J̃. Scaled here to `tol · |J̃(z̄)|` (docs/decisions/synthesis.md §14).
     let settings = nlp::NlpSettings {
