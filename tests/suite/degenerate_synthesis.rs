@@ -125,7 +125,7 @@ fn point_disturbances_and_point_final_sets() {
 fn full_parallelotopes_of_degenerate_sets() {
     use nalgebra::{DMatrix, DVector};
     use reachsynth::sets::ReductionMethod;
-    use reachsynth::synth::core::discretize::{MIN_RELATIVE_RADIUS, step_parallelotope};
+    use reachsynth::synth::{MIN_RELATIVE_RADIUS, step_parallelotope};
     let point = Zonotope::point(DVector::from_vec(vec![1.4, -0.5])).unwrap();
     let p = step_parallelotope(&point).unwrap();
     assert_eq!(

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use reachsynth::reach::lin::InputSet;
 use reachsynth::synth::CommonOptions;
 use reachsynth::synth::IterationOutcome;
-use reachsynth::synth::core::polynomial::Template;
+use reachsynth::synth::Template;
 use reachsynth::synth::feedback::{
     FeedbackLoopInput, FeedbackSystem, feedback_closed_loop, tracking_disturbance,
 };
@@ -50,10 +50,7 @@ fn check_history(doc: &ControllerDocument) {
             let at_stop = match prev.outcome {
                 IterationOutcome::Stationary => true,
                 IterationOutcome::Accepted => {
-                    reachsynth::synth::core::trust_region::tol(
-                        prev.cost_after.unwrap(),
-                        prev.cost_before,
-                    ) < mu
+                    reachsynth::synth::tol(prev.cost_after.unwrap(), prev.cost_before) < mu
                 }
                 IterationOutcome::Rejected => {
                     prev.predicted_decrease.unwrap() < mu * prev.cost_before.abs()
@@ -201,7 +198,7 @@ fn check_history(doc: &ControllerDocument) {
         "converged" => {
             assert_eq!(last.outcome, IterationOutcome::Accepted);
             // Def. 2.1: the smaller of the absolute and the relative change.
-            assert!(reachsynth::synth::core::trust_region::tol(cost, last.cost_before) < mu);
+            assert!(reachsynth::synth::tol(cost, last.cost_before) < mu);
         }
         "iteration limit" => {
             assert_eq!(h.iterations.len(), doc.problem.options.iproc.max_iterations)

@@ -7,8 +7,8 @@ use reachsynth::dynamics::{
 };
 use reachsynth::rng::SplitMix64;
 use reachsynth::sets::{HPolytope, IntervalBox, Zonotope};
-use reachsynth::synth::core::controller_nlp::template_for;
-use reachsynth::synth::core::param_reach::{ParamReachSetup, parameterized_reach};
+use reachsynth::synth::template_for;
+use reachsynth::synth::{ParamReachSetup, parameterized_reach};
 
 fn builtin(name: &str) -> ModelSpec {
     ModelRef::Name(name.into()).spec().unwrap()

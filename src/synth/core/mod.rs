@@ -13,4 +13,5 @@ pub mod polynomial;
 pub mod problem;
 pub mod reference;
 pub mod result;
+pub mod template_steps;
 pub mod trust_region;

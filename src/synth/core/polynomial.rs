@@ -249,12 +249,6 @@ impl SparsePolys {
             rows: Vec::new(),
         }
     }
-    pub fn num_rows(&self) -> usize {
-        self.rows.len()
-    }
-    pub fn vars(&self) -> usize {
-        self.vars
-    }
     /// Appends the row `Σ c z^e` (dense exponents of length `vars`); returns its index.
     pub fn push_row(&mut self, terms: &[(Vec<u32>, f64)]) -> usize {
         let row = terms
@@ -344,7 +338,8 @@ pub struct ParamZonotope {
 }
 
 impl ParamZonotope {
-    /// Centre and generator matrix at `z`.
+    /// Centre and generator matrix at `z` (the tests' check of the anchored model).
+    #[cfg(test)]
     pub fn eval(&self, z: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
         let c = self.center.eval(z);
         let mut g = DMatrix::zeros(c.len(), self.generators.len());

@@ -27,12 +27,12 @@ use nalgebra::{DMatrix, DVector};
 use crate::synth::core::closed_loop::{ClosedLoopPoly, StepLoop, closed_loop_poly};
 use crate::synth::core::controller_nlp::{
     GuessPoint, NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, gsc_guess, optimize, pgsc_step,
-    template_for,
 };
 use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_reach};
 use crate::synth::core::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
 use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
 use crate::synth::core::result::GeneratorSpaceResult;
+use crate::synth::core::template_steps::{StepTargets, TemplateRun};
 use crate::synth::core::trust_region::{
     TrustRegionError, TrustRegionProblem, TrustRegionSettings, Verification, trust_region,
 };
@@ -321,54 +321,31 @@ pub fn ipgsc_with(
     o.trust_region
         .validate()
         .map_err(|(f, m)| AlgorithmError::Invalid(format!("trust_region.{f}: {m}")))?;
-    let clock = std::time::Instant::now();
-    let setup = Setup::new(p, g, 0)?;
-    let (nx, nu, ts, n_total) = (setup.nx, setup.nu, setup.ts, setup.n_total);
-    let template =
-        template_for(nx, po.controller_order, &p.input_set).map_err(AlgorithmError::Invalid)?;
-    let degree = po
-        .param_degree
-        .unwrap_or(2 * (po.controller_order as u32 + 1));
-    hooks.report("reference", 0, p.steps);
-    let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
-    let mut out = GeneratorSpaceResult::new(first_reference.clone(), template.clone());
-    out.seconds_reference = clock.elapsed().as_secs_f64();
+    let mut run = TemplateRun::start(p, po, hooks)?;
+    let (nu, ts) = (run.setup.nu, run.setup.ts);
     let mut history = Vec::with_capacity(p.steps);
-    let mut reference = first_reference;
-    let mut rbar = p.initial_set.clone();
+    let mut start = p.initial_set.clone();
     for i in 0..p.steps {
-        let reach_err = |source: ReachError| AlgorithmError::from_reach(i, source);
-        if hooks.cancel.is_cancelled() {
-            return Err(AlgorithmError::Cancelled { step: i });
-        }
-        rbar = crate::synth::core::discretize::step_parallelotope(&rbar)
-            .map_err(|e| reach_err(e.into()))?;
-        let remaining = (p.steps - i) * p.substeps;
-        if i > 0 {
-            let clock = std::time::Instant::now();
-            let warm = reference.inputs[p.substeps..].to_vec();
-            reference = setup.reference(p, g, rbar.center(), remaining, Some(warm))?;
-            out.seconds_reference += clock.elapsed().as_secs_f64();
-        }
-        let h = g.horizon.unwrap_or(1).min(p.steps - i).max(1);
-        let weights = Setup::weights(g, h)?;
-        let targets: Vec<DVector<f64>> = (1..=h)
-            .map(|k| reference.states[k * p.substeps].clone())
-            .collect();
+        let StepTargets {
+            rbar,
+            h,
+            weights,
+            targets,
+        } = run.begin_step(p, g, i, &start, hooks)?;
         // GSC initial guess (spec §5.6), with the adapted sets if any were given.
         hooks.report("initial_guess", i, p.steps);
         let mut p0 = gsc_guess(
             &GuessPoint {
-                setup: &setup,
+                setup: &run.setup,
                 problem: p,
                 options: g,
-                template: &template,
+                template: &run.template,
                 rbar: &rbar,
-                reference: &reference,
+                reference: &run.reference,
                 targets: &targets,
                 weights: &weights,
             },
-            &mut out,
+            &mut run.out,
             i,
         )?;
         let final_set = if i + h == p.steps {
@@ -379,13 +356,13 @@ pub fn ipgsc_with(
         if o.initial_guess == InitialGuess::Pgsc {
             let (pp, report, secs_param, secs_nlp) = pgsc_step(
                 &PgscStep {
-                    setup: &setup,
+                    setup: &run.setup,
                     options: po,
-                    template: &template,
+                    template: &run.template,
                     parallelotope: &rbar,
-                    reference_states: &reference.states[..h * p.substeps],
-                    reference_inputs: &reference.inputs[..h * p.substeps],
-                    degree,
+                    reference_states: &run.reference.states[..h * p.substeps],
+                    reference_inputs: &run.reference.inputs[..h * p.substeps],
+                    degree: run.degree,
                     data: NlpData {
                         targets: &targets,
                         weights: &weights,
@@ -402,15 +379,15 @@ pub fn ipgsc_with(
                 i,
                 p.steps,
             )?;
-            out.seconds_param_reach += secs_param;
-            out.seconds_nlp += secs_nlp;
-            out.optimizations.push(report);
+            run.out.seconds_param_reach += secs_param;
+            run.out.seconds_nlp += secs_nlp;
+            run.out.optimizations.push(report);
             p0 = pp;
         }
         let mut problem = StepProblem {
-            setup: &setup,
+            setup: &run.setup,
             o,
-            template: &template,
+            template: &run.template,
             rbar: &rbar,
             h,
             substeps: p.substeps,
@@ -418,7 +395,7 @@ pub fn ipgsc_with(
             weights: &weights,
             input_set: &p.input_set,
             final_set,
-            degree,
+            degree: run.degree,
             hooks,
             step: i,
             steps: p.steps,
@@ -439,10 +416,10 @@ pub fn ipgsc_with(
             });
         };
         let outcome = trust_region(&mut problem, p0, &o.trust_region, &mut report);
-        out.seconds_reach += problem.seconds_reach;
-        out.seconds_param_reach += problem.seconds_param_reach;
-        out.seconds_nlp += problem.seconds_nlp;
-        out.optimizations.append(&mut problem.nlp_reports);
+        run.out.seconds_reach += problem.seconds_reach;
+        run.out.seconds_param_reach += problem.seconds_param_reach;
+        run.out.seconds_nlp += problem.seconds_nlp;
+        run.out.optimizations.append(&mut problem.nlp_reports);
         let outcome = outcome.map_err(|e| match e {
             TrustRegionError::Problem(e) => e,
             TrustRegionError::InitialGuess(why) => AlgorithmError::Reach {
@@ -459,15 +436,18 @@ pub fn ipgsc_with(
             iterations: outcome.history.clone(),
         });
         // The first feedback step of the verified horizon is the step's closed loop.
-        let a = template.len();
+        let a = run.template.len();
         let params: Vec<DMatrix<f64>> = (0..p.substeps)
             .map(|j| {
                 DMatrix::from_row_slice(nu, a, &outcome.parameters[j * nu * a..(j + 1) * nu * a])
             })
             .collect();
         let cl = first_step(&outcome.sets, p.substeps, g.reach_steps_per_substep);
-        rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
+        start = run
+            .out
+            .record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
     }
+    let mut out = run.out;
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
     Ok((out, history))
 }

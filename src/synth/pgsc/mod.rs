@@ -17,15 +17,16 @@
 //! * The max over substeps / time intervals in (5.31) shares one slack per constraint row.
 
 use crate::reach::ReachError;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 
 use crate::synth::core::closed_loop::{StepLoop, closed_loop_step_poly};
 use crate::synth::core::controller_nlp::{
-    GuessPoint, NlpData, PgscOptions, PgscStep, gsc_guess, pgsc_step, template_for,
+    GuessPoint, NlpData, PgscOptions, PgscStep, gsc_guess, pgsc_step,
 };
 use crate::synth::core::polynomial::{MAX_TEMPLATE_PARAMETERS, template_size};
-use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
+use crate::synth::core::problem::{AlgorithmError, ControlProblem, csize};
 use crate::synth::core::result::GeneratorSpaceResult;
+use crate::synth::core::template_steps::{StepTargets, TemplateRun};
 use crate::synth::hooks::{Hooks, no_hooks};
 
 /// Runs PGSC (Alg. 2).
@@ -62,67 +63,43 @@ pub fn pgsc_with(
             "{count} template parameters (n_u·C(κ+n_x, n_x)·m_c·h) exceed {MAX_TEMPLATE_PARAMETERS}; lower controller_order, substeps or horizon"
         )));
     }
-    let clock = std::time::Instant::now();
-    let setup = Setup::new(p, g, 0)?;
-    let (nx, nu, tc, ts, n_total) = (setup.nx, setup.nu, setup.tc, setup.ts, setup.n_total);
-    let template =
-        template_for(nx, o.controller_order, &p.input_set).map_err(AlgorithmError::Invalid)?;
-    let degree = o
-        .param_degree
-        .unwrap_or(2 * (o.controller_order as u32 + 1));
-    hooks.report("reference", 0, p.steps);
-    let first_reference = setup.reference(p, g, p.initial_set.center(), n_total, None)?;
-    let mut out = GeneratorSpaceResult::new(first_reference.clone(), template.clone());
-    out.seconds_reference = clock.elapsed().as_secs_f64();
-    let mut reference = first_reference;
-    let mut rbar = p.initial_set.clone();
+    let mut run = TemplateRun::start(p, o, hooks)?;
+    let (nx, nu, tc, ts) = (run.setup.nx, run.setup.nu, run.setup.tc, run.setup.ts);
+    let mut start = p.initial_set.clone();
     for i in 0..p.steps {
         let reach_err = |source: ReachError| AlgorithmError::from_reach(i, source);
-        if hooks.cancel.is_cancelled() {
-            return Err(AlgorithmError::Cancelled { step: i });
-        }
-        rbar = crate::synth::core::discretize::step_parallelotope(&rbar)
-            .map_err(|e| reach_err(e.into()))?;
-        let remaining = (p.steps - i) * p.substeps;
-        if i > 0 {
-            // Recompute the reference from the centre of X̄(i) (spec §5.2), warm-started with
-            // the rest of the previous one.
-            let clock = std::time::Instant::now();
-            let warm = reference.inputs[p.substeps..].to_vec();
-            reference = setup.reference(p, g, rbar.center(), remaining, Some(warm))?;
-            out.seconds_reference += clock.elapsed().as_secs_f64();
-        }
-        let h = g.horizon.unwrap_or(1).min(p.steps - i).max(1);
-        let weights = Setup::weights(g, h)?;
-        let targets: Vec<DVector<f64>> = (1..=h)
-            .map(|k| reference.states[k * p.substeps].clone())
-            .collect();
+        let StepTargets {
+            rbar,
+            h,
+            weights,
+            targets,
+        } = run.begin_step(p, g, i, &start, hooks)?;
         // GSC initial guess (spec §5.6).
         hooks.report("initial_guess", i, p.steps);
         let p0 = gsc_guess(
             &GuessPoint {
-                setup: &setup,
+                setup: &run.setup,
                 problem: p,
                 options: g,
-                template: &template,
+                template: &run.template,
                 rbar: &rbar,
-                reference: &reference,
+                reference: &run.reference,
                 targets: &targets,
                 weights: &weights,
             },
-            &mut out,
+            &mut run.out,
             i,
         )?;
         // Parameterized reachable set and the NLP.
         let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
             &PgscStep {
-                setup: &setup,
+                setup: &run.setup,
                 options: o,
-                template: &template,
+                template: &run.template,
                 parallelotope: &rbar,
-                reference_states: &reference.states[..h * p.substeps],
-                reference_inputs: &reference.inputs[..h * p.substeps],
-                degree,
+                reference_states: &run.reference.states[..h * p.substeps],
+                reference_inputs: &run.reference.inputs[..h * p.substeps],
+                degree: run.degree,
                 data: NlpData {
                     targets: &targets,
                     weights: &weights,
@@ -139,29 +116,32 @@ pub fn pgsc_with(
             i,
             p.steps,
         )?;
-        out.seconds_param_reach += secs_param;
-        out.seconds_nlp += secs_nlp;
-        out.optimizations.push(report);
-        let a = template.len();
+        run.out.seconds_param_reach += secs_param;
+        run.out.seconds_nlp += secs_nlp;
+        run.out.optimizations.push(report);
+        let a = run.template.len();
         let params: Vec<DMatrix<f64>> = (0..p.substeps)
             .map(|j| DMatrix::from_row_slice(nu, a, &p_opt[j * nu * a..(j + 1) * nu * a]))
             .collect();
-        let laws: Vec<_> = params.iter().map(|pm| template.law(pm)).collect();
+        let laws: Vec<_> = params.iter().map(|pm| run.template.law(pm)).collect();
         hooks.report("closed_loop", i, p.steps);
         let clock = std::time::Instant::now();
         let step = StepLoop {
-            ext: &setup.ext,
+            ext: &run.setup.ext,
             nx,
             nu,
             rbar: &rbar,
-            w: &setup.w,
+            w: &run.setup.w,
             tc,
             reach_steps: g.reach_steps_per_substep,
         };
         let cl = closed_loop_step_poly(&step, &laws, &g.poly, hooks.cancel).map_err(reach_err)?;
-        out.seconds_reach += clock.elapsed().as_secs_f64();
-        rbar = out.record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
+        run.out.seconds_reach += clock.elapsed().as_secs_f64();
+        start = run
+            .out
+            .record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
     }
+    let mut out = run.out;
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
     Ok(out)
 }
