@@ -20,7 +20,7 @@ use std::sync::{Mutex, RwLock};
 use nalgebra::DVector;
 use serde::Serialize;
 
-use super::store::{ClaimedJob, NewPrimitive, PrimitiveChanges, Store};
+use super::store::{ClaimedJob, NewLibrary, NewPrimitive, PrimitiveChanges, Store};
 use crate::dynamics::Invariance;
 use crate::planner::library::{LibrarySpec, document_occupancy};
 use crate::planner::{Automaton, Edge, Placement};
@@ -717,14 +717,16 @@ pub fn import_library(
                 handle
                     .block_on(store.insert_imported_library(
                         change,
-                        &library_id,
-                        &lib.spec.name,
-                        &model,
-                        &spec_json,
-                        &members,
+                        &NewLibrary {
+                            id: &library_id,
+                            name: &lib.spec.name,
+                            model: &model,
+                            spec_json: &spec_json,
+                            members: &members,
+                            owner,
+                        },
                         &new,
                         edges,
-                        owner,
                     ))
                     .map_err(|e| e.to_string())?,
             );

@@ -17,7 +17,7 @@ use super::api::{
 };
 use super::auth::Caller;
 use super::http::{IdPath, JsonBody, QueryParams};
-use super::store::{LibraryDeletion, LibraryMemberRecord, LibraryRecord};
+use super::store::{LibraryDeletion, LibraryMemberRecord, LibraryRecord, NewLibrary};
 use crate::planner::{ConvexPolygon, Edge, Placement};
 
 #[derive(serde::Serialize, utoipa::ToSchema)]
@@ -133,14 +133,16 @@ pub async fn submit_library(
     let record = s
         .store
         .insert_library(
-            &id,
-            &sub.name,
-            &sub.model,
-            &sub.spec_json,
-            &sub.members,
+            &NewLibrary {
+                id: &id,
+                name: &sub.name,
+                model: &sub.model,
+                spec_json: &sub.spec_json,
+                members: &sub.members,
+                owner: caller.owner.as_deref(),
+            },
             &sub.tags,
             sub.priority,
-            caller.owner.as_deref(),
         )
         .await?;
     s.pool.notify();

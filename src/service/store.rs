@@ -147,7 +147,7 @@ mod plans;
 mod tokens;
 pub use automaton::{
     GraphChange, GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource,
-    MemberCounts, NewMember, NewPrimitive, PrimitiveChanges,
+    MemberCounts, NewLibrary, NewMember, NewPrimitive, PrimitiveChanges,
 };
 pub use plans::PlanRecord;
 pub use tokens::{NewToken, Role, StoredToken, TokenQuotas, TokenRecord};

@@ -75,6 +75,19 @@ pub struct LibraryMemberRecord {
     pub primitives: Vec<String>,
 }
 
+/// A library to store: its row and its members.
+#[derive(Debug, Clone, Copy)]
+pub struct NewLibrary<'a> {
+    pub id: &'a str,
+    pub name: &'a str,
+    /// A built-in model's name, or `custom`.
+    pub model: &'a str,
+    /// The specification as JSON text.
+    pub spec_json: &'a str,
+    pub members: &'a [NewMember],
+    pub owner: Option<&'a str>,
+}
+
 /// A member to store with a new library: its job's id, name and problem.
 #[derive(Debug, Clone)]
 pub struct NewMember {
@@ -184,18 +197,21 @@ fn library_from_row(r: &AnyRow) -> LibraryRecord {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 async fn insert_library_row(
     b: Backend,
     tx: &mut AnyConnection,
-    id: &str,
-    name: &str,
-    model: &str,
-    spec_json: &str,
-    members: usize,
+    lib: &NewLibrary<'_>,
     source: LibrarySource,
-    owner: Option<&str>,
 ) -> StoreResult<()> {
+    let NewLibrary {
+        id,
+        name,
+        model,
+        spec_json,
+        owner,
+        ..
+    } = *lib;
+    let members = lib.members.len();
     b.query(
         "INSERT INTO libraries (id, seq, name, model, spec, members, source, created_at, owner) \
          VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM libraries), ?, ?, ?, ?, ?, ?, ?)",
@@ -320,33 +336,20 @@ async fn insert_edges(b: Backend, tx: &mut AnyConnection, edges: &[Edge]) -> Sto
 }
 
 impl Store {
-    /// Stores a library and one queued job per member, in one transaction.
-    #[allow(clippy::too_many_arguments)]
+    /// Stores a library and one queued job per member (with `tags` and `priority`), in one
+    /// transaction.
     pub async fn insert_library(
         &self,
-        id: &str,
-        name: &str,
-        model: &str,
-        spec_json: &str,
-        members: &[NewMember],
+        lib: &NewLibrary<'_>,
         tags: &[String],
         priority: i64,
-        owner: Option<&str>,
     ) -> StoreResult<LibraryRecord> {
+        let NewLibrary {
+            id, members, owner, ..
+        } = *lib;
         let tags = serde_json::to_string(tags).unwrap_or_else(|_| "[]".into());
         let mut tx = self.pool.begin().await?;
-        insert_library_row(
-            self.backend,
-            &mut tx,
-            id,
-            name,
-            model,
-            spec_json,
-            members.len(),
-            LibrarySource::Built,
-            owner,
-        )
-        .await?;
+        insert_library_row(self.backend, &mut tx, lib, LibrarySource::Built).await?;
         for (i, m) in members.iter().enumerate() {
             insert_member_job(
                 self.backend,
@@ -370,32 +373,18 @@ impl Store {
 
     /// Stores an imported library: its members as succeeded jobs, their primitives with
     /// occupancy, and the edges, in one transaction. `primitives[k].0` is the member index.
-    #[allow(clippy::too_many_arguments)]
     pub async fn insert_imported_library(
         &self,
         change: GraphChange,
-        id: &str,
-        name: &str,
-        model: &str,
-        spec_json: &str,
-        members: &[NewMember],
+        lib: &NewLibrary<'_>,
         primitives: &[(usize, NewPrimitive<'_>)],
         edges: &[Edge],
-        owner: Option<&str>,
     ) -> StoreResult<LibraryRecord> {
+        let NewLibrary {
+            id, members, owner, ..
+        } = *lib;
         let mut tx = change.tx;
-        insert_library_row(
-            self.backend,
-            &mut tx,
-            id,
-            name,
-            model,
-            spec_json,
-            members.len(),
-            LibrarySource::Imported,
-            owner,
-        )
-        .await?;
+        insert_library_row(self.backend, &mut tx, lib, LibrarySource::Imported).await?;
         for (i, m) in members.iter().enumerate() {
             insert_member_job(
                 self.backend,
