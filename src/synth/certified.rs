@@ -193,7 +193,7 @@ impl CertifiedLaw {
         } else {
             Vec::new()
         };
-        let law = OnlineLaw::new(doc).map_err(CertifiedLawError::Document)?;
+        let law = OnlineLaw::new(doc).map_err(|e| CertifiedLawError::Document(e.to_string()))?;
         Ok(CertifiedLaw {
             law,
             input_set,
@@ -278,7 +278,7 @@ impl CertifiedLaw {
             .control(r.t, &r.x_step, r.x.as_deref())
             .map_err(|message| ControlError {
                 field: None,
-                message,
+                message: message.to_string(),
             })?;
         let u_field = if x_margin.is_some() { "x" } else { "x_step" };
         if let Some(k) = u.iter().position(|v| !v.is_finite()) {

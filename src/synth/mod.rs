@@ -39,7 +39,7 @@ pub use self::core::problem::{AlgorithmError, ClosedLoopMethod, CommonOptions, C
 pub use self::core::reference::{
     ReferenceError, ReferenceProblem, ReferenceTrajectory, reference_trajectory,
 };
-pub use self::core::result::GeneratorSpaceResult;
+pub use self::core::result::{GeneratorSpaceResult, LawError};
 pub use self::core::trust_region::{TrustRegionSettings, tol};
 pub use feedback::{FeedbackOptions, FeedbackResult};
 pub use gsc::{gsc, gsc_with};

@@ -193,7 +193,8 @@ fn online_law_tracks_the_feedforward_trajectory() {
     // The gain is a stabilizing LQR gain: it feeds the level of tank 1 back negatively.
     assert!(k[0][0] < 0.0);
     let e = doc.control(t, &x_step, None).unwrap_err();
-    assert!(e.starts_with("x:"), "{e}");
+    assert_eq!(e, reachsynth::synth::LawError::StateRequired);
+    assert!(e.to_string().starts_with("x:"), "{e}");
 }
 
 #[test]

@@ -9,6 +9,63 @@ use crate::synth::core::polynomial::Template;
 use crate::synth::core::reference::ReferenceTrajectory;
 use crate::synth::records::NlpReport;
 
+/// Why the online law (spec §11.3, thesis (6.1)) gave no input: an argument out of range or
+/// a document whose data does not fit together.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LawError {
+    /// A state argument (`x_step`, `x`) of the wrong size or not finite.
+    #[error("{field} needs {n} finite entries")]
+    State { field: &'static str, n: usize },
+    /// A ch. 6 law called without the current state.
+    #[error("x: the current state is required by this controller (ROC, iPROC)")]
+    StateRequired,
+    /// A time outside the horizon.
+    #[error("t = {t} outside [0, {horizon}]")]
+    Time { t: f64, horizon: f64 },
+    /// A feedback step the controller does not have.
+    #[error("feedback step {0} out of range")]
+    StepOutOfRange(usize),
+    /// A feedback step without parameters for a substep.
+    #[error("feedback step {step} has no parameters for substep {substep}")]
+    MissingParameters { step: usize, substep: usize },
+    /// Parameter rows or exponents of the wrong length.
+    #[error("feedback step {step}: parameter rows need {monomials} entries and exponents {n}")]
+    ParameterShape {
+        step: usize,
+        monomials: usize,
+        n: usize,
+    },
+    /// An input scaling whose sizes do not fit the parameters.
+    #[error("input_scaling does not match the parameters")]
+    InputScaling,
+    /// A parallelotope without an inverse.
+    #[error("degenerate parallelotope")]
+    DegenerateParallelotope,
+    /// A law without continuous feedback asked for its tracking law.
+    #[error("the controller has no continuous feedback")]
+    NoContinuousFeedback,
+    /// Gains or tolerances of the wrong size.
+    #[error("continuous_feedback needs {substeps} gains of n_x = {n} columns and {n} tolerances")]
+    FeedbackShape { substeps: usize, n: usize },
+    /// The document's model does not compile.
+    #[error("model: {0}")]
+    Model(crate::dynamics::ModelError),
+    /// The online integration of `x_ff` failed.
+    #[error("x_ff: {0}")]
+    Tracking(crate::dynamics::SimError),
+    /// The online `x_ff`'s error estimate exceeds a tenth of the covered tolerance
+    /// (api/controller.md).
+    #[error(
+        "x_ff: the integration error estimate {estimate:.2e} of state {state} at t = {t} exceeds a tenth of the covered tracking_tolerance {tolerance:.2e}"
+    )]
+    TrackingTolerance {
+        estimate: f64,
+        state: usize,
+        t: f64,
+        tolerance: f64,
+    },
+}
+
 /// The synthesized controller with its verified closed-loop sets.
 #[derive(Debug, Clone)]
 pub struct GeneratorSpaceResult {
@@ -100,15 +157,15 @@ impl GeneratorSpaceResult {
         step: usize,
         substep: usize,
         x_step: &DVector<f64>,
-    ) -> Result<DVector<f64>, String> {
+    ) -> Result<DVector<f64>, LawError> {
         let par = self
             .parallelotopes
             .get(step)
-            .ok_or_else(|| format!("feedback step {step} out of range"))?;
+            .ok_or(LawError::StepOutOfRange(step))?;
         let params = self
             .parameters
             .get(step)
-            .ok_or_else(|| format!("feedback step {step} out of range"))?;
+            .ok_or(LawError::StepOutOfRange(step))?;
         let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
             m.row_iter().map(|r| r.iter().cloned().collect()).collect()
         };
@@ -116,7 +173,7 @@ impl GeneratorSpaceResult {
             .generators()
             .clone()
             .try_inverse()
-            .ok_or("degenerate parallelotope")?;
+            .ok_or(LawError::DegenerateParallelotope)?;
         let center: Vec<f64> = par.center().iter().cloned().collect();
         let parameters: Vec<Vec<Vec<f64>>> = params.iter().map(rows).collect();
         let scaling_center: Vec<f64> = self.template.input_center.iter().cloned().collect();
@@ -154,10 +211,10 @@ impl GeneratorSpaceLaw<'_> {
     /// `u` at `x_step` for substep `j`; `i` names the feedback step in errors. An error for a
     /// state of the wrong size or not finite, a missing substep, or parameters, exponents or
     /// scaling whose sizes do not fit.
-    pub fn eval(&self, i: usize, j: usize, x_step: &[f64]) -> Result<Vec<f64>, String> {
+    pub fn eval(&self, i: usize, j: usize, x_step: &[f64]) -> Result<Vec<f64>, LawError> {
         let n = self.center.len();
         if x_step.len() != n || x_step.iter().any(|v| !v.is_finite()) {
-            return Err(format!("x_step needs {n} finite entries"));
+            return Err(LawError::State { field: "x_step", n });
         }
         let d: Vec<f64> = (0..n).map(|k| x_step[k] - self.center[k]).collect();
         let beta: Vec<f64> = self
@@ -177,19 +234,20 @@ impl GeneratorSpaceLaw<'_> {
                 .collect(),
             None => std::iter::once(1.0).chain(beta.iter().cloned()).collect(),
         };
-        let params = self
-            .parameters
-            .get(j)
-            .ok_or_else(|| format!("feedback step {i} has no parameters for substep {j}"))?;
+        let params = self.parameters.get(j).ok_or(LawError::MissingParameters {
+            step: i,
+            substep: j,
+        })?;
         if params.iter().any(|row| row.len() != monomials.len())
             || self
                 .exponents
                 .is_some_and(|e| e.iter().any(|ek| ek.len() != n))
         {
-            return Err(format!(
-                "feedback step {i}: parameter rows need {} entries and exponents {n}",
-                monomials.len()
-            ));
+            return Err(LawError::ParameterShape {
+                step: i,
+                monomials: monomials.len(),
+                n,
+            });
         }
         let scaled: Vec<f64> = params
             .iter()
@@ -199,7 +257,7 @@ impl GeneratorSpaceLaw<'_> {
             && (generators.len() != center.len()
                 || generators.iter().any(|row| row.len() != scaled.len()))
         {
-            return Err("input_scaling does not match the parameters".into());
+            return Err(LawError::InputScaling);
         }
         Ok(match self.input_scaling {
             Some((center, generators)) => center

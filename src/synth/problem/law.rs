@@ -3,7 +3,7 @@
 //! law `u = u_ff(β) + K (x − x_ff)` of ROC and iPROC (6.1) with its online `x_ff`.
 
 use crate::dynamics::{ExprModel, InputLaw, IntegratorSettings, PiecewiseConstant};
-use crate::synth::core::result::GeneratorSpaceLaw;
+use crate::synth::core::result::{GeneratorSpaceLaw, LawError};
 use nalgebra::DMatrix;
 
 use super::build::tracking_integrators;
@@ -17,21 +17,16 @@ pub struct OnlineLaw {
 }
 
 impl OnlineLaw {
-    pub fn new(doc: std::sync::Arc<ControllerDocument>) -> Result<OnlineLaw, String> {
+    pub fn new(doc: std::sync::Arc<ControllerDocument>) -> Result<OnlineLaw, LawError> {
         let model = match &doc.controller.continuous_feedback {
-            Some(_) => Some(
-                doc.problem
-                    .model
-                    .compile()
-                    .map_err(|e| format!("model: {e}"))?,
-            ),
+            Some(_) => Some(doc.problem.model.compile().map_err(LawError::Model)?),
             None => None,
         };
         Ok(OnlineLaw { doc, model })
     }
 
     /// See [`ControllerDocument::control`].
-    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, String> {
+    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, LawError> {
         self.doc.control_with(self.model.as_ref(), t, x_step, x)
     }
 }
@@ -79,14 +74,10 @@ impl ControllerDocument {
     /// the start of the feedback step containing `t`, and (ROC, iPROC) the current state `x`.
     /// Piecewise-constant laws cost `O(n_x² + n_u n_x)`; ROC and iPROC also integrate `x_ff`
     /// over `[0, t]` (compile the model once with [`OnlineLaw`] for repeated calls).
-    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, String> {
+    pub fn control(&self, t: f64, x_step: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, LawError> {
         match &self.controller.continuous_feedback {
             Some(_) => {
-                let model = self
-                    .problem
-                    .model
-                    .compile()
-                    .map_err(|e| format!("model: {e}"))?;
+                let model = self.problem.model.compile().map_err(LawError::Model)?;
                 self.control_with(Some(&model), t, x_step, x)
             }
             None => self.feedforward(t, x_step),
@@ -99,16 +90,16 @@ impl ControllerDocument {
         t: f64,
         x_step: &[f64],
         x: Option<&[f64]>,
-    ) -> Result<Vec<f64>, String> {
+    ) -> Result<Vec<f64>, LawError> {
         // Validates t and x_step; the whole law for piecewise-constant controllers.
         let u_ff = self.feedforward(t, x_step)?;
         let (Some(_), Some(model)) = (&self.controller.continuous_feedback, model) else {
             return Ok(u_ff);
         };
-        let x = x.ok_or("x: the current state is required by this controller (ROC, iPROC)")?;
+        let x = x.ok_or(LawError::StateRequired)?;
         let n = x_step.len();
         if x.len() != n || x.iter().any(|v| !v.is_finite()) {
-            return Err(format!("x needs {n} finite entries"));
+            return Err(LawError::State { field: "x", n });
         }
         let law = self.tracking_law(model, x_step, t.max(0.0))?;
         let mut u = u_ff;
@@ -123,21 +114,21 @@ impl ControllerDocument {
         model: &ExprModel,
         x_step: &[f64],
         until: f64,
-    ) -> Result<TrackingLaw, String> {
+    ) -> Result<TrackingLaw, LawError> {
         let c = &self.controller;
         let fb = c
             .continuous_feedback
             .as_ref()
-            .ok_or("the controller has no continuous feedback")?;
+            .ok_or(LawError::NoContinuousFeedback)?;
         let n = x_step.len();
         if fb.gains.len() != c.substeps
             || fb.tracking_tolerance.len() != n
             || fb.gains.iter().any(|k| k.iter().any(|row| row.len() != n))
         {
-            return Err(format!(
-                "continuous_feedback needs {} gains of n_x = {n} columns and {n} tolerances",
-                c.substeps
-            ));
+            return Err(LawError::FeedbackShape {
+                substeps: c.substeps,
+                n,
+            });
         }
         let tc = c.substep_duration;
         let feedforward = (0..c.substeps)
@@ -158,7 +149,7 @@ impl ControllerDocument {
         let (fine, coarse) = tracking_integrators(&fb.tracking_tolerance);
         let run = |s: &IntegratorSettings| {
             crate::dynamics::simulate(model, x_step, &signal, &w, 0.0, until, s)
-                .map_err(|e| format!("x_ff: {e}"))
+                .map_err(LawError::Tracking)
         };
         let tracked = run(&fine)?;
         let check = run(&coarse)?;
@@ -167,11 +158,12 @@ impl ControllerDocument {
             let (a, b) = (tracked.at(t), check.at(t));
             for i in 0..n {
                 if (a[i] - b[i]).abs() > 0.1 * fb.tracking_tolerance[i] {
-                    return Err(format!(
-                        "x_ff: the integration error estimate {:.2e} of state {i} at t = {t} exceeds a tenth of the covered tracking_tolerance {:.2e}",
-                        (a[i] - b[i]).abs(),
-                        fb.tracking_tolerance[i]
-                    ));
+                    return Err(LawError::TrackingTolerance {
+                        estimate: (a[i] - b[i]).abs(),
+                        state: i,
+                        t,
+                        tolerance: fb.tracking_tolerance[i],
+                    });
                 }
             }
         }
@@ -185,12 +177,12 @@ impl ControllerDocument {
 
     /// The feedforward part of the law: `u` for time `t` and the state `x_step` measured at
     /// the start of the feedback step containing `t`. `O(n_x² + n_u n_x)`.
-    pub fn feedforward(&self, t: f64, x_step: &[f64]) -> Result<Vec<f64>, String> {
+    pub fn feedforward(&self, t: f64, x_step: &[f64]) -> Result<Vec<f64>, LawError> {
         let c = &self.controller;
         let tf = c.step_duration * c.steps as f64;
         let tol = 1e-9 * tf.max(1.0);
         if !t.is_finite() || t < -tol || t > tf + tol {
-            return Err(format!("t = {t} outside [0, {tf}]"));
+            return Err(LawError::Time { t, horizon: tf });
         }
         let i = ((t / c.step_duration).floor().max(0.0) as usize).min(c.steps - 1);
         let local = t - i as f64 * c.step_duration;

@@ -138,7 +138,7 @@ pub fn closed_loop_samples(
         if let Some(model) = tracking_model {
             // ROC, iPROC: the continuous law along the run, x_ff integrated as online.
             let tf = c.step_duration;
-            let law = doc.tracking_law(model, &x, tf)?;
+            let law = doc.tracking_law(model, &x, tf).map_err(|e| e.to_string())?;
             let w = match &p.disturbance_set {
                 Some(s) => {
                     random_piecewise_constant(s, 0.0, tf, (1 + run % 6) * c.substeps, 0.7, &mut rng)
@@ -165,7 +165,7 @@ pub fn closed_loop_samples(
                 let mut values = Vec::with_capacity(c.substeps);
                 for j in 0..c.substeps {
                     let t = t0 + (j as f64 + 0.5) * c.substep_duration;
-                    let u = doc.feedforward(t, &x)?;
+                    let u = doc.feedforward(t, &x).map_err(|e| e.to_string())?;
                     visit(SampleEvent::Input { run, t, u: &u })?;
                     values.push(u);
                 }
