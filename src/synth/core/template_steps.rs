@@ -7,7 +7,7 @@ use nalgebra::DVector;
 
 use crate::reach::ReachError;
 use crate::sets::Zonotope;
-use crate::synth::core::controller_nlp::{PgscOptions, template_for};
+use crate::synth::core::controller_nlp::{GuessPoint, PgscOptions, gsc_guess, template_for};
 use crate::synth::core::discretize::step_parallelotope;
 use crate::synth::core::polynomial::Template;
 use crate::synth::core::problem::{AlgorithmError, CommonOptions, ControlProblem, Setup};
@@ -93,6 +93,33 @@ impl TemplateRun {
             weights,
             targets,
         })
+    }
+
+    /// The GSC initial guess of step `i` (spec §5.6): the LP (5.12) over the template,
+    /// reported as the phase `initial_guess`.
+    pub fn gsc_guess(
+        &mut self,
+        p: &ControlProblem,
+        g: &CommonOptions,
+        i: usize,
+        st: &StepTargets,
+        hooks: Hooks,
+    ) -> Result<Vec<f64>, AlgorithmError> {
+        hooks.report("initial_guess", i, p.steps);
+        gsc_guess(
+            &GuessPoint {
+                setup: &self.setup,
+                problem: p,
+                options: g,
+                template: &self.template,
+                rbar: &st.rbar,
+                reference: &self.reference,
+                targets: &st.targets,
+                weights: &st.weights,
+            },
+            &mut self.out,
+            i,
+        )
     }
 }
 

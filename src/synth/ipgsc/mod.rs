@@ -26,13 +26,13 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::synth::core::closed_loop::{ClosedLoopPoly, StepLoop, closed_loop_poly};
 use crate::synth::core::controller_nlp::{
-    GuessPoint, NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, gsc_guess, optimize, pgsc_step,
+    NlpData, NlpSets, PgscOptions, PgscStep, build_nlp, optimize, pgsc_step,
 };
 use crate::synth::core::param_reach::{ParamReachSetup, anchored, parameterized_reach};
 use crate::synth::core::polynomial::{ParamZonotope, PolyMap, Template, enclose_over_factors};
 use crate::synth::core::problem::{AlgorithmError, ControlProblem, Setup, csize};
 use crate::synth::core::result::GeneratorSpaceResult;
-use crate::synth::core::template_steps::{StepTargets, TemplateRun};
+use crate::synth::core::template_steps::TemplateRun;
 use crate::synth::core::trust_region::{
     TrustRegionError, TrustRegionProblem, TrustRegionSettings, Verification, trust_region,
 };
@@ -326,29 +326,10 @@ pub fn ipgsc_with(
     let mut history = Vec::with_capacity(p.steps);
     let mut start = p.initial_set.clone();
     for i in 0..p.steps {
-        let StepTargets {
-            rbar,
-            h,
-            weights,
-            targets,
-        } = run.begin_step(p, g, i, &start, hooks)?;
+        let st = run.begin_step(p, g, i, &start, hooks)?;
         // GSC initial guess (spec §5.6), with the adapted sets if any were given.
-        hooks.report("initial_guess", i, p.steps);
-        let mut p0 = gsc_guess(
-            &GuessPoint {
-                setup: &run.setup,
-                problem: p,
-                options: g,
-                template: &run.template,
-                rbar: &rbar,
-                reference: &run.reference,
-                targets: &targets,
-                weights: &weights,
-            },
-            &mut run.out,
-            i,
-        )?;
-        let final_set = if i + h == p.steps {
+        let mut p0 = run.gsc_guess(p, g, i, &st, hooks)?;
+        let final_set = if i + st.h == p.steps {
             o.final_set.as_ref()
         } else {
             None
@@ -359,13 +340,13 @@ pub fn ipgsc_with(
                     setup: &run.setup,
                     options: po,
                     template: &run.template,
-                    parallelotope: &rbar,
-                    reference_states: &run.reference.states[..h * p.substeps],
-                    reference_inputs: &run.reference.inputs[..h * p.substeps],
+                    parallelotope: &st.rbar,
+                    reference_states: &run.reference.states[..st.h * p.substeps],
+                    reference_inputs: &run.reference.inputs[..st.h * p.substeps],
                     degree: run.degree,
                     data: NlpData {
-                        targets: &targets,
-                        weights: &weights,
+                        targets: &st.targets,
+                        weights: &st.weights,
                         zeta: g.zeta,
                         substeps: p.substeps,
                         input_set: &p.input_set,
@@ -388,11 +369,11 @@ pub fn ipgsc_with(
             setup: &run.setup,
             o,
             template: &run.template,
-            rbar: &rbar,
-            h,
+            rbar: &st.rbar,
+            h: st.h,
             substeps: p.substeps,
-            targets: &targets,
-            weights: &weights,
+            targets: &st.targets,
+            weights: &st.weights,
             input_set: &p.input_set,
             final_set,
             degree: run.degree,
@@ -445,7 +426,7 @@ pub fn ipgsc_with(
         let cl = first_step(&outcome.sets, p.substeps, g.reach_steps_per_substep);
         start = run
             .out
-            .record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
+            .record_step(i as f64 * ts, &p.input_set, st.rbar, params, cl);
     }
     let mut out = run.out;
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);

@@ -20,13 +20,11 @@ use crate::reach::ReachError;
 use nalgebra::DMatrix;
 
 use crate::synth::core::closed_loop::{StepLoop, closed_loop_step_poly};
-use crate::synth::core::controller_nlp::{
-    GuessPoint, NlpData, PgscOptions, PgscStep, gsc_guess, pgsc_step,
-};
+use crate::synth::core::controller_nlp::{NlpData, PgscOptions, PgscStep, pgsc_step};
 use crate::synth::core::polynomial::{MAX_TEMPLATE_PARAMETERS, template_size};
 use crate::synth::core::problem::{AlgorithmError, ControlProblem, csize};
 use crate::synth::core::result::GeneratorSpaceResult;
-use crate::synth::core::template_steps::{StepTargets, TemplateRun};
+use crate::synth::core::template_steps::TemplateRun;
 use crate::synth::hooks::{Hooks, no_hooks};
 
 /// Runs PGSC (Alg. 2).
@@ -68,41 +66,22 @@ pub fn pgsc_with(
     let mut start = p.initial_set.clone();
     for i in 0..p.steps {
         let reach_err = |source: ReachError| AlgorithmError::from_reach(i, source);
-        let StepTargets {
-            rbar,
-            h,
-            weights,
-            targets,
-        } = run.begin_step(p, g, i, &start, hooks)?;
+        let st = run.begin_step(p, g, i, &start, hooks)?;
         // GSC initial guess (spec §5.6).
-        hooks.report("initial_guess", i, p.steps);
-        let p0 = gsc_guess(
-            &GuessPoint {
-                setup: &run.setup,
-                problem: p,
-                options: g,
-                template: &run.template,
-                rbar: &rbar,
-                reference: &run.reference,
-                targets: &targets,
-                weights: &weights,
-            },
-            &mut run.out,
-            i,
-        )?;
+        let p0 = run.gsc_guess(p, g, i, &st, hooks)?;
         // Parameterized reachable set and the NLP.
         let (p_opt, report, secs_param, secs_nlp) = pgsc_step(
             &PgscStep {
                 setup: &run.setup,
                 options: o,
                 template: &run.template,
-                parallelotope: &rbar,
-                reference_states: &run.reference.states[..h * p.substeps],
-                reference_inputs: &run.reference.inputs[..h * p.substeps],
+                parallelotope: &st.rbar,
+                reference_states: &run.reference.states[..st.h * p.substeps],
+                reference_inputs: &run.reference.inputs[..st.h * p.substeps],
                 degree: run.degree,
                 data: NlpData {
-                    targets: &targets,
-                    weights: &weights,
+                    targets: &st.targets,
+                    weights: &st.weights,
                     zeta: g.zeta,
                     substeps: p.substeps,
                     input_set: &p.input_set,
@@ -130,7 +109,7 @@ pub fn pgsc_with(
             ext: &run.setup.ext,
             nx,
             nu,
-            rbar: &rbar,
+            rbar: &st.rbar,
             w: &run.setup.w,
             tc,
             reach_steps: g.reach_steps_per_substep,
@@ -139,7 +118,7 @@ pub fn pgsc_with(
         run.out.seconds_reach += clock.elapsed().as_secs_f64();
         start = run
             .out
-            .record_step(i as f64 * ts, &p.input_set, rbar, params, cl);
+            .record_step(i as f64 * ts, &p.input_set, st.rbar, params, cl);
     }
     let mut out = run.out;
     out.csize = csize(out.step_end_sets.last().expect("steps ≥ 1"), &p.target);
