@@ -31,24 +31,31 @@ fn main() -> ExitCode {
     tune_allocator();
     let cli = Cli::parse();
     match reachsynth::cli::run(cli) {
-        Ok(out) => {
-            if !out.is_empty() {
-                use std::io::Write;
-                let mut stdout = std::io::stdout().lock();
-                // A reader that closed the pipe early (`| head`) has all it wanted.
-                match writeln!(stdout, "{out}").and_then(|()| stdout.flush()) {
-                    Ok(()) => {}
-                    Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
-                    Err(e) => {
-                        eprintln!("error: writing the output: {e}");
-                        return ExitCode::from(2);
-                    }
-                }
-            }
-            ExitCode::SUCCESS
-        }
+        Ok(out) => print_output(&out),
         Err(e) => {
+            // A partial result (a benchmark table with failed rows) is printed all the same.
+            if let Some(out) = e.output() {
+                print_output(out);
+            }
             eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Writes a command's output to stdout (nothing when empty).
+fn print_output(out: &str) -> ExitCode {
+    if out.is_empty() {
+        return ExitCode::SUCCESS;
+    }
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    // A reader that closed the pipe early (`| head`) has all it wanted.
+    match writeln!(stdout, "{out}").and_then(|()| stdout.flush()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: writing the output: {e}");
             ExitCode::from(2)
         }
     }

@@ -16,10 +16,22 @@ pub(super) fn bench(
 ) -> Result<String, CliError> {
     match suite {
         BenchSuite::Reach => reach(ctx),
-        BenchSuite::Synth => Ok(crate::synth::bench::run(
-            only,
-            &ctx.progress("bench synth"),
-        )?),
+        BenchSuite::Synth => {
+            let run = crate::synth::bench::run(only, &ctx.progress("bench synth"))
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            if run.failures.is_empty() {
+                Ok(run.table)
+            } else {
+                Err(CliError::Incomplete {
+                    message: format!(
+                        "{} benchmark case(s) failed: {}",
+                        run.failures.len(),
+                        run.failures.join("; ")
+                    ),
+                    output: run.table,
+                })
+            }
+        }
         BenchSuite::Automaton => Ok(crate::planner::bench::run(
             &ctx.progress("bench automaton"),
         )?),

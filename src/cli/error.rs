@@ -19,9 +19,21 @@ pub enum CliError {
     /// The computation (or a service command) failed.
     #[error("{0}")]
     Failed(String),
+    /// Part of the command failed; `output` is what it produced all the same (a benchmark
+    /// table with failed rows), printed before the error, and the command exits non-zero.
+    #[error("{message}")]
+    Incomplete { output: String, message: String },
 }
 
 impl CliError {
+    /// What the command produced before it failed (printed to stdout all the same).
+    pub fn output(&self) -> Option<&str> {
+        match self {
+            CliError::Incomplete { output, .. } => Some(output),
+            _ => None,
+        }
+    }
+
     /// A problem with the file at `path`.
     pub fn file(path: &Path, e: impl Display) -> CliError {
         CliError::File {

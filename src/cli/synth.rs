@@ -58,7 +58,7 @@ pub(super) fn verify(controller: &PathBuf, samples: usize, seed: u64) -> Result<
         return Err(CliError::Usage("--samples must be in 1..=1000000".into()));
     }
     let doc = load_controller(controller)?;
-    let report = crate::synth::problem::verify(&doc, samples, seed)?;
+    let report = crate::synth::problem::verify(&doc, samples, seed).map_err(CliError::failed)?;
     let json = serde_json::to_string_pretty(&report).expect("reports serialize");
     if report.violations.is_empty() {
         Ok(json)

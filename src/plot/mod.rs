@@ -61,7 +61,7 @@ pub enum PlotError {
     Set { what: String, source: SetError },
     /// The closed-loop simulation failed.
     #[error("simulation: {0}")]
-    Simulation(String),
+    Simulation(#[from] crate::synth::problem::SampleError),
     /// Rasterizing failed.
     #[error("rendering: {0}")]
     Render(String),

@@ -2,6 +2,7 @@
 //! ([`api`]), worker pool with leased claims ([`jobs`]), store on SQLite or PostgreSQL
 //! ([`store`]), job bodies ([`submission`]), settings ([`config`]).
 
+pub mod answers;
 pub mod api;
 pub mod auth;
 pub mod automaton;

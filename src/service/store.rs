@@ -143,12 +143,14 @@ pub use self::records::{
 pub use self::time::{days_from_civil, now_ms, now_rfc3339, rfc3339_of_ms};
 
 mod automaton;
+mod graph;
 mod plans;
 mod tokens;
 pub use automaton::{
-    GraphChange, GraphRow, LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource,
-    MemberCounts, NewLibrary, NewMember, NewPrimitive, PrimitiveChanges,
+    LibraryDeletion, LibraryMemberRecord, LibraryRecord, LibrarySource, MemberCounts, NewLibrary,
+    NewMember,
 };
+pub use graph::{GraphChange, GraphRow, NewPrimitive, PrimitiveChanges};
 pub use plans::PlanRecord;
 pub use tokens::{NewToken, Role, StoredToken, TokenQuotas, TokenRecord};
 

@@ -350,19 +350,33 @@ impl NlpProblem for ControllerNlp {
     }
 }
 
+/// Why a control template cannot be built from the input set.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TemplateError {
+    /// The interval hull of U could not be computed (unbounded or empty U).
+    #[error("input_set: {0}")]
+    InputHull(crate::sets::SetError),
+    /// U is flat in some input: the scaling `G_Ū` would be singular.
+    #[error("input_set must have a non-empty interior in every input")]
+    FlatInput,
+    /// `G_Ū` is not invertible.
+    #[error("the input scaling Ū is degenerate")]
+    DegenerateScaling,
+}
+
 /// GSC's affine law `[c_u, G_u]` as template parameters (spec §5.6): constant and linear
 /// columns scaled by `G_Ū⁻¹`, higher monomials 0, clipped to `[−1, 1]`.
 pub fn parameters_from_gsc(
     template: &Template,
     gsc: &DMatrix<f64>,
-) -> Result<DMatrix<f64>, String> {
+) -> Result<DMatrix<f64>, TemplateError> {
     let nu = gsc.nrows();
     let nx = gsc.ncols() - 1;
     let inv = template
         .input_generators
         .clone()
         .try_inverse()
-        .ok_or("the input scaling Ū is degenerate")?;
+        .ok_or(TemplateError::DegenerateScaling)?;
     let mut p = DMatrix::zeros(nu, template.len());
     for (k, e) in template.exponents.iter().enumerate() {
         let col = if e.iter().all(|&v| v == 0) {
@@ -378,14 +392,18 @@ pub fn parameters_from_gsc(
 }
 
 /// The template of order κ with `Ū` = the interval hull of `U` (spec §5.3).
-pub fn template_for(nx: usize, kappa: usize, input_set: &HPolytope) -> Result<Template, String> {
+pub fn template_for(
+    nx: usize,
+    kappa: usize,
+    input_set: &HPolytope,
+) -> Result<Template, TemplateError> {
     let hull = input_set
         .interval_hull()
-        .map_err(|e| format!("input_set: {e}"))?;
+        .map_err(TemplateError::InputHull)?;
     let c = (hull.lower() + hull.upper()) * 0.5;
     let r = (hull.upper() - hull.lower()) * 0.5;
     if r.iter().any(|v| v.is_nan() || *v <= 0.0) {
-        return Err("input_set must have a non-empty interior in every input".into());
+        return Err(TemplateError::FlatInput);
     }
     Ok(Template {
         exponents: template_exponents(nx, kappa),
@@ -597,7 +615,7 @@ pub(crate) fn gsc_guess(
     out.lp_max_slacks.push(lp.max_slack);
     let mut p0 = Vec::new();
     for gp in &lp.parameters {
-        let pm = parameters_from_gsc(template, gp).map_err(AlgorithmError::Invalid)?;
+        let pm = parameters_from_gsc(template, gp)?;
         for q in 0..pm.nrows() {
             p0.extend(pm.row(q).iter().cloned());
         }

@@ -1,7 +1,7 @@
 //! Linearization and discretization along a reference (thesis (5.5)) and the parallelotope
 //! enclosure of a feedback step (spec A-15).
 
-use crate::dynamics::Model;
+use crate::dynamics::{EvalError, Model};
 use crate::sets::Zonotope;
 use nalgebra::{DMatrix, DVector};
 
@@ -36,21 +36,19 @@ pub fn linearize_discretize(
     x_bar: &DVector<f64>,
     u_bar: &DVector<f64>,
     t: f64,
-) -> Result<DiscreteAffine, String> {
+) -> Result<DiscreteAffine, EvalError> {
     let d = model.dims();
     let (n, m) = (d.states, d.inputs);
     let w = vec![0.0; d.disturbances];
     let mut f = vec![0.0; n];
-    model
-        .f(x_bar.as_slice(), u_bar.as_slice(), &w, &mut f)
-        .map_err(|e| e.to_string())?;
+    model.f(x_bar.as_slice(), u_bar.as_slice(), &w, &mut f)?;
     let z: Vec<f64> = x_bar
         .iter()
         .chain(u_bar.iter())
         .chain(w.iter())
         .cloned()
         .collect();
-    let j = model.jacobian(&z).map_err(|e| e.to_string())?;
+    let j = model.jacobian(&z)?;
     let a = j.columns(0, n).into_owned();
     let b = j.columns(n, m).into_owned();
     let c = DVector::from_vec(f) - &a * x_bar - &b * u_bar;

@@ -116,6 +116,12 @@ pub struct ControlProblem {
 pub enum AlgorithmError {
     #[error("invalid problem: {0}")]
     Invalid(String),
+    /// The model could not be evaluated (at a reference point, for a linearization).
+    #[error("invalid problem: {0}")]
+    Evaluation(#[from] crate::dynamics::EvalError),
+    /// The input set gives no control template.
+    #[error("invalid problem: {0}")]
+    Template(#[from] crate::synth::core::controller_nlp::TemplateError),
     #[error("reference trajectory: {0}")]
     Reference(#[from] ReferenceError),
     #[error("controller LP of feedback step {step}: {source}")]
@@ -279,7 +285,7 @@ impl Setup {
                 linearize_discretize(&self.model, &xb, &reference.inputs[k], self.tc)
             })
             .collect::<Result<_, _>>()
-            .map_err(AlgorithmError::Invalid)
+            .map_err(AlgorithmError::Evaluation)
     }
 
     /// ϑ for a horizon of `h` steps.

@@ -65,8 +65,26 @@ pub enum ReferenceError {
     Invalid(String),
     #[error("reference trajectory NLP: {0}")]
     Nlp(#[from] NlpError),
+    /// The DOPRI5 simulation of the solution failed.
     #[error("simulation of the reference trajectory failed: {0}")]
-    Simulation(String),
+    Simulation(#[from] crate::dynamics::SimError),
+    /// The sensitivity flow of an interval failed.
+    #[error("simulation of the reference trajectory failed: {0}")]
+    Flow(#[from] FlowError),
+}
+
+/// Why the sensitivity flow of one interval failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlowError {
+    /// `f` or its Jacobian could not be evaluated along the flow.
+    #[error("{0}")]
+    Evaluation(#[from] crate::dynamics::EvalError),
+    /// The state became NaN or infinite.
+    #[error("the flow left the domain of f (non-finite state)")]
+    NonFinite,
+    /// Halving the RK4 step did not converge to the tolerance of [`accurate_flow`].
+    #[error("RK4 did not reach 1e-10 relative with {substeps} substeps")]
+    NotConverged { substeps: usize },
 }
 
 /// Flow of one interval: end state, sensitivities, and check-point states with theirs.
@@ -86,18 +104,16 @@ fn rk4_flow(
     t: f64,
     steps: usize,
     record: usize,
-) -> Result<IntervalFlow, String> {
+) -> Result<IntervalFlow, FlowError> {
     let d = model.dims();
     let (n, m) = (d.states, d.inputs);
     let w = vec![0.0; d.disturbances];
     let rhs =
-        |x: &DVector<f64>, s: &DMatrix<f64>| -> Result<(DVector<f64>, DMatrix<f64>), String> {
+        |x: &DVector<f64>, s: &DMatrix<f64>| -> Result<(DVector<f64>, DMatrix<f64>), FlowError> {
             let mut fx = vec![0.0; n];
-            model
-                .f(x.as_slice(), u.as_slice(), &w, &mut fx)
-                .map_err(|e| e.to_string())?;
+            model.f(x.as_slice(), u.as_slice(), &w, &mut fx)?;
             let z: Vec<f64> = x.iter().chain(u.iter()).chain(w.iter()).cloned().collect();
-            let j = model.jacobian(&z).map_err(|e| e.to_string())?;
+            let j = model.jacobian(&z)?;
             let jx = j.columns(0, n);
             let ju = j.columns(n, m);
             let mut ds = jx * s;
@@ -120,7 +136,7 @@ fn rk4_flow(
         x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         s += (l1 + l2 * 2.0 + l3 * 2.0 + l4) * (h / 6.0);
         if x.iter().any(|v| !v.is_finite()) {
-            return Err("the flow left the domain of f (non-finite state)".into());
+            return Err(FlowError::NonFinite);
         }
         if record > 0 && step % every == 0 && checks.len() < record && step < steps {
             checks.push((x.clone(), s.clone()));
@@ -141,7 +157,7 @@ fn accurate_flow(
     u: &DVector<f64>,
     t: f64,
     record: usize,
-) -> Result<IntervalFlow, String> {
+) -> Result<IntervalFlow, FlowError> {
     let base = 8 * (record + 1);
     let mut steps = base;
     let mut prev = rk4_flow(model, x0, u, t, steps, record)?;
@@ -154,9 +170,7 @@ fn accurate_flow(
             return Ok(next);
         }
         if steps >= base << 14 {
-            return Err(format!(
-                "RK4 did not reach 1e-10 relative with {steps} substeps"
-            ));
+            return Err(FlowError::NotConverged { substeps: steps });
         }
         prev = next;
     }
@@ -191,7 +205,31 @@ impl Shooting<'_> {
             DVector::from_column_slice(&z[i..i + self.n])
         }
     }
-    fn flows(&self, z: &[f64]) -> Result<(), String> {
+    /// The inequality (input set, X at the nodes and check points) and equality (shooting
+    /// defects) constraint values at `z`.
+    fn constraint_values(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), FlowError> {
+        self.flows(z)?;
+        let cache = self.cache.borrow();
+        let flows = &cache.as_ref().expect("computed above").1;
+        let mut g = Vec::with_capacity(self.num_ineq());
+        let mut h = Vec::with_capacity(self.num_eq());
+        for (k, fl) in flows.iter().enumerate() {
+            let defect = self.x_at(z, k + 1) - &fl.x_end;
+            h.extend(defect.iter());
+            if let Some(hp) = &self.p.input_polytope {
+                let u = DVector::from_column_slice(self.u_at(z, k));
+                g.extend((hp.a() * u - hp.b()).iter());
+            }
+            if let Some(hx) = &self.p.state_constraints {
+                g.extend((hx.a() * self.x_at(z, k + 1) - hx.b()).iter());
+                for (xc, _) in &fl.checks {
+                    g.extend((hx.a() * xc - hx.b()).iter());
+                }
+            }
+        }
+        Ok((g, h))
+    }
+    fn flows(&self, z: &[f64]) -> Result<(), FlowError> {
         if let Some((zc, _)) = &*self.cache.borrow()
             && zc.as_slice() == z
         {
@@ -309,29 +347,10 @@ impl NlpProblem for Shooting<'_> {
         Ok(g)
     }
     fn constraints(&self, z: &[f64]) -> Result<(Vec<f64>, Vec<f64>), String> {
-        self.flows(z)?;
-        let cache = self.cache.borrow();
-        let flows = &cache.as_ref().expect("computed above").1;
-        let mut g = Vec::with_capacity(self.num_ineq());
-        let mut h = Vec::with_capacity(self.num_eq());
-        for (k, fl) in flows.iter().enumerate() {
-            let defect = self.x_at(z, k + 1) - &fl.x_end;
-            h.extend(defect.iter());
-            if let Some(hp) = &self.p.input_polytope {
-                let u = DVector::from_column_slice(self.u_at(z, k));
-                g.extend((hp.a() * u - hp.b()).iter());
-            }
-            if let Some(hx) = &self.p.state_constraints {
-                g.extend((hx.a() * self.x_at(z, k + 1) - hx.b()).iter());
-                for (xc, _) in &fl.checks {
-                    g.extend((hx.a() * xc - hx.b()).iter());
-                }
-            }
-        }
-        Ok((g, h))
+        self.constraint_values(z).map_err(|e| e.to_string())
     }
     fn jacobians(&self, z: &[f64]) -> Result<(Triplets, Triplets), String> {
-        self.flows(z)?;
+        self.flows(z).map_err(|e| e.to_string())?;
         let cache = self.cache.borrow();
         let flows = &cache.as_ref().expect("computed above").1;
         let (n, m) = (self.n, self.m);
@@ -460,7 +479,7 @@ pub fn reference_trajectory(
     let mut z0: Vec<f64> = u_init.iter().flat_map(|u| u.iter().cloned()).collect();
     let mut x = p.x0.clone();
     for u in &u_init {
-        let fl = accurate_flow(model, &x, u, tc, 0).map_err(ReferenceError::Simulation)?;
+        let fl = accurate_flow(model, &x, u, tc, 0)?;
         x = fl.x_end;
         z0.extend(x.iter());
     }
@@ -472,9 +491,7 @@ pub fn reference_trajectory(
     let inputs: Vec<DVector<f64>> = (0..p.intervals)
         .map(|k| DVector::from_column_slice(shooting.u_at(&sol.z, k)))
         .collect();
-    let (_, h) = shooting
-        .constraints(&sol.z)
-        .map_err(ReferenceError::Simulation)?;
+    let (_, h) = shooting.constraint_values(&sol.z)?;
     let max_defect = h.iter().fold(0.0f64, |a, v| a.max(v.abs()));
     // Re-simulate with DOPRI5.
     let times: Vec<f64> = (0..=p.intervals).map(|k| k as f64 * tc).collect();
@@ -492,7 +509,7 @@ pub fn reference_trajectory(
         p.horizon,
         &IntegratorSettings::default(),
     )
-    .map_err(|e| ReferenceError::Simulation(e.to_string()))?;
+    .map_err(ReferenceError::Simulation)?;
     let states: Vec<DVector<f64>> = times.iter().map(|&t| DVector::from_vec(tr.at(t))).collect();
     let final_error = (states[p.intervals].clone() - &p.target).norm();
     Ok(ReferenceTrajectory {

@@ -38,8 +38,7 @@ impl TemplateRun {
         let g = &o.gsc;
         let clock = std::time::Instant::now();
         let setup = Setup::new(p, g, 0)?;
-        let template = template_for(setup.nx, o.controller_order, &p.input_set)
-            .map_err(AlgorithmError::Invalid)?;
+        let template = template_for(setup.nx, o.controller_order, &p.input_set)?;
         let degree = o
             .param_degree
             .unwrap_or(2 * (o.controller_order as u32 + 1));

@@ -53,10 +53,10 @@ pub(super) fn start<'a>(
     )?;
     let mc = p.substeps;
     let template =
-        template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(AlgorithmError::Invalid)?;
+        template_for(nx, o.pgsc.controller_order, &p.input_set).map_err(AlgorithmError::from)?;
     let mut p0 = Vec::with_capacity(mc * nu * template.len());
     for params in &lp.parameters[..mc] {
-        let pm = parameters_from_gsc(&template, params).map_err(AlgorithmError::Invalid)?;
+        let pm = parameters_from_gsc(&template, params).map_err(AlgorithmError::from)?;
         for q in 0..nu {
             p0.extend(pm.row(q).iter());
         }

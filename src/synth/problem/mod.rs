@@ -32,7 +32,7 @@ pub use self::document::{
 pub use self::format::{SynthAlgorithm, SynthOptions, SynthesisProblem, default_sigma};
 pub use self::law::{OnlineLaw, TrackingLaw};
 pub use self::options::{ALGORITHM_SPECIFIC_OPTIONS, AlgorithmOptions, DEFAULT_INPUT_TIGHTENING};
-pub use self::sampled::{SampleEvent, VerifyReport, closed_loop_samples, verify};
+pub use self::sampled::{SampleError, SampleEvent, VerifyReport, closed_loop_samples, verify};
 pub use self::validate::{MAX_SUBSTEPS, PreparedProblem, dry_run, prepare};
 pub use crate::synth::records::{NlpReport, TrustRegionReport};
 

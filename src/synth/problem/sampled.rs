@@ -6,8 +6,36 @@ use crate::sets::{HPolytope, Set, Zonotope};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
+use super::SynthError;
 use super::document::ControllerDocument;
 use super::validate::{as_polytope, optional_polytope};
+use crate::dynamics::{ModelError, SimError};
+use crate::sets::SetError;
+use crate::synth::LawError;
+
+/// Why [`closed_loop_samples`] or [`verify`] could not run (a violation found is no error: it
+/// is in the [`VerifyReport`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SampleError {
+    /// The document's model does not compile.
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    /// A set of the document's problem cannot be used (`input_set: …`).
+    #[error("{0}")]
+    Problem(#[from] SynthError),
+    /// Sampling X(0) or W, a membership or a constraint evaluation failed.
+    #[error("{0}")]
+    Set(#[from] SetError),
+    /// The document's online law failed at a sampled state.
+    #[error("{0}")]
+    Law(#[from] LawError),
+    /// The closed loop's simulation failed.
+    #[error("{0}")]
+    Simulation(#[from] SimError),
+    /// A time-interval set that is not a zonotope (the documents hold zonotopes).
+    #[error("time-interval set of type {0}")]
+    TimeIntervalSet(&'static str),
+}
 
 /// Outcome of [`verify`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,7 +70,7 @@ fn check_sampled_state(
     run: usize,
     t: f64,
     xt: &DVector<f64>,
-) -> Result<(), String> {
+) -> Result<(), SampleError> {
     let note = |r: &mut VerifyReport, msg: String| {
         if r.violations.len() < 20 {
             r.violations.push(msg);
@@ -59,7 +87,7 @@ fn check_sampled_state(
             } else if bound.shows_inside(z, xt, 30) {
                 1.0
             } else {
-                z.factor_norm_of(xt).map_err(|e| e.to_string())?
+                z.factor_norm_of(xt)?
             };
             best = best.min(norm);
             if best <= 1.0 {
@@ -81,7 +109,7 @@ fn check_sampled_state(
         );
     }
     if let (Some(xs), Some(w)) = (x_set, report.worst_state_violation.as_mut()) {
-        let v = xs.max_violation(xt).map_err(|e| e.to_string())?;
+        let v = xs.max_violation(xt)?;
         *w = w.max(v);
         if v > 1e-9 {
             note(
@@ -113,24 +141,25 @@ pub enum SampleEvent<'a> {
 /// Closed-loop random simulation of a controller document with DOPRI5: `samples` initial
 /// states from X(0) (vertices among them), piecewise-constant disturbances from W with
 /// extreme values, the online law of the document (api/controller.md). `visit` sees every
-/// state, input and final state; an error it returns stops the simulation.
-pub fn closed_loop_samples(
+/// state, input and final state; an error it returns stops the simulation and is returned (the
+/// simulation's own errors become the visitor's error type through `From<SampleError>`).
+pub fn closed_loop_samples<E: From<SampleError>>(
     doc: &ControllerDocument,
     samples: usize,
     seed: u64,
-    mut visit: impl FnMut(SampleEvent<'_>) -> Result<(), String>,
-) -> Result<(), String> {
+    mut visit: impl FnMut(SampleEvent<'_>) -> Result<(), E>,
+) -> Result<(), E> {
     use crate::dynamics::{
         IntegratorSettings, PiecewiseConstant, random_piecewise_constant, simulate,
     };
     let p = &doc.problem;
-    let model = p.model.compile().map_err(|e| format!("model: {e}"))?;
+    let model = p.model.compile().map_err(SampleError::from)?;
     let dims = crate::dynamics::Model::dims(&model);
     let mut rng = crate::rng::SplitMix64::new(seed);
     let x0s = p
         .initial_set
         .sample(&mut rng, samples, 0.4)
-        .map_err(|e| e.to_string())?;
+        .map_err(SampleError::from)?;
     let c = &doc.controller;
     let tracking_model = doc.controller.continuous_feedback.as_ref().map(|_| &model);
     for (run, x0) in x0s.iter().enumerate() {
@@ -138,16 +167,16 @@ pub fn closed_loop_samples(
         if let Some(model) = tracking_model {
             // ROC, iPROC: the continuous law along the run, x_ff integrated as online.
             let tf = c.step_duration;
-            let law = doc.tracking_law(model, &x, tf).map_err(|e| e.to_string())?;
+            let law = doc.tracking_law(model, &x, tf).map_err(SampleError::from)?;
             let w = match &p.disturbance_set {
                 Some(s) => {
                     random_piecewise_constant(s, 0.0, tf, (1 + run % 6) * c.substeps, 0.7, &mut rng)
-                        .map_err(|e| e.to_string())?
+                        .map_err(SampleError::from)?
                 }
                 None => PiecewiseConstant::constant(0.0, vec![0.0; dims.disturbances]),
             };
             let tr = simulate(model, &x, &law, &w, 0.0, tf, &IntegratorSettings::default())
-                .map_err(|e| e.to_string())?;
+                .map_err(SampleError::from)?;
             let checks = 24 * c.substeps;
             let mut u = vec![0.0; dims.inputs];
             for k in 0..=checks {
@@ -165,7 +194,7 @@ pub fn closed_loop_samples(
                 let mut values = Vec::with_capacity(c.substeps);
                 for j in 0..c.substeps {
                     let t = t0 + (j as f64 + 0.5) * c.substep_duration;
-                    let u = doc.feedforward(t, &x).map_err(|e| e.to_string())?;
+                    let u = doc.feedforward(t, &x).map_err(SampleError::from)?;
                     visit(SampleEvent::Input { run, t, u: &u })?;
                     values.push(u);
                 }
@@ -177,7 +206,7 @@ pub fn closed_loop_samples(
                 };
                 let w = match &p.disturbance_set {
                     Some(s) => random_piecewise_constant(s, t0, t1, 1 + run % 6, 0.7, &mut rng)
-                        .map_err(|e| e.to_string())?,
+                        .map_err(SampleError::from)?,
                     None => PiecewiseConstant::constant(t0, vec![0.0; dims.disturbances]),
                 };
                 let tr = simulate(
@@ -189,7 +218,7 @@ pub fn closed_loop_samples(
                     t1,
                     &IntegratorSettings::default(),
                 )
-                .map_err(|e| e.to_string())?;
+                .map_err(SampleError::from)?;
                 for k in 0..=24 {
                     let t = t0 + c.step_duration * k as f64 / 24.0;
                     let xt = DVector::from_vec(tr.at(t));
@@ -206,12 +235,15 @@ pub fn closed_loop_samples(
 /// Checks a controller document by [`closed_loop_samples`]: every sampled state against the
 /// time-interval set covering its time (exact zonotope membership) and X, every input against
 /// U, every final state against X_f.
-pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<VerifyReport, String> {
+pub fn verify(
+    doc: &ControllerDocument,
+    samples: usize,
+    seed: u64,
+) -> Result<VerifyReport, SampleError> {
     let p = &doc.problem;
-    let u_set = as_polytope("input_set", &p.input_set).map_err(|e| e.to_string())?;
-    let x_set =
-        optional_polytope("state_constraints", &p.state_constraints).map_err(|e| e.to_string())?;
-    let xf_set = optional_polytope("final_set", &p.final_set).map_err(|e| e.to_string())?;
+    let u_set = as_polytope("input_set", &p.input_set)?;
+    let x_set = optional_polytope("state_constraints", &p.state_constraints)?;
+    let xf_set = optional_polytope("final_set", &p.final_set)?;
     // Box hulls computed once: the cheap pre-check before each membership LP.
     #[allow(clippy::type_complexity)]
     let sets: Vec<(
@@ -231,7 +263,7 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                 z.interval_hull(),
                 crate::sets::containment::FactorNormBound::new(z),
             )),
-            other => Err(format!("time-interval set of type {}", other.type_name())),
+            other => Err(SampleError::TimeIntervalSet(other.type_name())),
         })
         .collect::<Result<_, _>>()?;
     let mut report = VerifyReport {
@@ -255,9 +287,7 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                 check_sampled_state(&mut report, &sets, x_set.as_ref(), run, t, x)?
             }
             SampleEvent::Input { run, t, u } => {
-                let viol = u_set
-                    .max_violation(&DVector::from_column_slice(u))
-                    .map_err(|e| e.to_string())?;
+                let viol = u_set.max_violation(&DVector::from_column_slice(u))?;
                 report.worst_input_violation = report.worst_input_violation.max(viol);
                 report.checked_inputs += 1;
                 if viol > 1e-9 {
@@ -269,9 +299,7 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
             }
             SampleEvent::Final { run, x } => {
                 if let (Some(xf), Some(w)) = (&xf_set, report.worst_final_violation.as_mut()) {
-                    let v = xf
-                        .max_violation(&DVector::from_column_slice(x))
-                        .map_err(|e| e.to_string())?;
+                    let v = xf.max_violation(&DVector::from_column_slice(x))?;
                     *w = w.max(v);
                     if v > 1e-9 {
                         note(
@@ -282,7 +310,7 @@ pub fn verify(doc: &ControllerDocument, samples: usize, seed: u64) -> Result<Ver
                 }
             }
         }
-        Ok(())
+        Ok::<(), SampleError>(())
     })?;
     Ok(report)
 }
