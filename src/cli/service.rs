@@ -173,7 +173,7 @@ mod imp {
             None => None,
         };
         crate::service::config::Config::load(file.as_deref(), std::env::vars(), overrides)
-            .map_err(CliError::Usage)
+            .map_err(|e| CliError::Usage(e.to_string()))
     }
 
     /// The settings with only `data_dir` overridden (backup, restore).
@@ -229,7 +229,7 @@ mod imp {
         let cfg = data_dir_settings(&config, data_dir)?;
         sqlite_only(&cfg, "backup", "pg_dump")?;
         let s = block_on(crate::service::store::Store::backup(&cfg.data_dir, &dest))?
-            .map_err(CliError::Failed)?;
+            .map_err(CliError::failed)?;
         Ok(summary(&format!("wrote {}", dest.display()), &s))
     }
 
@@ -241,7 +241,7 @@ mod imp {
         let cfg = data_dir_settings(&config, data_dir)?;
         sqlite_only(&cfg, "restore", "pg_restore")?;
         let s = block_on(crate::service::store::Store::restore(&src, &cfg.data_dir))?
-            .map_err(CliError::Failed)?;
+            .map_err(CliError::failed)?;
         Ok(summary(
             &format!("restored {} into {}", src.display(), cfg.data_dir.display()),
             &s,

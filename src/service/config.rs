@@ -39,6 +39,37 @@ pub struct Config {
     pub express_time_limit_seconds: f64,
 }
 
+/// Why the settings could not be read or are refused. Every message names the setting, the
+/// variable or the source.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// `--config FILE` is not TOML of the settings.
+    #[error("config file: {0}")]
+    File(toml::de::Error),
+    /// The `REACHSYNTH_*` variables do not form valid settings.
+    #[error("environment: {0}")]
+    Environment(toml::de::Error),
+    /// A `REACHSYNTH_*` variable does not parse as its setting's type.
+    #[error("{variable}: expected {expected}, got {value:?}")]
+    Variable {
+        variable: String,
+        expected: &'static str,
+        value: String,
+    },
+    /// A setting's value is refused (`setting` names it; the message says why).
+    #[error("{message}")]
+    Setting { setting: String, message: String },
+}
+
+impl ConfigError {
+    fn setting(setting: impl Into<String>, message: impl Into<String>) -> ConfigError {
+        ConfigError::Setting {
+            setting: setting.into(),
+            message: message.into(),
+        }
+    }
+}
+
 /// Worker threads of a process: `"auto"` (cores − 1, at least 1) or a count (`0`: none, the
 /// process serves the API only).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,14 +79,17 @@ pub enum Workers {
 }
 
 impl std::str::FromStr for Workers {
-    type Err = String;
-    fn from_str(text: &str) -> Result<Workers, String> {
+    type Err = ConfigError;
+    fn from_str(text: &str) -> Result<Workers, ConfigError> {
         if text == "auto" {
             return Ok(Workers::Auto);
         }
-        text.parse()
-            .map(Workers::Count)
-            .map_err(|_| format!("expected \"auto\" or a number of threads, got {text:?}"))
+        text.parse().map(Workers::Count).map_err(|_| {
+            ConfigError::setting(
+                "workers",
+                format!("expected \"auto\" or a number of threads, got {text:?}"),
+            )
+        })
     }
 }
 
@@ -93,22 +127,20 @@ fn env_value(
     var: &str,
     name: &str,
     v: String,
-) -> Result<toml::Value, String> {
+) -> Result<toml::Value, ConfigError> {
     use toml::Value;
+    let bad = |expected: &'static str| ConfigError::Variable {
+        variable: var.to_string(),
+        expected,
+        value: v.clone(),
+    };
     Ok(match defaults.get(name) {
         _ if name == "workers" && v == "auto" => Value::String(v),
-        _ if name == "workers" => Value::Integer(
-            v.parse()
-                .map_err(|_| format!("{var}: expected \"auto\" or an integer, got {v:?}"))?,
-        ),
-        Some(Value::Integer(_)) => Value::Integer(
-            v.parse()
-                .map_err(|_| format!("{var}: expected an integer, got {v:?}"))?,
-        ),
-        Some(Value::Float(_)) => Value::Float(
-            v.parse()
-                .map_err(|_| format!("{var}: expected a number, got {v:?}"))?,
-        ),
+        _ if name == "workers" => {
+            Value::Integer(v.parse().map_err(|_| bad("\"auto\" or an integer"))?)
+        }
+        Some(Value::Integer(_)) => Value::Integer(v.parse().map_err(|_| bad("an integer"))?),
+        Some(Value::Float(_)) => Value::Float(v.parse().map_err(|_| bad("a number"))?),
         Some(Value::Array(_)) => Value::Array(
             v.split(',')
                 .map(str::trim)
@@ -199,10 +231,10 @@ impl Config {
         file: Option<&str>,
         vars: impl Iterator<Item = (String, String)>,
         flags: Overrides,
-    ) -> Result<Config, String> {
+    ) -> Result<Config, ConfigError> {
         let mut c = Config::defaults();
         if let Some(text) = file {
-            let o: Overrides = toml::from_str(text).map_err(|e| format!("config file: {e}"))?;
+            let o: Overrides = toml::from_str(text).map_err(ConfigError::File)?;
             c.apply(o);
         }
         let mut env = toml::Table::new();
@@ -220,36 +252,54 @@ impl Config {
             let value = env_value(&defaults, &k, &name, v)?;
             env.insert(name, value);
         }
-        let o: Overrides = env.try_into().map_err(|e| format!("environment: {e}"))?;
+        let o: Overrides = env.try_into().map_err(ConfigError::Environment)?;
         c.apply(o);
         c.apply(flags);
         c.validate()?;
         Ok(c)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.job_time_limit_seconds.is_nan() || self.job_time_limit_seconds <= 0.0 {
-            return Err("job_time_limit_seconds must be positive".into());
+            return Err(ConfigError::setting(
+                "job_time_limit_seconds",
+                "job_time_limit_seconds must be positive",
+            ));
         }
         if self.max_attempts == 0 {
-            return Err("max_attempts must be ≥ 1".into());
+            return Err(ConfigError::setting(
+                "max_attempts",
+                "max_attempts must be ≥ 1",
+            ));
         }
         let positive = |x: f64| x.is_finite() && x > 0.0;
         if !positive(self.heartbeat_seconds) {
-            return Err("heartbeat_seconds must be positive".into());
+            return Err(ConfigError::setting(
+                "heartbeat_seconds",
+                "heartbeat_seconds must be positive",
+            ));
         }
         if !(self.lease_seconds.is_finite() && self.lease_seconds >= 3.0 * self.heartbeat_seconds) {
-            return Err(format!(
-                "lease_seconds ({}) must be at least 3 × heartbeat_seconds ({}): a lease must \
+            return Err(ConfigError::setting(
+                "lease_seconds",
+                format!(
+                    "lease_seconds ({}) must be at least 3 × heartbeat_seconds ({}): a lease must \
                  outlive a missed heartbeat or two",
-                self.lease_seconds, self.heartbeat_seconds
+                    self.lease_seconds, self.heartbeat_seconds
+                ),
             ));
         }
         if !(self.shutdown_grace_seconds.is_finite() && self.shutdown_grace_seconds >= 0.0) {
-            return Err("shutdown_grace_seconds must be ≥ 0".into());
+            return Err(ConfigError::setting(
+                "shutdown_grace_seconds",
+                "shutdown_grace_seconds must be ≥ 0",
+            ));
         }
         if self.database_max_connections == 0 {
-            return Err("database_max_connections must be ≥ 1".into());
+            return Err(ConfigError::setting(
+                "database_max_connections",
+                "database_max_connections must be ≥ 1",
+            ));
         }
         match super::store::Backend::of_url(&self.database_url) {
             _ if self.database_url.is_empty() => {}
@@ -257,23 +307,32 @@ impl Config {
             Some(super::store::Backend::Sqlite) => {
                 let path = self.database_url.trim_start_matches("sqlite:");
                 if !path.trim_start_matches("//").is_empty() {
-                    return Err(format!(
-                        "database_url {:?}: the SQLite database is always data_dir/{}; leave \
+                    return Err(ConfigError::setting(
+                        "database_url",
+                        format!(
+                            "database_url {:?}: the SQLite database is always data_dir/{}; leave \
                          database_url empty (or \"sqlite:\") and set data_dir",
-                        self.database_url,
-                        super::store::DATABASE_FILE
+                            self.database_url,
+                            super::store::DATABASE_FILE
+                        ),
                     ));
                 }
             }
             None => {
-                return Err(format!(
-                    "database_url: expected empty, \"sqlite:\" or postgres://…, got {:?}",
-                    super::store::redacted_url(&self.database_url)
+                return Err(ConfigError::setting(
+                    "database_url",
+                    format!(
+                        "database_url: expected empty, \"sqlite:\" or postgres://…, got {:?}",
+                        super::store::redacted_url(&self.database_url)
+                    ),
                 ));
             }
         }
         if self.max_body_bytes < 1024 {
-            return Err("max_body_bytes must be ≥ 1024".into());
+            return Err(ConfigError::setting(
+                "max_body_bytes",
+                "max_body_bytes must be ≥ 1024",
+            ));
         }
         for (name, v) in [
             (
@@ -288,8 +347,9 @@ impl Config {
             ),
         ] {
             if !(positive(v) && v <= 86_400.0) {
-                return Err(format!(
-                    "{name} must be positive and at most a day, got {v}"
+                return Err(ConfigError::setting(
+                    name,
+                    format!("{name} must be positive and at most a day, got {v}"),
                 ));
             }
         }
@@ -299,7 +359,7 @@ impl Config {
             ("max_in_flight_changes", self.max_in_flight_changes),
         ] {
             if v == 0 {
-                return Err(format!("{name} must be ≥ 1"));
+                return Err(ConfigError::setting(name, format!("{name} must be ≥ 1")));
             }
         }
         for (name, v, zero_ok) in [
@@ -313,7 +373,10 @@ impl Config {
         ] {
             let low = if zero_ok { 0 } else { 1 };
             if !(low..=1_000_000_000).contains(&v) {
-                return Err(format!("{name} must be between {low} and 10^9, got {v}"));
+                return Err(ConfigError::setting(
+                    name,
+                    format!("{name} must be between {low} and 10^9, got {v}"),
+                ));
             }
         }
         for origin in &self.cors_allowed_origins {
@@ -322,16 +385,22 @@ impl Config {
                     && !origin.ends_with('/')
                     && origin.parse::<axum::http::HeaderValue>().is_ok());
             if !ok {
-                return Err(format!(
-                    "cors_allowed_origins: {origin:?} is not an origin (scheme://host[:port], \
+                return Err(ConfigError::setting(
+                    "cors_allowed_origins",
+                    format!(
+                        "cors_allowed_origins: {origin:?} is not an origin (scheme://host[:port], \
                      no path) or \"*\""
+                    ),
                 ));
             }
         }
         if !matches!(self.log_format.as_str(), "human" | "json") {
-            return Err(format!(
-                "log_format: \"human\" or \"json\", got {:?}",
-                self.log_format
+            return Err(ConfigError::setting(
+                "log_format",
+                format!(
+                    "log_format: \"human\" or \"json\", got {:?}",
+                    self.log_format
+                ),
             ));
         }
         Ok(())
@@ -452,7 +521,10 @@ mod tests {
             .into_iter(),
             Overrides::default(),
         );
-        assert!(e.unwrap_err().contains("cors_allowed_origins"));
+        assert!(
+            matches!(e, Err(ConfigError::Setting { ref setting, .. }) if setting == "cors_allowed_origins"),
+            "{e:?}"
+        );
     }
 
     #[test]
@@ -501,7 +573,10 @@ mod tests {
             std::iter::empty(),
             Overrides::default(),
         );
-        assert!(e.unwrap_err().contains("lease_seconds"));
+        assert!(
+            matches!(e, Err(ConfigError::Setting { ref setting, .. }) if setting == "lease_seconds"),
+            "{e:?}"
+        );
         let e = Config::load(
             None,
             [(
@@ -512,20 +587,26 @@ mod tests {
             Overrides::default(),
         );
         let e = e.unwrap_err();
+        assert!(matches!(&e, ConfigError::Setting { setting, .. } if setting == "database_url"));
+        let e = e.to_string();
         assert!(e.contains("database_url") && !e.contains("secret"), "{e}");
         let e = Config::load(
             Some("workers = \"many\""),
             std::iter::empty(),
             Overrides::default(),
         );
-        assert!(e.unwrap_err().contains("auto"));
+        assert!(matches!(&e, Err(ConfigError::File(_))), "{e:?}");
+        assert!(e.unwrap_err().to_string().contains("auto"));
         let e = Config::load(Some("bogus = 1"), std::iter::empty(), Overrides::default());
-        assert!(e.unwrap_err().contains("bogus"));
+        assert!(e.unwrap_err().to_string().contains("bogus"));
         let e = Config::load(
             None,
             [("REACHSYNTH_WORKERS".to_string(), "many".to_string())].into_iter(),
             Overrides::default(),
         );
-        assert!(e.unwrap_err().contains("REACHSYNTH_WORKERS"));
+        assert_eq!(
+            e.unwrap_err().to_string(),
+            "REACHSYNTH_WORKERS: expected \"auto\" or an integer, got \"many\""
+        );
     }
 }

@@ -41,7 +41,7 @@ pub async fn open_store(
     let lock = if postgres {
         None
     } else {
-        Some(store::DataDirLock::acquire_shared(&config.data_dir)?)
+        Some(store::DataDirLock::acquire_shared(&config.data_dir).map_err(|e| e.to_string())?)
     };
     let store = store::Store::connect(url, &config.data_dir, config.database_max_connections)
         .await

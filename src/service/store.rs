@@ -126,7 +126,9 @@ mod migrations;
 mod primitives;
 mod records;
 mod time;
-pub use self::files::{BackupSummary, DATABASE_FILE, DataDirLock, redacted_url};
+pub use self::files::{
+    BackupSummary, DATABASE_FILE, DataDirError, DataDirLock, PathProblem, redacted_url,
+};
 use self::files::{SQLITE_BUSY_TIMEOUT, sqlite_url};
 use self::migrations::{SQLITE_MIGRATIONS, migrator};
 use self::primitives::{

@@ -1,7 +1,7 @@
 //! The SQLite database file of a data directory: its URL, backups and restores, and the lock
 //! that keeps two servers off one directory.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
@@ -59,29 +59,147 @@ pub struct BackupSummary {
     pub schema_version: i64,
 }
 
+/// What went wrong with a data directory, its lock, a database file, a backup or a restore.
+/// Every message names the path.
+#[derive(Debug, thiserror::Error)]
+pub enum DataDirError {
+    /// A file-system operation on `path` failed (`what`: "cannot create the data directory",
+    /// "cannot open the lock file", "cannot lock", …).
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// Moving or copying `from` to `to` failed.
+    #[error("cannot {verb} {} to {}: {source}", from.display(), to.display())]
+    Transfer {
+        verb: &'static str,
+        from: PathBuf,
+        to: PathBuf,
+        source: std::io::Error,
+    },
+    /// Another process holds the lock: `restore` restoring (for `serve`/`worker`) or a
+    /// `serve`/`worker` using the directory (for `restore`).
+    #[error("{}", busy_message(dir, lock, *restoring))]
+    Busy {
+        dir: PathBuf,
+        lock: PathBuf,
+        restoring: bool,
+    },
+    /// The path is not what it must be ("is not a file", "exists; a backup is written to a
+    /// new file", "the path is not valid UTF-8", "there is no database at").
+    #[error("{}", path_message(path, what))]
+    Path { path: PathBuf, what: PathProblem },
+    /// The database at `path` could not be opened, read or written.
+    #[error("{context}: {source}")]
+    Database {
+        context: String,
+        source: sqlx::Error,
+    },
+    /// `path` is a SQLite file without reachsynth's tables.
+    #[error("{} is not a reachsynth database ({source})", path.display())]
+    NotReachsynth { path: PathBuf, source: sqlx::Error },
+    /// `PRAGMA integrity_check` reports problems.
+    #[error("{} is corrupt (PRAGMA integrity_check: {report})", path.display())]
+    Corrupt { path: PathBuf, report: String },
+    /// The database was written by a newer reachsynth.
+    #[error("{} has schema version {found}, newer than this reachsynth ({known})", path.display())]
+    NewerSchema {
+        path: PathBuf,
+        found: i64,
+        known: i64,
+    },
+}
+
+/// What is wrong with a path of [`DataDirError::Path`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathProblem {
+    NotAFile,
+    Exists,
+    NotUtf8,
+    NoDatabase,
+}
+
+fn path_message(path: &Path, what: &PathProblem) -> String {
+    let p = path.display();
+    match what {
+        PathProblem::NotAFile => format!("{p} is not a file"),
+        PathProblem::Exists => format!("{p} exists; a backup is written to a new file"),
+        PathProblem::NotUtf8 => format!("{p}: the path is not valid UTF-8"),
+        PathProblem::NoDatabase => format!("there is no database at {p}"),
+    }
+}
+
+fn busy_message(dir: &Path, lock: &Path, restoring: bool) -> String {
+    if restoring {
+        format!(
+            "the data directory {} is being restored (lock file {}); try again when the \
+             restore has ended",
+            dir.display(),
+            lock.display()
+        )
+    } else {
+        format!(
+            "the data directory {} is in use by a reachsynth process (serve or worker; lock \
+             file {}); stop it or choose another --data-dir",
+            dir.display(),
+            lock.display()
+        )
+    }
+}
+
+fn io_error(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> DataDirError {
+    let path = path.to_path_buf();
+    move |source| DataDirError::Io { what, path, source }
+}
+
+fn transfer_error(
+    verb: &'static str,
+    from: &Path,
+    to: &Path,
+) -> impl FnOnce(std::io::Error) -> DataDirError {
+    let (from, to) = (from.to_path_buf(), to.to_path_buf());
+    move |source| DataDirError::Transfer {
+        verb,
+        from,
+        to,
+        source,
+    }
+}
+
+fn database_error(context: String) -> impl FnOnce(sqlx::Error) -> DataDirError {
+    move |source| DataDirError::Database { context, source }
+}
+
 /// Opens `path` read-only, runs `PRAGMA integrity_check` and counts its rows; an error names
 /// the path and what is wrong.
-pub(super) async fn check_database(path: &Path) -> Result<BackupSummary, String> {
+pub(super) async fn check_database(path: &Path) -> Result<BackupSummary, DataDirError> {
     if !path.is_file() {
-        return Err(format!("{} is not a file", path.display()));
+        return Err(DataDirError::Path {
+            path: path.to_path_buf(),
+            what: PathProblem::NotAFile,
+        });
     }
     let options = SqliteConnectOptions::new().filename(path).read_only(true);
     let pool = SqlitePoolOptions::new()
         .max_connections(1)
         .connect_with(options)
         .await
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let bad = |e: sqlx::Error| format!("{} is not a reachsynth database ({e})", path.display());
+        .map_err(database_error(path.display().to_string()))?;
+    let bad = |source: sqlx::Error| DataDirError::NotReachsynth {
+        path: path.to_path_buf(),
+        source,
+    };
     let report: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
         .fetch_all(&pool)
         .await
         .map_err(bad)?;
     if report != ["ok"] {
-        return Err(format!(
-            "{} is corrupt (PRAGMA integrity_check: {})",
-            path.display(),
-            report.join("; ")
-        ));
+        return Err(DataDirError::Corrupt {
+            path: path.to_path_buf(),
+            report: report.join("; "),
+        });
     }
     let count = |sql: &'static str| {
         let pool = pool.clone();
@@ -103,11 +221,11 @@ pub(super) async fn check_database(path: &Path) -> Result<BackupSummary, String>
     pool.close().await;
     let known = SQLITE_MIGRATIONS.len() as i64;
     if summary.schema_version > known {
-        return Err(format!(
-            "{} has schema version {}, newer than this reachsynth ({known})",
-            path.display(),
-            summary.schema_version
-        ));
+        return Err(DataDirError::NewerSchema {
+            path: path.to_path_buf(),
+            found: summary.schema_version,
+            known,
+        });
     }
     Ok(summary)
 }
@@ -122,9 +240,8 @@ pub struct DataDirLock {
 }
 
 impl DataDirLock {
-    fn open(dir: &Path) -> Result<(std::fs::File, std::path::PathBuf), String> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create the data directory {}: {e}", dir.display()))?;
+    fn open(dir: &Path) -> Result<(std::fs::File, std::path::PathBuf), DataDirError> {
+        std::fs::create_dir_all(dir).map_err(io_error("cannot create the data directory", dir))?;
         let path = dir.join("reachsynth.lock");
         let file = std::fs::OpenOptions::new()
             .read(true)
@@ -132,41 +249,35 @@ impl DataDirLock {
             .create(true)
             .truncate(false)
             .open(&path)
-            .map_err(|e| format!("cannot open the lock file {}: {e}", path.display()))?;
+            .map_err(io_error("cannot open the lock file", &path))?;
         Ok((file, path))
     }
 
     /// A shared hold (several `serve` and `worker` processes on one database).
-    pub fn acquire_shared(dir: &Path) -> Result<DataDirLock, String> {
+    pub fn acquire_shared(dir: &Path) -> Result<DataDirLock, DataDirError> {
         let (file, path) = Self::open(dir)?;
         match file.try_lock_shared() {
             Ok(()) => Ok(DataDirLock { _file: file, path }),
-            Err(std::fs::TryLockError::WouldBlock) => Err(format!(
-                "the data directory {} is being restored (lock file {}); try again when the \
-                 restore has ended",
-                dir.display(),
-                path.display()
-            )),
-            Err(std::fs::TryLockError::Error(e)) => {
-                Err(format!("cannot lock {}: {e}", path.display()))
-            }
+            Err(std::fs::TryLockError::WouldBlock) => Err(DataDirError::Busy {
+                dir: dir.to_path_buf(),
+                lock: path,
+                restoring: true,
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(io_error("cannot lock", &path)(e)),
         }
     }
 
     /// The directory alone, or an error saying it is in use.
-    pub fn acquire(dir: &Path) -> Result<DataDirLock, String> {
+    pub fn acquire(dir: &Path) -> Result<DataDirLock, DataDirError> {
         let (file, path) = Self::open(dir)?;
         match file.try_lock() {
             Ok(()) => Ok(DataDirLock { _file: file, path }),
-            Err(std::fs::TryLockError::WouldBlock) => Err(format!(
-                "the data directory {} is in use by a reachsynth process (serve or worker; lock \
-                 file {}); stop it or choose another --data-dir",
-                dir.display(),
-                path.display()
-            )),
-            Err(std::fs::TryLockError::Error(e)) => {
-                Err(format!("cannot lock {}: {e}", path.display()))
-            }
+            Err(std::fs::TryLockError::WouldBlock) => Err(DataDirError::Busy {
+                dir: dir.to_path_buf(),
+                lock: path,
+                restoring: false,
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(io_error("cannot lock", &path)(e)),
         }
     }
 }
@@ -175,16 +286,19 @@ impl Store {
     /// Copies the database of `dir` to `dest` while it may be in use (`VACUUM INTO`: a
     /// consistent snapshot of the last committed state, compacted), then checks the copy
     /// (`PRAGMA integrity_check`) and counts what it holds. `dest` must not exist.
-    pub async fn backup(dir: &Path, dest: &Path) -> Result<BackupSummary, String> {
+    pub async fn backup(dir: &Path, dest: &Path) -> Result<BackupSummary, DataDirError> {
         let db = dir.join(DATABASE_FILE);
         if !db.exists() {
-            return Err(format!("there is no database at {}", db.display()));
+            return Err(DataDirError::Path {
+                path: db,
+                what: PathProblem::NoDatabase,
+            });
         }
         if dest.exists() {
-            return Err(format!(
-                "{} exists; a backup is written to a new file",
-                dest.display()
-            ));
+            return Err(DataDirError::Path {
+                path: dest.to_path_buf(),
+                what: PathProblem::Exists,
+            });
         }
         let source = SqliteConnectOptions::new()
             .filename(&db)
@@ -194,15 +308,20 @@ impl Store {
             .max_connections(1)
             .connect_with(source)
             .await
-            .map_err(|e| format!("{}: {e}", db.display()))?;
-        let dest_text = dest
-            .to_str()
-            .ok_or_else(|| format!("{}: the path is not valid UTF-8", dest.display()))?;
+            .map_err(database_error(db.display().to_string()))?;
+        let dest_text = dest.to_str().ok_or_else(|| DataDirError::Path {
+            path: dest.to_path_buf(),
+            what: PathProblem::NotUtf8,
+        })?;
         sqlx::query("VACUUM INTO ?")
             .bind(dest_text)
             .execute(&pool)
             .await
-            .map_err(|e| format!("backup of {} to {}: {e}", db.display(), dest.display()))?;
+            .map_err(database_error(format!(
+                "backup of {} to {}",
+                db.display(),
+                dest.display()
+            )))?;
         pool.close().await;
         check_database(dest).await
     }
@@ -210,7 +329,7 @@ impl Store {
     /// Puts the backup `src` in place as the database of `dir`, which no process may be using
     /// (its lock is taken). A database already there is kept beside it, renamed
     /// `reachsynth.db.before-restore-<time>` (with its `-wal`), never deleted.
-    pub async fn restore(src: &Path, dir: &Path) -> Result<BackupSummary, String> {
+    pub async fn restore(src: &Path, dir: &Path) -> Result<BackupSummary, DataDirError> {
         let summary = check_database(src).await?;
         let _lock = DataDirLock::acquire(dir)?;
         let db = dir.join(DATABASE_FILE);
@@ -219,28 +338,16 @@ impl Store {
             let existing = dir.join(format!("{DATABASE_FILE}{suffix}"));
             if existing.exists() {
                 let kept = dir.join(format!("{DATABASE_FILE}.before-restore-{stamp}{suffix}"));
-                std::fs::rename(&existing, &kept).map_err(|e| {
-                    format!(
-                        "cannot move {} to {}: {e}",
-                        existing.display(),
-                        kept.display()
-                    )
-                })?;
+                std::fs::rename(&existing, &kept)
+                    .map_err(transfer_error("move", &existing, &kept))?;
             }
         }
         let partial = dir.join(format!("{DATABASE_FILE}.restoring"));
-        std::fs::copy(src, &partial).map_err(|e| {
-            format!(
-                "cannot copy {} to {}: {e}",
-                src.display(),
-                partial.display()
-            )
-        })?;
+        std::fs::copy(src, &partial).map_err(transfer_error("copy", src, &partial))?;
         std::fs::File::open(&partial)
             .and_then(|f| f.sync_all())
-            .map_err(|e| format!("{}: {e}", partial.display()))?;
-        std::fs::rename(&partial, &db)
-            .map_err(|e| format!("cannot move {} to {}: {e}", partial.display(), db.display()))?;
+            .map_err(io_error("cannot write", &partial))?;
+        std::fs::rename(&partial, &db).map_err(transfer_error("move", &partial, &db))?;
         Ok(summary)
     }
 }
