@@ -151,14 +151,14 @@ mod imp {
 
     /// Runs a long-lived service future on a multi-threaded runtime.
     fn run_service(
-        f: impl std::future::Future<Output = Result<(), String>>,
+        f: impl std::future::Future<Output = Result<(), crate::service::ServiceError>>,
     ) -> Result<String, CliError> {
         tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()
             .map_err(CliError::failed)?
             .block_on(f)
-            .map_err(CliError::Failed)?;
+            .map_err(CliError::failed)?;
         Ok(String::new())
     }
 

@@ -95,12 +95,41 @@ pub fn sha256_hex(secret: &str) -> String {
     hex(&Sha256::digest(secret.as_bytes()))
 }
 
+/// Why a token could not be made, or an expiry not read.
+#[derive(Debug, thiserror::Error)]
+pub enum TokenError {
+    /// The operating system's random source failed.
+    #[error("random source: {0}")]
+    RandomSource(getrandom::Error),
+    /// The name is not 1 to 64 characters of `A-Z a-z 0-9 . _ @ -`.
+    #[error("a token name is 1 to 64 characters of letters, digits and . _ @ -")]
+    Name,
+    /// A quota out of its range (`field` names it).
+    #[error("{field} {message}")]
+    Quota {
+        field: &'static str,
+        message: String,
+    },
+    /// The store refused the token.
+    #[error("storing the token: {0}")]
+    Store(sqlx::Error),
+    /// The expiry is neither a duration nor a UTC date or time.
+    #[error(
+        "expected a duration (90d, 12h, 30m, 45s, 2w) or a UTC date or time \
+         (2027-01-31, 2027-01-31T12:00:00Z), got {0:?}"
+    )]
+    Expiry(String),
+    /// The expiry lies in the past.
+    #[error("{0} is in the past")]
+    ExpiryPast(String),
+}
+
 /// A new id and secret from the operating system's random source.
-pub fn new_token_secret() -> Result<TokenSecret, String> {
+pub fn new_token_secret() -> Result<TokenSecret, TokenError> {
     let mut id = [0u8; ID_HEX_DIGITS / 2];
     let mut secret = [0u8; SECRET_BYTES];
-    getrandom::fill(&mut id).map_err(|e| format!("random source: {e}"))?;
-    getrandom::fill(&mut secret).map_err(|e| format!("random source: {e}"))?;
+    getrandom::fill(&mut id).map_err(TokenError::RandomSource)?;
+    getrandom::fill(&mut secret).map_err(TokenError::RandomSource)?;
     let (id, secret) = (hex(&id), hex(&secret));
     Ok(TokenSecret {
         bearer: format!("{TOKEN_PREFIX}{id}_{secret}"),
@@ -254,16 +283,12 @@ pub async fn authenticate(
 }
 
 /// Checks a token name: 1 to 64 characters of `A-Z a-z 0-9 . _ @ -`.
-pub fn check_token_name(name: &str) -> Result<(), String> {
+pub fn check_token_name(name: &str) -> Result<(), TokenError> {
     let ok = (1..=64).contains(&name.len())
         && name
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'@' | b'-'));
-    if ok {
-        Ok(())
-    } else {
-        Err("a token name is 1 to 64 characters of letters, digits and . _ @ -".into())
-    }
+    if ok { Ok(()) } else { Err(TokenError::Name) }
 }
 
 /// Checks quotas: each given limit at least 1 (and at most 10^9).
@@ -289,9 +314,9 @@ pub async fn issue_token(
     role: Role,
     expires_at_ms: Option<i64>,
     quotas: TokenQuotas,
-) -> Result<(TokenRecord, String), String> {
+) -> Result<(TokenRecord, String), TokenError> {
     check_token_name(name)?;
-    check_quotas(&quotas).map_err(|(f, m)| format!("{f} {m}"))?;
+    check_quotas(&quotas).map_err(|(field, message)| TokenError::Quota { field, message })?;
     let secret = new_token_secret()?;
     let record = store
         .insert_token(&NewToken {
@@ -303,20 +328,15 @@ pub async fn issue_token(
             quotas,
         })
         .await
-        .map_err(|e| format!("storing the token: {e}"))?;
+        .map_err(TokenError::Store)?;
     Ok((record, secret.bearer))
 }
 
 /// An expiry given as a duration from `now_ms` (`90d`, `12h`, `30m`, `45s`, `2w`) or a UTC
 /// date or time (`2027-01-31`, `2027-01-31T12:00:00Z`); milliseconds since 1970-01-01.
-pub fn parse_expiry(text: &str, now_ms: i64) -> Result<i64, String> {
+pub fn parse_expiry(text: &str, now_ms: i64) -> Result<i64, TokenError> {
     let text = text.trim();
-    let bad = || {
-        format!(
-            "expected a duration (90d, 12h, 30m, 45s, 2w) or a UTC date or time \
-             (2027-01-31, 2027-01-31T12:00:00Z), got {text:?}"
-        )
-    };
+    let bad = || TokenError::Expiry(text.to_string());
     if let Some(unit) = text.chars().last().filter(|c| c.is_ascii_alphabetic())
         && text.len() > 1
         && text[..text.len() - 1].bytes().all(|b| b.is_ascii_digit())
@@ -345,7 +365,7 @@ pub fn parse_expiry(text: &str, now_ms: i64) -> Result<i64, String> {
     let [y, m, d] = parts[..] else {
         return Err(bad());
     };
-    let num = |s: &str, digits: usize| -> Result<i64, String> {
+    let num = |s: &str, digits: usize| -> Result<i64, TokenError> {
         if s.len() == digits && s.bytes().all(|b| b.is_ascii_digit()) {
             s.parse().map_err(|_| bad())
         } else {
@@ -369,7 +389,7 @@ pub fn parse_expiry(text: &str, now_ms: i64) -> Result<i64, String> {
     };
     let ms = (days * 86_400 + seconds) * 1000;
     if ms <= now_ms {
-        return Err(format!("{text} is in the past"));
+        return Err(TokenError::ExpiryPast(text.to_string()));
     }
     Ok(ms)
 }
@@ -506,16 +526,19 @@ mod tests {
     #[test]
     fn expiries() {
         let now = 1_800_000_000_000; // 2027-01-15T08:00:00Z
-        assert_eq!(parse_expiry("90d", now), Ok(now + 90 * 86_400_000));
-        assert_eq!(parse_expiry("12h", now), Ok(now + 12 * 3_600_000));
-        assert_eq!(parse_expiry("30m", now), Ok(now + 1_800_000));
-        assert_eq!(parse_expiry("45s", now), Ok(now + 45_000));
-        assert_eq!(parse_expiry("2w", now), Ok(now + 2 * 604_800_000));
+        assert_eq!(parse_expiry("90d", now).ok(), Some(now + 90 * 86_400_000));
+        assert_eq!(parse_expiry("12h", now).ok(), Some(now + 12 * 3_600_000));
+        assert_eq!(parse_expiry("30m", now).ok(), Some(now + 1_800_000));
+        assert_eq!(parse_expiry("45s", now).ok(), Some(now + 45_000));
+        assert_eq!(parse_expiry("2w", now).ok(), Some(now + 2 * 604_800_000));
         // 2027-01-31: 20,849 days after 1970-01-01.
-        assert_eq!(parse_expiry("2027-01-31", now), Ok(20_849 * 86_400_000));
         assert_eq!(
-            parse_expiry("2027-01-31T12:30:15Z", now),
-            Ok(20_849 * 86_400_000 + (12 * 3600 + 30 * 60 + 15) * 1000)
+            parse_expiry("2027-01-31", now).ok(),
+            Some(20_849 * 86_400_000)
+        );
+        assert_eq!(
+            parse_expiry("2027-01-31T12:30:15Z", now).ok(),
+            Some(20_849 * 86_400_000 + (12 * 3600 + 30 * 60 + 15) * 1000)
         );
         assert_eq!(
             super::super::store::rfc3339_of_ms(20_849 * 86_400_000),

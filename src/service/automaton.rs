@@ -24,7 +24,7 @@ use super::store::{ClaimedJob, NewLibrary, NewPrimitive, PrimitiveChanges, Store
 use crate::dynamics::Invariance;
 use crate::planner::library::{LibrarySpec, document_occupancy};
 use crate::planner::{Automaton, Edge, Placement};
-use crate::sets::Set;
+use crate::sets::{Set, SetError};
 use crate::synth::mirror::mirrored_document;
 use crate::synth::problem::{ControllerDocument, SynthesisProblem};
 
@@ -88,17 +88,37 @@ pub struct Arrival<'a> {
     pub final_set: &'a Set,
 }
 
+/// Why the primitive graph could not be loaded, refreshed or changed.
+#[derive(Debug, thiserror::Error)]
+pub enum GraphError {
+    /// The store failed.
+    #[error("{0}")]
+    Store(#[from] sqlx::Error),
+    /// A containment or placement query failed.
+    #[error("{0}")]
+    Set(#[from] SetError),
+    /// A primitive's node or edges could not be computed.
+    #[error("primitive {id}: {source}")]
+    Primitive { id: String, source: SetError },
+    /// A stored library specification does not parse.
+    #[error("stored library specification: {0}")]
+    LibrarySpec(serde_json::Error),
+    /// The mirror image of a primitive could not be made.
+    #[error("mirror image: {0}")]
+    Mirror(crate::synth::mirror::MirrorError),
+    /// The occupancy of a primitive could not be computed.
+    #[error("occupancy of {id}: {source}")]
+    Occupancy { id: String, source: SetError },
+}
+
 impl Registry {
     /// Loads every valid stored primitive; primitives stored before the graph existed
     /// (no class) get their class and edges now.
-    pub async fn load(store: &Store) -> Result<Registry, String> {
+    pub async fn load(store: &Store) -> Result<Registry, GraphError> {
         let registry = Registry::default();
         // Read before the rows: a change made meanwhile is caught up with at the next refresh.
-        let counter = store
-            .change_counter("primitives")
-            .await
-            .map_err(|e| e.to_string())?;
-        let rows = store.graph_rows().await.map_err(|e| e.to_string())?;
+        let counter = store.change_counter("primitives").await?;
+        let rows = store.graph_rows().await?;
         {
             let mut st = write(&registry.state);
             st.counter = counter;
@@ -135,11 +155,7 @@ impl Registry {
             }
         }
         for (row, initial, final_set) in later {
-            let Some(doc) = store
-                .primitive_document(&row.id)
-                .await
-                .map_err(|e| e.to_string())?
-            else {
+            let Some(doc) = store.primitive_document(&row.id).await? else {
                 continue;
             };
             let Ok(doc) = serde_json::from_str::<ControllerDocument>(&doc) else {
@@ -156,30 +172,21 @@ impl Registry {
                 final_set: &final_set,
             };
             // The graph is loaded before anything is served: store the edges after adding.
-            let edges = registry.land(&[arrival], |_| Ok::<(), String>(()))?;
-            store
-                .set_class_with_edges(&row.id, &class, &edges)
-                .await
-                .map_err(|e| e.to_string())?;
+            let edges = registry.land(&[arrival], |_| Ok::<(), GraphError>(()))?;
+            store.set_class_with_edges(&row.id, &class, &edges).await?;
         }
         Ok(registry)
     }
 
     /// Catches up with primitives stored or deleted by other processes, if the store's change
     /// counter moved since this registry last saw it.
-    pub async fn refresh(&self, store: &Store) -> Result<(), String> {
-        let counter = store
-            .change_counter("primitives")
-            .await
-            .map_err(|e| e.to_string())?;
+    pub async fn refresh(&self, store: &Store) -> Result<(), GraphError> {
+        let counter = store.change_counter("primitives").await?;
         if counter == self.counter() {
             return Ok(());
         }
         let max_seq = read(&self.state).max_seq;
-        let changes = store
-            .primitive_changes(max_seq)
-            .await
-            .map_err(|e| e.to_string())?;
+        let changes = store.primitive_changes(max_seq).await?;
         self.catch_up(changes);
         Ok(())
     }
@@ -254,15 +261,11 @@ impl Registry {
         &self,
         store: &Store,
         handle: &tokio::runtime::Handle,
-    ) -> Result<super::store::GraphChange, String> {
-        let mut change = handle
-            .block_on(store.begin_graph_change())
-            .map_err(|e| e.to_string())?;
+    ) -> Result<super::store::GraphChange, GraphError> {
+        let mut change = handle.block_on(store.begin_graph_change())?;
         if self.counter() != change.counter - 1 {
             let max_seq = read(&self.state).max_seq;
-            let changes = handle
-                .block_on(change.changes(max_seq))
-                .map_err(|e| e.to_string())?;
+            let changes = handle.block_on(change.changes(max_seq))?;
             self.catch_up(changes);
         }
         Ok(change)
@@ -289,7 +292,7 @@ impl Registry {
         commit: impl FnOnce(&[Edge]) -> Result<(), E>,
     ) -> Result<Vec<Edge>, E>
     where
-        E: From<String>,
+        E: From<GraphError>,
     {
         let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
         let mut edges = Vec::new();
@@ -323,7 +326,10 @@ impl Registry {
                     edges.extend(e);
                 }
                 Err(e) => {
-                    failure = Some(format!("primitive {}: {e}", a.id));
+                    failure = Some(GraphError::Primitive {
+                        id: a.id.to_string(),
+                        source: e,
+                    });
                     break;
                 }
             }
@@ -360,12 +366,12 @@ impl Registry {
 
     /// `(seq, id)` of the primitives whose initial set contains `x`, over every class of
     /// `x`'s dimension, in storage order.
-    pub fn containing(&self, x: &[f64]) -> Result<Vec<(i64, String)>, String> {
+    pub fn containing(&self, x: &[f64]) -> Result<Vec<(i64, String)>, SetError> {
         let x = DVector::from_column_slice(x);
         let st = read(&self.state);
         let mut out = Vec::new();
         for a in st.classes.values().filter(|a| a.dim() == x.len()) {
-            for id in a.containing(&x).map_err(|e| e.to_string())? {
+            for id in a.containing(&x)? {
                 if let Some((seq, _)) = st.members.get(&id) {
                     out.push((*seq, id));
                 }
@@ -377,7 +383,7 @@ impl Registry {
 
     /// The placements of the primitives of `ids` whose moved initial set contains `x`
     /// ([`Automaton::placements_containing`]).
-    pub fn placements(&self, ids: &[String], x: &[f64]) -> Result<Vec<Placement>, String> {
+    pub fn placements(&self, ids: &[String], x: &[f64]) -> Result<Vec<Placement>, SetError> {
         let x = DVector::from_column_slice(x);
         let st = read(&self.state);
         let mut classes: Vec<&String> = ids
@@ -394,8 +400,7 @@ impl Registry {
                 continue;
             }
             out.extend(
-                a.placements_containing(&x)
-                    .map_err(|e| e.to_string())?
+                a.placements_containing(&x)?
                     .into_iter()
                     .filter(|p| wanted.contains(&p.id)),
             );
@@ -426,11 +431,11 @@ impl Registry {
 enum LandError {
     /// The job's worker no longer holds its lease: nothing was stored.
     LeaseLost,
-    Failed(String),
+    Failed(GraphError),
 }
 
-impl From<String> for LandError {
-    fn from(e: String) -> LandError {
+impl From<GraphError> for LandError {
+    fn from(e: GraphError) -> LandError {
         LandError::Failed(e)
     }
 }
@@ -446,22 +451,19 @@ pub fn land_primitive(
     job: &ClaimedJob,
     primitive_id: &str,
     doc: &ControllerDocument,
-) -> Result<Option<Vec<String>>, String> {
-    let library = handle
-        .block_on(store.library_of_job(&job.id))
-        .map_err(|e| e.to_string())?;
+) -> Result<Option<Vec<String>>, GraphError> {
+    let library = handle.block_on(store.library_of_job(&job.id))?;
     let (library_id, spec) = match library {
         Some((id, spec)) => {
-            let spec: LibrarySpec = serde_json::from_str(&spec)
-                .map_err(|e| format!("stored library specification: {e}"))?;
+            let spec: LibrarySpec = serde_json::from_str(&spec).map_err(GraphError::LibrarySpec)?;
             (Some(id), Some(spec))
         }
         None => (None, None),
     };
     let mut docs = vec![(primitive_id.to_string(), doc.clone(), None)];
     if spec.as_ref().is_some_and(|s| s.mirror) {
-        let mirrored = mirrored_document(doc, Some(primitive_id.to_string()))
-            .map_err(|e| format!("mirror image: {e}"))?;
+        let mirrored =
+            mirrored_document(doc, Some(primitive_id.to_string())).map_err(GraphError::Mirror)?;
         docs.push((
             super::jobs::new_id("p"),
             mirrored,
@@ -479,8 +481,13 @@ pub fn land_primitive(
     let mut new = Vec::new();
     let mut classes = Vec::new();
     for ((id, d, origin), rows) in docs.iter().zip(&rows) {
-        let occupancy = document_occupancy(d, vehicle.as_ref(), body.as_ref())
-            .map_err(|e| format!("occupancy of {id}: {e}"))?;
+        let occupancy =
+            document_occupancy(d, vehicle.as_ref(), body.as_ref()).map_err(|source| {
+                GraphError::Occupancy {
+                    id: id.clone(),
+                    source,
+                }
+            })?;
         let (class, invariance, states) = class_of(&d.problem);
         classes.push((class.clone(), invariance, states));
         new.push(NewPrimitive {
@@ -511,7 +518,7 @@ pub fn land_primitive(
         match handle.block_on(store.finish_with_primitives(change, job, &new, edges)) {
             Ok(true) => Ok(()),
             Ok(false) => Err(LandError::LeaseLost),
-            Err(e) => Err(LandError::Failed(e.to_string())),
+            Err(e) => Err(LandError::Failed(e.into())),
         }
     });
     match landed {
@@ -529,13 +536,16 @@ pub fn land_primitive(
 }
 
 /// Why an import was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum ImportError {
     /// The document is malformed or does not check out (the field named).
     #[error("{0}")]
     Input(#[from] crate::input::InputError),
     #[error("{0}")]
-    Store(String),
+    Graph(#[from] GraphError),
+    /// The store did not answer the library it stored.
+    #[error("the library was not stored")]
+    NotStored,
 }
 
 /// Samples of the closed-loop simulation every imported primitive must pass.
@@ -659,8 +669,7 @@ pub fn import_library(
     for (member, d) in originals {
         let id = super::jobs::new_id("p");
         if lib.spec.mirror {
-            let m = mirrored_document(&d, Some(id.clone()))
-                .map_err(|e| ImportError::Store(format!("mirror image: {e}")))?;
+            let m = mirrored_document(&d, Some(id.clone())).map_err(GraphError::Mirror)?;
             docs.push((member, id.clone(), d, None));
             docs.push((member, super::jobs::new_id("p"), m, Some(id)));
         } else {
@@ -675,8 +684,13 @@ pub fn import_library(
     let mut new = Vec::new();
     let mut classes = Vec::new();
     for ((member, id, d, origin), rows) in docs.iter().zip(&rows) {
-        let occupancy = document_occupancy(d, vehicle.as_ref(), lib.body.as_ref())
-            .map_err(|e| ImportError::Store(format!("occupancy of {id}: {e}")))?;
+        let occupancy =
+            document_occupancy(d, vehicle.as_ref(), lib.body.as_ref()).map_err(|source| {
+                GraphError::Occupancy {
+                    id: id.clone(),
+                    source,
+                }
+            })?;
         let (class, invariance, states) = class_of(&d.problem);
         classes.push((class.clone(), invariance, states));
         new.push((
@@ -707,38 +721,34 @@ pub fn import_library(
     let model = model_name(&lib.spec.template.model);
     let spec_json = serde_json::to_string(&lib.spec).expect("specifications serialize");
     let mut record = None;
-    let change = registry
-        .begin_landing(store, handle)
-        .map_err(ImportError::Store)?;
+    let change = registry.begin_landing(store, handle)?;
     let counter = change.counter;
-    registry
-        .land(&arrivals, |edges| {
-            record = Some(
-                handle
-                    .block_on(store.insert_imported_library(
-                        change,
-                        &NewLibrary {
-                            id: &library_id,
-                            name: &lib.spec.name,
-                            model: &model,
-                            spec_json: &spec_json,
-                            members: &members,
-                            owner,
-                        },
-                        &new,
-                        edges,
-                    ))
-                    .map_err(|e| e.to_string())?,
-            );
-            Ok::<(), String>(())
-        })
-        .map_err(ImportError::Store)?;
+    registry.land(&arrivals, |edges| {
+        record = Some(
+            handle
+                .block_on(store.insert_imported_library(
+                    change,
+                    &NewLibrary {
+                        id: &library_id,
+                        name: &lib.spec.name,
+                        model: &model,
+                        spec_json: &spec_json,
+                        members: &members,
+                        owner,
+                    },
+                    &new,
+                    edges,
+                ))
+                .map_err(GraphError::Store)?,
+        );
+        Ok::<(), GraphError>(())
+    })?;
     let ids: Vec<String> = docs.iter().map(|(_, id, _, _)| id.clone()).collect();
     let seqs = handle
         .block_on(store.primitive_seqs(&ids))
         .unwrap_or_default();
     registry.landed(counter, &seqs);
-    record.ok_or_else(|| ImportError::Store("the library was not stored".into()))
+    record.ok_or(ImportError::NotStored)
 }
 
 /// The `model` column of a problem's model: a built-in's name or `custom`.

@@ -183,7 +183,8 @@ pub async fn import_library(
         super::automaton::import_library(&store, &handle, &registry, value, owner).map_err(|e| {
             match e {
                 super::automaton::ImportError::Input(e) => ApiError::from(e),
-                super::automaton::ImportError::Store(m) => internal(format!("import: {m}")),
+                e @ (super::automaton::ImportError::Graph(_)
+                | super::automaton::ImportError::NotStored) => internal(format!("import: {e}")),
             }
         })
     })
@@ -342,7 +343,7 @@ pub async fn library_placements(
     let placements = tokio::task::spawn_blocking(move || registry.placements(&nodes, &x))
         .await
         .map_err(|e| internal(format!("placements: {e}")))?
-        .map_err(|e| ApiError::bad_parameter("state", e))?;
+        .map_err(|e| ApiError::bad_parameter("state", e.to_string()))?;
     Ok(Json(PlacementList {
         library: id,
         placements: placements

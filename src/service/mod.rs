@@ -30,24 +30,65 @@ use std::time::Duration;
 
 use tracing::info;
 
+/// Why `serve` or `worker` could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The data directory or its lock.
+    #[error("{0}")]
+    DataDir(#[from] store::DataDirError),
+    /// The database could not be opened (`location`: the redacted URL or the directory).
+    #[error("database {location}: {source}")]
+    Database {
+        location: String,
+        source: sqlx::Error,
+    },
+    /// Taking back the jobs of dead processes failed.
+    #[error("taking back expired jobs: {0}")]
+    TakeBack(sqlx::Error),
+    /// The primitive graph could not be loaded.
+    #[error("loading the primitive graph: {0}")]
+    LoadGraph(automaton::GraphError),
+    /// A library document given with `--import` could not be read or imported.
+    #[error("{}: {message}", path.display())]
+    Import {
+        path: std::path::PathBuf,
+        message: String,
+    },
+    /// The listen address could not be bound.
+    #[error("listen on {address}: {source}")]
+    Listen {
+        address: String,
+        source: std::io::Error,
+    },
+    /// Closing the database at the end failed.
+    #[error("closing the database: {0}")]
+    Close(sqlx::Error),
+    /// `reachsynth worker` with no worker threads.
+    #[error("reachsynth worker needs at least one worker thread (--workers N)")]
+    NoWorkers,
+}
+
 /// Opens the store the settings name: the SQLite file under `data_dir` (shared with the other
 /// processes of this machine that use it, and locked against `reachsynth restore`) or the
 /// PostgreSQL database of `database_url`.
 pub async fn open_store(
     config: &config::Config,
-) -> Result<(Option<store::DataDirLock>, store::Store), String> {
+) -> Result<(Option<store::DataDirLock>, store::Store), ServiceError> {
     let url = config.database_url();
     let postgres = url.and_then(store::Backend::of_url) == Some(store::Backend::Postgres);
     let lock = if postgres {
         None
     } else {
-        Some(store::DataDirLock::acquire_shared(&config.data_dir).map_err(|e| e.to_string())?)
+        Some(store::DataDirLock::acquire_shared(&config.data_dir)?)
     };
     let store = store::Store::connect(url, &config.data_dir, config.database_max_connections)
         .await
-        .map_err(|e| match url {
-            Some(u) if postgres => format!("database {}: {e}", store::redacted_url(u)),
-            _ => format!("database in {}: {e}", config.data_dir.display()),
+        .map_err(|source| ServiceError::Database {
+            location: match url {
+                Some(u) if postgres => store::redacted_url(u),
+                _ => format!("in {}", config.data_dir.display()),
+            },
+            source,
         })?;
     Ok((lock, store))
 }
@@ -57,19 +98,26 @@ pub async fn open_store(
 /// starts the workers (none with `workers = 0`: the API only), serves the API. Prints
 /// `listening on ADDR` to stderr once bound. On a stop it drains the workers
 /// (`shutdown_grace_seconds`).
-pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Result<(), String> {
+pub async fn serve(
+    config: config::Config,
+    imports: &[std::path::PathBuf],
+) -> Result<(), ServiceError> {
     let (_lock, store) = open_store(&config).await?;
     jobs::take_back_expired(&store, config.max_attempts)
         .await
-        .map_err(|e| format!("taking back expired jobs: {e}"))?;
+        .map_err(ServiceError::TakeBack)?;
     let automaton = Arc::new(
         automaton::Registry::load(&store)
             .await
-            .map_err(|e| format!("loading the primitive graph: {e}"))?,
+            .map_err(ServiceError::LoadGraph)?,
     );
     info!(primitives = automaton.len(), "primitive graph loaded");
     for path in imports {
-        let text = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let import_error = |message: String| ServiceError::Import {
+            path: path.clone(),
+            message,
+        };
+        let text = std::fs::read(path).map_err(|e| import_error(e.to_string()))?;
         let (store, registry) = (store.clone(), Arc::clone(&automaton));
         let handle = tokio::runtime::Handle::current();
         let record = tokio::task::spawn_blocking(move || {
@@ -78,8 +126,8 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
                 .map_err(|e| e.to_string())
         })
         .await
-        .map_err(|e| e.to_string())?
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|e| import_error(e.to_string()))?
+        .map_err(import_error)?;
         eprintln!("imported {} as library {}", path.display(), record.id);
         info!(
             library = record.id.as_str(),
@@ -112,18 +160,23 @@ pub async fn serve(config: config::Config, imports: &[std::path::PathBuf]) -> Re
     );
     let listener = tokio::net::TcpListener::bind(&config.listen)
         .await
-        .map_err(|e| format!("listen on {}: {e}", config.listen))?;
-    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        .map_err(|source| ServiceError::Listen {
+            address: config.listen.clone(),
+            source,
+        })?;
+    let addr = listener
+        .local_addr()
+        .map_err(|source| ServiceError::Listen {
+            address: config.listen.clone(),
+            source,
+        })?;
     announce_access(&store, mode, &config.listen).await;
     eprintln!("listening on {addr}");
     info!(%addr, workers, worker_id = pool.worker_id(), backend = store.backend().name(), auth = mode.as_str(), "serving");
     http::serve_connections(listener, app, limits, shutdown_signal()).await;
     info!("shutting down");
     stop_workers(&pool, threads, &config).await;
-    store
-        .close()
-        .await
-        .map_err(|e| format!("closing the database: {e}"))?;
+    store.close().await.map_err(ServiceError::Close)?;
     info!("stopped");
     Ok(())
 }
@@ -155,16 +208,16 @@ async fn announce_access(store: &store::Store, mode: auth::AuthMode, listen: &st
 /// no HTTP, until Ctrl-C / SIGTERM; then stops claiming, lets running jobs finish for up to
 /// `shutdown_grace_seconds` and hands the rest back. Prints `worker ID started` to stderr once
 /// it claims.
-pub async fn work(config: config::Config) -> Result<(), String> {
+pub async fn work(config: config::Config) -> Result<(), ServiceError> {
     let workers = config.worker_count();
     if workers == 0 {
-        return Err("reachsynth worker needs at least one worker thread (--workers N)".into());
+        return Err(ServiceError::NoWorkers);
     }
     let (_lock, store) = open_store(&config).await?;
     let automaton = Arc::new(
         automaton::Registry::load(&store)
             .await
-            .map_err(|e| format!("loading the primitive graph: {e}"))?,
+            .map_err(ServiceError::LoadGraph)?,
     );
     let pool = jobs::WorkerPool::new(
         store.clone(),
@@ -184,10 +237,7 @@ pub async fn work(config: config::Config) -> Result<(), String> {
     shutdown_signal().await;
     info!("stopping");
     stop_workers(&pool, threads, &config).await;
-    store
-        .close()
-        .await
-        .map_err(|e| format!("closing the database: {e}"))?;
+    store.close().await.map_err(ServiceError::Close)?;
     info!("stopped");
     Ok(())
 }

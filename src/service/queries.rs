@@ -493,7 +493,10 @@ pub async fn valid_primitives_containing(
     cursor: i64,
     limit: i64,
 ) -> Result<(Vec<PrimitiveRecord>, Option<String>), QueryError> {
-    registry.refresh(store).await.map_err(QueryError::Corrupt)?;
+    registry
+        .refresh(store)
+        .await
+        .map_err(|e| QueryError::Corrupt(e.to_string()))?;
     if !registry.dims().contains(&x.len()) {
         // No valid primitive of this dimension: the scan says whether any matches the filter
         // (then the state's length is the mistake) or none does (an empty page).
@@ -505,7 +508,7 @@ pub async fn valid_primitives_containing(
     let candidates = tokio::task::spawn_blocking(move || registry.containing(&state))
         .await
         .map_err(|e| QueryError::Corrupt(format!("containment search: {e}")))?
-        .map_err(QueryError::Corrupt)?;
+        .map_err(|e| QueryError::Corrupt(e.to_string()))?;
     let candidates: Vec<(i64, String)> = candidates
         .into_iter()
         .filter(|(seq, _)| *seq > cursor)

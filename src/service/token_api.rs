@@ -73,7 +73,7 @@ pub async fn create_token(
 ) -> ApiResult<Response> {
     let value = crate::input::parse_object(&body)?;
     let req: TokenRequest = crate::input::from_value(serde_json::Value::Object(value), "")?;
-    check_token_name(&req.name).map_err(|m| ApiError::invalid("name", m))?;
+    check_token_name(&req.name).map_err(|m| ApiError::invalid("name", m.to_string()))?;
     let quotas = TokenQuotas {
         max_queued_jobs: req.max_queued_jobs,
         max_running_jobs: req.max_running_jobs,
@@ -85,10 +85,10 @@ pub async fn create_token(
         .as_deref()
         .map(|e| parse_expiry(e, super::store::now_ms()))
         .transpose()
-        .map_err(|m| ApiError::invalid("expires", m))?;
+        .map_err(|m| ApiError::invalid("expires", m.to_string()))?;
     let (record, token) = issue_token(&s.store, &req.name, req.role, expires_at_ms, quotas)
         .await
-        .map_err(super::api::internal)?;
+        .map_err(|e| super::api::internal(e.to_string()))?;
     tracing::info!(token = record.id.as_str(), name = record.name.as_str(), role = %record.role, "token created");
     Ok((StatusCode::CREATED, Json(IssuedToken { token, record })).into_response())
 }
