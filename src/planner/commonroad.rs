@@ -22,7 +22,7 @@ use roxmltree::{Document, Node};
 
 use super::obstacles::{Obstacle, Shape, TimedPose};
 use super::plan::{Goal, Limits, PlanRequest, SearchSettings, Start};
-use super::polygon::ConvexPolygon;
+use super::polygon::{ConvexPolygon, PolygonError};
 use crate::sets::{HPolytope, Set};
 
 /// Largest scenario text.
@@ -434,9 +434,20 @@ fn half_planes(p: &ConvexPolygon) -> Vec<([f64; 2], f64)> {
         .collect()
 }
 
+/// Why a goal shape gives no polygon to plan into.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GoalError {
+    /// The circle or rectangle is no larger than the inset.
+    #[error("the goal {0} is too small")]
+    TooSmall(&'static str),
+    /// The vertices do not form a convex polygon.
+    #[error("{0}")]
+    Polygon(#[from] PolygonError),
+}
+
 /// A convex polygon inside a goal shape: polygons as given, rectangles by their corners and circles by an
 /// inscribed 32-gon, both pulled in by `1e-9·(1 + |centre| + extent)` (module docs).
-fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
+fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, GoalError> {
     // Inside the shape: pulled in by far more than the rounding of the vertices (a few ulps
     // of the centre and the extent), so a plan ending in the polygon ends in the shape.
     let inset = |center: &[f64; 2], extent: f64| {
@@ -447,7 +458,7 @@ fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
             // The inscribed 32-gon of the pulled-in circle.
             let r = radius - inset(center, *radius);
             if r <= 0.0 {
-                return Err("the goal circle is too small".into());
+                return Err(GoalError::TooSmall("circle"));
             }
             let pts: Vec<[f64; 2]> = (0..32)
                 .map(|k| {
@@ -455,7 +466,7 @@ fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
                     [center[0] + r * a.cos(), center[1] + r * a.sin()]
                 })
                 .collect();
-            ConvexPolygon::from_vertices(pts).map_err(|e| e.to_string())
+            Ok(ConvexPolygon::from_vertices(pts)?)
         }
         Shape::Rectangle {
             length,
@@ -466,7 +477,7 @@ fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
             let e = inset(center, length.max(*width));
             let (hl, hw) = (length / 2.0 - e, width / 2.0 - e);
             if hl <= 0.0 || hw <= 0.0 {
-                return Err("the goal rectangle is too small".into());
+                return Err(GoalError::TooSmall("rectangle"));
             }
             let (s, c) = orientation.sin_cos();
             let pts: Vec<[f64; 2]> = [[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]]
@@ -478,11 +489,9 @@ fn goal_polygon(shape: &Shape) -> Result<ConvexPolygon, String> {
                     ]
                 })
                 .collect();
-            ConvexPolygon::from_vertices(pts).map_err(|e| e.to_string())
+            Ok(ConvexPolygon::from_vertices(pts)?)
         }
-        Shape::Polygon { vertices } => {
-            ConvexPolygon::from_vertices(vertices.clone()).map_err(|e| e.to_string())
-        }
+        Shape::Polygon { vertices } => Ok(ConvexPolygon::from_vertices(vertices.clone())?),
     }
 }
 
@@ -545,7 +554,8 @@ pub fn scenario_request(
     let mut goal_states = Vec::new();
     let mut rows: Vec<(Vec<f64>, f64)> = Vec::new();
     if let Some(shape) = &g.position {
-        let poly = goal_polygon(shape).map_err(|e| InputError::new("scenario.xml", e))?;
+        let poly =
+            goal_polygon(shape).map_err(|e| InputError::new("scenario.xml", e.to_string()))?;
         goal_states.extend(states.position);
         for (a, b) in half_planes(&poly) {
             rows.push((vec![a[0], a[1]], b));

@@ -359,6 +359,17 @@ pub(super) fn inputs(
     })
 }
 
+/// Why a substep's law parameters do not fit the document's template.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum LawShapeError {
+    #[error("input_scaling has too few rows")]
+    ScalingRows,
+    #[error("too few parameter rows")]
+    ParameterRows,
+    #[error("{parameters} parameters per row, but {monomials} monomials")]
+    RowLength { parameters: usize, monomials: usize },
+}
+
 /// The interval of input `k` over `β ∈ [−1, 1]ⁿ` of one substep's law
 /// `u = c_Ū + G_Ū P β^E` (api/controller.md): constant monomials exactly, monomials with only
 /// even exponents over `[0, 1]`, the others over `[−1, 1]` (thesis Prop. 4.4). The verified
@@ -367,7 +378,7 @@ pub(super) fn applied_input_interval(
     d: &ControllerDocument,
     params: &[Vec<f64>],
     k: usize,
-) -> Result<[f64; 2], String> {
+) -> Result<[f64; 2], LawShapeError> {
     let c = &d.controller;
     let n = d.problem.initial_set.dim();
     let affine: Vec<Vec<u32>>;
@@ -383,13 +394,10 @@ pub(super) fn applied_input_interval(
     // Row k of G_Ū P (or of P without a scaling), and the constant c_Ū[k].
     let (offset, row): (f64, Vec<f64>) = match &c.input_scaling {
         Some(s) => {
-            let g = s
-                .generators
-                .get(k)
-                .ok_or("input_scaling has too few rows")?;
+            let g = s.generators.get(k).ok_or(LawShapeError::ScalingRows)?;
             let mut row = vec![0.0; exponents.len()];
             for (r, gr) in g.iter().enumerate() {
-                let p = params.get(r).ok_or("too few parameter rows")?;
+                let p = params.get(r).ok_or(LawShapeError::ParameterRows)?;
                 for (m, v) in p.iter().enumerate() {
                     if m < row.len() {
                         row[m] += gr * v;
@@ -398,14 +406,16 @@ pub(super) fn applied_input_interval(
             }
             (s.center[k], row)
         }
-        None => (0.0, params.get(k).ok_or("too few parameter rows")?.clone()),
+        None => (
+            0.0,
+            params.get(k).ok_or(LawShapeError::ParameterRows)?.clone(),
+        ),
     };
     if row.len() != exponents.len() {
-        return Err(format!(
-            "{} parameters per row, but {} monomials",
-            row.len(),
-            exponents.len()
-        ));
+        return Err(LawShapeError::RowLength {
+            parameters: row.len(),
+            monomials: exponents.len(),
+        });
     }
     let (mut lo, mut hi) = (offset, offset);
     for (coef, e) in row.iter().zip(exponents) {

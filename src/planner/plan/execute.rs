@@ -125,6 +125,23 @@ pub struct PlanExecutor {
     steps: Vec<ExecutableStep>,
 }
 
+/// Why an answer's plan cannot be executed over a planning library.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExecutorError {
+    /// The answer found no plan.
+    #[error("the answer holds no plan")]
+    NoPlan,
+    /// A step names a primitive the library does not hold.
+    #[error("primitive {0} is not in the library")]
+    UnknownPrimitive(String),
+    /// A step's primitive has no certified law (it is not valid).
+    #[error("primitive {primitive}: {source}")]
+    Law {
+        primitive: String,
+        source: crate::synth::certified::CertifiedLawError,
+    },
+}
+
 impl PlanExecutor {
     /// From the steps of a plan, in order.
     pub fn new(invariance: Invariance, steps: Vec<ExecutableStep>) -> PlanExecutor {
@@ -135,9 +152,9 @@ impl PlanExecutor {
     pub fn from_answer(
         lib: &super::PlanningLibrary,
         answer: &super::PlanAnswer,
-    ) -> Result<PlanExecutor, String> {
+    ) -> Result<PlanExecutor, ExecutorError> {
         if answer.status != super::PlanStatus::Found {
-            return Err("the answer holds no plan".into());
+            return Err(ExecutorError::NoPlan);
         }
         let steps = answer
             .steps
@@ -145,10 +162,14 @@ impl PlanExecutor {
             .map(|s| {
                 let k = lib
                     .index_of(&s.primitive)
-                    .ok_or_else(|| format!("primitive {} is not in the library", s.primitive))?;
+                    .ok_or_else(|| ExecutorError::UnknownPrimitive(s.primitive.clone()))?;
                 let p = lib.primitive(k);
-                let law = CertifiedLaw::new(Arc::clone(&p.document))
-                    .map_err(|e| format!("primitive {}: {e}", s.primitive))?;
+                let law = CertifiedLaw::new(Arc::clone(&p.document)).map_err(|source| {
+                    ExecutorError::Law {
+                        primitive: s.primitive.clone(),
+                        source,
+                    }
+                })?;
                 Ok(ExecutableStep {
                     primitive: s.primitive.clone(),
                     transform: s.transform.clone(),
@@ -157,7 +178,7 @@ impl PlanExecutor {
                     law: Arc::new(law),
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, ExecutorError>>()?;
         Ok(PlanExecutor::new(lib.invariance.clone(), steps))
     }
 
