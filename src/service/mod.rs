@@ -158,18 +158,14 @@ pub async fn serve(
         },
         &limits,
     );
+    let listen_error = |source| ServiceError::Listen {
+        address: config.listen.clone(),
+        source,
+    };
     let listener = tokio::net::TcpListener::bind(&config.listen)
         .await
-        .map_err(|source| ServiceError::Listen {
-            address: config.listen.clone(),
-            source,
-        })?;
-    let addr = listener
-        .local_addr()
-        .map_err(|source| ServiceError::Listen {
-            address: config.listen.clone(),
-            source,
-        })?;
+        .map_err(listen_error)?;
+    let addr = listener.local_addr().map_err(listen_error)?;
     announce_access(&store, mode, &config.listen).await;
     eprintln!("listening on {addr}");
     info!(%addr, workers, worker_id = pool.worker_id(), backend = store.backend().name(), auth = mode.as_str(), "serving");
