@@ -32,12 +32,12 @@ pub(super) fn bench(
                 })
             }
         }
-        BenchSuite::Automaton => Ok(crate::planner::bench::run(
-            &ctx.progress("bench automaton"),
-        )?),
-        BenchSuite::Planner => Ok(crate::planner::plan::bench::run(
-            &ctx.progress("bench planner"),
-        )?),
+        BenchSuite::Automaton => Ok(crate::planner::bench::run(&ctx.progress("bench automaton"))
+            .map_err(CliError::failed)?),
+        BenchSuite::Planner => Ok(
+            crate::planner::plan::bench::run(&ctx.progress("bench planner"))
+                .map_err(CliError::failed)?,
+        ),
         BenchSuite::Service => Ok(super::service::bench(ctx)?),
         BenchSuite::Queue => Ok(super::service::bench_queue(ctx)?),
     }
@@ -124,7 +124,7 @@ pub(super) fn reach(ctx: &Context) -> Result<String, CliError> {
         {
             shown.report(&crate::synth::hooks::ProgressReport::phase(name, k, total));
         }
-        let r = run_reach(p).map_err(|e| format!("{name}: {e}"))?;
+        let r = run_reach(p).map_err(|e| CliError::Failed(format!("{name}: {e}")))?;
         shown.note(&format!(
             "{name}: {} steps, {:.3} s",
             r.stats.steps, r.stats.seconds

@@ -47,15 +47,3 @@ impl CliError {
         CliError::Failed(e.to_string())
     }
 }
-
-impl From<String> for CliError {
-    fn from(e: String) -> CliError {
-        CliError::Failed(e)
-    }
-}
-
-impl From<&str> for CliError {
-    fn from(e: &str) -> CliError {
-        CliError::Failed(e.to_string())
-    }
-}

@@ -12,7 +12,7 @@ use crate::sets::Set;
 pub(super) fn set(file: &PathBuf) -> Result<String, CliError> {
     let text = read_input(file).map_err(|e| CliError::file(file.as_path(), e))?;
     let set = Set::from_json(&text).map_err(|e| CliError::file(file.as_path(), e))?;
-    let hull = set.interval_hull().map_err(|e| e.to_string())?;
+    let hull = set.interval_hull().map_err(CliError::failed)?;
     let info = serde_json::json!({
         "type": set.type_name(),
         "dim": set.dim(),
@@ -34,9 +34,9 @@ pub(super) fn model(
     let Some(name) = name else {
         return Err(CliError::Usage("give a model name or --list".into()));
     };
-    let spec = builtin_spec(&name, n).map_err(|e| e.to_string())?;
+    let spec = builtin_spec(&name, n).map_err(CliError::failed)?;
     // Compile once so a printed model is known to be valid.
-    let model = ExprModel::from_spec(spec.clone()).map_err(|e| e.to_string())?;
+    let model = ExprModel::from_spec(spec.clone()).map_err(CliError::failed)?;
     Ok(if stats {
         serde_json::to_string_pretty(&model.tape_stats()).expect("stats serialize")
     } else {
@@ -65,8 +65,12 @@ pub(super) fn simulate(a: SimulateArgs) -> Result<String, CliError> {
         }
         (None, Some(m)) => {
             let model = if std::path::Path::new(&m).is_file() {
-                let text = std::fs::read_to_string(&m).map_err(|e| format!("{m}: {e}"))?;
-                ModelRef::Spec(serde_json::from_str(&text).map_err(|e| format!("{m}: {e}"))?)
+                let text = std::fs::read_to_string(&m)
+                    .map_err(|e| CliError::Failed(format!("{m}: {e}")))?;
+                ModelRef::Spec(
+                    serde_json::from_str(&text)
+                        .map_err(|e| CliError::Failed(format!("{m}: {e}")))?,
+                )
             } else {
                 ModelRef::Name(m)
             };
@@ -83,7 +87,7 @@ pub(super) fn simulate(a: SimulateArgs) -> Result<String, CliError> {
         }
         (None, None) => return Err(CliError::Usage("give a model or --request".into())),
     };
-    let result = req.run().map_err(|e| e.to_string())?;
+    let result = req.run().map_err(CliError::failed)?;
     Ok(match format {
         OutputFormat::Csv => result.to_csv().trim_end().to_string(),
         OutputFormat::Json => serde_json::to_string(&result).expect("results serialize"),

@@ -43,7 +43,7 @@ pub(super) fn build(
             "members", k, total,
         ));
     })
-    .map_err(|e| e.to_string())?;
+    .map_err(CliError::failed)?;
     shown.finish();
     let json = serde_json::to_string(&doc).expect("library documents serialize");
     std::fs::write(out, json).map_err(|e| CliError::file(out.as_path(), e))?;

@@ -64,7 +64,7 @@ pub(super) fn plan_offline(
                 search: Default::default(),
             };
             let req = request_from_scenario(&s, &lib)
-                .map_err(|e| format!("{}: {}", path.display(), e.message))?;
+                .map_err(|e| CliError::Failed(format!("{}: {}", path.display(), e.message)))?;
             (req, path)
         }
     };
@@ -126,7 +126,7 @@ pub(super) fn plan_control(plan: &PathBuf, library: &PathBuf) -> Result<String, 
     let stdin = std::io::stdin();
     let mut stdout = std::io::stdout().lock();
     for line in stdin.lock().lines() {
-        let line = line.map_err(|e| format!("stdin: {e}"))?;
+        let line = line.map_err(|e| CliError::Failed(format!("stdin: {e}")))?;
         if line.trim().is_empty() {
             continue;
         }
@@ -141,8 +141,8 @@ pub(super) fn plan_control(plan: &PathBuf, library: &PathBuf) -> Result<String, 
                 serde_json::json!({ "error": {"field": "body", "message": format!("invalid JSON: {e}")} })
             }
         };
-        writeln!(stdout, "{answer}").map_err(|e| e.to_string())?;
-        stdout.flush().map_err(|e| e.to_string())?;
+        writeln!(stdout, "{answer}").map_err(CliError::failed)?;
+        stdout.flush().map_err(CliError::failed)?;
     }
     Ok(String::new())
 }

@@ -57,7 +57,7 @@ pub(super) fn plot(a: PlotArgs) -> Result<String, CliError> {
         title,
         time,
     };
-    let fig = crate::plot::figure(&doc, &settings).map_err(|e| e.to_string())?;
+    let fig = crate::plot::figure(&doc, &settings).map_err(CliError::failed)?;
     match out {
         Some(path)
             if path
@@ -66,7 +66,7 @@ pub(super) fn plot(a: PlotArgs) -> Result<String, CliError> {
         {
             #[cfg(feature = "png")]
             {
-                let png = crate::plot::render::png(&fig).map_err(|e| e.to_string())?;
+                let png = crate::plot::render::png(&fig).map_err(CliError::failed)?;
                 std::fs::write(&path, png).map_err(|e| CliError::file(path.as_path(), e))?;
                 Ok(format!("wrote {}", path.display()))
             }

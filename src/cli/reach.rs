@@ -24,7 +24,7 @@ pub(super) fn reach(
         ));
         crate::monitor::Flow::Continue
     })
-    .map_err(|e| e.to_string())?;
+    .map_err(CliError::failed)?;
     shown.finish();
     let json = serde_json::to_string(&result).expect("results serialize");
     match out {

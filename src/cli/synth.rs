@@ -22,7 +22,7 @@ pub(super) fn synth(
         progress: &shown,
         cancel: &cancel,
     };
-    let doc = crate::synth::problem::synthesize_with(&p, hooks).map_err(|e| e.to_string())?;
+    let doc = crate::synth::problem::synthesize_with(&p, hooks).map_err(CliError::failed)?;
     shown.finish();
     let json = serde_json::to_string(&doc).expect("documents serialize");
     let summary = format!(
@@ -116,12 +116,12 @@ pub(super) fn control_loop(
 ) -> Result<String, CliError> {
     use std::io::{BufRead, Write};
     let law = crate::synth::certified::CertifiedLaw::new(std::sync::Arc::new(doc))
-        .map_err(|e| e.to_string())?;
+        .map_err(CliError::failed)?;
     let doc = &law;
     let stdin = std::io::stdin();
     let mut stdout = std::io::stdout().lock();
     for line in stdin.lock().lines() {
-        let line = line.map_err(|e| format!("stdin: {e}"))?;
+        let line = line.map_err(|e| CliError::Failed(format!("stdin: {e}")))?;
         if line.trim().is_empty() {
             continue;
         }
@@ -131,7 +131,7 @@ pub(super) fn control_loop(
                 "{}",
                 serde_json::json!({"error": {"field": "body", "message": "request longer than 10 MB"}})
             )
-            .map_err(|e| e.to_string())?;
+            .map_err(CliError::failed)?;
             continue;
         }
         let answer = match serde_json::from_str::<serde_json::Value>(&line) {
@@ -143,8 +143,8 @@ pub(super) fn control_loop(
                 serde_json::json!({ "error": {"field": "body", "message": format!("invalid JSON: {e}")} })
             }
         };
-        writeln!(stdout, "{answer}").map_err(|e| e.to_string())?;
-        stdout.flush().map_err(|e| e.to_string())?;
+        writeln!(stdout, "{answer}").map_err(CliError::failed)?;
+        stdout.flush().map_err(CliError::failed)?;
     }
     Ok(String::new())
 }
