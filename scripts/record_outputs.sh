@@ -6,7 +6,7 @@
 # `--only n=2` and `--only n=4`. A command that fails is recorded as its exit code and message.
 #
 #   scripts/record_outputs.sh OUT_DIR          # everything (about an hour on 2 cores, release)
-#   SKIP='tanks(16|32)' scripts/record_outputs.sh OUT_DIR
+#   SKIP='tanks?(16|32)' scripts/record_outputs.sh OUT_DIR   # without the n = 16, 32 cases (SHA256SUMS.slow)
 #   ONLY='tanks(16|32)' scripts/record_outputs.sh OUT_DIR   # just those
 #   scripts/compare_outputs.py BEFORE_DIR AFTER_DIR
 #

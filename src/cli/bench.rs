@@ -55,6 +55,14 @@ pub(super) fn reach(ctx: &Context) -> Result<String, CliError> {
             include_str!("../../examples/reach/tank6_cora.json"),
         ),
         (
+            "tank16_cora",
+            include_str!("../../examples/reach/tank16_cora.json"),
+        ),
+        (
+            "tank32_cora",
+            include_str!("../../examples/reach/tank32_cora.json"),
+        ),
+        (
             "linear5d",
             include_str!("../../examples/reach/linear5d.json"),
         ),
@@ -116,7 +124,7 @@ pub(super) fn reach(ctx: &Context) -> Result<String, CliError> {
     p.options.tensor_order = 2;
     cases.push(("laub_loomis_lin".into(), p));
     let mut out = String::from(
-        "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) |\n|---|---|---|---|---|---|\n",
+        "| case | algorithm | steps | seconds | max generators | final hull width (max over dims) | JSON MB | JSON seconds |\n|---|---|---|---|---|---|---|---|\n",
     );
     let shown = ctx.progress("bench reach");
     let total = cases.len();
@@ -138,10 +146,38 @@ pub(super) fn reach(ctx: &Context) -> Result<String, CliError> {
             Set::Interval(b) => b.width().max(),
             _ => f64::NAN,
         };
+        let (json_bytes, json_seconds) = json_cost(&r);
         out.push_str(&format!(
-            "| {name} | {:?} | {} | {:.4} | {} | {:.6} |\n",
-            r.stats.algorithm, r.stats.steps, r.stats.seconds, r.stats.max_generators, width
+            "| {name} | {:?} | {} | {:.4} | {} | {:.6} | {:.1} | {:.4} |\n",
+            r.stats.algorithm,
+            r.stats.steps,
+            r.stats.seconds,
+            r.stats.max_generators,
+            width,
+            json_bytes as f64 / 1e6,
+            json_seconds
         ));
     }
     Ok(out.trim_end().to_string())
+}
+
+/// Size and seconds of writing a result's JSON as `reachsynth reach` does (every core), into a
+/// counting sink: the formatting cost without the file system's.
+fn json_cost(r: &crate::reach::ReachResult) -> (usize, f64) {
+    struct Counter(usize);
+    impl std::io::Write for Counter {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0 += buf.len();
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut sink = Counter(0);
+    let start = std::time::Instant::now();
+    r.write_json(&mut sink, threads)
+        .expect("writing to a counter cannot fail");
+    (sink.0, start.elapsed().as_secs_f64())
 }

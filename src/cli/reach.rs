@@ -1,5 +1,6 @@
 //! `reachsynth reach`: the reachable sets of a problem (api/reach.md).
 
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use super::{CliError, Context, JOB_COMMANDS, read_input};
@@ -26,10 +27,11 @@ pub(super) fn reach(
     })
     .map_err(CliError::failed)?;
     shown.finish();
-    let json = serde_json::to_string(&result).expect("results serialize");
     match out {
         Some(path) => {
-            std::fs::write(&path, json).map_err(|e| CliError::file(path.as_path(), e))?;
+            let file =
+                std::fs::File::create(&path).map_err(|e| CliError::file(path.as_path(), e))?;
+            write_result(&result, file).map_err(|e| CliError::file(path.as_path(), e))?;
             Ok(format!(
                 "wrote {} ({} steps, {:.3} s)",
                 path.display(),
@@ -37,6 +39,24 @@ pub(super) fn reach(
                 result.stats.seconds
             ))
         }
-        None => Ok(json),
+        None => {
+            match write_result(&result, std::io::stdout().lock()) {
+                // A reader that closed the pipe early (`| head`) has all it wanted.
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                    Err(CliError::failed(format!("writing the output: {e}")))
+                }
+                _ => Ok(String::new()),
+            }
+        }
     }
+}
+
+/// Writes the result's JSON and a newline through a buffer, the sets formatted on every core
+/// (`ReachResult::write_json`; no copy of the document is built in memory).
+fn write_result(result: &crate::reach::ReachResult, to: impl Write) -> std::io::Result<()> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut w = BufWriter::with_capacity(1 << 20, to);
+    result.write_json(&mut w, threads)?;
+    w.write_all(b"\n")?;
+    w.flush()
 }

@@ -2,11 +2,13 @@
 //! systems ([`linear`]) and of nonlinear systems by conservative linearization ([`lin`]) and
 //! conservative polynomialization with polynomial zonotopes ([`poly`]); the exact
 //! discretization of linear deviation shapes ([`deviation`]); the problem/result format of
-//! `reachsynth reach` (`api/reach.md`, [`problem`]).
+//! `reachsynth reach` (`api/reach.md`, [`problem`]) and its fast writer
+//! ([`ReachResult::write_json`]).
 
 pub mod deviation;
 pub mod lin;
 pub mod linear;
+mod output;
 pub mod poly;
 pub mod problem;
 

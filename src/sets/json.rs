@@ -155,7 +155,7 @@ impl Set {
     }
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(tag = "type", rename_all = "lowercase")]
 enum RawSet {
     Interval(RawInterval),
@@ -167,7 +167,7 @@ enum RawSet {
     Ellipsoid(RawEllipsoid),
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawInterval {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -176,7 +176,7 @@ struct RawInterval {
     upper: Vec<f64>,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawZonotope {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -186,7 +186,7 @@ struct RawZonotope {
     generators: Vec<Vec<f64>>,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPolyZonotope {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -202,7 +202,7 @@ struct RawPolyZonotope {
     ids: Vec<u64>,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawHPolytope {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -214,7 +214,7 @@ struct RawHPolytope {
     b: Vec<f64>,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawEllipsoid {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -337,16 +337,6 @@ fn columns_to_matrix(n: usize, cols: &[Vec<f64>]) -> DMatrix<f64> {
 
 fn rows_to_matrix(n: usize, rows: &[Vec<f64>]) -> DMatrix<f64> {
     DMatrix::from_fn(rows.len(), n, |i, j| rows[i][j])
-}
-
-fn matrix_columns(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    m.column_iter()
-        .map(|c| c.iter().cloned().collect())
-        .collect()
-}
-
-fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    m.row_iter().map(|r| r.iter().cloned().collect()).collect()
 }
 
 fn in_field(ty: &str, field: &str, e: SetError) -> SetError {
@@ -512,49 +502,114 @@ impl TryFrom<RawSet> for Set {
     }
 }
 
-impl From<&Set> for RawSet {
-    fn from(s: &Set) -> RawSet {
+/// A set borrowed for writing: the format's objects are written straight from the sets'
+/// matrices, with the fields in the order `RawSet` reads them (`"type"` first) and no
+/// `"version"`, so writing a large result copies no matrix.
+#[derive(Clone, Copy)]
+enum SetView<'a> {
+    Interval(&'a IntervalBox),
+    Zonotope(&'a Zonotope),
+    PolyZonotope(&'a PolyZonotope),
+    HPolytope(&'a HPolytope),
+    Ellipsoid(&'a Ellipsoid),
+}
+
+impl<'a> From<&'a Set> for SetView<'a> {
+    fn from(s: &'a Set) -> SetView<'a> {
         match s {
-            Set::Interval(b) => RawSet::Interval(RawInterval {
-                version: None,
-                lower: b.lower().iter().cloned().collect(),
-                upper: b.upper().iter().cloned().collect(),
-            }),
-            Set::Zonotope(z) => RawSet::Zonotope(RawZonotope {
-                version: None,
-                center: z.center().iter().cloned().collect(),
-                generators: matrix_columns(z.generators()),
-            }),
-            Set::PolyZonotope(p) => RawSet::PolyZonotope(RawPolyZonotope {
-                version: None,
-                center: p.center().iter().cloned().collect(),
-                generators: matrix_columns(p.dependent_generators()),
-                independent: matrix_columns(p.independent_generators()),
-                exponents: p
-                    .exponents()
-                    .column_iter()
-                    .map(|c| c.iter().cloned().collect())
-                    .collect(),
-                ids: p.ids().to_vec(),
-            }),
-            Set::HPolytope(h) => RawSet::HPolytope(RawHPolytope {
-                version: None,
-                dim: (h.num_constraints() == 0).then_some(h.dim()),
-                a: matrix_rows(h.a()),
-                b: h.b().iter().cloned().collect(),
-            }),
-            Set::Ellipsoid(e) => RawSet::Ellipsoid(RawEllipsoid {
-                version: None,
-                center: e.center().iter().cloned().collect(),
-                shape: matrix_rows(e.shape()),
-            }),
+            Set::Interval(b) => SetView::Interval(b),
+            Set::Zonotope(z) => SetView::Zonotope(z),
+            Set::PolyZonotope(p) => SetView::PolyZonotope(p),
+            Set::HPolytope(h) => SetView::HPolytope(h),
+            Set::Ellipsoid(e) => SetView::Ellipsoid(e),
+        }
+    }
+}
+
+/// A matrix written as an array of its columns (generator matrices, exponent matrices).
+struct Columns<'a, T>(&'a DMatrix<T>);
+
+impl<T: Serialize + nalgebra::Scalar> Serialize for Columns<'_, T> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let rows = self.0.nrows();
+        let data = self.0.as_slice();
+        s.collect_seq((0..self.0.ncols()).map(|j| &data[j * rows..(j + 1) * rows]))
+    }
+}
+
+/// A matrix written as an array of its rows (constraint and shape matrices).
+struct Rows<'a>(&'a DMatrix<f64>);
+
+/// Row `1` of the matrix `0`.
+struct Row<'a>(&'a DMatrix<f64>, usize);
+
+impl Serialize for Rows<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq((0..self.0.nrows()).map(|i| Row(self.0, i)))
+    }
+}
+
+impl Serialize for Row<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq((0..self.0.ncols()).map(|j| self.0[(self.1, j)]))
+    }
+}
+
+impl Serialize for SetView<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        match *self {
+            SetView::Interval(b) => {
+                let mut o = s.serialize_struct("RawInterval", 3)?;
+                o.serialize_field("type", "interval")?;
+                o.serialize_field("lower", b.lower().as_slice())?;
+                o.serialize_field("upper", b.upper().as_slice())?;
+                o.end()
+            }
+            SetView::Zonotope(z) => {
+                let mut o = s.serialize_struct("RawZonotope", 3)?;
+                o.serialize_field("type", "zonotope")?;
+                o.serialize_field("center", z.center().as_slice())?;
+                o.serialize_field("generators", &Columns(z.generators()))?;
+                o.end()
+            }
+            SetView::PolyZonotope(p) => {
+                let mut o = s.serialize_struct("RawPolyZonotope", 6)?;
+                o.serialize_field("type", "polyzonotope")?;
+                o.serialize_field("center", p.center().as_slice())?;
+                o.serialize_field("generators", &Columns(p.dependent_generators()))?;
+                o.serialize_field("independent", &Columns(p.independent_generators()))?;
+                o.serialize_field("exponents", &Columns(p.exponents()))?;
+                o.serialize_field("ids", p.ids())?;
+                o.end()
+            }
+            SetView::HPolytope(h) => {
+                let whole_space = h.num_constraints() == 0;
+                let mut o = s.serialize_struct("RawHPolytope", 3 + usize::from(whole_space))?;
+                o.serialize_field("type", "hpolytope")?;
+                if whole_space {
+                    o.serialize_field("dim", &h.dim())?;
+                } else {
+                    o.skip_field("dim")?;
+                }
+                o.serialize_field("a", &Rows(h.a()))?;
+                o.serialize_field("b", h.b().as_slice())?;
+                o.end()
+            }
+            SetView::Ellipsoid(e) => {
+                let mut o = s.serialize_struct("RawEllipsoid", 3)?;
+                o.serialize_field("type", "ellipsoid")?;
+                o.serialize_field("center", e.center().as_slice())?;
+                o.serialize_field("shape", &Rows(e.shape()))?;
+                o.end()
+            }
         }
     }
 }
 
 impl Serialize for Set {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        RawSet::from(self).serialize(s)
+        SetView::from(self).serialize(s)
     }
 }
 
@@ -572,7 +627,7 @@ macro_rules! set_conversions {
         }
         impl Serialize for $ty {
             fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-                RawSet::from(&Set::$variant(self.clone())).serialize(s)
+                SetView::$variant(self).serialize(s)
             }
         }
         impl<'de> Deserialize<'de> for $ty {
@@ -612,6 +667,61 @@ mod tests {
         assert_eq!(z.generators()[(1, 2)], 2.0);
         let back = Set::from_json(&s.to_json()).unwrap();
         assert_eq!(back, s);
+    }
+
+    /// The text written for every set type, by hand: field order (`"type"` first), matrices
+    /// as columns (generators, exponents) or rows (`a`, `shape`), `dim` only for the whole
+    /// space, no `"version"`; and the typed sets write what their `Set` writes.
+    #[test]
+    fn written_text_of_every_type() {
+        let cases = [
+            (
+                r#"{"type":"interval","lower":[-1.0,0.5],"upper":[2.0,0.75]}"#,
+                r#"{"type":"interval","lower":[-1,0.5],"upper":[2,0.75]}"#,
+            ),
+            (
+                r#"{"type":"zonotope","center":[1.0,2.0],"generators":[[1.0,0.0],[0.5,-0.25],[0.0,2.0]]}"#,
+                r#"{"type":"zonotope","center":[1,2],"generators":[[1,0],[0.5,-0.25],[0,2]]}"#,
+            ),
+            (
+                r#"{"type":"zonotope","center":[3.0],"generators":[]}"#,
+                r#"{"type":"zonotope","center":[3]}"#,
+            ),
+            (
+                r#"{"type":"polyzonotope","center":[0.0,1.0],"generators":[[1.0,0.0],[0.0,0.5]],"independent":[[0.1,0.2]],"exponents":[[1,0],[2,1]],"ids":[4,7]}"#,
+                r#"{"type":"polyzonotope","center":[0,1],"generators":[[1,0],[0,0.5]],"independent":[[0.1,0.2]],"exponents":[[1,0],[2,1]],"ids":[4,7],"version":1}"#,
+            ),
+            (
+                r#"{"type":"hpolytope","a":[[1.0,2.0],[-1.0,0.0],[0.0,-3.0]],"b":[4.0,0.0,1.5]}"#,
+                r#"{"type":"hpolytope","a":[[1,2],[-1,0],[0,-3]],"b":[4,0,1.5]}"#,
+            ),
+            (
+                r#"{"type":"hpolytope","dim":3,"a":[],"b":[]}"#,
+                r#"{"type":"hpolytope","dim":3,"a":[],"b":[]}"#,
+            ),
+            (
+                r#"{"type":"ellipsoid","center":[1.0,-1.0],"shape":[[4.0,1.0],[1.0,2.0]]}"#,
+                r#"{"type":"ellipsoid","center":[1,-1],"shape":[[4,1],[1,2]]}"#,
+            ),
+        ];
+        for (written, read) in cases {
+            let s = Set::from_json(read).unwrap();
+            assert_eq!(s.to_json(), written, "{read}");
+            let typed = match &s {
+                Set::Interval(b) => serde_json::to_string(b),
+                Set::Zonotope(z) => serde_json::to_string(z),
+                Set::PolyZonotope(p) => serde_json::to_string(p),
+                Set::HPolytope(h) => serde_json::to_string(h),
+                Set::Ellipsoid(e) => serde_json::to_string(e),
+            };
+            assert_eq!(typed.unwrap(), written);
+        }
+        // Non-symmetric row/column order is kept: a(0, 1) = 2 is the first row's second entry.
+        let Set::HPolytope(h) = Set::from_json(cases[4].1).unwrap() else {
+            panic!("wrong type")
+        };
+        assert_eq!(h.a()[(0, 1)], 2.0);
+        assert_eq!(h.a()[(2, 1)], -3.0);
     }
 
     #[test]
