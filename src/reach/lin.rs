@@ -207,18 +207,16 @@ pub fn reach_lin(
             f_star,
             w_tilde,
         } = linearize(model, set.center(), u, w, r, t)?;
-        let delta = set.translate(&-&x_star)?;
+        let delta = set.into_translated(&-&x_star)?;
         let td = TaylorData::with_remainder(&a, r, opts.taylor_terms, opts.remainder)?;
-        let step = LinearStep::new(&td, &delta, &f_star, &w_tilde)?;
-        let lin_ti = step.time_interval()?;
-        let lin_tp = step.time_point()?;
+        let (lin_ti, lin_tp) = LinearStep::new(&td, &delta, &f_star, &w_tilde)?.into_sets()?;
         // Abstraction-error loop.
         let mut applied = &prev_error * opts.enlargement;
         let mut iterations = 0;
         let true_error = loop {
             iterations += 1;
             let r_err = td.particular_zero_input(&box_zonotope(&applied)?)?;
-            let hull = lin_ti.minkowski_sum(&r_err)?.interval_hull();
+            let hull = lin_ti.interval_hull_of_sum(&r_err)?;
             let dz = shifted_box(&hull, &ur, &wr);
             let z_tot: Vec<Interval> = dz.iter().zip(&z_star).map(|(iv, zs)| *iv + *zs).collect();
             let hess = model.hessians_interval(&z_tot).map_err(eval_err(t))?;
@@ -250,13 +248,13 @@ pub fn reach_lin(
             applied = &bound * opts.enlargement;
         };
         let r_err = td.particular_zero_input(&box_zonotope(&true_error)?)?;
-        let back = |z: &Zonotope| -> Result<Zonotope, ReachError> {
-            Ok(z.minkowski_sum(&r_err)?
-                .translate(&x_star)?
+        let back = |z: Zonotope| -> Result<Zonotope, ReachError> {
+            Ok(z.into_minkowski_sum(&r_err)?
+                .into_translated(&x_star)?
                 .reduce(opts.reduction, opts.zonotope_order)?)
         };
-        ti.push(back(&lin_ti)?);
-        let next = back(&lin_tp)?;
+        ti.push(back(lin_ti)?);
+        let next = back(lin_tp)?;
         tp.push(next.clone());
         set = next;
         prev_error = true_error;

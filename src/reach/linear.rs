@@ -253,12 +253,12 @@ impl LinearStep {
         w_tilde: &Zonotope,
     ) -> Result<LinearStep, ReachError> {
         let p_const = td.particular_constant(v_const)?;
-        let hom_tp = x0.linear_map(&td.exp_ar)?.minkowski_sum(&p_const)?;
+        let hom_tp = x0.linear_map(&td.exp_ar)?.into_minkowski_sum(&p_const)?;
         let v_zono = Zonotope::point(v_const.clone())?;
         let hom_ti = x0
             .enclose(&hom_tp)?
-            .minkowski_sum(&x0.interval_matrix_map(&td.f)?)?
-            .minkowski_sum(&v_zono.interval_matrix_map(&td.f_tilde)?)?;
+            .into_minkowski_sum(&x0.interval_matrix_map(&td.f)?)?
+            .into_minkowski_sum(&v_zono.interval_matrix_map(&td.f_tilde)?)?;
         let p_uncertain = td.particular_zero_input(w_tilde)?;
         Ok(LinearStep {
             hom_tp,
@@ -276,6 +276,15 @@ impl LinearStep {
     /// `R([0, r]) = hom_ti ⊕ P̃(r)`.
     pub fn time_interval(&self) -> Result<Zonotope, ReachError> {
         Ok(self.hom_ti.minkowski_sum(&self.p_uncertain)?)
+    }
+
+    /// `(R([0, r]), R(r))`, as [`time_interval`](Self::time_interval) and
+    /// [`time_point`](Self::time_point) give them, consuming the step (no copy of its sets).
+    pub fn into_sets(self) -> Result<(Zonotope, Zonotope), ReachError> {
+        Ok((
+            self.hom_ti.into_minkowski_sum(&self.p_uncertain)?,
+            self.hom_tp.into_minkowski_sum(&self.p_uncertain)?,
+        ))
     }
 }
 

@@ -107,6 +107,32 @@ impl Zonotope {
         Zonotope::new(&self.center + v, self.generators.clone())
     }
 
+    /// [`translate`](Self::translate) consuming the zonotope: the same set, bit for bit,
+    /// without copying the generator matrix.
+    pub fn into_translated(self, v: &DVector<f64>) -> SetResult<Zonotope> {
+        check_dim("translate", self.dim(), v.len())?;
+        // The generators are finite already; only the centre sum can overflow.
+        let center = &self.center + v;
+        check_finite("center", center.iter())?;
+        Ok(Zonotope::from_parts_unchecked(center, self.generators))
+    }
+
+    /// [`minkowski_sum`](Self::minkowski_sum) consuming the left operand: the same set, bit
+    /// for bit, with `other`'s generators appended to this one's storage (no copy of it
+    /// unless the allocation must move).
+    pub fn into_minkowski_sum(self, other: &Zonotope) -> SetResult<Zonotope> {
+        check_dim("minkowski_sum", self.dim(), other.dim())?;
+        let center = &self.center + &other.center;
+        check_finite("center", center.iter())?;
+        let (n, m) = (self.dim(), self.num_generators() + other.num_generators());
+        let mut data: Vec<f64> = self.generators.data.into();
+        data.extend_from_slice(other.generators.as_slice());
+        Ok(Zonotope::from_parts_unchecked(
+            center,
+            DMatrix::from_vec(n, m, data),
+        ))
+    }
+
     /// `⟨c, G⟩ ⊕ ⟨d, M⟩ = ⟨c + d, [G, M]⟩` (thesis sec. 2.6.5).
     pub fn minkowski_sum(&self, other: &Zonotope) -> SetResult<Zonotope> {
         check_dim("minkowski_sum", self.dim(), other.dim())?;
@@ -144,10 +170,16 @@ impl Zonotope {
         let gb = &b.generators;
         let plus = (ga + gb) * 0.5;
         let minus = (ga - gb) * 0.5;
-        let diff =
-            DMatrix::from_column_slice(a.dim(), 1, ((&a.center - &b.center) * 0.5).as_slice());
-        let rest = a.generators.columns(k, a.num_generators() - k).into_owned();
-        let g = hcat(&hcat(&hcat(&plus, &diff), &minus), &rest);
+        let diff = (&a.center - &b.center) * 0.5;
+        // [plus, diff, minus, rest] in one allocation (column-major: the blocks' data in turn).
+        let n = a.dim();
+        let rest = &a.generators.as_slice()[k * n..];
+        let mut data = Vec::with_capacity(plus.len() + n + minus.len() + rest.len());
+        data.extend_from_slice(plus.as_slice());
+        data.extend_from_slice(diff.as_slice());
+        data.extend_from_slice(minus.as_slice());
+        data.extend_from_slice(rest);
+        let g = DMatrix::from_vec(n, data.len() / n, data);
         Ok(
             Zonotope::new(a.center.zip_map(&b.center, |x, y| 0.5 * x + 0.5 * y), g)?
                 .without_zero_generators(),
@@ -558,6 +590,43 @@ mod tests {
         assert!(Zonotope::from_rows(&[f64::NAN, 0.0], 2, 1, &[1.0, 2.0]).is_err());
         assert!(Zonotope::from_columns(&[], &[]).is_err());
         assert!(Zonotope::from_columns(&[0.0, 0.0], &[&[1.0]]).is_err());
+    }
+
+    /// The consuming forms give the borrowed forms' sets bit for bit, on the thesis' Ex. 2.4
+    /// and a zonotope without generators; their errors are the same.
+    #[test]
+    fn consuming_sum_and_translation_equal_the_borrowed_ones() {
+        let a = ex24();
+        let b = Zonotope::from_rows(&[1.5, -0.25], 2, 2, &[0.5, 0.0, -1.0, 2.0]).unwrap();
+        let point = Zonotope::new(DVector::from_vec(vec![3.0, 4.0]), DMatrix::zeros(2, 0)).unwrap();
+        for (x, y) in [
+            (&a, &b),
+            (&b, &a),
+            (&point, &a),
+            (&a, &point),
+            (&point, &point),
+        ] {
+            let sum = x.clone().into_minkowski_sum(y).unwrap();
+            assert_eq!(sum, x.minkowski_sum(y).unwrap());
+            assert_eq!(
+                sum.num_generators(),
+                x.num_generators() + y.num_generators()
+            );
+        }
+        let v = DVector::from_vec(vec![0.1, -7.0]);
+        assert_eq!(
+            a.clone().into_translated(&v).unwrap(),
+            a.translate(&v).unwrap()
+        );
+        assert_eq!(a.clone().into_translated(&v).unwrap().center()[1], -7.0);
+        let wrong = DVector::from_vec(vec![1.0]);
+        assert!(a.clone().into_translated(&wrong).is_err());
+        let three = Zonotope::from_rows(&[0.0; 3], 3, 1, &[1.0, 2.0, 3.0]).unwrap();
+        assert!(a.clone().into_minkowski_sum(&three).is_err());
+        let huge = DVector::from_vec(vec![f64::MAX, 0.0]);
+        let far = Zonotope::new(huge.clone(), DMatrix::zeros(2, 0)).unwrap();
+        assert!(far.clone().into_translated(&huge).is_err());
+        assert!(far.clone().into_minkowski_sum(&far).is_err());
     }
 
     #[test]
