@@ -283,6 +283,22 @@ pub struct IprocHistory {
     pub cost: f64,
     pub status: TrustRegionStop,
     pub iterations: Vec<IprocIteration>,
+    /// The reach-step budget raises at stops whose iterate still missed a constraint (none
+    /// when the problem sets `max_reach_steps_per_substep`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub step_budget_raises: Vec<StepBudgetRaise>,
     pub seconds_param_reach: f64,
     pub seconds_nlp: f64,
+}
+
+/// A raise of iPROC's reach-step budget: at the stop after `iteration` (with `status`), the
+/// iterate's J was `cost` (a constraint missed), and the budget per controller interval went
+/// from `from` to `to`, the radii back to their initial values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepBudgetRaise {
+    pub iteration: usize,
+    pub status: TrustRegionStop,
+    pub cost: f64,
+    pub from: usize,
+    pub to: usize,
 }

@@ -41,6 +41,10 @@ pub struct FeedbackOptions {
     pub sigma: f64,
     /// Most reachability steps per controller interval (faster gains fail the run).
     pub max_reach_steps: usize,
+    /// How far iPROC may raise `max_reach_steps` when its iterate still misses a constraint
+    /// at a stop (×4 at a time): the default budget's 16-fold when the problem leaves
+    /// `max_reach_steps_per_substep` open, else the problem's value (no raise).
+    pub max_reach_steps_limit: usize,
     /// Bound ε of the online x_ff error (one per state).
     pub tracking_tolerance: DVector<f64>,
 }

@@ -11,7 +11,7 @@ use crate::synth::feedback::{FeedbackResult, FeedbackSystem, tracking_disturbanc
 use crate::synth::hooks::{Hooks, ProgressReport, no_hooks};
 use crate::synth::records::{
     IprocHistory, IprocIteration, IterationOutcome, ModelErrors, Phase, PollProbe, PollRecord,
-    TrustRegionStop,
+    StepBudgetRaise, TrustRegionStop,
 };
 use nalgebra::DMatrix;
 
@@ -85,6 +85,7 @@ pub(super) fn start<'a>(
         tc: p.time_horizon / mc as f64,
         mc,
         md: o.settings.deviation_substeps,
+        max_reach_steps: std::sync::atomic::AtomicUsize::new(o.feedback.max_reach_steps),
     };
     Ok(Start {
         ctx,
@@ -136,7 +137,11 @@ pub fn iproc_with(
     let x0 = ctx.x0.clone();
     let mut run = Run::new(&ctx, o, &hooks, &p0)?;
     let mut pending_stop = None;
-    for iteration in 1..=s.max_iterations {
+    // Each reach-step budget gets `max_iterations` iterations: a raise extends the limit.
+    let mut last_iteration = s.max_iterations;
+    let mut iteration = 0;
+    while iteration < last_iteration {
+        iteration += 1;
         run.check_cancelled()?;
         let next = match pending_stop.take() {
             Some(status) => run.weight_poll(iteration, status)?,
@@ -146,8 +151,11 @@ pub fn iproc_with(
             Next::Continue => {}
             Next::Poll(status) => pending_stop = Some(status),
             Next::Stop(status) => {
-                run.history.status = status;
-                break;
+                if !run.raise_step_budget(iteration, status) {
+                    run.history.status = status;
+                    break;
+                }
+                last_iteration = iteration + s.max_iterations;
             }
         }
     }
@@ -205,7 +213,7 @@ enum Next {
 
 /// The state of a run of Alg. 6 between iterations: the iterate `z̄` with its verified closed
 /// loop, the radii `(γ, η)`, the secant corrections, the phase, and the record.
-struct Run<'r, 'a> {
+pub(super) struct Run<'r, 'a> {
     ctx: &'r Context<'a>,
     settings: &'a IprocSettings,
     nlp: &'a NlpSettings,
@@ -214,10 +222,10 @@ struct Run<'r, 'a> {
     threads: usize,
     poll_enabled: bool,
     nx: usize,
-    bar: Evaluation,
-    history: IprocHistory,
-    gamma: f64,
-    eta: f64,
+    pub(super) bar: Evaluation,
+    pub(super) history: IprocHistory,
+    pub(super) gamma: f64,
+    pub(super) eta: f64,
     secants: Secants,
     phase: Phase,
     /// An accepted step since the phase began (the first joint phase always hands over).
@@ -233,7 +241,7 @@ impl<'r, 'a> Run<'r, 'a> {
     /// The initial iterate: `p0` with Q = I, R = I (sec. 6.3.8); when that closed loop cannot
     /// be verified (typically: gains too fast for the reach-step budget), R grows by decades
     /// up to its bound.
-    fn new(
+    pub(super) fn new(
         ctx: &'r Context<'a>,
         o: &'a IprocOptions,
         hooks: &'r Hooks<'r>,
@@ -278,6 +286,7 @@ impl<'r, 'a> Run<'r, 'a> {
             cost: bar.cost,
             status: TrustRegionStop::IterationLimit,
             iterations: Vec::new(),
+            step_budget_raises: Vec::new(),
             seconds_param_reach: 0.0,
             seconds_nlp: 0.0,
         };
@@ -525,6 +534,40 @@ impl<'r, 'a> Run<'r, 'a> {
         } else {
             Next::Continue
         }
+    }
+
+    /// At a stop whose iterate still misses a constraint (a margin below zero): the reach-step
+    /// budget ×4, up to `feedback.max_reach_steps_limit`, with the initial radii, joint phase
+    /// and no secants, so the model may plan the faster gains that the budget excluded (the
+    /// iterate's closed loop is unchanged: its gains needed fewer steps). Returns whether the
+    /// loop goes on (for another `max_iterations` iterations).
+    pub(super) fn raise_step_budget(&mut self, iteration: usize, status: TrustRegionStop) -> bool {
+        let (input, state, last) = self.bar.margins;
+        let feasible =
+            input >= 0.0 && state.is_none_or(|m| m >= 0.0) && last.is_none_or(|m| m >= 0.0);
+        let from = self.ctx.reach_step_budget();
+        let limit = self.ctx.o.feedback.max_reach_steps_limit;
+        if feasible || from >= limit {
+            return false;
+        }
+        let to = from.saturating_mul(4).min(limit);
+        self.ctx
+            .max_reach_steps
+            .store(to, std::sync::atomic::Ordering::Relaxed);
+        self.history.step_budget_raises.push(StepBudgetRaise {
+            iteration,
+            status,
+            cost: self.bar.cost,
+            from,
+            to,
+        });
+        self.gamma = self.settings.initial_gamma;
+        self.eta = self.settings.initial_eta;
+        self.phase = Phase::Joint;
+        self.phase_progress = true;
+        self.phase_radii = PhaseRadii::default();
+        self.secants = Secants::default();
+        true
     }
 
     /// A stop (converged or stationary): with `weight_phases` the other phase takes over when

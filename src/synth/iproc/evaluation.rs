@@ -1,6 +1,8 @@
 //! The evaluation context of a run: verified closed loops at `(P, θ)` with their cost (6.16)
 //! and the parts the local model is built from, the weight poll, and the model's construction.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use super::deviation_model::{DeviationModel, DeviationSubstep};
 use super::error::IprocError;
 use crate::dynamics::{IntegratorSettings, Model, PiecewiseConstant, simulate};
@@ -49,6 +51,17 @@ pub(super) struct Context<'a> {
     pub(super) tc: f64,
     pub(super) mc: usize,
     pub(super) md: usize,
+    /// The reach-step budget per controller interval in force: `feedback.max_reach_steps`,
+    /// raised by the driver up to `feedback.max_reach_steps_limit` while the iterate misses a
+    /// constraint (read by the evaluations, which may run on other threads).
+    pub(super) max_reach_steps: AtomicUsize,
+}
+
+impl Context<'_> {
+    /// The reach-step budget in force.
+    pub(super) fn reach_step_budget(&self) -> usize {
+        self.max_reach_steps.load(Ordering::Relaxed)
+    }
 }
 
 /// One reach interval of a verified closed loop, split as (6.31).
@@ -188,7 +201,7 @@ impl Context<'_> {
             &gains,
             self.tc,
             g.reach_steps_per_substep,
-            self.o.feedback.max_reach_steps,
+            self.reach_step_budget(),
         )?;
         let models = gains
             .iter()
@@ -761,7 +774,7 @@ impl Context<'_> {
             nx,
             tc: self.tc,
             step_budget: STEP_BUDGET_SHARE
-                * self.o.feedback.max_reach_steps.min(MAX_STEPS_PER_INTERVAL) as f64,
+                * self.reach_step_budget().min(MAX_STEPS_PER_INTERVAL) as f64,
             cache: RefCell::new(None),
             hessian_cache: RefCell::new(None),
         };

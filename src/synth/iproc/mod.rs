@@ -63,7 +63,7 @@ mod tests {
     use crate::synth::core::problem::ControlProblem;
     use crate::synth::hooks::{Cancel, no_hooks};
     use crate::synth::problem::{AlgorithmOptions, SynthesisProblem, prepare};
-    use crate::synth::records::Phase;
+    use crate::synth::records::{Phase, TrustRegionStop};
     use nalgebra::{DMatrix, DVector};
 
     /// Two tanks with X and X_f added (so every kind of model row is present).
@@ -80,6 +80,58 @@ mod tests {
             AlgorithmOptions::Iproc(o) => (prepared.problem, *o),
             _ => unreachable!("an iPROC problem"),
         }
+    }
+
+    /// At a stop whose iterate misses X_f the reach-step budget goes ×4 up to its limit, with
+    /// the initial radii and a record of each raise; at the limit, or when the problem fixes
+    /// `max_reach_steps_per_substep` (limit = budget), the loop stops instead.
+    #[test]
+    fn a_stop_that_misses_a_constraint_raises_the_step_budget() {
+        let (p, mut o) = two_tanks();
+        // X_f far smaller than anything the closed loop reaches: the final margin is negative.
+        let tight = crate::sets::HPolytope::from_box(
+            &crate::sets::IntervalBox::from_slices(&[9.999, 9.999], &[10.001, 10.001]).unwrap(),
+        );
+        o.feedback.final_set = Some(tight);
+        assert_eq!(o.feedback.max_reach_steps, 100);
+        assert_eq!(o.feedback.max_reach_steps_limit, 1600);
+        o.settings.initial_gamma = 0.5;
+        o.settings.initial_eta = 0.25;
+        no_hooks(|h| {
+            let st = start(&p, &o, &h).unwrap();
+            let mut run = Run::new(&st.ctx, &o, &h, &st.p0).unwrap();
+            assert!(run.bar.margins.2.unwrap() < 0.0, "{:?}", run.bar.margins);
+            run.gamma = 1e-7;
+            run.eta = 1e-7;
+            assert!(run.raise_step_budget(4, TrustRegionStop::Radius));
+            assert_eq!(st.ctx.reach_step_budget(), 400);
+            assert_eq!((run.gamma, run.eta), (0.5, 0.25));
+            assert!(run.raise_step_budget(9, TrustRegionStop::Stationary));
+            assert_eq!(st.ctx.reach_step_budget(), 1600);
+            assert!(!run.raise_step_budget(12, TrustRegionStop::Stationary));
+            assert_eq!(st.ctx.reach_step_budget(), 1600);
+            let raises = &run.history.step_budget_raises;
+            assert_eq!(raises.len(), 2);
+            assert_eq!(
+                (raises[0].iteration, raises[0].from, raises[0].to),
+                (4, 100, 400)
+            );
+            assert_eq!(raises[0].status, TrustRegionStop::Radius);
+            assert_eq!(
+                (raises[1].iteration, raises[1].from, raises[1].to),
+                (9, 400, 1600)
+            );
+            assert_eq!(raises[1].cost, run.bar.cost);
+        });
+        // A fixed budget is never raised.
+        o.feedback.max_reach_steps_limit = o.feedback.max_reach_steps;
+        no_hooks(|h| {
+            let st = start(&p, &o, &h).unwrap();
+            let mut run = Run::new(&st.ctx, &o, &h, &st.p0).unwrap();
+            assert!(!run.raise_step_budget(1, TrustRegionStop::Stationary));
+            assert_eq!(st.ctx.reach_step_budget(), 100);
+            assert!(run.history.step_budget_raises.is_empty());
+        });
     }
 
     /// The weight poll runs the clamped `θ̄ ± h e_i` at `P̄` (steps clamped below h/8 left

@@ -385,6 +385,13 @@ fn feedback_options(
     let max_reach_steps = o
         .max_reach_steps_per_substep
         .unwrap_or(5 * o.reach_steps_per_substep);
+    let max_reach_steps_limit = match o.max_reach_steps_per_substep {
+        Some(m) => m,
+        None => (REACH_STEP_BUDGET_RAISE * max_reach_steps).clamp(
+            max_reach_steps,
+            crate::synth::feedback::MAX_STEPS_PER_INTERVAL,
+        ),
+    };
     if max_reach_steps < o.reach_steps_per_substep
         || max_reach_steps > crate::synth::feedback::MAX_STEPS_PER_INTERVAL
     {
@@ -402,9 +409,15 @@ fn feedback_options(
         final_set: sets.final_set.clone(),
         sigma: o.sigma.unwrap_or(default_sigma(p.algorithm)),
         max_reach_steps,
+        max_reach_steps_limit,
         tracking_tolerance,
     })
 }
+
+/// The factor by which iPROC may raise the default reach-step budget (`5 ·
+/// reach_steps_per_substep`, 100) of a problem that leaves `max_reach_steps_per_substep` open:
+/// up to 1,600 steps per substep, which the space rendezvous' fast gains need.
+pub const REACH_STEP_BUDGET_RAISE: usize = 16;
 
 /// ROC's default Ũ = 0.9 U (AROC's default tightening).
 pub const DEFAULT_INPUT_TIGHTENING: f64 = 0.9;
