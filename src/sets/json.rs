@@ -540,7 +540,7 @@ impl<T: Serialize + nalgebra::Scalar> Serialize for Columns<'_, T> {
 /// A matrix written as an array of its rows (constraint and shape matrices).
 struct Rows<'a>(&'a DMatrix<f64>);
 
-/// Row `1` of the matrix `0`.
+/// One row of a matrix: `Row(m, i)` is row `i` of `m`.
 struct Row<'a>(&'a DMatrix<f64>, usize);
 
 impl Serialize for Rows<'_> {

@@ -385,13 +385,6 @@ fn feedback_options(
     let max_reach_steps = o
         .max_reach_steps_per_substep
         .unwrap_or(5 * o.reach_steps_per_substep);
-    let max_reach_steps_limit = match o.max_reach_steps_per_substep {
-        Some(m) => m,
-        None => (REACH_STEP_BUDGET_RAISE * max_reach_steps).clamp(
-            max_reach_steps,
-            crate::synth::feedback::MAX_STEPS_PER_INTERVAL,
-        ),
-    };
     if max_reach_steps < o.reach_steps_per_substep
         || max_reach_steps > crate::synth::feedback::MAX_STEPS_PER_INTERVAL
     {
@@ -403,6 +396,15 @@ fn feedback_options(
             ),
         ));
     }
+    // After the range check: `max_reach_steps ≤ MAX_STEPS_PER_INTERVAL`, so the clamp's
+    // bounds are ordered.
+    let max_reach_steps_limit = match o.max_reach_steps_per_substep {
+        Some(m) => m,
+        None => (REACH_STEP_BUDGET_RAISE * max_reach_steps).clamp(
+            max_reach_steps,
+            crate::synth::feedback::MAX_STEPS_PER_INTERVAL,
+        ),
+    };
     Ok(FeedbackOptions {
         tightened_input_set: tightened,
         state_set: sets.state_set.clone(),
@@ -509,6 +511,40 @@ mod tests {
             let defaults = serde_json::to_value(SynthOptions::default()).unwrap();
             assert_eq!(error_of(&problem(a.name(), defaults)), None, "{a:?}");
         }
+    }
+
+    /// The reach-step budget and its raise limit: the default 5 × reach_steps_per_substep
+    /// with a 16-fold limit capped at MAX_STEPS_PER_INTERVAL; a given budget is its own
+    /// limit; a default budget beyond the cap is a field error, not a panic.
+    #[test]
+    fn reach_step_budget_and_its_raise_limit() {
+        let feedback =
+            |options: serde_json::Value| match super::super::prepare(&problem("iproc", options))
+                .unwrap()
+                .algorithm
+            {
+                AlgorithmOptions::Iproc(o) => {
+                    (o.feedback.max_reach_steps, o.feedback.max_reach_steps_limit)
+                }
+                _ => unreachable!("an iPROC problem"),
+            };
+        assert_eq!(feedback(serde_json::json!({})), (100, 1600));
+        assert_eq!(
+            feedback(serde_json::json!({"reach_steps_per_substep": 300})),
+            (1500, 20_000)
+        );
+        assert_eq!(
+            feedback(serde_json::json!({"max_reach_steps_per_substep": 800})),
+            (800, 800)
+        );
+        let e = error_of(&problem(
+            "iproc",
+            serde_json::json!({"reach_steps_per_substep": 5000}),
+        ));
+        assert_eq!(
+            e.as_deref(),
+            Some("options.max_reach_steps_per_substep: must be in reach_steps_per_substep..=20000")
+        );
     }
 
     #[test]
