@@ -551,9 +551,7 @@ impl<'r, 'a> Run<'r, 'a> {
             return false;
         }
         let to = from.saturating_mul(4).min(limit);
-        self.ctx
-            .max_reach_steps
-            .store(to, std::sync::atomic::Ordering::Relaxed);
+        self.ctx.set_reach_step_budget(to);
         self.history.step_budget_raises.push(StepBudgetRaise {
             iteration,
             status,

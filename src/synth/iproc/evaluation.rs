@@ -62,6 +62,11 @@ impl Context<'_> {
     pub(super) fn reach_step_budget(&self) -> usize {
         self.max_reach_steps.load(Ordering::Relaxed)
     }
+
+    /// Puts `steps` in force for the evaluations that follow.
+    pub(super) fn set_reach_step_budget(&self, steps: usize) {
+        self.max_reach_steps.store(steps, Ordering::Relaxed);
+    }
 }
 
 /// One reach interval of a verified closed loop, split as (6.31).
